@@ -1,0 +1,145 @@
+"""The shared vocabulary: namespaces, the robot ontology's terms and the IRI scheme for models,
+graphs, storeys and features. Every layer names things through this module, so the graph has one
+spelling for each idea.
+
+The robot ontology itself (OWL + SHACL + perception rules) is data: ``bimloc.ttl``,
+``shapes.ttl`` and ``rules.ttl`` beside this file.
+"""
+
+from __future__ import annotations
+
+import re
+from importlib import resources
+from pathlib import Path
+
+BLC = "https://w3id.org/bimloc#"  # the robot ontology
+GEO = "http://www.opengis.net/ont/geosparql#"
+GEOF = "http://www.opengis.net/def/function/geosparql/"
+UOM = "http://www.opengis.net/def/uom/OGC/1.0/"
+SF = "http://www.opengis.net/ont/sf#"
+SOSA = "http://www.w3.org/ns/sosa/"
+SSN = "http://www.w3.org/ns/ssn/"
+PROV = "http://www.w3.org/ns/prov#"
+BOT = "https://w3id.org/bot#"
+RDF = "http://www.w3.org/1999/02/22-rdf-syntax-ns#"
+RDFS = "http://www.w3.org/2000/01/rdf-schema#"
+OWL = "http://www.w3.org/2002/07/owl#"
+XSD = "http://www.w3.org/2001/XMLSchema#"
+SH = "http://www.w3.org/ns/shacl#"
+EXPRESS = "https://w3id.org/express#"
+LIST = "https://w3id.org/list#"
+IFC2X3 = "http://standards.buildingsmart.org/IFC/DEV/IFC2x3/TC1/OWL#"
+IFC4 = "http://standards.buildingsmart.org/IFC/DEV/IFC4/ADD2_TC1/OWL#"
+IFC4X3 = "http://standards.buildingsmart.org/IFC/DEV/IFC4_3/ADD2/OWL#"
+
+IFCOWL_NS = {"IFC2X3": IFC2X3, "IFC4": IFC4, "IFC4X3_ADD2": IFC4X3}
+
+PREFIXES = {
+    "blc": BLC,
+    "geo": GEO,
+    "geof": GEOF,
+    "uom": UOM,
+    "sf": SF,
+    "sosa": SOSA,
+    "ssn": SSN,
+    "prov": PROV,
+    "bot": BOT,
+    "rdf": RDF,
+    "rdfs": RDFS,
+    "owl": OWL,
+    "xsd": XSD,
+    "sh": SH,
+    "express": EXPRESS,
+    "list": LIST,
+}
+
+
+def sparql_prefixes() -> str:
+    """PREFIX lines for every namespace above, for queries written by hand."""
+    return "".join(f"PREFIX {p}: <{ns}>\n" for p, ns in PREFIXES.items())
+
+
+# --- Robot ontology terms (names from the paper where it has them) ---------------------------
+OBJECT_FEATURE_REPRESENTATION = BLC + "ObjectFeatureRepresentation"  # subclass of geo:Feature
+WALL_FACE = BLC + "WallFaceFeature"  # a face polyline of a wall (LineString)
+CORNER = BLC + "CornerFeature"  # a corner point shared by connected wall faces (Point)
+COLUMN = BLC + "ColumnFeature"  # a column footprint (Polygon)
+FEATURE_KINDS = {"wall_face": WALL_FACE, "corner": CORNER, "column": COLUMN}
+KIND_OF = {iri: kind for kind, iri in FEATURE_KINDS.items()}
+
+REPRESENTED_BY = BLC + "represented_by"  # element -> ObjectFeatureRepresentation
+REPRESENTS = BLC + "represents"  # ObjectFeatureRepresentation -> element (inverse)
+PERCEIVABLE_BY = BLC + "perceivable_by"  # ObjectFeatureRepresentation -> sensor type
+DISABLED_FOR = BLC + "disabled_for"  # kept when perceivable_by is switched off, so it can be undone
+GLOBAL_ID = BLC + "globalId"
+IFC_CLASS = BLC + "ifcClass"
+IS_GLASS = BLC + "isGlass"
+IN_STOREY = BLC + "inStorey"  # feature -> storey (bot:Storey, the ifcOWL storey instance)
+IN_SPACE = BLC + "inSpace"
+STOREY_CRS = BLC + "crs"  # storey -> its local CRS IRI
+MIN_FACE_LENGTH = BLC + "minFaceLength"  # storey/model -> xsd:double metres (from door widths)
+SENSOR_TYPE = BLC + "SensorType"
+LIDAR2D = BLC + "lidar2d"  # the 2D LiDAR sensor type (individual of blc:Lidar2D)
+SENSORS = {"lidar2d": LIDAR2D}
+
+AS_WKT = GEO + "asWKT"
+HAS_GEOMETRY = GEO + "hasGeometry"
+WKT_LITERAL = GEO + "wktLiteral"
+
+# --- IRI scheme -------------------------------------------------------------------------------
+BASE = "https://w3id.org/bimloc/"
+
+
+def slug(text: str) -> str:
+    """A stable IRI-safe token for a model name or run id."""
+    out = re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-")
+    return out or "model"
+
+
+def model_base(model_id: str) -> str:
+    """Base IRI of a model's ifcOWL instances, as IFCtoRDF's ``--baseURI``."""
+    return f"{BASE}model/{slug(model_id)}/"
+
+
+def ifcowl_graph(model_id: str) -> str:
+    return f"{BASE}graph/{slug(model_id)}/ifcowl"
+
+
+def map_graph(model_id: str) -> str:
+    return f"{BASE}graph/{slug(model_id)}/map"
+
+
+def run_graph(run_id: str) -> str:
+    return f"{BASE}graph/run/{slug(run_id)}"
+
+
+def comparison_graph(comparison_id: str) -> str:
+    return f"{BASE}graph/compare/{slug(comparison_id)}"
+
+
+TOGGLE_GRAPH = f"{BASE}graph/toggles"  # PROV record of perceivable_by switches
+CATALOG_GRAPH = f"{BASE}graph/catalog"  # which models, runs, comparisons exist (commit markers)
+
+
+def storey_crs(model_id: str, storey_step_id: int) -> str:
+    """The local engineering CRS of a storey (its ObjectPlacement frame, metres)."""
+    return f"{BASE}crs/{slug(model_id)}/storey/{storey_step_id}"
+
+
+def wkt(crs: str, geometry_wkt: str) -> str:
+    """A GeoSPARQL ``wktLiteral`` lexical form with the CRS IRI prefix."""
+    return f"<{crs}> {geometry_wkt}"
+
+
+def split_wkt(literal: str) -> tuple[str | None, str]:
+    """(CRS IRI or None, bare WKT) from a ``wktLiteral`` lexical form."""
+    s = literal.strip()
+    if s.startswith("<"):
+        end = s.index(">")
+        return s[1:end], s[end + 1 :].strip()
+    return None, s
+
+
+def data_file(name: str) -> Path:
+    """Path of an ontology data file shipped in the package (``bimloc.ttl``, ``shapes.ttl``...)."""
+    return Path(str(resources.files(__name__).joinpath(name)))

@@ -1,0 +1,27 @@
+"""The map as the robot and the simulator see it: typed features with shapely geometry.
+
+This is the boundary between the graph and the layers above it. The localizer, the simulator
+and the comparison never read RDF; they get :class:`MapFeature` objects from the functions of
+this layer (``near``, ``storey_features``) and hand RDF back through the store.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from shapely.geometry.base import BaseGeometry
+
+
+@dataclass(frozen=True, slots=True)
+class MapFeature:
+    """One ObjectFeatureRepresentation of the robot map, in its storey's frame (metres)."""
+
+    iri: str  # the ObjectFeatureRepresentation
+    kind: str  # "wall_face" | "corner" | "column"  (bimloc.ontology.FEATURE_KINDS)
+    geometry: BaseGeometry  # LineString (wall face), Point (corner), Polygon (column)
+    element: str  # ifcOWL instance IRI of the IFC element (first one for a corner)
+    global_id: str
+    ifc_class: str
+    perceivable: bool = True  # perceivable_by the requested sensor right now
+    glass: bool = False
+    elements: tuple[str, ...] = field(default=())  # all elements a corner joins
