@@ -1,0 +1,28 @@
+"""Shared test fixtures. Real data lives in ``../shared/data`` (read-only, never copied here);
+tests that need it skip with a reason where it is absent."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+IFC_DIR = SHARED_DATA / "ifc"
+REAL_MODELS = sorted(IFC_DIR.glob("*.ifc")) if IFC_DIR.is_dir() else []
+
+
+def shared(rel: str) -> Path:
+    """A path under ``../shared/data``, or skip the test saying what is missing."""
+    p = SHARED_DATA / rel
+    if not p.exists():
+        pytest.skip(f"shared data not available: {p} (tests on real data need ../shared/data)")
+    return p
+
+
+def real_model_params() -> list:
+    """pytest params over the ten real IFC models (one skipped param if they are absent)."""
+    if not REAL_MODELS:
+        return [pytest.param(None, marks=pytest.mark.skip(reason=f"no real IFC models at {IFC_DIR}"))]
+    return [pytest.param(p, id=p.stem) for p in REAL_MODELS]
