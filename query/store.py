@@ -72,6 +72,9 @@ class EmbeddedStore:
     def __init__(self, path: str | Path | None = None, read_only: bool = False) -> None:
         self.location = str(path) if path is not None else ":memory:"
         self.custom_functions: dict[ox.NamedNode, object] = {}
+        # Bumped on every write made through this object, so caches (the spatial index) know
+        # when to refresh; one process owns a store, so this sees every write.
+        self.generation = 0
         try:
             if path is None:
                 self.store = ox.Store()
@@ -112,6 +115,7 @@ class EmbeddedStore:
             sparql = re.sub(rf"[?$]{re.escape(name.lstrip('?$'))}\b", lambda _m, t=term: str(t), sparql)
         try:
             self.store.update(sparql, custom_functions=self.custom_functions or None)
+            self.generation += 1
         except SyntaxError as exc:
             raise BimlocError(f"SPARQL syntax error: {exc}") from None
 
@@ -127,6 +131,7 @@ class EmbeddedStore:
         ops = [f"DROP SILENT GRAPH <{g}> ; MOVE SILENT GRAPH <{s}> TO GRAPH <{g}>" for g, s in staged.items()]
         self.store.update(" ;\n".join(ops))
         self.store.flush()
+        self.generation += 1
 
     def drop_staging(self) -> None:
         """Remove staging graphs left by a crash mid-ingest (they were never visible as data)."""
@@ -136,6 +141,7 @@ class EmbeddedStore:
 
     def add_quads(self, quads: Iterable[ox.Quad]) -> None:
         self.store.extend(quads)
+        self.generation += 1
 
     def close(self) -> None:
         self.store.flush()
