@@ -167,10 +167,16 @@ class Builder:
         ifcopenshell.api.aggregate.assign_object(self.f, products=[self.building], relating_object=self.site)
         ifcopenshell.api.geometry.edit_object_placement(self.f, product=self.site)
         self.building_m = frame(*BUILDING_ORIGIN, math.radians(BUILDING_ROTATION_DEG))
-        ifcopenshell.api.geometry.edit_object_placement(self.f, product=self.building, matrix=self.building_m.copy())
+        ifcopenshell.api.geometry.edit_object_placement(
+            self.f, product=self.building, matrix=self.building_m.copy()
+        )
 
-    def create(self, ifc_class: str, name: str, predefined_type: str | None = None) -> ifcopenshell.entity_instance:
-        return ifcopenshell.api.root.create_entity(self.f, ifc_class=ifc_class, name=name, predefined_type=predefined_type)
+    def create(
+        self, ifc_class: str, name: str, predefined_type: str | None = None
+    ) -> ifcopenshell.entity_instance:
+        return ifcopenshell.api.root.create_entity(
+            self.f, ifc_class=ifc_class, name=name, predefined_type=predefined_type
+        )
 
     def place(self, product: ifcopenshell.entity_instance, world: np.ndarray) -> None:
         ifcopenshell.api.geometry.edit_object_placement(self.f, product=product, matrix=world.copy())
@@ -180,12 +186,16 @@ class Builder:
 
     def polyline(self, pts: list[tuple[float, float]]) -> ifcopenshell.entity_instance:
         closed = [*pts, pts[0]]
-        return self.f.createIfcPolyline([self.f.createIfcCartesianPoint((self.mm(x), self.mm(y))) for x, y in closed])
+        return self.f.createIfcPolyline(
+            [self.f.createIfcCartesianPoint((self.mm(x), self.mm(y))) for x, y in closed]
+        )
 
     def extrude(self, profile: ifcopenshell.entity_instance, depth: float) -> ifcopenshell.entity_instance:
         solid = self.f.createIfcExtrudedAreaSolid(
-            profile, self.f.createIfcAxis2Placement3D(self.f.createIfcCartesianPoint((0.0, 0.0, 0.0))),
-            self.f.createIfcDirection((0.0, 0.0, 1.0)), self.mm(depth),
+            profile,
+            self.f.createIfcAxis2Placement3D(self.f.createIfcCartesianPoint((0.0, 0.0, 0.0))),
+            self.f.createIfcDirection((0.0, 0.0, 1.0)),
+            self.mm(depth),
         )
         return self.f.createIfcShapeRepresentation(self.body, "Body", "SweptSolid", [solid])
 
@@ -200,13 +210,18 @@ class Builder:
         walls = {s.name: self.wall(storey, storey_m, s) for s in specs}
         for a, b, at_a, at_b in conns:
             ifcopenshell.api.geometry.connect_path(
-                self.f, relating_element=walls[a], related_element=walls[b],
-                relating_connection=at_a, related_connection=at_b,
+                self.f,
+                relating_element=walls[a],
+                related_element=walls[b],
+                relating_connection=at_a,
+                related_connection=at_b,
             )
         self.columns(storey, storey_m)
         self.spaces(storey, storey_m, name, walls)
 
-    def wall(self, storey: ifcopenshell.entity_instance, storey_m: np.ndarray, spec: WallSpec) -> ifcopenshell.entity_instance:
+    def wall(
+        self, storey: ifcopenshell.entity_instance, storey_m: np.ndarray, spec: WallSpec
+    ) -> ifcopenshell.entity_instance:
         wall = self.create(spec.ifc_class, spec.name, "STANDARD" if spec.ifc_class == "IfcWall" else None)
         ifcopenshell.api.spatial.assign_container(self.f, products=[wall], relating_structure=storey)
         (x0, y0), (x1, y1) = spec.start, spec.end
@@ -214,8 +229,12 @@ class Builder:
         self.place(wall, wall_m)
         ext_s, ext_e = spec.ext
         body = ifcopenshell.api.geometry.add_wall_representation(
-            self.f, context=self.body, length=spec.length + ext_s + ext_e, height=WALL_HEIGHT,
-            offset=-spec.thickness / 2, thickness=spec.thickness,
+            self.f,
+            context=self.body,
+            length=spec.length + ext_s + ext_e,
+            height=WALL_HEIGHT,
+            offset=-spec.thickness / 2,
+            thickness=spec.thickness,
         )
         body.Items[0].Position.Location.Coordinates = (self.mm(-ext_s), self.mm(-spec.thickness / 2), 0.0)
         axis = ifcopenshell.api.geometry.add_axis_representation(
@@ -228,13 +247,23 @@ class Builder:
         return wall
 
     def door(
-        self, storey: ifcopenshell.entity_instance, wall: ifcopenshell.entity_instance, wall_m: np.ndarray,
-        spec: WallSpec, s: float, width: float, name: str,
+        self,
+        storey: ifcopenshell.entity_instance,
+        wall: ifcopenshell.entity_instance,
+        wall_m: np.ndarray,
+        spec: WallSpec,
+        s: float,
+        width: float,
+        name: str,
     ) -> None:
         opening = self.create("IfcOpeningElement", f"{name} opening", "OPENING")
         depth = spec.thickness + 0.1
         rep = ifcopenshell.api.geometry.add_wall_representation(
-            self.f, context=self.body, length=width, height=DOOR_HEIGHT, thickness=depth,
+            self.f,
+            context=self.body,
+            length=width,
+            height=DOOR_HEIGHT,
+            thickness=depth,
         )
         ifcopenshell.api.geometry.assign_representation(self.f, product=opening, representation=rep)
         ifcopenshell.api.feature.add_feature(self.f, feature=opening, element=wall)
@@ -246,8 +275,12 @@ class Builder:
         ifcopenshell.api.feature.add_filling(self.f, opening=opening, element=door)
         self.place(door, wall_m @ frame(s - width / 2, -spec.thickness / 2, 0.0, 0.0))
         door_rep = ifcopenshell.api.geometry.add_door_representation(
-            self.f, context=self.body, overall_height=self.mm(DOOR_HEIGHT), overall_width=self.mm(width),
-            lining_properties={"LiningDepth": self.mm(spec.thickness)}, unit_scale=UNIT,
+            self.f,
+            context=self.body,
+            overall_height=self.mm(DOOR_HEIGHT),
+            overall_width=self.mm(width),
+            lining_properties={"LiningDepth": self.mm(spec.thickness)},
+            unit_scale=UNIT,
         )
         if door_rep is not None:
             ifcopenshell.api.geometry.assign_representation(self.f, product=door, representation=door_rep)
@@ -266,13 +299,20 @@ class Builder:
             ifcopenshell.api.spatial.assign_container(self.f, products=[col], relating_structure=storey)
             self.place(col, storey_m @ frame(x, y, 0.0, 0.0))
             if shape[0] == "rect":
-                profile = self.f.createIfcRectangleProfileDef("AREA", name, place2d, self.mm(shape[1]), self.mm(shape[2]))
+                profile = self.f.createIfcRectangleProfileDef(
+                    "AREA", name, place2d, self.mm(shape[1]), self.mm(shape[2])
+                )
             else:
                 profile = self.f.createIfcCircleProfileDef("AREA", name, place2d, self.mm(shape[1]))
-            ifcopenshell.api.geometry.assign_representation(self.f, product=col, representation=self.extrude(profile, WALL_HEIGHT))
+            ifcopenshell.api.geometry.assign_representation(
+                self.f, product=col, representation=self.extrude(profile, WALL_HEIGHT)
+            )
 
     def spaces(
-        self, storey: ifcopenshell.entity_instance, storey_m: np.ndarray, level: str,
+        self,
+        storey: ifcopenshell.entity_instance,
+        storey_m: np.ndarray,
+        level: str,
         walls: dict[str, ifcopenshell.entity_instance],
     ) -> None:
         """The ring corridor (a profile with a void) and the rooms, with physical space boundaries
@@ -283,20 +323,30 @@ class Builder:
             "AREA", "Corridor", self.polyline(outer), [self.polyline(inner)]
         )
         outlines = [("Corridor", corridor_profile)] + [
-            (n, self.f.createIfcArbitraryClosedProfileDef("AREA", n, self.polyline(pts))) for n, pts in rooms()
+            (n, self.f.createIfcArbitraryClosedProfileDef("AREA", n, self.polyline(pts)))
+            for n, pts in rooms()
         ]
         for name, profile in outlines:
             space = self.create("IfcSpace", f"{level} {name}", "INTERNAL")
             space.LongName = name
             ifcopenshell.api.aggregate.assign_object(self.f, products=[space], relating_object=storey)
             self.place(space, storey_m)
-            ifcopenshell.api.geometry.assign_representation(self.f, product=space, representation=self.extrude(profile, WALL_HEIGHT))
+            ifcopenshell.api.geometry.assign_representation(
+                self.f, product=space, representation=self.extrude(profile, WALL_HEIGHT)
+            )
             if name != "Corridor":
                 continue
             for wall in walls.values():
                 if wall.Name.startswith(("Outer", "Curtain", "Inner")):
                     self.f.createIfcRelSpaceBoundary(
-                        ifcopenshell.guid.new(), None, None, None, space, wall, None, "PHYSICAL",
+                        ifcopenshell.guid.new(),
+                        None,
+                        None,
+                        None,
+                        space,
+                        wall,
+                        None,
+                        "PHYSICAL",
                         "EXTERNAL" if wall.Name.startswith(("Outer", "Curtain")) else "INTERNAL",
                     )
 
@@ -324,9 +374,11 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     f = build()
     f.write(str(args.output))
-    print(f"{args.output}: {len(f.by_type('IfcWall')) + len(f.by_type('IfcCurtainWall'))} walls, "
-          f"{len(f.by_type('IfcDoor'))} doors, {len(f.by_type('IfcColumn'))} columns, "
-          f"{len(f.by_type('IfcBuildingStorey'))} storeys")
+    print(
+        f"{args.output}: {len(f.by_type('IfcWall')) + len(f.by_type('IfcCurtainWall'))} walls, "
+        f"{len(f.by_type('IfcDoor'))} doors, {len(f.by_type('IfcColumn'))} columns, "
+        f"{len(f.by_type('IfcBuildingStorey'))} storeys"
+    )
 
 
 if __name__ == "__main__":

@@ -81,6 +81,37 @@ MIN_FACE_LENGTH = BLC + "minFaceLength"  # storey/model -> xsd:double metres (fr
 SENSOR_TYPE = BLC + "SensorType"
 LIDAR2D = BLC + "lidar2d"  # the 2D LiDAR sensor type (individual of blc:Lidar2D)
 SENSORS = {"lidar2d": LIDAR2D}
+LIDAR2D_CLASS = BLC + "Lidar2D"  # rdfs:subClassOf sosa:Sensor
+MOUNTING_HEIGHT = BLC + "mountingHeight"  # sensor type -> xsd:double metres above the storey
+START_CORNER = BLC + "startCorner"  # wall face -> the CornerFeature at its first vertex
+END_CORNER = BLC + "endCorner"  # wall face -> the CornerFeature at its last vertex
+ELEVATION = BLC + "elevation"  # storey -> xsd:double metres (z of its frame in the world)
+CONNECTED_BY = BLC + "connectedBy"  # corner -> the IfcRelConnectsPathElements it realises
+FOOTPRINT_SOURCE = BLC + "footprintSource"  # column feature -> "profile" | "section"
+SYNTHETIC_FOR = BLC + "syntheticStoreyFor"  # storey made for a container that is not a storey
+CUT_HEIGHT = BLC + "cutHeight"  # storey -> xsd:double metres: the section height of its map
+# Perception rules (rules.ttl): data, so a user can change what each sensor perceives.
+PERCEPTION_RULE = BLC + "PerceptionRule"
+APPLIES_TO_CLASS = BLC + "appliesToClass"  # rule -> IFC class name (subtypes included)
+FEATURE_KIND = BLC + "featureKind"  # rule -> feature class the element yields
+PERCEIVED_BY = BLC + "perceivedBy"  # rule -> sensor type whose perceivable_by the features get
+GLASS_RULE = BLC + "glass"  # rule -> xsd:boolean: elements of the class are glass
+DOOR_MARGIN = BLC + "doorMargin"  # map settings -> metres added to the widest door
+DEFAULT_MIN_FACE_LENGTH = BLC + "defaultMinFaceLength"  # when a model has no doors (paper: 1.2)
+MAP_SETTINGS = BLC + "mapSettings"  # the individual holding the map settings in rules.ttl
+# Provenance of localization and comparison (PROV-O aligned; written by localizer/mapping).
+ASSOCIATION = BLC + "Association"  # a measurement associated with a map feature (prov:Entity)
+LOCALIZATION_RUN = BLC + "LocalizationRun"  # prov:Activity
+COMPARISON = BLC + "Comparison"  # as-built vs BIM comparison (prov:Activity)
+ELEMENT_DEVIATION = BLC + "ElementDeviation"  # one element's comparison result (prov:Entity)
+DEVIATION_STATUS = BLC + "DeviationStatus"  # class of the status individuals below
+STATUS = BLC + "status"  # ElementDeviation -> DeviationStatus
+CONFIRMED = BLC + "confirmed"
+DISPLACED = BLC + "displaced"
+ABSENT = BLC + "absent"
+UNOBSERVED = BLC + "unobserved"
+UNMODELLED = BLC + "unmodelled"
+STATUSES = {s: BLC + s for s in ("confirmed", "displaced", "absent", "unobserved", "unmodelled")}
 
 AS_WKT = GEO + "asWKT"
 HAS_GEOMETRY = GEO + "hasGeometry"
