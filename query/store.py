@@ -16,6 +16,7 @@ from typing import Protocol, runtime_checkable
 import pyoxigraph as ox
 
 from bimloc.errors import BimlocError, StoreBusyError
+from bimloc.query.sparqltext import describe_syntax_error
 
 Term = ox.NamedNode | ox.Literal | ox.BlankNode
 Row = dict[str, Term]
@@ -95,17 +96,27 @@ class EmbeddedStore:
 
     # -- reading ---------------------------------------------------------------------------
     def query(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> Result:
-        try:
-            res = self.store.query(
-                sparql, substitutions=_bind(bindings), custom_functions=self.custom_functions or None
-            )
-        except SyntaxError as exc:
-            raise BimlocError(f"SPARQL syntax error: {exc}") from None
+        res = self.query_raw(sparql, bindings)
         if isinstance(res, ox.QuerySolutions):
             return rows(res)
         if isinstance(res, ox.QueryBoolean):
             return bool(res)
         return list(res)
+
+    def query_raw(
+        self, sparql: str, bindings: Mapping[str, Term] | None = None
+    ) -> ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples:
+        """pyoxigraph's own lazy result, for streaming serialisation with limits (``results``).
+        The default graph is the union of all graphs: the map and models live in named graphs."""
+        try:
+            return self.store.query(
+                sparql,
+                substitutions=_bind(bindings),
+                custom_functions=self.custom_functions or None,
+                use_default_graph_as_union=True,
+            )
+        except SyntaxError as exc:
+            raise BimlocError(describe_syntax_error(exc, sparql)) from None
 
     # -- writing ---------------------------------------------------------------------------
     def update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None:
@@ -117,7 +128,7 @@ class EmbeddedStore:
             self.store.update(sparql, custom_functions=self.custom_functions or None)
             self.generation += 1
         except SyntaxError as exc:
-            raise BimlocError(f"SPARQL syntax error: {exc}") from None
+            raise BimlocError(describe_syntax_error(exc, sparql)) from None
 
     def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
         # Each load() is its own transaction, so graphs are staged under temporary names and then

@@ -1,0 +1,217 @@
+"""Query results as bytes in the standard formats, with a time and a size limit.
+
+pyoxigraph writes every format itself. Results stream through a sink that counts rows and
+watches the clock, so a result too large or too slow is stopped while it is being produced:
+solutions are written as TSV (one line per row, terms in N-Triples syntax, lossless), then, if
+another format was asked for, parsed back and written by pyoxigraph in that format. Graph
+results go the same way through N-Triples.
+
+What this cannot stop: pyoxigraph has no cancellation, so a query that computes for a long
+time *before its first row* (a big ORDER BY, GROUP BY or COUNT) runs until it yields that row;
+the sink then stops it. The endpoint answers at the deadline anyway (see ``server``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import pyoxigraph as ox
+
+from bimloc.errors import BimlocError
+from bimloc.query.store import GraphStore, Term
+
+SOLUTION_FORMATS = {
+    "json": ox.QueryResultsFormat.JSON,
+    "xml": ox.QueryResultsFormat.XML,
+    "csv": ox.QueryResultsFormat.CSV,
+    "tsv": ox.QueryResultsFormat.TSV,
+}
+GRAPH_FORMATS = {
+    "ttl": ox.RdfFormat.TURTLE,
+    "nt": ox.RdfFormat.N_TRIPLES,
+    "xml": ox.RdfFormat.RDF_XML,
+    "json": ox.RdfFormat.JSON_LD,
+}
+
+
+class QueryLimitError(BimlocError):
+    """A query went over its time or result-size limit; ``kind`` is "timeout" or "size"."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        self.kind = kind
+        super().__init__(message)
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """``None`` means unlimited. ``deadline`` is a ``time.monotonic()`` instant."""
+
+    max_results: int | None = None
+    deadline: float | None = None
+    timeout_s: float | None = None  # only for the message
+
+    @classmethod
+    def of(cls, timeout_s: float | None, max_results: int | None) -> Limits:
+        deadline = time.monotonic() + timeout_s if timeout_s else None
+        return cls(max_results, deadline, timeout_s)
+
+    def check_time(self) -> None:
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            raise QueryLimitError("timeout", f"query exceeded its time limit of {self.timeout_s:g} s")
+
+
+@dataclass(frozen=True, slots=True)
+class Serialized:
+    data: bytes
+    media_type: str
+    kind: str  # "solutions" | "boolean" | "graph"
+    count: int  # rows or triples (1 for a boolean)
+
+
+class _Sink:
+    """A write target for pyoxigraph that stops the serialisation at a limit by raising."""
+
+    def __init__(self, limits: Limits, header_lines: int) -> None:
+        self.limits = limits
+        self.parts: list[bytes] = []
+        self.lines = -header_lines
+
+    def write(self, chunk: bytes) -> int:
+        b = bytes(chunk)
+        self.parts.append(b)
+        self.lines += b.count(b"\n")
+        m = self.limits.max_results
+        if m is not None and self.lines > m:
+            raise QueryLimitError("size", f"result has more than {m} rows/triples (the limit)")
+        self.limits.check_time()
+        return len(b)
+
+    def flush(self) -> None:
+        return None
+
+    @property
+    def data(self) -> bytes:
+        return b"".join(self.parts)
+
+
+def _pick(table: Mapping[str, object], fmt: str, what: str) -> object:
+    if fmt not in table:
+        raise BimlocError(f"format {fmt!r} is not available for {what} (use one of: {', '.join(table)})")
+    return table[fmt]
+
+
+def serialize_raw(
+    raw: ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples, fmt: str, limits: Limits = Limits()
+) -> Serialized:
+    """pyoxigraph's lazy result -> bytes in ``fmt`` (json|xml|csv|tsv for solutions and
+    booleans; ttl|nt|xml|json(-ld) for graphs), within ``limits``."""
+    if isinstance(raw, ox.QueryBoolean):
+        rf = _pick(SOLUTION_FORMATS, fmt, "an ASK result")
+        return Serialized(raw.serialize(format=rf), rf.media_type, "boolean", 1)
+    if isinstance(raw, ox.QuerySolutions):
+        rf = _pick(SOLUTION_FORMATS, fmt, "SELECT results")
+        sink = _Sink(limits, header_lines=1)
+        raw.serialize(sink, ox.QueryResultsFormat.TSV)
+        return solutions_from_tsv(sink.data, fmt, max(sink.lines, 0))
+    _pick(GRAPH_FORMATS, fmt, "CONSTRUCT/DESCRIBE results")
+    sink = _Sink(limits, header_lines=0)
+    raw.serialize(sink, ox.RdfFormat.N_TRIPLES)
+    return graph_from_ntriples(sink.data, fmt, sink.lines)
+
+
+def solutions_from_tsv(tsv: bytes, fmt: str, count: int) -> Serialized:
+    rf = SOLUTION_FORMATS[fmt]
+    if rf == ox.QueryResultsFormat.TSV:
+        return Serialized(tsv, rf.media_type, "solutions", count)
+    parsed = ox.parse_query_results(tsv, ox.QueryResultsFormat.TSV)
+    return Serialized(parsed.serialize(format=rf), rf.media_type, "solutions", count)
+
+
+def graph_from_ntriples(nt: bytes, fmt: str, count: int) -> Serialized:
+    gf = GRAPH_FORMATS[fmt]
+    if gf == ox.RdfFormat.N_TRIPLES:
+        return Serialized(nt, gf.media_type, "graph", count)
+    triples = list(ox.parse(nt, ox.RdfFormat.N_TRIPLES))
+    prefixes = _prefixes_for(triples) if gf == ox.RdfFormat.TURTLE else None
+    data = ox.serialize(triples, format=gf, prefixes=prefixes)
+    return Serialized(data or b"", gf.media_type, "graph", count)
+
+
+def _prefixes_for(triples: list) -> dict[str, str]:
+    from bimloc import ontology as O
+
+    used = {
+        t.value
+        for tr in triples
+        for t in (tr.subject, tr.predicate, tr.object)
+        if isinstance(t, ox.NamedNode)
+    }
+    return {p: ns for p, ns in O.PREFIXES.items() if any(u.startswith(ns) for u in used)}
+
+
+def evaluate(
+    store: GraphStore,
+    sparql: str,
+    fmt: str,
+    bindings: Mapping[str, Term] | None = None,
+    limits: Limits = Limits(),
+) -> Serialized:
+    """Run a query on any store and serialise it; stores without ``query_raw`` (remote ones)
+    hand back TSV/N-Triples from ``query_bytes`` and go through the same conversion."""
+    if hasattr(store, "query_raw"):
+        return serialize_raw(store.query_raw(sparql, bindings), fmt, limits)
+    kind, data = store.query_bytes(sparql, bindings, timeout_s=limits.timeout_s)  # type: ignore[attr-defined]
+    if kind == "boolean":
+        value = ox.parse_query_results(data, ox.QueryResultsFormat.JSON)
+        return serialize_raw(value, fmt, limits)
+    count = data.count(b"\n") - (1 if kind == "solutions" else 0)
+    if limits.max_results is not None and count > limits.max_results:
+        raise QueryLimitError("size", f"result has more than {limits.max_results} rows/triples (the limit)")
+    if kind == "solutions":
+        _pick(SOLUTION_FORMATS, fmt, "SELECT results")
+        return solutions_from_tsv(data, fmt, count)
+    _pick(GRAPH_FORMATS, fmt, "CONSTRUCT/DESCRIBE results")
+    return graph_from_ntriples(data, fmt, count)
+
+
+def compact(term: Term | None) -> str:
+    """A term as a person reads it: prefixed IRIs, bare literal values."""
+    if term is None:
+        return ""
+    if isinstance(term, ox.NamedNode):
+        from bimloc import ontology as O
+
+        for p, ns in O.PREFIXES.items():
+            if term.value.startswith(ns) and len(term.value) > len(ns):
+                return f"{p}:{term.value[len(ns) :]}"
+        return term.value
+    if isinstance(term, ox.Literal):
+        return term.value
+    return str(term)
+
+
+def rows_of(ser: Serialized) -> tuple[list[str], list[list[Term | None]]]:
+    """(variables, rows) of serialised solutions (any format pyoxigraph reads back)."""
+    fmt = next(f for f in SOLUTION_FORMATS.values() if ser.media_type == f.media_type)
+    parsed = ox.parse_query_results(ser.data, fmt)
+    if isinstance(parsed, ox.QueryBoolean):
+        return ["result"], [[ox.Literal(bool(parsed))]]
+    names = [v.value for v in parsed.variables]
+    return names, [[s[n] for n in names] for s in parsed]
+
+
+def table(ser: Serialized, title: str | None = None):  # -> rich.table.Table
+    """A rich table of solutions or triples, for terminals."""
+    from rich.table import Table
+
+    if ser.kind == "graph":
+        names = ["subject", "predicate", "object"]
+        data = [[t.subject, t.predicate, t.object] for t in ox.parse(ser.data, ox.RdfFormat.N_TRIPLES)]
+    else:
+        names, data = rows_of(ser)
+    out = Table(*names, title=title, caption=f"{len(data)} row(s)")
+    for row in data:
+        out.add_row(*(compact(t) for t in row))
+    return out

@@ -1,0 +1,257 @@
+"""Switching map features off and on for a sensor, recorded with PROV so a switch can be undone.
+
+Disable removes ``blc:perceivable_by <sensor>`` and adds ``blc:disabled_for <sensor>`` in the
+feature's own graph; enable reverses that. Each switch is ONE SPARQL Update that also writes its
+record into ``TOGGLE_GRAPH``, so the switch and its record are atomic (both or neither)::
+
+    <toggle/ID> a prov:Activity, blc:FeatureToggle ; blc:action "disable" ; blc:sensor <sensor> ;
+        prov:wasAssociatedWith <agent/NAME> ; prov:startedAtTime "..."^^xsd:dateTime ;
+        blc:affected <feature>, ... ; [blc:undoes <toggle/EARLIER>] .
+
+Only features that actually changed are ``blc:affected``, so undo reverses exactly those. The
+selection is IRIs (as pyoxigraph-serialised terms in VALUES), an IFC class (bound as a term),
+or an operator's SPARQL pattern over ``?feature`` (their own query text, like ``bimloc query``).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import getpass
+import os
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import pyoxigraph as ox
+
+from bimloc import ontology as O
+from bimloc.errors import BimlocError
+from bimloc.query.sparqltext import refuse_remote_access
+from bimloc.query.store import GraphStore, Term
+
+FEATURE_TOGGLE = O.BLC + "FeatureToggle"
+ACTION = O.BLC + "action"
+SENSOR = O.BLC + "sensor"
+AFFECTED = O.BLC + "affected"
+UNDOES = O.BLC + "undoes"
+ACTIONS = ("disable", "enable")
+
+
+@dataclass(frozen=True, slots=True)
+class Selection:
+    """Which features a switch applies to: any combination narrows (they are joined)."""
+
+    iris: tuple[str, ...] = ()
+    ifc_class: str | None = None
+    where: str | None = None
+
+    def pattern(self) -> str:
+        parts = []
+        if self.iris:
+            parts.append(values_of(self.iris))
+        if self.ifc_class:
+            parts.append("?feature blc:represents/blc:ifcClass ?ifcClass .")
+        if self.where:
+            refuse_remote_access(self.where)
+            parts.append(f"{{ {self.where} }}")
+        if not parts:
+            raise BimlocError("say which features: IRIs, --class or --where")
+        return "\n  ".join(parts)
+
+    def bindings(self) -> dict[str, Term]:
+        b: dict[str, Term] = {}
+        if self.ifc_class:
+            b["ifcClass"] = ox.Literal(self.ifc_class)
+        return b
+
+
+@dataclass(frozen=True, slots=True)
+class Toggle:
+    activity: str
+    action: str
+    sensor: str
+    features: tuple[str, ...]
+
+
+def agent_name(agent: str | None = None) -> str:
+    """Who switched: ``--agent``, else ``BIMLOC_AGENT``, else the login name."""
+    if agent:
+        return agent
+    if os.environ.get("BIMLOC_AGENT"):
+        return os.environ["BIMLOC_AGENT"]
+    try:
+        return getpass.getuser()
+    except (KeyError, OSError):
+        return "unknown"
+
+
+def sensor_iri(sensor: str) -> str:
+    return O.SENSORS.get(sensor, sensor)
+
+
+def values_of(iris: Sequence[str]) -> str:
+    """``VALUES ?feature {...}`` with each IRI checked and written by pyoxigraph (no user text)."""
+    terms = []
+    for iri in iris:
+        try:
+            terms.append(str(ox.NamedNode(iri)))
+        except ValueError as exc:
+            raise BimlocError(f"not an IRI: {iri!r} ({exc})") from None
+    return f"VALUES ?feature {{ {' '.join(terms)} }}"
+
+
+def _switch_update(action: str, pattern: str, undoes: bool) -> str:
+    src, dst = (
+        (O.PERCEIVABLE_BY, O.DISABLED_FOR) if action == "disable" else (O.DISABLED_FOR, O.PERCEIVABLE_BY)
+    )
+    undo = "blc:undoes ?undone ;" if undoes else ""
+    return (
+        O.sparql_prefixes()
+        + f"""
+DELETE {{ GRAPH ?g {{ ?feature <{src}> ?sensor }} }}
+INSERT {{
+  GRAPH ?g {{ ?feature <{dst}> ?sensor }}
+  GRAPH ?toggles {{
+    ?act a prov:Activity, blc:FeatureToggle ; blc:action ?action ; blc:sensor ?sensor ; {undo}
+         prov:wasAssociatedWith ?agent ; prov:startedAtTime ?time ; blc:affected ?feature .
+    ?agent a prov:Agent ; rdfs:label ?agentName .
+  }}
+}}
+WHERE {{
+  GRAPH ?g {{ ?feature <{src}> ?sensor }}
+  {pattern}
+}}"""
+    )
+
+
+def switch(
+    store: GraphStore,
+    action: str,
+    selection: Selection,
+    sensor: str = "lidar2d",
+    agent: str | None = None,
+) -> Toggle:
+    """Disable or enable the selected features for ``sensor`` in one atomic update.
+
+    The selection is resolved by a query first (queries see all graphs as one default graph,
+    updates do not), then one update flips those features that are still in the source state
+    and records exactly the ones it flipped."""
+    if action not in ACTIONS:
+        raise BimlocError(f"unknown action {action!r} (use disable or enable)")
+    return _apply(store, action, select(store, selection), sensor_iri(sensor), agent, undoes=None)
+
+
+def select(store: GraphStore, selection: Selection) -> list[str]:
+    """Feature IRIs matching a selection."""
+    text = f"{O.sparql_prefixes()}SELECT DISTINCT ?feature ?ifcClass WHERE {{\n  ?feature a blc:ObjectFeatureRepresentation .\n  {selection.pattern()}\n}}"
+    rows = store.query(text, selection.bindings())
+    assert isinstance(rows, list)
+    return sorted({r["feature"].value for r in rows})
+
+
+def _apply(
+    store: GraphStore, action: str, iris: Sequence[str], sensor: str, agent: str | None, undoes: str | None
+) -> Toggle:
+    name = agent_name(agent)
+    act = f"{O.BASE}toggle/{uuid.uuid4().hex}"
+    if not iris:
+        return Toggle(act, action, sensor, ())
+    bindings: dict[str, Term] = {
+        "act": ox.NamedNode(act),
+        "action": ox.Literal(action),
+        "sensor": ox.NamedNode(sensor),
+        "agent": ox.NamedNode(f"{O.BASE}agent/{O.slug(name)}"),
+        "agentName": ox.Literal(name),
+        "time": ox.Literal(dt.datetime.now(dt.UTC).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")),
+        "toggles": ox.NamedNode(O.TOGGLE_GRAPH),
+    }
+    if undoes:
+        bindings["undone"] = ox.NamedNode(undoes)
+    store.update(_switch_update(action, values_of(iris), undoes is not None), bindings)
+    return Toggle(act, action, sensor, affected(store, act))
+
+
+def affected(store: GraphStore, activity: str) -> tuple[str, ...]:
+    # pyoxigraph substitutes only projected variables: ?act is projected on purpose.
+    rows = store.query(
+        f"SELECT ?act ?f WHERE {{ GRAPH <{O.TOGGLE_GRAPH}> {{ ?act <{AFFECTED}> ?f }} }} ORDER BY ?f",
+        {"act": ox.NamedNode(activity)},
+    )
+    assert isinstance(rows, list)
+    return tuple(r["f"].value for r in rows)
+
+
+_HISTORY = (
+    O.sparql_prefixes()
+    + """
+SELECT ?act ?action ?sensor ?agentName ?time (COUNT(?f) AS ?n) ?undoes ?undoneBy WHERE {
+  GRAPH <TOGGLES> {
+    ?act a blc:FeatureToggle ; blc:action ?action ; blc:sensor ?sensor ; prov:startedAtTime ?time ;
+         prov:wasAssociatedWith ?agent .
+    OPTIONAL { ?agent rdfs:label ?agentName }
+    OPTIONAL { ?act blc:affected ?f }
+    OPTIONAL { ?act blc:undoes ?undoes }
+    OPTIONAL { ?undoneBy blc:undoes ?act }
+  }
+} GROUP BY ?act ?action ?sensor ?agentName ?time ?undoes ?undoneBy ORDER BY DESC(?time)
+""".replace("TOGGLES", O.TOGGLE_GRAPH)
+)
+
+
+def history(store: GraphStore) -> list[dict[str, Term]]:
+    """Every recorded switch, newest first."""
+    rows = store.query(_HISTORY)
+    assert isinstance(rows, list)
+    return rows
+
+
+def undo(store: GraphStore, activity: str | None = None, agent: str | None = None) -> Toggle:
+    """Reverse a switch (default: the newest one not undone and not itself an undo)."""
+    rows = history(store)
+    if activity is None:
+        candidates = [r for r in rows if "undoes" not in r and "undoneBy" not in r]
+        if not candidates:
+            raise BimlocError("no feature switch to undo", store.location)
+        row = candidates[0]
+    else:
+        found = [r for r in rows if r["act"].value == activity]
+        if not found:
+            raise BimlocError(f"no feature switch {activity!r} recorded", store.location)
+        row = found[0]
+        if "undoneBy" in row:
+            raise BimlocError(f"{activity} was already undone by {row['undoneBy'].value}", store.location)
+    reverse = "enable" if row["action"].value == "disable" else "disable"
+    done = row["act"].value
+    return _apply(store, reverse, affected(store, done), row["sensor"].value, agent, undoes=done)
+
+
+_LIST = (
+    O.sparql_prefixes()
+    + """
+SELECT ?feature ?kind ?element ?globalId ?ifcClass ?state ?sensor WHERE {
+  ?feature a blc:ObjectFeatureRepresentation ; a ?kind ; blc:represents ?element .
+  VALUES ?kind { blc:WallFaceFeature blc:CornerFeature blc:ColumnFeature }
+  OPTIONAL { ?element blc:globalId ?globalId }
+  OPTIONAL { ?element blc:ifcClass ?ifcClass }
+  BIND(IF(EXISTS { ?feature blc:perceivable_by ?sensor }, "on",
+          IF(EXISTS { ?feature blc:disabled_for ?sensor }, "disabled", "not perceivable")) AS ?state)
+  SELECTION
+} ORDER BY ?ifcClass ?feature
+"""
+)
+
+
+def list_features(
+    store: GraphStore, sensor: str = "lidar2d", selection: Selection | None = None
+) -> list[dict[str, Term]]:
+    """Features (optionally a selection) with their state for ``sensor``: on, disabled, or not
+    perceivable at all (the ontology's rules never made them so)."""
+    sel = selection if selection and (selection.iris or selection.ifc_class or selection.where) else None
+    text = _LIST.replace("SELECTION", sel.pattern() if sel else "")
+    rows = store.query(text, {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))})
+    assert isinstance(rows, list)
+    return rows
+
+
+def parse_selection(iris: Sequence[str], ifc_class: str | None, where: str | None) -> Selection:
+    return Selection(iris=tuple(iris), ifc_class=ifc_class or None, where=where or None)
