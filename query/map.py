@@ -1,31 +1,27 @@
 """Reading the robot map: the queries the robot, the simulator and the comparison need.
 
-``storey_features`` fetches a storey's whole map once; ``near`` is the robot's per-step question
+``storey_features`` fetches a storey's whole map; ``near`` is the robot's per-step question
 ("features perceivable by my sensor within r of this pose"). Both return :class:`MapFeature`.
+
+``near`` takes its candidates from the storey's STRtree (:mod:`bimloc.query.index`, rebuilt
+when the store changes) and asks the store ONE question: which of them are perceivable by the
+sensor right now. Static attributes (geometry, element, class) come from the index, so a
+feature switched off by ``bimloc features disable`` disappears at the next call even though
+no index was touched.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Hashable
+
 import pyoxigraph as ox
-import shapely
 
 from bimloc import ontology as O
 from bimloc.errors import BimlocError
 from bimloc.query.features import MapFeature
+from bimloc.query.index import MapIndex, StoreyMap, cached, last_marker, map_index, version
 from bimloc.query.store import GraphStore
-
-_FEATURES = (
-    O.sparql_prefixes()
-    + """
-SELECT ?f ?kind ?wkt ?el ?gid ?cls ?glass ?on ?storey WHERE {
-  ?f blc:inStorey ?storey ; a ?kind ; blc:represents ?el ; geo:hasGeometry/geo:asWKT ?wkt .
-  VALUES ?kind { blc:WallFaceFeature blc:CornerFeature blc:ColumnFeature }
-  ?el blc:globalId ?gid ; blc:ifcClass ?cls .
-  OPTIONAL { ?el blc:isGlass ?glass }
-  BIND(EXISTS { ?f blc:perceivable_by ?sensor } AS ?on)
-}
-"""
-)
 
 _STOREYS = (
     O.sparql_prefixes()
@@ -33,12 +29,28 @@ _STOREYS = (
 SELECT ?storey ?label ?crs WHERE { ?storey a bot:Storey ; blc:crs ?crs . OPTIONAL { ?storey rdfs:label ?label } }
 """
 )
+_PERCEIVABLE = (
+    O.sparql_prefixes() + "SELECT ?f ?sensor WHERE { VALUES ?f { %s } ?f blc:perceivable_by ?sensor }"
+)
+_STOREY_PERCEIVABLE = (
+    O.sparql_prefixes()
+    + "SELECT ?f ?storey ?sensor WHERE { ?f blc:inStorey ?storey ; blc:perceivable_by ?sensor }"
+)
+# A remote store has no write counter: the catalog's commit markers say when models changed.
+_STAMP = (
+    O.sparql_prefixes()
+    + f"""SELECT (CONCAT(STR(MAX(?t)), "/", STR(COUNT(?m))) AS ?stamp) WHERE {{
+  GRAPH <{O.CATALOG_GRAPH}> {{ ?m blc:complete true . OPTIONAL {{ ?m prov:generatedAtTime ?t }} }} }}"""
+)
+_PERCEIVABLE_STAMPED = (
+    O.sparql_prefixes()
+    + "SELECT ?f ?stamp ?sensor WHERE { { VALUES ?f { %s } ?f blc:perceivable_by ?sensor } UNION { "
+    + _STAMP.split("\n", len(O.PREFIXES))[-1]
+    + " } }"
+)
 
 
-def resolve_storey(store: GraphStore, storey: str) -> str:
-    """A storey IRI from an IRI or a name; a name shared by several models is refused."""
-    rows = store.query(_STOREYS)
-    assert isinstance(rows, list)
+def _pick(rows: list[dict], storey: str, location: str) -> str:
     hits = {
         r["storey"].value
         for r in rows
@@ -47,53 +59,85 @@ def resolve_storey(store: GraphStore, storey: str) -> str:
     if not hits:
         names = sorted({r["label"].value for r in rows if "label" in r})
         raise BimlocError(
-            f"no storey {storey!r} in the store (storeys: {', '.join(names) or 'none'})", store.location
+            f"no storey {storey!r} in the store (storeys: {', '.join(names) or 'none'})", location
         )
     if len(hits) > 1:
         raise BimlocError(
-            f"storey name {storey!r} is ambiguous; pass its IRI: {', '.join(sorted(hits))}", store.location
+            f"storey name {storey!r} is ambiguous; pass its IRI: {', '.join(sorted(hits))}", location
         )
     return hits.pop()
 
 
+def resolve_storey(store: GraphStore, storey: str) -> str:
+    """A storey IRI from an IRI or a name; a name shared by several models is refused."""
+    rows = store.query(_STOREYS)
+    assert isinstance(rows, list)
+    return _pick(rows, storey, store.location)
+
+
+class _Storeys(list):
+    """The store's storey rows, cached per generation like the indexes."""
+
+
+def _resolve_cached(store: GraphStore, storey: str, marker: Hashable) -> str:
+    rows = cached(store, _Storeys, marker, lambda s: _Storeys(s.query(_STOREYS)))
+    return _pick(rows, storey, store.location)
+
+
+def _sensor(sensor: str) -> ox.NamedNode:
+    return ox.NamedNode(O.SENSORS.get(sensor, sensor))
+
+
 def storey_features(store: GraphStore, storey: str, sensor: str = "lidar2d") -> list[MapFeature]:
     """Every map feature of a storey, perceivable or not (``MapFeature.perceivable`` says)."""
-    storey_iri = resolve_storey(store, storey)
-    sensor_iri = O.SENSORS.get(sensor, sensor)
-    rows = store.query(_FEATURES, {"storey": ox.NamedNode(storey_iri), "sensor": ox.NamedNode(sensor_iri)})
+    marker = _marker(store)
+    storey_iri = _resolve_cached(store, storey, marker)
+    sm = map_index(store, marker).storey(storey_iri)
+    rows = store.query(_STOREY_PERCEIVABLE, {"storey": ox.NamedNode(storey_iri), "sensor": _sensor(sensor)})
     assert isinstance(rows, list)
-    by_iri: dict[str, list[dict]] = {}
-    for r in rows:
-        by_iri.setdefault(r["f"].value, []).append(r)
-    out = []
-    for iri, rs in by_iri.items():
-        r = rs[0]
-        els = tuple(sorted(x["el"].value for x in rs))
-        first = next(x for x in rs if x["el"].value == els[0])
-        out.append(
-            MapFeature(
-                iri=iri,
-                kind=O.KIND_OF[r["kind"].value],
-                geometry=shapely.from_wkt(O.split_wkt(r["wkt"].value)[1]),
-                element=els[0],
-                global_id=first["gid"].value,
-                ifc_class=first["cls"].value,
-                perceivable=r["on"].value == "true",
-                glass="glass" in r and r["glass"].value == "true",
-                elements=els,
-            )
-        )
-    return out
+    on = {r["f"].value for r in rows}
+    return [f if f.iri in on else dataclasses.replace(f, perceivable=False) for f in sm.features]
+
+
+def _marker(store: GraphStore) -> Hashable:
+    v = version(store)
+    if v is not None:
+        return v
+    rows = store.query(_STAMP)
+    assert isinstance(rows, list)
+    return rows[0]["stamp"].value if rows and "stamp" in rows[0] else ""
+
+
+def _values(sm: StoreyMap, idx) -> str:
+    return " ".join(f"<{sm.iris[i]}>" for i in idx)
 
 
 def near(
     store: GraphStore, storey: str, x: float, y: float, radius: float = 6.0, sensor: str = "lidar2d"
 ) -> list[MapFeature]:
-    """Features perceivable by ``sensor`` within ``radius`` metres of (x, y). Naive scan; the
-    indexed path lives in :mod:`bimloc.query.index`."""
-    p = shapely.Point(x, y)
-    return [
-        f
-        for f in storey_features(store, storey, sensor)
-        if f.perceivable and f.geometry.distance(p) <= radius
-    ]
+    """Features perceivable by ``sensor`` whose geometry lies within ``radius`` metres of
+    (x, y) in the storey frame, ordered by IRI."""
+    if not radius >= 0:
+        raise BimlocError(f"radius must be a non-negative number of metres, got {radius!r}")
+    remote = version(store) is None
+    # remote: reuse the last index and check its marker in the same round trip (below)
+    marker = (last_marker(store, MapIndex) if remote else None) or _marker(store)
+    storey_iri = _resolve_cached(store, storey, marker)
+    idx: MapIndex = map_index(store, marker)
+    sm = idx.storey(storey_iri)
+    hits = sm.within(float(x), float(y), float(radius))
+    if len(hits) == 0:
+        return []
+    bindings = {"sensor": _sensor(sensor)}
+    if not remote:
+        rows = store.query(_PERCEIVABLE % _values(sm, hits), bindings)
+    else:
+        rows = store.query(_PERCEIVABLE_STAMPED % _values(sm, hits), bindings)
+        assert isinstance(rows, list)
+        stamp = next((r["stamp"].value for r in rows if "stamp" in r), "")
+        if stamp != marker:  # a model changed since the index was built: rebuild, ask again
+            map_index(store, stamp)
+            return near(store, storey, x, y, radius, sensor)
+    assert isinstance(rows, list)
+    on = {r["f"].value for r in rows if "f" in r}
+    return [sm.features[i] for i in hits if sm.iris[i] in on]

@@ -1,0 +1,216 @@
+"""Spatial indexes over a store's geometry literals, rebuilt when the store changes.
+
+Two views of one store, each an STRtree built once per store generation (every write through
+:class:`EmbeddedStore` bumps ``generation``; a remote store is keyed by a version marker the
+caller supplies):
+
+- :class:`GeometryIndex`: every ``geo:asWKT`` / ``geo:asGML`` literal, with the geometry node
+  and feature (``geo:hasDefaultGeometry``) that carry it, for the GeoSPARQL query rewrite and
+  the topology properties;
+- :class:`MapIndex`: the robot map's features per storey, with their static attributes, for
+  :func:`bimloc.query.map.near`.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+import numpy as np
+import pyoxigraph as ox
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from bimloc import ontology as O
+from bimloc.query.features import MapFeature
+from bimloc.query.geosparql.wkt import Geo, parse_term
+from bimloc.query.store import GraphStore
+
+_GEOMETRIES = O.sparql_prefixes() + "SELECT DISTINCT ?g ?lit WHERE { ?g geo:asWKT|geo:asGML ?lit }"
+_DEFAULTS = O.sparql_prefixes() + "SELECT DISTINCT ?f ?g WHERE { ?f geo:hasDefaultGeometry ?g }"
+MAP_FEATURES = (
+    O.sparql_prefixes()
+    + """
+SELECT ?f ?kind ?wkt ?el ?gid ?cls ?glass ?storey WHERE {
+  ?f blc:inStorey ?storey ; a ?kind ; blc:represents ?el ; geo:hasGeometry/geo:asWKT ?wkt .
+  VALUES ?kind { blc:WallFaceFeature blc:CornerFeature blc:ColumnFeature }
+  ?el blc:globalId ?gid ; blc:ifcClass ?cls .
+  OPTIONAL { ?el blc:isGlass ?glass }
+}
+"""
+)
+
+
+def _tree(geoms: list[BaseGeometry]) -> shapely.STRtree:
+    return shapely.STRtree(np.asarray(geoms, dtype=object) if geoms else np.empty(0, dtype=object))
+
+
+@dataclass
+class GeometryIndex:
+    """All geometry literals of a store. ``literals[i]`` is the term, ``geos[i]`` its parse."""
+
+    literals: list[ox.Literal]
+    geos: list[Geo]
+    nodes: dict[str, list[int]]  # geometry node IRI -> its literals (asWKT and asGML)
+    defaults: dict[str, list[str]]  # feature IRI -> its default geometry node IRIs
+    tree: shapely.STRtree = field(init=False)
+    frames: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.tree = _tree([g.geom for g in self.geos])
+        self.frames = np.asarray([g.frame for g in self.geos], dtype=object)
+
+    @classmethod
+    def build(cls, store: GraphStore) -> GeometryIndex:
+        rows = store.query(_GEOMETRIES)
+        assert isinstance(rows, list)
+        literals: list[ox.Literal] = []
+        geos: list[Geo] = []
+        seen: dict[ox.Literal, int] = {}
+        nodes: dict[str, list[int]] = {}
+        for r in rows:
+            lit = r["lit"]
+            i = seen.get(lit)  # type: ignore[arg-type]
+            if i is None:
+                g = parse_term(lit)
+                if g is None:
+                    continue
+                i = seen[lit] = len(literals)  # type: ignore[index]
+                literals.append(lit)  # type: ignore[arg-type]
+                geos.append(g)
+            if isinstance(r["g"], ox.NamedNode):
+                nodes.setdefault(r["g"].value, []).append(i)
+        drows = store.query(_DEFAULTS)
+        assert isinstance(drows, list)
+        defaults: dict[str, list[str]] = {}
+        for r in drows:
+            if isinstance(r["f"], ox.NamedNode) and isinstance(r["g"], ox.NamedNode):
+                defaults.setdefault(r["f"].value, []).append(r["g"].value)
+        return cls(literals, geos, nodes, defaults)
+
+    def candidates(
+        self,
+        geom: BaseGeometry,
+        frame: str,
+        predicate: str | None = "intersects",
+        distance: float | None = None,
+    ) -> np.ndarray:
+        """Indices of literals in ``frame`` that may satisfy ``predicate`` with ``geom``
+        (``dwithin`` takes ``distance``; ``None`` means bounding boxes only)."""
+        if len(self.literals) == 0:
+            return np.empty(0, dtype=np.intp)
+        if predicate == "dwithin":
+            idx = self.tree.query(geom, predicate="dwithin", distance=distance)
+        else:
+            idx = self.tree.query(geom, predicate=predicate)
+        return idx[self.frames[idx] == frame]
+
+    def spatial_objects(self) -> dict[str, Geo]:
+        """Feature and geometry IRIs with the geometry the GeoSPARQL rewrite rules compare:
+        a geometry's first serialisation, a feature's default geometry's."""
+        out = {iri: self.geos[ix[0]] for iri, ix in self.nodes.items()}
+        for f, gs in self.defaults.items():
+            for g in gs:
+                if g in self.nodes:
+                    out[f] = self.geos[self.nodes[g][0]]
+                    break
+        return out
+
+
+@dataclass
+class StoreyMap:
+    """One storey's features: ``features[i]`` (perceivable flag unset) has ``geoms[i]``."""
+
+    features: list[MapFeature]
+    iris: list[str]
+    tree: shapely.STRtree
+
+    def within(self, x: float, y: float, radius: float) -> np.ndarray:
+        """Indices of features whose geometry lies within ``radius`` of (x, y) (exact)."""
+        if not self.features:
+            return np.empty(0, dtype=np.intp)
+        return np.sort(self.tree.query(shapely.Point(x, y), predicate="dwithin", distance=radius))
+
+
+def group_features(rows: list[dict]) -> dict[str, list[MapFeature]]:
+    """MapFeatures per storey IRI from :data:`MAP_FEATURES` rows (a corner joins several
+    elements: one row each). ``perceivable`` is left True: it is per sensor, asked per query."""
+    by_iri: dict[str, list[dict]] = {}
+    for r in rows:
+        by_iri.setdefault(r["f"].value, []).append(r)
+    out: dict[str, list[MapFeature]] = {}
+    for iri, rs in by_iri.items():
+        r = rs[0]
+        els = tuple(sorted({x["el"].value for x in rs}))
+        first = next(x for x in rs if x["el"].value == els[0])
+        _, body = O.split_wkt(r["wkt"].value)
+        out.setdefault(r["storey"].value, []).append(
+            MapFeature(
+                iri=iri,
+                kind=O.KIND_OF[r["kind"].value],
+                geometry=shapely.from_wkt(body),
+                element=els[0],
+                global_id=first["gid"].value,
+                ifc_class=first["cls"].value,
+                glass="glass" in first and first["glass"].value == "true",
+                elements=els,
+            )
+        )
+    return out
+
+
+@dataclass
+class MapIndex:
+    storeys: dict[str, StoreyMap]
+
+    @classmethod
+    def build(cls, store: GraphStore) -> MapIndex:
+        rows = store.query(MAP_FEATURES)
+        assert isinstance(rows, list)
+        storeys = {}
+        for storey, feats in group_features(rows).items():
+            feats.sort(key=lambda f: f.iri)
+            storeys[storey] = StoreyMap(feats, [f.iri for f in feats], _tree([f.geometry for f in feats]))
+        return cls(storeys)
+
+    def storey(self, iri: str) -> StoreyMap:
+        return self.storeys.get(iri) or StoreyMap([], [], _tree([]))
+
+
+T = TypeVar("T")
+_CACHE: weakref.WeakKeyDictionary[object, dict[type, tuple[Hashable, object]]] = weakref.WeakKeyDictionary()
+
+
+def version(store: GraphStore) -> Hashable | None:
+    """What a cached index is keyed on: the embedded store's write counter, or None where the
+    store cannot say (a remote endpoint: callers pass their own marker)."""
+    return getattr(store, "generation", None)
+
+
+def cached(store: GraphStore, kind: type[T], marker: Hashable, build: Callable[[GraphStore], T]) -> T:
+    """The ``kind`` index of ``store`` for ``marker``, built again when the marker moves."""
+    slot = _CACHE.setdefault(store, {})
+    hit = slot.get(kind)
+    if hit is not None and hit[0] == marker:
+        return hit[1]  # type: ignore[return-value]
+    idx = build(store)
+    slot[kind] = (marker, idx)
+    return idx
+
+
+def last_marker(store: GraphStore, kind: type) -> Hashable | None:
+    """The marker the cached ``kind`` index of ``store`` was built for (None: not built)."""
+    hit = _CACHE.get(store, {}).get(kind)
+    return None if hit is None else hit[0]
+
+
+def geometry_index(store: GraphStore) -> GeometryIndex:
+    """The store's geometry index, current as of its generation."""
+    return cached(store, GeometryIndex, version(store), GeometryIndex.build)
+
+
+def map_index(store: GraphStore, marker: Hashable | None = None) -> MapIndex:
+    """The store's map index; ``marker`` overrides the generation (remote stores)."""
+    return cached(store, MapIndex, marker if marker is not None else version(store), MapIndex.build)

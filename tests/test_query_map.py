@@ -1,0 +1,120 @@
+"""The robot's query on a hand-made map graph written per ARCHITECTURE.md's schema."""
+
+from __future__ import annotations
+
+import math
+
+import pyoxigraph as ox
+import pytest
+
+from bimloc import ontology as O
+from bimloc.errors import BimlocError
+from bimloc.query.map import near, resolve_storey, storey_features
+from bimloc.query.store import EmbeddedStore
+
+M = O.model_base("unit")
+STOREY, CRS = M + "IfcBuildingStorey_1", O.storey_crs("unit", 1)
+LIDAR = ox.NamedNode(O.LIDAR2D)
+
+
+def _n(iri: str) -> ox.NamedNode:
+    return ox.NamedNode(iri)
+
+
+def feature(
+    kind: str, name: str, element: str, wkt: str, on: bool = True, cls: str = "IfcWall"
+) -> list[ox.Quad]:
+    """One ObjectFeatureRepresentation with its element and geometry, in the map graph."""
+    g = _n(O.map_graph("unit"))
+    f, geom, el = _n(M + f"feature/{name}"), _n(M + f"feature/{name}/geom"), _n(M + element)
+    a = _n(O.RDF + "type")
+    t = [
+        (el, a, _n(O.BOT + "Element")),
+        (el, _n(O.GLOBAL_ID), ox.Literal(f"gid-{element}")),
+        (el, _n(O.IFC_CLASS), ox.Literal(cls)),
+        (el, _n(O.IS_GLASS), ox.Literal("false", datatype=_n(O.XSD + "boolean"))),
+        (el, _n(O.REPRESENTED_BY), f),
+        (f, a, _n(O.OBJECT_FEATURE_REPRESENTATION)),
+        (f, a, _n(O.FEATURE_KINDS[kind])),
+        (f, a, _n(O.GEO + "Feature")),
+        (f, _n(O.REPRESENTS), el),
+        (f, _n(O.IN_STOREY), _n(STOREY)),
+        (f, _n(O.HAS_GEOMETRY), geom),
+        (f, _n(O.GEO + "hasDefaultGeometry"), geom),
+        (geom, a, _n(O.GEO + "Geometry")),
+        (geom, _n(O.AS_WKT), ox.Literal(O.wkt(CRS, wkt), datatype=_n(O.WKT_LITERAL))),
+    ]
+    t.append((f, _n(O.PERCEIVABLE_BY if on else O.DISABLED_FOR), LIDAR))
+    return [ox.Quad(s, p, o, g) for s, p, o in t]
+
+
+@pytest.fixture
+def store() -> EmbeddedStore:
+    s = EmbeddedStore(None)
+    g = _n(O.map_graph("unit"))
+    a = _n(O.RDF + "type")
+    quads = [
+        ox.Quad(_n(STOREY), a, _n(O.BOT + "Storey"), g),
+        ox.Quad(_n(STOREY), _n(O.RDFS + "label"), ox.Literal("Level 1"), g),
+        ox.Quad(_n(STOREY), _n(O.STOREY_CRS), _n(CRS), g),
+    ]
+    quads += feature("wall_face", "w1", "IfcWall_10", "LINESTRING (0 0, 5 0)")
+    quads += feature("wall_face", "w2", "IfcWall_11", "LINESTRING (0 10, 5 10)")
+    quads += feature("corner", "c1", "IfcWall_10", "POINT (5 0)")
+    quads += feature("column", "col", "IfcColumn_12", "POLYGON ((2 2, 3 2, 3 3, 2 3, 2 2))", cls="IfcColumn")
+    quads += feature(
+        "wall_face", "glass", "IfcCurtainWall_13", "LINESTRING (1 1, 4 1)", on=False, cls="IfcCurtainWall"
+    )
+    s.add_quads(quads)
+    return s
+
+
+def names(fs) -> list[str]:
+    return [f.iri.rsplit("/", 1)[-1] for f in fs]
+
+
+def test_near_returns_perceivable_features_within_radius(store: EmbeddedStore) -> None:
+    got = near(store, "Level 1", 0.0, -1.0, radius=6.0)
+    assert names(got) == ["c1", "col", "w1"]  # w2 is 11 m away; glass is switched off
+    col = next(f for f in got if f.kind == "column")
+    assert col.element == M + "IfcColumn_12" and col.global_id == "gid-IfcColumn_12"
+    assert col.ifc_class == "IfcColumn" and math.isclose(col.geometry.area, 1.0)
+
+
+def test_radius_is_inclusive_and_exact(store: EmbeddedStore) -> None:
+    assert names(near(store, "Level 1", 2.5, 5.0, radius=5.0)) == ["col", "w1", "w2"]
+    assert names(near(store, "Level 1", 2.5, 5.0, radius=2.0)) == ["col"]
+    assert names(near(store, "Level 1", 2.5, 5.0, radius=1.99)) == []
+
+
+def test_disabled_feature_never_returned_and_toggle_is_immediate(store: EmbeddedStore) -> None:
+    assert "glass" not in names(near(store, "Level 1", 2.5, 1.0, radius=0.5))
+    f = f"<{M}feature/glass>"
+    store.update(
+        f"DELETE DATA {{ GRAPH <{O.map_graph('unit')}> {{ {f} <{O.DISABLED_FOR}> <{O.LIDAR2D}> }} }};"
+        f"INSERT DATA {{ GRAPH <{O.map_graph('unit')}> {{ {f} <{O.PERCEIVABLE_BY}> <{O.LIDAR2D}> }} }}"
+    )
+    assert "glass" in names(near(store, "Level 1", 2.5, 1.0, radius=0.5))
+    store.update(f"DELETE WHERE {{ GRAPH ?g {{ {f} <{O.PERCEIVABLE_BY}> ?s }} }}")
+    assert "glass" not in names(near(store, "Level 1", 2.5, 1.0, radius=0.5))
+
+
+def test_store_update_refreshes_index(store: EmbeddedStore) -> None:
+    assert names(near(store, "Level 1", 20.0, 20.0, radius=1.0)) == []
+    store.add_quads(feature("corner", "c9", "IfcWall_19", "POINT (20 20.5)"))
+    assert names(near(store, "Level 1", 20.0, 20.0, radius=1.0)) == ["c9"]
+
+
+def test_storey_features_flags_perceivable(store: EmbeddedStore) -> None:
+    fs = {f.iri.rsplit("/", 1)[-1]: f for f in storey_features(store, "Level 1")}
+    assert set(fs) == {"w1", "w2", "c1", "col", "glass"}
+    assert not fs["glass"].perceivable and fs["w1"].perceivable
+
+
+def test_storey_by_iri_and_unknown_storey(store: EmbeddedStore) -> None:
+    assert resolve_storey(store, STOREY) == STOREY
+    assert names(near(store, STOREY, 0, 0, 0.1)) == ["w1"]
+    with pytest.raises(BimlocError, match="no storey 'Roof'"):
+        near(store, "Roof", 0, 0)
+    with pytest.raises(BimlocError, match="radius"):
+        near(store, "Level 1", 0, 0, radius=float("nan"))
