@@ -1,0 +1,108 @@
+"""Typed settings of the mapping layer (frozen dataclasses), loadable from a TOML file whose
+tables are named like the fields of :class:`MappingConfig` (``[slam]``, ``[match]``...)."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+from bimloc.errors import BimlocError
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    gate_start: float = 1.0  # ICP correspondence gate, shrinking geometrically to gate_end (m)
+    gate_end: float = 0.1
+    gate_steps: int = 4
+    iterations: int = 12  # Gauss-Newton steps per gate
+    huber: float = 0.3  # Huber threshold as a share of the gate
+    min_inlier_ratio: float = 0.35  # a match is "good" above this share of points in the gate...
+    max_rmse: float = 0.05  # ...and below this point-to-line RMS (m)
+    min_sigma: float = 0.01  # floor of the per-point noise used for the edge information (m)
+    correlation: float = 8.0  # discount of the point count (neighbouring beams are correlated)
+    search_res: float = 0.05  # correlative search grid (m, rad)
+    search_ang_res: float = 0.0175
+    search_sigma: float = 0.05
+    search_points: int = 120
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    min_move: float = 0.15  # keyframe when odometry moved this far (m) or turned (rad)
+    min_turn: float = 0.15
+    max_range: float = 30.0  # returns beyond this are not matched (m)
+    voxel: float = 0.05  # reference clouds thinned to one point per voxel (m)
+    submap: int = 8  # local matching against this many previous keyframes
+    local_search: tuple[float, float] = (0.6, 0.35)  # correlative box when ICP fails (m, rad)
+    odom_sigma: tuple[float, float, float] = (0.05, 0.05, 0.03)  # floor per step (m, m, rad)
+    odom_rate: tuple[float, float] = (0.1, 0.1)  # sigma grows with distance (m/m) and turn (rad/rad)
+    loop_radius: float = 4.0  # candidates within this distance of the current estimate (m)
+    loop_gap: int = 30  # ...and at least this many keyframes back
+    loop_every: int = 3  # try loop closure every n-th keyframe
+    loop_search: tuple[float, float] = (1.0, 0.5)  # correlative box for loop closure (m, rad)
+    loop_min_inlier_ratio: float = 0.7  # stricter than local matches: a wrong loop bends the map
+    loop_window: int = 6  # a loop reference aggregates keyframes j-w..j+w
+    loop_kernel: float = 1.0  # Cauchy kernel width on loop edges (whitened units)
+    loop_sigma_scale: float = 3.0  # loop edges are trusted this much less than the ICP says
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    resolution: float = 0.05  # m
+    max_free: float = 12.0  # free space is traced at most this far, also for beams with no return (m)
+    l_hit: float = 0.85  # log-odds update per hit / per pass
+    l_miss: float = -0.4
+    dynamic_ratio: float = 0.3  # a cell occupied in fewer than this share of its observations is dynamic
+    min_hits: int = 2
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    gates: tuple[float, ...] = (0.5, 0.25, 0.12, 0.06)  # robust fit gates, shrinking (m)
+    iterations: int = 10
+    min_points: int = 50
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    step: float = 0.05  # face sampling step (m)
+    band: float = 0.6  # hits within this distance across a face can be evidence for it (m)
+    end_trim: float = 0.15  # face ends are shared with neighbours: not evidence (m)
+    tolerance: float = 0.05  # |offset| above this at either face end -> displaced (m)
+    angle_tolerance: float = 0.035  # rad
+    min_coverage: float = 0.25  # share of a face's samples with evidence before any verdict
+    min_agree: float = 0.5  # share of hit samples that must agree with the fitted offset
+    agree: float = 0.04  # m
+    pass_ratio: float = 0.6  # share of observed samples crossed by beams -> absent
+    min_passes: int = 2  # beams through a cell with no hit before it counts as crossed
+    unmodelled_distance: float = 0.2  # static cells farther than this from the model (m)
+    unmodelled_min_cells: int = 6
+
+
+@dataclass(frozen=True)
+class MappingConfig:
+    match: MatchConfig = field(default_factory=MatchConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    grid: GridConfig = field(default_factory=GridConfig)
+    align: AlignConfig = field(default_factory=AlignConfig)
+    compare: CompareConfig = field(default_factory=CompareConfig)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> MappingConfig:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise BimlocError(f"cannot read mapping config: {exc}", path) from None
+        cfg = cls()
+        for table, values in data.items():
+            sub = getattr(cfg, table, None)
+            if sub is None or not isinstance(values, dict):
+                raise BimlocError(f"unknown config table [{table}]", path)
+            names = {f.name: f for f in fields(sub)}
+            for k, v in values.items():
+                if k not in names:
+                    raise BimlocError(f"unknown setting {table}.{k}", path)
+                values[k] = tuple(v) if isinstance(v, list) else v
+            cfg = replace(cfg, **{table: replace(sub, **values)})
+        return cfg
