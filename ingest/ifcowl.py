@@ -1,0 +1,315 @@
+"""IFC -> ifcOWL N-Triples, following IFCtoRDF's conventions (see ``bimloc.ingest.express``).
+
+Speed: N-Triples text is written directly. Each entity type's attribute plan is compiled once
+into small emitter functions; instance IRIs are formatted once per entity; value nodes are
+shared per (class, lexical value) as IFCtoRDF does, so each distinct value is formatted once.
+No rdflib in this path.
+
+Node IRIs: instances are ``base + Class_stepid``; generated nodes (value nodes and list cells)
+are ``base + Class_n`` numbered from the file's largest STEP id + 1, like IFCtoRDF (which numbers
+them in Java hash-map order, so the numbers differ; conformance treats them as blank nodes).
+
+Lexical form of REAL values: ifcopenshell parses reals to doubles, but IFCtoRDF keeps the
+file's text (``0.`` , ``1.00000000000E-5``). When the source path is known the file's own
+spellings are recovered by one scan of its DATA section; otherwise STEP style is used.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, TYPE_CHECKING
+
+from bimloc.ingest.express import (
+    PRIMITIVES,
+    Chain,
+    EntityRef,
+    Enum,
+    Repeated,
+    Select,
+    Shape,
+    Simple,
+    entity_plan,
+    ifcowl_namespace,
+    shape_of_declaration,
+)
+from bimloc.ontology import EXPRESS, LIST, OWL, RDF, XSD
+
+if TYPE_CHECKING:
+    import ifcopenshell
+
+TYPE = f"<{RDF}type>"
+HAS_CONTENTS = f"<{LIST}hasContents>"
+HAS_NEXT = f"<{LIST}hasNext>"
+_LOGICAL = {True: f"<{EXPRESS}TRUE>", False: f"<{EXPRESS}FALSE>"}
+_UNKNOWN = f"<{EXPRESS}UNKNOWN>"
+_NEG_ZERO = "-0"  # key for -0.0, which compares (and hashes) equal to 0.0
+_REAL_RE = re.compile(rb"'(?:[^']|'')*'|(?<![\w#.])([-+]?\d+\.\d*(?:[Ee][-+]?\d+)?)")
+_CHUNK = 1 << 16  # lines per write when streaming
+
+Emit = Callable[[str, str, object], None]
+
+
+def real_lexicals(path: str | Path) -> dict[object, str]:
+    """Map each REAL value of the file to its spelling there (the most frequent, if several)."""
+    data = Path(path).read_bytes()
+    start = data.find(b"DATA;")
+    seen: dict[object, Counter[str]] = {}
+    for m in _REAL_RE.finditer(data, max(start, 0)):
+        tok = m.group(1)
+        if tok is None:
+            continue
+        lex = tok.decode("ascii")
+        v = float(lex)
+        key = _NEG_ZERO if v == 0.0 and math.copysign(1.0, v) < 0 else v
+        seen.setdefault(key, Counter())[lex] += 1
+    return {k: c.most_common(1)[0][0] for k, c in seen.items()}
+
+
+def step_real(v: float) -> str:
+    """STEP-style spelling of a double (``12.``, ``0.5``), used when the file text is unknown."""
+    if v.is_integer() and abs(v) < 1e15:
+        return ("-0." if math.copysign(1.0, v) < 0 else "0.") if v == 0 else f"{int(v)}."
+    return repr(v)
+
+
+def _escape(s: str) -> str:
+    if "\\" in s or '"' in s or "\n" in s or "\r" in s:
+        s = s.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n").replace("\r", "\\r")
+    return s
+
+
+def _bits_to_hex(bits: str) -> str:
+    if bits and len(bits) % 4 == 0 and set(bits) <= {"0", "1"}:
+        return f"{int(bits, 2):0{len(bits) // 4}X}"
+    return bits
+
+
+class _Writer:
+    """One conversion: holds the output buffer, the node counter and the value-node cache."""
+
+    def __init__(self, model: ifcopenshell.file, base: str, lexicals: dict[object, str] | None) -> None:
+        self.schema = model.schema_identifier.upper() if hasattr(model, "schema_identifier") else model.schema
+        if self.schema.startswith("IFC4X3"):
+            self.schema = "IFC4X3_ADD2"
+        self.ns = ifcowl_namespace(self.schema)
+        self.base = base
+        self.model = model
+        self.lexicals = lexicals or {}
+        self.lines: list[str] = []
+        self.iri: dict[int, str] = {}
+        self.values: dict[tuple[str, str], str] = {}
+        self.emitters: dict[Shape, Emit] = {}
+        self.counter = 0
+
+    # -- node naming ---------------------------------------------------------------------
+    def fresh(self, local: str) -> str:
+        self.counter += 1
+        return f"<{self.base}{local}_{self.counter}>"
+
+    def real(self, v: float) -> str:
+        key = _NEG_ZERO if v == 0.0 and math.copysign(1.0, v) < 0 else v
+        lex = self.lexicals.get(key)
+        return lex if lex is not None else step_real(v)
+
+    # -- value nodes ---------------------------------------------------------------------
+    def value_node(self, shape: Simple, v: object) -> str | None:
+        """IRI of the shared value node for ``v`` (written on first use), None if unusable."""
+        prim = shape.primitive
+        if prim == "logical":
+            obj = _LOGICAL.get(v, _UNKNOWN) if isinstance(v, bool) else _UNKNOWN
+            lex = obj
+        elif prim == "boolean":
+            if not isinstance(v, bool):
+                return None
+            lex = "true" if v else "false"
+        elif prim == "number" and isinstance(v, int):
+            lex = str(v)  # a NUMBER written as an integer token keeps that spelling
+        elif prim in ("real", "number"):
+            lex = self.real(float(v))
+        elif prim == "integer":
+            lex = str(int(v))
+        elif prim == "binary":
+            lex = _bits_to_hex(str(v))
+        else:
+            lex = str(v)
+        key = (shape.cls, lex)
+        node = self.values.get(key)
+        if node is None:
+            node = self.fresh(shape.local)
+            self.values[key] = node
+            _, prop, dt = PRIMITIVES[prim]
+            obj = lex if dt is None else f'"{_escape(lex)}"^^<{XSD}{dt}>'
+            self.lines.append(f"{node} {TYPE} <{shape.cls}> .\n{node} <{EXPRESS}{prop}> {obj} .\n")
+        return node
+
+    # -- objects for one value of a shape ------------------------------------------------
+    def obj(self, shape: Shape, v: object) -> str | None:
+        """The RDF term a single (non-SET) value of ``shape`` is written as, or None."""
+        if isinstance(shape, EntityRef):
+            return self.iri.get(v.id()) if v is not None else None
+        if isinstance(shape, Simple):
+            return self.value_node(shape, v)
+        if isinstance(shape, Enum):
+            return f"<{shape.ns}{v}>" if isinstance(v, str) else None
+        if isinstance(shape, Chain):
+            return self.chain(shape, v)
+        if isinstance(shape, Select):
+            return self.select(v)
+        return None
+
+    def select(self, v: object) -> str | None:
+        eid = v.id()
+        if eid:
+            return self.iri.get(eid)
+        inner = shape_of_declaration(v.is_a(), self.schema)
+        return self.obj(inner, v[0])
+
+    def chain(self, shape: Chain, items: object) -> str | None:
+        if not isinstance(items, tuple) or not items:
+            return None
+        objs = [self.obj(shape.element, x) for x in items]
+        cells = [self.fresh(shape.local) for _ in objs]
+        out = self.lines
+        cls = f"<{shape.cls}>"
+        for i, (cell, o) in enumerate(zip(cells, objs, strict=True)):
+            out.append(f"{cell} {TYPE} {cls} .\n")
+            if o is not None:
+                out.append(f"{cell} {HAS_CONTENTS} {o} .\n")
+            if i + 1 < len(cells):
+                out.append(f"{cell} {HAS_NEXT} {cells[i + 1]} .\n")
+        return cells[0]
+
+    # -- attribute emitters (compiled once per shape) ------------------------------------
+    def emitter(self, shape: Shape) -> Emit:
+        em = self.emitters.get(shape)
+        if em is None:
+            em = self.emitters[shape] = self._compile(shape)
+        return em
+
+    def _compile(self, shape: Shape) -> Emit:
+        out = self.lines
+        iri = self.iri
+        if isinstance(shape, EntityRef):
+
+            def ref(s: str, p: str, v: object) -> None:
+                o = iri.get(v.id())
+                if o is not None:
+                    out.append(f"{s} {p} {o} .\n")
+
+            return ref
+        if isinstance(shape, Repeated):
+            element = shape.element
+            if isinstance(element, EntityRef):
+
+                def refs(s: str, p: str, v: object) -> None:
+                    for x in v:
+                        o = iri.get(x.id())
+                        if o is not None:
+                            out.append(f"{s} {p} {o} .\n")
+
+                return refs
+
+            def members(s: str, p: str, v: object) -> None:
+                for x in v:
+                    o = self.obj(element, x)
+                    if o is not None:
+                        out.append(f"{s} {p} {o} .\n")
+
+            return members
+
+        def single(s: str, p: str, v: object) -> None:
+            o = self.obj(shape, v)
+            if o is not None:
+                out.append(f"{s} {p} {o} .\n")
+
+        return single
+
+    # -- the whole model -----------------------------------------------------------------
+    def header(self) -> None:
+        b = f"<{self.base}>"
+        self.lines.append(f"{b} {TYPE} <{OWL}Ontology> .\n{b} <{OWL}imports> <{self.ns}> .\n")
+
+    def run(
+        self, sink: Callable[[list[str]], None] | None = None, progress: Callable[[int], None] | None = None
+    ) -> None:
+        entities = list(self.model)
+        entities.sort(key=lambda e: e.id())
+        plans: dict[str, list[tuple[int, str, Emit]]] = {}
+        base = self.base
+        for e in entities:
+            self.iri[e.id()] = f"<{base}{e.is_a()}_{e.id()}>"
+        self.counter = entities[-1].id() if entities else 0
+        self.header()
+        out = self.lines
+        for n, e in enumerate(entities, 1):
+            name = e.is_a()
+            plan = plans.get(name)
+            if plan is None:
+                ep = entity_plan(name, self.schema)
+                plan = plans[name] = [(a.index, f"<{a.prop}>", self.emitter(a.shape)) for a in ep.attributes]
+                plan.insert(0, (-1, f"<{ep.cls}>", None))
+            s = self.iri[e.id()]
+            out.append(f"{s} {TYPE} {plan[0][1]} .\n")
+            try:
+                values = list(e)
+            except Exception:  # an unreadable record (e.g. a bad enum) keeps only its type
+                continue
+            for i, p, em in plan[1:]:
+                v = values[i] if i < len(values) else None
+                if v is not None:
+                    em(s, p, v)
+            if sink is not None and len(out) >= _CHUNK:
+                sink(out)
+                out.clear()
+            if progress is not None and n % 4096 == 0:
+                progress(n)
+        if sink is not None and out:
+            sink(out)
+            out.clear()
+        if progress is not None:
+            progress(len(entities))
+
+
+def _lexicals_for(model: ifcopenshell.file, source: str | Path | None) -> dict[object, str] | None:
+    return real_lexicals(source) if source is not None and Path(source).is_file() else None
+
+
+def convert(
+    model: ifcopenshell.file,
+    base_iri: str,
+    source: str | Path | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> bytes:
+    """The model as ifcOWL N-Triples. ``source``: the file it was read from (for REAL spellings)."""
+    w = _Writer(model, base_iri, _lexicals_for(model, source))
+    w.run(progress=progress)
+    return "".join(w.lines).encode("utf-8")
+
+
+def convert_to_file(
+    model: ifcopenshell.file,
+    base_iri: str,
+    out: str | Path | IO[bytes],
+    source: str | Path | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> int:
+    """Stream the N-Triples to ``out`` in chunks (bounded memory); returns bytes written."""
+    w = _Writer(model, base_iri, _lexicals_for(model, source))
+    written = 0
+
+    def sink(lines: list[str], fh: IO[bytes]) -> None:
+        nonlocal written
+        data = "".join(lines).encode("utf-8")
+        fh.write(data)
+        written += len(data)
+
+    if isinstance(out, str | Path):
+        with open(out, "wb") as fh:
+            w.run(sink=lambda lines: sink(lines, fh), progress=progress)
+    else:
+        w.run(sink=lambda lines: sink(lines, out), progress=progress)
+    return written

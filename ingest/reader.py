@@ -1,0 +1,79 @@
+"""Open an IFC file with a one-line, user-facing error for every way it can be unusable.
+
+ifcopenshell reports bad files as assorted exceptions (or, for some truncations, not at all);
+``open_ifc`` turns each into a :class:`BimlocError` naming the file and the problem, so the CLI
+never shows a traceback for bad input.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from bimloc.errors import BimlocError
+
+if TYPE_CHECKING:
+    import ifcopenshell
+
+SUPPORTED_SCHEMAS = ("IFC2X3", "IFC4", "IFC4X3_ADD2")
+_SCHEMA_RE = re.compile(rb"FILE_SCHEMA\s*\(\s*\(\s*'([^']*)'", re.IGNORECASE)
+_HEAD = 64 * 1024  # the header is at the start; reading more is wasted work
+
+
+def declared_schema(path: Path) -> str | None:
+    """The schema named in FILE_SCHEMA, read from the header without parsing the model."""
+    with path.open("rb") as fh:
+        head = fh.read(_HEAD)
+    m = _SCHEMA_RE.search(head)
+    return m.group(1).decode("ascii", "replace").strip() if m else None
+
+
+def _check_text(path: Path) -> None:
+    size = path.stat().st_size
+    if size == 0:
+        raise BimlocError("file is empty", path)
+    with path.open("rb") as fh:
+        head = fh.read(_HEAD)
+        fh.seek(max(0, size - 4096))
+        tail = fh.read()
+    if not head.lstrip().upper().startswith(b"ISO-10303-21"):
+        raise BimlocError("not an IFC file (no ISO-10303-21 STEP header)", path)
+    schema = declared_schema(path)
+    if schema is None:
+        raise BimlocError("not an IFC file (header has no FILE_SCHEMA)", path)
+    if schema.upper() not in SUPPORTED_SCHEMAS:
+        raise BimlocError(
+            f"unsupported IFC schema '{schema}' (supported: {', '.join(SUPPORTED_SCHEMAS)})", path
+        )
+    if b"END-ISO-10303-21" not in tail.upper():
+        raise BimlocError("file is truncated (no END-ISO-10303-21 trailer)", path)
+
+
+def open_ifc(path: str | Path) -> ifcopenshell.file:
+    """Open ``path`` as an IFC model, or raise :class:`BimlocError` saying what is wrong."""
+    import ifcopenshell
+
+    p = Path(path)
+    if not p.exists():
+        raise BimlocError("file not found", p)
+    if not p.is_file():
+        raise BimlocError("not a file", p)
+    _check_text(p)
+    try:
+        model = ifcopenshell.open(str(p))
+    except Exception as exc:  # ifcopenshell raises several unrelated types for bad files
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "schema" in text.lower():
+            raise BimlocError(f"unsupported IFC schema: {text}", p) from None
+        raise BimlocError(f"cannot read IFC file: {text}", p) from None
+    if not any(True for _ in model):
+        raise BimlocError("IFC file has no entities in its DATA section", p)
+    return model
+
+
+def length_unit_scale(model: ifcopenshell.file) -> float:
+    """Metres per file length unit (0.001 for mm, 0.3048 for feet)."""
+    import ifcopenshell.util.unit
+
+    return float(ifcopenshell.util.unit.calculate_unit_scale(model))
