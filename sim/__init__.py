@@ -1,1 +1,12 @@
-"""sim layer."""
+"""Simulator: the BIM map of a storey -> a realistic 2D-LiDAR + odometry run with ground truth,
+in the building as built (glass, displaced or missing walls, clutter, people).
+
+Pure core: ``simulate(features, config, seed) -> SimRun`` (numpy arrays, no files). Writers:
+``bimloc.sim.bag.write_bag(run, path, fmt)``, ``bimloc.sim.truth.write_tum`` and
+``write_companion``. ``bimloc.sim.synthetic.ring_corridor()`` is a hand-built map for tests.
+"""
+
+from bimloc.sim.config import SimConfig
+from bimloc.sim.scenario import SimRun, simulate
+
+__all__ = ["SimConfig", "SimRun", "simulate"]

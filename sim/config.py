@@ -1,0 +1,211 @@
+"""The simulator's typed configuration: frozen dataclasses with the paper's defaults, loadable
+from TOML (``[trajectory]``, ``[lidar]``, ``[odometry]``, ``[world]`` tables).
+
+Defaults describe the paper's set-up (Hokuyo UTM-30LX mounted upside down close to the floor,
+~100 m tele-operated loops, wheel odometry) so ``SimConfig()`` alone gives a realistic run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar, get_args, get_origin, get_type_hints
+
+from bimloc.errors import BimlocError
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryConfig:
+    """A loop a wheeled robot could drive: wall-following at ``clearance`` from the walls, or a
+    smoothed closed polyline through ``waypoints``; speed limited by curvature and acceleration."""
+
+    length: float = 100.0  # metres; laps of the loop are repeated (or cut) to get close to it
+    speed: float = 0.7  # m/s cruise
+    max_yaw_rate: float = 0.6  # rad/s: slows the robot down in turns
+    max_accel: float = 0.4  # m/s^2, tangential (start/stop) and lateral (v^2 kappa)
+    robot_radius: float = 0.3  # m: the robot's footprint for free space
+    clearance: float = 0.9  # m from wall surfaces to the path (reduced if the corridor is narrower)
+    corner_radius: float = 0.6  # m: minimum turning radius of the planned loop
+    start: tuple[float, ...] = ()  # (x, y) or (x, y, yaw): start near this point of the storey
+    waypoints: tuple[tuple[float, float], ...] = ()  # closed loop through these instead
+    direction: str = "ccw"  # "ccw" | "cw" round the wall-following loop
+    rate: float = 50.0  # Hz: ground truth and odometry sample rate
+
+
+@dataclass(frozen=True, slots=True)
+class LidarConfig:
+    """Hokuyo UTM-30LX as in the paper. Beam ``i`` is at ``angle_min + i*increment`` in the
+    laser frame; an upside-down mount (``roll = pi``) mirrors that in base_link (see sensor.py)."""
+
+    rate: float = 40.0
+    beams: int = 720
+    fov_deg: float = 180.0
+    range_min: float = 0.1
+    range_max: float = 30.0
+    noise_sigma: float = 0.015  # m, Gaussian on the true range
+    dropout_prob: float = 0.003  # per beam: no return, published as +inf (REP-117)
+    nan_prob: float = 0.0005  # per beam: erroneous measurement, published as NaN (REP-117)
+    grazing_deg: float = 82.0  # incidence beyond this returns nothing (+inf)
+    mount_xyz: tuple[float, float, float] = (0.2, 0.0, 0.15)  # base_link -> laser, metres
+    mount_yaw: float = 0.0  # rad
+    upside_down: bool = True  # roll = pi, as in the paper
+    frame_id: str = "laser"
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryConfig:
+    """Wheel odometry that drifts: a scale error on distance, a heading bias per metre driven
+    and per second, and random walk noise. 3 % scale + 1 deg/m bias is a poorly calibrated robot."""
+
+    scale_error: float = 0.03  # fraction: odometry distance = (1 + s) * true distance
+    yaw_scale_error: float = 0.01  # fraction on rotation
+    heading_bias: float = 0.004  # rad per metre driven (0.23 deg/m)
+    yaw_rate_bias: float = 0.0  # rad/s (gyro-like bias, also while standing)
+    sigma_xy: float = 0.01  # m per sqrt(m) driven
+    sigma_yaw: float = 0.005  # rad per sqrt(m) driven
+
+
+@dataclass(frozen=True, slots=True)
+class Displacement:
+    """One wall moved as built: ``offset`` metres along its face normal, or ``(dx, dy)``."""
+
+    global_id: str
+    offset: float = 0.0
+    dx: float | None = None
+    dy: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class WorldConfig:
+    """How the building as built differs from its model. Each item is seeded and switchable."""
+
+    glass_invisible: bool = True  # IfcCurtainWall / isGlass walls let the beam through
+    glass_ids: tuple[str, ...] = ()  # further walls (GlobalIds) that are glass in reality
+    displaced: tuple[Displacement, ...] = ()
+    displaced_random: int = 0  # how many further random walls to displace
+    displaced_range: tuple[float, float] = (0.1, 0.5)  # metres, random offset magnitude
+    missing_ids: tuple[str, ...] = ()  # walls modelled but not built
+    missing_random: int = 0
+    clutter: int = 0  # furniture boxes not in the model, beside the path
+    clutter_size: tuple[float, float] = (0.3, 0.8)  # metres, box side range
+    extra_partitions: int = 0  # thin walls built but not modelled
+    partition_length: tuple[float, float] = (1.0, 2.5)
+    people: int = 0  # people walking through the beam (two legs each)
+    people_speed: float = 1.0  # m/s
+    leg_radius: float = 0.06
+    max_cap: float = 0.6  # m: wall end caps closing a wall's two faces up to this thickness
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """Everything the simulator needs besides the map and the seed."""
+
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    start_time: float = 1_700_000_000.0  # unix seconds of the first message (reproducible bags)
+
+    @property
+    def scan_period(self) -> float:
+        return 1.0 / self.lidar.rate
+
+
+T = TypeVar("T")
+
+
+def _convert(tp: Any, value: Any, where: str) -> Any:
+    """Coerce a TOML value to a field type (tuples from lists, nested dataclasses from tables)."""
+    origin = get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise TypeError(f"{where}: expected a table")
+        return _build(tp, value, where)
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise TypeError(f"{where}: expected a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise TypeError(f"{where}: expected {len(args)} values")
+        return tuple(
+            _convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
+    if tp is float or tp == (float | None):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise TypeError(f"{where}: expected a number")
+        return float(value)
+    if tp is int and (isinstance(value, bool) or not isinstance(value, int)):
+        raise TypeError(f"{where}: expected an integer")
+    if tp is bool and not isinstance(value, bool):
+        raise TypeError(f"{where}: expected true or false")
+    if tp is str and not isinstance(value, str):
+        raise TypeError(f"{where}: expected a string")
+    return value
+
+
+def _build(cls: type[T], data: dict[str, Any], where: str) -> T:
+    hints = get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise TypeError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})")
+    kwargs = {k: _convert(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def validate(cfg: SimConfig) -> None:
+    """Reject values that would give a meaningless run, naming the key."""
+    t, lid = cfg.trajectory, cfg.lidar
+    checks = [
+        (t.length > 0, "trajectory.length must be > 0"),
+        (0 < t.speed <= 3.0, "trajectory.speed must be in (0, 3] m/s"),
+        (t.max_yaw_rate > 0 and t.max_accel > 0, "trajectory.max_yaw_rate and max_accel must be > 0"),
+        (t.rate >= lid.rate / 4 and t.rate > 0, "trajectory.rate must be > 0"),
+        (t.direction in ("ccw", "cw"), "trajectory.direction must be 'ccw' or 'cw'"),
+        (len(t.start) in (0, 2, 3), "trajectory.start must be [x, y] or [x, y, yaw]"),
+        (len(t.waypoints) == 0 or len(t.waypoints) >= 3, "trajectory.waypoints needs at least 3 points"),
+        (lid.beams >= 2 and 0 < lid.fov_deg <= 360, "lidar.beams >= 2 and 0 < lidar.fov_deg <= 360"),
+        (0 <= lid.range_min < lid.range_max, "lidar.range_min must be below lidar.range_max"),
+        (lid.rate > 0 and lid.noise_sigma >= 0, "lidar.rate > 0 and lidar.noise_sigma >= 0"),
+        (0 <= lid.dropout_prob + lid.nan_prob < 1, "lidar dropout/nan probabilities must be in [0, 1)"),
+        (0 < lid.grazing_deg <= 90, "lidar.grazing_deg must be in (0, 90]"),
+        (math.isfinite(cfg.start_time) and cfg.start_time >= 0, "start_time must be >= 0"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise BimlocError(msg)
+
+
+def from_dict(data: dict[str, Any], source: str | Path | None = None) -> SimConfig:
+    """A config from nested dicts (a parsed TOML file); unknown keys and wrong types are errors."""
+    try:
+        cfg = _build(SimConfig, data, "")
+    except (TypeError, ValueError) as exc:
+        raise BimlocError(f"bad simulator config: {exc}", source) from None
+    try:
+        validate(cfg)
+    except BimlocError as exc:
+        raise BimlocError(f"bad simulator config: {exc}", source) from None
+    return cfg
+
+
+def load(path: str | Path) -> SimConfig:
+    """Read a TOML scenario file (see examples/scenario.toml)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BimlocError("config file not found", p) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise BimlocError(f"not valid TOML: {exc}", p) from None
+    return from_dict(data, p)
+
+
+def to_dict(cfg: SimConfig) -> dict[str, Any]:
+    """JSON-ready form (tuples as lists) for the companion file."""
+    return dataclasses.asdict(cfg)

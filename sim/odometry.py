@@ -1,0 +1,47 @@
+"""Wheel odometry that drifts like a real one: each true step, seen in the robot frame, is scaled
+(``scale_error``), its rotation scaled and biased (``yaw_scale_error``, ``heading_bias`` per
+metre, ``yaw_rate_bias`` per second) and perturbed by a random walk growing with distance.
+The odometry frame starts at the origin (``odom`` = where the robot was switched on)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bimloc.sim.config import OdometryConfig
+
+
+def _rot(th: np.ndarray, v: np.ndarray) -> np.ndarray:
+    c, s = np.cos(th), np.sin(th)
+    return np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]])
+
+
+def increments(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame steps ``(n-1, 2)`` and heading changes ``(n-1,)`` between consecutive poses."""
+    dp = np.diff(poses[:, :2], axis=0)
+    return _rot(-poses[:-1, 2], dp), np.angle(np.exp(1j * np.diff(poses[:, 2])))
+
+
+def integrate(steps: np.ndarray, dyaw: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """Compose body-frame steps into poses ``(n, 3)`` from ``start`` (default the origin)."""
+    x0 = np.zeros(3) if start is None else np.asarray(start, float)
+    yaw = x0[2] + np.concatenate([[0.0], np.cumsum(dyaw)])
+    xy = x0[:2] + np.vstack([np.zeros(2), np.cumsum(_rot(yaw[:-1], steps), axis=0)])
+    return np.column_stack([xy, yaw])
+
+
+def simulate_odometry(
+    times: np.ndarray, truth: np.ndarray, cfg: OdometryConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Odometry poses ``(n, 3)`` (yaw unwrapped) and the measured twist ``(n, 2)`` (v, omega)."""
+    steps, dyaw = increments(truth)
+    ds = np.hypot(steps[:, 0], steps[:, 1])
+    dt = np.diff(times)
+    noise_xy = rng.normal(0.0, 1.0, steps.shape) * (cfg.sigma_xy * np.sqrt(ds))[:, None]
+    noise_yaw = rng.normal(0.0, 1.0, ds.shape) * cfg.sigma_yaw * np.sqrt(ds)
+    m_steps = steps * (1.0 + cfg.scale_error) + noise_xy
+    m_dyaw = dyaw * (1.0 + cfg.yaw_scale_error) + cfg.heading_bias * ds + cfg.yaw_rate_bias * dt + noise_yaw
+    odom = integrate(m_steps, m_dyaw)
+    twist = np.zeros((len(times), 2))
+    twist[1:, 0] = m_steps[:, 0] / np.maximum(dt, 1e-9)
+    twist[1:, 1] = m_dyaw / np.maximum(dt, 1e-9)
+    return odom, twist

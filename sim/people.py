@@ -1,0 +1,65 @@
+"""People walking through the beam (the paper's third run): each walks along the robot's loop,
+offset to one side, either way round, at walking speed; the 2D LiDAR close to the floor sees
+two legs swinging in gait."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString
+
+STRIDE = 0.3  # m, leg swing amplitude front-to-back is half this
+HIP = 0.12  # m, half the distance between the legs
+CADENCE = 0.9  # Hz of the gait per metre/second of walking speed
+
+
+def _lanes(path: LineString, walls: shapely.Geometry) -> list[LineString]:
+    """Offset copies of the loop that keep a walker's legs clear of walls and of the robot."""
+    good, spare = [], []
+    for d in np.linspace(-1.5, 1.5, 31):
+        lane = path.offset_curve(float(d), quad_segs=16)
+        if not isinstance(lane, LineString) or lane.length < 0.5 * path.length:
+            continue
+        if lane.distance(walls) >= HIP + 0.25:
+            (good if abs(d) >= 0.55 else spare).append(lane)
+    return good or spare or [path]
+
+
+def walkers(
+    path: LineString, walls: shapely.Geometry, n: int, speed: float, rng: np.random.Generator
+) -> tuple[list[LineString], list[dict[str, Any]]]:
+    """Each walker's lane, start (arc length), direction and speed; listed in the companion."""
+    lanes = _lanes(path, walls)
+    picked = [lanes[i] for i in rng.integers(0, len(lanes), size=n)]
+    info = [
+        {
+            "kind": "person",
+            "id": f"person:{i}",
+            "start_s": float(rng.uniform(0, lane.length)),
+            "direction": int(rng.choice([-1, 1])),
+            "speed": float(speed * rng.uniform(0.8, 1.2)),
+            "lateral": float(shapely.Point(lane.coords[0]).distance(path)),
+        }
+        for i, lane in enumerate(picked)
+    ]
+    return picked, info
+
+
+def legs(lanes: list[LineString], people: list[dict[str, Any]], times: np.ndarray) -> np.ndarray:
+    """Leg centres ``(len(times), 2 * len(people), 2)`` at each time."""
+    out = np.zeros((len(times), 2 * len(people), 2))
+    for j, (path, p) in enumerate(zip(lanes, people, strict=True)):
+        L = path.length
+        s = np.mod(p["start_s"] + p["direction"] * p["speed"] * times, L)
+        here = shapely.get_coordinates(shapely.line_interpolate_point(path, s))
+        ahead = shapely.get_coordinates(shapely.line_interpolate_point(path, np.mod(s + 0.1, L)))
+        t = (ahead - here) * p["direction"]
+        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+        nrm = np.column_stack([-t[:, 1], t[:, 0]])
+        body = here
+        swing = 0.5 * STRIDE * np.sin(2 * np.pi * CADENCE * p["speed"] * times)[:, None] * t
+        out[:, 2 * j] = body + HIP * nrm + swing
+        out[:, 2 * j + 1] = body - HIP * nrm - swing
+    return out

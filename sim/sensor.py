@@ -1,0 +1,101 @@
+"""The 2D LiDAR: beam geometry, the base_link -> laser mount, and range noise per REP-117.
+
+Convention (the one ROS tools assume, so tf does the mirroring):
+- ``ranges[i]`` is measured at ``theta_i = angle_min + i * angle_increment`` in the **laser
+  frame**, counter-clockwise about the laser's own z axis; the fan is symmetric about x.
+- The mount is ``base_link -> laser`` = translation ``mount_xyz`` and rotation
+  ``Rz(mount_yaw) * Rx(roll)``, with ``roll = pi`` for the paper's upside-down scanner. Upside
+  down, the laser's z axis points at the floor, so a beam at ``theta_i`` in the laser frame points
+  at ``mount_yaw - theta_i`` in base_link: the beam order is mirrored (index 0 is on the robot's
+  left instead of its right). Re-project with the tf, never by assuming ``+theta``.
+- No return within range is ``+inf``, an erroneous reading ``NaN``, closer than ``range_min``
+  ``-inf`` (REP-117). Scans are instantaneous (``time_increment = 0``): no motion distortion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bimloc.sim.config import LidarConfig
+from bimloc.sim.raycast import cast_circles, cast_segments
+
+
+def increment(cfg: LidarConfig) -> float:
+    return float(np.deg2rad(cfg.fov_deg) / cfg.beams)
+
+
+def angle_min(cfg: LidarConfig) -> float:
+    return -0.5 * (cfg.beams - 1) * increment(cfg)
+
+
+def laser_angles(cfg: LidarConfig) -> np.ndarray:
+    """``theta_i`` of each beam in the laser frame (what LaserScan's angle fields describe)."""
+    return angle_min(cfg) + increment(cfg) * np.arange(cfg.beams)
+
+
+def mirror(cfg: LidarConfig) -> float:
+    """-1 for an upside-down mount (beam angles negate in base_link), +1 otherwise."""
+    return -1.0 if cfg.upside_down else 1.0
+
+
+def base_angles(cfg: LidarConfig) -> np.ndarray:
+    """Direction of beam ``i`` in base_link (radians), for the same indices as ``ranges``."""
+    return cfg.mount_yaw + mirror(cfg) * laser_angles(cfg)
+
+
+def mount_rpy(cfg: LidarConfig) -> tuple[float, float, float]:
+    return (np.pi if cfg.upside_down else 0.0, 0.0, cfg.mount_yaw)
+
+
+def quat_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) for ROS fixed-axis roll-pitch-yaw (R = Rz Ry Rx)."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return (
+        float(sr * cp * cy - cr * sp * sy),
+        float(cr * sp * cy + sr * cp * sy),
+        float(cr * cp * sy - sr * sp * cy),
+        float(cr * cp * cy + sr * sp * sy),
+    )
+
+
+def laser_origins(poses: np.ndarray, cfg: LidarConfig) -> tuple[np.ndarray, np.ndarray]:
+    """World position of the laser and the heading its beam fan is measured from, per pose."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    mx, my = cfg.mount_xyz[0], cfg.mount_xyz[1]
+    xy = poses[:, :2] + np.column_stack([c * mx - s * my, s * mx + c * my])
+    return xy, poses[:, 2]
+
+
+def true_ranges(
+    poses: np.ndarray, segments: np.ndarray, legs: np.ndarray, leg_radius: float, cfg: LidarConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free ranges ``(N, beams)`` in laser-frame beam order, and the incidence cosine."""
+    xy, yaw = laser_origins(poses, cfg)
+    base = base_angles(cfg)
+    # cast an ascending fan, then put it back in laser order (mirrored when upside down)
+    order = np.argsort(base)
+    a0, step = float(base[order[0]]), increment(cfg)
+    r, cosinc = cast_segments(xy, yaw, segments, a0, step, cfg.beams, cfg.range_max)
+    if legs.size:
+        r_legs = cast_circles(xy, yaw, legs, leg_radius, a0, step, cfg.beams)
+        people = r_legs < r
+        r = np.minimum(r, r_legs)
+        cosinc[people] = 1.0
+    inv = np.empty_like(order)
+    inv[order] = np.arange(len(order))
+    return r[:, inv], cosinc[:, inv]
+
+
+def measure(true_r: np.ndarray, cosinc: np.ndarray, cfg: LidarConfig, rng: np.random.Generator) -> np.ndarray:
+    """What the scanner reports: Gaussian noise, grazing and random dropouts (+inf), a few NaN,
+    ``-inf`` below ``range_min``; float32 like the message."""
+    r = true_r + rng.normal(0.0, cfg.noise_sigma, true_r.shape)
+    r[~np.isfinite(true_r) | (r > cfg.range_max)] = np.inf
+    r[cosinc < np.cos(np.deg2rad(cfg.grazing_deg))] = np.inf
+    u = rng.random(true_r.shape)
+    r[u < cfg.dropout_prob] = np.inf
+    r[(u >= cfg.dropout_prob) & (u < cfg.dropout_prob + cfg.nan_prob)] = np.nan
+    r[r < cfg.range_min] = -np.inf
+    return r.astype(np.float32)

@@ -1,0 +1,217 @@
+"""A path a wheeled robot could drive through the storey, and its timing.
+
+The free space is the storey minus the as-built walls grown by the robot radius; the region
+holding the start (or the largest enclosed one) is followed at ``clearance`` from the walls
+(a wall-following loop, like a tele-operated run round a corridor), its corners rounded to
+``corner_radius``. Speed is limited by the yaw rate, the lateral and the tangential
+acceleration, so the robot slows down in turns and starts and stops smoothly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry.polygon import orient
+
+from bimloc.errors import BimlocError
+from bimloc.sim.config import TrajectoryConfig
+
+DS = 0.05  # m, path resampling step
+PAUSE = 1.0  # s standing still at the start and the end (lets a localizer settle)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The planned motion. ``path`` is the geometric loop (one lap); the arrays are a dense
+    arc-length table ``s -> (x, y, yaw)`` with time ``t`` and speed ``v`` along it."""
+
+    path: LineString
+    closed: bool
+    laps: int
+    s: np.ndarray
+    xy: np.ndarray
+    yaw: np.ndarray  # unwrapped
+    t: np.ndarray
+    v: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] + PAUSE)
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses ``(n, 3)`` (x, y, yaw unwrapped), forward speed and yaw rate at ``times`` (s
+        from the start)."""
+        tt = np.asarray(times, float) - PAUSE
+        s = np.interp(tt, self.t, self.s)
+        x = np.interp(s, self.s, self.xy[:, 0])
+        y = np.interp(s, self.s, self.xy[:, 1])
+        yaw = np.interp(s, self.s, self.yaw)
+        v = np.interp(tt, self.t, self.v, left=0.0, right=0.0)
+        dyaw = np.gradient(self.yaw, self.s, edge_order=1)
+        w = np.interp(s, self.s, dyaw) * v
+        return np.column_stack([x, y, yaw]), v, w
+
+
+def free_region(obstacles: shapely.Geometry, robot_radius: float, start: Point | None) -> Polygon:
+    """The enclosed free region the robot centre can reach: the one holding ``start`` if given,
+    else the one with the longest boundary (a corridor ring or rooms joined by doors, rather
+    than the biggest closed room)."""
+    grown = obstacles.buffer(robot_radius, quad_segs=8)
+    outer = shapely.box(*obstacles.bounds).buffer(2.0, join_style="mitre")
+    free = outer.difference(grown)
+    pieces = [p for p in shapely.get_parts(free) if not p.exterior.intersects(outer.exterior)]
+    pieces = [p for p in pieces if not p.is_empty and p.area > 0.5]
+    if start is not None:
+        hit = [p for p in pieces if p.contains(start)]
+        if not hit:
+            raise BimlocError(
+                f"trajectory: start ({start.x:.2f}, {start.y:.2f}) is not in enclosed free space "
+                f"at least {robot_radius} m from every wall"
+            )
+        return hit[0]
+    if not pieces:
+        raise BimlocError("trajectory: the storey has no enclosed free space (are the walls closed?)")
+    return max(pieces, key=lambda p: p.length)  # corridors and connected rooms: most wall to see
+
+
+def _round(poly: Polygon, radius: float) -> Polygon:
+    """Round concave and convex corners to ``radius`` (closing, then opening)."""
+    if radius <= 0:
+        return poly
+    out = poly.buffer(radius, quad_segs=32).buffer(-2 * radius, quad_segs=32).buffer(radius, quad_segs=32)
+    return max(shapely.get_parts(out), key=lambda p: p.area) if not out.is_empty else out
+
+
+def wall_loop(region: Polygon, obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> LineString:
+    """The region's outer boundary pulled in to ``clearance`` from the walls, corners rounded.
+    Narrow corridors reduce the clearance; tight corners reduce the radius, down to what fits."""
+    min_gap = cfg.robot_radius + 0.05
+    clearance = cfg.clearance
+    while clearance >= min_gap:
+        inner = region.buffer(-(clearance - cfg.robot_radius), quad_segs=32)
+        if not inner.is_empty:
+            core = max(shapely.get_parts(inner), key=lambda p: p.area)
+            radius = cfg.corner_radius
+            while radius >= 0.05:
+                loop = _round(Polygon(core.exterior), radius)
+                if not loop.is_empty:
+                    ring = LineString(orient(loop, 1.0).exterior.coords)
+                    if ring.distance(obstacles) >= min_gap and ring.length > 4 * np.pi * cfg.robot_radius:
+                        return ring
+                radius *= 0.7
+        clearance *= 0.85
+    raise BimlocError("trajectory: no loop fits in the free space (corridor narrower than the robot?)")
+
+
+def waypoint_loop(points: np.ndarray, obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> LineString:
+    """A smooth closed curve (periodic spline) through user waypoints; refused if it touches a wall."""
+    from scipy.interpolate import splev, splprep
+
+    pts = np.vstack([points, points[:1]])
+    tck, _ = splprep([pts[:, 0], pts[:, 1]], s=0, per=True)
+    n = max(200, int(LineString(pts).length / DS) * 2)
+    x, y = splev(np.linspace(0, 1, n), tck)
+    ring = LineString(np.column_stack([x, y]))
+    gap = ring.distance(obstacles)
+    if gap < cfg.robot_radius:
+        raise BimlocError(
+            f"trajectory: the loop through the waypoints passes {gap:.2f} m from a wall "
+            f"(robot radius {cfg.robot_radius} m)"
+        )
+    return ring
+
+
+def _resample_ring(ring: LineString) -> np.ndarray:
+    n = max(16, round(ring.length / DS))
+    d = np.linspace(0.0, ring.length, n, endpoint=False)
+    return shapely.get_coordinates(shapely.line_interpolate_point(ring, d))
+
+
+def _smooth_periodic(a: np.ndarray, width: int) -> np.ndarray:
+    """Circular moving average (arc facets of the buffered polygon would spike the curvature)."""
+    if width < 2:
+        return a
+    k = np.ones(width) / width
+    pad = np.concatenate([a[-width:], a, a[:width]])
+    out = np.stack([np.convolve(pad[:, j], k, mode="same") for j in range(a.shape[1])], axis=1)
+    return out[width:-width]
+
+
+def _heading(xy: np.ndarray) -> np.ndarray:
+    d = np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def _start_index(xy: np.ndarray, kappa: np.ndarray, start: tuple[float, ...]) -> int:
+    """At the given start, else in the middle of the longest straight stretch."""
+    if start:
+        return int(np.argmin(np.hypot(*(xy - np.asarray(start[:2])).T)))
+    turning = np.abs(kappa) > 0.2
+    if not turning.any():
+        return 0
+    idx = np.flatnonzero(turning)
+    n = len(xy)
+    dist = np.full(n, n)
+    for off in (-n, 0, n):  # circular distance (in samples) to the nearest turning point
+        dist = np.minimum(dist, np.abs(np.arange(n)[:, None] - (idx + off)[None]).min(axis=1))
+    return int(np.argmax(dist))
+
+
+def _profile(s: np.ndarray, kappa: np.ndarray, cfg: TrajectoryConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Speed and time along s: limited by yaw rate and lateral accel, ramped by tangential accel."""
+    k = np.maximum(np.abs(kappa), 1e-9)
+    vmax = np.minimum.reduce([np.full_like(k, cfg.speed), cfg.max_yaw_rate / k, np.sqrt(cfg.max_accel / k)])
+    ds = np.diff(s)
+    v = vmax.copy()
+    v[0] = 0.0
+    for i in range(1, len(v)):
+        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * cfg.max_accel * ds[i - 1]))
+    v[-1] = 0.0
+    for i in range(len(v) - 2, -1, -1):
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * cfg.max_accel * ds[i]))
+    dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
+    return v, np.concatenate([[0.0], np.cumsum(dt)])
+
+
+def plan(obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> Motion:
+    """The robot's motion through the as-built storey (``obstacles``: every physical surface)."""
+    start = Point(cfg.start[:2]) if cfg.start else None
+    if cfg.waypoints:
+        ring = waypoint_loop(np.asarray(cfg.waypoints, float), obstacles, cfg)
+    else:
+        ring = wall_loop(free_region(obstacles, cfg.robot_radius, start), obstacles, cfg)
+    xy = _smooth_periodic(_resample_ring(ring), 7)
+    if shapely.Polygon(xy).exterior.is_ccw != (cfg.direction == "ccw"):
+        xy = xy[::-1]
+    heading = _heading(xy)
+    if len(cfg.start) == 3:  # a start heading against the loop's direction turns the loop round
+        i = int(np.argmin(np.hypot(*(xy - np.asarray(cfg.start[:2])).T)))
+        if np.cos(heading[i] - cfg.start[2]) < 0:
+            xy = xy[::-1]
+            heading = _heading(xy)
+    seg = np.hypot(*(np.roll(xy, -1, axis=0) - xy).T)
+    kappa = np.angle(np.exp(1j * (np.roll(heading, -1) - heading))) / np.maximum(seg, 1e-9)
+    kappa = _smooth_periodic(kappa[:, None], 5)[:, 0]
+    i0 = _start_index(xy, kappa, cfg.start)
+    xy, heading, kappa, seg = (np.roll(a, -i0, axis=0) for a in (xy, heading, kappa, seg))
+    lap = float(seg.sum())
+    closed = lap <= 1.5 * cfg.length
+    laps = max(1, round(cfg.length / lap)) if closed else 1
+    xy_all = np.vstack([np.tile(xy, (laps, 1)), xy[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.tile(seg, laps))])
+    yaw = np.unwrap(np.concatenate([np.tile(heading, laps), heading[:1]]))
+    kap = np.concatenate([np.tile(kappa, laps), kappa[:1]])
+    if not closed:
+        keep = s <= cfg.length
+        xy_all, s, yaw, kap = xy_all[keep], s[keep], yaw[keep], kap[keep]
+    v, t = _profile(s, kap, cfg)
+    return Motion(
+        path=LineString(np.vstack([xy, xy[:1]])), closed=closed, laps=laps, s=s, xy=xy_all, yaw=yaw, t=t, v=v
+    )

@@ -1,0 +1,236 @@
+"""The building as built, not as modelled: the segments the LiDAR beam can hit.
+
+Built from the physical geometry of the map (wall faces, column outlines), not from the
+perception flags: a wall switched off for localization still reflects the beam. Each wall's
+faces are closed by short end caps (the model has only the long faces; a real wall end is solid).
+Every deviation from the model is listed in ``perturbations`` by GlobalId, so a comparison
+can be scored against it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import shapely
+import shapely.ops
+from shapely.geometry import LineString, Polygon
+
+from bimloc.errors import BimlocError
+from bimloc.query.features import MapFeature
+from bimloc.sim.config import WorldConfig
+
+
+@dataclass(frozen=True)
+class World:
+    """As-built static segments ``(S, 4)`` as ``x0 y0 x1 y1``; ``owner[i]`` indexes ``labels``
+    (a GlobalId, or ``clutter:N`` / ``partition:N`` for things not in the model). ``visible`` is
+    False for glass: the robot cannot drive through it but the LiDAR sees through it."""
+
+    segments: np.ndarray
+    owner: np.ndarray
+    labels: tuple[str, ...]
+    visible: np.ndarray
+    perturbations: tuple[dict[str, Any], ...] = field(default=())
+
+    @property
+    def lidar_segments(self) -> np.ndarray:
+        return self.segments[self.visible]
+
+    def lines(self) -> shapely.MultiLineString:
+        """All physical surfaces, glass included: what the robot must not drive through."""
+        s = self.segments
+        return shapely.multilinestrings(np.stack([s[:, :2], s[:, 2:]], axis=1))
+
+    def add(self, segs: np.ndarray, label: str, perturbation: dict[str, Any]) -> World:
+        """A world with one more object (clutter, partition) not in the model."""
+        labels = (*self.labels, label)
+        return replace(
+            self,
+            segments=np.vstack([self.segments, segs]),
+            owner=np.concatenate([self.owner, np.full(len(segs), len(labels) - 1)]),
+            labels=labels,
+            visible=np.concatenate([self.visible, np.ones(len(segs), bool)]),
+            perturbations=(*self.perturbations, perturbation),
+        )
+
+
+def geometry_segments(geom: shapely.Geometry) -> np.ndarray:
+    """Consecutive vertex pairs of every line or ring in ``geom`` as ``(n, 4)``."""
+    if isinstance(geom, Polygon):
+        geom = geom.boundary
+    parts = shapely.get_parts(geom)
+    out = []
+    for part in parts:
+        c = shapely.get_coordinates(part)
+        if len(c) >= 2:
+            out.append(np.hstack([c[:-1], c[1:]]))
+    return np.vstack(out) if out else np.zeros((0, 4))
+
+
+def _caps(faces: list[np.ndarray], max_cap: float) -> np.ndarray:
+    """End caps joining each face end to the nearest end of another face of the same wall."""
+    if len(faces) < 2:
+        return np.zeros((0, 4))
+    ends = np.array([[f[0, :2], f[-1, 2:]] for f in faces])  # (F, 2 ends, 2)
+    pts = ends.reshape(-1, 2)
+    face_of = np.repeat(np.arange(len(faces)), 2)
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    d[face_of[:, None] == face_of[None]] = np.inf
+    j = d.argmin(axis=1)
+    i = np.arange(len(pts))
+    keep = (d[i, j] <= max_cap) & (d[i, j] > 1e-9)
+    pairs = {(min(a, b), max(a, b)) for a, b in zip(i[keep], j[keep], strict=True)}
+    return np.array([[*pts[a], *pts[b]] for a, b in sorted(pairs)]).reshape(-1, 4)
+
+
+def _normal(segs: np.ndarray) -> np.ndarray:
+    """Unit normal of a wall: perpendicular to its longest segment."""
+    d = segs[:, 2:] - segs[:, :2]
+    k = np.argmax(np.hypot(d[:, 0], d[:, 1]))
+    t = d[k] / np.hypot(*d[k])
+    return np.array([-t[1], t[0]])
+
+
+def _pick(ids: Sequence[str], n: int, rng: np.random.Generator, what: str) -> list[str]:
+    if n > len(ids):
+        raise BimlocError(f"world: cannot pick {n} random walls to {what}: only {len(ids)} available")
+    return [ids[i] for i in sorted(rng.choice(len(ids), size=n, replace=False))] if n else []
+
+
+def build_world(features: Sequence[MapFeature], cfg: WorldConfig, rng: np.random.Generator) -> World:
+    """The as-built static world from the model's wall faces and columns, with glass, missing and
+    displaced walls applied as ``cfg`` says."""
+    by_el: dict[str, list[np.ndarray]] = {}
+    glass: dict[str, bool] = {}
+    walls: list[str] = []
+    for f in features:
+        if f.kind not in ("wall_face", "column") or f.geometry.is_empty:
+            continue
+        segs = geometry_segments(f.geometry)
+        if not len(segs):
+            continue
+        if f.global_id not in by_el and f.kind == "wall_face":
+            walls.append(f.global_id)
+        by_el.setdefault(f.global_id, []).append(segs)
+        glass[f.global_id] = glass.get(f.global_id, False) or f.glass
+    if not by_el:
+        raise BimlocError("world: the storey has no wall faces or columns to simulate")
+    unknown = [
+        g for g in (*cfg.glass_ids, *cfg.missing_ids, *(d.global_id for d in cfg.displaced)) if g not in by_el
+    ]
+    if unknown:
+        raise BimlocError(
+            f"world: no wall or column with GlobalId {', '.join(sorted(set(unknown)))} on this storey"
+        )
+
+    perturbations: list[dict[str, Any]] = []
+    for g in cfg.glass_ids:
+        glass[g] = True
+    for g in sorted(k for k, v in glass.items() if v):
+        if cfg.glass_invisible:
+            perturbations.append(
+                {"kind": "glass", "global_id": g, "modelled_as_glass": g not in cfg.glass_ids}
+            )
+
+    solid = [g for g in walls if not glass[g]]
+    missing = list(cfg.missing_ids) + _pick(
+        [g for g in solid if g not in cfg.missing_ids], cfg.missing_random, rng, "remove"
+    )
+    perturbations += [{"kind": "missing", "global_id": g} for g in missing]
+
+    shifts: dict[str, np.ndarray] = {}
+    for d in cfg.displaced:
+        n = _normal(np.vstack(by_el[d.global_id]))
+        vec = np.array([d.dx or 0.0, d.dy or 0.0]) if d.dx is not None or d.dy is not None else d.offset * n
+        shifts[d.global_id] = vec
+    pool = [g for g in solid if g not in missing and g not in shifts]
+    lo, hi = cfg.displaced_range
+    for g in _pick(pool, cfg.displaced_random, rng, "displace"):
+        shifts[g] = rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]) * _normal(np.vstack(by_el[g]))
+    for g, vec in shifts.items():
+        n = _normal(np.vstack(by_el[g]))
+        perturbations.append(
+            {
+                "kind": "displaced",
+                "global_id": g,
+                "dx": float(vec[0]),
+                "dy": float(vec[1]),
+                "offset": float(np.hypot(*vec)),
+                "normal_offset": float(vec @ n),
+                "normal": [float(n[0]), float(n[1])],
+            }
+        )
+
+    segs_all, owner, visible = [], [], []
+    labels = tuple(g for g in by_el if g not in missing)
+    for i, g in enumerate(labels):
+        segs = np.vstack([*by_el[g], _caps(by_el[g], cfg.max_cap)])
+        if g in shifts:
+            segs = segs + np.tile(shifts[g], 2)
+        segs_all.append(segs)
+        owner.append(np.full(len(segs), i))
+        visible.append(np.full(len(segs), not (glass[g] and cfg.glass_invisible)))
+    return World(
+        segments=np.vstack(segs_all),
+        owner=np.concatenate(owner),
+        labels=labels,
+        visible=np.concatenate(visible),
+        perturbations=tuple(perturbations),
+    )
+
+
+def box_segments(cx: float, cy: float, w: float, h: float, yaw: float) -> np.ndarray:
+    """The four sides of a rotated rectangle (a furniture box or a thin partition)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    corners = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2 @ np.array([[c, s], [-s, c]]) + [cx, cy]
+    return np.hstack([corners, np.roll(corners, -1, axis=0)])
+
+
+def add_unmodelled(
+    world: World, path: LineString, keep_clear: float, cfg: WorldConfig, rng: np.random.Generator
+) -> World:
+    """Clutter boxes and extra partitions in the free space, at least ``keep_clear`` from the path
+    (so the planned loop stays drivable) and not crossing any wall."""
+    if not cfg.clutter and not cfg.extra_partitions:
+        return world
+    walls = world.lines()
+    minx, miny, maxx, maxy = walls.bounds
+    lane = path.buffer(keep_clear)
+    specs = [("clutter", i) for i in range(cfg.clutter)] + [
+        ("partition", i) for i in range(cfg.extra_partitions)
+    ]
+    for kind, i in specs:
+        for _attempt in range(2000):
+            x, y = rng.uniform(minx, maxx), rng.uniform(miny, maxy)
+            yaw = rng.uniform(0, np.pi)
+            if kind == "clutter":
+                w, h = rng.uniform(*cfg.clutter_size, size=2)
+            else:
+                w, h = rng.uniform(*cfg.partition_length), 0.1
+            segs = box_segments(x, y, w, h, yaw)
+            poly = shapely.Polygon(segs[:, :2])
+            centre = shapely.Point(x, y)
+            sight = shapely.LineString([(x, y), *shapely.ops.nearest_points(path, centre)[0].coords])
+            if path.distance(poly) > keep_clear + 1.5 or poly.intersects(lane) or poly.intersects(walls):
+                continue
+            if sight.intersects(walls):  # behind a wall: never seen from the path
+                continue
+            world = world.add(
+                segs,
+                f"{kind}:{i}",
+                {
+                    "kind": kind,
+                    "id": f"{kind}:{i}",
+                    "center": [float(x), float(y)],
+                    "size": [float(w), float(h)],
+                    "yaw": float(yaw),
+                },
+            )
+            walls = world.lines()
+            break
+        else:
+            raise BimlocError(f"world: found no free place for {kind} {i} beside the path")
+    return world
