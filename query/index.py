@@ -47,7 +47,7 @@ def _tree(geoms: list[BaseGeometry]) -> shapely.STRtree:
     return shapely.STRtree(np.asarray(geoms, dtype=object) if geoms else np.empty(0, dtype=object))
 
 
-@dataclass
+@dataclass(eq=False)
 class GeometryIndex:
     """All geometry literals of a store. ``literals[i]`` is the term, ``geos[i]`` its parse."""
 

@@ -157,9 +157,9 @@ def relate(a: object, b: object, pattern: object) -> ox.Literal | None:
     return boolean(shapely.relate_pattern(p[0].geom, p[1].geom, pattern.value.upper()))
 
 
-def get_srid(a: object) -> ox.NamedNode | None:
-    g = parse_term(a)
-    return None if g is None else ox.NamedNode(g.crs)
+def get_srid(a: object) -> ox.Literal | None:
+    g = parse_term(a)  # GeoSPARQL 1.0: the CRS IRI as an xsd:anyURI
+    return None if g is None else ox.Literal(g.crs, datatype=ox.NamedNode(XSD + "anyURI"))
 
 
 def _measure(op: Callable[[Geo], float | int | bool]) -> Fn:

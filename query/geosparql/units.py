@@ -13,6 +13,7 @@ import math
 import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
+from shapely.ops import nearest_points
 
 from bimloc.ontology import UOM
 
@@ -86,7 +87,7 @@ def geographic_distance_m(a: BaseGeometry, b: BaseGeometry) -> float:
     """Metres between the nearest points of two lon/lat geometries (0 when they intersect)."""
     if a.intersects(b):
         return 0.0
-    p, q = shapely.ops.nearest_points(a, b)
+    p, q = nearest_points(a, b)
     return geodesic_m(p.x, p.y, q.x, q.y)
 
 

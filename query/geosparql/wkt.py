@@ -118,6 +118,8 @@ def _gml(el: ET.Element) -> BaseGeometry:
 @lru_cache(maxsize=50_000)
 def parse_gml(lexical: str) -> Geo:
     """A gmlLiteral (one GML geometry element); the CRS comes from its ``srsName``."""
+    if not lexical.strip():  # GeoSPARQL 1.1: an empty literal is the empty geometry
+        return Geo(shapely.GeometryCollection(), CRS84, GML_LITERAL)
     try:
         root = ET.fromstring(lexical.strip())
     except ET.ParseError as exc:

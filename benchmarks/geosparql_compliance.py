@@ -1,0 +1,141 @@
+"""GeoSPARQL 1.0 compliance: run the GeoSPARQL Compliance Benchmark (Jovanovik et al. 2021) and
+print passed/total per requirement and overall.
+
+    .venv/bin/python benchmarks/geosparql_compliance.py [--embedded | --endpoint URL] [-v]
+
+Default is HTTP: the dataset is loaded into a temporary store served by ``bimloc serve``
+(falls back to the embedded store, saying so, where the server is not available). A query
+passes when its result equals the expected ``.srx`` answer or one of its alternatives as a set
+of solutions (:mod:`bimloc.query.geosparql.compare`). Baseline measured on this machine: Jena
+Fuseki 5.6.0 (GeoSPARQL module) 63/206.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import re
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import pyoxigraph as ox
+
+from bimloc.query.geosparql.compare import Solution, read_srx, same_solutions
+
+BENCH = Path(__file__).resolve().parents[2] / "shared" / "data" / "geosparql-benchmark"
+FUSEKI_BASELINE = 63
+
+
+def requirement(query_file: Path) -> str:
+    m = re.match(r"query-r(\d+)", query_file.stem)
+    return f"R{int(m.group(1)):02d}" if m else "extra"
+
+
+def answers(bench: Path, stem: str) -> list[Path]:
+    d = bench / "gsb_answers"
+    return sorted([d / f"{stem}.srx", *d.glob(f"{stem}-alternative-*.srx")], key=str)
+
+
+def _load(store, bench: Path, entailment: bool = False) -> None:
+    """The dataset into ``store``'s default graph, with RDFS entailment materialised if asked
+    (bimloc reasons no RDFS on the fly; the queries marked ``# INFERENCE`` need it)."""
+    from bimloc.query.geosparql.properties import rdfs_closure
+
+    store.store.load(path=str(bench / "gsb_dataset" / "dataset.rdf"), format=ox.RdfFormat.RDF_XML)
+    if entailment:
+        rdfs_closure(store)
+
+
+def load_embedded(bench: Path, entailment: bool = False):
+    """An in-memory store with the dataset and bimloc's GeoSPARQL installed."""
+    from bimloc.query.geosparql import install
+    from bimloc.query.store import EmbeddedStore
+
+    store = EmbeddedStore(None)
+    _load(store, bench, entailment)
+    install(store)
+    return store
+
+
+def run(store, query_file: Path) -> list[Solution] | bool | str:
+    from bimloc.errors import BimlocError
+
+    try:
+        res = store.query(query_file.read_text())
+    except (BimlocError, OSError, ValueError) as exc:
+        return f"error: {exc}"
+    return res if isinstance(res, bool | list) else "error: not a SELECT/ASK result"
+
+
+def score(store, entailed, bench: Path, verbose: bool = False) -> dict[str, list[bool]]:
+    """Queries marked ``# INFERENCE`` by the benchmark run on ``entailed``, the rest on ``store``."""
+    per_req: dict[str, list[bool]] = defaultdict(list)
+    for q in sorted((bench / "gsb_queries").glob("*.rq")):
+        got = run(entailed if "# INFERENCE" in q.read_text() else store, q)
+        ok = False
+        for a in answers(bench, q.stem):
+            if not a.exists():
+                continue
+            _, want = read_srx(a)
+            if isinstance(got, bool) or isinstance(want, bool):
+                ok = got == want
+            elif isinstance(got, list):
+                ok = same_solutions(got, want)
+            if ok:
+                break
+        per_req[requirement(q)].append(ok)
+        if verbose and not ok:
+            print(f"  FAIL {q.stem}: {str(got)[:300]}")
+    return per_req
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--embedded", action="store_true", help="query the in-process store")
+    mode.add_argument("--endpoint", help="an already running SPARQL endpoint holding the dataset")
+    ap.add_argument("--bench", type=Path, default=BENCH)
+    ap.add_argument("-v", "--verbose", action="store_true", help="print each failing query")
+    args = ap.parse_args()
+    if not args.bench.is_dir():
+        print(f"skipped: benchmark data not found at {args.bench}")
+        return 0
+    with contextlib.ExitStack() as stack:
+        if args.endpoint:
+            from _serve import HttpStore
+
+            store = entailed = HttpStore(args.endpoint)
+            label = f"endpoint {args.endpoint} (its own entailment regime)"
+        elif args.embedded:
+            store, entailed = load_embedded(args.bench), load_embedded(args.bench, True)
+            label = "embedded store"
+        else:
+            from _serve import serve, store_dir_from
+
+            root = Path(stack.enter_context(tempfile.TemporaryDirectory()))
+            plain = store_dir_from(lambda s: _load(s, args.bench), root, "plain")
+            rdfs = store_dir_from(lambda s: _load(s, args.bench, True), root, "rdfs")
+            store, entailed = stack.enter_context(serve(plain)), stack.enter_context(serve(rdfs))
+            label = "bimloc serve over HTTP"
+        t0 = time.perf_counter()
+        per_req = score(store, entailed, args.bench, args.verbose)
+        dt = time.perf_counter() - t0
+    print(f"GeoSPARQL compliance benchmark, {label}")
+    for req in sorted(per_req):
+        r = per_req[req]
+        print(f"  {req:6s} {sum(r):3d}/{len(r):<3d}")
+    core = [ok for req, rs in per_req.items() if req != "extra" for ok in rs]
+    passed = sum(core)
+    print(
+        f"overall: {passed}/{len(core)} requirement queries passed in {dt:.1f} s "
+        f"(extra examples {sum(per_req['extra'])}/{len(per_req['extra'])})"
+    )
+    print(f"baseline Jena Fuseki 5.6.0: {FUSEKI_BASELINE}/206 -> ratio {passed / FUSEKI_BASELINE:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
