@@ -1,0 +1,158 @@
+"""Map -> sensor association with explicit feature ids. Precision over recall: a detection that
+fits two different map features is refused, not guessed.
+
+Walls are gated on the normal angle, the distance and the overlap of the measured segment with
+the visible part of the map face; corners and column vertices on position and on the direction
+of the two faces meeting there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bimloc.localizer import se2
+from bimloc.localizer.config import AssociateConfig
+from bimloc.localizer.extract import LShape, ScanFeatures, Segment
+from bimloc.localizer.predict import Prediction, VisiblePoint, VisibleWall
+from bimloc.query.features import MapFeature
+
+
+@dataclass(frozen=True, slots=True)
+class Association:
+    feature: MapFeature
+    kind: str  # "wall" (distance, angle) | "corner" / "column" (range, bearing)
+    z: np.ndarray  # measurement in the base frame: (rho, alpha) or (range, bearing)
+    cov: np.ndarray  # its 2x2 covariance (from the fit)
+    target: np.ndarray  # map geometry in the world: wall (2, 2) endpoints, point (2,)
+    landmark: str  # id of the map object's variable / face
+    detected: np.ndarray  # what the scan showed, base frame: segment (2, 2) or point (1, 2)
+
+
+def wall_prediction(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """(rho, alpha) of the map line a-b seen from ``pose``, rho >= 0, and its world unit normal
+    pointing away from the robot. This is the paper's Appendix eqs. 3-6 with the typos fixed:
+    the line's points are taken into the robot frame with R(-theta), not R(theta)."""
+    d = b - a
+    n = np.array([-d[1], d[0]]) / np.hypot(*d)
+    rho = float(n @ (a - pose[:2]))
+    if rho < 0:
+        n, rho = -n, -rho
+    return rho, float(se2.wrap(np.arctan2(n[1], n[0]) - pose[2])), n
+
+
+def _wall_candidates(seg: Segment, pose: np.ndarray, walls: list[VisibleWall], cfg: AssociateConfig):
+    ends = se2.from_frame(pose, np.stack([seg.p1, seg.p2]))
+    out = []
+    for w in walls:
+        rho, alpha, n = wall_prediction(pose, w.a, w.b)
+        dr, da = seg.rho - rho, float(se2.wrap(seg.alpha - alpha))
+        if abs(dr) > cfg.distance_gate or abs(da) > cfg.angle_gate:
+            continue
+        u = (w.b - w.a) / np.hypot(*(w.b - w.a))
+        s = np.sort((ends - w.a) @ u)
+        lo, hi = max(s[0], w.s0 - cfg.overlap_tolerance), min(s[1], w.s1 + cfg.overlap_tolerance)
+        if hi - lo < cfg.min_overlap * (s[1] - s[0]):
+            continue
+        cost = (dr / cfg.distance_gate) ** 2 + (da / cfg.angle_gate) ** 2
+        out.append((cost, hi - lo, float(n @ w.a), n, w))
+    return out
+
+
+def _pick(cands: list, cfg: AssociateConfig, same) -> object | None:
+    """The best candidate, or None if a different one is nearly as good. Candidates that are
+    'the same' as the best (one wall line split by doors) do not count as rivals."""
+    if not cands:
+        return None
+    cands = sorted(cands, key=lambda c: c[0])
+    best = cands[0]
+    rivals = [c for c in cands[1:] if not same(best, c)]
+    if rivals and rivals[0][0] < cfg.ambiguity_ratio * best[0] + 1e-3:
+        return None
+    return best
+
+
+def associate_walls(
+    feats: ScanFeatures, pose: np.ndarray, pred: Prediction, min_length: float, cfg: AssociateConfig
+) -> list[Association]:
+    by_face: dict[tuple[str, int], tuple[float, Association]] = {}
+    for seg in feats.segments:
+        if seg.length < min_length:
+            continue  # shorter segments may be doors, furniture, people: not trusted as walls
+        cands = _wall_candidates(seg, pose, pred.walls, cfg)
+
+        def same(c1, c2) -> bool:
+            return abs(c1[2] - c2[2]) < cfg.same_line_distance and abs(c1[3] @ c2[3]) > 0.999
+
+        best = _pick(cands, cfg, same)
+        if best is None:
+            continue
+        # among collinear faces, the one the segment overlaps most carries the id
+        group = [c for c in cands if same(best, c)]
+        _, _, _, _, w = max(group, key=lambda c: c[1])
+        key = (w.feature.iri, id(w))
+        assoc = Association(
+            w.feature,
+            "wall",
+            np.array([seg.rho, seg.alpha]),
+            seg.cov,
+            np.stack([w.a, w.b]),
+            f"{w.feature.iri}",
+            np.stack([seg.p1, seg.p2]),
+        )
+        if key not in by_face or by_face[key][0] < seg.length:
+            by_face[key] = (seg.length, assoc)
+    return [a for _, a in by_face.values()]
+
+
+def _legs_match(ls: LShape, pose: np.ndarray, vp: VisiblePoint, cfg: AssociateConfig) -> bool:
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    legs = ls.directions @ np.array([[c, s], [-s, c]])  # rotate to world
+    dots = legs @ vp.legs.T  # (2 measured, 2 map)
+    tol = np.cos(2 * cfg.angle_gate)
+    return bool((dots[0, 0] > tol and dots[1, 1] > tol) or (dots[0, 1] > tol and dots[1, 0] > tol))
+
+
+def associate_points(
+    feats: ScanFeatures, pose: np.ndarray, pred: Prediction, min_length: float, cfg: AssociateConfig
+) -> list[Association]:
+    """L-shapes -> corners (legs long enough to be walls) or column vertices (legs no longer
+    than the column's faces)."""
+    out: list[Association] = []
+    used: set[str] = set()
+    for ls in feats.lshapes:
+        world = se2.from_frame(pose, ls.point[None, :])[0]
+        cands = []
+        for vp in pred.points:
+            d = float(np.hypot(*(world - vp.point)))
+            if d > cfg.point_gate or not _legs_match(ls, pose, vp, cfg):
+                continue
+            if vp.feature.kind == "corner" and min(ls.lengths) < 0.5 * min_length:
+                continue
+            if vp.feature.kind == "column" and max(ls.lengths) > vp.leg_lengths.max() + cfg.overlap_tolerance:
+                continue
+            cands.append((d / cfg.point_gate, vp))
+        best = _pick(cands, cfg, lambda c1, c2: False)
+        if best is None or best[1].landmark in used:
+            continue
+        vp = best[1]
+        used.add(vp.landmark)
+        x, y = ls.point
+        r = float(np.hypot(x, y))
+        J = np.array([[x / r, y / r], [-y / r**2, x / r**2]])
+        z = np.array([r, np.arctan2(y, x)])
+        kind = "corner" if vp.feature.kind == "corner" else "column"
+        out.append(
+            Association(vp.feature, kind, z, J @ ls.cov @ J.T, vp.point, vp.landmark, ls.point[None, :])
+        )
+    return out
+
+
+def associate(
+    feats: ScanFeatures, pose: np.ndarray, pred: Prediction, min_length: float, cfg: AssociateConfig
+) -> list[Association]:
+    """Every detection that matches exactly one visible, perceivable, non-glass map feature."""
+    return associate_walls(feats, pose, pred, min_length, cfg) + associate_points(
+        feats, pose, pred, min_length, cfg
+    )

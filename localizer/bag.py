@@ -1,0 +1,217 @@
+"""Bag replay through rosbags' AnyReader: ROS1 ``.bag``, ROS2 sqlite3 and mcap alike.
+
+Odometry is read first (it is small) so each scan gets the odometry pose interpolated at its
+own stamp; scans are then streamed. The laser mount comes from ``/tf_static`` (composed up to
+the odometry's child frame) or from the caller; an upside-down mount (roll = pi) becomes a
+mirroring 2x3 affine map, so beams land on the correct side of the robot.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bimloc.errors import BimlocError
+from bimloc.localizer.predict import Sensor
+
+SCAN_TYPE = "sensor_msgs/msg/LaserScan"
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+
+
+@dataclass(frozen=True, slots=True)
+class Scan:
+    index: int
+    stamp: float  # seconds
+    ranges: np.ndarray
+    angles: np.ndarray  # beam angles in the sensor frame
+    odom: np.ndarray  # odometry pose (x, y, yaw) interpolated at ``stamp``
+
+
+def _errors() -> tuple[type[BaseException], ...]:
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as R1
+    from rosbags.rosbag2 import ReaderError as R2
+
+    return (
+        AnyReaderError,
+        R1,
+        R2,
+        sqlite3.DatabaseError,
+        struct.error,
+        EOFError,
+        ValueError,
+        KeyError,
+        IndexError,
+    )
+
+
+def _stamp(header) -> float:
+    return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
+
+
+def _yaw(q) -> float:
+    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+
+
+def _matrix(tr) -> np.ndarray:
+    """4x4 homogeneous matrix of a geometry_msgs/Transform."""
+    x, y, z, w = tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [tr.translation.x, tr.translation.y, tr.translation.z]
+    return T
+
+
+def mount_from_pose(x: float, y: float, yaw: float, upside_down: bool = False) -> np.ndarray:
+    """2x3 affine sensor -> base map from flags; upside down = rolled by pi (y mirrored)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    m = np.array([[c, -s, x], [s, c, y]])
+    if upside_down:
+        m[:, 1] *= -1
+    return m
+
+
+def planar(T: np.ndarray) -> np.ndarray:
+    """The 2x3 affine map of a 3D sensor -> base transform for a horizontal scan plane."""
+    return np.concatenate([T[:2, :2], T[:2, 3:4]], axis=1)
+
+
+class BagReplay:
+    """One bag opened for replay: the sensor, the odometry track and the scans."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        scan_topic: str = "/scan",
+        odom_topic: str = "/odom",
+        mount: np.ndarray | None = None,
+    ) -> None:
+        from rosbags.highlevel import AnyReader
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise BimlocError("bag not found", self.path)
+        self.scan_topic, self.odom_topic = scan_topic, odom_topic
+        try:
+            self.reader = AnyReader([self.path])
+            self.reader.open()
+        except _errors() as exc:
+            raise BimlocError(f"cannot read bag (truncated or not a ROS bag?): {exc}", self.path) from None
+        topics = {c.topic: c.msgtype for c in self.reader.connections}
+        for topic, want in ((scan_topic, SCAN_TYPE), (odom_topic, ODOM_TYPE)):
+            if topic not in topics:
+                raise BimlocError(
+                    f"no topic {topic} in the bag (topics: {', '.join(sorted(topics)) or 'none'})", self.path
+                )
+            if topics[topic] != want:
+                raise BimlocError(f"topic {topic} has type {topics[topic]}, expected {want}", self.path)
+        self._scan_conns = [c for c in self.reader.connections if c.topic == scan_topic]
+        self.count = sum(c.msgcount for c in self._scan_conns)
+        self.odom_times, self.odom_poses, base = self._odometry()
+        self.base_frame = base
+        self._first = self._first_scan()
+        self.laser_frame = self._first.header.frame_id
+        m = mount if mount is not None else self._tf_mount(topics)
+        self.sensor = Sensor(
+            m,
+            float(self._first.angle_min),
+            float(self._first.angle_max),
+            float(self._first.range_min),
+            float(self._first.range_max),
+        )
+        self.duration = float(self.reader.duration) * 1e-9
+
+    def close(self) -> None:
+        self.reader.close()
+
+    def __enter__(self) -> BagReplay:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _messages(self, conns: list) -> Iterator:
+        try:
+            for conn, _t, raw in self.reader.messages(connections=conns):
+                yield self.reader.deserialize(raw, conn.msgtype)
+        except _errors() as exc:
+            raise BimlocError(
+                f"bag is truncated or corrupt ({type(exc).__name__}: {exc})", self.path
+            ) from None
+
+    def _odometry(self) -> tuple[np.ndarray, np.ndarray, str]:
+        conns = [c for c in self.reader.connections if c.topic == self.odom_topic]
+        times, poses, base = [], [], "base_link"
+        for msg in self._messages(conns):
+            p = msg.pose.pose
+            times.append(_stamp(msg.header))
+            poses.append((p.position.x, p.position.y, _yaw(p.orientation)))
+            base = msg.child_frame_id or base
+        if not times:
+            raise BimlocError(f"topic {self.odom_topic} has no messages", self.path)
+        t, p = np.array(times), np.array(poses)
+        order = np.argsort(t, kind="stable")
+        t, p = t[order], p[order]
+        p[:, 2] = np.unwrap(p[:, 2])
+        return t, p, base
+
+    def _first_scan(self):
+        for msg in self._messages(self._scan_conns):
+            return msg
+        raise BimlocError(f"topic {self.scan_topic} has no messages", self.path)
+
+    def _tf_mount(self, topics: dict[str, str]) -> np.ndarray:
+        """sensor -> base from /tf_static (and /tf), composing the chain of parent frames."""
+        if self.laser_frame in ("", self.base_frame):
+            return mount_from_pose(0.0, 0.0, 0.0)
+        edges: dict[str, tuple[str, np.ndarray]] = {}
+        conns = [
+            c for c in self.reader.connections if c.topic in ("/tf_static", "/tf") and c.msgtype == TF_TYPE
+        ]
+        for msg in self._messages(conns):
+            for tr in msg.transforms:
+                edges.setdefault(
+                    tr.child_frame_id.lstrip("/"), (tr.header.frame_id.lstrip("/"), _matrix(tr.transform))
+                )
+        frame, T = self.laser_frame.lstrip("/"), np.eye(4)
+        for _ in range(32):
+            if frame == self.base_frame.lstrip("/"):
+                return planar(T)
+            if frame not in edges:
+                break
+            parent, M = edges[frame]
+            T, frame = M @ T, parent
+        raise BimlocError(
+            f"no transform from laser frame {self.laser_frame!r} to base frame {self.base_frame!r} in /tf_static; "
+            "pass the mount with --laser-pose X Y YAW [--laser-upside-down]",
+            self.path,
+        )
+
+    def odom_at(self, t: float) -> np.ndarray:
+        """Odometry pose at time t, interpolated (held at the ends)."""
+        x = np.interp(t, self.odom_times, self.odom_poses[:, 0])
+        y = np.interp(t, self.odom_times, self.odom_poses[:, 1])
+        yaw = np.interp(t, self.odom_times, self.odom_poses[:, 2])
+        return np.array([x, y, (yaw + np.pi) % (2 * np.pi) - np.pi])
+
+    def scans(self) -> Iterator[Scan]:
+        cache: dict[tuple[float, float, int], np.ndarray] = {}
+        for i, msg in enumerate(self._messages(self._scan_conns)):
+            r = np.asarray(msg.ranges, dtype=float)
+            key = (float(msg.angle_min), float(msg.angle_increment), len(r))
+            if key not in cache:
+                cache[key] = key[0] + key[1] * np.arange(len(r))
+            t = _stamp(msg.header)
+            yield Scan(i, t, r, cache[key], self.odom_at(t))

@@ -1,0 +1,146 @@
+"""The localizer's settings: one frozen dataclass per stage, loadable from TOML.
+
+Defaults follow the paper where it gives a number (6 m query radius, N = 3 objects in the
+horizon) and the Hokuyo UTM-30LX datasheet for the sensor noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from bimloc.errors import BimlocError
+
+
+@dataclass(frozen=True, slots=True)
+class ExtractConfig:
+    """Split-and-merge line extraction (Pfister et al. weighted line fitting)."""
+
+    range_sigma: float = 0.015  # per-beam range noise (m), UTM-30LX: +-30 mm at 3 sigma-ish
+    bearing_sigma: float = 0.0005  # per-beam angular jitter (rad)
+    break_distance: float = 0.15  # a gap this large (plus the beam spacing) starts a new cluster
+    split_distance: float = 0.06  # split a segment where a point is this far from its chord
+    merge_angle: float = 0.15  # try merging neighbours whose lines differ by less (rad)
+    min_points: int = 8  # fewer points than this do not make a segment
+    max_gap: float = 0.35  # a segment may not span an along-line gap larger than this (m)
+    min_column_side: float = 0.12  # shortest visible column face (m)
+    corner_gap: float = 0.12  # endpoints of an L-shape's two legs may be at most this far apart
+    corner_min_angle: float = 1.2  # the two legs of an L-shape meet at least this steeply (rad)
+
+
+@dataclass(frozen=True, slots=True)
+class AssociateConfig:
+    """Gates of the map -> sensor association; ambiguous matches are refused."""
+
+    angle_gate: float = 0.12  # |measured - predicted wall normal angle| (rad)
+    distance_gate: float = 0.25  # |measured - predicted wall distance| (m)
+    overlap_tolerance: float = 0.3  # a segment may stick out of the visible wall part by this (m)
+    min_overlap: float = 0.7  # fraction of the measured segment lying on the map wall
+    point_gate: float = 0.3  # corner / column vertex distance gate (m)
+    ambiguity_ratio: float = 2.0  # second-best cost must exceed best * ratio, or refuse
+    same_line_distance: float = 0.05  # two map faces closer than this on one line are one line
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseConfig:
+    """Factor noise. Map sigmas add to the fit's own covariance: the BIM is not the building."""
+
+    wall_map_distance: float = 0.01  # m
+    wall_map_angle: float = 0.005  # rad
+    point_range: float = 0.02  # m (corner / column vertex)
+    point_bearing: float = 0.01  # rad
+    map_point: float = 0.02  # prior sigma of a map point variable (m)
+    odom_translation: float = 0.05  # sigma per metre travelled (m/m)
+    odom_rotation: float = 0.05  # sigma per metre travelled (rad/m)
+    odom_rotation_per_rad: float = 0.05  # sigma per radian turned (rad/rad)
+    odom_floor: float = 0.002  # minimum odometry sigma (m and rad)
+    huber_k: float = 1.5  # robust kernel threshold (whitened units)
+    inlier_chi: float = 3.0  # a measurement whose whitened residual exceeds this is an outlier
+
+
+@dataclass(frozen=True, slots=True)
+class HorizonConfig:
+    """Moving horizon of keyframe poses (paper: truncated to the last N map objects)."""
+
+    objects: int = 3  # N: distinct map objects kept in the horizon
+    min_poses: int = 3  # never fewer keyframes than this
+    max_poses: int = 60  # never more, whatever N says
+    map_points_as_variables: bool = True  # corners / column vertices as variables with priors
+    iterations: int = 8  # Levenberg-Marquardt iterations per optimisation
+    initial_sigma_xy: float = 0.2  # m: trust in the initial pose (gates allow ~0.25 m)
+    initial_sigma_yaw: float = 0.05  # rad
+
+
+@dataclass(frozen=True, slots=True)
+class LostConfig:
+    """When to say that the track is lost instead of returning a wrong trajectory."""
+
+    no_association_distance: float = 4.0  # m driven without any association
+    residual_limit: float = 4.0  # mean whitened residual per keyframe ...
+    residual_keyframes: int = 5  # ... over this many keyframes in a row
+    initial_check_distance: float = 1.0  # m driven before the initial pose is judged
+    relocalize: bool = True  # search around the pose from semantic features when lost
+    search_radius: float = 2.0  # m
+    search_step: float = 0.25  # m
+    search_yaw_step: float = 0.1  # rad, over +-search_yaw
+    search_yaw: float = 0.5  # rad
+
+
+@dataclass(frozen=True, slots=True)
+class LocalizerConfig:
+    query_radius: float = 6.0  # m, the paper's
+    requery_distance: float = 0.0  # m: reuse the last map query until moved this far (0: always)
+    trigger_distance: float = 0.1  # m driven between detections
+    trigger_angle: float = 0.1  # rad turned between detections
+    max_range: float = 0.0  # m; 0 takes the scan's own range_max
+    extract: ExtractConfig = field(default_factory=ExtractConfig)
+    associate: AssociateConfig = field(default_factory=AssociateConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    horizon: HorizonConfig = field(default_factory=HorizonConfig)
+    lost: LostConfig = field(default_factory=LostConfig)
+
+
+T = TypeVar("T")
+
+
+def from_dict(cls: type[T], data: dict[str, Any], source: str | Path | None = None, where: str = "") -> T:
+    """Build a (nested) config dataclass, refusing unknown keys and wrong types by name."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    kwargs: dict[str, Any] = {}
+    defaults = cls()
+    for key, value in data.items():
+        if key not in fields:
+            raise BimlocError(f"unknown setting {where}{key!r} (known: {', '.join(fields)})", source)
+        current = getattr(defaults, key)
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise BimlocError(f"setting {where}{key} must be a table", source)
+            kwargs[key] = from_dict(type(current), value, source, f"{where}{key}.")
+        elif isinstance(current, bool):
+            if not isinstance(value, bool):
+                raise BimlocError(f"setting {where}{key} must be true or false", source)
+            kwargs[key] = value
+        elif isinstance(current, int | float):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise BimlocError(f"setting {where}{key} must be a number", source)
+            kwargs[key] = type(current)(value)
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def load_config(path: str | Path | None) -> LocalizerConfig:
+    """The defaults, overridden by a TOML file (its tables mirror the dataclasses)."""
+    if path is None:
+        return LocalizerConfig()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise BimlocError("config file not found", p) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise BimlocError(f"not valid TOML: {exc}", p) from None
+    return from_dict(LocalizerConfig, data, p)

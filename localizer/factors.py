@@ -1,0 +1,117 @@
+"""GTSAM factors: the paper's wall model as one analytic CustomFactor per scan, range-bearing
+factors for corners and column vertices, odometry and priors.
+
+Wall model (Appendix eqs. 3-6, derived again because the printed ones have typos). The map wall
+through a, b has the unit normal n = perp(b - a) / |b - a|, flipped so that it points from the
+robot at t = (x, y) to the wall. Seen from pose (t, theta):
+
+    rho   = n . (a - t)                    distance to the wall
+    alpha = atan2(n_y, n_x) - theta        direction of the wall's normal in the robot frame
+
+Neither changes when the robot moves along the wall: the model constrains distance and angle,
+not the position alongside it. GTSAM's Pose2 retraction moves t by R(theta) v and theta by w, so
+
+    d rho / d(v, w)   = (-n^T R(theta), 0)
+    d alpha / d(v, w) = (0, 0, -1)
+
+One CustomFactor holds every wall row of a scan (one Python callback instead of one per wall).
+Each 2-row block is whitened by its own covariance and weighted by its own Huber weight, so an
+outlier wall is down-weighted alone, as a robust noise model per wall would do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gtsam
+import numpy as np
+
+from bimloc.localizer.associate import Association
+
+
+def huber_weight(norm: np.ndarray, k: float) -> np.ndarray:
+    return np.where(norm <= k, 1.0, k / np.maximum(norm, 1e-12))
+
+
+def whiteners(covs: np.ndarray) -> np.ndarray:
+    """(m, 2, 2) matrices W with W^T W = cov^-1 (inverse Cholesky factors)."""
+    L = np.linalg.cholesky(covs)
+    return np.linalg.inv(L)
+
+
+def wall_residuals(
+    pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Raw residuals (m, 2) = predicted - measured (rho, alpha), and their Jacobians (m, 2, 3)
+    with respect to the Pose2 tangent (body-frame v, w)."""
+    d = b - a
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 1])[:, None]
+    rho = np.einsum("ij,ij->i", n, a - pose[:2])
+    flip = np.where(rho < 0, -1.0, 1.0)
+    n, rho = n * flip[:, None], rho * flip
+    alpha = np.arctan2(n[:, 1], n[:, 0]) - pose[2]
+    e = np.stack([rho - z[:, 0], (alpha - z[:, 1] + np.pi) % (2 * np.pi) - np.pi], axis=1)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    H = np.zeros((len(a), 2, 3))
+    H[:, 0, 0] = -(n[:, 0] * c + n[:, 1] * s)
+    H[:, 0, 1] = -(-n[:, 0] * s + n[:, 1] * c)
+    H[:, 1, 2] = -1.0
+    return e, H
+
+
+class WallRows:
+    """Everything one scan's wall factor needs, as arrays."""
+
+    def __init__(self, assocs: Sequence[Association], extra: np.ndarray, huber_k: float) -> None:
+        self.a = np.array([x.target[0] for x in assocs])
+        self.b = np.array([x.target[1] for x in assocs])
+        self.z = np.array([x.z for x in assocs])
+        # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha)
+        self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
+        self.k = huber_k
+
+    def whitened(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Whitened residuals (m, 2), Jacobians (m, 2, 3) and Huber weights (m,)."""
+        e, H = wall_residuals(pose, self.a, self.b, self.z)
+        ew = np.einsum("mij,mj->mi", self.W, e)
+        Hw = np.einsum("mij,mjk->mik", self.W, H)
+        return ew, Hw, huber_weight(np.hypot(ew[:, 0], ew[:, 1]), self.k)
+
+
+def pose_array(p: gtsam.Pose2) -> np.ndarray:
+    return np.array([p.x(), p.y(), p.theta()])
+
+
+def wall_factor(key: int, rows: WallRows) -> gtsam.CustomFactor:
+    """One factor for all wall rows of a scan, analytic Jacobian, per-row Huber weights."""
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+        ew, Hw, w = rows.whitened(pose_array(values.atPose2(this.keys()[0])))
+        sw = np.sqrt(w)[:, None]
+        if H is not None:
+            H[0] = (Hw * sw[:, :, None]).reshape(-1, 3)
+        return (ew * sw).reshape(-1)
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(rows.z)), [key], error)
+
+
+def robust(cov: np.ndarray, k: float) -> gtsam.noiseModel.Base:
+    return gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(k), gtsam.noiseModel.Gaussian.Covariance(cov)
+    )
+
+
+def point_factor(pose_key: int, point_key: int, assoc: Association, extra: np.ndarray, k: float):
+    """Range-bearing to a corner or column vertex (bearing first in GTSAM's measurement)."""
+    r, bearing = assoc.z
+    cov = np.array([[assoc.cov[1, 1], assoc.cov[1, 0]], [assoc.cov[0, 1], assoc.cov[0, 0]]]) + np.diag(extra)
+    return gtsam.BearingRangeFactor2D(pose_key, point_key, gtsam.Rot2(bearing), r, robust(cov, k))
+
+
+def point_residual(pose: np.ndarray, point: np.ndarray, assoc: Association) -> np.ndarray:
+    """(range, bearing) predicted - measured, for reporting."""
+    d = point - pose[:2]
+    pred = np.array([np.hypot(*d), np.arctan2(d[1], d[0]) - pose[2]])
+    e = pred - assoc.z
+    e[1] = (e[1] + np.pi) % (2 * np.pi) - np.pi
+    return e

@@ -1,0 +1,198 @@
+"""The moving horizon: keyframe poses linked by odometry, their map measurements, and the map
+points they saw, truncated to the last N map objects (the paper: N = 3).
+
+What leaves the horizon is not forgotten: before keyframes are dropped, the factors that only
+they touch are marginalised onto the oldest kept pose, which then carries them as a prior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from bimloc.localizer import se2
+from bimloc.localizer.associate import Association
+from bimloc.localizer.config import HorizonConfig, NoiseConfig
+from bimloc.localizer.factors import WallRows, point_factor, point_residual, pose_array, wall_factor
+
+
+def X(i: int) -> int:
+    return gtsam.symbol("x", i)
+
+
+def L(i: int) -> int:
+    return gtsam.symbol("l", i)
+
+
+@dataclass
+class Keyframe:
+    index: int  # keyframe number (its variable is X(index))
+    scan: int  # scan index in the bag
+    stamp: float
+    odom: np.ndarray  # odometry pose at this scan (odometry frame)
+    estimate: np.ndarray  # current MAP estimate (storey frame)
+    assocs: list[Association]
+    inlier: list[bool] = field(default_factory=list)
+    residual: list[float] = field(default_factory=list)  # whitened residual norm per association
+
+
+def odometry_noise(delta: np.ndarray, cfg: NoiseConfig) -> gtsam.noiseModel.Base:
+    dist = float(np.hypot(delta[0], delta[1]))
+    st = max(cfg.odom_floor, cfg.odom_translation * dist)
+    sr = max(cfg.odom_floor, cfg.odom_rotation * dist + cfg.odom_rotation_per_rad * abs(float(delta[2])))
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([st, st, sr]))
+
+
+class Horizon:
+    def __init__(self, noise: NoiseConfig, cfg: HorizonConfig) -> None:
+        self.noise, self.cfg = noise, cfg
+        self.frames: list[Keyframe] = []
+        self.prior: tuple[np.ndarray, np.ndarray] | None = None  # (pose, covariance) on frames[0]
+        self.landmarks: dict[str, int] = {}
+        self.points: dict[str, np.ndarray] = {}  # landmark -> map position (its prior mean)
+        self.estimates: dict[str, np.ndarray] = {}
+        self._next = 0
+        self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
+        self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
+
+    # -- building -------------------------------------------------------------------------
+    def add(
+        self, scan: int, stamp: float, odom: np.ndarray, guess: np.ndarray, assocs: list[Association]
+    ) -> Keyframe:
+        kf = Keyframe(self._next, scan, stamp, odom.copy(), guess.copy(), assocs)
+        self._next += 1
+        if not self.frames:
+            c = self.cfg
+            self.prior = (
+                guess.copy(),
+                np.diag([c.initial_sigma_xy, c.initial_sigma_xy, c.initial_sigma_yaw]) ** 2,
+            )
+        self.frames.append(kf)
+        for a in assocs:
+            if a.kind != "wall" and a.landmark not in self.landmarks:
+                self.landmarks[a.landmark] = len(self.landmarks)
+                self.points[a.landmark] = np.asarray(a.target, dtype=float)
+        return kf
+
+    def set_prior(self, pose: np.ndarray, cov: np.ndarray) -> None:
+        self.prior = (pose.copy(), cov)
+
+    def _measurement_factors(self, kf: Keyframe) -> list[gtsam.NonlinearFactor]:
+        out: list[gtsam.NonlinearFactor] = []
+        walls = [a for a in kf.assocs if a.kind == "wall"]
+        if walls:
+            out.append(wall_factor(X(kf.index), WallRows(walls, self._wall_extra, self.noise.huber_k)))
+        for a in kf.assocs:
+            if a.kind != "wall":
+                out.append(
+                    point_factor(
+                        X(kf.index), L(self.landmarks[a.landmark]), a, self._point_extra, self.noise.huber_k
+                    )
+                )
+        return out
+
+    def _graph(
+        self, frames: list[Keyframe], prior: tuple[np.ndarray, np.ndarray]
+    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+        g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        g.add(
+            gtsam.PriorFactorPose2(
+                X(frames[0].index), gtsam.Pose2(*prior[0]), gtsam.noiseModel.Gaussian.Covariance(prior[1])
+            )
+        )
+        seen: set[str] = set()
+        for i, kf in enumerate(frames):
+            v.insert(X(kf.index), gtsam.Pose2(*kf.estimate))
+            if i:
+                prev = frames[i - 1]
+                delta = se2.between(prev.odom, kf.odom)
+                g.add(
+                    gtsam.BetweenFactorPose2(
+                        X(prev.index), X(kf.index), gtsam.Pose2(*delta), odometry_noise(delta, self.noise)
+                    )
+                )
+            for f in self._measurement_factors(kf):
+                g.add(f)
+            seen.update(a.landmark for a in kf.assocs if a.kind != "wall")
+        sigma = gtsam.noiseModel.Isotropic.Sigma(2, self.noise.map_point)
+        for lm in seen:
+            key = L(self.landmarks[lm])
+            g.add(gtsam.PriorFactorPoint2(key, self.points[lm], sigma))
+            v.insert(key, self.estimates.get(lm, self.points[lm]))
+        return g, v
+
+    # -- solving --------------------------------------------------------------------------
+    def optimise(self) -> np.ndarray:
+        """MAP estimate of the whole horizon (warm-started); returns the newest pose."""
+        assert self.prior is not None
+        g, v = self._graph(self.frames, self.prior)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.cfg.iterations)
+        params.setRelativeErrorTol(1e-4)
+        params.setAbsoluteErrorTol(1e-6)
+        result = gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize()
+        for kf in self.frames:
+            kf.estimate = pose_array(result.atPose2(X(kf.index)))
+        for lm, j in self.landmarks.items():
+            if result.exists(L(j)):
+                self.estimates[lm] = np.asarray(result.atPoint2(L(j)))
+        return self.frames[-1].estimate
+
+    def score(self, kf: Keyframe) -> None:
+        """Whitened residual of each association at the current estimate, and whether the
+        robust optimiser kept it (residual within ``inlier_chi``)."""
+        extra_w, extra_p = self._wall_extra, self._point_extra
+        kf.residual = []
+        for a in kf.assocs:
+            if a.kind == "wall":
+                ew, _, _ = WallRows([a], extra_w, self.noise.huber_k).whitened(kf.estimate)
+                kf.residual.append(float(np.hypot(*ew[0])))
+            else:
+                point = self.estimates.get(a.landmark, self.points[a.landmark])
+                e = point_residual(kf.estimate, point, a)
+                cov = a.cov + np.diag(extra_p[::-1])
+                kf.residual.append(float(np.sqrt(e @ np.linalg.solve(cov, e))))
+        kf.inlier = [r <= self.noise.inlier_chi for r in kf.residual]
+
+    def truncate(self) -> list[Keyframe]:
+        """Drop the oldest keyframes until the horizon holds at most N map objects (and at
+        least ``min_poses`` keyframes, at most ``max_poses``). Returns the dropped ones."""
+        n = len(self.frames)
+        keep_from = 0
+        seen: set[str] = set()
+        for i in range(n - 1, -1, -1):
+            seen |= {a.feature.element for a in self.frames[i].assocs}
+            if len(seen) > self.cfg.objects:
+                keep_from = i + 1
+                break
+        keep_from = min(keep_from, max(0, n - self.cfg.min_poses))
+        keep_from = max(keep_from, n - self.cfg.max_poses)
+        if keep_from <= 0:
+            return []
+        dropped, kept = self.frames[:keep_from], self.frames[keep_from:]
+        self.prior = self._marginal(dropped, kept[0])
+        self.frames = kept
+        live = {a.landmark for kf in kept for a in kf.assocs}
+        for lm in [lm for lm in self.estimates if lm not in live]:
+            del self.estimates[lm]
+        return dropped
+
+    def _marginal(self, dropped: list[Keyframe], first: Keyframe) -> tuple[np.ndarray, np.ndarray]:
+        """What the dropped keyframes knew about the new first pose, as a Gaussian prior."""
+        assert self.prior is not None
+        g, v = self._graph([*dropped, first], self.prior)
+        # the new first pose's own measurements stay in the horizon: do not count them twice
+        g2 = gtsam.NonlinearFactorGraph()
+        mine = X(first.index)
+        for i in range(g.size()):
+            keys = list(g.at(i).keys())
+            if keys[0] == mine and (len(keys) == 1 or gtsam.Symbol(keys[1]).chr() == ord("l")):
+                continue
+            g2.add(g.at(i))
+        try:
+            cov = gtsam.Marginals(g2, v).marginalCovariance(X(first.index))
+        except RuntimeError:
+            cov = np.diag([0.05, 0.05, 0.02]) ** 2
+        return first.estimate.copy(), cov

@@ -1,0 +1,175 @@
+"""The per-scan step, as the paper's Fig. 7 draws it:
+
+    query perceivable features nearby -> split-and-merge extraction -> map->sensor association
+    -> add pose and measurements to the factor graph -> truncate horizon to N objects
+    -> optimise the MAP estimate
+
+Detection runs when the robot has driven ``trigger_distance`` (or turned ``trigger_angle``)
+since the last one; in between, odometry carries the last estimate, so every scan has a pose.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bimloc.localizer import se2
+from bimloc.localizer.associate import Association, associate
+from bimloc.localizer.bag import Scan
+from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.extract import ScanFeatures, extract, scan_points
+from bimloc.localizer.horizon import Horizon, Keyframe
+from bimloc.localizer.lost import LostMonitor, relocalise
+from bimloc.localizer.predict import Prediction, Sensor, predict
+from bimloc.query.features import MapFeature
+
+MapSource = Callable[[float, float, float], list[MapFeature]]
+
+
+@dataclass
+class Detection:
+    """What one detection saw, for plots and explanations."""
+
+    scan: int
+    stamp: float
+    pose: np.ndarray  # the MAP estimate right after the optimisation
+    assocs: list[Association]
+    n_segments: int
+
+
+@dataclass
+class Localizer:
+    map_source: MapSource
+    sensor: Sensor
+    initial_pose: np.ndarray
+    min_face_length: float
+    cfg: LocalizerConfig = field(default_factory=LocalizerConfig)
+    on_keyframe_done: Callable[[Keyframe], None] | None = None  # a keyframe left the horizon
+
+    def __post_init__(self) -> None:
+        self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)
+        self.lost = LostMonitor(self.cfg)
+        self.detections: list[Detection] = []
+        self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
+        self._cache: tuple[np.ndarray, list[MapFeature]] | None = None
+        if self.cfg.max_range > 0:
+            s = self.sensor
+            self.sensor = Sensor(
+                s.mount, s.angle_min, s.angle_max, s.range_min, min(s.range_max, self.cfg.max_range)
+            )
+
+    # -- the step ------------------------------------------------------------------------
+    def step(self, scan: Scan) -> np.ndarray:
+        """The pose of this scan in the storey frame."""
+        pose = self.predict_pose(scan.odom)
+        if not self._detection_due(scan.odom):
+            return pose
+        features = self.query_perceivable_features_nearby(pose)
+        scan_features = self.split_and_merge(scan)
+        visible = predict(features, pose, self.sensor)
+        assocs = self.associate_map_to_sensor(scan_features, pose, visible)
+        kf = self.add_pose_and_measurements(scan, pose, assocs)
+        self.truncate_horizon_to_n_objects()
+        pose = self.optimise_map_estimate()
+        self._watch(scan, kf, features, scan_features)
+        return self.predict_pose(scan.odom)
+
+    def predict_pose(self, odom: np.ndarray) -> np.ndarray:
+        if self._anchor is None:
+            return self.initial_pose.copy()
+        odom0, est0 = self._anchor
+        return se2.compose(est0, se2.between(odom0, odom))
+
+    def _detection_due(self, odom: np.ndarray) -> bool:
+        if self._anchor is None:
+            return True
+        d = se2.between(self._anchor[0], odom)
+        return bool(np.hypot(d[0], d[1]) >= self.cfg.trigger_distance or abs(d[2]) >= self.cfg.trigger_angle)
+
+    def query_perceivable_features_nearby(self, pose: np.ndarray) -> list[MapFeature]:
+        """Ask the map (only perceivable features come back); optionally reuse the last answer
+        while the robot is within ``requery_distance`` of where it was asked."""
+        c = self.cfg
+        if self._cache is not None and np.hypot(*(pose[:2] - self._cache[0])) < c.requery_distance:
+            return self._cache[1]
+        feats = self.map_source(float(pose[0]), float(pose[1]), c.query_radius + c.requery_distance)
+        self._cache = (pose[:2].copy(), feats)
+        return feats
+
+    def split_and_merge(self, scan: Scan) -> ScanFeatures:
+        s = self.sensor
+        pts = scan_points(scan.ranges, scan.angles, s.mount, s.range_min, s.range_max)
+        return extract(pts, s.origin, self.cfg.extract)
+
+    def associate_map_to_sensor(
+        self, feats: ScanFeatures, pose: np.ndarray, visible: Prediction
+    ) -> list[Association]:
+        return associate(feats, pose, visible, self.min_face_length, self.cfg.associate)
+
+    def add_pose_and_measurements(self, scan: Scan, pose: np.ndarray, assocs: list[Association]) -> Keyframe:
+        return self.horizon.add(scan.index, scan.stamp, scan.odom, pose, assocs)
+
+    def truncate_horizon_to_n_objects(self) -> None:
+        for kf in self.horizon.truncate():
+            self._done(kf)
+
+    def optimise_map_estimate(self) -> np.ndarray:
+        est = self.horizon.optimise()
+        last = self.horizon.frames[-1]
+        self._anchor = (last.odom.copy(), est.copy())
+        return est
+
+    # -- bookkeeping ----------------------------------------------------------------------
+    def _done(self, kf: Keyframe) -> None:
+        self.horizon.score(kf)
+        if self.on_keyframe_done is not None:
+            self.on_keyframe_done(kf)
+
+    def finish(self) -> None:
+        """Hand the keyframes still in the horizon to ``on_keyframe_done``."""
+        for kf in self.horizon.frames:
+            self._done(kf)
+        self.horizon.frames = self.horizon.frames[-1:]
+
+    def _watch(self, scan: Scan, kf: Keyframe, features: list[MapFeature], feats: ScanFeatures) -> None:
+        prev = self.detections[-1].pose if self.detections else self.initial_pose
+        moved = float(np.hypot(*(kf.estimate[:2] - prev[:2])))
+        self.horizon.score(kf)
+        self.detections.append(
+            Detection(scan.index, scan.stamp, kf.estimate.copy(), kf.assocs, len(feats.segments))
+        )
+        problem = self.lost.update(scan.stamp, scan.index, moved, len(kf.assocs), kf.residual)
+        if problem is None or not self.cfg.lost.relocalize:
+            return
+        found = relocalise(
+            self.map_source(
+                *map(float, kf.estimate[:2]), self.cfg.query_radius + self.cfg.lost.search_radius
+            ),
+            feats,
+            kf.estimate,
+            self.sensor,
+            self.min_face_length,
+            self.cfg,
+        )
+        if found is not None:
+            self.relocalised(scan, found)
+
+    def relocalised(self, scan: Scan, pose: np.ndarray) -> None:
+        """Restart the horizon at a pose found from the semantic features."""
+        from bimloc.localizer.lost import Event
+
+        for kf in self.horizon.frames:
+            self._done(kf)
+        self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)
+        self._anchor = (scan.odom.copy(), pose.copy())
+        self.lost.lost = False
+        self.lost.events.append(
+            Event(
+                scan.stamp,
+                scan.index,
+                "relocalised",
+                f"re-localised at x={pose[0]:.2f} y={pose[1]:.2f} yaw={pose[2]:.3f}",
+            )
+        )

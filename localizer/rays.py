@@ -1,0 +1,33 @@
+"""Vectorised ray / segment intersection: the one geometric primitive behind visibility
+prediction, synthetic test scans and re-localisation scoring."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def ray_hits(origin: np.ndarray, directions: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance along each ray (unit ``directions``, (m, 2)) from ``origin`` to the nearest of
+    the segments ``a[k] -> b[k]`` ((k, 2) each); ``inf`` where a ray hits nothing."""
+    if len(a) == 0:
+        return np.full(len(directions), np.inf)
+    e = b - a  # (k, 2)
+    w = a - origin  # (k, 2)
+    dx, dy = directions[:, 0:1], directions[:, 1:2]  # (m, 1)
+    den = dx * e[:, 1] - dy * e[:, 0]  # (m, k)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / den
+        u = (w[:, 0] * dy - w[:, 1] * dx) / den
+    ok = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+    return np.where(ok, t, np.inf).min(axis=1)
+
+
+def blocked(
+    origin: np.ndarray, targets: np.ndarray, a: np.ndarray, b: np.ndarray, margin: float = 0.02
+) -> np.ndarray:
+    """Whether the sight line from ``origin`` to each target ((m, 2)) crosses a segment more
+    than ``margin`` metres before reaching it."""
+    v = targets - origin
+    dist = np.hypot(v[:, 0], v[:, 1])
+    d = v / np.maximum(dist, 1e-12)[:, None]
+    return ray_hits(origin, d, a, b) < dist - margin
