@@ -1,0 +1,88 @@
+"""SLAM map -> storey frame. The map starts in the storey frame through the initial pose (the
+first keyframe is placed there); a robust point-to-line fit of the map's static returns to the
+modelled surfaces then removes what the initial pose got wrong. Shrinking gates and Huber
+weights leave out what does not agree (displaced walls, furniture), so the fit uses only the
+features that are where the model says."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from bimloc.mapping import se2
+from bimloc.mapping.config import AlignConfig, MatchConfig
+from bimloc.mapping.scanmatch import Reference, icp, voxel_filter
+from bimloc.query.features import MapFeature
+
+
+@dataclass(frozen=True)
+class Alignment:
+    transform: np.ndarray  # (3,) SLAM map frame -> storey frame
+    inlier_ratio: float  # share of static returns within the last gate of a modelled surface
+    rmse: float
+    points: int
+    ok: bool  # enough agreeing returns for a fit; else the initial pose alone is used
+
+
+def model_segments(features: list[MapFeature]) -> np.ndarray:
+    """(S, 4) segments of every wall face and column outline (the surfaces a LiDAR sees)."""
+    segs = []
+    for f in features:
+        if f.kind == "wall_face":
+            c = shapely.get_coordinates(f.geometry)
+        elif f.kind == "column":
+            c = shapely.get_coordinates(f.geometry.exterior)
+        else:
+            continue
+        segs.append(np.hstack([c[:-1], c[1:]]))
+    return np.vstack(segs) if segs else np.zeros((0, 4))
+
+
+def sample_segments(segs: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points every ``step`` along segments, with the unit normal and the segment index of each."""
+    d = segs[:, 2:] - segs[:, :2]
+    L = np.hypot(d[:, 0], d[:, 1])
+    ok = L > 1e-9
+    segs, d, L = segs[ok], d[ok], L[ok]
+    n = np.maximum(np.ceil(L / step).astype(int), 1) + 1
+    idx = np.repeat(np.arange(len(segs)), n)
+    first = np.repeat(np.cumsum(n) - n, n)
+    t = (np.arange(len(idx)) - first) / (n[idx] - 1)
+    pts = segs[idx, :2] + d[idx] * t[:, None]
+    u = d / L[:, None]
+    nrm = np.stack([-u[:, 1], u[:, 0]], 1)[idx]
+    return pts, nrm, np.flatnonzero(ok)[idx]
+
+
+def model_reference(features: list[MapFeature], step: float = 0.02) -> Reference:
+    pts, nrm, _ = sample_segments(model_segments(features), step)
+    return Reference(pts, nrm, cKDTree(pts))
+
+
+def align(points: np.ndarray, features: list[MapFeature], cfg: AlignConfig | None = None) -> Alignment:
+    """Rigid transform taking ``points`` (static returns in the SLAM map frame, already placed
+    by the initial pose) onto the model's surfaces."""
+    cfg = cfg or AlignConfig()
+    pts = voxel_filter(points, 0.05) if len(points) else points
+    if len(pts) < cfg.min_points or not features:
+        return Alignment(np.zeros(3), 0.0, np.inf, len(pts), False)
+    ref = model_reference(features)
+    mcfg = replace(
+        MatchConfig(),
+        gate_start=cfg.gates[0],
+        gate_end=cfg.gates[-1],
+        gate_steps=len(cfg.gates),
+        iterations=cfg.iterations,
+        huber=0.5,
+    )
+    m = icp(pts, ref, np.zeros(3), mcfg)
+    ok = m.inlier_ratio * len(pts) >= cfg.min_points and np.isfinite(m.rmse)
+    t = m.pose if ok else np.zeros(3)
+    return Alignment(t, m.inlier_ratio, m.rmse, len(pts), bool(ok))
+
+
+def apply_alignment(a: Alignment, poses: np.ndarray) -> np.ndarray:
+    return se2.compose(np.broadcast_to(a.transform, poses.shape), poses)

@@ -1,0 +1,122 @@
+"""Occupancy evidence from optimised poses: per cell, how many beams ended in it (hits) and how
+many passed through it (passes), by vectorised ray sampling. Log-odds follow from the counts;
+the counts themselves also say which cells are *dynamic* (occupied in a few observations, free
+in many: people walking by), which must not become structure."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bimloc.mapping import se2
+from bimloc.mapping.config import GridConfig
+from bimloc.mapping.scans import ScanSequence
+
+
+@dataclass(frozen=True)
+class Beams:
+    """Every beam of every scan in one frame: origin, unit direction, traced length, hit flag."""
+
+    origin: np.ndarray  # (M, 2)
+    direction: np.ndarray  # (M, 2)
+    length: np.ndarray  # (M,)
+    hit: np.ndarray  # (M,) bool: the beam returned (length is its range)
+    scan: np.ndarray  # (M,) scan index
+
+    @property
+    def endpoints(self) -> np.ndarray:
+        return self.origin + self.direction * self.length[:, None]
+
+
+def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
+    """Beams of ``seq`` placed with ``poses`` (one per scan, base frame -> map frame)."""
+    n, b = seq.ranges.shape
+    lp = se2.compose(poses, np.broadcast_to(seq.laser, (n, 3)))  # laser pose per scan
+    ang = lp[:, 2:3] + seq.angles[None, :]
+    r = seq.ranges
+    hit = np.isfinite(r) & (r > 0.05) & (r <= seq.max_range)
+    length = np.where(hit, r, max_free)
+    keep = hit | ~np.isnan(r)  # NaN = erroneous measurement: no evidence at all
+    # a return farther than max_free is still free space up to there, but not a hit we trust
+    far = hit & (length > max_free)
+    length = np.minimum(length, max_free)
+    hit = hit & ~far
+    d = np.stack([np.cos(ang), np.sin(ang)], -1)
+    o = np.broadcast_to(lp[:, None, :2], (n, b, 2))
+    sc = np.broadcast_to(np.arange(n)[:, None], (n, b))
+    return Beams(o[keep], d[keep], length[keep], hit[keep], sc[keep])
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    origin: np.ndarray  # (2,) map coordinates of cell (0, 0)'s lower corner
+    resolution: float
+    hits: np.ndarray  # (W, H) int: beams ending in the cell
+    passes: np.ndarray  # (W, H) int: beams passing through the cell
+    config: GridConfig
+
+    @property
+    def log_odds(self) -> np.ndarray:
+        return self.config.l_hit * self.hits + self.config.l_miss * self.passes
+
+    def cell(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cell indices (i, j) of points and whether they fall inside the grid."""
+        ij = np.floor((np.asarray(xy) - self.origin) / self.resolution).astype(np.int64)
+        inside = (
+            (ij[..., 0] >= 0)
+            & (ij[..., 1] >= 0)
+            & (ij[..., 0] < self.hits.shape[0])
+            & (ij[..., 1] < self.hits.shape[1])
+        )
+        ij = np.where(inside[..., None], ij, 0)
+        return ij[..., 0], ij[..., 1], inside
+
+    def static(self) -> np.ndarray:
+        """Cells that are occupied consistently over time (walls, furniture), not dynamic."""
+        c = self.config
+        total = self.hits + self.passes
+        return (self.hits >= c.min_hits) & (self.hits >= c.dynamic_ratio * np.maximum(total, 1))
+
+    def centres(self, mask: np.ndarray) -> np.ndarray:
+        i, j = np.nonzero(mask)
+        return self.origin + (np.stack([i, j], 1) + 0.5) * self.resolution
+
+    def lookup(self, grid: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        i, j, inside = self.cell(xy)
+        return np.where(inside, grid[i, j], 0)
+
+
+def build_grid(b: Beams, cfg: GridConfig, chunk: int = 2_000_000) -> OccupancyGrid:
+    """Ray sampling at the cell size: each beam counts one pass per sample before its end cell
+    (a cell may be sampled twice by one beam; the counts are evidence, not probabilities)."""
+    res = cfg.resolution
+    ends = b.endpoints
+    pts = np.concatenate([b.origin, ends]) if len(ends) else np.zeros((1, 2))
+    origin = pts.min(0) - 2 * res
+    shape = tuple(np.ceil((pts.max(0) - origin) / res).astype(int) + 2)
+    hits = np.zeros(shape[0] * shape[1], np.int64)
+    passes = np.zeros_like(hits)
+
+    def lin(xy: np.ndarray) -> np.ndarray:
+        ij = np.floor((xy - origin) / res).astype(np.int64)
+        return ij[:, 0] * shape[1] + ij[:, 1]
+
+    he = ends[b.hit]
+    hits += np.bincount(lin(he), minlength=hits.size) if len(he) else 0
+    nsamp = np.maximum(np.floor(b.length / res).astype(np.int64) - 1, 0)  # stop a cell short of the end
+    start = 0
+    while start < len(nsamp):
+        stop = start + 1
+        csum = np.cumsum(nsamp[start:])
+        stop = start + int(np.searchsorted(csum, chunk)) + 1
+        sl = slice(start, min(stop, len(nsamp)))
+        n = nsamp[sl]
+        idx = np.repeat(np.arange(sl.start, sl.stop), n)
+        if len(idx):
+            first = np.repeat(np.cumsum(n) - n, n)
+            k = np.arange(len(idx)) - first + 0.5
+            xy = b.origin[idx] + b.direction[idx] * (k * res)[:, None]
+            passes += np.bincount(lin(xy), minlength=passes.size)
+        start = sl.stop
+    return OccupancyGrid(origin, res, hits.reshape(shape), passes.reshape(shape), cfg)

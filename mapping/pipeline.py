@@ -1,0 +1,60 @@
+"""Recording + BIM features + initial pose -> SLAM map in the storey frame -> comparison. The
+SLAM uses the recording only; the BIM enters at the alignment, after the map is made."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bimloc.mapping import se2
+from bimloc.mapping.align import Alignment, align, apply_alignment
+from bimloc.mapping.compare import Comparison, compare
+from bimloc.mapping.config import MappingConfig
+from bimloc.mapping.grid import Beams, OccupancyGrid, beams, build_grid
+from bimloc.mapping.scans import ScanSequence
+from bimloc.mapping.slam import SlamResult, run_slam
+from bimloc.query.features import MapFeature
+
+
+@dataclass
+class MapComparison:
+    slam: SlamResult
+    alignment: Alignment
+    poses: np.ndarray  # keyframe poses in the storey frame
+    beams: Beams
+    grid: OccupancyGrid
+    comparison: Comparison
+
+
+def map_and_compare(
+    seq: ScanSequence, features: list[MapFeature], initial_pose: np.ndarray, cfg: MappingConfig | None = None
+) -> MapComparison:
+    cfg = cfg or MappingConfig()
+    slam = run_slam(seq, cfg.slam, cfg.match, origin=np.asarray(initial_pose, float))
+    keys = slam.scans
+    # first pass: static returns placed by the initial pose only, fitted to the model
+    b0 = beams(keys, slam.poses, cfg.grid.max_free)
+    g0 = build_grid(b0, cfg.grid)
+    ends = b0.endpoints[b0.hit]
+    static = g0.lookup(g0.static(), ends).astype(bool)
+    al = align(ends[static], features, cfg.align)
+    poses = apply_alignment(al, slam.poses)
+    b = beams(keys, poses, cfg.grid.max_free)
+    g = build_grid(b, cfg.grid)
+    return MapComparison(slam, al, poses, b, g, compare(features, b, g, cfg.compare))
+
+
+def trajectory_error(est: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """ATE after the estimate is expressed in truth's frame via the first pose, and the mean
+    relative error over consecutive keyframes (translation m, rotation deg)."""
+    T = se2.compose(truth[0], se2.inverse(est[0]))
+    e = se2.compose(np.broadcast_to(T, est.shape), est)
+    d = np.hypot(*(e[:, :2] - truth[:, :2]).T)
+    rel = se2.between(se2.between(truth[:-1], truth[1:]), se2.between(est[:-1], est[1:]))
+    return {
+        "ate_rmse_m": float(np.sqrt(np.mean(d**2))),
+        "ate_max_m": float(d.max()),
+        "rel_trans_m": float(np.hypot(rel[:, 0], rel[:, 1]).mean()) if len(rel) else 0.0,
+        "rel_rot_deg": float(np.degrees(np.abs(rel[:, 2])).mean()) if len(rel) else 0.0,
+    }
