@@ -12,6 +12,7 @@ part of a wall does not move the wall.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,7 +76,7 @@ def surfaces(features: list[MapFeature]) -> list[Surface]:
         if f.kind == "wall_face":
             c = shapely.get_coordinates(f.geometry)
             others = [g for g in by_el[f.element] if g.iri != f.iri]
-            for a, b in zip(c[:-1], c[1:], strict=True):
+            for a, b in itertools.pairwise(c):
                 u = (b - a) / max(np.hypot(*(b - a)), 1e-12)
                 n = np.array([-u[1], u[0]])
                 nrm = None
@@ -88,7 +89,7 @@ def surfaces(features: list[MapFeature]) -> list[Surface]:
                 out.append(Surface(f, a, b, nrm))
         elif f.kind == "column":
             ring = shapely.get_coordinates(shapely.geometry.polygon.orient(f.geometry, 1.0).exterior)
-            for a, b in zip(ring[:-1], ring[1:], strict=True):
+            for a, b in itertools.pairwise(ring):
                 u = (b - a) / max(np.hypot(*(b - a)), 1e-12)
                 out.append(Surface(f, a, b, np.array([u[1], -u[0]])))  # right of a CCW ring = out
     return out
