@@ -31,7 +31,7 @@ export class Plan {
     this.view = { s: 20, tx: 0, ty: 0 };
     this.root = el("g", { id: "plan-root" });
     this.layers = {};
-    for (const name of ["map", "cmp", "run"]) {
+    for (const name of ["sel", "map", "cmp", "run"]) {
       this.layers[name] = el("g", { id: `plan-${name}` });
       this.root.appendChild(this.layers[name]);
     }
@@ -75,17 +75,25 @@ export class Plan {
   /** Re-style one feature after its state changed. */
   restyle(f) {
     const p = this.paths.get(f.iri);
-    if (p) p.setAttribute("class", this.#classes(f) + (p.classList.contains("sel") ? " sel" : ""));
+    if (p) p.setAttribute("class", this.#classes(f));
   }
 
+  /** Highlight an element's features with a halo drawn underneath, so their own colour (and
+   * greyed state) stays visible. */
   select(elementIri) {
-    for (const p of this.layers.map.querySelectorAll(".sel")) p.classList.remove("sel");
-    if (!elementIri) return;
-    for (const p of this.paths.values()) {
-      if (p.dataset.el === elementIri || (p.dataset.els || "").split(" ").includes(elementIri)) {
-        p.classList.add("sel");
+    const halo = [];
+    if (elementIri) {
+      for (const p of this.paths.values()) {
+        if (p.dataset.el === elementIri || (p.dataset.els || "").split(" ").includes(elementIri)) {
+          const h = p.cloneNode(false);
+          h.setAttribute("class", `halo ${p.classList.contains("k-corner") ? "k-corner" : ""}`);
+          h.removeAttribute("data-iri");
+          halo.push(h);
+        }
       }
     }
+    this.layers.sel.replaceChildren(...halo);
+    this.selected = elementIri;
   }
 
   /** Replace an overlay layer ("run" or "cmp") with new SVG children built by `build(add)`. */

@@ -1,0 +1,234 @@
+"""The browser view end to end: `bimloc serve` as a real process, Debian's headless chromium as
+the user. Pick the storey, click a wall, read its GlobalId, switch it off with the token, see it
+greyed and gone from the robot's `near`, run a SPARQL query from the box; and without the token
+the page cannot change anything. Screenshots are kept under out/test-artefacts/web/."""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pyoxigraph as ox
+import pytest
+from web_e2e import browser as B
+from web_e2e.store import prepare_store
+
+from bimloc import ontology as O
+
+pytestmark = pytest.mark.usefixtures("_browser_available")
+TOKEN = "web-e2e-token-4711"
+ARTEFACTS = Path(__file__).resolve().parents[1] / "out" / "test-artefacts" / "web"
+
+
+@pytest.fixture(scope="module")
+def _browser_available() -> None:
+    B.require_browser()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    B.require_browser()
+    tmp = tmp_path_factory.mktemp("web-e2e")
+    store = prepare_store(tmp)
+    with B.serving(store, TOKEN, tmp / "serve.log") as base:
+        yield base
+
+
+@pytest.fixture(scope="module")
+def driver():
+    B.require_browser()
+    d = B.chrome()
+    try:
+        yield d
+    finally:
+        d.quit()
+
+
+def sparql(base: str, text: str) -> list[dict[str, str]]:
+    r = httpx.post(
+        base + "/sparql",
+        data={"query": O.sparql_prefixes() + text},
+        headers={"Accept": "application/sparql-results+json"},
+        timeout=30,
+    )
+    r.raise_for_status()
+    return [{k: v["value"] for k, v in b.items()} for b in r.json()["results"]["bindings"]]
+
+
+def term(iri: str) -> str:
+    return str(ox.NamedNode(iri))  # validated and serialised by pyoxigraph, not spliced text
+
+
+def near_ids(base: str, storey: str, x: float, y: float, radius: float) -> set[str]:
+    """Feature IRIs the robot's `near` query returns now (the server's /api/near runs the same
+    `bimloc.query.map.near` as `bimloc near`, on the store object the switches changed)."""
+    r = httpx.get(
+        base + "/api/near", params={"storey": storey, "x": x, "y": y, "radius": radius}, timeout=30
+    )
+    r.raise_for_status()
+    return {row["feature"] for row in r.json()["features"]}
+
+
+def shot(driver, name: str) -> Path:
+    ARTEFACTS.mkdir(parents=True, exist_ok=True)
+    p = ARTEFACTS / f"{name}.png"
+    driver.save_screenshot(str(p))
+    print(f"screenshot: {p}")
+    return p
+
+
+def pick_storey(driver, base: str) -> tuple[str, str]:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    B.open_page(driver, base)
+    sel = Select(driver.find_element(By.ID, "storey"))
+    assert sel.options, "no storey in the picker"
+    label = sel.options[0].text
+    sel.select_by_visible_text(label)
+    B.wait(
+        driver,
+        lambda d: int(d.find_element(By.ID, "plan").get_attribute("data-features") or 0) > 0,
+        what="plan drawn",
+    )
+    return sel.first_selected_option.get_attribute("value"), label
+
+
+def a_wall_face(driver) -> tuple[str, str]:
+    """(feature IRI, element IRI) of a perceivable, non-glass wall face on the plan."""
+    from selenium.webdriver.common.by import By
+
+    paths = driver.find_elements(By.CSS_SELECTOR, "path.k-wall_face:not(.glass):not(.off)")
+    assert paths, "no wall face drawn"
+    p = paths[len(paths) // 2]
+    return p.get_attribute("data-iri"), p.get_attribute("data-el")
+
+
+def test_pick_click_switch_off_and_query(server: str, driver) -> None:
+    from selenium.webdriver.common.by import By
+
+    storey, _label = pick_storey(driver, server)
+    first_draw = driver.find_element(By.ID, "plan").get_attribute("data-first-draw-ms")
+    print(
+        f"first draw: {first_draw} ms for {driver.find_element(By.ID, 'plan').get_attribute('data-features')} features"
+    )
+    face, element = a_wall_face(driver)
+    [expected] = sparql(server, f"SELECT ?gid WHERE {{ {term(element)} blc:globalId ?gid }}")
+
+    B.click_feature(driver, face)
+    B.wait(driver, lambda d: d.find_elements(By.ID, "el-gid"), what="element panel")
+    assert driver.find_element(By.ID, "el-gid").text == expected["gid"]
+    assert "Wall" in driver.find_element(By.ID, "element").text  # its IFC class
+    assert driver.find_element(By.ID, "mode").text == "Read-only"
+    assert driver.find_element(By.ID, "el-disable").get_attribute("disabled") is not None
+
+    # The robot sees the face before the switch...
+    [mid] = sparql(server, f"SELECT ?wkt WHERE {{ {term(face)} geo:hasGeometry/geo:asWKT ?wkt }}")
+    xs = [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?(?:[eE]-?\d+)?", O.split_wkt(mid["wkt"])[1])]
+    x, y = (xs[0] + xs[-2]) / 2, (xs[1] + xs[-1]) / 2
+    assert face in near_ids(server, storey, x, y, 0.5)
+
+    # ...then the token goes in (memory only: not in the URL), the wall is switched off.
+    driver.find_element(By.ID, "token").send_keys(TOKEN)
+    driver.find_element(By.ID, "token-use").click()
+    assert driver.find_element(By.ID, "mode").text == "Updates enabled"
+    assert TOKEN not in driver.current_url
+    assert TOKEN not in json.dumps(
+        driver.execute_script("return [localStorage, sessionStorage, document.cookie]")
+    )
+    B.wait(driver, lambda d: d.find_elements(By.ID, "el-disable"), what="switch button")
+    driver.find_element(By.ID, "el-disable").click()
+    B.wait(
+        driver,
+        lambda d: (
+            "off" in d.find_element(By.CSS_SELECTOR, f'path.feat[data-iri="{face}"]').get_attribute("class")
+        ),
+        what="the face greyed",
+    )
+    colour = driver.execute_script(
+        "return getComputedStyle(document.querySelector(`path.feat[data-iri='${arguments[0]}']`)).strokeDasharray",
+        face,
+    )
+    assert colour not in ("", "none")  # drawn dashed: disabled
+    shot(driver, "wall-disabled")
+    assert face not in near_ids(server, storey, x, y, 0.5)
+    [state] = sparql(server, f"SELECT ?s WHERE {{ {term(face)} blc:disabled_for ?s }}")
+    assert state["s"] == O.LIDAR2D
+
+    # Enabling from the page gives it back (and leaves the store as the next test expects).
+    B.wait(driver, lambda d: d.find_elements(By.ID, "el-enable"), what="enable button")
+    driver.find_element(By.ID, "el-enable").click()
+    B.wait(
+        driver,
+        lambda d: (
+            "off"
+            not in d.find_element(By.CSS_SELECTOR, f'path.feat[data-iri="{face}"]').get_attribute("class")
+        ),
+        what="the face perceivable again",
+    )
+    assert face in near_ids(server, storey, x, y, 0.5)
+
+    # SPARQL box: an example query (or a count when there are none) gives rows in a table.
+    run_sparql_box(driver)
+    shot(driver, "sparql")
+    print("browser console:\n" + "\n".join(B.console(driver)))
+
+
+def run_sparql_box(driver) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    examples = Select(driver.find_element(By.ID, "examples"))
+    text = driver.find_element(By.ID, "sparql-text")
+    if len(examples.options) > 1:
+        examples.select_by_index(1)
+        assert text.get_attribute("value").strip(), "example query text not loaded"
+    else:
+        text.clear()
+        text.send_keys("SELECT ?wall ?gid WHERE { ?wall <https://w3id.org/bimloc#globalId> ?gid } LIMIT 5")
+    driver.find_element(By.ID, "sparql-run").click()
+    box = driver.find_element(By.ID, "sparql-results")
+    B.wait(driver, lambda d: box.get_attribute("data-state") in ("done", "error"), what="query result")
+    assert box.get_attribute("data-state") == "done", box.text
+    assert int(box.get_attribute("data-rows")) > 0
+    assert box.find_elements(By.CSS_SELECTOR, "tbody tr")
+
+
+def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:
+    from selenium.webdriver.common.by import By
+
+    pick_storey(driver, server)  # a fresh load: the token typed before is gone
+    assert driver.find_element(By.ID, "mode").text == "Read-only"
+    face, _ = a_wall_face(driver)
+    B.click_feature(driver, face)
+    B.wait(driver, lambda d: d.find_elements(By.ID, "el-gid"), what="element panel")
+    buttons = driver.find_elements(By.CSS_SELECTOR, "button.toggle")
+    assert buttons and all(b.get_attribute("disabled") is not None for b in buttons)
+    assert "read-only" in driver.find_element(By.ID, "element").text.lower()
+
+    # The SPARQL box sends queries only: an update typed into it is refused, nothing changes.
+    before = sparql(server, "SELECT (COUNT(*) AS ?n) WHERE { ?s ?p ?o }")[0]["n"]
+    text = driver.find_element(By.ID, "sparql-text")
+    text.clear()
+    text.send_keys("DELETE WHERE { ?s ?p ?o }")
+    driver.find_element(By.ID, "sparql-run").click()
+    box = driver.find_element(By.ID, "sparql-results")
+    B.wait(driver, lambda d: box.get_attribute("data-state") in ("done", "error"), what="refusal")
+    assert box.get_attribute("data-state") == "error"
+    assert sparql(server, "SELECT (COUNT(*) AS ?n) WHERE { ?s ?p ?o }")[0]["n"] == before
+
+    # And the switch route itself refuses a request without the token.
+    status = driver.execute_async_script(
+        """const done = arguments[arguments.length - 1];
+        fetch('/api/features/disable', {method: 'POST', headers: {'Content-Type': 'application/json'},
+          body: JSON.stringify({features: [arguments[0]]})}).then(r => done(r.status), e => done(String(e)));""",
+        face,
+    )
+    assert status in (401, 403)
+    assert "off" not in driver.find_element(By.CSS_SELECTOR, f'path.feat[data-iri="{face}"]').get_attribute(
+        "class"
+    )
+    shot(driver, "read-only")
