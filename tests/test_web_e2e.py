@@ -65,9 +65,7 @@ def term(iri: str) -> str:
 def near_ids(base: str, storey: str, x: float, y: float, radius: float) -> set[str]:
     """Feature IRIs the robot's `near` query returns now (the server's /api/near runs the same
     `bimloc.query.map.near` as `bimloc near`, on the store object the switches changed)."""
-    r = httpx.get(
-        base + "/api/near", params={"storey": storey, "x": x, "y": y, "radius": radius}, timeout=30
-    )
+    r = httpx.get(base + "/api/near", params={"storey": storey, "x": x, "y": y, "radius": radius}, timeout=30)
     r.raise_for_status()
     return {row["feature"] for row in r.json()["features"]}
 
