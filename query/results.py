@@ -215,3 +215,25 @@ def table(ser: Serialized, title: str | None = None):  # -> rich.table.Table
     for row in data:
         out.add_row(*(compact(t) for t in row))
     return out
+
+
+def feature_rows(features: list, x: float, y: float) -> list[dict]:
+    """The robot query's answer as JSON-ready rows (``MapFeature`` -> dict), nearest first."""
+    import shapely
+
+    p = shapely.Point(x, y)
+    out = [
+        {
+            "feature": f.iri,
+            "kind": f.kind,
+            "element": f.element,
+            "elements": list(f.elements) or [f.element],
+            "globalId": f.global_id,
+            "ifcClass": f.ifc_class,
+            "glass": f.glass,
+            "wkt": f.geometry.wkt,
+            "distance": float(f.geometry.distance(p)),
+        }
+        for f in features
+    ]
+    return sorted(out, key=lambda r: (r["distance"], r["feature"]))

@@ -154,6 +154,14 @@ class EmbeddedStore:
         self.store.extend(quads)
         self.generation += 1
 
+    def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
+        """Add a serialised RDF file in one transaction (to ``graph`` if it holds triples)."""
+        try:
+            self.store.load(data, format=fmt, to_graph=ox.NamedNode(graph) if graph else None)
+        except SyntaxError as exc:
+            raise BimlocError(f"not valid {fmt.name}: {exc}") from None
+        self.generation += 1
+
     def close(self) -> None:
         self.store.flush()
         del self.store

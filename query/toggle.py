@@ -250,7 +250,10 @@ def list_features(
     text = _LIST.replace("SELECTION", sel.pattern() if sel else "")
     rows = store.query(text, {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))})
     assert isinstance(rows, list)
-    return rows
+    first: dict[str, dict[str, Term]] = {}
+    for r in rows:  # a corner represents several elements: one row per feature
+        first.setdefault(r["feature"].value, r)
+    return list(first.values())
 
 
 def parse_selection(iris: Sequence[str], ifc_class: str | None, where: str | None) -> Selection:

@@ -1,0 +1,157 @@
+"""A local Apache Jena Fuseki with GeoSPARQL, for the remote-backend tests and the benchmarks.
+
+The server jar comes from Maven Central through Maven itself (``mvn dependency:get`` into
+``~/.m2``); it bundles the GeoSPARQL module. The dataset is TDB2 in a temporary directory with a
+union default graph (bimloc keeps models and maps in named graphs and queries them without
+``GRAPH``), wrapped in a ``geosparql:geosparqlDataset``. Fuseki listens on 127.0.0.1 only
+(``--localhost``), on a free port, and is stopped when the context exits.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+
+from bimloc.errors import BimlocError
+
+ARTIFACT = "org.apache.jena:jena-fuseki-server"
+
+CONFIG = """\
+PREFIX fuseki:    <http://jena.apache.org/fuseki#>
+PREFIX rdf:       <http://www.w3.org/1999/02/22-rdf-syntax-ns#>
+PREFIX tdb2:      <http://jena.apache.org/2016/tdb#>
+PREFIX geosparql: <http://jena.apache.org/geosparql#>
+
+[] rdf:type fuseki:Server .
+
+<#service> rdf:type fuseki:Service ;
+    fuseki:name "{name}" ;
+    fuseki:endpoint [ fuseki:operation fuseki:query ; fuseki:name "query" ] ;
+    fuseki:endpoint [ fuseki:operation fuseki:query ; fuseki:name "sparql" ] ;
+    fuseki:endpoint [ fuseki:operation fuseki:update ; fuseki:name "update" ] ;
+    fuseki:endpoint [ fuseki:operation fuseki:gsp-rw ; fuseki:name "data" ] ;
+    fuseki:dataset <#geo> .
+
+<#geo> rdf:type geosparql:geosparqlDataset ;
+    geosparql:spatialIndexFile "{dir}/spatial.index" ;
+    geosparql:indexEnabled true ;
+    geosparql:queryRewrite true ;
+    geosparql:inference true ;
+    geosparql:dataset <#tdb> .
+
+<#tdb> rdf:type tdb2:DatasetTDB2 ;
+    tdb2:location "{dir}/tdb2" ;
+    tdb2:unionDefaultGraph true .
+"""
+
+
+@dataclass(frozen=True, slots=True)
+class FusekiConfig:
+    version: str = "5.6.0"
+    heap: str = "1g"
+    dataset: str = "ds"
+    startup_timeout_s: float = 90.0
+
+
+def missing_tools() -> list[str]:
+    """Which of java/mvn are not on PATH (the reason to skip where Fuseki cannot run)."""
+    return [t for t in ("java", "mvn") if shutil.which(t) is None]
+
+
+def fuseki_jar(version: str = "5.6.0") -> Path:
+    """The server jar in the local Maven repository, fetched from Maven Central if absent."""
+    rel = Path("org/apache/jena/jena-fuseki-server") / version / f"jena-fuseki-server-{version}.jar"
+    jar = Path.home() / ".m2" / "repository" / rel
+    if jar.is_file():
+        return jar
+    if missing_tools():
+        raise BimlocError(f"Fuseki needs {' and '.join(missing_tools())} on PATH")
+    cmd = ["mvn", "-q", "dependency:get", f"-Dartifact={ARTIFACT}:{version}"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False)
+    if done.returncode != 0 or not jar.is_file():
+        tail = (done.stdout + done.stderr).strip().splitlines()[-3:]
+        raise BimlocError(f"could not fetch {ARTIFACT}:{version}: {' '.join(tail)}")
+    return jar
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Fuseki:
+    """``with Fuseki() as f: RemoteStore(f.url)``: a throwaway GeoSPARQL Fuseki on loopback."""
+
+    def __init__(self, cfg: FusekiConfig = FusekiConfig()) -> None:
+        self.cfg = cfg
+        self.port = 0
+        self.proc: subprocess.Popen | None = None
+        self.dir: Path | None = None
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/{self.cfg.dataset}"
+
+    def start(self) -> Fuseki:
+        jar = fuseki_jar(self.cfg.version)
+        self.dir = Path(tempfile.mkdtemp(prefix="bimloc-fuseki-"))
+        config = self.dir / "config.ttl"
+        config.write_text(CONFIG.format(name=self.cfg.dataset, dir=self.dir.as_posix()), encoding="utf-8")
+        self.port = free_port()
+        log = (self.dir / "fuseki.log").open("wb")
+        cmd = [
+            "java",
+            f"-Xmx{self.cfg.heap}",
+            "-jar",
+            str(jar),
+            "--localhost",
+            f"--port={self.port}",
+            f"--config={config}",
+        ]
+        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=self.dir)
+        self._wait()
+        return self
+
+    def _wait(self) -> None:
+        assert self.proc is not None and self.dir is not None
+        deadline = time.monotonic() + self.cfg.startup_timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                log = (self.dir / "fuseki.log").read_text(errors="replace").strip().splitlines()[-5:]
+                raise BimlocError(f"Fuseki exited with {self.proc.returncode}: {' | '.join(log)}")
+            try:
+                r = httpx.get(f"{self.url}/query", params={"query": "ASK {}"}, timeout=2.0)
+                if r.status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.25)
+        self.stop()
+        raise BimlocError(f"Fuseki did not answer within {self.cfg.startup_timeout_s:g} s")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc = None
+        if self.dir is not None:
+            shutil.rmtree(self.dir, ignore_errors=True)
+            self.dir = None
+
+    def __enter__(self) -> Fuseki:
+        return self.start()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()

@@ -1,0 +1,136 @@
+"""A :class:`GraphStore` over HTTP: SPARQL 1.1 Protocol for queries and updates, the Graph Store
+HTTP Protocol for bulk data. Works with Apache Jena Fuseki, ``bimloc serve`` and other endpoints.
+
+Results come back as pyoxigraph terms (pyoxigraph parses the SPARQL results), so layers above
+cannot tell the backends apart. The protocol has no bindings, so each bound term goes into the
+text as a one-row ``VALUES`` at the start of the WHERE group, written by pyoxigraph as an escaped
+N-Triples token (``sparqltext.bind_values``): a value can never become query syntax.
+
+URLs: a Fuseki dataset ``http://host:3030/ds`` means ``/ds/query``, ``/ds/update`` and ``/ds/data``;
+a URL ending in ``/sparql``, ``/query`` or ``/update`` is taken as the endpoint itself.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import httpx
+import pyoxigraph as ox
+
+from bimloc.errors import BimlocError
+from bimloc.query.sparqltext import bind_values, query_form
+from bimloc.query.store import STAGING, Result, Term, rows
+
+JSON_RESULTS = "application/sparql-results+json"
+TSV_RESULTS = "text/tab-separated-values"
+N_TRIPLES = "application/n-triples"
+
+
+@dataclass(frozen=True, slots=True)
+class Endpoints:
+    query: str
+    update: str
+    data: str | None  # Graph Store Protocol; None if the server has none
+
+    @classmethod
+    def derive(cls, url: str) -> Endpoints:
+        base = url.rstrip("/")
+        head, _, last = base.rpartition("/")
+        if last == "sparql":
+            return cls(base, base, None)
+        if last in ("query", "update", "data", "get"):
+            return cls(f"{head}/query", f"{head}/update", f"{head}/data")
+        return cls(f"{base}/query", f"{base}/update", f"{base}/data")
+
+
+class RemoteStore:
+    """A remote SPARQL 1.1 dataset. ``timeout_s`` bounds every HTTP exchange."""
+
+    def __init__(
+        self,
+        url: str,
+        endpoints: Endpoints | None = None,
+        timeout_s: float = 60.0,
+        headers: Mapping[str, str] | None = None,
+    ) -> None:
+        self.location = url
+        self.endpoints = endpoints or Endpoints.derive(url)
+        self.client = httpx.Client(timeout=timeout_s, headers=dict(headers or {}))
+
+    # -- HTTP -------------------------------------------------------------------------------
+    def _send(self, method: str, url: str, timeout_s: float | None = None, **kw) -> httpx.Response:
+        try:
+            r = self.client.request(method, url, timeout=timeout_s or httpx.USE_CLIENT_DEFAULT, **kw)
+        except httpx.TimeoutException:
+            raise BimlocError(f"no answer within {timeout_s or self.client.timeout.read} s", url) from None
+        except httpx.HTTPError as exc:
+            raise BimlocError(f"cannot reach the endpoint: {exc}", url) from None
+        if r.status_code >= 400:
+            text = r.text.strip().splitlines()
+            detail = " ".join(text[:3])[:400] if text else r.reason_phrase
+            raise BimlocError(f"HTTP {r.status_code}: {detail}", url)
+        return r
+
+    def _post_query(self, sparql: str, accept: str, timeout_s: float | None = None) -> bytes:
+        r = self._send(
+            "POST", self.endpoints.query, timeout_s, data={"query": sparql}, headers={"Accept": accept}
+        )
+        return r.content
+
+    # -- GraphStore -------------------------------------------------------------------------
+    def query(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> Result:
+        text = bind_values(sparql, bindings)
+        if query_form(text) in ("CONSTRUCT", "DESCRIBE"):
+            return list(ox.parse(self._post_query(text, N_TRIPLES), ox.RdfFormat.N_TRIPLES))
+        parsed = ox.parse_query_results(self._post_query(text, JSON_RESULTS), ox.QueryResultsFormat.JSON)
+        if isinstance(parsed, ox.QueryBoolean):
+            return bool(parsed)
+        return rows(parsed)
+
+    def query_bytes(
+        self, sparql: str, bindings: Mapping[str, Term] | None = None, timeout_s: float | None = None
+    ) -> tuple[str, bytes]:
+        """("solutions", TSV) | ("boolean", JSON) | ("graph", N-Triples), for ``results``."""
+        text = bind_values(sparql, bindings)
+        form = query_form(text)
+        if form in ("CONSTRUCT", "DESCRIBE"):
+            return "graph", self._post_query(text, N_TRIPLES, timeout_s)
+        if form == "ASK":
+            return "boolean", self._post_query(text, JSON_RESULTS, timeout_s)
+        return "solutions", self._post_query(text, TSV_RESULTS, timeout_s)
+
+    def update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None:
+        self._send("POST", self.endpoints.update, data={"update": bind_values(sparql, bindings)})
+
+    def _gsp(self, method: str, data: bytes, fmt: ox.RdfFormat, graph: str | None) -> None:
+        if self.endpoints.data is None:
+            raise BimlocError("this endpoint has no Graph Store Protocol URL for bulk data", self.location)
+        params = {"graph": graph} if graph else ({} if fmt.supports_datasets else {"default": ""})
+        self._send(
+            method, self.endpoints.data, params=params, content=data, headers={"Content-Type": fmt.media_type}
+        )
+
+    def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
+        """POST a file's triples/quads (one request, one transaction on Fuseki)."""
+        self._gsp("POST", data, fmt, graph)
+
+    def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
+        # As in the embedded store: PUT each graph under a staging name, then swap all of them
+        # in with ONE update request, so readers see the old graphs or the new ones, never a mix.
+        staged = {}
+        for g, data in graphs.items():
+            s = f"{STAGING}{uuid.uuid4().hex}"
+            self._gsp("PUT", data, fmt, s)
+            staged[g] = s
+        ops = [f"DROP SILENT GRAPH <{g}> ; MOVE SILENT GRAPH <{s}> TO GRAPH <{g}>" for g, s in staged.items()]
+        self.update(" ;\n".join(ops))
+
+    def add_quads(self, quads: Iterable[ox.Quad]) -> None:
+        data = ox.serialize(list(quads), format=ox.RdfFormat.N_QUADS)
+        if data:
+            self._gsp("POST", data, ox.RdfFormat.N_QUADS, None)
+
+    def close(self) -> None:
+        self.client.close()
