@@ -26,3 +26,14 @@ def real_model_params() -> list:
     if not REAL_MODELS:
         return [pytest.param(None, marks=pytest.mark.skip(reason=f"no real IFC models at {IFC_DIR}"))]
     return [pytest.param(p, id=p.stem) for p in REAL_MODELS]
+
+
+@pytest.fixture(scope="session")
+def fuseki():
+    """A GeoSPARQL Fuseki 5.6.0 on 127.0.0.1 for the session (skips only without java/mvn)."""
+    from bimloc.query.fuseki import Fuseki, missing_tools
+
+    if missing_tools():
+        pytest.skip(f"Fuseki needs {' and '.join(missing_tools())} on PATH")
+    with Fuseki() as server:
+        yield server
