@@ -230,3 +230,49 @@ def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:
         "class"
     )
     shot(driver, "read-only")
+
+
+WKT_CASES = {
+    "<https://w3id.org/bimloc/crs/m/storey/1> POINT (1 2)": {"points": [[1, 2]], "lines": [], "polygons": []},
+    "LINESTRING Z (0 0 1, 5 0 1)": {"points": [], "lines": [[[0, 0], [5, 0]]], "polygons": []},
+    "MULTIPOINT ((0 0), (1 -1.5e0))": {"points": [[0, 0], [1, -1.5]], "lines": [], "polygons": []},
+    "MULTILINESTRING ((0 0, 1 0), (2 2, 3 3, 4 2))": {
+        "points": [],
+        "lines": [[[0, 0], [1, 0]], [[2, 2], [3, 3], [4, 2]]],
+        "polygons": [],
+    },
+    "POLYGON ((0 0, 4 0, 4 4, 0 0), (1 1, 2 1, 2 2, 1 1))": {
+        "points": [],
+        "lines": [],
+        "polygons": [[[[0, 0], [4, 0], [4, 4], [0, 0]], [[1, 1], [2, 1], [2, 2], [1, 1]]]],
+    },
+    "MULTIPOLYGON (((0 0, 1 0, 1 1, 0 0)), ((5 5, 6 5, 6 6, 5 5)))": {
+        "points": [],
+        "lines": [],
+        "polygons": [[[[0, 0], [1, 0], [1, 1], [0, 0]]], [[[5, 5], [6, 5], [6, 6], [5, 5]]]],
+    },
+    "GEOMETRYCOLLECTION (POINT (3 4), LINESTRING (0 0, 1 1))": {
+        "points": [[3, 4]],
+        "lines": [[[0, 0], [1, 1]]],
+        "polygons": [],
+    },
+    "POLYGON EMPTY": {"points": [], "lines": [], "polygons": []},
+}
+
+
+def test_the_page_parses_every_wkt_type_the_map_uses(server: str, driver) -> None:
+    B.open_page(driver, server)
+    got = driver.execute_async_script(
+        """const [cases, done] = arguments;
+        import('/web/wkt.js').then(m => done(Object.fromEntries(cases.map(c => {
+          try { return [c, m.parseWkt(c)]; } catch (e) { return [c, String(e)]; } }))),
+          e => done(String(e)));""",
+        list(WKT_CASES),
+    )
+    assert got == WKT_CASES
+    bad = driver.execute_async_script(
+        """const done = arguments[0];
+        import('/web/wkt.js').then(m => { try { m.parseWkt('CIRCLE (1 2)'); done('parsed'); }
+          catch (e) { done(e.message); } });"""
+    )
+    assert "unsupported" in bad
