@@ -112,6 +112,17 @@ ABSENT = BLC + "absent"
 UNOBSERVED = BLC + "unobserved"
 UNMODELLED = BLC + "unmodelled"
 STATUSES = {s: BLC + s for s in ("confirmed", "displaced", "absent", "unobserved", "unmodelled")}
+# ElementDeviation details (written by mapping/writeback.py) and catalog commit markers.
+DEVIATION_OF = BLC + "deviationOf"  # ElementDeviation -> element (ifcOWL instance)
+ABOUT_FEATURE = BLC + "aboutFeature"  # ElementDeviation -> the feature(s) judged
+OFFSET = BLC + "offset"  # xsd:double metres (length of the offset vector)
+OFFSET_X = BLC + "offsetX"  # xsd:double metres, storey frame
+OFFSET_Y = BLC + "offsetY"
+ANGLE = BLC + "angle"  # xsd:double radians, observed minus modelled direction
+COVERAGE = BLC + "coverage"  # xsd:double 0..1, share of the element's surface with evidence
+PROPOSED_DISABLE = BLC + "proposesDisabling"  # Comparison -> feature it proposes to switch off
+COMPLETE = BLC + "complete"  # catalog marker: xsd:boolean, written last
+GRAPH = BLC + "graph"  # catalog entry -> its named graph
 
 AS_WKT = GEO + "asWKT"
 HAS_GEOMETRY = GEO + "hasGeometry"

@@ -1,0 +1,61 @@
+"""The comparison as a JSON-ready dict: every element with GlobalId, IFC class, status, offset,
+coverage, plus what the map and the alignment were like, so a reader can judge the evidence."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from bimloc.mapping.pipeline import MapComparison
+
+
+def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
+    c = mc.comparison
+    counts = {
+        s: sum(e.status == s for e in c.elements) for s in ("confirmed", "displaced", "absent", "unobserved")
+    }
+    counts["unmodelled"] = len(c.unmodelled)
+    return {
+        "source": source,
+        "storey": storey,
+        "slam": {
+            "keyframes": len(mc.poses),
+            "loop_closures": len(mc.slam.loops),
+            "loop_attempts": mc.slam.loop_attempts,
+            "local_match_failures": mc.slam.local_failures,
+        },
+        "alignment": {
+            "fitted": mc.alignment.ok,
+            "transform": [round(float(v), 5) for v in mc.alignment.transform],
+            "inlier_ratio": round(mc.alignment.inlier_ratio, 3),
+            "rmse_m": round(float(mc.alignment.rmse), 4) if np.isfinite(mc.alignment.rmse) else None,
+        },
+        "counts": counts,
+        "elements": [
+            {
+                "global_id": e.global_id,
+                "element": e.element,
+                "ifc_class": e.ifc_class,
+                "kind": e.kind,
+                "status": e.status,
+                "offset_m": round(float(np.hypot(*e.offset)), 4),
+                "offset_xy_m": [round(float(v), 4) for v in e.offset],
+                "angle_rad": round(float(e.angle), 4),
+                "coverage": round(float(e.coverage), 3),
+                "features": [
+                    {
+                        "feature": iri,
+                        "status": r.status,
+                        "normal_offset_m": round(r.offset, 4),
+                        "coverage": round(r.coverage, 3),
+                        "crossed_share": round(r.crossed_share, 3),
+                        "agreement": round(r.agreement, 3),
+                    }
+                    for iri, r in e.features
+                ],
+            }
+            for e in c.elements
+        ],
+        "unmodelled": [{"wkt": g.wkt, "area_m2": round(g.area, 3)} for g in c.unmodelled],
+    }
