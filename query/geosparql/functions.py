@@ -58,6 +58,9 @@ PREDICATES: dict[str, Callable[[BaseGeometry, BaseGeometry], bool]] = {
     "sfCrosses": shapely.crosses,
     "sfEquals": lambda a, b: (a.is_empty and b.is_empty) or bool(shapely.equals(a, b)),
 }
+# Egenhofer's and RCC8's equality patterns are written for regions (their boundary-boundary
+# cell fails for points): equality is topological equality for every geometry type.
+PREDICATES["ehEquals"] = PREDICATES["rcc8eq"] = PREDICATES["sfEquals"]
 
 
 def boolean(v: bool) -> ox.Literal:

@@ -159,9 +159,11 @@ def _gml_text(g: BaseGeometry) -> str:
     if t == "LineString":
         return f"<gml:LineString><gml:posList>{pos(g.coords)}</gml:posList></gml:LineString>"
     if t == "Polygon":
-        ring = lambda tag, r: (
-            f"<gml:{tag}><gml:LinearRing><gml:posList>{pos(r.coords)}</gml:posList></gml:LinearRing></gml:{tag}>"
-        )  # noqa: E731
+        def ring(tag: str, r) -> str:
+            return (
+                f"<gml:{tag}><gml:LinearRing><gml:posList>{pos(r.coords)}</gml:posList></gml:LinearRing></gml:{tag}>"
+            )
+
         inner = "".join(ring("interior", r) for r in g.interiors)
         return f"<gml:Polygon>{ring('exterior', g.exterior)}{inner}</gml:Polygon>"
     member = {"MultiPoint": "pointMember", "MultiLineString": "curveMember", "MultiPolygon": "surfaceMember"}
