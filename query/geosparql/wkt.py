@@ -159,10 +159,9 @@ def _gml_text(g: BaseGeometry) -> str:
     if t == "LineString":
         return f"<gml:LineString><gml:posList>{pos(g.coords)}</gml:posList></gml:LineString>"
     if t == "Polygon":
+
         def ring(tag: str, r) -> str:
-            return (
-                f"<gml:{tag}><gml:LinearRing><gml:posList>{pos(r.coords)}</gml:posList></gml:LinearRing></gml:{tag}>"
-            )
+            return f"<gml:{tag}><gml:LinearRing><gml:posList>{pos(r.coords)}</gml:posList></gml:LinearRing></gml:{tag}>"
 
         inner = "".join(ring("interior", r) for r in g.interiors)
         return f"<gml:Polygon>{ring('exterior', g.exterior)}{inner}</gml:Polygon>"
