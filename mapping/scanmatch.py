@@ -142,25 +142,25 @@ def correlative(
     field, lo = likelihood_field(ref_points, res, lin + 1.0, cfg.search_sigma)
     if len(src) > cfg.search_points:
         src = src[np.linspace(0, len(src) - 1, cfg.search_points).astype(int)]
-    offs = np.arange(-lin, lin + 1e-9, res)
-    T = np.stack(np.meshgrid(offs, offs, indexing="ij"), -1).reshape(-1, 2)
+    # translations are whole cells, so each rotation needs one floor() and integer adds only
+    k = np.arange(-round(lin / res), round(lin / res) + 1)
+    K = np.stack(np.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2)
+    W, H = field.shape
+    flat = field.astype(np.float32).ravel()
     best = (-1.0, init)
     for dth in np.arange(-ang, ang + 1e-9, cfg.search_ang_res):
         th = init[2] + dth
         c, s = np.cos(th), np.sin(th)
-        p = src @ np.array([[c, s], [-s, c]]) + init[:2]  # (M, 2)
-        ij = np.floor((p[None, :, :] + T[:, None, :] - lo) / res).astype(int)  # (T, M, 2)
-        inside = (
-            (ij[..., 0] >= 0)
-            & (ij[..., 1] >= 0)
-            & (ij[..., 0] < field.shape[0])
-            & (ij[..., 1] < field.shape[1])
-        )
-        ij = np.where(inside[..., None], ij, 0)
-        score = np.where(inside, field[ij[..., 0], ij[..., 1]], 0.0).mean(1)
-        k = int(np.argmax(score))
-        if score[k] > best[0]:
-            best = (float(score[k]), np.array([init[0] + T[k, 0], init[1] + T[k, 1], se2.wrap(th)]))
+        base = np.floor((src @ np.array([[c, s], [-s, c]]) + init[:2] - lo) / res).astype(np.int64)
+        i = np.clip(base[None, :, 0] + K[:, None, 0], 0, W - 1)
+        j = np.clip(base[None, :, 1] + K[:, None, 1], 0, H - 1)
+        score = flat[i * H + j].mean(1)
+        b = int(np.argmax(score))
+        if score[b] > best[0]:
+            best = (
+                float(score[b]),
+                np.array([init[0] + K[b, 0] * res, init[1] + K[b, 1] * res, se2.wrap(th)]),
+            )
     return best[1], best[0]
 
 
