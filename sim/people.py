@@ -18,8 +18,15 @@ CADENCE = 0.9  # Hz of the gait per metre/second of walking speed
 def _lanes(path: LineString, walls: shapely.Geometry) -> list[LineString]:
     """Offset copies of the loop that keep a walker's legs clear of walls and of the robot."""
     good, spare = [], []
+    closed = path.is_ring
     for d in np.linspace(-1.5, 1.5, 31):
-        lane = path.offset_curve(float(d), quad_segs=16)
+        if closed:  # offset_curve mangles closed rings: grow or shrink the enclosed polygon
+            grown = shapely.Polygon(path.coords).buffer(float(d), quad_segs=16)
+            if grown.is_empty or grown.geom_type != "Polygon":
+                continue
+            lane = LineString(grown.exterior.coords)
+        else:
+            lane = path.offset_curve(float(d), quad_segs=16)
         if not isinstance(lane, LineString) or lane.length < 0.5 * path.length:
             continue
         if lane.distance(walls) >= HIP + 0.25:

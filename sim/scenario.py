@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import shapely
 
 from bimloc.query.features import MapFeature
 from bimloc.sim import people as P
@@ -78,7 +79,13 @@ def simulate(features: Sequence[MapFeature], config: SimConfig | None = None, se
     )
     world = build_world(features, cfg.world, r_world)
     motion = plan(world.lines(), cfg.trajectory)
-    world = add_unmodelled(world, motion.path, cfg.trajectory.robot_radius + 0.25, cfg.world, r_world)
+    lanes, people = P.walkers(motion.path, world.lines(), cfg.world.people, cfg.world.people_speed, r_people)
+    avoid = (
+        shapely.union_all([lane.buffer(P.HIP + cfg.world.leg_radius + 0.15) for lane in lanes])
+        if lanes
+        else None
+    )
+    world = add_unmodelled(world, motion.path, cfg.trajectory.robot_radius + 0.25, cfg.world, r_world, avoid)
 
     duration = motion.duration + 1.0  # the robot also stands still for a second at the end
     rel = np.arange(0.0, duration, 1.0 / cfg.trajectory.rate)
@@ -87,7 +94,6 @@ def simulate(features: Sequence[MapFeature], config: SimConfig | None = None, se
 
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
-    lanes, people = P.walkers(motion.path, world.lines(), cfg.world.people, cfg.world.people_speed, r_people)
     legs = P.legs(lanes, people, scan_rel)
     true_r, cosinc = sensor.true_ranges(
         scan_truth, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar

@@ -198,7 +198,7 @@ def plan(obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> Motion:
             heading = _heading(xy)
     seg = np.hypot(*(np.roll(xy, -1, axis=0) - xy).T)
     kappa = np.angle(np.exp(1j * (np.roll(heading, -1) - heading))) / np.maximum(seg, 1e-9)
-    kappa = _smooth_periodic(kappa[:, None], 5)[:, 0]
+    kappa = np.max([np.roll(np.abs(kappa), k) for k in range(-4, 5)], axis=0)  # conservative |kappa|
     i0 = _start_index(xy, kappa, cfg.start)
     xy, heading, kappa, seg = (np.roll(a, -i0, axis=0) for a in (xy, heading, kappa, seg))
     lap = float(seg.sum())

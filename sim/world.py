@@ -190,15 +190,22 @@ def box_segments(cx: float, cy: float, w: float, h: float, yaw: float) -> np.nda
 
 
 def add_unmodelled(
-    world: World, path: LineString, keep_clear: float, cfg: WorldConfig, rng: np.random.Generator
+    world: World,
+    path: LineString,
+    keep_clear: float,
+    cfg: WorldConfig,
+    rng: np.random.Generator,
+    avoid: shapely.Geometry | None = None,
 ) -> World:
     """Clutter boxes and extra partitions in the free space, at least ``keep_clear`` from the path
-    (so the planned loop stays drivable) and not crossing any wall."""
+    (so the planned loop stays drivable), off ``avoid`` (people's lanes), crossing no wall."""
     if not cfg.clutter and not cfg.extra_partitions:
         return world
     walls = world.lines()
     minx, miny, maxx, maxy = walls.bounds
     lane = path.buffer(keep_clear)
+    if avoid is not None and not avoid.is_empty:
+        lane = lane.union(avoid)
     specs = [("clutter", i) for i in range(cfg.clutter)] + [
         ("partition", i) for i in range(cfg.extra_partitions)
     ]
