@@ -1,0 +1,81 @@
+"""Scoring a comparison against a simulated run's known perturbations: per element, the status
+the as-built world implies; precision and recall of the deviations and of unmodelled objects."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+
+from bimloc.mapping.compare import Comparison
+
+TRUTH_STATUS = {"glass": "absent", "missing": "absent", "displaced": "displaced"}
+
+
+@dataclass
+class Score:
+    correct: list[str] = field(default_factory=list)  # perturbed elements with the right verdict
+    wrong: list[tuple[str, str, str]] = field(default_factory=list)  # (gid, expected, got)
+    false_alarms: list[tuple[str, str]] = field(default_factory=list)  # unperturbed, reported off
+    offset_errors: dict[str, float] = field(default_factory=dict)  # displaced: |est - truth| (m)
+    unmodelled_found: int = 0
+    unmodelled_objects: int = 0
+    unmodelled_spurious: int = 0
+
+    @property
+    def precision(self) -> float:
+        reported = (
+            len(self.correct) + len(self.false_alarms) + sum(g != "unobserved" for _, _, g in self.wrong)
+        )
+        return len(self.correct) / reported if reported else 1.0
+
+    @property
+    def recall(self) -> float:
+        n = len(self.correct) + len(self.wrong)
+        return len(self.correct) / n if n else 1.0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "precision": round(self.precision, 3),
+            "recall": round(self.recall, 3),
+            "correct": sorted(self.correct),
+            "wrong": self.wrong,
+            "false_alarms": self.false_alarms,
+            "offset_error_max_m": round(max(self.offset_errors.values(), default=0.0), 4),
+            "unmodelled_found": f"{self.unmodelled_found}/{self.unmodelled_objects}",
+            "unmodelled_spurious": self.unmodelled_spurious,
+        }
+
+
+def score(cmp: Comparison, run, offset_tolerance: float = 0.03, object_distance: float = 0.3) -> Score:
+    """``run`` is a :class:`bimloc.sim.scenario.SimRun`."""
+    truth = {p["global_id"]: p for p in run.world.perturbations if "global_id" in p}
+    s = Score()
+    for e in cmp.elements:
+        p = truth.get(e.global_id)
+        if p is None:
+            if e.status in ("displaced", "absent"):
+                s.false_alarms.append((e.global_id, e.status))
+            continue
+        want = TRUTH_STATUS[p["kind"]]
+        ok = e.status == want
+        if want == "displaced" and e.status == "displaced":
+            err = float(np.hypot(e.offset[0] - p["dx"], e.offset[1] - p["dy"]))
+            s.offset_errors[e.global_id] = err
+            ok = err <= offset_tolerance
+        if ok:
+            s.correct.append(e.global_id)
+        else:
+            s.wrong.append((e.global_id, want, e.status))
+    w = run.world
+    objects = []
+    for k, label in enumerate(w.labels):
+        if label.startswith(("clutter:", "partition:")):
+            segs = w.segments[w.owner == k]
+            objects.append(shapely.multilinestrings(np.stack([segs[:, :2], segs[:, 2:]], 1)))
+    s.unmodelled_objects = len(objects)
+    s.unmodelled_found = sum(any(o.distance(u) <= object_distance for u in cmp.unmodelled) for o in objects)
+    s.unmodelled_spurious = sum(all(o.distance(u) > object_distance for o in objects) for u in cmp.unmodelled)
+    return s
