@@ -229,6 +229,14 @@ def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:
     assert "off" not in driver.find_element(By.CSS_SELECTOR, f'path.feat[data-iri="{face}"]').get_attribute(
         "class"
     )
+
+    # A wrong token is refused by the server and the page stays read-only.
+    driver.find_element(By.ID, "token").send_keys("not-" + TOKEN)
+    driver.find_element(By.ID, "token-use").click()
+    B.wait(driver, lambda d: "refused" in d.find_element(By.ID, "status").text, what="token refused")
+    assert driver.find_element(By.ID, "mode").text == "Read-only"
+    toggles = driver.find_elements(By.CSS_SELECTOR, "button.toggle")
+    assert all(b.get_attribute("disabled") is not None for b in toggles)
     shot(driver, "read-only")
 
 

@@ -55,14 +55,27 @@ function setMode() {
 }
 
 function initToken() {
-  $("token-form").addEventListener("submit", (ev) => {
+  $("token-form").addEventListener("submit", async (ev) => {
     ev.preventDefault();
     const t = $("token").value.trim();
     $("token").value = "";
     if (!t) return;
+    // Check the token with a switch request that selects nothing: the server checks the token
+    // before it reads the selection, so 401/403 means refused and anything else accepted.
+    try {
+      await post("/api/features/disable", { features: [] }, t);
+    } catch (err) {
+      if (err instanceof HttpError && (err.status === 401 || err.status === 403)) {
+        status(
+          err.status === 403 ? "This server is read-only (started without an update token)." : "The server refused that token.",
+          true,
+        );
+        return;
+      }
+    }
     state.token = t;
     setMode();
-    status("Token held in memory; switches will be sent with it.");
+    status("Token accepted; held in this tab's memory only.");
   });
   $("token-forget").addEventListener("click", () => {
     state.token = null;
@@ -81,12 +94,16 @@ async function loadStoreys() {
   const sel = $("storey");
   sel.replaceChildren();
   const seen = new Set();
-  for (const r of rows) {
-    if (seen.has(r.storey)) continue;
-    seen.add(r.storey);
+  const unique = rows.filter((r) => !seen.has(r.storey) && seen.add(r.storey));
+  // Several models may share storey names: then the model (from the IRI scheme) tells them apart.
+  const counts = new Map();
+  for (const r of unique) counts.set(r.label, (counts.get(r.label) || 0) + 1);
+  for (const r of unique) {
+    const model = (/\/model\/([^/]+)\//.exec(r.storey) || [])[1];
+    const name = r.label || r.storey;
     const o = document.createElement("option");
     o.value = r.storey;
-    o.textContent = r.label || r.storey;
+    o.textContent = counts.get(r.label) > 1 && model ? `${name} (${model})` : name;
     sel.appendChild(o);
   }
   if (!rows.length) {

@@ -64,6 +64,14 @@ function psetTable(rows) {
   );
 }
 
+function kindSummary(feats) {
+  const n = {};
+  for (const f of feats) n[f.kind] = (n[f.kind] || 0) + 1;
+  const off = feats.filter((f) => !f.on).length;
+  const parts = Object.entries(n).map(([k, c]) => `${c} ${k.replace("_", " ")}${c > 1 ? "s" : ""}`);
+  return `${parts.join(", ")}${off ? ` · ${off} not perceivable` : ""}`;
+}
+
 /**
  * Render the panel for one element. `ctx` gives the features loaded for the storey, whether a
  * token is held, the toggle callback and the run statistics (or null without a run).
@@ -129,8 +137,9 @@ export async function showElement(box, element, ctx) {
     h("h3", {}, `Features (${feats.length})`),
     whole,
     stats ? h("p", { class: "hint" }, "run column: associations in the chosen run, mean |residual|") : "",
-    h("table", { id: "features" }, featRows),
-    h("h3", {}, "Property sets"),
+    // Long lists (a facade wall has dozens of faces and corners) start folded.
+    h("details", { open: feats.length <= 8 }, h("summary", {}, kindSummary(feats)), h("table", { id: "features" }, featRows)),
+    h("h3", {}, `Property sets (${new Set(psets.map((r) => r.psetName)).size})`),
     psetTable(psets),
   );
 }
