@@ -8,16 +8,19 @@ query text.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import pyoxigraph as ox
 import typer
 
-from bimloc.errors import BimlocError
+from bimloc.errors import BimlocError, StoreBusyError
 from bimloc.query.store import EmbeddedStore, GraphStore, Term, open_store
 
 STORE_HELP = "store directory, or http(s):// URL of a SPARQL endpoint (e.g. a Fuseki dataset)"
@@ -43,8 +46,18 @@ RDF_FORMAT_NAMES = {
 
 
 def open_for(location: str, read_only: bool = False) -> GraphStore:
-    """A store with bimloc's GeoSPARQL functions installed (when that module is present)."""
-    store = open_store(location, read_only=read_only)
+    """A store with bimloc's GeoSPARQL functions installed (when that module is present).
+
+    Readers open the store normally; only when another process owns it (``bimloc serve``) do
+    they fall back to a read-only snapshot, and say so. (A read-only open is not the default:
+    it can fail on files the owner has just compacted away.)"""
+    try:
+        store = open_store(location)
+    except StoreBusyError:
+        if not read_only:
+            raise
+        typer.echo(f"bimloc: note: {location} is owned by another process; reading a snapshot", err=True)
+        store = open_store(location, read_only=True)
     if isinstance(store, EmbeddedStore):
         try:
             from bimloc.query.geosparql import install
@@ -52,6 +65,19 @@ def open_for(location: str, read_only: bool = False) -> GraphStore:
             return store
         install(store)
     return store
+
+
+@contextmanager
+def opened(location: str, read_only: bool = False) -> Iterator[GraphStore]:
+    """``open_for`` that always closes (releasing the store's lock for the next command)."""
+    store = open_for(location, read_only)
+    try:
+        yield store
+    finally:
+        store.close()
+        # pyoxigraph result iterators keep the store (and its lock) alive; one caught in a
+        # reference cycle would hold the lock until the next collection.
+        gc.collect()
 
 
 def read_sparql(expr: str | None, file: Path | None, kind: str) -> str:
@@ -115,15 +141,15 @@ def register(app: typer.Typer) -> None:
 
         sparql = read_sparql(expr, file, "query")
         bindings = dict(parse_binding(b) for b in bind or [])
-        s = open_for(store, read_only=True)
+        graph = query_form(sparql) in ("CONSTRUCT", "DESCRIBE")
+        with opened(store, read_only=True) as s:
+            ser = R.evaluate(s, sparql, ("nt" if graph else "tsv") if fmt == "table" else fmt, bindings)
         if fmt == "table":
-            graph = query_form(sparql) in ("CONSTRUCT", "DESCRIBE")
-            ser = R.evaluate(s, sparql, "nt" if graph else "tsv", bindings)
             from rich.console import Console
 
             Console().print(R.table(ser))
             return
-        _echo(R.evaluate(s, sparql, fmt, bindings).data)
+        _echo(ser.data)
 
     @app.command("update")
     def update_cmd(
@@ -136,9 +162,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run a SPARQL Update (one transaction)."""
         sparql = read_sparql(expr, file, "update")
-        s = open_for(store)
-        s.update(sparql, dict(parse_binding(b) for b in bind or []))
-        s.close()
+        with opened(store) as s:
+            s.update(sparql, dict(parse_binding(b) for b in bind or []))
         typer.echo("update applied", err=True)
 
     @app.command("load")
@@ -159,7 +184,7 @@ def register(app: typer.Typer) -> None:
                 f"unknown RDF format {fmt or file.suffix!r} (use --format {'|'.join(RDF_FORMAT_NAMES)})", file
             )
         if graph is not None:
-            if rdf_format.supports_datasets:
+            if rdf_format in (ox.RdfFormat.N_QUADS, ox.RdfFormat.TRIG):
                 raise BimlocError(
                     f"{rdf_format.name} names its own graphs; --graph is for triple files", file
                 )
@@ -171,12 +196,11 @@ def register(app: typer.Typer) -> None:
             data = file.read_bytes()
         except OSError as exc:
             raise BimlocError(f"cannot read: {exc.strerror}", file) from None
-        s = open_for(store)
-        try:
-            s.load(data, rdf_format, graph)  # type: ignore[attr-defined]
-        except BimlocError as exc:
-            raise BimlocError(str(exc), file) from None
-        s.close()
+        with opened(store) as s:
+            try:
+                s.load(data, rdf_format, graph)  # type: ignore[attr-defined]
+            except BimlocError as exc:
+                raise BimlocError(str(exc), file) from None
         typer.echo(f"loaded {file} ({rdf_format.name}) into {graph or 'the default graph'}", err=True)
 
     @app.command("near")
@@ -195,8 +219,8 @@ def register(app: typer.Typer) -> None:
         from bimloc.query.results import feature_rows
 
         x, y, _yaw = pose
-        s = open_for(store, read_only=True)
-        rows = feature_rows(M.near(s, storey, x, y, radius, sensor), x, y)
+        with opened(store, read_only=True) as s:
+            rows = feature_rows(M.near(s, storey, x, y, radius, sensor), x, y)
         if fmt == "json":
             _echo(json.dumps(rows, indent=1).encode())
             return
@@ -220,9 +244,8 @@ def register(app: typer.Typer) -> None:
     def _switch(action: str, store: str, iris: list[str], ifc_class, where, sensor: str, agent) -> None:
         from bimloc.query.toggle import switch
 
-        s = open_for(store)
-        t = switch(s, action, _selection(iris, ifc_class, where), sensor=sensor, agent=agent)
-        s.close()
+        with opened(store) as s:
+            t = switch(s, action, _selection(iris, ifc_class, where), sensor=sensor, agent=agent)
         if not t.features:
             typer.echo(f"nothing to {action}: no selected feature is in that state", err=True)
             return
@@ -277,9 +300,8 @@ def register(app: typer.Typer) -> None:
         """Reverse a recorded switch, exactly on the features it changed."""
         from bimloc.query.toggle import undo
 
-        s = open_for(store)
-        t = undo(s, activity, agent=agent)
-        s.close()
+        with opened(store) as s:
+            t = undo(s, activity, agent=agent)
         typer.echo(f"{t.action}d {len(t.features)} feature(s) again ({t.activity})")
 
     @features.command("list")
@@ -300,13 +322,13 @@ def register(app: typer.Typer) -> None:
         from bimloc.query import toggle as T
         from bimloc.query.results import compact
 
-        s = open_for(store, read_only=True)
-        if history:
-            rows = T.history(s)
-            cols = ["act", "action", "sensor", "agentName", "time", "n", "undoes", "undoneBy"]
-        else:
-            rows = T.list_features(s, sensor, _selection(iris or [], ifc_class, where))
-            cols = ["feature", "kind", "ifcClass", "globalId", "state"]
+        with opened(store, read_only=True) as s:
+            if history:
+                rows = T.history(s)
+                cols = ["act", "action", "sensor", "agentName", "time", "n", "undoes", "undoneBy"]
+            else:
+                rows = T.list_features(s, sensor, _selection(iris or [], ifc_class, where))
+                cols = ["feature", "kind", "ifcClass", "globalId", "state"]
         if fmt == "json":
             _echo(json.dumps([{c: r[c].value for c in cols if c in r} for r in rows], indent=1).encode())
             return

@@ -72,6 +72,7 @@ class EmbeddedStore:
 
     def __init__(self, path: str | Path | None = None, read_only: bool = False) -> None:
         self.location = str(path) if path is not None else ":memory:"
+        self.read_only = read_only and path is not None
         self.custom_functions: dict[ox.NamedNode, object] = {}
         # Bumped on every write made through this object, so caches (the spatial index) know
         # when to refresh; one process owns a store, so this sees every write.
@@ -163,7 +164,8 @@ class EmbeddedStore:
         self.generation += 1
 
     def close(self) -> None:
-        self.store.flush()
+        if not self.read_only:  # a read-only store cannot flush
+            self.store.flush()
         del self.store
 
 
