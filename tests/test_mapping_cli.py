@@ -1,0 +1,129 @@
+"""``bimloc compare`` end to end: a simulated ROS1 bag, a store holding the storey's map, the
+JSON report, the comparison graph with PROV and its catalog marker, and ``--apply``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyoxigraph as ox
+import pytest
+from typer.testing import CliRunner
+
+from bimloc import ontology as O
+from bimloc.cli import app
+from bimloc.query.features import MapFeature
+from bimloc.query.map import storey_features
+from bimloc.query.store import EmbeddedStore
+from bimloc.sim.bag import write_bag
+from bimloc.sim.config import Displacement, LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
+from bimloc.sim.scenario import simulate
+from bimloc.sim.synthetic import ring_corridor
+
+STOREY, CRS = O.model_base("ring") + "IfcBuildingStorey_1", O.storey_crs("ring", 1)
+N = ox.NamedNode
+
+
+def map_quads(features: list[MapFeature]) -> list[ox.Quad]:
+    """The storey's robot map as ARCHITECTURE.md's schema has it (what ingest would write)."""
+    g, a = N(O.map_graph("ring")), N(O.RDF + "type")
+    t = [
+        (N(STOREY), a, N(O.BOT + "Storey")),
+        (N(STOREY), N(O.RDFS + "label"), ox.Literal("Ring")),
+        (N(STOREY), N(O.STOREY_CRS), N(CRS)),
+    ]
+    for f in features:
+        el, fe, geom = N(f.element), N(f.iri), N(f.iri + "/geom")
+        t += [
+            (el, a, N(O.BOT + "Element")),
+            (el, N(O.GLOBAL_ID), ox.Literal(f.global_id)),
+            (el, N(O.IFC_CLASS), ox.Literal(f.ifc_class)),
+            (el, N(O.IS_GLASS), ox.Literal(f.glass)),
+            (el, N(O.REPRESENTED_BY), fe),
+            (fe, a, N(O.OBJECT_FEATURE_REPRESENTATION)),
+            (fe, a, N(O.FEATURE_KINDS[f.kind])),
+            (fe, N(O.REPRESENTS), el),
+            (fe, N(O.IN_STOREY), N(STOREY)),
+            (fe, N(O.PERCEIVABLE_BY), N(O.LIDAR2D)),
+            (fe, N(O.HAS_GEOMETRY), geom),
+            (geom, N(O.AS_WKT), ox.Literal(O.wkt(CRS, f.geometry.wkt), datatype=N(O.WKT_LITERAL))),
+        ]
+    return [ox.Quad(s, p, o, g) for s, p, o in t]
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, np.ndarray]:
+    d = tmp_path_factory.mktemp("cmp")
+    feats = ring_corridor(width=14, depth=10, glass=("I-N",))
+    cfg = SimConfig(
+        world=WorldConfig(displaced=(Displacement("I-S", 0.25),)),
+        trajectory=TrajectoryConfig(length=30),
+        lidar=LidarConfig(beams=360, rate=10),
+    )
+    run = simulate(feats, cfg, seed=5)
+    bag = write_bag(run, d / "run.bag")
+    store = EmbeddedStore(d / "store")
+    store.add_quads(map_quads(feats))
+    store.close()
+    return bag, d, run.truth[0]
+
+
+def test_compare_writes_report_graph_and_applies(setup) -> None:
+    bag, d, start = setup
+    args = ["compare", str(bag), "--store", str(d / "store"), "--storey", "Ring", "--id", "t1"]
+    args += ["--initial-pose", *map(str, start), "--report", str(d / "r.json"), "--plot", str(d / "p.png")]
+    res = CliRunner().invoke(app, [*args, "--apply", "--agent", "tester"])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((d / "r.json").read_text())
+    by = {e["global_id"]: e for e in rep["elements"]}
+    assert len(by) == 10 and by["I-N"]["status"] == "absent" and by["I-S"]["status"] == "displaced"
+    assert by["I-S"]["offset_m"] == pytest.approx(0.25, abs=0.03)
+    assert {"global_id", "ifc_class", "status", "offset_m", "coverage"} <= set(by["W-S"])
+    assert (d / "p.png").stat().st_size > 10_000
+    store = EmbeddedStore(d / "store")
+    try:
+        q = O.sparql_prefixes() + "SELECT * WHERE { GRAPH ?g { ?d blc:globalId ?gid ; blc:status ?st } }"
+        got = {r["gid"].value: r["st"].value for r in store.query(q, {"g": N(O.comparison_graph("t1"))})}
+        assert got["I-N"] == O.ABSENT and got["I-S"] == O.DISPLACED and len(got) == 10
+        ask = (
+            O.sparql_prefixes()
+            + "SELECT * { GRAPH ?g { ?c a blc:Comparison ; prov:used ?bag } GRAPH ?cat { ?c blc:complete true } }"
+        )
+        assert store.query(
+            ask,
+            {"g": N(O.comparison_graph("t1")), "cat": N(O.CATALOG_GRAPH), "bag": N(bag.resolve().as_uri())},
+        )
+        off = {f.iri for f in storey_features(store, "Ring") if not f.perceivable}
+        assert off == {f"{'urn:bimloc:synthetic:'}face/I-N/L", "urn:bimloc:synthetic:face/I-N/R"}
+        assert set(rep["applied"]["features"]) == off
+    finally:
+        store.close()
+
+
+def test_bad_bag_is_one_line_error(tmp_path: Path) -> None:
+    bad = tmp_path / "x.bag"
+    bad.write_bytes(b"#ROSBAG V2.0\nnot really")
+    bimloc = str(Path(sys.executable).parent / "bimloc")
+    args = [
+        "compare",
+        str(bad),
+        "--store",
+        str(tmp_path / "s"),
+        "--storey",
+        "Ring",
+        "--initial-pose",
+        "0",
+        "0",
+        "0",
+    ]
+    r = subprocess.run(
+        [bimloc, *args, "--report", str(tmp_path / "r.json")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "x.bag" in r.stderr, r.stderr
+    assert not (tmp_path / "r.json").exists()
