@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc.mapping import se2
 from bimloc.mapping.align import Alignment, align, apply_alignment
 from bimloc.mapping.compare import Comparison, compare
 from bimloc.mapping.config import MappingConfig
@@ -43,18 +42,3 @@ def map_and_compare(
     b = beams(keys, poses, cfg.grid.max_free)
     g = build_grid(b, cfg.grid)
     return MapComparison(slam, al, poses, b, g, compare(features, b, g, cfg.compare))
-
-
-def trajectory_error(est: np.ndarray, truth: np.ndarray) -> dict[str, float]:
-    """ATE after the estimate is expressed in truth's frame via the first pose, and the mean
-    relative error over consecutive keyframes (translation m, rotation deg)."""
-    T = se2.compose(truth[0], se2.inverse(est[0]))
-    e = se2.compose(np.broadcast_to(T, est.shape), est)
-    d = np.hypot(*(e[:, :2] - truth[:, :2]).T)
-    rel = se2.between(se2.between(truth[:-1], truth[1:]), se2.between(est[:-1], est[1:]))
-    return {
-        "ate_rmse_m": float(np.sqrt(np.mean(d**2))),
-        "ate_max_m": float(d.max()),
-        "rel_trans_m": float(np.hypot(rel[:, 0], rel[:, 1]).mean()) if len(rel) else 0.0,
-        "rel_rot_deg": float(np.degrees(np.abs(rel[:, 2])).mean()) if len(rel) else 0.0,
-    }
