@@ -161,26 +161,46 @@ def group_features(rows: list[dict]) -> dict[str, list[MapFeature]]:
     return out
 
 
-@dataclass
+# What the map index is built from, condensed in the store: a write that leaves it unchanged
+# (a feature switched off, a run written back) keeps the index instead of rebuilding it.
+MAP_FINGERPRINT = (
+    O.sparql_prefixes()
+    + """
+SELECT (COUNT(*) AS ?n) (SHA1(GROUP_CONCAT(CONCAT(STR(?f), STR(?s), STR(?w), STR(?el)); separator="|")) AS ?h)
+WHERE { ?f blc:inStorey ?s ; blc:represents ?el ; geo:hasGeometry/geo:asWKT ?w }
+"""
+)
+
+
+def map_fingerprint(store: GraphStore) -> str:
+    rows = store.query(MAP_FINGERPRINT)
+    assert isinstance(rows, list)
+    return f"{rows[0]['n'].value}:{rows[0]['h'].value}" if rows and "h" in rows[0] else "0"
+
+
+@dataclass(eq=False)
 class MapIndex:
     storeys: dict[str, StoreyMap]
+    fingerprint: str = ""
 
     @classmethod
-    def build(cls, store: GraphStore) -> MapIndex:
+    def build(cls, store: GraphStore, fingerprint: str = "") -> MapIndex:
         rows = store.query(MAP_FEATURES)
         assert isinstance(rows, list)
         storeys = {}
         for storey, feats in group_features(rows).items():
             feats.sort(key=lambda f: f.iri)
             storeys[storey] = StoreyMap(feats, [f.iri for f in feats], _tree([f.geometry for f in feats]))
-        return cls(storeys)
+        return cls(storeys, fingerprint)
 
     def storey(self, iri: str) -> StoreyMap:
         return self.storeys.get(iri) or StoreyMap([], [], _tree([]))
 
 
 T = TypeVar("T")
-_CACHE: weakref.WeakKeyDictionary[object, dict[type, tuple[Hashable, object]]] = weakref.WeakKeyDictionary()
+_CACHE: weakref.WeakKeyDictionary[object, dict[Hashable, tuple[Hashable, object]]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
 def version(store: GraphStore) -> Hashable | None:
@@ -189,8 +209,8 @@ def version(store: GraphStore) -> Hashable | None:
     return getattr(store, "generation", None)
 
 
-def cached(store: GraphStore, kind: type[T], marker: Hashable, build: Callable[[GraphStore], T]) -> T:
-    """The ``kind`` index of ``store`` for ``marker``, built again when the marker moves."""
+def cached(store: GraphStore, kind: Hashable, marker: Hashable, build: Callable[[GraphStore], T]) -> T:
+    """The ``kind`` cache entry of ``store`` for ``marker``, built again when the marker moves."""
     slot = _CACHE.setdefault(store, {})
     hit = slot.get(kind)
     if hit is not None and hit[0] == marker:
@@ -200,7 +220,7 @@ def cached(store: GraphStore, kind: type[T], marker: Hashable, build: Callable[[
     return idx
 
 
-def last_marker(store: GraphStore, kind: type) -> Hashable | None:
+def last_marker(store: GraphStore, kind: Hashable) -> Hashable | None:
     """The marker the cached ``kind`` index of ``store`` was built for (None: not built)."""
     hit = _CACHE.get(store, {}).get(kind)
     return None if hit is None else hit[0]
@@ -212,5 +232,16 @@ def geometry_index(store: GraphStore) -> GeometryIndex:
 
 
 def map_index(store: GraphStore, marker: Hashable | None = None) -> MapIndex:
-    """The store's map index; ``marker`` overrides the generation (remote stores)."""
-    return cached(store, MapIndex, marker if marker is not None else version(store), MapIndex.build)
+    """The store's map index; ``marker`` overrides the generation (remote stores). After a
+    write, the index is kept if the map's fingerprint did not change."""
+    if marker is not None:
+        return cached(store, MapIndex, marker, MapIndex.build)
+    gen = version(store)
+    slot = _CACHE.setdefault(store, {})
+    hit = slot.get(MapIndex)
+    if hit is not None and hit[0] == gen:
+        return hit[1]  # type: ignore[return-value]
+    fp = map_fingerprint(store)
+    idx = hit[1] if hit is not None and hit[1].fingerprint == fp else MapIndex.build(store, fp)  # type: ignore[union-attr]
+    slot[MapIndex] = (gen, idx)
+    return idx  # type: ignore[return-value]

@@ -29,9 +29,6 @@ _STOREYS = (
 SELECT ?storey ?label ?crs WHERE { ?storey a bot:Storey ; blc:crs ?crs . OPTIONAL { ?storey rdfs:label ?label } }
 """
 )
-_PERCEIVABLE = (
-    O.sparql_prefixes() + "SELECT ?f ?sensor WHERE { VALUES ?f { %s } ?f blc:perceivable_by ?sensor }"
-)
 _STOREY_PERCEIVABLE = (
     O.sparql_prefixes()
     + "SELECT ?f ?storey ?sensor WHERE { ?f blc:inStorey ?storey ; blc:perceivable_by ?sensor }"
@@ -42,8 +39,10 @@ _STAMP = (
     + f"""SELECT (CONCAT(STR(MAX(?t)), "/", STR(COUNT(?m))) AS ?stamp) WHERE {{
   GRAPH <{O.CATALOG_GRAPH}> {{ ?m blc:complete true . OPTIONAL {{ ?m prov:generatedAtTime ?t }} }} }}"""
 )
+# The remote robot question: which candidates are perceivable now, and the catalog stamp, in
+# one round trip (no GeoSPARQL namespace in the text: nothing for a rewrite to look at).
 _PERCEIVABLE_STAMPED = (
-    O.sparql_prefixes()
+    f"PREFIX blc: <{O.BLC}> PREFIX prov: <{O.PROV}>\n"
     + "SELECT ?f ?stamp ?sensor WHERE { { VALUES ?f { %s } ?f blc:perceivable_by ?sensor } UNION { "
     + _STAMP.split("\n", len(O.PREFIXES))[-1]
     + " } }"
@@ -92,10 +91,8 @@ def storey_features(store: GraphStore, storey: str, sensor: str = "lidar2d") -> 
     """Every map feature of a storey, perceivable or not (``MapFeature.perceivable`` says)."""
     marker = _marker(store)
     storey_iri = _resolve_cached(store, storey, marker)
-    sm = map_index(store, marker).storey(storey_iri)
-    rows = store.query(_STOREY_PERCEIVABLE, {"storey": ox.NamedNode(storey_iri), "sensor": _sensor(sensor)})
-    assert isinstance(rows, list)
-    on = {r["f"].value for r in rows}
+    sm = map_index(store, marker if version(store) is None else None).storey(storey_iri)
+    on = perceivable(store, storey_iri, sensor)
     return [f if f.iri in on else dataclasses.replace(f, perceivable=False) for f in sm.features]
 
 
@@ -123,21 +120,32 @@ def near(
     # remote: reuse the last index and check its marker in the same round trip (below)
     marker = (last_marker(store, MapIndex) if remote else None) or _marker(store)
     storey_iri = _resolve_cached(store, storey, marker)
-    idx: MapIndex = map_index(store, marker)
+    idx: MapIndex = map_index(store, marker if remote else None)
     sm = idx.storey(storey_iri)
     hits = sm.within(float(x), float(y), float(radius))
     if len(hits) == 0:
         return []
-    bindings = {"sensor": _sensor(sensor)}
     if not remote:
-        rows = store.query(_PERCEIVABLE % _values(sm, hits), bindings)
-    else:
-        rows = store.query(_PERCEIVABLE_STAMPED % _values(sm, hits), bindings)
-        assert isinstance(rows, list)
-        stamp = next((r["stamp"].value for r in rows if "stamp" in r), "")
-        if stamp != marker:  # a model changed since the index was built: rebuild, ask again
-            map_index(store, stamp)
-            return near(store, storey, x, y, radius, sensor)
+        on = perceivable(store, storey_iri, sensor)
+        return [sm.features[i] for i in hits if sm.iris[i] in on]
+    rows = store.query(_PERCEIVABLE_STAMPED % _values(sm, hits), {"sensor": _sensor(sensor)})
     assert isinstance(rows, list)
-    on = {r["f"].value for r in rows if "f" in r}
-    return [sm.features[i] for i in hits if sm.iris[i] in on]
+    stamp = next((r["stamp"].value for r in rows if "stamp" in r), "")
+    if stamp != marker:  # a model changed since the index was built: rebuild, ask again
+        map_index(store, stamp)
+        return near(store, storey, x, y, radius, sensor)
+    on_remote = {r["f"].value for r in rows if "f" in r}
+    return [sm.features[i] for i in hits if sm.iris[i] in on_remote]
+
+
+def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[str]:
+    """Features of a storey perceivable by ``sensor`` now. On an embedded store this is one
+    query per storey and sensor per store generation: every write (a switch too) bumps the
+    generation, so the set is never stale."""
+
+    def ask(s: GraphStore) -> frozenset[str]:
+        rows = s.query(_STOREY_PERCEIVABLE, {"storey": ox.NamedNode(storey_iri), "sensor": _sensor(sensor)})
+        assert isinstance(rows, list)
+        return frozenset(r["f"].value for r in rows)
+
+    return cached(store, ("perceivable", storey_iri, sensor), _marker(store), ask)

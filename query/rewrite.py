@@ -154,7 +154,7 @@ def _plan_node(p: object, out: list[Constraint]) -> None:
 @lru_cache(maxsize=512)
 def plan(sparql: str) -> tuple[Constraint, ...]:
     """The index constraints of a query (empty when it has none or rdflib cannot read it)."""
-    if GEOF not in sparql and "geof:" not in sparql:
+    if "geosparql" not in sparql:  # no GeoSPARQL namespace: nothing to plan (the robot's path)
         return ()
     try:
         q = translateQuery(parseQuery(sparql))

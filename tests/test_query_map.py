@@ -118,3 +118,33 @@ def test_storey_by_iri_and_unknown_storey(store: EmbeddedStore) -> None:
         near(store, "Roof", 0, 0)
     with pytest.raises(BimlocError, match="radius"):
         near(store, "Level 1", 0, 0, radius=float("nan"))
+
+
+class NoGeneration:
+    """A store seen as a remote endpoint is: queries only, no write counter."""
+
+    def __init__(self, inner: EmbeddedStore) -> None:
+        self.inner, self.location = inner, "http://example.invalid/sparql"
+
+    def query(self, sparql, bindings=None):  # type: ignore[no-untyped-def]
+        return self.inner.query(sparql, bindings)
+
+
+def test_near_without_generation_uses_catalog_stamp(store: EmbeddedStore) -> None:
+    remote = NoGeneration(store)
+    assert names(near(remote, "Level 1", 0.0, -1.0)) == names(near(store, "Level 1", 0.0, -1.0))
+    f = f"<{M}feature/w1>"
+    store.update(f"DELETE WHERE {{ GRAPH ?g {{ {f} <{O.PERCEIVABLE_BY}> ?s }} }}")
+    assert "w1" not in names(near(remote, "Level 1", 0.0, -1.0))  # switches: immediate
+    # a new model commit (catalog marker) makes the client-side index rebuild
+    store.add_quads(feature("corner", "c7", "IfcWall_17", "POINT (0 -1)"))
+    assert "c7" not in names(near(remote, "Level 1", 0.0, -1.0))  # no commit marker yet
+    cat = _n(O.CATALOG_GRAPH)
+    store.add_quads(
+        [
+            ox.Quad(_n(M), _n(O.BLC + "complete"), ox.Literal("true", datatype=_n(O.XSD + "boolean")), cat),
+            ox.Quad(_n(M), _n(O.PROV + "generatedAtTime"), ox.Literal("2026-12-12T10:00:00Z"), cat),
+        ]
+    )
+    assert "c7" in names(near(remote, "Level 1", 0.0, -1.0))
+    assert "c7" in names(storey_features(remote, "Level 1"))

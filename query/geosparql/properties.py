@@ -13,6 +13,7 @@ the tokens show without ambiguity); others keep their asserted-only meaning.
 
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 
 import pyoxigraph as ox
@@ -27,6 +28,7 @@ TOPOLOGY = frozenset({*RELATIONS, *PREDICATES})
 DISJOINT = frozenset({"sfDisjoint", "ehDisjoint", "rcc8dc"})
 MAX_PAIRS_SCAN = 5000  # objects: above this, a variable-variable disjointness is not inferred
 _TERM = ("var", "iri", "pname")
+_MENTION = re.compile("|".join(sorted(TOPOLOGY)))
 _BEFORE = ("{", ".", "}")
 _AFTER = (".", "}")
 
@@ -121,7 +123,7 @@ def _replacement(
 
 def rewrite_properties(store: GraphStore, sparql: str) -> str:
     """``sparql`` with simple topology-property triple patterns expanded (see module doc)."""
-    if not any(name in sparql for name in TOPOLOGY):
+    if "geosparql" not in sparql or not _MENTION.search(sparql):
         return sparql
     toks = list(tokens(sparql))
     if not any(t.kind == "word" and t.text.upper() in ("SELECT", "ASK") for t in toks):

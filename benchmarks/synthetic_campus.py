@@ -1,0 +1,99 @@
+"""A synthetic campus robot map (ARCHITECTURE.md's map schema) for benchmarks: buildings of
+storeys, each a grid of 5 m rooms with wall faces on the grid lines, corners at the crossings
+and a column in every fourth room; one feature in ten is switched off for the LiDAR."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from bimloc import ontology as O
+
+GRID = 27  # cells per side: 2,478 features per storey
+CELL = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class Campus:
+    ntriples: dict[str, bytes]  # map graph IRI -> N-Triples
+    storeys: list[str]  # storey IRIs
+    extent: float  # storeys span [0, extent] in x and y
+    features: int
+
+
+def _lines(model: str, storey_no: int) -> tuple[list[str], str, int]:
+    base = O.model_base(model)
+    storey = f"{base}IfcBuildingStorey_{storey_no}"
+    crs = O.storey_crs(model, storey_no)
+    a = f"<{O.RDF}type>"
+    out = [
+        f"<{storey}> {a} <{O.BOT}Storey> .",
+        f'<{storey}> <{O.RDFS}label> "Level {storey_no}" .',
+        f"<{storey}> <{O.STOREY_CRS}> <{crs}> .",
+        f'<{storey}> <{O.BLC}elevation> "{3.0 * storey_no}"^^<{O.XSD}double> .',
+    ]
+    n = 0
+
+    def feature(kind: str, wkt: str, cls: str) -> None:
+        nonlocal n
+        n += 1
+        el = f"{base}{cls}_{storey_no * 100000 + n}"
+        f = f"{base}feature/{storey_no}/{n}"
+        g = f"{f}/geom"
+        on = "perceivable_by" if n % 10 else "disabled_for"
+        out.extend(
+            [
+                f"<{el}> {a} <{O.BOT}Element> .",
+                f'<{el}> <{O.GLOBAL_ID}> "G{storey_no:03d}{n:06d}" .',
+                f'<{el}> <{O.IFC_CLASS}> "{cls}" .',
+                f'<{el}> <{O.IS_GLASS}> "false"^^<{O.XSD}boolean> .',
+                f"<{el}> <{O.REPRESENTED_BY}> <{f}> .",
+                f"<{storey}> <{O.BOT}containsElement> <{el}> .",
+                f"<{f}> {a} <{O.OBJECT_FEATURE_REPRESENTATION}> .",
+                f"<{f}> {a} <{O.FEATURE_KINDS[kind]}> .",
+                f"<{f}> {a} <{O.GEO}Feature> .",
+                f"<{f}> <{O.REPRESENTS}> <{el}> .",
+                f"<{f}> <{O.IN_STOREY}> <{storey}> .",
+                f"<{f}> <{O.BLC}{on}> <{O.LIDAR2D}> .",
+                f"<{f}> <{O.HAS_GEOMETRY}> <{g}> .",
+                f"<{f}> <{O.GEO}hasDefaultGeometry> <{g}> .",
+                f"<{g}> {a} <{O.GEO}Geometry> .",
+                f'<{g}> <{O.AS_WKT}> "<{crs}> {wkt}"^^<{O.WKT_LITERAL}> .',
+            ]
+        )
+
+    for i in range(GRID + 1):
+        for j in range(GRID):
+            x, y = i * CELL, j * CELL
+            feature("wall_face", f"LINESTRING ({x} {y}, {x} {y + CELL})", "IfcWall")
+            feature("wall_face", f"LINESTRING ({y} {x}, {y + CELL} {x})", "IfcWall")
+    for i in range(GRID + 1):
+        for j in range(GRID + 1):
+            feature("corner", f"POINT ({i * CELL} {j * CELL})", "IfcWall")
+    for i in range(0, GRID, 2):
+        for j in range(0, GRID, 2):
+            cx, cy = i * CELL + 2.5, j * CELL + 2.5
+            feature(
+                "column",
+                f"POLYGON (({cx - 0.2} {cy - 0.2}, {cx + 0.2} {cy - 0.2}, {cx + 0.2} {cy + 0.2}, "
+                f"{cx - 0.2} {cy + 0.2}, {cx - 0.2} {cy - 0.2}))",
+                "IfcColumn",
+            )
+    return out, storey, n
+
+
+def campus(features: int = 100_000, storeys_per_building: int = 5) -> Campus:
+    """About ``features`` map features over as many storeys as that takes."""
+    per = 2 * (GRID + 1) * GRID + (GRID + 1) ** 2 + math.ceil(GRID / 2) ** 2
+    n_storeys = max(1, math.ceil(features / per))
+    graphs: dict[str, list[str]] = {}
+    storeys: list[str] = []
+    total = 0
+    for k in range(n_storeys):
+        model = f"campus-b{k // storeys_per_building:02d}"
+        lines, storey, n = _lines(model, k)
+        graphs.setdefault(O.map_graph(model), []).extend(lines)
+        storeys.append(storey)
+        total += n
+    data = {g: ("\n".join(ls) + "\n").encode() for g, ls in graphs.items()}
+    return Campus(data, storeys, GRID * CELL, total)
