@@ -35,13 +35,13 @@ class Scan:
 
 def _errors() -> tuple[type[BaseException], ...]:
     from rosbags.highlevel import AnyReaderError
-    from rosbags.rosbag1 import ReaderError as R1
-    from rosbags.rosbag2 import ReaderError as R2
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 
     return (
         AnyReaderError,
-        R1,
-        R2,
+        Ros1ReaderError,
+        Ros2ReaderError,
         sqlite3.DatabaseError,
         struct.error,
         EOFError,

@@ -67,7 +67,7 @@ class HorizonConfig:
 
     objects: int = 3  # N: distinct map objects kept in the horizon
     min_poses: int = 3  # never fewer keyframes than this
-    max_poses: int = 60  # never more, whatever N says
+    max_poses: int = 20  # never more, whatever N says
     map_points_as_variables: bool = True  # corners / column vertices as variables with priors
     iterations: int = 8  # Levenberg-Marquardt iterations per optimisation
     initial_sigma_xy: float = 0.2  # m: trust in the initial pose (gates allow ~0.25 m)

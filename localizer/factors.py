@@ -43,15 +43,16 @@ def wall_residuals(
     pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Raw residuals (m, 2) = predicted - measured (rho, alpha), and their Jacobians (m, 2, 3)
-    with respect to the Pose2 tangent (body-frame v, w)."""
+    with respect to the Pose2 tangent (body-frame v, w). ``pose`` is (3,) or one per row."""
+    pose = np.broadcast_to(pose, (len(a), 3))
     d = b - a
     n = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 1])[:, None]
-    rho = np.einsum("ij,ij->i", n, a - pose[:2])
+    rho = np.einsum("ij,ij->i", n, a - pose[:, :2])
     flip = np.where(rho < 0, -1.0, 1.0)
     n, rho = n * flip[:, None], rho * flip
-    alpha = np.arctan2(n[:, 1], n[:, 0]) - pose[2]
+    alpha = np.arctan2(n[:, 1], n[:, 0]) - pose[:, 2]
     e = np.stack([rho - z[:, 0], (alpha - z[:, 1] + np.pi) % (2 * np.pi) - np.pi], axis=1)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
     H = np.zeros((len(a), 2, 3))
     H[:, 0, 0] = -(n[:, 0] * c + n[:, 1] * s)
     H[:, 0, 1] = -(-n[:, 0] * s + n[:, 1] * c)
@@ -60,19 +61,29 @@ def wall_residuals(
 
 
 class WallRows:
-    """Everything one scan's wall factor needs, as arrays."""
+    """Every wall row of one or more keyframes, as arrays; ``owner[i]`` is the keyframe (the
+    position in the factor's key list) that row ``i`` belongs to."""
 
-    def __init__(self, assocs: Sequence[Association], extra: np.ndarray, huber_k: float) -> None:
+    def __init__(
+        self,
+        assocs: Sequence[Association],
+        extra: np.ndarray,
+        huber_k: float,
+        owner: Sequence[int] | None = None,
+    ) -> None:
         self.a = np.array([x.target[0] for x in assocs])
         self.b = np.array([x.target[1] for x in assocs])
         self.z = np.array([x.z for x in assocs])
         # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha)
         self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
         self.k = huber_k
+        self.owner = np.zeros(len(assocs), dtype=int) if owner is None else np.asarray(owner, dtype=int)
 
-    def whitened(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Whitened residuals (m, 2), Jacobians (m, 2, 3) and Huber weights (m,)."""
-        e, H = wall_residuals(pose, self.a, self.b, self.z)
+    def whitened(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Whitened residuals (m, 2), Jacobians (m, 2, 3) and Huber weights (m,) for the poses
+        (k, 3) of the keyframes (one pose (3,) is accepted for a single keyframe)."""
+        P = np.atleast_2d(poses)[self.owner]
+        e, H = wall_residuals(P, self.a, self.b, self.z)
         ew = np.einsum("mij,mj->mi", self.W, e)
         Hw = np.einsum("mij,mjk->mik", self.W, H)
         return ew, Hw, huber_weight(np.hypot(ew[:, 0], ew[:, 1]), self.k)
@@ -82,17 +93,24 @@ def pose_array(p: gtsam.Pose2) -> np.ndarray:
     return np.array([p.x(), p.y(), p.theta()])
 
 
-def wall_factor(key: int, rows: WallRows) -> gtsam.CustomFactor:
-    """One factor for all wall rows of a scan, analytic Jacobian, per-row Huber weights."""
+def wall_factor(keys: Sequence[int], rows: WallRows) -> gtsam.CustomFactor:
+    """One factor for all wall rows of the given keyframes: one Python callback per
+    linearisation, analytic Jacobians, per-row Huber weights."""
+    keys = list(keys)
+    m = len(rows.z)
+    masks = [np.repeat(rows.owner == j, 2) for j in range(len(keys))]
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
-        ew, Hw, w = rows.whitened(pose_array(values.atPose2(this.keys()[0])))
+        poses = np.array([pose_array(values.atPose2(k)) for k in keys])
+        ew, Hw, w = rows.whitened(poses)
         sw = np.sqrt(w)[:, None]
         if H is not None:
-            H[0] = (Hw * sw[:, :, None]).reshape(-1, 3)
+            J = (Hw * sw[:, :, None]).reshape(-1, 3)
+            for j, mask in enumerate(masks):
+                H[j] = np.where(mask[:, None], J, 0.0)
         return (ew * sw).reshape(-1)
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(rows.z)), [key], error)
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * m), keys, error)
 
 
 def robust(cov: np.ndarray, k: float) -> gtsam.noiseModel.Base:

@@ -79,22 +79,26 @@ class Horizon:
     def set_prior(self, pose: np.ndarray, cov: np.ndarray) -> None:
         self.prior = (pose.copy(), cov)
 
-    def _measurement_factors(self, kf: Keyframe) -> list[gtsam.NonlinearFactor]:
+    def _measurement_factors(self, frames: list[Keyframe]) -> list[gtsam.NonlinearFactor]:
+        """One wall factor for the whole horizon, one range-bearing factor per point."""
         out: list[gtsam.NonlinearFactor] = []
-        walls = [a for a in kf.assocs if a.kind == "wall"]
+        walls = [(j, a) for j, kf in enumerate(frames) for a in kf.assocs if a.kind == "wall"]
         if walls:
-            out.append(wall_factor(X(kf.index), WallRows(walls, self._wall_extra, self.noise.huber_k)))
-        for a in kf.assocs:
-            if a.kind != "wall":
-                out.append(
-                    point_factor(
-                        X(kf.index), L(self.landmarks[a.landmark]), a, self._point_extra, self.noise.huber_k
-                    )
-                )
+            used = sorted({j for j, _ in walls})
+            pos = {j: i for i, j in enumerate(used)}
+            rows = WallRows(
+                [a for _, a in walls], self._wall_extra, self.noise.huber_k, [pos[j] for j, _ in walls]
+            )
+            out.append(wall_factor([X(frames[j].index) for j in used], rows))
+        for kf in frames:
+            for a in kf.assocs:
+                if a.kind != "wall":
+                    lm = L(self.landmarks[a.landmark])
+                    out.append(point_factor(X(kf.index), lm, a, self._point_extra, self.noise.huber_k))
         return out
 
     def _graph(
-        self, frames: list[Keyframe], prior: tuple[np.ndarray, np.ndarray]
+        self, frames: list[Keyframe], prior: tuple[np.ndarray, np.ndarray], own: bool = True
     ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
         g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
         g.add(
@@ -113,9 +117,9 @@ class Horizon:
                         X(prev.index), X(kf.index), gtsam.Pose2(*delta), odometry_noise(delta, self.noise)
                     )
                 )
-            for f in self._measurement_factors(kf):
-                g.add(f)
             seen.update(a.landmark for a in kf.assocs if a.kind != "wall")
+        for f in self._measurement_factors(frames if own else frames[:-1]):
+            g.add(f)
         sigma = gtsam.noiseModel.Isotropic.Sigma(2, self.noise.map_point)
         for lm in seen:
             key = L(self.landmarks[lm])
@@ -144,16 +148,20 @@ class Horizon:
         """Whitened residual of each association at the current estimate, and whether the
         robust optimiser kept it (residual within ``inlier_chi``)."""
         extra_w, extra_p = self._wall_extra, self._point_extra
-        kf.residual = []
-        for a in kf.assocs:
-            if a.kind == "wall":
-                ew, _, _ = WallRows([a], extra_w, self.noise.huber_k).whitened(kf.estimate)
-                kf.residual.append(float(np.hypot(*ew[0])))
-            else:
+        kf.residual = [0.0] * len(kf.assocs)
+        walls = [i for i, a in enumerate(kf.assocs) if a.kind == "wall"]
+        if walls:
+            ew, _, _ = WallRows([kf.assocs[i] for i in walls], extra_w, self.noise.huber_k).whitened(
+                kf.estimate
+            )
+            for i, r in zip(walls, np.hypot(ew[:, 0], ew[:, 1]), strict=True):
+                kf.residual[i] = float(r)
+        for i, a in enumerate(kf.assocs):
+            if a.kind != "wall":
                 point = self.estimates.get(a.landmark, self.points[a.landmark])
                 e = point_residual(kf.estimate, point, a)
                 cov = a.cov + np.diag(extra_p[::-1])
-                kf.residual.append(float(np.sqrt(e @ np.linalg.solve(cov, e))))
+                kf.residual[i] = float(np.sqrt(e @ np.linalg.solve(cov, e)))
         kf.inlier = [r <= self.noise.inlier_chi for r in kf.residual]
 
     def truncate(self) -> list[Keyframe]:
@@ -182,15 +190,8 @@ class Horizon:
     def _marginal(self, dropped: list[Keyframe], first: Keyframe) -> tuple[np.ndarray, np.ndarray]:
         """What the dropped keyframes knew about the new first pose, as a Gaussian prior."""
         assert self.prior is not None
-        g, v = self._graph([*dropped, first], self.prior)
         # the new first pose's own measurements stay in the horizon: do not count them twice
-        g2 = gtsam.NonlinearFactorGraph()
-        mine = X(first.index)
-        for i in range(g.size()):
-            keys = list(g.at(i).keys())
-            if keys[0] == mine and (len(keys) == 1 or gtsam.Symbol(keys[1]).chr() == ord("l")):
-                continue
-            g2.add(g.at(i))
+        g2, v = self._graph([*dropped, first], self.prior, own=False)
         try:
             cov = gtsam.Marginals(g2, v).marginalCovariance(X(first.index))
         except RuntimeError:

@@ -102,6 +102,18 @@ MAP_SETTINGS = BLC + "mapSettings"  # the individual holding the map settings in
 # Provenance of localization and comparison (PROV-O aligned; written by localizer/mapping).
 ASSOCIATION = BLC + "Association"  # a measurement associated with a map feature (prov:Entity)
 LOCALIZATION_RUN = BLC + "LocalizationRun"  # prov:Activity
+# Association properties (written by the localizer; read by `bimloc explain`).
+OF_FEATURE = BLC + "ofFeature"  # Association -> the ObjectFeatureRepresentation (also prov:used)
+OF_ELEMENT = BLC + "ofElement"  # Association -> the IFC element (ifcOWL instance)
+SCAN_INDEX = BLC + "scanIndex"  # xsd:integer
+POSE_X, POSE_Y, POSE_YAW = BLC + "poseX", BLC + "poseY", BLC + "poseYaw"  # estimate, storey frame
+MEASUREMENT_KIND = BLC + "measurementKind"  # "wall" (distance/angle) | "corner" | "column" (range/bearing)
+MEASURED_DISTANCE = BLC + "measuredDistance"  # wall: metres
+MEASURED_ANGLE = BLC + "measuredAngle"  # wall: normal direction in the robot frame, rad
+MEASURED_RANGE = BLC + "measuredRange"  # corner/column: metres
+MEASURED_BEARING = BLC + "measuredBearing"  # corner/column: rad
+RESIDUAL = BLC + "residual"  # xsd:double, whitened (sigma units) at the final estimate
+INLIER = BLC + "inlier"  # xsd:boolean: the robust optimiser kept it
 COMPARISON = BLC + "Comparison"  # as-built vs BIM comparison (prov:Activity)
 ELEMENT_DEVIATION = BLC + "ElementDeviation"  # one element's comparison result (prov:Entity)
 DEVIATION_STATUS = BLC + "DeviationStatus"  # class of the status individuals below

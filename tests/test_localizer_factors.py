@@ -43,7 +43,7 @@ def test_wall_jacobians_match_numerical_differences() -> None:
         z = np.array([abs(rng.normal(2, 1)), rng.uniform(-3, 3)])
         _, H = wall_residuals(p, a[None], b[None], z[None])
 
-        def f(q: gtsam.Pose2) -> np.ndarray:
+        def f(q: gtsam.Pose2, a=a, b=b, z=z) -> np.ndarray:
             e, _ = wall_residuals(np.array([q.x(), q.y(), q.theta()]), a[None], b[None], z[None])
             return e[0]
 
@@ -53,7 +53,7 @@ def test_wall_jacobians_match_numerical_differences() -> None:
 def test_custom_factor_linearises_to_the_same_jacobian() -> None:
     assocs = [_assoc((0, 2), (5, 2), (1.9, 1.5)), _assoc((3, -1), (3, 4), (2.2, 0.1))]
     rows = WallRows(assocs, np.zeros(2), huber_k=100.0)
-    factor = wall_factor(1, rows)
+    factor = wall_factor([1], rows)
     values = gtsam.Values()
     pose = gtsam.Pose2(0.9, 0.1, 0.05)
     values.insert(1, pose)

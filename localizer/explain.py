@@ -1,0 +1,65 @@
+"""``bimloc explain``: which building elements a run used, how often, and how well they fit,
+answered by SPARQL over the run's graph (nothing but the graph is needed)."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+import pyoxigraph as ox
+
+from bimloc import ontology as O
+from bimloc.errors import BimlocError
+from bimloc.localizer.writeback import run_iri
+from bimloc.query.store import GraphStore
+
+_ELEMENTS = (
+    O.sparql_prefixes()
+    + """
+SELECT ?g ?run ?at ?element ?gid ?cls ?kind (COUNT(?a) AS ?n) (SUM(IF(?in, 1, 0)) AS ?inliers)
+       (AVG(?res) AS ?mean_residual) (MIN(?t) AS ?first) (MAX(?t) AS ?last) WHERE {
+  GRAPH ?g { ?a a blc:Association ; prov:wasGeneratedBy ?run ; blc:ofElement ?element ;
+             blc:globalId ?gid ; blc:measurementKind ?kind ; blc:residual ?res ; blc:inlier ?in ;
+             prov:atTime ?t . }
+  OPTIONAL { ?element blc:ifcClass ?cls }
+  FILTER(!BOUND(?at) || ?t <= ?at)
+} GROUP BY ?g ?run ?at ?element ?gid ?cls ?kind ORDER BY DESC(?n) ?gid
+"""
+)
+
+# pyoxigraph binds only projected variables: ?g ?run ?at are projected (and grouped) on purpose
+_STATUS = (
+    O.sparql_prefixes()
+    + "SELECT * WHERE { GRAPH ?c { ?run blc:graph ?graph . OPTIONAL { ?run blc:complete ?complete } } }"
+)
+
+
+def explain(store: GraphStore, run_id: str, at: float | None = None) -> dict:
+    """Per element: associations, inliers, mean whitened residual, first and last time."""
+    run = ox.NamedNode(run_iri(run_id))
+    status = store.query(_STATUS, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": run})
+    assert isinstance(status, list)
+    if not status:
+        raise BimlocError(f"no localization run {run_id!r} in the store", store.location)
+    b: dict = {"g": status[0]["graph"], "run": run}
+    if at is not None:
+        b["at"] = ox.Literal(
+            datetime.fromtimestamp(at, UTC).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")
+        )
+    rows = store.query(_ELEMENTS, b)
+    assert isinstance(rows, list)
+    elements = [
+        {
+            "element": r["element"].value,
+            "global_id": r["gid"].value,
+            "ifc_class": r["cls"].value if "cls" in r else "",
+            "kind": r["kind"].value,
+            "associations": int(r["n"].value),
+            "inliers": int(r["inliers"].value),
+            "mean_residual": float(r["mean_residual"].value),
+            "first": r["first"].value,
+            "last": r["last"].value,
+        }
+        for r in rows
+    ]
+    complete = "complete" in status[0] and status[0]["complete"].value == "true"
+    return {"run": run_id, "complete": complete, "elements": elements}

@@ -1,0 +1,68 @@
+"""A whole replay: bag -> poses for every scan, detections, lost/found events, write-back.
+The CLI and the benchmark call this; it knows nothing about terminals."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pyoxigraph as ox
+
+from bimloc import ontology as O
+from bimloc.localizer.bag import BagReplay
+from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.horizon import Keyframe
+from bimloc.localizer.lost import Event
+from bimloc.localizer.pipeline import Detection, Localizer, MapSource
+from bimloc.query.store import GraphStore
+
+_MIN_FACE = O.sparql_prefixes() + "SELECT * WHERE { ?storey blc:minFaceLength ?len }"
+
+
+def min_face_length(store: GraphStore, storey_iri: str, default: float = 1.2) -> float:
+    """The storey's blc:minFaceLength (one SPARQL SELECT); the paper's 1.2 m if it has none."""
+    rows = store.query(_MIN_FACE, {"storey": ox.NamedNode(storey_iri)})
+    assert isinstance(rows, list)
+    return float(rows[0]["len"].value) if rows else default
+
+
+@dataclass
+class ReplayResult:
+    times: np.ndarray
+    poses: np.ndarray
+    detections: list[Detection]
+    events: list[Event]
+    seconds: float  # wall-clock time of the replay
+    duration: float  # bag time span
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.duration / max(self.seconds, 1e-9)
+
+
+def replay(
+    bag: BagReplay,
+    map_source: MapSource,
+    initial_pose: np.ndarray,
+    min_face: float,
+    cfg: LocalizerConfig,
+    on_keyframe_done: Callable[[Keyframe], None] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> ReplayResult:
+    loc = Localizer(map_source, bag.sensor, np.asarray(initial_pose, float), min_face, cfg, on_keyframe_done)
+    times, poses = np.empty(bag.count), np.empty((bag.count, 3))
+    t0 = time.perf_counter()
+    n = 0
+    for scan in bag.scans():
+        if n >= len(times):  # msgcount may undercount in a damaged index
+            times, poses = np.resize(times, 2 * n), np.resize(poses, (2 * n, 3))
+        times[n], poses[n] = scan.stamp, loc.step(scan)
+        n += 1
+        if progress is not None:
+            progress(n)
+    loc.finish()
+    seconds = time.perf_counter() - t0
+    span = float(times[n - 1] - times[0]) if n > 1 else 0.0
+    return ReplayResult(times[:n], poses[:n], loc.detections, loc.lost.events, seconds, span)

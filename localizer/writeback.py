@@ -1,0 +1,148 @@
+"""Associations back into the graph, one named graph per run, with PROV-O.
+
+Written in batches (one ``add_quads`` transaction each) as keyframes leave the horizon, so a
+long replay never holds them all. Crash-safe by the catalog marker: ``blc:complete true`` is
+written last; a run without it is incomplete (``bimloc explain`` says so).
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pyoxigraph as ox
+
+from bimloc import ontology as O
+from bimloc.errors import BimlocError
+from bimloc.localizer.horizon import Keyframe
+from bimloc.query.store import GraphStore
+
+XSD_DOUBLE = ox.NamedNode(O.XSD + "double")
+XSD_INT = ox.NamedNode(O.XSD + "integer")
+XSD_BOOL = ox.NamedNode(O.XSD + "boolean")
+XSD_DT = ox.NamedNode(O.XSD + "dateTime")
+A = ox.NamedNode(O.RDF + "type")
+
+
+def run_iri(run_id: str) -> str:
+    return f"{O.BASE}run/{O.slug(run_id)}"
+
+
+def _n(x: float) -> ox.Literal:
+    return ox.Literal(repr(float(x)), datatype=XSD_DOUBLE)
+
+
+def _dt(stamp: float) -> ox.Literal:
+    return ox.Literal(datetime.fromtimestamp(stamp, UTC).isoformat(), datatype=XSD_DT)
+
+
+def run_exists(store: GraphStore, run_id: str) -> bool:
+    q = "ASK { GRAPH ?c { ?run ?p ?o } }"
+    return bool(store.query(q, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": ox.NamedNode(run_iri(run_id))}))
+
+
+class RunWriter:
+    def __init__(
+        self, store: GraphStore, run_id: str, bag: Path, storey: str, config: dict, batch: int = 5000
+    ) -> None:
+        if run_exists(store, run_id):
+            raise BimlocError(f"run {run_id!r} already exists; pass another --run-id", store.location)
+        self.store, self.batch = store, batch
+        self.run = ox.NamedNode(run_iri(run_id))
+        self.graph = ox.NamedNode(O.run_graph(run_id))
+        self.count = 0
+        self._buf: list[ox.Quad] = []
+        g, r = self.graph, self.run
+        bag_node = ox.NamedNode(Path(bag).resolve().as_uri())
+        now = ox.Literal(datetime.now(UTC).isoformat(), datatype=XSD_DT)
+        cat = ox.NamedNode(O.CATALOG_GRAPH)
+        self.store.add_quads(
+            [
+                ox.Quad(r, A, ox.NamedNode(O.LOCALIZATION_RUN), g),
+                ox.Quad(r, A, ox.NamedNode(O.PROV + "Activity"), g),
+                ox.Quad(r, ox.NamedNode(O.PROV + "startedAtTime"), now, g),
+                ox.Quad(r, ox.NamedNode(O.PROV + "used"), bag_node, g),
+                ox.Quad(bag_node, A, ox.NamedNode(O.PROV + "Entity"), g),
+                ox.Quad(r, ox.NamedNode(O.PROV + "used"), ox.NamedNode(storey), g),
+                ox.Quad(r, ox.NamedNode(O.IN_STOREY), ox.NamedNode(storey), g),
+                ox.Quad(
+                    r, ox.NamedNode(O.RDFS + "comment"), ox.Literal(json.dumps(config, sort_keys=True)), g
+                ),
+                ox.Quad(r, A, ox.NamedNode(O.LOCALIZATION_RUN), cat),
+                ox.Quad(r, ox.NamedNode(O.GRAPH), g, cat),
+            ]
+        )
+
+    def keyframe(self, kf: Keyframe) -> None:
+        """Every association of a keyframe that has left the horizon (final estimate)."""
+        g, P = self.graph, O.PROV
+        for i, a in enumerate(kf.assocs):
+            node = ox.NamedNode(f"{self.run.value}/assoc/{kf.scan}-{i}")
+            q = [
+                (A, ox.NamedNode(O.ASSOCIATION)),
+                (A, ox.NamedNode(P + "Entity")),
+                (ox.NamedNode(P + "wasGeneratedBy"), self.run),
+                (ox.NamedNode(P + "atTime"), _dt(kf.stamp)),
+                (ox.NamedNode(O.SCAN_INDEX), ox.Literal(str(kf.scan), datatype=XSD_INT)),
+                (ox.NamedNode(O.POSE_X), _n(kf.estimate[0])),
+                (ox.NamedNode(O.POSE_Y), _n(kf.estimate[1])),
+                (ox.NamedNode(O.POSE_YAW), _n(kf.estimate[2])),
+                (ox.NamedNode(O.OF_FEATURE), ox.NamedNode(a.feature.iri)),
+                (ox.NamedNode(P + "wasDerivedFrom"), ox.NamedNode(a.feature.iri)),
+                (ox.NamedNode(O.OF_ELEMENT), ox.NamedNode(a.feature.element)),
+                (ox.NamedNode(O.GLOBAL_ID), ox.Literal(a.feature.global_id)),
+                (ox.NamedNode(O.MEASUREMENT_KIND), ox.Literal(a.kind)),
+                (ox.NamedNode(O.RESIDUAL), _n(kf.residual[i] if kf.residual else float("nan"))),
+                (
+                    ox.NamedNode(O.INLIER),
+                    ox.Literal("true" if kf.inlier and kf.inlier[i] else "false", datatype=XSD_BOOL),
+                ),
+            ]
+            if a.kind == "wall":
+                q += [
+                    (ox.NamedNode(O.MEASURED_DISTANCE), _n(a.z[0])),
+                    (ox.NamedNode(O.MEASURED_ANGLE), _n(a.z[1])),
+                ]
+            else:
+                q += [
+                    (ox.NamedNode(O.MEASURED_RANGE), _n(a.z[0])),
+                    (ox.NamedNode(O.MEASURED_BEARING), _n(a.z[1])),
+                ]
+            self._buf.extend(ox.Quad(node, p, o, g) for p, o in q)
+            self._buf.append(ox.Quad(self.run, ox.NamedNode(P + "used"), ox.NamedNode(a.feature.iri), g))
+            self.count += 1
+        if len(self._buf) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._buf:
+            self.store.add_quads(self._buf)
+            self._buf = []
+
+    def finish(self, summary: dict) -> None:
+        """Flush, then mark the run complete: the marker goes in its own, last transaction."""
+        self.flush()
+        g = self.graph
+        end = ox.Literal(datetime.now(UTC).isoformat(), datatype=XSD_DT)
+        self.store.add_quads(
+            [
+                ox.Quad(self.run, ox.NamedNode(O.PROV + "endedAtTime"), end, g),
+                ox.Quad(
+                    self.run,
+                    ox.NamedNode(O.RDFS + "label"),
+                    ox.Literal(json.dumps(summary, sort_keys=True)),
+                    g,
+                ),
+            ]
+        )
+        self.store.add_quads(
+            [
+                ox.Quad(
+                    self.run,
+                    ox.NamedNode(O.COMPLETE),
+                    ox.Literal("true", datatype=XSD_BOOL),
+                    ox.NamedNode(O.CATALOG_GRAPH),
+                )
+            ]
+        )
