@@ -124,34 +124,49 @@ class Endpoint:
         self.store = store
         self.cfg = cfg
         self.pool = ThreadPoolExecutor(max_workers=cfg.workers, thread_name_prefix="bimloc-query")
-        self.busy = 0
+        self.busy = 0  # query jobs submitted and not finished (running or queued)
+        self.overdue: set[int] = set()  # jobs whose client already got its 503, still running
         self.busy_lock = threading.Lock()
         self.write_lock = threading.Lock()
 
     # -- running work off the event loop --------------------------------------------------
     async def run_query(self, fn: Callable[[R.Limits], Any]) -> Any:
+        """Run ``fn(limits)`` on a worker; answer 503 at the deadline whatever it does."""
         with self.busy_lock:
-            if self.busy >= self.cfg.workers:
+            if len(self.overdue) >= self.cfg.workers:
                 raise HttpError(
                     503,
-                    "all query workers are busy (queries past their time limit still hold them: "
-                    "pyoxigraph cannot cancel a query); try again later",
-                    {"Retry-After": str(int(self.cfg.timeout_s) or 1)},
+                    "all query workers are held by queries past their time limit (pyoxigraph "
+                    "cannot cancel a query); try again later",
+                    {"Retry-After": str(max(int(self.cfg.timeout_s), 1))},
                 )
             self.busy += 1
         limits = R.Limits.of(self.cfg.timeout_s, self.cfg.max_results)
-        fut = asyncio.get_running_loop().run_in_executor(self.pool, self._counted, fn, limits)
+        job = id(limits)
+        fut = asyncio.get_running_loop().run_in_executor(self.pool, self._counted, fn, limits, job)
         try:
             return await asyncio.wait_for(asyncio.shield(fut), timeout=self.cfg.timeout_s)
         except TimeoutError:
+            with self.busy_lock:
+                if not fut.done():
+                    self.overdue.add(job)
             raise HttpError(503, f"query exceeded its time limit of {self.cfg.timeout_s:g} s") from None
 
-    def _counted(self, fn: Callable[[R.Limits], Any], limits: R.Limits) -> Any:
+    def _counted(self, fn: Callable[[R.Limits], Any], limits: R.Limits, job: int) -> Any:
+        failure: BaseException | None = None
         try:
+            limits.check_time()  # waited in the queue past its deadline: do not start
             return fn(limits)
+        except Exception as exc:
+            # pyoxigraph results must be dropped on the thread that made them: cut the
+            # exception loose from the frames (and the result iterators they hold) here.
+            exc.__traceback__ = exc.__context__ = exc.__cause__ = None
+            failure = exc
         finally:
             with self.busy_lock:
                 self.busy -= 1
+                self.overdue.discard(job)
+        raise failure
 
     async def run_write(self, fn: Callable[[], Any]) -> Any:
         def locked() -> Any:

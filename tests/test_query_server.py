@@ -1,0 +1,361 @@
+"""``bimloc serve``: SPARQL 1.1 Protocol, content negotiation, the token, limits, hostile input.
+
+The server runs for real (uvicorn on 127.0.0.1 in a thread) and is spoken to over HTTP the way
+curl, SPARQLWrapper and a browser's fetch do.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
+
+import httpx
+import pyoxigraph as ox
+import pytest
+import uvicorn
+
+from bimloc.query.fuseki import free_port
+from bimloc.query.server import ServerConfig, create_app, negotiate
+from bimloc.query.store import EmbeddedStore
+
+SAMPLE = Path(__file__).resolve().parents[1] / "examples" / "queries" / "sample-map.trig"
+TOKEN = "s3cret-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+STOREYS = "PREFIX bot: <https://w3id.org/bot#> SELECT ?s WHERE { ?s a bot:Storey } ORDER BY ?s"
+
+
+@contextmanager
+def running(store: EmbeddedStore, cfg: ServerConfig) -> Iterator[tuple[str, object]]:
+    port = free_port()
+    app = create_app(store, cfg)
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not server.started and time.monotonic() < deadline:
+        time.sleep(0.02)
+    try:
+        yield f"http://127.0.0.1:{port}", app.state.endpoint
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)
+
+
+def sample_store() -> EmbeddedStore:
+    s = EmbeddedStore()
+    s.store.load(path=str(SAMPLE), format=ox.RdfFormat.TRIG)
+    return s
+
+
+@pytest.fixture(scope="module")
+def sample() -> Iterator[tuple[str, EmbeddedStore]]:
+    store = sample_store()
+    with running(store, ServerConfig(update_token=TOKEN, max_body_bytes=20_000)) as (url, _ep):
+        yield url, store
+
+
+@pytest.fixture(scope="module")
+def big() -> EmbeddedStore:
+    """2,000 triples: a join of the store with itself has 4 million rows."""
+    s = EmbeddedStore()
+    s.store.extend(
+        ox.Quad(ox.NamedNode(f"urn:s{i}"), ox.NamedNode("urn:p"), ox.Literal(i), ox.DefaultGraph())
+        for i in range(2000)
+    )
+    return s
+
+
+def test_get_query_defaults_to_sparql_json(sample) -> None:
+    url, _ = sample
+    r = httpx.get(f"{url}/sparql", params={"query": STOREYS})
+    assert r.status_code == 200
+    assert r.headers["content-type"].startswith("application/sparql-results+json")
+    assert len(r.json()["results"]["bindings"]) == 2
+
+
+@pytest.mark.parametrize(
+    ("accept", "ctype", "check"),
+    [
+        ("application/sparql-results+xml", "application/sparql-results+xml", lambda t: "<sparql" in t),
+        ("text/csv", "text/csv", lambda t: t.startswith("s\r\n")),
+        ("text/tab-separated-values", "text/tab-separated-values", lambda t: t.startswith("?s\n")),
+        (
+            "text/html,application/xhtml+xml,*/*;q=0.8",
+            "application/sparql-results+json",
+            lambda t: "bindings" in t,
+        ),
+        (
+            "text/csv;q=0.5, application/sparql-results+xml",
+            "application/sparql-results+xml",
+            lambda t: "<sparql" in t,
+        ),
+    ],
+)
+def test_content_negotiation_for_results(sample, accept: str, ctype: str, check) -> None:
+    url, _ = sample
+    r = httpx.post(f"{url}/sparql", data={"query": STOREYS}, headers={"Accept": accept})
+    assert r.status_code == 200 and r.headers["content-type"].startswith(ctype)
+    assert check(r.text)
+
+
+def test_graph_results_as_turtle_and_ntriples(sample) -> None:
+    url, _ = sample
+    q = "PREFIX bot: <https://w3id.org/bot#> CONSTRUCT { ?s a bot:Storey } WHERE { ?s a bot:Storey }"
+    ttl = httpx.post(f"{url}/sparql", content=q, headers={"Content-Type": "application/sparql-query"})
+    assert ttl.headers["content-type"].startswith("text/turtle")
+    assert len(list(ox.parse(ttl.content, ox.RdfFormat.TURTLE))) == 2
+    nt = httpx.get(f"{url}/sparql", params={"query": q}, headers={"Accept": "application/n-triples"})
+    assert nt.headers["content-type"].startswith("application/n-triples") and len(nt.text.splitlines()) == 2
+    assert httpx.get(f"{url}/sparql", params={"query": q}, headers={"Accept": "image/png"}).status_code == 406
+
+
+def test_ask(sample) -> None:
+    url, _ = sample
+    r = httpx.get(f"{url}/sparql", params={"query": "ASK { ?s ?p ?o }"})
+    assert r.json() == {"head": {}, "boolean": True}
+
+
+def test_update_needs_the_token(sample) -> None:
+    url, store = sample
+    upd = "INSERT DATA { GRAPH <urn:t> { <urn:a> <urn:b> <urn:c> } }"
+    assert httpx.post(f"{url}/sparql", data={"update": upd}).status_code == 401
+    r = httpx.post(f"{url}/sparql", data={"update": upd}, headers={"Authorization": "Bearer wrong"})
+    assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    assert (
+        httpx.post(f"{url}/sparql", data={"update": upd}, headers={"Authorization": TOKEN}).status_code == 401
+    )
+    assert not list(store.store.quads_for_pattern(None, None, None, ox.NamedNode("urn:t")))
+    r = httpx.post(
+        f"{url}/sparql", content=upd, headers={**AUTH, "Content-Type": "application/sparql-update"}
+    )
+    assert r.status_code == 204
+    assert len(list(store.store.quads_for_pattern(None, None, None, ox.NamedNode("urn:t")))) == 1
+    assert httpx.get(f"{url}/sparql", params={"update": upd}).status_code == 405
+
+
+def test_read_only_without_a_token() -> None:
+    with running(sample_store(), ServerConfig()) as (url, _):
+        r = httpx.post(f"{url}/sparql", data={"update": "CLEAR ALL"}, headers=AUTH)
+        assert r.status_code == 403 and "read-only" in r.text
+        r = httpx.post(f"{url}/api/features/disable", json={"class": "IfcWall"}, headers=AUTH)
+        assert r.status_code == 403
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "SELECT * WHERE { SERVICE <http://127.0.0.1:9/sparql> { ?s ?p ?o } }",
+        "SELECT * WHERE { \\u0053ERVICE <http://127.0.0.1:9/sparql> { ?s ?p ?o } }",
+    ],
+)
+def test_service_is_refused(sample, text: str) -> None:
+    url, _ = sample
+    r = httpx.get(f"{url}/sparql", params={"query": text})
+    assert r.status_code == 400 and "SERVICE" in r.text
+
+
+def test_load_is_refused_even_with_the_token(sample) -> None:
+    url, _ = sample
+    r = httpx.post(
+        f"{url}/sparql", data={"update": "LOAD <file:///etc/passwd> INTO GRAPH <urn:x>"}, headers=AUTH
+    )
+    assert r.status_code == 400 and "LOAD is disabled" in r.text
+
+
+def test_words_inside_strings_and_iris_are_not_keywords(sample) -> None:
+    url, _ = sample
+    q = 'SELECT ?x WHERE { VALUES ?x { "SERVICE" <urn:LOAD> } }'
+    assert httpx.get(f"{url}/sparql", params={"query": q}).status_code == 200
+
+
+def test_syntax_error_names_line_and_column(sample) -> None:
+    url, _ = sample
+    r = httpx.post(f"{url}/sparql", data={"query": "SELECT ?s\nWHERE { ?s ?p }"})
+    assert r.status_code == 400
+    assert r.text.startswith("SPARQL syntax error at line 2, column ")
+
+
+def test_oversized_body_is_refused(sample) -> None:
+    url, _ = sample
+    big_query = "SELECT * WHERE { ?s ?p ?o } #" + "x" * 30_000
+    r = httpx.post(f"{url}/sparql", content=big_query, headers={"Content-Type": "application/sparql-query"})
+    assert r.status_code == 413
+
+    def chunks() -> Iterator[bytes]:  # no Content-Length: counted while streaming
+        for _ in range(30):
+            yield b"#" + b"x" * 999
+
+    r = httpx.post(f"{url}/sparql", content=chunks(), headers={"Content-Type": "application/sparql-query"})
+    assert r.status_code == 413
+
+
+def test_runaway_streaming_query_is_stopped_at_the_time_limit(big) -> None:
+    with running(big, ServerConfig(timeout_s=0.5, max_results=10**9)) as (url, ep):
+        t0 = time.monotonic()
+        r = httpx.get(f"{url}/sparql", params={"query": "SELECT * WHERE { ?a ?b ?c . ?d ?e ?f }"}, timeout=30)
+        took = time.monotonic() - t0
+        assert r.status_code == 503 and "time limit of 0.5 s" in r.text
+        assert took < 3
+        _wait_idle(ep)  # the worker stopped too: the sink raised at the deadline
+
+
+def test_result_size_limit(big) -> None:
+    with running(big, ServerConfig(max_results=1000)) as (url, _):
+        r = httpx.get(f"{url}/sparql", params={"query": "SELECT * WHERE { ?a ?b ?c . ?d ?e ?f }"}, timeout=30)
+        assert r.status_code == 422 and "more than 1000 rows" in r.text
+        ok = httpx.get(f"{url}/sparql", params={"query": "SELECT * WHERE { ?a ?b ?c } LIMIT 1000"})
+        assert ok.status_code == 200 and len(ok.json()["results"]["bindings"]) == 1000
+
+
+def _wait_idle(ep, limit: float = 30) -> None:
+    deadline = time.monotonic() + limit
+    while ep.busy and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert ep.busy == 0
+
+
+def test_query_without_early_rows_is_answered_at_the_deadline_and_holds_its_worker(big) -> None:
+    """A COUNT over 4M rows yields nothing until it is done: the client still gets 503 at the
+    deadline; the worker stays busy until pyoxigraph returns (documented), and with every
+    worker held the next query is refused at once rather than queued."""
+    count = "SELECT (COUNT(*) AS ?n) WHERE { ?a ?b ?c . ?d ?e ?f FILTER(?c < ?f) }"
+    with running(big, ServerConfig(timeout_s=0.2, workers=1)) as (url, ep):
+        t0 = time.monotonic()
+        r = httpx.get(f"{url}/sparql", params={"query": count}, timeout=30)
+        assert r.status_code == 503 and "time limit" in r.text
+        assert time.monotonic() - t0 < 1.5
+        if ep.overdue:  # still computing: the only worker is held
+            busy = httpx.get(f"{url}/sparql", params={"query": "ASK {}"})
+            assert busy.status_code == 503 and "held by queries past their time limit" in busy.text
+        _wait_idle(ep)
+        assert httpx.get(f"{url}/sparql", params={"query": "ASK {}"}).status_code == 200
+
+
+def test_several_clients_at_once(sample) -> None:
+    url, _ = sample
+
+    def client(i: int) -> int:
+        with httpx.Client() as c:
+            codes = [c.get(f"{url}/sparql", params={"query": STOREYS}).status_code for _ in range(5)]
+            codes.append(
+                c.get(f"{url}/api/near", params={"storey": "Level 0", "x": i % 10, "y": 1}).status_code
+            )
+        return sum(code == 200 for code in codes)
+
+    with ThreadPoolExecutor(8) as pool:
+        assert list(pool.map(client, range(8))) == [6] * 8
+
+
+def test_api_near_storeys_and_toggle_seen_by_the_next_robot_query(sample) -> None:
+    url, _ = sample
+    params = {"storey": "Level 0", "x": 5, "y": 3, "radius": 0.5}
+    got = httpx.get(f"{url}/api/near", params=params).json()
+    assert [f["ifcClass"] for f in got["features"]] == ["IfcColumn"]
+    storeys = httpx.get(f"{url}/api/storeys").json()
+    assert [s["label"] for s in storeys] == ["Level 0", "Level 1"] and storeys[0]["features"] == 8
+    assert httpx.post(f"{url}/api/features/disable", json={"class": "IfcColumn"}).status_code == 401
+    r = httpx.post(f"{url}/api/features/disable", json={"class": "IfcColumn", "agent": "dave"}, headers=AUTH)
+    assert r.status_code == 200 and len(r.json()["features"]) == 1
+    assert httpx.get(f"{url}/api/near", params=params).json()["features"] == []
+    state = httpx.get(f"{url}/api/features", params={"class": "IfcColumn"}).json()
+    assert [s["state"] for s in state] == ["disabled"]
+    r = httpx.post(f"{url}/api/features/undo", json={"activity": r.json()["activity"]}, headers=AUTH)
+    assert r.status_code == 200 and r.json()["action"] == "enable"
+    assert len(httpx.get(f"{url}/api/near", params=params).json()["features"]) == 1
+
+
+def test_api_values_are_inert(sample) -> None:
+    url, store = sample
+    before = len(store.store)
+    r = httpx.get(f"{url}/api/near", params={"storey": 'Level 0" } ; DROP ALL ; #', "x": 0, "y": 0})
+    assert r.status_code == 400 and "no storey" in r.text
+    assert (
+        httpx.get(f"{url}/api/near", params={"storey": "Level 0", "x": "1) } #", "y": 0}).status_code == 400
+    )
+    r = httpx.post(
+        f"{url}/api/features/disable",
+        json={"class": 'IfcWall" } ; DROP ALL ; #', "features": []},
+        headers=AUTH,
+    )
+    assert r.status_code == 200 and r.json()["features"] == []
+    r = httpx.post(
+        f"{url}/api/features/disable", json={"features": ["urn:a> } ; DROP ALL ; #"]}, headers=AUTH
+    )
+    assert r.status_code == 400 and "not an IRI" in r.text
+    assert len(store.store) == before
+
+
+def test_cors_is_off_unless_asked(sample) -> None:
+    url, _ = sample
+    r = httpx.get(f"{url}/sparql", params={"query": "ASK {}"}, headers={"Origin": "http://evil.example"})
+    assert "access-control-allow-origin" not in r.headers
+    with running(sample_store(), ServerConfig(cors_origins=("http://localhost:8000",))) as (url2, _):
+        pre = httpx.options(
+            f"{url2}/sparql",
+            headers={"Origin": "http://localhost:8000", "Access-Control-Request-Method": "POST"},
+        )
+        assert pre.status_code == 200
+        assert pre.headers["access-control-allow-origin"] == "http://localhost:8000"
+        other = httpx.get(
+            f"{url2}/sparql", params={"query": "ASK {}"}, headers={"Origin": "http://evil.example"}
+        )
+        assert "access-control-allow-origin" not in other.headers
+
+
+def test_config_from_toml(tmp_path: Path) -> None:
+    f = tmp_path / "serve.toml"
+    f.write_text('[serve]\nport = 9999\ntimeout_s = 2.5\ncors_origins = ["http://a"]\n')
+    cfg = ServerConfig.from_toml(f)
+    assert (cfg.port, cfg.timeout_s, cfg.cors_origins, cfg.host) == (9999, 2.5, ("http://a",), "127.0.0.1")
+    f.write_text("[serve]\nprot = 1\n")
+    with pytest.raises(Exception, match="unknown"):
+        ServerConfig.from_toml(f)
+
+
+def test_negotiate_prefers_quality_then_order() -> None:
+    table = {"a/x": "x", "a/y": "y"}
+    assert negotiate("a/y;q=0.9, a/x", table, "x") == "x"
+    assert negotiate("a/y, a/x", table, "x") == "y"
+    assert negotiate("*/*", table, "y") == "y"
+
+
+def test_bimloc_serve_command_end_to_end(tmp_path: Path) -> None:
+    """The real command: binds loopback by default, token from the environment."""
+    d = tmp_path / "store"
+    s = EmbeddedStore(d)
+    s.store.load(path=str(SAMPLE), format=ox.RdfFormat.TRIG)
+    s.close()
+    port = free_port()
+    exe = str(Path(sys.executable).with_name("bimloc"))
+    env = {**os.environ, "BIMLOC_UPDATE_TOKEN": TOKEN}
+    proc = subprocess.Popen(
+        [exe, "serve", "--store", str(d), "--port", str(port)], env=env, stdout=subprocess.PIPE
+    )
+    try:
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                r = httpx.get(f"{url}/sparql", params={"query": STOREYS})
+                break
+            except httpx.ConnectError:
+                assert time.monotonic() < deadline and proc.poll() is None
+                time.sleep(0.1)
+        assert len(r.json()["results"]["bindings"]) == 2
+        body = json.dumps({"features": ["https://w3id.org/bimloc/model/sample/feature/w10"]})
+        r = httpx.post(
+            f"{url}/api/features/disable", content=body, headers={**AUTH, "Content-Type": "application/json"}
+        )
+        assert r.status_code == 200 and len(r.json()["features"]) == 1
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert proc.stdout is not None and "127.0.0.1" in proc.stdout.read().decode()
