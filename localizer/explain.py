@@ -15,18 +15,18 @@ from bimloc.query.store import GraphStore
 _ELEMENTS = (
     O.sparql_prefixes()
     + """
-SELECT ?g ?run ?at ?element ?gid ?cls ?kind (COUNT(?a) AS ?n) (SUM(IF(?in, 1, 0)) AS ?inliers)
+SELECT ?g ?run ?element ?gid ?cls ?kind (COUNT(?a) AS ?n) (SUM(IF(?in, 1, 0)) AS ?inliers)
        (AVG(?res) AS ?mean_residual) (MIN(?t) AS ?first) (MAX(?t) AS ?last) WHERE {
   GRAPH ?g { ?a a blc:Association ; prov:wasGeneratedBy ?run ; blc:ofElement ?element ;
              blc:globalId ?gid ; blc:measurementKind ?kind ; blc:residual ?res ; blc:inlier ?in ;
              prov:atTime ?t . }
   OPTIONAL { ?element blc:ifcClass ?cls }
-  FILTER(!BOUND(?at) || ?t <= ?at)
-} GROUP BY ?g ?run ?at ?element ?gid ?cls ?kind ORDER BY DESC(?n) ?gid
+  %s
+} GROUP BY ?g ?run ?element ?gid ?cls ?kind ORDER BY DESC(?n) ?gid
 """
 )
 
-# pyoxigraph binds only projected variables: ?g ?run ?at are projected (and grouped) on purpose
+# pyoxigraph binds only projected variables: ?g ?run are projected (and grouped) on purpose
 _STATUS = (
     O.sparql_prefixes()
     + "SELECT * WHERE { GRAPH ?c { ?run blc:graph ?graph . OPTIONAL { ?run blc:complete ?complete } } }"
@@ -41,11 +41,15 @@ def explain(store: GraphStore, run_id: str, at: float | None = None) -> dict:
     if not status:
         raise BimlocError(f"no localization run {run_id!r} in the store", store.location)
     b: dict = {"g": status[0]["graph"], "run": run}
+    cutoff = ""
     if at is not None:
-        b["at"] = ox.Literal(
-            datetime.fromtimestamp(at, UTC).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")
+        # pyoxigraph's substitutions do not reach below GROUP BY; the cut-off is a float we
+        # formatted ourselves and serialised by pyoxigraph, so no user text enters the query
+        lit = ox.Literal(
+            datetime.fromtimestamp(float(at), UTC).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")
         )
-    rows = store.query(_ELEMENTS, b)
+        cutoff = f"FILTER({lit} >= ?t)"
+    rows = store.query(_ELEMENTS % cutoff, b)
     assert isinstance(rows, list)
     elements = [
         {
