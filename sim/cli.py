@@ -16,7 +16,7 @@ def run_scenario(
     storey: str,
     out: Path,
     fmt: str = "ros1",
-    seed: int = 0,
+    seed: int | None = None,
     truth: Path | None = None,
     config: Path | None = None,
     overwrite: bool = False,
@@ -58,7 +58,9 @@ def register(app: typer.Typer) -> None:
         storey: Annotated[str, typer.Option("--storey", help="storey name or IRI")],
         out: Annotated[Path, typer.Option("--out", help="bag to write (.bag file, or ROS2 bag directory)")],
         fmt: Annotated[str, typer.Option("--format", help="ros1 | ros2-sqlite3 | mcap")] = "ros1",
-        seed: Annotated[int, typer.Option("--seed", help="random seed (same seed, same bag)")] = 0,
+        seed: Annotated[
+            int | None, typer.Option("--seed", help="random seed (default: the config's)")
+        ] = None,
         truth: Annotated[Path | None, typer.Option("--truth", help="also write ground truth as TUM")] = None,
         config: Annotated[
             Path | None, typer.Option("--config", help="scenario TOML (see examples/scenario.toml)")

@@ -108,6 +108,7 @@ class SimConfig:
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
     start_time: float = 1_700_000_000.0  # unix seconds of the first message (reproducible bags)
+    seed: int = 0  # used when simulate() / --seed give none
 
     @property
     def scan_period(self) -> float:

@@ -71,14 +71,15 @@ def cast_segments(
     step: float,
     beams: int,
     rmax: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Ranges ``(K, beams)`` to the nearest segment (``inf`` where nothing within ``rmax``) and
-    the cosine of the incidence angle there (1 = head-on, 0 = grazing)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ranges ``(K, beams)`` to the nearest segment (``inf`` where nothing within ``rmax``), the
+    cosine of the incidence angle there (1 = head-on, 0 = grazing) and the segment hit (-1)."""
     K = len(origins)
     rng = np.full((K, beams), np.inf)
     cosinc = np.ones((K, beams))
+    hit = np.full((K, beams), -1, dtype=np.int64)
     if not len(segs) or not K:
-        return rng, cosinc
+        return rng, cosinc, hit
     ca, sa = np.cos(alpha0 + step * np.arange(beams)), np.sin(alpha0 + step * np.arange(beams))
     for b0 in range(0, K, BATCH):
         o, y = origins[b0 : b0 + BATCH], yaws[b0 : b0 + BATCH]
@@ -93,7 +94,7 @@ def cast_segments(
         t = (wx * e[:, 1] - wy * e[:, 0]) / den
         u = (wx * dy - wy * dx) / den
         ok &= (t > 1e-9) & (t <= rmax) & (u >= -1e-9) & (u <= 1 + 1e-9)
-        k, b, t = k[ok], b[ok], t[ok]
+        k, s, b, t = k[ok], s[ok], b[ok], t[ok]
         c = np.abs(den[ok]) / np.hypot(e[ok, 0], e[ok, 1])
         flat = k * beams + b
         best = np.full(len(o) * beams, np.inf)
@@ -101,9 +102,12 @@ def cast_segments(
         win = t == best[flat]
         cos_b = np.ones(len(o) * beams)
         cos_b[flat[win]] = c[win]
+        hit_b = np.full(len(o) * beams, -1, dtype=np.int64)
+        hit_b[flat[win]] = s[win]
+        hit[b0 : b0 + BATCH] = hit_b.reshape(len(o), beams)
         rng[b0 : b0 + BATCH] = best.reshape(len(o), beams)
         cosinc[b0 : b0 + BATCH] = cos_b.reshape(len(o), beams)
-    return rng, cosinc
+    return rng, cosinc, hit
 
 
 def cast_circles(

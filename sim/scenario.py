@@ -7,7 +7,7 @@ so switching people on does not change the odometry noise of the same seed.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -18,7 +18,7 @@ from bimloc.sim import people as P
 from bimloc.sim import sensor
 from bimloc.sim.config import SimConfig, validate
 from bimloc.sim.odometry import simulate_odometry
-from bimloc.sim.trajectory import Motion, plan
+from bimloc.sim.trajectory import Motion, footprint, plan
 from bimloc.sim.world import World, add_unmodelled, build_world
 
 
@@ -70,14 +70,46 @@ class SimRun:
         return np.column_stack([x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]])
 
 
-def simulate(features: Sequence[MapFeature], config: SimConfig | None = None, seed: int = 0) -> SimRun:
-    """Simulate a run through the storey whose map is ``features`` (metres, storey frame)."""
+def seen_walls(
+    features: Sequence[MapFeature], cfg: SimConfig, min_hits: int = 200
+) -> tuple[list[str], list[str]]:
+    """GlobalIds of the modelled walls the robot's LiDAR sees along its planned loop: (inner,
+    outer). Random displacements pick from both, removals from the inner ones only, so every
+    perturbation is observable and a removal does not open the building."""
+    model = build_world(
+        features, replace(cfg.world, displaced_random=0, missing_random=0), np.random.default_rng(0)
+    )
+    motion = plan(model.lines(), cfg.trajectory)
+    poses, _, _ = motion.sample(np.arange(0.0, motion.duration, 0.5))
+    _, _, hit = sensor.true_ranges(poses, model.lidar_segments, np.zeros((len(poses), 0, 2)), 0.0, cfg.lidar)
+    owner = model.owner[model.visible][hit[hit >= 0]]
+    counts = np.bincount(owner, minlength=len(model.labels))
+    outline = footprint(model.lines()).exterior
+    seen = [(model.labels[i], i) for i in np.flatnonzero(counts >= min_hits)]
+    segs = model.segments
+    outer = {
+        lab
+        for lab, i in seen
+        if shapely.distance(shapely.points(segs[model.owner == i][:, :2]), outline).min() < 0.05
+    }
+    return [lab for lab, _ in seen if lab not in outer], [lab for lab, _ in seen if lab in outer]
+
+
+def simulate(
+    features: Sequence[MapFeature], config: SimConfig | None = None, seed: int | None = None
+) -> SimRun:
+    """Simulate a run through the storey whose map is ``features`` (metres, storey frame).
+    ``seed`` defaults to ``config.seed``; the same seed and config give the same run."""
     cfg = config or SimConfig()
     validate(cfg)
+    seed = cfg.seed if seed is None else seed
     r_world, r_people, r_odom, r_lidar = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)
     )
-    world = build_world(features, cfg.world, r_world)
+    inner = outer = None
+    if cfg.world.displaced_random or cfg.world.missing_random:
+        inner, outer = seen_walls(features, cfg)
+    world = build_world(features, cfg.world, r_world, inner, outer)
     motion = plan(world.lines(), cfg.trajectory)
     lanes, people = P.walkers(motion.path, world.lines(), cfg.world.people, cfg.world.people_speed, r_people)
     avoid = (
@@ -95,7 +127,7 @@ def simulate(features: Sequence[MapFeature], config: SimConfig | None = None, se
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
     legs = P.legs(lanes, people, scan_rel)
-    true_r, cosinc = sensor.true_ranges(
+    true_r, cosinc, _ = sensor.true_ranges(
         scan_truth, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar
     )
     ranges = sensor.measure(true_r, cosinc, cfg.lidar, r_lidar)

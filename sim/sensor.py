@@ -70,22 +70,24 @@ def laser_origins(poses: np.ndarray, cfg: LidarConfig) -> tuple[np.ndarray, np.n
 
 def true_ranges(
     poses: np.ndarray, segments: np.ndarray, legs: np.ndarray, leg_radius: float, cfg: LidarConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free ranges ``(N, beams)`` in laser-frame beam order, and the incidence cosine."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Noise-free ranges ``(N, beams)`` in laser-frame beam order, the incidence cosine, and the
+    index of the segment each beam hit (-1: nothing, or a leg)."""
     xy, yaw = laser_origins(poses, cfg)
     base = base_angles(cfg)
     # cast an ascending fan, then put it back in laser order (mirrored when upside down)
     order = np.argsort(base)
     a0, step = float(base[order[0]]), increment(cfg)
-    r, cosinc = cast_segments(xy, yaw, segments, a0, step, cfg.beams, cfg.range_max)
+    r, cosinc, hit = cast_segments(xy, yaw, segments, a0, step, cfg.beams, cfg.range_max)
     if legs.size:
         r_legs = cast_circles(xy, yaw, legs, leg_radius, a0, step, cfg.beams)
         people = r_legs < r
         r = np.minimum(r, r_legs)
         cosinc[people] = 1.0
+        hit[people] = -1
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
-    return r[:, inv], cosinc[:, inv]
+    return r[:, inv], cosinc[:, inv], hit[:, inv]
 
 
 def measure(true_r: np.ndarray, cosinc: np.ndarray, cfg: LidarConfig, rng: np.random.Generator) -> np.ndarray:

@@ -59,15 +59,22 @@ class Motion:
         return np.column_stack([x, y, yaw]), v, w
 
 
+def footprint(obstacles: shapely.Geometry, door: float = 1.6) -> Polygon:
+    """The building's outline with entrances up to ``door`` wide closed (a morphological
+    closing of the filled outline), so the free space inside does not leak outdoors."""
+    g = door / 2
+    grown = obstacles.buffer(g, quad_segs=8, join_style="mitre")
+    outline = max((Polygon(p.exterior) for p in shapely.get_parts(grown)), key=lambda p: p.area)
+    return outline.buffer(-g, quad_segs=8, join_style="mitre")
+
+
 def free_region(obstacles: shapely.Geometry, robot_radius: float, start: Point | None) -> Polygon:
     """The enclosed free region the robot centre can reach: the one holding ``start`` if given,
     else the one with the longest boundary (a corridor ring or rooms joined by doors, rather
     than the biggest closed room)."""
     grown = obstacles.buffer(robot_radius, quad_segs=8)
-    outer = shapely.box(*obstacles.bounds).buffer(2.0, join_style="mitre")
-    free = outer.difference(grown)
-    pieces = [p for p in shapely.get_parts(free) if not p.exterior.intersects(outer.exterior)]
-    pieces = [p for p in pieces if not p.is_empty and p.area > 0.5]
+    free = footprint(obstacles).difference(grown)
+    pieces = [p for p in shapely.get_parts(free) if not p.is_empty and p.area > 0.5]
     if start is not None:
         hit = [p for p in pieces if p.contains(start)]
         if not hit:

@@ -96,13 +96,22 @@ def _normal(segs: np.ndarray) -> np.ndarray:
 
 def _pick(ids: Sequence[str], n: int, rng: np.random.Generator, what: str) -> list[str]:
     if n > len(ids):
-        raise BimlocError(f"world: cannot pick {n} random walls to {what}: only {len(ids)} available")
+        raise BimlocError(
+            f"world: cannot pick {n} random walls to {what}: only {len(ids)} seen from the path"
+        )
     return [ids[i] for i in sorted(rng.choice(len(ids), size=n, replace=False))] if n else []
 
 
-def build_world(features: Sequence[MapFeature], cfg: WorldConfig, rng: np.random.Generator) -> World:
+def build_world(
+    features: Sequence[MapFeature],
+    cfg: WorldConfig,
+    rng: np.random.Generator,
+    inner: Sequence[str] | None = None,
+    outer: Sequence[str] | None = None,
+) -> World:
     """The as-built static world from the model's wall faces and columns, with glass, missing and
-    displaced walls applied as ``cfg`` says."""
+    displaced walls applied as ``cfg`` says. Random removals pick from ``inner`` walls, random
+    displacements from ``inner`` and ``outer`` (the walls the robot sees; default: all walls)."""
     by_el: dict[str, list[np.ndarray]] = {}
     glass: dict[str, bool] = {}
     walls: list[str] = []
@@ -136,8 +145,10 @@ def build_world(features: Sequence[MapFeature], cfg: WorldConfig, rng: np.random
             )
 
     solid = [g for g in walls if not glass[g]]
+    removable = solid if inner is None else [g for g in inner if g in solid]
+    movable = solid if inner is None else [g for g in (*inner, *(outer or ())) if g in solid]
     missing = list(cfg.missing_ids) + _pick(
-        [g for g in solid if g not in cfg.missing_ids], cfg.missing_random, rng, "remove"
+        [g for g in removable if g not in cfg.missing_ids], cfg.missing_random, rng, "remove"
     )
     perturbations += [{"kind": "missing", "global_id": g} for g in missing]
 
@@ -146,7 +157,7 @@ def build_world(features: Sequence[MapFeature], cfg: WorldConfig, rng: np.random
         n = _normal(np.vstack(by_el[d.global_id]))
         vec = np.array([d.dx or 0.0, d.dy or 0.0]) if d.dx is not None or d.dy is not None else d.offset * n
         shifts[d.global_id] = vec
-    pool = [g for g in solid if g not in missing and g not in shifts]
+    pool = [g for g in movable if g not in missing and g not in shifts]
     lo, hi = cfg.displaced_range
     for g in _pick(pool, cfg.displaced_random, rng, "displace"):
         shifts[g] = rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]) * _normal(np.vstack(by_el[g]))
