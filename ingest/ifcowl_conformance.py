@@ -193,11 +193,18 @@ def compare(
     their_base: str,
     step_ids: set[int],
     sample: int = 5,
+    strict: bool = True,
 ) -> Comparison:
+    """``strict=False`` skips the as-written comparison (half the time on large models)."""
     a = parse(ours, ox.RdfFormat.N_TRIPLES)
     b = parse(theirs, ox.RdfFormat.TURTLE)
-    ca, cb = canonicalise(a, our_base, step_ids), canonicalise(b, their_base, step_ids)
-    strict = _equal(ca, cb)
+    note = ""
+    is_strict = False
+    if strict:
+        ca, cb = canonicalise(a, our_base, step_ids), canonicalise(b, their_base, step_ids)
+        is_strict = _equal(ca, cb)
+        if ca.unlabelled or cb.unlabelled or ca.collisions or cb.collisions:
+            note = f"labelling incomplete (ours {ca.unlabelled}/{ca.collisions}, theirs {cb.unlabelled}/{cb.collisions})"
     na = canonicalise(a, our_base, step_ids, string_map=ifctordf_string, merge_values=True)
     nb = canonicalise(
         b,
@@ -207,14 +214,13 @@ def compare(
         merge_values=True,
     )
     normalised = _equal(na, nb)
-    note = ""
-    if ca.unlabelled or cb.unlabelled or ca.collisions or cb.collisions:
-        note = f"labelling incomplete (ours {ca.unlabelled}/{ca.collisions}, theirs {cb.unlabelled}/{cb.collisions})"
+    if na.unlabelled or nb.unlabelled:
+        note = f"unlabelled generated nodes: ours {na.unlabelled}, theirs {nb.unlabelled}"
     return Comparison(
         name,
-        len(ca.triples),
-        len(cb.triples),
-        strict,
+        len(set(a)),
+        len(set(b)),
+        is_strict,
         normalised,
         sorted(na.triples - nb.triples)[:sample],
         sorted(nb.triples - na.triples)[:sample],
