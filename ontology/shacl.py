@@ -19,9 +19,12 @@ def validate(data: bytes | str | Graph, fmt: str = "nt") -> tuple[bool, str]:
     """(conforms, report text) of a map graph, given as serialised triples (``fmt``) or a Graph.
 
     No inference: the map states its classes explicitly, so RDFS reasoning would only hide
-    missing triples."""
+    missing triples. ``inplace`` skips pyshacl's copy of the data graph (half the time on large
+    maps); with no inference nothing is written to it."""
     import pyshacl
 
     graph = data if isinstance(data, Graph) else Graph().parse(data=data, format=fmt)
-    conforms, _report, text = pyshacl.validate(graph, shacl_graph=_shapes(), inference="none", advanced=True)
+    conforms, _report, text = pyshacl.validate(
+        graph, shacl_graph=_shapes(), inference="none", advanced=True, inplace=True
+    )
     return bool(conforms), str(text)

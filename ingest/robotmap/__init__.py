@@ -21,7 +21,7 @@ from bimloc.ingest.robotmap.corners import Corner, Face, faces_and_corners, link
 from bimloc.ingest.robotmap.elements import Element, axis_line, connections, select
 from bimloc.ingest.robotmap.emit import Triples
 from bimloc.ingest.robotmap.frames import Storey, element_iri, make_storey
-from bimloc.ingest.robotmap.mesh import Mesh, mesh_products, section
+from bimloc.ingest.robotmap.mesh import Mesh, mesh_products, section, z_range
 from bimloc.ingest.robotmap.openings import door_widths, min_face_lengths
 from bimloc.ingest.robotmap.rules import Rules, load_rules
 from bimloc.ingest.robotmap.walls import Outline, visible_rings, wall_axis
@@ -50,6 +50,7 @@ class StoreyMap:
     corners: list[Corner] = field(default_factory=list)
     columns: list[Column] = field(default_factory=list)
     uncut: list[int] = field(default_factory=list)  # elements with no body at the cut height
+    floor: float = 0.0  # floor above the storey frame (the cut is this + the sensor height)
 
     def face_iri(self, i: int) -> str:
         return f"{self.iris[self.faces[i].owner]}/face/{self._face_rank[i]}"
@@ -86,6 +87,21 @@ def _cut(el: Element, meshes: dict[int, Mesh], w2f: np.ndarray, z: float) -> sha
     return shapely.MultiPolygon(polys)
 
 
+def floor_offset(elements: list[Element], meshes: dict[int, Mesh], w2f: np.ndarray) -> float:
+    """Height of the floor above the storey frame: the base most of the storey's walls and
+    columns stand on, where that is above the frame (House_Renga's level 1 frame is 0.6 m below
+    its floor slab); otherwise 0, the frame itself."""
+    bases = [
+        round(z_range(meshes[s.id()], w2f)[0], 2) for e in elements for s in e.sources[:1] if s.id() in meshes
+    ]
+    if not bases:
+        return 0.0
+    common = Counter(bases).most_common()
+    best = max(n for _, n in common)
+    base = min(z for z, n in common if n == best)  # ties: the lower floor
+    return base if base > 0.02 else 0.0
+
+
 def _storey_map(
     storey: Storey,
     elements: list[Element],
@@ -97,11 +113,15 @@ def _storey_map(
     unit_scale: float,
     conns: list[tuple[int, int, str]],
 ) -> StoreyMap:
-    cut_h = cfg.cut_height if cfg.cut_height is not None else rules.mounting_height
-    sm = StoreyMap(storey, cut_h, min_len, elements, [element_iri(model_id, e.entity) for e in elements])
     w2f = storey.world_to_frame
+    height = cfg.cut_height if cfg.cut_height is not None else rules.mounting_height
+    floor = floor_offset(elements, meshes, w2f) if cfg.follow_floor else 0.0
+    sm = StoreyMap(
+        storey, floor + height, min_len, elements, [element_iri(model_id, e.entity) for e in elements]
+    )
+    sm.floor = floor
     for i, el in enumerate(elements):
-        cut = _cut(el, meshes, w2f, cut_h)
+        cut = _cut(el, meshes, w2f, sm.cut_height)
         if cut.is_empty:
             sm.uncut.append(i)
             continue
@@ -312,6 +332,7 @@ def _summary(
                 "synthetic": sm.storey.synthetic_for is not None,
                 "elevation": round(sm.storey.elevation, 4),
                 "min_face_length": round(sm.min_face_length, 4),
+                "cut_height": round(sm.cut_height, 4),
                 "elements": len(sm.elements),
                 "not_at_cut_height": len(sm.uncut),
             }

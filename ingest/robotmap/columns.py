@@ -50,10 +50,13 @@ def _profile_polygon(profile: object) -> shapely.Geometry | None:
         return None
     v = np.asarray(tri.verts, dtype=float).reshape(-1, 3)[:, :2]
     f = np.asarray(tri.faces, dtype=np.int64).reshape(-1, 3)
-    if not len(f):
+    if len(f):
+        tris = shapely.polygons(v[f])
+        return shapely.union_all(tris[shapely.area(tris) > 0], grid_size=1e-7)
+    e = np.asarray(tri.edges, dtype=np.int64).reshape(-1, 2)  # polygonal profiles come as a wire
+    if not len(e):
         return None
-    tris = shapely.polygons(v[f])
-    return shapely.union_all(tris[shapely.area(tris) > 0], grid_size=1e-7)
+    return shapely.union_all(shapely.get_parts(shapely.polygonize(shapely.linestrings(v[e]))))
 
 
 def profile_footprint(

@@ -14,6 +14,7 @@ from bimloc.ingest.robotmap.walls import WallGeometry
 @dataclass(frozen=True)
 class MapConfig:
     cut_height: float | None = None  # metres above each storey; None: the rules' mounting height
+    follow_floor: bool = True  # cut above the floor most walls stand on, where it is above the frame
     threads: int = 2  # ifcopenshell.geom.iterator threads
     walls: WallGeometry = field(default_factory=WallGeometry)
 

@@ -109,7 +109,7 @@ def section(mesh: Mesh, world_to_frame: np.ndarray, z: float) -> shapely.MultiPo
     filled_faces = shapely.polygons(shapely.get_exterior_ring(faces))
     reps = shapely.point_on_surface(faces)
     depth = shapely.contains(filled_faces[None, :], reps[:, None]).sum(axis=1) - 1
-    solid = faces[depth % 2 == 0]
+    solid = shapely.make_valid(faces[depth % 2 == 0])
     merged = shapely.union_all(solid)
     return (
         merged

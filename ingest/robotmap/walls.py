@@ -12,6 +12,7 @@ Faces run with the wall material on their left (merged outlines are oriented cou
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -177,7 +178,7 @@ def _split_turns(piece: Piece, cfg: WallGeometry) -> list[Piece]:
     d = _unit(np.diff(c, axis=0))
     turn = np.einsum("ij,ij->i", d[:-1], d[1:]) < math.cos(math.radians(cfg.split_deg))
     cuts = [0, *(np.nonzero(turn)[0] + 1).tolist(), len(c) - 1]
-    return [Piece(piece.owner, True, c[a : b + 1]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    return [Piece(piece.owner, True, c[a : b + 1]) for a, b in itertools.pairwise(cuts)]
 
 
 def _clean(coords: np.ndarray) -> np.ndarray:
