@@ -7,6 +7,7 @@ mid-way leaves the store exactly as it was.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
@@ -160,7 +161,14 @@ def register(app: typer.Typer) -> None:
             records = list_models(st)
         finally:
             st.close()
+        if not records:
+            typer.echo(f"no models in {store}")
+            return
+        rows = [(r.label, r.schema, str(r.triples), r.generated, r.source) for r in records]
+        if not sys.stdout.isatty():  # plain tab-separated lines for scripts and pipes
+            typer.echo("\n".join("\t".join(row) for row in rows))
+            return
         t = Table("model", "schema", "triples", "ingested", "source")
-        for r in records:
-            t.add_row(r.label, r.schema, f"{r.triples:,}", r.generated, r.source)
-        Console().print(t if records else f"no models in {store}")
+        for row in rows:
+            t.add_row(*row)
+        Console().print(t)
