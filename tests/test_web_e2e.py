@@ -14,7 +14,7 @@ import httpx
 import pyoxigraph as ox
 import pytest
 from web_e2e import browser as B
-from web_e2e.store import prepare_store
+from web_e2e.store import Prepared, prepare_store
 
 from bimloc import ontology as O
 
@@ -29,11 +29,14 @@ def _browser_available() -> None:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+def prepared(tmp_path_factory: pytest.TempPathFactory) -> Prepared:
     B.require_browser()
-    tmp = tmp_path_factory.mktemp("web-e2e")
-    store = prepare_store(tmp)
-    with B.serving(store, TOKEN, tmp / "serve.log") as base:
+    return prepare_store(tmp_path_factory.mktemp("web-e2e"))
+
+
+@pytest.fixture(scope="module")
+def server(prepared: Prepared) -> Iterator[str]:
+    with B.serving(prepared.store, TOKEN, prepared.store.parent / "serve.log") as base:
         yield base
 
 
@@ -284,3 +287,99 @@ def test_the_page_parses_every_wkt_type_the_map_uses(server: str, driver) -> Non
           catch (e) { done(e.message); } });"""
     )
     assert "unsupported" in bad
+
+
+def select_activity(driver, picker: str, iri: str) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    sel = Select(driver.find_element(By.ID, picker))
+    values = [o.get_attribute("value") for o in sel.options]
+    assert iri in values, f"{iri} not offered in the {picker} picker: {values}"
+    sel.select_by_value(iri)
+
+
+def test_run_overlay_time_slider_and_element_associations(server: str, prepared: Prepared, driver) -> None:
+    from selenium.webdriver.common.by import By
+
+    run = f"{O.BASE}run/{O.slug(prepared.run)}"
+    pick_storey(driver, server)
+    select_activity(driver, "run", run)
+    plan = driver.find_element(By.ID, "plan")
+    B.wait(driver, lambda _d: plan.get_attribute("data-run-poses"), what="run drawn")
+    [k] = sparql(
+        server,
+        f"SELECT (COUNT(DISTINCT ?i) AS ?n) WHERE {{ ?a prov:wasGeneratedBy {term(run)} ; blc:scanIndex ?i }}",
+    )
+    assert int(plan.get_attribute("data-run-poses")) == int(k["n"]) > 10
+
+    # The slider picks a keyframe: its association lines are the ones the run recorded there.
+    scans = sparql(
+        server,
+        f"""SELECT ?i (COUNT(?a) AS ?n) WHERE {{ ?a prov:wasGeneratedBy {term(run)} ; blc:scanIndex ?i ; blc:ofFeature ?f }}
+        GROUP BY ?i ORDER BY ?i""",
+    )
+    middle = len(scans) // 2
+    driver.execute_script(
+        "const t = document.getElementById('time'); t.value = arguments[0]; t.dispatchEvent(new Event('input'));",
+        middle,
+    )
+    assert int(plan.get_attribute("data-run-lines")) == int(scans[middle]["n"])
+    assert f"scan {scans[middle]['i']})" in driver.find_element(By.ID, "time-label").text
+    driver.find_element(By.ID, "all-assoc").click()
+    assert int(plan.get_attribute("data-run-lines")) == sum(int(s["n"]) for s in scans[: middle + 1])
+
+    # The element the robot used most: the panel says how often, and the store agrees.
+    [top] = sparql(
+        server,
+        f"""SELECT ?el (COUNT(?a) AS ?n) WHERE {{ ?a prov:wasGeneratedBy {term(run)} ; blc:ofFeature ?f .
+        ?f a blc:WallFaceFeature ; blc:represents ?el }} GROUP BY ?el ORDER BY DESC(?n) LIMIT 1""",
+    )
+    [total] = sparql(
+        server,
+        f"""SELECT (COUNT(?a) AS ?n) WHERE {{ ?f blc:represents {term(top["el"])} .
+        ?a prov:wasGeneratedBy {term(run)} ; blc:ofFeature ?f }}""",
+    )
+    face = driver.find_element(By.CSS_SELECTOR, f'path.k-wall_face[data-el="{top["el"]}"]').get_attribute(
+        "data-iri"
+    )
+    B.click_feature(driver, face)
+    B.wait(driver, lambda d: d.find_elements(By.ID, "run-summary"), what="run summary in the panel")
+    assert f"associated {total['n']} times" in driver.find_element(By.ID, "run-summary").text
+    shot(driver, "run")
+
+
+def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepared, driver) -> None:
+    from selenium.webdriver.common.by import By
+
+    cmp = f"{O.BASE}compare/{O.slug(prepared.comparison)}"
+    pick_storey(driver, server)
+    select_activity(driver, "comparison", cmp)
+    plan = driver.find_element(By.ID, "plan")
+    B.wait(
+        driver,
+        lambda _d: plan.get_attribute("data-comparison") not in (None, "", "{}"),
+        what="comparison drawn",
+    )
+    rows = sparql(
+        server,
+        f"""SELECT ?status (COUNT(?d) AS ?n) WHERE {{ ?d a blc:ElementDeviation ; prov:wasGeneratedBy {term(cmp)} ;
+        blc:status ?status }} GROUP BY ?status""",
+    )
+    expected = {r["status"].removeprefix(O.BLC): int(r["n"]) for r in rows}
+    assert json.loads(plan.get_attribute("data-comparison")) == expected
+    for status in ("confirmed", "absent", "unobserved", "displaced"):
+        drawn = driver.find_elements(By.CSS_SELECTOR, f"#plan-map path.st-{status}")
+        assert bool(drawn) == bool(expected.get(status)), status
+    assert len(driver.find_elements(By.CSS_SELECTOR, "#plan-cmp path.unmodelled")) == expected.get(
+        "unmodelled", 0
+    )
+    if expected.get("displaced"):
+        assert driver.find_elements(By.CSS_SELECTOR, "#plan-cmp path.arrow")
+        displaced = driver.find_element(By.CSS_SELECTOR, "#plan-map path.st-displaced").get_attribute(
+            "data-iri"
+        )
+        B.click_feature(driver, displaced)
+        B.wait(driver, lambda d: d.find_elements(By.ID, "el-status"), what="comparison verdict in the panel")
+        assert driver.find_element(By.ID, "el-status").text == "displaced"
+    shot(driver, "comparison")

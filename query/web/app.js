@@ -168,6 +168,7 @@ async function showStorey(storey) {
   const walls = state.features.filter((f) => f.kind === "wall_face").length;
   $("plan-info").textContent = `${n} features (${walls} wall faces) · drawn in ${ms} ms`;
   status("");
+  await overlays.loadPickers(storey);
   await overlays.refresh();
 }
 
@@ -191,6 +192,7 @@ async function openElement(element) {
       writable: state.token !== null,
       toggle,
       runStats: overlays.runStats(),
+      deviation: overlays.deviation(element),
     });
   } catch (err) {
     status(`could not load the element: ${err.message}`, true);
@@ -246,7 +248,6 @@ async function main() {
   $("storey").addEventListener("change", (ev) => showStorey(ev.target.value).catch((e) => status(e.message, true)));
   initSparqlBox();
   try {
-    await overlays.loadPickers();
     if (await loadStoreys()) await showStorey($("storey").value);
   } catch (err) {
     status(`cannot reach the endpoint: ${err.message}`, true);

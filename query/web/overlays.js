@@ -1,80 +1,95 @@
-// Run and comparison overlays. A run (blc:LocalizationRun, written by the localizer) gives the
-// estimated path and its associations (blc:Association: a pose, a feature, a residual); a
-// comparison (blc:Comparison, written by the mapping layer) gives each element's status and the
-// unmodelled structure. The exact predicates are in VOCAB, the one place to change them.
+// Run and comparison overlays, read from what the localizer and the comparison write:
+//  - a run (blc:LocalizationRun, localizer/writeback.py): one blc:Association per measurement,
+//    prov:wasGeneratedBy the run, with the keyframe's estimate (blc:scanIndex, blc:poseX/Y/Yaw),
+//    blc:ofFeature, blc:residual (whitened) and blc:inlier: the path is the keyframes' estimates;
+//  - a comparison (blc:Comparison, mapping/writeback.py): one blc:ElementDeviation per element
+//    (blc:deviationOf, blc:status, blc:offsetX/Y) and unmodelled structure as geometries.
+// Runs and comparisons without the catalog's blc:complete marker are listed as incomplete.
 
 import { pathData } from "./plan.js";
-import { iri, select } from "./sparql.js";
+import { iri, PREFIXES, select } from "./sparql.js";
 import { closestPoint, parseWkt } from "./wkt.js";
-
-const B = "https://w3id.org/bimloc#";
-export const VOCAB = {
-  run: `${B}LocalizationRun`,
-  comparison: `${B}Comparison`,
-  association: `${B}Association`,
-  deviation: `${B}ElementDeviation`,
-};
 
 const $ = (id) => document.getElementById(id);
 const f3 = (v) => (Math.round(v * 1000) / 1000).toString();
+const ARROW_SCALE = 5; // displacements are centimetres on a plan of tens of metres
 
-async function activities(cls) {
-  return select(`SELECT ?a ?label ?complete ?time WHERE {
-    ?a a ${iri(cls)} .
-    OPTIONAL { ?a rdfs:label ?label } OPTIONAL { ?a blc:complete ?complete }
+async function activities(cls, storey) {
+  // Runs name their storey with blc:inStorey, comparisons with prov:used.
+  return select(`SELECT ?a ?time ?complete WHERE {
+    ?a a ${iri(cls)} ; blc:inStorey|prov:used ${iri(storey)} .
     OPTIONAL { ?a prov:startedAtTime ?time }
+    OPTIONAL { ?a blc:complete ?complete }
   } ORDER BY DESC(?time) ?a`);
 }
 
 function fill(sel, rows) {
+  sel.replaceChildren(new Option("(none)", ""));
   const seen = new Set();
   for (const r of rows) {
     if (seen.has(r.a)) continue;
     seen.add(r.a);
-    const done = r.complete === "true";
-    const o = new Option(`${r.label || r.a.split("/").pop()}${done ? "" : " (incomplete)"}`, r.a);
-    sel.appendChild(o);
+    const name = decodeURIComponent(r.a.split("/").pop());
+    const when = r.time ? ` · ${r.time.slice(0, 16).replace("T", " ")}` : "";
+    sel.appendChild(new Option(`${name}${when}${r.complete === "true" ? "" : " (incomplete)"}`, r.a));
   }
 }
 
 // --- runs ------------------------------------------------------------------------------------
 async function fetchRun(run) {
-  const poses = await select(`SELECT ?pose ?t ?wkt WHERE {
-    ?pose blc:ofRun ${iri(run)} ; blc:time ?t ; geo:asWKT ?wkt .
-  } ORDER BY ?t`);
-  const assoc = await select(`SELECT ?pose ?f ?r WHERE {
-    ?a a blc:Association ; blc:ofRun ${iri(run)} ; blc:pose ?pose ; blc:feature ?f .
-    OPTIONAL { ?a blc:residual ?r }
+  const rows = await select(`SELECT ?i ?x ?y ?f ?r ?inlier WHERE {
+    ?a a blc:Association ; prov:wasGeneratedBy ${iri(run)} ; blc:scanIndex ?i ;
+       blc:poseX ?x ; blc:poseY ?y ; blc:ofFeature ?f .
+    OPTIONAL { ?a blc:residual ?r } OPTIONAL { ?a blc:inlier ?inlier }
   }`);
-  const path = [];
-  const index = new Map();
-  for (const p of poses) {
-    const pt = parseWkt(p.wkt).points[0];
-    if (!pt) continue;
-    index.set(p.pose, path.length);
-    path.push({ iri: p.pose, t: Number(p.t), xy: pt, assoc: [] });
+  const byScan = new Map();
+  for (const r of rows) {
+    const i = Number(r.i);
+    let p = byScan.get(i);
+    if (!p) {
+      p = { scan: i, xy: [Number(r.x), Number(r.y)], assoc: [] };
+      byScan.set(i, p);
+    }
+    p.assoc.push({ f: r.f, r: r.r === undefined ? NaN : Number(r.r), inlier: r.inlier !== "false" });
   }
-  for (const a of assoc) {
-    const i = index.get(a.pose);
-    if (i !== undefined) path[i].assoc.push({ f: a.f, r: a.r === undefined ? NaN : Number(a.r) });
-  }
-  return path;
+  return [...byScan.values()].sort((a, b) => a.scan - b.scan);
 }
 
 // --- comparisons -----------------------------------------------------------------------------
 async function fetchComparison(cmp) {
-  const rows = await select(`SELECT ?d ?el ?status ?wkt ?dx ?dy WHERE {
+  const rows = await select(`SELECT ?d ?el ?status ?wkt ?dx ?dy ?coverage WHERE {
     ?d a blc:ElementDeviation ; prov:wasGeneratedBy ${iri(cmp)} ; blc:status ?status .
-    OPTIONAL { ?d blc:element ?el }
+    OPTIONAL { ?d blc:deviationOf ?el }
     OPTIONAL { ?d geo:hasGeometry/geo:asWKT ?wkt }
     OPTIONAL { ?d blc:offsetX ?dx ; blc:offsetY ?dy }
+    OPTIONAL { ?d blc:coverage ?coverage }
   }`);
   return rows.map((r) => ({
     element: r.el,
-    status: r.status.split("#").pop(),
+    status: r.status.replace(PREFIXES.blc, ""),
     geom: r.wkt ? parseWkt(r.wkt) : null,
     offset: r.dx !== undefined ? [Number(r.dx), Number(r.dy)] : null,
+    coverage: r.coverage === undefined ? null : Number(r.coverage),
   }));
+}
+
+function centroid(g) {
+  const pts = [...g.points, ...g.lines.flat(), ...g.polygons.flatMap((p) => p[0] || [])];
+  if (!pts.length) return null;
+  const s = pts.reduce((a, p) => [a[0] + p[0], a[1] + p[1]], [0, 0]);
+  return [s[0] / pts.length, s[1] / pts.length];
+}
+
+function arrow([x, y], [dx, dy]) {
+  const ex = x + ARROW_SCALE * dx;
+  const ey = y + ARROW_SCALE * dy;
+  const L = Math.hypot(ex - x, ey - y) || 1;
+  const ux = (ex - x) / L;
+  const uy = (ey - y) / L;
+  const h = Math.min(0.4, L * 0.4);
+  const l = [ex - h * (ux - 0.5 * uy), ey - h * (uy + 0.5 * ux)];
+  const r = [ex - h * (ux + 0.5 * uy), ey - h * (uy - 0.5 * ux)];
+  return `M${f3(x)} ${f3(y)}L${f3(ex)} ${f3(ey)}M${f3(l[0])} ${f3(l[1])}L${f3(ex)} ${f3(ey)}L${f3(r[0])} ${f3(r[1])}`;
 }
 
 export function initOverlays({ plan, state, status, reopen }) {
@@ -85,32 +100,44 @@ export function initOverlays({ plan, state, status, reopen }) {
   function drawRun() {
     if (!path) {
       plan.overlay("run", () => {});
+      delete $("plan").dataset.runPoses;
       return;
     }
     const upto = Number(timeInput.value);
     const cur = path[upto];
-    $("time-label").textContent = cur ? `t = ${cur.t.toFixed(2)} s · pose ${upto + 1}/${path.length} · ${cur.assoc.length} associations` : "";
+    const all = $("all-assoc").checked;
+    $("time-label").textContent = cur
+      ? `keyframe ${upto + 1}/${path.length} (scan ${cur.scan}) · ${cur.assoc.length} associations`
+      : "";
+    let segments = 0;
     plan.overlay("run", (add) => {
       const pts = path.slice(0, upto + 1).map((p) => p.xy);
       if (pts.length) add("path", { class: "ov path", d: pts.map(([x, y], i) => `${i ? "L" : "M"}${f3(x)} ${f3(y)}`).join("") });
-      if (!cur) return;
-      const d = [];
-      for (const a of cur.assoc) {
-        const f = state.byIri.get(a.f);
-        const end = f && closestPoint(f.geom, cur.xy);
-        if (end) d.push(`M${f3(cur.xy[0])} ${f3(cur.xy[1])}L${f3(end[0])} ${f3(end[1])}`);
+      const lines = { in: [], out: [] };
+      for (const p of all ? path.slice(0, upto + 1) : cur ? [cur] : []) {
+        for (const a of p.assoc) {
+          const f = state.byIri.get(a.f);
+          const end = f && closestPoint(f.geom, p.xy);
+          if (end) lines[a.inlier ? "in" : "out"].push(`M${f3(p.xy[0])} ${f3(p.xy[1])}L${f3(end[0])} ${f3(end[1])}`);
+        }
       }
-      if (d.length) add("path", { class: "ov assoc", d: d.join("") });
-      add("path", { class: "ov pose", d: `M${f3(cur.xy[0])} ${f3(cur.xy[1])}h0` });
+      segments = lines.in.length + lines.out.length;
+      if (lines.in.length) add("path", { class: "ov assoc", d: lines.in.join("") });
+      if (lines.out.length) add("path", { class: "ov assoc outlier", d: lines.out.join("") });
+      if (cur) add("path", { class: "ov pose", d: `M${f3(cur.xy[0])} ${f3(cur.xy[1])}h0` });
     });
+    const svg = $("plan");
+    svg.dataset.runPoses = String(path.length);
+    svg.dataset.runLines = String(segments);
   }
 
   function drawComparison() {
     const byElement = new Map();
     for (const dv of deviations || []) if (dv.element) byElement.set(dv.element, dv);
     for (const f of state.features) {
-      const dv = f.elements.map((e) => byElement.get(e)).find(Boolean);
-      const st = deviations ? (dv ? dv.status : "unobserved") : null;
+      // The comparison judges wall faces and columns; a corner joins several elements.
+      const dv = f.kind === "corner" ? null : f.elements.map((e) => byElement.get(e)).find(Boolean);
+      const st = dv ? dv.status : null;
       if (f.status !== st) {
         f.status = st;
         plan.restyle(f);
@@ -122,12 +149,17 @@ export function initOverlays({ plan, state, status, reopen }) {
         if (dv.status === "unmodelled" && dv.geom) {
           add("path", { class: "ov unmodelled", d: pathData(dv.geom) });
         } else if (dv.status === "displaced" && dv.offset) {
-          const f = state.features.find((x) => x.elements.includes(dv.element));
-          const c = f && centroid(f.geom);
-          if (c) add("path", { class: "ov arrow", d: arrow(c, dv.offset) });
+          for (const f of state.features) {
+            if (f.kind === "corner" || !f.elements.includes(dv.element)) continue;
+            const c = centroid(f.geom);
+            if (c) add("path", { class: "ov arrow", d: arrow(c, dv.offset) });
+          }
         }
       }
     });
+    const counts = {};
+    for (const dv of deviations || []) counts[dv.status] = (counts[dv.status] || 0) + 1;
+    $("plan").dataset.comparison = JSON.stringify(counts);
   }
 
   async function refresh() {
@@ -145,52 +177,45 @@ export function initOverlays({ plan, state, status, reopen }) {
     drawComparison();
   }
 
-  async function loadPickers() {
-    fill($("run"), await activities(VOCAB.run));
-    fill($("comparison"), await activities(VOCAB.comparison));
-    const onChange = () =>
-      refresh()
-        .then(reopen)
-        .catch((err) => status(err.message, true));
-    $("run").addEventListener("change", onChange);
-    $("comparison").addEventListener("change", onChange);
-    timeInput.addEventListener("input", drawRun);
+  /** Fill the run and comparison pickers with those made on the storey. */
+  async function loadPickers(storey) {
+    const [runs, cmps] = await Promise.all([
+      activities(`${PREFIXES.blc}LocalizationRun`, storey),
+      activities(`${PREFIXES.blc}Comparison`, storey),
+    ]);
+    fill($("run"), runs);
+    fill($("comparison"), cmps);
   }
 
-  /** Association counts and mean |residual| per feature for the chosen run, or null. */
+  const onChange = () =>
+    refresh()
+      .then(reopen)
+      .catch((err) => status(err.message, true));
+  $("run").addEventListener("change", onChange);
+  $("comparison").addEventListener("change", onChange);
+  timeInput.addEventListener("input", drawRun);
+  $("all-assoc").addEventListener("change", drawRun);
+
+  /** Per feature of the chosen run: association count, mean |residual| (sigma), inlier share. */
   function runStats() {
     const run = $("run").value;
     if (!run) return null;
     return async (features) => {
       if (!features.length) return new Map();
-      const values = features.map(iri).join(" ");
-      const rows = await select(`SELECT ?f (COUNT(?a) AS ?n) (AVG(ABS(?r)) AS ?mean) WHERE {
-        VALUES ?f { ${values} }
-        ?a a blc:Association ; blc:ofRun ${iri(run)} ; blc:feature ?f .
+      const rows = await select(`SELECT ?f (COUNT(?a) AS ?n) (AVG(ABS(?r)) AS ?mean) (SUM(?in) AS ?inliers) WHERE {
+        VALUES ?f { ${features.map(iri).join(" ")} }
+        ?a a blc:Association ; prov:wasGeneratedBy ${iri(run)} ; blc:ofFeature ?f .
         OPTIONAL { ?a blc:residual ?r }
+        OPTIONAL { ?a blc:inlier ?ok } BIND(IF(COALESCE(?ok, true), 1, 0) AS ?in)
       } GROUP BY ?f`);
-      return new Map(rows.map((r) => [r.f, { count: Number(r.n), mean: Number(r.mean ?? NaN) }]));
+      return new Map(rows.map((r) => [r.f, { count: Number(r.n), mean: Number(r.mean ?? NaN), inliers: Number(r.inliers) }]));
     };
   }
 
-  return { loadPickers, refresh, runStats };
-}
+  /** The chosen comparison's verdict on an element, or null. */
+  function deviation(element) {
+    return (deviations || []).find((d) => d.element === element) || null;
+  }
 
-function centroid(g) {
-  const pts = [...g.points, ...g.lines.flat(), ...g.polygons.flatMap((p) => p[0] || [])];
-  if (!pts.length) return null;
-  const s = pts.reduce((a, p) => [a[0] + p[0], a[1] + p[1]], [0, 0]);
-  return [s[0] / pts.length, s[1] / pts.length];
-}
-
-function arrow([x, y], [dx, dy]) {
-  const ex = x + dx;
-  const ey = y + dy;
-  const L = Math.hypot(dx, dy) || 1;
-  const ux = dx / L;
-  const uy = dy / L;
-  const h = Math.min(0.3, L * 0.4);
-  const l = [ex - h * (ux - 0.5 * uy), ey - h * (uy + 0.5 * ux)];
-  const r = [ex - h * (ux + 0.5 * uy), ey - h * (uy - 0.5 * ux)];
-  return `M${f3(x)} ${f3(y)}L${f3(ex)} ${f3(ey)}M${f3(l[0])} ${f3(l[1])}L${f3(ex)} ${f3(ey)}L${f3(r[0])} ${f3(r[1])}`;
+  return { loadPickers, refresh, runStats, deviation };
 }

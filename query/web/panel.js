@@ -64,6 +64,30 @@ function psetTable(rows) {
   );
 }
 
+function runSummary(feats, stats) {
+  let n = 0;
+  let kept = 0;
+  let sum = 0;
+  for (const f of feats) {
+    const s = stats.get(f.iri);
+    if (!s) continue;
+    n += s.count;
+    kept += s.inliers;
+    if (Number.isFinite(s.mean)) sum += s.mean * s.count;
+  }
+  return n
+    ? `Chosen run: associated ${n} times (${kept} kept by the robust optimiser), mean |residual| ${(sum / n).toFixed(2)} σ.`
+    : "Chosen run: never associated.";
+}
+
+function deviationRows(dv) {
+  if (!dv) return [];
+  const rows = [["Comparison", dv.status, "el-status"]];
+  if (dv.offset) rows.push(["Offset", `${dv.offset.map((v) => (v * 100).toFixed(1)).join(", ")} cm (x, y)`]);
+  if (dv.coverage !== null) rows.push(["Coverage", `${Math.round(dv.coverage * 100)} %`]);
+  return rows;
+}
+
 function kindSummary(feats) {
   const n = {};
   for (const f of feats) n[f.kind] = (n[f.kind] || 0) + 1;
@@ -112,7 +136,7 @@ export async function showElement(box, element, ctx) {
       { class: f.on ? "on" : "off", "data-iri": f.iri },
       h("td", {}, f.kind.replace("_", " ")),
       h("td", { class: "state" }, state),
-      h("td", {}, s ? `${s.count} ×, mean ${s.mean.toFixed(3)} m` : stats ? "0 ×" : ""),
+      h("td", { class: "run" }, s ? `${s.count}× · |r| ${s.mean.toFixed(2)}σ · ${s.inliers} kept` : stats ? "0×" : ""),
       h("td", {}, btn),
     );
   });
@@ -133,10 +157,11 @@ export async function showElement(box, element, ctx) {
       ["GlobalId", info.gid, "el-gid"],
       ["IRI", h("code", {}, element)],
       ["Glass", info.glass === "true" ? "yes" : "no"],
+      ...deviationRows(ctx.deviation),
     ]),
     h("h3", {}, `Features (${feats.length})`),
     whole,
-    stats ? h("p", { class: "hint" }, "run column: associations in the chosen run, mean |residual|") : "",
+    stats ? h("p", { class: "hint", id: "run-summary" }, runSummary(feats, stats)) : "",
     // Long lists (a facade wall has dozens of faces and corners) start folded.
     h("details", { open: feats.length <= 8 }, h("summary", {}, kindSummary(feats)), h("table", { id: "features" }, featRows)),
     h("h3", {}, `Property sets (${new Set(psets.map((r) => r.psetName)).size})`),

@@ -1,28 +1,80 @@
-"""The store the browser tests serve: the example building ingested by `bimloc ingest` when that
-command exists, else the hand-written map of ``handmade.py`` loaded with `bimloc load`."""
+"""The store the browser tests serve, made the way a user makes one: the example building through
+`bimloc ingest`, a short simulated drive (`bimloc simulate`), a localization run on it
+(`bimloc localize`) and an as-built comparison (`bimloc compare`). The drive is kept short (30 m,
+10 Hz, 360 beams) so the whole preparation takes seconds, not minutes."""
 
 from __future__ import annotations
 
-import subprocess
+import json
+from dataclasses import dataclass
 from pathlib import Path
 
 from web_e2e import browser as B
-from web_e2e.handmade import turtle
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "building.ifc"
+STOREY = "Level 0"
+RUN_ID = "web-e2e-run"
+COMPARISON_ID = "web-e2e-compare"
+SCENARIO = """
+seed = 7
+[trajectory]
+length = 30.0
+speed = 0.8
+[lidar]
+rate = 10.0
+beams = 360
+[world]
+displaced_random = 2
+displaced_range = [0.3, 0.5]
+clutter = 2
+people = 0
+"""
 
 
-def has_command(name: str) -> bool:
-    return subprocess.run([B.BIMLOC, name, "--help"], capture_output=True, timeout=60).returncode == 0
+@dataclass(frozen=True)
+class Prepared:
+    store: Path
+    storey: str
+    run: str  # the run's id, as `bimloc localize --run-id`
+    comparison: str
 
 
-def prepare_store(tmp: Path) -> Path:
+def prepare_store(tmp: Path) -> Prepared:
     store = tmp / "store"
-    if EXAMPLE.exists() and has_command("ingest"):
-        B.bimloc("ingest", str(EXAMPLE), "--store", str(store))
-    else:
-        trig = tmp / "handmade.trig"
-        trig.write_text(turtle(2))
-        B.bimloc("load", str(trig), "--store", str(store))
-    return store
+    B.bimloc("ingest", str(EXAMPLE), "--store", str(store))
+    scenario = tmp / "scenario.toml"
+    scenario.write_text(SCENARIO)
+    bag = tmp / "drive.bag"
+    B.bimloc(
+        "simulate", "--store", str(store), "--storey", STOREY, "--out", str(bag), "--config", str(scenario)
+    )
+    start = json.loads(Path(f"{bag}.json").read_text())["start_pose"]
+    pose = [f"{v:.6f}" for v in start]
+    B.bimloc(
+        "localize",
+        str(bag),
+        "--store",
+        str(store),
+        "--storey",
+        STOREY,
+        "--initial-pose",
+        *pose,
+        "--run-id",
+        RUN_ID,
+    )
+    B.bimloc(
+        "compare",
+        str(bag),
+        "--store",
+        str(store),
+        "--storey",
+        STOREY,
+        "--initial-pose",
+        *pose,
+        "--report",
+        str(tmp / "compare.json"),
+        "--id",
+        COMPARISON_ID,
+    )
+    return Prepared(store, STOREY, RUN_ID, COMPARISON_ID)
