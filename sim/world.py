@@ -213,7 +213,6 @@ def add_unmodelled(
     if not cfg.clutter and not cfg.extra_partitions:
         return world
     walls = world.lines()
-    minx, miny, maxx, maxy = walls.bounds
     lane = path.buffer(keep_clear)
     if avoid is not None and not avoid.is_empty:
         lane = lane.union(avoid)
@@ -222,12 +221,22 @@ def add_unmodelled(
     ]
     for kind, i in specs:
         for _attempt in range(2000):
-            x, y = rng.uniform(minx, maxx), rng.uniform(miny, maxy)
-            yaw = rng.uniform(0, np.pi)
+            # beside a random point of the path, at a random distance on a random side
+            at = rng.uniform(0, path.length)
+            (px, py), (qx, qy) = shapely.get_coordinates(
+                shapely.line_interpolate_point(path, [at, min(at + 0.1, path.length)])
+            )
+            heading = np.arctan2(qy - py, qx - px)
             if kind == "clutter":
                 w, h = rng.uniform(*cfg.clutter_size, size=2)
-            else:
+                yaw = rng.uniform(0, np.pi)
+            else:  # a partition runs along the corridor, not across it
                 w, h = rng.uniform(*cfg.partition_length), 0.1
+                yaw = heading + rng.normal(0, 0.15)
+            off = (keep_clear + 0.5 * max(w, h) * rng.uniform(0.2, 1.0) + rng.uniform(0, 1.5)) * rng.choice(
+                [-1, 1]
+            )
+            x, y = px - off * np.sin(heading), py + off * np.cos(heading)
             segs = box_segments(x, y, w, h, yaw)
             poly = shapely.Polygon(segs[:, :2])
             centre = shapely.Point(x, y)
