@@ -238,7 +238,7 @@ class Builder:
         )
         body.Items[0].Position.Location.Coordinates = (self.mm(-ext_s), self.mm(-spec.thickness / 2), 0.0)
         axis = ifcopenshell.api.geometry.add_axis_representation(
-            self.f, context=self.axis, axis=((0.0, 0.0), (self.mm(spec.length), 0.0))
+            self.f, context=self.axis, axis=((0.0, 0.0), (spec.length, 0.0))
         )
         ifcopenshell.api.geometry.assign_representation(self.f, product=wall, representation=axis)
         ifcopenshell.api.geometry.assign_representation(self.f, product=wall, representation=body)
