@@ -41,7 +41,13 @@ class SlamConfig:
     loop_gap: int = 30  # ...and at least this many keyframes back
     loop_every: int = 3  # try loop closure every n-th keyframe
     loop_search: tuple[float, float] = (1.0, 0.5)  # correlative box for loop closure (m, rad)
-    loop_min_inlier_ratio: float = 0.7  # stricter than local matches: a wrong loop bends the map
+    loop_min_inlier_ratio: float = 0.35  # revisits from elsewhere overlap partly...
+    loop_max_rmse: float = 0.04  # ...so fit quality and agreement between loops decide
+    loop_min_information: float = 1e3  # smallest eigenvalue: no loop from a featureless corridor
+    loop_drift: float = 0.04  # the search radius grows by this share of the path since the last loop
+    loop_max_search: float = 3.0  # largest correlative box (m)
+    loop_agree: tuple[float, float] = (0.25, 0.05)  # two loops agree within (m, rad) of each other
+    loop_pending: int = 24  # a loop waits this many keyframes for a second one that agrees
     loop_window: int = 6  # a loop reference aggregates keyframes j-w..j+w
     loop_kernel: float = 1.0  # Cauchy kernel width on loop edges (whitened units)
     loop_sigma_scale: float = 3.0  # loop edges are trusted this much less than the ICP says

@@ -45,11 +45,17 @@ class Match:
 
 
 def voxel_filter(points: np.ndarray, voxel: float) -> np.ndarray:
-    """One point (the first) per voxel: keeps density even so dense near-range returns do not
-    outvote far walls."""
+    """The centroid of the points in each voxel: keeps density even so dense near-range returns
+    do not outvote far walls. (Keeping the *first* point per voxel biased rotations: the first
+    point in scan order sits on the same side of every voxel.)"""
+    if not len(points):
+        return points
     key = np.floor(points / voxel).astype(np.int64)
-    _, idx = np.unique(key, axis=0, return_index=True)
-    return points[np.sort(idx)]
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    n = np.bincount(inv)
+    c = np.stack([np.bincount(inv, points[:, 0]), np.bincount(inv, points[:, 1])], 1) / n[:, None]
+    return c[np.argsort(first)]
 
 
 def normals(points: np.ndarray, tree: cKDTree, k: int) -> np.ndarray:
@@ -138,8 +144,8 @@ def correlative(
 ) -> tuple[np.ndarray, float]:
     """Exhaustive search over a box of poses around ``init``: the best pose and its mean score
     (0..1). Slow but not fooled by a start outside ICP's basin."""
-    res = cfg.search_res
-    field, lo = likelihood_field(ref_points, res, lin + 1.0, cfg.search_sigma)
+    res = max(cfg.search_res, lin / 25)  # wide boxes are searched coarser; ICP refines
+    field, lo = likelihood_field(ref_points, res, lin + 1.0, max(cfg.search_sigma, res))
     if len(src) > cfg.search_points:
         src = src[np.linspace(0, len(src) - 1, cfg.search_points).astype(int)]
     # translations are whole cells, so each rotation needs one floor() and integer adds only

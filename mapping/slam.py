@@ -73,6 +73,8 @@ class _Builder:
             )
         )
         self.result = SlamResult(np.zeros(0, int), keys, self.poses)
+        self.pending: list[tuple] = []  # verified loop matches waiting for one that agrees
+        self.last_loop = 0
 
     def cloud(self, ks: range, frame: np.ndarray) -> np.ndarray:
         pts = [se2.apply(se2.between(frame, self.poses[j]), self.pts[j]) for j in ks]
@@ -100,11 +102,15 @@ class _Builder:
         self.poses[k] = se2.compose(self.poses[k - 1], rel)
 
     def loop(self, k: int) -> bool:
+        """Try to close a loop at keyframe k. A verified match waits until a second one agrees
+        with it through the local trajectory (a corridor can fool one match, rarely two)."""
         cfg = self.cfg
         if k < cfg.loop_gap:
             return False
+        steps = np.hypot(*np.diff(self.poses[self.last_loop : k + 1, :2], axis=0).T).sum()
+        radius = cfg.loop_radius + cfg.loop_drift * steps
         d = np.hypot(*(self.poses[: k - cfg.loop_gap, :2] - self.poses[k, :2]).T)
-        if not len(d) or d.min() > cfg.loop_radius:
+        if not len(d) or d.min() > radius:
             return False
         j = int(np.argmin(d))
         self.result.loop_attempts += 1
@@ -115,16 +121,45 @@ class _Builder:
         ref = Reference.build(ref_pts, voxel=cfg.voxel)
         init = se2.between(self.poses[j], self.poses[k])
         src = self.cloud(range(max(0, k - 2), k + 1), self.poses[k])
-        m = match(src, ref, init, self.mcfg, *cfg.loop_search)
+        lin = min(max(cfg.loop_search[0], radius - cfg.loop_radius + cfg.loop_search[0]), cfg.loop_max_search)
+        m = match(src, ref, init, self.mcfg, lin, cfg.loop_search[1])
         eig = np.linalg.eigvalsh(m.information) if np.isfinite(m.information).all() else np.zeros(3)
-        if m.inlier_ratio < cfg.loop_min_inlier_ratio or m.rmse > self.mcfg.max_rmse or eig.min() <= 1e2:
+        if (
+            m.inlier_ratio < cfg.loop_min_inlier_ratio
+            or m.rmse > cfg.loop_max_rmse
+            or eig.min() <= cfg.loop_min_information
+        ):
             return False
-        g = self.gtsam
-        base = _noise_from_information(m.information, m.pose, cfg.loop_sigma_scale)
-        robust = g.noiseModel.Robust.Create(g.noiseModel.mEstimator.Cauchy.Create(cfg.loop_kernel), base)
-        self.between_factor(j, k, m.pose, robust)
-        self.result.loops.append((j, k))
+        cand = (j, k, m.pose, m.information)
+        self.pending = [c for c in self.pending if k - c[1] <= cfg.loop_pending]
+        agree = [c for c in self.pending if self._agree(c, cand)]
+        self.pending.append(cand)
+        if not agree:
+            return False
+        for c in [*agree, cand]:
+            if (c[0], c[1]) not in self.result.loops:
+                self._add_loop(c)
+        self.pending = [c for c in self.pending if (c[0], c[1]) not in self.result.loops]
+        self.last_loop = k
         return True
+
+    def _agree(self, a: tuple, b: tuple) -> bool:
+        """Loops a (j1 -> k1) and b (j2 -> k2) close the cycle j1 k1 k2 j2 with the local
+        trajectory between j1 and j2 and between k1 and k2 (both locally accurate)."""
+        j1, k1, L1, _ = a
+        j2, k2, L2, _ = b
+        A = se2.between(self.poses[j1], self.poses[j2])
+        B = se2.between(self.poses[k1], self.poses[k2])
+        e = se2.between(se2.compose(L1, B), se2.compose(A, L2))
+        return bool(np.hypot(e[0], e[1]) <= self.cfg.loop_agree[0] and abs(e[2]) <= self.cfg.loop_agree[1])
+
+    def _add_loop(self, c: tuple) -> None:
+        g = self.gtsam
+        j, k, pose, info = c
+        base = _noise_from_information(info, pose, self.cfg.loop_sigma_scale)
+        robust = g.noiseModel.Robust.Create(g.noiseModel.mEstimator.Cauchy.Create(self.cfg.loop_kernel), base)
+        self.between_factor(j, k, pose, robust)
+        self.result.loops.append((j, k))
 
     def optimise(self, upto: int) -> None:
         g = self.gtsam
