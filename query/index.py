@@ -134,48 +134,97 @@ class StoreyMap:
         return np.sort(self.tree.query(shapely.Point(x, y), predicate="dwithin", distance=radius))
 
 
-def group_features(rows: list[dict]) -> dict[str, list[MapFeature]]:
-    """MapFeatures per storey IRI from :data:`MAP_FEATURES` rows (a corner joins several
-    elements: one row each). ``perceivable`` is left True: it is per sensor, asked per query."""
-    by_iri: dict[str, list[dict]] = {}
+def group_features(rows: list[dict[str, str]]) -> dict[str, list[MapFeature]]:
+    """MapFeatures per storey IRI from :data:`MAP_FEATURES`-shaped rows of strings (a corner
+    joins several elements: one row each). ``perceivable`` is left True: it is per sensor."""
+    by_iri: dict[str, list[dict[str, str]]] = {}
     for r in rows:
-        by_iri.setdefault(r["f"].value, []).append(r)
+        by_iri.setdefault(r["f"], []).append(r)
+    firsts = [rs[0] for rs in by_iri.values()]
+    geoms = shapely.from_wkt(
+        np.array([O.split_wkt(r["wkt"])[1] for r in firsts], dtype=object), on_invalid="ignore"
+    )
     out: dict[str, list[MapFeature]] = {}
-    for iri, rs in by_iri.items():
-        r = rs[0]
-        els = tuple(sorted({x["el"].value for x in rs}))
-        first = next(x for x in rs if x["el"].value == els[0])
-        _, body = O.split_wkt(r["wkt"].value)
-        out.setdefault(r["storey"].value, []).append(
+    for (iri, rs), g in zip(by_iri.items(), geoms, strict=True):
+        if g is None:
+            continue
+        els = tuple(sorted({x["el"] for x in rs}))
+        first = next(x for x in rs if x["el"] == els[0])
+        out.setdefault(rs[0]["storey"], []).append(
             MapFeature(
                 iri=iri,
-                kind=O.KIND_OF[r["kind"].value],
-                geometry=shapely.from_wkt(body),
+                kind=O.KIND_OF[rs[0]["kind"]],
+                geometry=g,
                 element=els[0],
-                global_id=first["gid"].value,
-                ifc_class=first["cls"].value,
-                glass="glass" in first and first["glass"].value == "true",
+                global_id=first["gid"],
+                ifc_class=first["cls"],
+                glass=first.get("glass") == "true",
                 elements=els,
             )
         )
     return out
 
 
-# What the map index is built from, condensed in the store: a write that leaves it unchanged
-# (a feature switched off, a run written back) keeps the index instead of rebuilding it.
-MAP_FINGERPRINT = (
-    O.sparql_prefixes()
-    + """
-SELECT (COUNT(*) AS ?n) (SHA1(GROUP_CONCAT(CONCAT(STR(?f), STR(?s), STR(?w), STR(?el)); separator="|")) AS ?h)
-WHERE { ?f blc:inStorey ?s ; blc:represents ?el ; geo:hasGeometry/geo:asWKT ?w }
-"""
-)
+def _objects(raw: ox.Store, predicate: str) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for q in raw.quads_for_pattern(None, ox.NamedNode(predicate), None):
+        out.setdefault(q.subject.value, []).append(q.object.value)
+    return out
+
+
+def embedded_rows(raw: ox.Store) -> list[dict[str, str]]:
+    """The rows of :data:`MAP_FEATURES`, read by predicate scans over all graphs: several
+    times faster than the SPARQL join on a large map, with the same result."""
+    kinds = {
+        q.subject.value: k
+        for k in O.FEATURE_KINDS.values()
+        for q in raw.quads_for_pattern(None, ox.NamedNode(O.RDF + "type"), ox.NamedNode(k))
+    }
+    storey, geom, wkt = _objects(raw, O.IN_STOREY), _objects(raw, O.HAS_GEOMETRY), _objects(raw, O.AS_WKT)
+    reps, gid, cls = _objects(raw, O.REPRESENTS), _objects(raw, O.GLOBAL_ID), _objects(raw, O.IFC_CLASS)
+    glass = _objects(raw, O.IS_GLASS)
+    rows = []
+    for f, kind in kinds.items():
+        for st in storey.get(f, ()):
+            for g in geom.get(f, ()):
+                for w in wkt.get(g, ()):
+                    for el in reps.get(f, ()):
+                        for gi in gid.get(el, ()):
+                            for c in cls.get(el, ()):
+                                row = {
+                                    "f": f,
+                                    "kind": kind,
+                                    "storey": st,
+                                    "wkt": w,
+                                    "el": el,
+                                    "gid": gi,
+                                    "cls": c,
+                                }
+                                for gl in glass.get(el, ())[:1]:
+                                    row["glass"] = gl
+                                rows.append(row)
+    return rows
 
 
 def map_fingerprint(store: GraphStore) -> str:
-    rows = store.query(MAP_FINGERPRINT)
-    assert isinstance(rows, list)
-    return f"{rows[0]['n'].value}:{rows[0]['h'].value}" if rows and "h" in rows[0] else "0"
+    """What the map index is built from, condensed: a write that leaves it unchanged (a feature
+    switched off, a run written back) keeps the index instead of rebuilding it. Geometry and
+    storey membership are hashed; other attributes change only with a model commit, whose
+    catalog marker is part of the fingerprint."""
+    raw: ox.Store | None = getattr(store, "store", None)
+    if raw is None:
+        return ""
+    h = 0
+    n = 0
+    for p in (O.AS_WKT, O.IN_STOREY, O.REPRESENTS):
+        for q in raw.quads_for_pattern(None, ox.NamedNode(p), None):
+            h ^= hash((q.subject.value, p, q.object.value))
+            n += 1
+    catalog = [
+        (q.subject.value, q.object.value)
+        for q in raw.quads_for_pattern(None, None, None, ox.NamedNode(O.CATALOG_GRAPH))
+    ]
+    return f"{n}:{h}:{hash(tuple(sorted(catalog)))}"
 
 
 @dataclass(eq=False)
@@ -185,8 +234,13 @@ class MapIndex:
 
     @classmethod
     def build(cls, store: GraphStore, fingerprint: str = "") -> MapIndex:
-        rows = store.query(MAP_FEATURES)
-        assert isinstance(rows, list)
+        raw: ox.Store | None = getattr(store, "store", None)
+        if isinstance(raw, ox.Store):
+            rows = embedded_rows(raw)
+        else:
+            res = store.query(MAP_FEATURES)
+            assert isinstance(res, list)
+            rows = [{k: v.value for k, v in r.items()} for r in res]
         storeys = {}
         for storey, feats in group_features(rows).items():
             feats.sort(key=lambda f: f.iri)

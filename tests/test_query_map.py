@@ -148,3 +148,32 @@ def test_near_without_generation_uses_catalog_stamp(store: EmbeddedStore) -> Non
     )
     assert "c7" in names(near(remote, "Level 1", 0.0, -1.0))
     assert "c7" in names(storey_features(remote, "Level 1"))
+
+
+def test_fast_rows_equal_the_sparql_join(store: EmbeddedStore) -> None:
+    from bimloc.query.index import MAP_FEATURES, embedded_rows
+
+    fast = embedded_rows(store.store)
+    slow = [{k: v.value for k, v in r.items()} for r in store.query(MAP_FEATURES)]
+
+    def key(r: dict) -> tuple:
+        return tuple(sorted(r.items()))
+
+    assert sorted(map(key, fast)) == sorted(map(key, slow)) and len(fast) == 5
+
+
+def test_switch_keeps_the_map_index_geometry_change_rebuilds_it(store: EmbeddedStore) -> None:
+    from bimloc.query.index import map_index
+
+    near(store, "Level 1", 0, 0)
+    before = map_index(store)
+    store.update(f"DELETE WHERE {{ GRAPH ?g {{ <{M}feature/w1> <{O.PERCEIVABLE_BY}> ?s }} }}")
+    assert map_index(store) is before  # a switch: same geometry, index kept
+    assert "w1" not in names(near(store, "Level 1", 0, 0))
+    g = O.map_graph("unit")
+    store.update(
+        f"DELETE WHERE {{ GRAPH <{g}> {{ <{M}feature/w2/geom> <{O.AS_WKT}> ?w }} }};"
+        f'INSERT DATA {{ GRAPH <{g}> {{ <{M}feature/w2/geom> <{O.AS_WKT}> "<{CRS}> LINESTRING (0 0.5, 5 0.5)"^^<{O.WKT_LITERAL}> }} }}'
+    )
+    assert map_index(store) is not before
+    assert "w2" in names(near(store, "Level 1", 0, 0, radius=1.0))
