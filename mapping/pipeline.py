@@ -11,6 +11,7 @@ from bimloc.mapping.align import Alignment, align, apply_alignment
 from bimloc.mapping.compare import Comparison, compare
 from bimloc.mapping.config import MappingConfig
 from bimloc.mapping.grid import Beams, OccupancyGrid, beams, build_grid
+from bimloc.mapping.lines import line_map
 from bimloc.mapping.scans import ScanSequence
 from bimloc.mapping.slam import SlamResult, run_slam
 from bimloc.query.features import MapFeature
@@ -24,6 +25,7 @@ class MapComparison:
     beams: Beams
     grid: OccupancyGrid
     comparison: Comparison
+    lines: np.ndarray  # (S, 4) line map of the static structure, storey frame
 
 
 def map_and_compare(
@@ -41,4 +43,4 @@ def map_and_compare(
     poses = apply_alignment(al, slam.poses)
     b = beams(keys, poses, cfg.grid.max_free)
     g = build_grid(b, cfg.grid)
-    return MapComparison(slam, al, poses, b, g, compare(features, b, g, cfg.compare))
+    return MapComparison(slam, al, poses, b, g, compare(features, b, g, cfg.compare), line_map(g))

@@ -44,8 +44,10 @@ def plot(mc: MapComparison, features: list[MapFeature], out: str | Path) -> None
         for p in getattr(u, "geoms", [u]):
             xy = shapely.get_coordinates(p.exterior)
             ax.fill(xy[:, 0], xy[:, 1], color="tab:purple", alpha=0.7)
+    for x0, y0, x1, y1 in mc.lines:
+        ax.plot([x0, x1], [y0, y1], color="tab:cyan", lw=0.8)
     ax.plot(mc.poses[:, 0], mc.poses[:, 1], color="tab:blue", lw=0.6)
-    for s, c in [*COLOURS.items(), ("unmodelled", "tab:purple")]:
+    for s, c in [*COLOURS.items(), ("unmodelled", "tab:purple"), ("SLAM lines", "tab:cyan")]:
         ax.plot([], [], color=c, lw=3, label=s)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_aspect("equal")

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import shapely
 
 from bimloc.mapping.pipeline import MapComparison
 
@@ -57,5 +58,6 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
             }
             for e in c.elements
         ],
+        "line_map_wkt": shapely.multilinestrings(mc.lines.reshape(-1, 2, 2)).wkt if len(mc.lines) else None,
         "unmodelled": [{"wkt": g.wkt, "area_m2": round(g.area, 3)} for g in c.unmodelled],
     }

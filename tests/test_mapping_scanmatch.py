@@ -77,3 +77,20 @@ def test_no_return_beams_are_free_space_nan_beams_are_nothing() -> None:
     assert len(b.length) == 1 and not b.hit[0] and b.length[0] == 5.0
     g = build_grid(b, GridConfig())
     assert g.hits.sum() == 0 and g.lookup(g.passes, np.array([[4.0, 0.01]]))[0] >= 1
+
+
+def test_line_map_finds_the_walls_of_a_room() -> None:
+    from bimloc.mapping.lines import line_map
+
+    # a 6 m x 4 m room seen from its centre by 40 scans of 360 beams
+    ang = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    c, s = np.cos(ang), np.sin(ang)
+    with np.errstate(divide="ignore"):
+        r = np.minimum(np.where(c != 0, 3.0 / np.abs(c), np.inf), np.where(s != 0, 2.0 / np.abs(s), np.inf))
+    seq = _seq(np.tile(r, (40, 1)), ang)
+    g = build_grid(beams(seq, np.zeros((40, 3)), 12.0), GridConfig())
+    L = line_map(g)
+    length = np.hypot(L[:, 2] - L[:, 0], L[:, 3] - L[:, 1])
+    long = L[length > 3.0]
+    assert len(long) == 4  # the four walls, each nearly whole
+    assert np.all(length[length > 3.0] > 3.5)
