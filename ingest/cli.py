@@ -28,6 +28,7 @@ class IngestResult:
     summary: dict = field(default_factory=dict)  # from the robot map builder
     seconds: float = 0.0
     path: str = ""  # "bulk" or "diff" (see commit_model)
+    timings: dict[str, float] = field(default_factory=dict)  # stage -> seconds
 
 
 def _robot_map(model, model_id: str):
@@ -51,11 +52,21 @@ def run_ingest(
     from bimloc.query.store import open_store
 
     t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    def lap(stage: str, start: float) -> float:
+        now = time.perf_counter()
+        timings[stage] = now - start
+        return now
+
     model = open_ifc(source)
+    t = lap("open", t0)
     mid = O.slug(model_id or source.stem)
     ifcowl = convert(model, O.model_base(mid), source=source, progress=progress)
+    t = lap("ifcowl", t)
     graphs = {O.ifcowl_graph(mid): ifcowl}
     result = _robot_map(model, mid)
+    t = lap("robot_map", t)
     summary: dict = {"robot_map": "not built (bimloc.ingest.robotmap.build_map not available)"}
     if result is not None:
         graphs[O.map_graph(mid)] = result.ntriples
@@ -67,7 +78,8 @@ def run_ingest(
         how = commit_model(store, mid, graphs, entry(mid, source, schema, counts))
     finally:
         store.close()
-    return IngestResult(mid, schema, counts, summary, time.perf_counter() - t0, how)
+    lap("store", t)
+    return IngestResult(mid, schema, counts, summary, time.perf_counter() - t0, how, timings)
 
 
 @contextmanager
@@ -130,6 +142,7 @@ def register(app: typer.Typer) -> None:
             t.add_row(g.rsplit("/", 1)[-1] + " graph", f"{n:,} triples")
         for k, v in res.summary.items():
             t.add_row(str(k), _brief(v))
+        t.add_row("stage seconds", ", ".join(f"{k} {v:.2f}" for k, v in res.timings.items()))
         Console().print(t)
 
     @app.command("ifcowl")

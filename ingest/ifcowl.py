@@ -51,6 +51,7 @@ _REAL_RE = re.compile(rb"'(?:[^']|'')*'|(?<![\w#.])([-+]?\d+\.\d*(?:[Ee][-+]?\d+
 _CHUNK = 1 << 16  # lines per write when streaming
 
 Emit = Callable[[str, str, object], None]
+Term = Callable[[object], str | None]
 
 
 def real_lexicals(path: str | Path) -> dict[object, str]:
@@ -101,87 +102,116 @@ class _Writer:
         self.lexicals = lexicals or {}
         self.lines: list[str] = []
         self.iri: dict[int, str] = {}
-        self.values: dict[tuple[str, str], str] = {}
+        self.terms: dict[Shape, Term] = {}
         self.emitters: dict[Shape, Emit] = {}
         self.counter = 0
-
-    # -- node naming ---------------------------------------------------------------------
-    def fresh(self, local: str) -> str:
-        self.counter += 1
-        return f"<{self.base}{local}_{self.counter}>"
 
     def real(self, v: float) -> str:
         key = _NEG_ZERO if v == 0.0 and math.copysign(1.0, v) < 0 else v
         lex = self.lexicals.get(key)
         return lex if lex is not None else step_real(v)
 
-    # -- value nodes ---------------------------------------------------------------------
-    def value_node(self, shape: Simple, v: object) -> str | None:
-        """IRI of the shared value node for ``v`` (written on first use), None if unusable."""
-        prim = shape.primitive
-        if prim == "logical":
-            obj = _LOGICAL.get(v, _UNKNOWN) if isinstance(v, bool) else _UNKNOWN
-            lex = obj
-        elif prim == "boolean":
-            if not isinstance(v, bool):
-                return None
-            lex = "true" if v else "false"
-        elif prim == "number" and isinstance(v, int):
-            lex = str(v)  # a NUMBER written as an integer token keeps that spelling
-        elif prim in ("real", "number"):
-            lex = self.real(float(v))
-        elif prim == "integer":
-            lex = str(int(v))
-        elif prim == "binary":
-            lex = _bits_to_hex(str(v))
-        else:
-            lex = str(v)
-        key = (shape.cls, lex)
-        node = self.values.get(key)
-        if node is None:
-            node = self.fresh(shape.local)
-            self.values[key] = node
-            _, prop, dt = PRIMITIVES[prim]
-            obj = lex if dt is None else f'"{_escape(lex)}"^^<{XSD}{dt}>'
-            self.lines.append(f"{node} {TYPE} <{shape.cls}> .\n{node} <{EXPRESS}{prop}> {obj} .\n")
-        return node
+    # -- terms: one compiled function per shape, value -> RDF term (or None) ------------
+    def term(self, shape: Shape) -> Term:
+        fn = self.terms.get(shape)
+        if fn is None:
+            fn = self.terms[shape] = self._compile_term(shape)
+        return fn
 
-    # -- objects for one value of a shape ------------------------------------------------
-    def obj(self, shape: Shape, v: object) -> str | None:
-        """The RDF term a single (non-SET) value of ``shape`` is written as, or None."""
+    def _compile_term(self, shape: Shape) -> Term:
+        iri = self.iri
         if isinstance(shape, EntityRef):
-            return self.iri.get(v.id()) if v is not None else None
+            return lambda v: iri.get(v.id())
         if isinstance(shape, Simple):
-            return self.value_node(shape, v)
+            return self._value_term(shape)
         if isinstance(shape, Enum):
-            return f"<{shape.ns}{v}>" if isinstance(v, str) else None
+            ns = shape.ns
+            return lambda v: f"<{ns}{v}>" if isinstance(v, str) else None
         if isinstance(shape, Chain):
-            return self.chain(shape, v)
+            return self._chain_term(shape)
         if isinstance(shape, Select):
-            return self.select(v)
-        return None
+            schema = self.schema
 
-    def select(self, v: object) -> str | None:
-        eid = v.id()
-        if eid:
-            return self.iri.get(eid)
-        inner = shape_of_declaration(v.is_a(), self.schema)
-        return self.obj(inner, v[0])
+            def select(v: object) -> str | None:
+                eid = v.id()
+                if eid:
+                    return iri.get(eid)
+                return self.term(shape_of_declaration(v.is_a(), schema))(v.get_argument(0))
 
-    def chain(self, shape: Chain, items: object) -> str | None:
-        if not isinstance(items, tuple) or not items:
-            return None
-        objs = [self.obj(shape.element, x) for x in items]
-        cells = [self.fresh(shape.local) for _ in objs]
-        out = self.lines
-        cls = f"<{shape.cls}>"
-        for i, (cell, o) in enumerate(zip(cells, objs, strict=True)):
-            out.append(f"{cell} {TYPE} {cls} .\n")
-            if o is not None:
-                out.append(f"{cell} {HAS_CONTENTS} {o} .\n")
-            if i + 1 < len(cells):
-                out.append(f"{cell} {HAS_NEXT} {cells[i + 1]} .\n")
-        return cells[0]
+            return select
+        return lambda v: None
+
+    def _value_term(self, shape: Simple) -> Term:
+        """Shared value nodes of one class: written on first use, then looked up by value."""
+        prim = shape.primitive
+        _, prop, dt = PRIMITIVES[prim]
+        head = f"<{self.base}{shape.local}_"
+        tail = f" {TYPE} <{shape.cls}> .\n"
+        has = f" <{EXPRESS}{prop}> "
+        end = f"^^<{XSD}{dt}> .\n" if dt else " .\n"
+        by_value: dict[object, str] = {}
+        lines = self.lines
+        lexical = self._lexical(prim)
+
+        def value(v: object) -> str | None:
+            key = v
+            if v == 0 and isinstance(v, float) and math.copysign(1.0, v) < 0:
+                key = _NEG_ZERO
+            node = by_value.get(key)
+            if node is None:
+                lex = lexical(v)
+                if lex is None:
+                    return None
+                self.counter += 1
+                node = by_value[key] = f"{head}{self.counter}>"
+                obj = lex if dt is None else f'"{_escape(lex)}"'
+                lines.append(f"{node}{tail}{node}{has}{obj}{end}")
+            return node
+
+        return value
+
+    def _lexical(self, prim: str) -> Callable[[object], str | None]:
+        if prim == "logical":
+            return lambda v: _LOGICAL.get(v, _UNKNOWN) if isinstance(v, bool) else _UNKNOWN
+        if prim == "boolean":
+            return lambda v: ("true" if v else "false") if isinstance(v, bool) else None
+        if prim in ("real", "number"):
+            # a NUMBER written as an integer token keeps that spelling
+            return lambda v: str(v) if isinstance(v, int) else self.real(float(v))
+        if prim == "integer":
+            return lambda v: str(int(v))
+        if prim == "binary":
+            return lambda v: _bits_to_hex(str(v))
+        return str
+
+    def _chain_term(self, shape: Chain) -> Term:
+        head = f"<{self.base}{shape.local}_"
+        typed = f" {TYPE} <{shape.cls}> .\n"
+        contents = f" {HAS_CONTENTS} "
+        nxt = f" {HAS_NEXT} "
+        lines = self.lines
+
+        def chain(items: object) -> str | None:
+            if not isinstance(items, tuple) or not items:
+                return None
+            element = self.term(shape.element)  # resolved lazily: shapes may nest
+            n = len(items)
+            first = self.counter + 1
+            self.counter += n  # reserve the cells' numbers before their contents take any
+            cells = [f"{head}{first + i}>" for i in range(n)]
+            parts = []
+            for i, x in enumerate(items):
+                cell = cells[i]
+                o = element(x)
+                parts.append(f"{cell}{typed}")
+                if o is not None:
+                    parts.append(f"{cell}{contents}{o} .\n")
+                if i + 1 < n:
+                    parts.append(f"{cell}{nxt}{cells[i + 1]} .\n")
+            lines.append("".join(parts))
+            return cells[0]
+
+        return chain
 
     # -- attribute emitters (compiled once per shape) ------------------------------------
     def emitter(self, shape: Shape) -> Emit:
@@ -192,37 +222,20 @@ class _Writer:
 
     def _compile(self, shape: Shape) -> Emit:
         out = self.lines
-        iri = self.iri
-        if isinstance(shape, EntityRef):
-
-            def ref(s: str, p: str, v: object) -> None:
-                o = iri.get(v.id())
-                if o is not None:
-                    out.append(f"{s} {p} {o} .\n")
-
-            return ref
         if isinstance(shape, Repeated):
-            element = shape.element
-            if isinstance(element, EntityRef):
-
-                def refs(s: str, p: str, v: object) -> None:
-                    for x in v:
-                        o = iri.get(x.id())
-                        if o is not None:
-                            out.append(f"{s} {p} {o} .\n")
-
-                return refs
+            element = self.term(shape.element)
 
             def members(s: str, p: str, v: object) -> None:
                 for x in v:
-                    o = self.obj(element, x)
+                    o = element(x)
                     if o is not None:
                         out.append(f"{s} {p} {o} .\n")
 
             return members
+        fn = self.term(shape)
 
         def single(s: str, p: str, v: object) -> None:
-            o = self.obj(shape, v)
+            o = fn(v)
             if o is not None:
                 out.append(f"{s} {p} {o} .\n")
 
@@ -254,14 +267,14 @@ class _Writer:
                 plan.insert(0, (-1, f"<{ep.cls}>", None))
             s = self.iri[e.id()]
             out.append(f"{s} {TYPE} {plan[0][1]} .\n")
+            get = e.get_argument
             try:
-                values = list(e)
-            except Exception:  # an unreadable record (e.g. a bad enum) keeps only its type
-                continue
-            for i, p, em in plan[1:]:
-                v = values[i] if i < len(values) else None
-                if v is not None:
-                    em(s, p, v)
+                for i, p, em in plan[1:]:
+                    v = get(i)
+                    if v is not None:
+                        em(s, p, v)
+            except Exception:  # an unreadable record (e.g. a bad enum) keeps what it had
+                pass
             if sink is not None and len(out) >= _CHUNK:
                 sink(out)
                 out.clear()

@@ -1,0 +1,114 @@
+"""Ingest benchmark: wall time and peak memory per model, each job in a fresh subprocess.
+
+(a) IFC -> ifcOWL N-Triples file (IFCtoRDF's job), against IFCtoRDF's figures as GIVEN in
+    ../shared/data/ifcowl/README.md (measured there, not in this run: there is no Java here);
+    targets: >= 5x faster, <= 1/3 of its peak RSS.
+(b) the full ``bimloc ingest`` into a fresh on-disk store, and the store write alone, beside
+    pyoxigraph's own ``bulk_load`` of the same triples into a fresh on-disk store measured in
+    this run (the floor); target: store write within 1.5x of the floor. Also a re-ingest of the
+    unchanged file (the atomic diff path).
+
+Run: ``.venv/bin/python benchmarks/ingest.py [MODEL ...]`` (names under ../shared/data/ifc).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ifc"
+MODELS = ["AC20-FZK-Haus", "House_Renga", "Office_A_20110811"]
+IFCTORDF = {"AC20-FZK-Haus": (8.6, 915.0), "House_Renga": (6.0, 575.0), "Office_A_20110811": (5.8, 767.0)}
+
+# Each job prints one JSON line: {"seconds": ..., "rss_mb": ..., ...}. Peak RSS is the child's
+# own ru_maxrss (KiB on Linux), so every figure includes interpreter and library start-up.
+_PRELUDE = """
+import json, resource, sys, time
+t0 = time.perf_counter()
+"""
+_END = """
+out["seconds"] = time.perf_counter() - t0
+out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps(out))
+"""
+JOBS = {
+    "ifcowl": """
+from bimloc.ingest.reader import open_ifc
+from bimloc.ingest.ifcowl import convert_to_file
+src, out_path = sys.argv[1], sys.argv[2]
+out = {"bytes": convert_to_file(open_ifc(src), "http://example.org/inst/", out_path, source=src)}
+""",
+    "ingest": """
+from pathlib import Path
+from bimloc.ingest.cli import run_ingest
+r = run_ingest(Path(sys.argv[1]), sys.argv[2])
+out = {"triples": sum(r.triples.values()), "timings": r.timings, "path": r.path}
+if len(sys.argv) > 3:  # dump what was written, for the floor job
+    from bimloc.query.store import open_store
+    import pyoxigraph as ox
+    st = open_store(sys.argv[2], read_only=True)
+    Path(sys.argv[3]).write_bytes(ox.serialize(st.store, format=ox.RdfFormat.N_QUADS))
+""",
+    "floor": """
+import pyoxigraph as ox
+data = open(sys.argv[1], "rb").read()
+t0 = time.perf_counter()  # the floor is the load alone
+st = ox.Store(sys.argv[2])
+st.bulk_load(data, format=ox.RdfFormat.N_QUADS)
+st.flush()
+out = {"quads": len(st)}
+""",
+}
+
+
+def run(job: str, *args: str) -> dict:
+    code = _PRELUDE + JOBS[job] + _END
+    r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, check=False)
+    if r.returncode != 0:
+        raise SystemExit(f"{job} {args}: failed\n{r.stderr}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main(models: list[str]) -> None:
+    print("IFCtoRDF figures are the ones GIVEN in shared/data/ifcowl/README.md (not run here).\n")
+    print(f"{'model':<20} {'(a) ifcOWL s':>12} {'MB':>7} {'IFCtoRDF s/MB':>14} {'speed-up':>9} {'mem':>6}")
+    rows_b = []
+    for name in models:
+        src = DATA / f"{name}.ifc"
+        if not src.is_file():
+            print(f"{name:<20} (missing: {src})")
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            a = run("ifcowl", str(src), f"{tmp}/out.nt")
+            j_s, j_mb = IFCTORDF.get(name, (float("nan"), float("nan")))
+            print(
+                f"{name:<20} {a['seconds']:>12.2f} {a['rss_mb']:>7.0f} {j_s:>7.1f}/{j_mb:<6.0f}"
+                f" {j_s / a['seconds']:>8.1f}x {a['rss_mb'] / j_mb:>6.2f}"
+            )
+            b = run("ingest", str(src), f"{tmp}/store", f"{tmp}/dump.nq")
+            again = run("ingest", str(src), f"{tmp}/store")
+            floor = run("floor", f"{tmp}/dump.nq", f"{tmp}/floor")
+            rows_b.append((name, b, again, floor))
+    print("\n(b) full ingest into a fresh on-disk store; floor = pyoxigraph bulk_load of the same quads")
+    print(
+        f"{'model':<20} {'quads':>8} {'total s':>8} {'MB':>6} {'open':>5} {'ifcOWL':>6} {'map':>6}"
+        f" {'store':>6} {'floor':>6} {'store/floor':>11} {'re-ingest store':>15}"
+    )
+    for name, b, again, floor in rows_b:
+        t = b["timings"]
+        print(
+            f"{name:<20} {floor['quads']:>8} {b['seconds']:>8.2f} {b['rss_mb']:>6.0f} {t['open']:>5.2f}"
+            f" {t['ifcowl']:>6.2f} {t['robot_map']:>6.2f} {t['store']:>6.2f} {floor['seconds']:>6.2f}"
+            f" {t['store'] / floor['seconds']:>10.2f}x {again['timings']['store']:>14.2f}s"
+        )
+    print(
+        "\nstore = the atomic write (first ingest: bulk_load + catalog marker; re-ingest: one diff"
+        " update). 'map' is the robot map builder (meshing), which IFCtoRDF does not do."
+    )
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:] or MODELS)
