@@ -59,11 +59,17 @@ class Motion:
         return np.column_stack([x, y, yaw]), v, w
 
 
+def grow(obstacles: shapely.Geometry, radius: float, **kw) -> shapely.Geometry:
+    """``obstacles.buffer(radius)``, part by part then one cascaded union: ~8x faster than GEOS
+    buffering a multi-line of thousands of wall segments at once."""
+    return shapely.union_all(shapely.buffer(shapely.get_parts(obstacles), radius, **kw))
+
+
 def footprint(obstacles: shapely.Geometry, door: float = 1.6) -> Polygon:
     """The building's outline with entrances up to ``door`` wide closed (a morphological
     closing of the filled outline), so the free space inside does not leak outdoors."""
     g = door / 2
-    grown = obstacles.buffer(g, quad_segs=8, join_style="mitre")
+    grown = grow(obstacles, g, quad_segs=4, join_style="mitre")
     outline = max((Polygon(p.exterior) for p in shapely.get_parts(grown)), key=lambda p: p.area)
     return outline.buffer(-g, quad_segs=8, join_style="mitre")
 
@@ -72,7 +78,7 @@ def free_region(obstacles: shapely.Geometry, robot_radius: float, start: Point |
     """The enclosed free region the robot centre can reach: the one holding ``start`` if given,
     else the one with the longest boundary (a corridor ring or rooms joined by doors, rather
     than the biggest closed room)."""
-    grown = obstacles.buffer(robot_radius, quad_segs=8)
+    grown = grow(obstacles, robot_radius, quad_segs=8)
     free = footprint(obstacles).difference(grown)
     pieces = [p for p in shapely.get_parts(free) if not p.is_empty and p.area > 0.5]
     if start is not None:
