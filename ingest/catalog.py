@@ -108,15 +108,34 @@ def _quads(data: bytes, graph: str) -> set[ox.Quad]:
     }
 
 
-def _update_text(remove: set[ox.Quad], add: set[ox.Quad]) -> str:
-    ops = []
-    if remove:
-        ops.append(
-            "DELETE DATA { " + " ".join(f"GRAPH {q.graph_name} {{ {q.triple} }}" for q in remove) + " }"
+def _lines(nt: bytes) -> set[bytes]:
+    """N-Triples as a set of lines in pyoxigraph's own spelling (so both sides compare)."""
+    canon = ox.serialize(ox.parse(nt, format=ox.RdfFormat.N_TRIPLES), format=ox.RdfFormat.N_TRIPLES)
+    return set(canon.splitlines())
+
+
+def _stored_lines(st: ox.Store, graph: str) -> set[bytes]:
+    # The store keeps some literals by value ("2."^^xsd:double comes back as "2"): such lines
+    # differ from the new ones and are deleted and re-inserted, which stores the same value.
+    data = st.dump(format=ox.RdfFormat.N_TRIPLES, from_graph=ox.NamedNode(graph)) or b""
+    return set(data.splitlines())
+
+
+def _triples_nt(quads: set[ox.Quad]) -> bytes:
+    return ox.serialize([q.triple for q in quads], format=ox.RdfFormat.N_TRIPLES) or b""
+
+
+def _update_text(remove: dict[str, set[bytes]], add: dict[str, set[bytes]]) -> str:
+    """One SPARQL update applying a line-level difference (N-Triples lines are valid SPARQL
+    triples); empty when nothing changed."""
+
+    def block(op: str, parts: dict[str, set[bytes]]) -> str | None:
+        body = " ".join(
+            f"GRAPH <{g}> {{ {b' '.join(lines).decode('utf-8')} }}" for g, lines in parts.items() if lines
         )
-    if add:
-        ops.append("INSERT DATA { " + " ".join(f"GRAPH {q.graph_name} {{ {q.triple} }}" for q in add) + " }")
-    return " ;\n".join(ops)
+        return f"{op} {{ {body} }}" if body else None
+
+    return " ;\n".join(b for b in (block("DELETE DATA", remove), block("INSERT DATA", add)) if b)
 
 
 def commit_model(store: GraphStore, model_id: str, graphs: dict[str, bytes], catalog_entry: bytes) -> str:
@@ -128,9 +147,11 @@ def commit_model(store: GraphStore, model_id: str, graphs: dict[str, bytes], cat
     - first ingest (the model's graphs are empty and it has no catalog entry): ``bulk_load``
       the graphs, then write the catalog entry (the commit marker) in its own transaction. A
       model without an entry is not listed; if the load fails its partial graphs are removed.
-    - re-ingest: the difference between the stored and the new quads is applied in ONE SPARQL
-      update (DELETE DATA + INSERT DATA), so readers see the old model or the new one, never a
-      mix; re-ingesting an unchanged file writes nothing.
+    - re-ingest: the difference between the stored and the new triples (compared as lines in
+      pyoxigraph's own N-Triples spelling) is applied in ONE SPARQL update (DELETE DATA +
+      INSERT DATA), so readers see the old model or the new one, never a mix; re-ingesting an
+      unchanged file rewrites only the catalog timestamp. A change of the whole model costs
+      as much as that big update (about 34 s for FZK-Haus); blank nodes force a DROP + INSERT.
 
     Returns which path was taken ("bulk" or "diff")."""
     st: ox.Store | None = getattr(store, "store", None)
@@ -139,7 +160,7 @@ def commit_model(store: GraphStore, model_id: str, graphs: dict[str, bytes], cat
     if st is None:  # a remote store: its own replace_graphs is atomic per graph set
         store.replace_graphs(graphs)
         store.update(f"DELETE WHERE {{ GRAPH <{O.CATALOG_GRAPH}> {{ ?m ?p ?o }} }}", {"m": m})
-        store.update(_update_text(set(), _quads(catalog_entry, O.CATALOG_GRAPH)))
+        store.update(_update_text({}, {O.CATALOG_GRAPH: _lines(catalog_entry)}))
         return "remote"
     old_entry = set(st.quads_for_pattern(m, None, None, cat))
     existing = any(next(iter(st.quads_for_pattern(None, None, None, ox.NamedNode(g))), None) for g in graphs)
@@ -156,16 +177,20 @@ def commit_model(store: GraphStore, model_id: str, graphs: dict[str, bytes], cat
         st.flush()
         _bump(store)
         return "bulk"
-    remove: set[ox.Quad] = set()
-    add: set[ox.Quad] = set()
+    remove: dict[str, set[bytes]] = {}
+    add: dict[str, set[bytes]] = {}
+    drop: list[str] = []
     for g, data in graphs.items():
-        new = _quads(data, g)
-        old = set(st.quads_for_pattern(None, None, None, ox.NamedNode(g)))
-        remove |= old - new
-        add |= new - old
-    remove |= old_entry - new_entry
-    add |= new_entry - old_entry
-    text = _update_text(remove, add)
+        new, old = _lines(data), _stored_lines(st, g)
+        remove[g], add[g] = old - new, new - old
+        if any(line.startswith(b"_:") or b" _:" in line for line in remove[g]):
+            drop.append(g)  # DELETE DATA cannot name blank nodes: rewrite this graph whole
+            remove[g], add[g] = set(), new
+    old_cat, new_cat = _lines(_triples_nt(old_entry)), _lines(_triples_nt(new_entry))
+    remove[O.CATALOG_GRAPH], add[O.CATALOG_GRAPH] = old_cat - new_cat, new_cat - old_cat
+    ops = [f"DROP SILENT GRAPH <{g}>" for g in drop]
+    ops += [t for t in (_update_text(remove, add),) if t]
+    text = " ;\n".join(ops)
     if text:
         st.update(text)
         st.flush()
