@@ -25,10 +25,10 @@ _MAP_GRAPHS = (
     O.sparql_prefixes()
     + "SELECT DISTINCT ?g WHERE { GRAPH ?g { ?storey a bot:Storey ; blc:crs ?crs } } ORDER BY ?g"
 )
-_QUADS = "SELECT ?s ?p ?o WHERE { GRAPH ?g { ?s ?p ?o } }"
+_QUADS = "SELECT ?s ?p ?o ?g WHERE { GRAPH ?g { ?s ?p ?o } }"  # ?g projected: pyoxigraph binds only those
 _STOREYS = (
     O.sparql_prefixes()
-    + "SELECT ?storey ?label ?crs WHERE { GRAPH ?g { ?storey a bot:Storey ; blc:crs ?crs . "
+    + "SELECT ?storey ?label ?crs ?g WHERE { GRAPH ?g { ?storey a bot:Storey ; blc:crs ?crs . "
     "OPTIONAL { ?storey rdfs:label ?label } } } ORDER BY ?storey"
 )
 
@@ -103,10 +103,22 @@ def quads(store: GraphStore, graphs: list[str]) -> list[ox.Quad]:
     return out
 
 
+def _expand(curie: str) -> str:
+    prefix, _, local = curie.partition(":")
+    ns = CONTEXT.get(prefix)
+    return ns + local if isinstance(ns, str) and local else curie
+
+
+def _term_iri(value: object) -> str:
+    return _expand(value["@id"] if isinstance(value, dict) else str(value))
+
+
+_TERMS = {_term_iri(v): k for k, v in CONTEXT.items() if k not in O.PREFIXES}
+
+
 def _compact(iri: str) -> str:
-    for term, value in CONTEXT.items():
-        if value == iri or (isinstance(value, dict) and value.get("@id") == iri):
-            return term
+    if iri in _TERMS:
+        return _TERMS[iri]
     for prefix, ns in O.PREFIXES.items():
         if iri.startswith(ns) and prefix in CONTEXT:
             return f"{prefix}:{iri[len(ns) :]}"
@@ -114,7 +126,11 @@ def _compact(iri: str) -> str:
 
 
 def _coerced(term_def: object) -> str | None:
-    return term_def.get("@type") if isinstance(term_def, dict) else None
+    """The type a context term coerces its values to: "@id" or a datatype IRI."""
+    if not isinstance(term_def, dict) or "@type" not in term_def:
+        return None
+    kind = term_def["@type"]
+    return kind if kind == "@id" else _expand(kind)
 
 
 def jsonld(triples: list[ox.Quad]) -> dict:
@@ -130,9 +146,7 @@ def jsonld(triples: list[ox.Quad]) -> dict:
         o = q.object
         if isinstance(o, ox.NamedNode):
             value: object = o.value if coerce == "@id" else {"@id": o.value}
-        elif (
-            coerce is not None and o.datatype.value == CONTEXT[coerce.split(":")[0]] + coerce.split(":")[1]
-        ) or o.datatype.value == O.XSD + "string":
+        elif o.datatype.value in (coerce, O.XSD + "string"):
             value = o.value
         elif o.language:
             value = {"@value": o.value, "@language": o.language}

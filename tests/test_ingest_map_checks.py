@@ -8,6 +8,7 @@ import numpy as np
 import shapely
 
 from bimloc.ingest.robotmap import StoreyMap
+from bimloc.ingest.robotmap.walls import wall_axis
 
 
 def _a2p(a2p: object, scale: float) -> np.ndarray:
@@ -86,7 +87,8 @@ def straight_walls(sm: StoreyMap) -> list[tuple[int, shapely.LineString, float]]
         shorts = [_rect_short_side(p) for p in o.polygon.geoms]
         if None in shorts or max(shorts) - min(shorts) > 0.01:
             continue
-        out.append((o.index, o.axis, float(np.median(shorts))))
+        # the centreline, not the Axis: authoring tools put the axis on a face as often as not
+        out.append((o.index, wall_axis(o.polygon), float(np.median(shorts))))
     return out
 
 

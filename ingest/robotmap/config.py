@@ -15,7 +15,9 @@ from bimloc.ingest.robotmap.walls import WallGeometry
 class MapConfig:
     cut_height: float | None = None  # metres above each storey; None: the rules' mounting height
     follow_floor: bool = True  # cut above the floor most walls stand on, where it is above the frame
-    threads: int = 2  # ifcopenshell.geom.iterator threads
+    # ifcopenshell.geom.iterator threads. 1: on 2 shared cores a second thread cost 1.6x the CPU
+    # time for no wall-time gain (UNTERAEGERI-A1, measured); raise it on an idle many-core machine.
+    threads: int = 1
     walls: WallGeometry = field(default_factory=WallGeometry)
 
     @classmethod
