@@ -1,0 +1,79 @@
+"""``bimloc demo``: the whole loop on the example building, as the commands a user would type.
+
+Each step runs the real CLI in a subprocess and echoes the command first, so the demo doubles as
+a tutorial: IFC -> ingest -> graph -> simulate a bag -> localize -> explain -> evaluate ->
+compare with the BIM. Nothing here is special-cased; it only chains the public commands.
+"""
+
+from __future__ import annotations
+
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from bimloc.errors import BimlocError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+STOREY = "Level 0"
+
+
+def _run(*args: str) -> None:
+    typer.secho("$ bimloc " + " ".join(shlex.quote(a) for a in args), fg="cyan", bold=True)
+    done = subprocess.run([sys.executable, "-m", "bimloc", *args], check=False)
+    if done.returncode:
+        raise BimlocError(f"step failed (exit {done.returncode}): bimloc {' '.join(args)}")
+
+
+def _first_pose(tum: Path) -> tuple[float, float, float]:
+    """The start pose from the simulator's ground truth: the operator's initial pose estimate."""
+    import math
+
+    for line in tum.read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            _, x, y, _, qx, qy, qz, qw = (float(v) for v in line.split()[:8])
+            return x, y, math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    raise BimlocError("empty ground-truth file", tum)
+
+
+def demo(
+    out: Annotated[Path, typer.Option(help="folder for the store, bag, trajectories and plots")] = Path(
+        "out/demo"
+    ),
+    fresh: Annotated[bool, typer.Option(help="start from an empty folder")] = True,
+) -> None:
+    """Ingest the example building, simulate a bag, localize, and show what the robot used."""
+    ifc = EXAMPLES / "building.ifc"
+    if not ifc.exists():
+        subprocess.run([sys.executable, str(EXAMPLES / "building.py"), "-o", str(ifc)], check=True)
+    if fresh and out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    store, bag, truth, est = out / "store", out / "run.bag", out / "truth.tum", out / "estimate.tum"
+
+    _run("ingest", str(ifc), "--store", str(store))
+    _run(
+        "simulate", "--store", str(store), "--storey", STOREY, "--config", str(EXAMPLES / "scenario.toml"),
+        "--out", str(bag), "--truth", str(truth),
+    )  # fmt: skip
+    x, y, yaw = _first_pose(truth)
+    pose = [f"{x:.3f}", f"{y:.3f}", f"{yaw:.4f}"]
+    _run(
+        "localize", str(bag), "--store", str(store), "--storey", STOREY, "--initial-pose", *pose,
+        "--run-id", "demo", "--trajectory", str(est), "--plot", str(out / "localize.png"),
+    )  # fmt: skip
+    _run("explain", "--store", str(store), "--run", "demo")
+    _run("evaluate", str(truth), str(est))
+    _run(
+        "compare", str(bag), "--store", str(store), "--storey", STOREY, "--initial-pose", *pose,
+        "--report", str(out / "compare.json"), "--plot", str(out / "compare.png"),
+    )  # fmt: skip
+    typer.secho(f"\nall outputs in {out}/ (plots: localize.png, compare.png)", fg="green")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("demo")(demo)
