@@ -65,33 +65,51 @@ def grow(obstacles: shapely.Geometry, radius: float, **kw) -> shapely.Geometry:
     return shapely.union_all(shapely.buffer(shapely.get_parts(obstacles), radius, **kw))
 
 
-def footprint(obstacles: shapely.Geometry, door: float = 1.6) -> Polygon:
-    """The building's outline with entrances up to ``door`` wide closed (a morphological
-    closing of the filled outline), so the free space inside does not leak outdoors."""
+DOORS = (1.6, 3.0, 6.0)  # m: openings in the outline closed, tried in turn; then the convex hull
+MIN_SCORE = 8.0  # m of boundary left after shrinking by 0.3 m: less is a niche, not a place to drive
+
+
+def footprint(obstacles: shapely.Geometry, door: float | None = 1.6) -> shapely.Geometry:
+    """The building's outline with openings up to ``door`` wide closed (a morphological
+    closing of the filled outline), so the free space inside does not leak outdoors;
+    ``door=None``: the convex hull (walls with wide gaps, e.g. glazing cut from the section)."""
+    if door is None:
+        return obstacles.convex_hull
     g = door / 2
     grown = grow(obstacles, g, quad_segs=4, join_style="mitre")
     outline = max((Polygon(p.exterior) for p in shapely.get_parts(grown)), key=lambda p: p.area)
     return outline.buffer(-g, quad_segs=8, join_style="mitre")
 
 
+def _score(p: Polygon) -> float:
+    # corridors and rooms joined by doors have the most wall to see; slivers between two walls
+    # have a long boundary too, but nothing left once shrunk by a little more room to manoeuvre
+    return p.buffer(-0.3, quad_segs=4).length
+
+
 def free_region(obstacles: shapely.Geometry, robot_radius: float, start: Point | None) -> Polygon:
     """The enclosed free region the robot centre can reach: the one holding ``start`` if given,
-    else the one with the longest boundary (a corridor ring or rooms joined by doors, rather
-    than the biggest closed room)."""
+    else the one with the most boundary to follow (a corridor ring or rooms joined by doors,
+    rather than the biggest closed room). Outlines that leak are closed more and more."""
     grown = grow(obstacles, robot_radius, quad_segs=8)
-    free = footprint(obstacles).difference(grown)
-    pieces = [p for p in shapely.get_parts(free) if not p.is_empty and p.area > 0.5]
+    for door in (*DOORS, None):
+        free = footprint(obstacles, door).difference(grown)
+        pieces = [p for p in shapely.get_parts(free) if not p.is_empty and p.area > 0.5]
+        if start is not None:
+            hit = [p for p in pieces if p.contains(start)]
+            if hit:
+                return hit[0]
+            continue
+        if pieces:
+            best = max(pieces, key=_score)
+            if _score(best) >= MIN_SCORE or door is None:
+                return best
     if start is not None:
-        hit = [p for p in pieces if p.contains(start)]
-        if not hit:
-            raise BimlocError(
-                f"trajectory: start ({start.x:.2f}, {start.y:.2f}) is not in enclosed free space "
-                f"at least {robot_radius} m from every wall"
-            )
-        return hit[0]
-    if not pieces:
-        raise BimlocError("trajectory: the storey has no enclosed free space (are the walls closed?)")
-    return max(pieces, key=lambda p: p.length)  # corridors and connected rooms: most wall to see
+        raise BimlocError(
+            f"trajectory: start ({start.x:.2f}, {start.y:.2f}) is not in free space inside the "
+            f"building at least {robot_radius} m from every wall"
+        )
+    raise BimlocError("trajectory: the storey has no free space inside its walls to drive in")
 
 
 def _round(poly: Polygon, radius: float) -> Polygon:

@@ -1,0 +1,116 @@
+"""Simulator speed: scans per second for a ~100 m run, against the target (a 100 m run, about
+6,000 scans, in under 30 s) and against brute-force ray casting measured in the same run.
+
+    .venv/bin/python benchmarks/simulate.py [--real]   # --real: also Office_A, the largest model
+
+Scenarios: the synthetic ring corridor (bimloc.sim.synthetic), the example building
+(examples/building.ifc through ingest, if importable) and, with --real, the storey of
+../shared/data/ifc/Office_A_20110811.ifc with the most walls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bimloc.sim import SimConfig, sensor, simulate
+from bimloc.sim.config import TrajectoryConfig, WorldConfig
+from bimloc.sim.synthetic import ring_corridor
+
+REPO = Path(__file__).resolve().parents[1]
+TARGET_SCANS, TARGET_S = 6000, 30.0
+
+
+def brute_force(poses: np.ndarray, segs: np.ndarray, cfg) -> float:
+    """Seconds per scan casting every beam against every segment (the naive numpy baseline)."""
+    xy, yaw = sensor.laser_origins(poses, cfg)
+    ang = sensor.base_angles(cfg)
+    p, e = segs[:, :2], segs[:, 2:] - segs[:, :2]
+    t0 = time.perf_counter()
+    for o, th in zip(xy, yaw, strict=True):
+        d = np.stack([np.cos(th + ang), np.sin(th + ang)], axis=1)[:, None]  # (B, 1, 2)
+        w = p[None] - o  # (1, S, 2)
+        den = d[..., 0] * e[None, :, 1] - d[..., 1] * e[None, :, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
+            u = (w[..., 0] * d[..., 1] - w[..., 1] * d[..., 0]) / den
+        np.where((t > 0) & (u >= 0) & (u <= 1), t, np.inf).min(axis=1)
+    return (time.perf_counter() - t0) / len(poses)
+
+
+def example_building() -> list | None:
+    try:
+        from bimloc import ontology as O
+        from bimloc.ingest.reader import open_ifc
+        from bimloc.ingest.robotmap import build_map
+        from bimloc.query.map import storey_features
+        from bimloc.query.store import EmbeddedStore
+    except ImportError:
+        return None
+    return _features(
+        REPO / "examples" / "building.ifc", "Level 0", O, open_ifc, build_map, storey_features, EmbeddedStore
+    )
+
+
+def _features(path, storey, O, open_ifc, build_map, storey_features, EmbeddedStore) -> list | None:
+    if not path.exists():
+        return None
+    mid = O.slug(path.stem)
+    store = EmbeddedStore(None)
+    store.replace_graphs({O.map_graph(mid): build_map(open_ifc(path), mid).ntriples})
+    if storey is None:  # the storey with the most wall faces
+        rows = store.query(O.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
+        maps = [storey_features(store, r["s"].value) for r in rows]
+        return max(maps, key=lambda fs: sum(f.kind == "wall_face" for f in fs))
+    return storey_features(store, storey)
+
+
+def office_a() -> list | None:
+    from bimloc import ontology as O
+    from bimloc.ingest.reader import open_ifc
+    from bimloc.ingest.robotmap import build_map
+    from bimloc.query.map import storey_features
+    from bimloc.query.store import EmbeddedStore
+
+    path = REPO.parent / "shared" / "data" / "ifc" / "Office_A_20110811.ifc"
+    return _features(path, None, O, open_ifc, build_map, storey_features, EmbeddedStore)
+
+
+def bench(name: str, features: list, cfg: SimConfig) -> None:
+    t0 = time.perf_counter()
+    run = simulate(features, cfg, seed=1)
+    dt = time.perf_counter() - t0
+    n = len(run.scan_times)
+    rate = n / dt
+    sample = run.scan_truth[:: max(1, n // 100)]
+    brute = brute_force(sample, run.world.lidar_segments, cfg.lidar)
+    print(
+        f"{name:28s} {run.motion.length:6.1f} m {n:6d} scans {len(run.world.lidar_segments):5d} segs "
+        f"{dt:6.2f} s  {rate:7.0f} scans/s  target ratio {TARGET_S / (TARGET_SCANS / rate):5.2f}x "
+        f"(6000 scans in {TARGET_SCANS / rate:5.1f} s)  vs brute force {brute * rate:5.1f}x"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--real", action="store_true", help="also the largest real model (Office_A)")
+    args = ap.parse_args()
+    cfg = SimConfig(trajectory=TrajectoryConfig(length=100.0))
+    busy = SimConfig(trajectory=TrajectoryConfig(length=100.0), world=WorldConfig(clutter=8, people=3))
+    print("target: a 100 m run (~6,000 scans) in under 30 s; ratio > 1 meets it")
+    bench("ring corridor", ring_corridor(), cfg)
+    bench("ring corridor + people/clutter", ring_corridor(), busy)
+    ex = example_building()
+    if ex is not None:
+        bench("example building Level 0", ex, busy)
+    if args.real:
+        real = office_a()
+        if real is not None:
+            bench("Office_A (most walls)", real, cfg)
+
+
+if __name__ == "__main__":
+    main()
