@@ -87,6 +87,7 @@ START_CORNER = BLC + "startCorner"  # wall face -> the CornerFeature at its firs
 END_CORNER = BLC + "endCorner"  # wall face -> the CornerFeature at its last vertex
 ELEVATION = BLC + "elevation"  # storey -> xsd:double metres (z of its frame in the world)
 CONNECTED_BY = BLC + "connectedBy"  # corner -> the IfcRelConnectsPathElements it realises
+COLLINEAR = BLC + "collinear"  # corner -> xsd:boolean: a straight joint, not a visible corner
 FOOTPRINT_SOURCE = BLC + "footprintSource"  # column feature -> "profile" | "section"
 SYNTHETIC_FOR = BLC + "syntheticStoreyFor"  # storey made for a container that is not a storey
 CUT_HEIGHT = BLC + "cutHeight"  # storey -> xsd:double metres: the section height of its map

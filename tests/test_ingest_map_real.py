@@ -92,7 +92,7 @@ def test_walls_two_sided(model):
 
 
 def test_shared_corners(model):
-    _name, f, _scale, result = model
+    name, f, _scale, result = model
     for sm in result.storeys:
         check_corners(sm)
     # connections the model records between two walls that both show faces in one storey
@@ -103,7 +103,7 @@ def test_shared_corners(model):
         for rel in f.by_type("IfcRelConnectsPathElements"):
             if {rel.RelatingElement.id(), rel.RelatedElement.id()} <= with_faces:
                 wanted += 1
-                realised += f"{O.model_base(_name)}IfcRelConnectsPathElements_{rel.id()}" in got
+                realised += f"{O.model_base(name)}IfcRelConnectsPathElements_{rel.id()}" in got
     assert realised >= 0.6 * wanted, f"{realised}/{wanted} IFC wall connections realised as corners"
 
 

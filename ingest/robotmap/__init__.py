@@ -188,7 +188,7 @@ def _emit_storey(t: Triples, sm: StoreyMap, rules: Rules) -> None:
             shapely.Point(c.point),
             tuple(sorted(common)),
         )
-        t.boolean(iri, O.BLC + "collinear", c.collinear)
+        t.boolean(iri, O.COLLINEAR, c.collinear)
         for rel in c.connections:
             t.add(iri, O.CONNECTED_BY, rel)
     for i, f in enumerate(sm.faces):

@@ -1,0 +1,176 @@
+"""The robot ontology, its perception rules and its SHACL shapes: every term the code names is
+declared, the alignments hold, and the shapes reject each kind of broken map (a shape that
+accepts everything would let every map "validate")."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+from rdflib import OWL, RDF, RDFS, Graph, Literal, URIRef
+
+from bimloc import ontology as O
+from bimloc.ingest.robotmap import build_map
+from bimloc.ontology.shacl import validate
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "building.ifc"
+TERMS = {
+    k: v
+    for k, v in vars(O).items()
+    if k.isupper() and isinstance(v, str) and v.startswith(O.BLC) and v != O.BLC
+}
+
+
+@pytest.fixture(scope="module")
+def onto() -> Graph:
+    return Graph().parse(O.data_file("bimloc.ttl"), format="turtle")
+
+
+@pytest.fixture(scope="module")
+def example_map() -> bytes:
+    import ifcopenshell
+
+    return build_map(ifcopenshell.open(str(EXAMPLE)), "building").ntriples
+
+
+def test_every_term_in_the_code_is_declared(onto):
+    declared = {str(s) for s in onto.subjects(RDF.type, None)}
+    missing = sorted(name for name, iri in TERMS.items() if iri not in declared)
+    assert not missing, missing
+
+
+def test_every_blc_term_in_rules_and_shapes_is_declared(onto):
+    declared = {str(s) for s in onto.subjects(RDF.type, None)}
+    for name in ("rules.ttl", "shapes.ttl"):
+        text = O.data_file(name).read_text()
+        used = {O.BLC + t for t in re.findall(r"blc:([A-Za-z_0-9]+)", text)}
+        shapes = {O.BLC + t for t in re.findall(r"blc:([A-Za-z]+Shape)\b", text)}
+        rules = {str(s) for s in Graph().parse(O.data_file(name)).subjects(RDF.type, None)}
+        assert not (used - declared - shapes - rules), (name, sorted(used - declared - shapes - rules))
+
+
+@pytest.mark.parametrize(
+    ("sub", "sup"),
+    [
+        (O.OBJECT_FEATURE_REPRESENTATION, O.GEO + "Feature"),
+        (O.WALL_FACE, O.OBJECT_FEATURE_REPRESENTATION),
+        (O.CORNER, O.OBJECT_FEATURE_REPRESENTATION),
+        (O.COLUMN, O.OBJECT_FEATURE_REPRESENTATION),
+        (O.LIDAR2D_CLASS, O.SOSA + "Sensor"),
+        (O.LOCALIZATION_RUN, O.PROV + "Activity"),
+        (O.COMPARISON, O.PROV + "Activity"),
+        (O.ASSOCIATION, O.PROV + "Entity"),
+        (O.ELEMENT_DEVIATION, O.PROV + "Entity"),
+    ],
+)
+def test_alignments(onto, sub, sup):
+    assert (URIRef(sub), RDFS.subClassOf, URIRef(sup)) in onto
+
+
+def test_paper_names_and_inverse(onto):
+    assert (URIRef(O.REPRESENTED_BY), OWL.inverseOf, URIRef(O.REPRESENTS)) in onto
+    assert (URIRef(O.PERCEIVABLE_BY), RDFS.range, URIRef(O.SENSOR_TYPE)) in onto
+    assert (URIRef(O.LIDAR2D), URIRef(O.MOUNTING_HEIGHT), None) in onto
+    statuses = {str(s) for s in onto.subjects(RDF.type, URIRef(O.DEVIATION_STATUS))}
+    assert statuses == set(O.STATUSES.values())
+
+
+def test_rules_file_says_glass_is_not_lidar_perceivable():
+    from bimloc.ingest.robotmap.rules import load_rules
+
+    rules = load_rules()
+    assert rules.rules["IfcCurtainWall"].glass and not rules.rules["IfcCurtainWall"].perceived_by
+    assert rules.rules["IfcWall"].perceived_by == (O.LIDAR2D,)
+    assert rules.rules["IfcColumn"].kinds == {O.COLUMN}
+    assert rules.mounting_height == 0.3 and rules.default_min_face_length == 1.2
+
+
+def test_example_map_conforms(example_map):
+    ok, report = validate(example_map)
+    assert ok, report
+
+
+def _first(g: Graph, kind: str) -> URIRef:
+    return sorted(g.subjects(RDF.type, URIRef(kind)))[0]
+
+
+def _broken(data: bytes, edit) -> tuple[bool, str]:
+    g = Graph().parse(data=data, format="nt")
+    edit(g)
+    return validate(g)
+
+
+def _geometry(g: Graph, f: URIRef) -> URIRef:
+    return next(g.objects(f, URIRef(O.HAS_GEOMETRY)))
+
+
+def _drop_geometry(g: Graph) -> None:
+    f = _first(g, O.WALL_FACE)
+    g.remove((f, URIRef(O.HAS_GEOMETRY), None))
+
+
+def _foreign_crs(g: Graph) -> None:
+    geom = _geometry(g, _first(g, O.WALL_FACE))
+    (wkt,) = g.objects(geom, URIRef(O.AS_WKT))
+    g.set(
+        (
+            geom,
+            URIRef(O.AS_WKT),
+            Literal(str(wkt).replace("/storey/", "/storey/9"), datatype=URIRef(O.WKT_LITERAL)),
+        )
+    )
+
+
+def _face_as_point(g: Graph) -> None:
+    geom = _geometry(g, _first(g, O.WALL_FACE))
+    (wkt,) = g.objects(geom, URIRef(O.AS_WKT))
+    crs = str(wkt).split(">")[0] + ">"
+    g.set((geom, URIRef(O.AS_WKT), Literal(f"{crs} POINT (0 0)", datatype=URIRef(O.WKT_LITERAL))))
+
+
+def _lonely_corner(g: Graph) -> None:
+    c = _first(g, O.CORNER)
+    el = sorted(g.objects(c, URIRef(O.REPRESENTS)))[0]
+    g.remove((c, URIRef(O.REPRESENTS), el))
+    g.remove((el, URIRef(O.REPRESENTED_BY), c))
+
+
+def _no_global_id(g: Graph) -> None:
+    el = next(g.objects(_first(g, O.COLUMN), URIRef(O.REPRESENTS)))
+    g.remove((el, URIRef(O.GLOBAL_ID), None))
+
+
+def _one_way_link(g: Graph) -> None:
+    f = _first(g, O.COLUMN)
+    el = next(g.objects(f, URIRef(O.REPRESENTS)))
+    g.remove((el, URIRef(O.REPRESENTED_BY), f))
+
+
+def _storey_without_crs(g: Graph) -> None:
+    s = _first(g, O.BOT + "Storey")
+    g.remove((s, URIRef(O.STOREY_CRS), None))
+
+
+def _bad_min_face_length(g: Graph) -> None:
+    s = _first(g, O.BOT + "Storey")
+    g.set((s, URIRef(O.MIN_FACE_LENGTH), Literal(0.0)))
+
+
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        (_drop_geometry, "Less than 1 values on"),
+        (_foreign_crs, "without the storey's CRS"),
+        (_face_as_point, "does not match pattern '^<[^>]+> LINESTRING"),
+        (_lonely_corner, "Less than 2 values"),
+        (_no_global_id, "blc:globalId"),
+        (_one_way_link, "EqualsConstraintComponent"),
+        (_storey_without_crs, "blc:crs"),
+        (_bad_min_face_length, "MinExclusiveConstraintComponent"),
+    ],
+)
+def test_shapes_reject_broken_maps(example_map, edit, says):
+    ok, report = _broken(example_map, edit)
+    assert not ok
+    assert says in report, report[:2000]
