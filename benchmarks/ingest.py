@@ -31,7 +31,9 @@ t0 = time.perf_counter()
 """
 _END = """
 out["seconds"] = time.perf_counter() - t0
-out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+ru = resource.getrusage(resource.RUSAGE_SELF)
+out["rss_mb"] = ru.ru_maxrss / 1024
+out["cpu"] = ru.ru_utime + ru.ru_stime
 print(json.dumps(out))
 """
 JOBS = {
@@ -44,8 +46,17 @@ out = {"bytes": convert_to_file(open_ifc(src), "http://example.org/inst/", out_p
     "ingest": """
 from pathlib import Path
 from bimloc.ingest.cli import run_ingest
+import bimloc.ingest.catalog as catalog
+commit, store_cpu = catalog.commit_model, []
+def timed(*a):
+    c = time.process_time()
+    try:
+        return commit(*a)
+    finally:
+        store_cpu.append(time.process_time() - c)
+catalog.commit_model = timed
 r = run_ingest(Path(sys.argv[1]), sys.argv[2])
-out = {"triples": sum(r.triples.values()), "timings": r.timings, "path": r.path}
+out = {"triples": sum(r.triples.values()), "timings": r.timings, "path": r.path, "store_cpu": store_cpu[0]}
 if len(sys.argv) > 3:  # dump what was written, for the floor job
     from bimloc.query.store import open_store
     import pyoxigraph as ox
@@ -56,10 +67,11 @@ if len(sys.argv) > 3:  # dump what was written, for the floor job
 import pyoxigraph as ox
 data = open(sys.argv[1], "rb").read()
 t0 = time.perf_counter()  # the floor is the load alone
+c0 = time.process_time()
 st = ox.Store(sys.argv[2])
 st.bulk_load(data, format=ox.RdfFormat.N_QUADS)
 st.flush()
-out = {"quads": len(st)}
+out = {"quads": len(st), "load_cpu": time.process_time() - c0}
 """,
 }
 
@@ -74,7 +86,11 @@ def run(job: str, *args: str) -> dict:
 
 def main(models: list[str]) -> None:
     print("IFCtoRDF figures are the ones GIVEN in shared/data/ifcowl/README.md (not run here).\n")
-    print(f"{'model':<20} {'(a) ifcOWL s':>12} {'MB':>7} {'IFCtoRDF s/MB':>14} {'speed-up':>9} {'mem':>6}")
+    print("Wall times suffer when the machine is shared; CPU seconds (user+sys) are shown beside them.")
+    print(
+        f"{'model':<20} {'(a) ifcOWL s':>12} {'cpu s':>6} {'MB':>6} {'IFCtoRDF s/MB':>14}"
+        f" {'speed-up wall/cpu':>18} {'mem ratio':>9}"
+    )
     rows_b = []
     for name in models:
         src = DATA / f"{name}.ifc"
@@ -85,8 +101,8 @@ def main(models: list[str]) -> None:
             a = run("ifcowl", str(src), f"{tmp}/out.nt")
             j_s, j_mb = IFCTORDF.get(name, (float("nan"), float("nan")))
             print(
-                f"{name:<20} {a['seconds']:>12.2f} {a['rss_mb']:>7.0f} {j_s:>7.1f}/{j_mb:<6.0f}"
-                f" {j_s / a['seconds']:>8.1f}x {a['rss_mb'] / j_mb:>6.2f}"
+                f"{name:<20} {a['seconds']:>12.2f} {a['cpu']:>6.2f} {a['rss_mb']:>6.0f} {j_s:>7.1f}/{j_mb:<6.0f}"
+                f" {j_s / a['seconds']:>8.1f}x /{j_s / a['cpu']:>6.1f}x {a['rss_mb'] / j_mb:>9.2f}"
             )
             b = run("ingest", str(src), f"{tmp}/store", f"{tmp}/dump.nq")
             again = run("ingest", str(src), f"{tmp}/store")
@@ -95,14 +111,18 @@ def main(models: list[str]) -> None:
     print("\n(b) full ingest into a fresh on-disk store; floor = pyoxigraph bulk_load of the same quads")
     print(
         f"{'model':<20} {'quads':>8} {'total s':>8} {'MB':>6} {'open':>5} {'ifcOWL':>6} {'map':>6}"
-        f" {'store':>6} {'floor':>6} {'store/floor':>11} {'re-ingest store':>15}"
+        f" {'store':>6} {'floor':>6} {'ratio':>6} {'store cpu':>9} {'floor cpu':>9} {'ratio':>6}"
+        f" {'re-ingest store s/cpu':>21}"
     )
     for name, b, again, floor in rows_b:
         t = b["timings"]
         print(
             f"{name:<20} {floor['quads']:>8} {b['seconds']:>8.2f} {b['rss_mb']:>6.0f} {t['open']:>5.2f}"
             f" {t['ifcowl']:>6.2f} {t['robot_map']:>6.2f} {t['store']:>6.2f} {floor['seconds']:>6.2f}"
-            f" {t['store'] / floor['seconds']:>10.2f}x {again['timings']['store']:>14.2f}s"
+            f" {t['store'] / floor['seconds']:>5.2f}x {b['store_cpu']:>9.2f} {floor['load_cpu']:>9.2f}"
+            f" {b['store_cpu'] / floor['load_cpu']:>5.2f}x"
+            f" {again['timings']['store']:>10.2f}/{again['store_cpu']:.2f}"
+            f" ({again['store_cpu'] / floor['load_cpu']:.2f}x)"
         )
     print(
         "\nstore = the atomic write (first ingest: bulk_load + catalog marker; re-ingest: one diff"

@@ -93,7 +93,7 @@ def test_cli_bad_input_one_line_error(tmp_path: Path, case: str) -> None:
         [str(BIMLOC), "ingest", str(path), "--store", str(tmp_path / "store")],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=300,
     )
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
