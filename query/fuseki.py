@@ -1,7 +1,7 @@
 """A local Apache Jena Fuseki with GeoSPARQL, for the remote-backend tests and the benchmarks.
 
 The server jar comes from Maven Central through Maven itself (``mvn dependency:get`` into
-``~/.m2``); it bundles the GeoSPARQL module. The dataset is TDB2 in a temporary directory with a
+``~/.m2``); it bundles the GeoSPARQL module. The dataset is TDB2 (in memory unless asked) with a
 union default graph (bimloc keeps models and maps in named graphs and queries them without
 ``GRAPH``), wrapped in a ``geosparql:geosparqlDataset``. Fuseki listens on 127.0.0.1 only
 (``--localhost``), on a free port, and is stopped when the context exits.
@@ -47,7 +47,7 @@ PREFIX geosparql: <http://jena.apache.org/geosparql#>
     geosparql:dataset <#tdb> .
 
 <#tdb> rdf:type tdb2:DatasetTDB2 ;
-    tdb2:location "{dir}/tdb2" ;
+    tdb2:location "{location}" ;
     tdb2:unionDefaultGraph true .
 """
 
@@ -58,6 +58,9 @@ class FusekiConfig:
     heap: str = "1g"
     dataset: str = "ds"
     startup_timeout_s: float = 90.0
+    # TDB2 in memory ("--mem--") by default: the same engine and union default graph as on
+    # disk, without the fsyncs that made a 34k-triple PUT take 9 s on a busy 2-core machine.
+    on_disk: bool = False
 
 
 def missing_tools() -> list[str]:
@@ -104,7 +107,9 @@ class Fuseki:
         jar = fuseki_jar(self.cfg.version)
         self.dir = Path(tempfile.mkdtemp(prefix="bimloc-fuseki-"))
         config = self.dir / "config.ttl"
-        config.write_text(CONFIG.format(name=self.cfg.dataset, dir=self.dir.as_posix()), encoding="utf-8")
+        location = f"{self.dir.as_posix()}/tdb2" if self.cfg.on_disk else "--mem--"
+        text = CONFIG.format(name=self.cfg.dataset, dir=self.dir.as_posix(), location=location)
+        config.write_text(text, encoding="utf-8")
         self.port = free_port()
         log = (self.dir / "fuseki.log").open("wb")
         cmd = [

@@ -12,6 +12,7 @@ a URL ending in ``/sparql``, ``/query`` or ``/update`` is taken as the endpoint 
 
 from __future__ import annotations
 
+import os
 import uuid
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -46,17 +47,20 @@ class Endpoints:
 
 
 class RemoteStore:
-    """A remote SPARQL 1.1 dataset. ``timeout_s`` bounds every HTTP exchange."""
+    """A remote SPARQL 1.1 dataset. ``timeout_s`` bounds every HTTP exchange (default 60 s,
+    or ``BIMLOC_HTTP_TIMEOUT``)."""
 
     def __init__(
         self,
         url: str,
         endpoints: Endpoints | None = None,
-        timeout_s: float = 60.0,
+        timeout_s: float | None = None,
         headers: Mapping[str, str] | None = None,
     ) -> None:
         self.location = url
         self.endpoints = endpoints or Endpoints.derive(url)
+        if timeout_s is None:  # slow endpoints (or busy machines): BIMLOC_HTTP_TIMEOUT seconds
+            timeout_s = float(os.environ.get("BIMLOC_HTTP_TIMEOUT") or 60.0)
         self.client = httpx.Client(timeout=timeout_s, headers=dict(headers or {}))
 
     # -- HTTP -------------------------------------------------------------------------------
