@@ -89,6 +89,14 @@ def _bits_to_hex(bits: str) -> str:
     return bits
 
 
+def _memo(table: dict, key: Shape, make: Callable):
+    """Compile once per shape: the hot loop then only calls ready functions."""
+    fn = table.get(key)
+    if fn is None:
+        fn = table[key] = make(key)
+    return fn
+
+
 class _Writer:
     """One conversion: holds the output buffer, the node counter and the value-node cache."""
 
@@ -113,10 +121,7 @@ class _Writer:
 
     # -- terms: one compiled function per shape, value -> RDF term (or None) ------------
     def term(self, shape: Shape) -> Term:
-        fn = self.terms.get(shape)
-        if fn is None:
-            fn = self.terms[shape] = self._compile_term(shape)
-        return fn
+        return _memo(self.terms, shape, self._compile_term)
 
     def _compile_term(self, shape: Shape) -> Term:
         iri = self.iri
@@ -215,10 +220,7 @@ class _Writer:
 
     # -- attribute emitters (compiled once per shape) ------------------------------------
     def emitter(self, shape: Shape) -> Emit:
-        em = self.emitters.get(shape)
-        if em is None:
-            em = self.emitters[shape] = self._compile(shape)
-        return em
+        return _memo(self.emitters, shape, self._compile)
 
     def _compile(self, shape: Shape) -> Emit:
         out = self.lines
