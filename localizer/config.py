@@ -67,7 +67,7 @@ class HorizonConfig:
 
     objects: int = 3  # N: distinct map objects kept in the horizon
     min_poses: int = 3  # never fewer keyframes than this
-    max_poses: int = 20  # never more, whatever N says
+    max_poses: int = 12  # never more, whatever N says
     map_points_as_variables: bool = True  # corners / column vertices as variables with priors
     iterations: int = 8  # Levenberg-Marquardt iterations per optimisation
     initial_sigma_xy: float = 0.2  # m: trust in the initial pose (gates allow ~0.25 m)
@@ -91,8 +91,10 @@ class LostConfig:
 
 @dataclass(frozen=True, slots=True)
 class LocalizerConfig:
-    query_radius: float = 6.0  # m, the paper's
-    requery_distance: float = 0.0  # m: reuse the last map query until moved this far (0: always)
+    # m: the paper's 6 m loses the far end of a corridor, often the one wall that fixes the
+    # position along it; the UTM-30LX reaches 30 m (set 6.0 to reproduce the paper)
+    query_radius: float = 30.0
+    requery_distance: float = 0.5  # m: reuse the last map answer (radius + this) until moved this far
     trigger_distance: float = 0.1  # m driven between detections
     trigger_angle: float = 0.1  # rad turned between detections
     max_range: float = 0.0  # m; 0 takes the scan's own range_max

@@ -11,7 +11,7 @@ import numpy as np
 from bimloc.localizer.associate import associate
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.extract import ScanFeatures
-from bimloc.localizer.predict import Prediction, Sensor, predict
+from bimloc.localizer.predict import MapGeometry, Prediction, Sensor, predict, prepare
 from bimloc.query.features import MapFeature
 
 
@@ -88,7 +88,7 @@ def relocalise(
     sensor: Sensor,
     min_length: float,
     cfg: LocalizerConfig,
-    predict_fn: Callable[[list[MapFeature], np.ndarray, Sensor], Prediction] = predict,
+    predict_fn: Callable[[MapGeometry, np.ndarray, Sensor], Prediction] = predict,
 ) -> np.ndarray | None:
     """The pose near ``around`` where the scan explains the most map features, if it is clearly
     better than any pose more than a metre away from it (a symmetric corridor is refused)."""
@@ -97,10 +97,11 @@ def relocalise(
     yaws = np.arange(-c.search_yaw, c.search_yaw + 1e-9, c.search_yaw_step)
     wide = Sensor(sensor.mount, -np.pi, np.pi, sensor.range_min, sensor.range_max)
     scored: list[tuple[float, np.ndarray]] = []
+    geo = prepare(features)
     for dx in steps:
         for dy in steps:
-            xy = (*around[:2], dx, dy)
-            pred_all = predict_fn(features, np.array([*xy, around[2]]), wide)
+            xy = around[:2] + np.array([dx, dy])
+            pred_all = predict_fn(geo, np.array([*xy, around[2]]), wide)
             for dyaw in yaws:
                 pose = np.array([*xy, around[2] + dyaw])
                 assocs = associate(scan, pose, pred_all, min_length, cfg.associate)

@@ -22,7 +22,7 @@ from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.extract import ScanFeatures, extract, scan_points
 from bimloc.localizer.horizon import Horizon, Keyframe
 from bimloc.localizer.lost import LostMonitor, relocalise
-from bimloc.localizer.predict import Prediction, Sensor, predict
+from bimloc.localizer.predict import MapGeometry, Prediction, Sensor, predict, prepare
 from bimloc.query.features import MapFeature
 
 MapSource = Callable[[float, float, float], list[MapFeature]]
@@ -53,7 +53,7 @@ class Localizer:
         self.lost = LostMonitor(self.cfg)
         self.detections: list[Detection] = []
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
-        self._cache: tuple[np.ndarray, list[MapFeature]] | None = None
+        self._cache: tuple[np.ndarray, list[MapFeature], MapGeometry] | None = None
         if self.cfg.max_range > 0:
             s = self.sensor
             self.sensor = Sensor(
@@ -68,7 +68,7 @@ class Localizer:
             return pose
         features = self.query_perceivable_features_nearby(pose)
         scan_features = self.split_and_merge(scan)
-        visible = predict(features, pose, self.sensor)
+        visible = predict(self._geometry(features), pose, self.sensor)
         assocs = self.associate_map_to_sensor(scan_features, pose, visible)
         kf = self.add_pose_and_measurements(scan, pose, assocs)
         self.truncate_horizon_to_n_objects()
@@ -95,8 +95,13 @@ class Localizer:
         if self._cache is not None and np.hypot(*(pose[:2] - self._cache[0])) < c.requery_distance:
             return self._cache[1]
         feats = self.map_source(float(pose[0]), float(pose[1]), c.query_radius + c.requery_distance)
-        self._cache = (pose[:2].copy(), feats)
+        self._cache = (pose[:2].copy(), feats, prepare(feats))
         return feats
+
+    def _geometry(self, features: list[MapFeature]) -> MapGeometry:
+        """The prepared arrays of the last map answer (built once per query)."""
+        assert self._cache is not None and self._cache[1] is features
+        return self._cache[2]
 
     def split_and_merge(self, scan: Scan) -> ScanFeatures:
         s = self.sensor

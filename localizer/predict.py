@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bimloc.localizer import se2
-from bimloc.localizer.rays import blocked
+from bimloc.localizer.rays import first_hits
 from bimloc.query.features import MapFeature
 
 
@@ -63,9 +63,22 @@ class Prediction:
     occluders: tuple[np.ndarray, np.ndarray]  # segment starts / ends of opaque map geometry
 
 
+@dataclass(frozen=True)
+class MapGeometry:
+    """The queried features prepared once per map answer: opaque straight lines as arrays, and
+    the corner / column vertex candidates with the lines that meet there."""
+
+    lines: list[tuple[MapFeature, np.ndarray, np.ndarray]]
+    A: np.ndarray  # (k, 2) line starts
+    B: np.ndarray  # (k, 2) line ends
+    candidates: list[tuple[MapFeature, np.ndarray, list[tuple[int, np.ndarray, float, bool]], str]]
+
+
 def _lines(features: list[MapFeature]) -> list[tuple[MapFeature, np.ndarray, np.ndarray]]:
     out = []
     for f in features:
+        if f.glass:
+            continue  # the beam passes through glass: neither seen nor an occluder
         if f.kind == "wall_face":
             c = np.asarray(f.geometry.coords, dtype=float)[:, :2]
         elif f.kind == "column":
@@ -76,98 +89,86 @@ def _lines(features: list[MapFeature]) -> list[tuple[MapFeature, np.ndarray, np.
     return out
 
 
-def occluders(features: list[MapFeature]) -> tuple[np.ndarray, np.ndarray]:
-    lines = [(a, b) for f, a, b in _lines(features) if not f.glass]
-    if not lines:
-        return np.zeros((0, 2)), np.zeros((0, 2))
-    return np.array([a for a, _ in lines]), np.array([b for _, b in lines])
-
-
-def _visible(
-    pose: np.ndarray, sensor: Sensor, occ: tuple[np.ndarray, np.ndarray], world: np.ndarray
-) -> np.ndarray:
-    if len(world) == 0:
-        return np.zeros(0, dtype=bool)
-    origin = se2.from_frame(pose, sensor.origin[None, :])[0]
-    return sensor.sees(se2.to_frame(pose, world)) & ~blocked(origin, world, occ[0], occ[1])
-
-
-def predict(features: list[MapFeature], pose: np.ndarray, sensor: Sensor, step: float = 0.15) -> Prediction:
-    """Visible walls (with the visible interval along each) and visible corner/column points
-    (with both faces that meet there in sight, so the scan can show an L-shape)."""
-    occ = occluders(features)
-    lines = _lines(features)
-    walls: list[VisibleWall] = []
-    samples, owner, offsets = [], [], []
-    for i, (f, a, b) in enumerate(lines):
-        if f.kind != "wall_face" or f.glass:
-            continue
-        length = float(np.hypot(*(b - a)))
-        s = np.linspace(0.02, length - 0.02, max(3, int(length / step) + 1))
-        samples.append(a + np.outer(s / length, b - a))
-        owner.append(np.full(len(s), i))
-        offsets.append(s)
-    if samples:
-        vis = _visible(pose, sensor, occ, np.concatenate(samples))
-        own, off = np.concatenate(owner), np.concatenate(offsets)
-        for i in np.unique(own[vis]):
-            f, a, b = lines[i]
-            s = off[(own == i) & vis]
-            walls.append(VisibleWall(f, a, b, float(s.min()) - step / 2, float(s.max()) + step / 2))
-    points = _points(features, lines, pose, sensor, occ)
-    return Prediction(walls, points, occ)
-
-
-def _points(
-    features: list[MapFeature],
-    lines: list[tuple[MapFeature, np.ndarray, np.ndarray]],
-    pose: np.ndarray,
-    sensor: Sensor,
-    occ: tuple[np.ndarray, np.ndarray],
-) -> list[VisiblePoint]:
-    """Corners (with the wall faces ending there) and convex column vertices."""
-    cands: list[tuple[MapFeature, np.ndarray, np.ndarray, np.ndarray, str]] = []
-    if any(f.kind == "corner" for f in features):
-        ends = np.array([[a, b] for _, a, b in lines if _.kind == "wall_face"]).reshape(-1, 2, 2)
-        for f in features:
-            if f.kind != "corner":
-                continue
-            p = np.asarray(f.geometry.coords[0][:2], dtype=float)
-            near = np.hypot(*(ends - p).transpose(2, 0, 1)) < 0.02  # (k, 2): which end touches p
-            legs = [ends[k, 1 - j] - p for k, j in zip(*np.nonzero(near), strict=True)]
-            legs = _distinct(legs)
-            if len(legs) == 2:
-                cands.append((f, p, *_unit(legs), f.iri))
-    for f in features:
-        if f.kind != "column" or f.glass:
-            continue
-        c = np.asarray(f.geometry.exterior.coords, dtype=float)[:-1, :2]
-        for k in range(len(c)):
-            prev, nxt = c[k - 1] - c[k], c[(k + 1) % len(c)] - c[k]
-            cands.append((f, c[k], *_unit([prev, nxt]), f"{f.iri}#v{k}"))
-    if not cands:
-        return []
-    # the point and a spot 8 cm along each of its faces must all be in sight
-    pts = np.array([c[1] for c in cands])
-    leg_spots = np.concatenate([pts + 0.08 * np.array([c[2][j] for c in cands]) for j in (0, 1)])
-    vis = _visible(pose, sensor, occ, np.concatenate([pts, leg_spots])).reshape(3, -1).all(axis=0)
-    return [
-        VisiblePoint(f, p, legs, lens, key)
-        for (f, p, legs, lens, key), v in zip(cands, vis, strict=True)
-        if v
-    ]
-
-
-def _distinct(legs: list[np.ndarray]) -> list[np.ndarray]:
-    out: list[np.ndarray] = []
-    for v in legs:
-        u = v / np.hypot(*v)
-        if all(abs(u @ (w / np.hypot(*w))) < 0.95 for w in out):
-            out.append(v)
+def _legs(
+    A: np.ndarray, B: np.ndarray, p: np.ndarray, allowed: np.ndarray
+) -> list[tuple[int, np.ndarray, float, bool]]:
+    """Lines ending at p: (index, unit direction away from p, length, whether p is the start)."""
+    out: list[tuple[int, np.ndarray, float, bool]] = []
+    at_a = np.flatnonzero(allowed & (np.hypot(*(A - p).T) < 0.02))
+    at_b = np.flatnonzero(allowed & (np.hypot(*(B - p).T) < 0.02))
+    for j, start in [*((j, True) for j in at_a), *((j, False) for j in at_b)]:
+        d = (B[j] - A[j]) if start else (A[j] - B[j])
+        n = float(np.hypot(*d))
+        if all(abs(d @ o[1]) / n < 0.95 for o in out):
+            out.append((int(j), d / n, n, start))
     return out
 
 
-def _unit(legs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    arr = np.array(legs, dtype=float)
-    lens = np.hypot(arr[:, 0], arr[:, 1])
-    return arr / lens[:, None], lens
+def prepare(features: list[MapFeature]) -> MapGeometry:
+    lines = _lines(features)
+    A = np.array([a for _, a, _ in lines]).reshape(-1, 2)
+    B = np.array([b for _, _, b in lines]).reshape(-1, 2)
+    walls = np.array([f.kind == "wall_face" for f, _, _ in lines], dtype=bool)
+    owner = [f.iri for f, _, _ in lines]
+    cands = []
+    for f in features:
+        if f.kind == "corner":
+            p = np.asarray(f.geometry.coords[0][:2], dtype=float)
+            cands.append((f, p, _legs(A, B, p, walls), f.iri))
+        elif f.kind == "column" and not f.glass:
+            mine = np.array([o == f.iri for o in owner], dtype=bool)
+            ring = np.asarray(f.geometry.exterior.coords, dtype=float)[:-1, :2]
+            cands.extend((f, v, _legs(A, B, v, mine), f"{f.iri}#v{i}") for i, v in enumerate(ring))
+    return MapGeometry(lines, A, B, [c for c in cands if len(c[2]) == 2])
+
+
+def predict(
+    features: list[MapFeature] | MapGeometry, pose: np.ndarray, sensor: Sensor, rays: int = 360
+) -> Prediction:
+    """Cast a fan of rays over the sensor's field of view against the opaque map geometry: a
+    wall face is visible where rays hit it first (that gives its visible interval), a corner or
+    column vertex where rays hit both faces that meet there close to it (so the scan can show an
+    L-shape). Glass neither shows nor hides anything."""
+    geo = features if isinstance(features, MapGeometry) else prepare(features)
+    lines, A, B = geo.lines, geo.A, geo.B
+    if not lines:
+        return Prediction([], [], (A, B))
+    origin = se2.from_frame(pose, sensor.origin[None, :])[0]
+    ang = np.linspace(sensor.angle_min, sensor.angle_max, rays)
+    local = np.stack([np.cos(ang), np.sin(ang)], axis=1) @ sensor.mount[:, :2].T
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    dirs = local @ np.array([[c, s], [-s, c]])
+    dist, k, u = first_hits(origin, dirs, A, B)
+    ok = (k >= 0) & (dist <= sensor.range_max) & (dist >= sensor.range_min)
+    k, u, dist = k[ok], u[ok], dist[ok]
+    L = np.hypot(*(B - A).T)
+    along = u * L[k]
+    spacing = dist * (ang[1] - ang[0] if rays > 1 else 0.01)
+    order = np.argsort(k, kind="stable")
+    ks, starts = np.unique(k[order], return_index=True)
+    groups = dict(zip(ks.tolist(), np.split(order, starts[1:]), strict=True)) if len(ks) else {}
+    walls: list[VisibleWall] = []
+    for j, idx in groups.items():
+        f, a, b = lines[j]
+        if f.kind == "wall_face":
+            pad = float(spacing[idx].max())
+            walls.append(VisibleWall(f, a, b, float(along[idx].min()) - pad, float(along[idx].max()) + pad))
+    points: list[VisiblePoint] = []
+    for f, p, legs, key in geo.candidates:
+        if all(_seen_near(groups.get(j), along, spacing, L[j], start) for j, _, _, start in legs):
+            points.append(
+                VisiblePoint(
+                    f, p, np.array([d for _, d, _, _ in legs]), np.array([n for _, _, n, _ in legs]), key
+                )
+            )
+    return Prediction(walls, points, (A, B))
+
+
+def _seen_near(
+    idx: np.ndarray | None, along: np.ndarray, spacing: np.ndarray, length: float, start: bool
+) -> bool:
+    """Whether rays hit the line close to the vertex at its start (or end)."""
+    if idx is None:
+        return False
+    d = along[idx] if start else length - along[idx]
+    return bool((d <= 0.1 + 2 * spacing[idx]).any())

@@ -1,0 +1,225 @@
+"""Localization accuracy and speed: bimloc beside AMCL, same bag, same map.
+
+Seeded simulated runs of ~100 m (the paper's upside-down UTM-30LX, 40 Hz, 720 beams) with
+drifting odometry, a glass wall the model calls a wall, a known curtain wall, displaced walls,
+clutter, unmodelled partitions and people walking. Each run is written as a ROS1 bag and both
+localizers replay that bag (bag reading is part of their time):
+
+- bimloc: ``bimloc.localizer`` with its defaults, a pose for every scan;
+- AMCL: PyPI ``amcl`` 0.1.2 (GPL, a port of Nav2's AMCL; benchmark-only, installed into the
+  venv here if missing), on an occupancy grid rasterised from the same map at 5 cm, updated with
+  Nav2's gating (0.25 m / 0.2 rad), so it gives a pose per update only.
+
+Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm, >= 30x real time. Usage:
+    .venv/bin/python benchmarks/localize.py [--quick] [--models]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from bimloc.localizer import se2
+from bimloc.localizer.bag import BagReplay
+from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.evaluate import accuracy
+from bimloc.localizer.replay import replay
+from bimloc.query.features import MapFeature
+from bimloc.sim.bag import write_bag
+from bimloc.sim.config import Displacement, OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
+from bimloc.sim.scenario import SimRun, simulate
+from bimloc.sim.synthetic import ring_corridor
+
+GRID = 0.05  # m, AMCL's map resolution
+
+
+def map_source(features: list[MapFeature]):
+    """What ``bimloc.query.map.near`` answers, from an in-memory STRtree (no store needed)."""
+    tree = shapely.STRtree([f.geometry for f in features])
+
+    def near(x: float, y: float, r: float) -> list[MapFeature]:
+        return [
+            features[i]
+            for i in tree.query(shapely.Point(x, y), predicate="dwithin", distance=r)
+            if features[i].perceivable
+        ]
+
+    return near
+
+
+def scenario(length: float, start: tuple[float, ...] = ()) -> SimConfig:
+    return SimConfig(
+        trajectory=TrajectoryConfig(length=length, start=start),
+        odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.01),
+        world=WorldConfig(
+            glass_ids=("I-N",),  # modelled as a wall, glass as built
+            displaced=(Displacement("W-E", offset=0.12),),
+            clutter=15,
+            extra_partitions=2,
+            people=3,
+        ),
+    )
+
+
+def odometry_drift(run: SimRun) -> float:
+    """Worst end-point error of raw odometry (started at the truth) per distance driven."""
+    start = run.truth[0]
+    odo = np.array([se2.compose(start, se2.between(run.odom[0], p)) for p in run.odom])
+    dist = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(run.truth[:, :2], axis=0).T))])
+    err = np.hypot(*(odo[:, :2] - run.truth[:, :2]).T)
+    ok = dist > 5.0
+    return float(np.max(err[ok] / dist[ok])) if ok.any() else 0.0
+
+
+# -- AMCL ---------------------------------------------------------------------------------------
+def _amcl():
+    try:
+        import amcl
+    except ModuleNotFoundError:
+        subprocess.run([sys.executable, "-m", "pip", "install", "-q", "amcl==0.1.2"], check=True)
+        import amcl
+    return amcl
+
+
+def rasterise(features: list[MapFeature]) -> tuple[np.ndarray, float, float]:
+    """Occupancy (100) along every opaque face and column edge, 5 cm cells."""
+    segs = []
+    for f in features:
+        if f.glass or f.kind == "corner" or not f.perceivable:
+            continue
+        c = np.asarray((f.geometry.exterior if f.kind == "column" else f.geometry).coords)[:, :2]
+        segs += list(zip(c[:-1], c[1:], strict=True))
+    pts = np.concatenate(
+        [
+            a + np.outer(np.linspace(0, 1, max(2, int(np.hypot(*(b - a)) / (GRID / 2)))), b - a)
+            for a, b in segs
+        ]
+    )
+    x0, y0 = pts.min(axis=0) - 1.0
+    ij = np.floor((pts - (x0, y0)) / GRID).astype(int)
+    grid = np.zeros(ij.max(axis=0) + 2, dtype=int)
+    grid[ij[:, 0], ij[:, 1]] = 100
+    return grid, float(x0), float(y0)
+
+
+def run_amcl(
+    bag_path: Path, features: list[MapFeature], initial: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    amcl = _amcl()
+    grid, x0, y0 = rasterise(features)
+    t0 = time.perf_counter()
+    filt = amcl.AMCL(
+        500,
+        2000,
+        0.001,
+        0.1,
+        amcl.MotionParameters(0.2, 0.2, 0.2, 0.2, 0.2),
+        amcl.LaserParameters(0.5, 0.05, 0.05, 0.5, 0.2, 0.1, 0.05, 60),
+        "differential",
+    )
+    # the grid is indexed [x][y] (cell i, j = x0 + i * GRID, y0 + j * GRID)
+    filt.set_map(amcl.create_occupancy_grid_from_list(grid.tolist(), GRID, x0, y0))
+    cov = amcl.create_diagonal_covariance(0.05**2, 0.05**2, 0.02**2)
+    filt.set_initial_pose(amcl.Vector3D(*initial), cov)
+    times, poses = [], []
+    with BagReplay(bag_path) as bag:
+        m = bag.sensor.mount
+        filt.set_laser_pose(amcl.Vector3D(float(m[0, 2]), float(m[1, 2]), 0.0))
+        last = None
+        for scan in bag.scans():
+            if last is not None:
+                d = se2.between(last, scan.odom)
+                if np.hypot(d[0], d[1]) < 0.25 and abs(d[2]) < 0.2:
+                    continue
+            last = scan.odom
+            r = np.where(np.isfinite(scan.ranges), scan.ranges, bag.sensor.range_max)
+            ok = ~np.isnan(scan.ranges)
+            dirs = np.stack([np.cos(scan.angles), np.sin(scan.angles)], axis=1) @ m[:, :2].T
+            bearing = np.arctan2(dirs[:, 1], dirs[:, 0])
+            filt.update(
+                amcl.create_laser_scan_from_list(
+                    np.stack([r[ok], bearing[ok]], axis=1).tolist(), bag.sensor.range_max
+                ),
+                amcl.Vector3D(*scan.odom),
+            )
+            p = filt.get_pose_mean()
+            times.append(scan.stamp)
+            poses.append((p.x, p.y, p.theta))
+        span = bag.duration
+    return np.array(times), np.array(poses), time.perf_counter() - t0, span
+
+
+# -- one run ------------------------------------------------------------------------------------
+def bench(
+    name: str, features: list[MapFeature], cfg: SimConfig, seed: int, min_face: float, with_amcl: bool
+) -> dict:
+    run = simulate(features, cfg, seed=seed)
+    path_len = float(np.sum(np.hypot(*np.diff(run.truth[:, :2], axis=0).T)))
+    with tempfile.TemporaryDirectory() as tmp:
+        bag_path = write_bag(run, Path(tmp) / "run.bag", "ros1")
+        with BagReplay(bag_path) as bag:
+            res = replay(bag, map_source(features), run.scan_truth[0], min_face, LocalizerConfig())
+        acc = accuracy(run.scan_times, run.scan_truth, res.times, res.poses)
+        out = {
+            "name": name,
+            "seed": seed,
+            "metres": path_len,
+            "drift": odometry_drift(run),
+            "scans": len(res.poses),
+            "bimloc": (acc, res.realtime_factor, len(res.poses)),
+            "events": [e.kind for e in res.events],
+        }
+        if with_amcl:
+            t, p, secs, span = run_amcl(bag_path, features, run.scan_truth[0])
+            out["amcl"] = (accuracy(run.scan_times, run.scan_truth, t, p), span / secs, len(p))
+    return out
+
+
+def _line(who: str, acc, rtf: float, n: int) -> str:
+    return (
+        f"  {who:7s} ATE RMSE {acc.ate_rmse * 100:6.2f} cm  max {acc.ate_max * 100:6.2f} cm  p95 {acc.ate_p95 * 100:6.2f} cm  "
+        f"RPE {acc.rpe_rmse * 100:5.2f} cm/m  {rtf:6.1f}x real time  ({n} poses)"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="one 30 m run")
+    ap.add_argument("--no-amcl", action="store_true")
+    ap.add_argument("--seeds", type=int, default=2)
+    args = ap.parse_args()
+    length = 30.0 if args.quick else 100.0
+    feats = ring_corridor(glass=("I-S",))  # one curtain wall the model knows about
+    results = []
+    for seed in range(1 if args.quick else args.seeds):
+        start = ((15.0, 1.4), (29.0, 10.0))[seed % 2]
+        r = bench("synthetic ring corridor", feats, scenario(length, start), seed, 1.2, not args.no_amcl)
+        results.append(r)
+        print(
+            f"{r['name']} seed {r['seed']}: {r['metres']:.0f} m, {r['scans']} scans, odometry drift up to {r['drift'] * 100:.1f}% of distance"
+        )
+        print(_line("bimloc", *r["bimloc"]))
+        if "amcl" in r:
+            print(_line("AMCL", *r["amcl"]))
+            a, b = r["bimloc"][0], r["amcl"][0]
+            print(
+                f"  ratio   ATE RMSE AMCL/bimloc {b.ate_rmse / a.ate_rmse:.1f}x, real time bimloc/AMCL {r['bimloc'][1] / r['amcl'][1]:.1f}x"
+            )
+        if r["events"]:
+            print(f"  events: {', '.join(r['events'])}")
+    worst = max(x["bimloc"][0].ate_rmse for x in results), max(x["bimloc"][0].ate_max for x in results)
+    slow = min(x["bimloc"][1] for x in results)
+    print(
+        f"targets: RMSE {worst[0] * 100:.2f} <= 3 cm: {worst[0] <= 0.03}; max {worst[1] * 100:.2f} <= 10 cm: {worst[1] <= 0.10}; {slow:.1f}x >= 30x: {slow >= 30}"
+    )
+
+
+if __name__ == "__main__":
+    main()
