@@ -214,3 +214,28 @@ def test_ifcowl_command(tmp_path: Path) -> None:
     assert f"<http://example.org/i/IfcSIUnit_3> <{O.RDF}type> <{O.IFC4}IfcSIUnit> ." in text
     assert f"<http://example.org/i/IfcSIUnit_3> <{O.IFC4}prefix_IfcSIUnit> <{O.IFC4}MILLI> ." in text
     assert '"1.E-05"' in text  # the file's own spelling of the REAL
+
+
+def test_commit_through_the_protocol_only(tmp_path: Path) -> None:
+    """A store without a local pyoxigraph handle (a SPARQL endpoint) gets graphs + entry too."""
+    from bimloc.query.store import EmbeddedStore
+
+    class ProtocolOnly:
+        def __init__(self) -> None:
+            self.inner = EmbeddedStore(None)
+            self.location = "memory"
+
+        def __getattr__(self, name: str):
+            if name in ("query", "update", "replace_graphs", "close"):
+                return getattr(self.inner, name)
+            raise AttributeError(name)
+
+    st = ProtocolOnly()
+    g = O.ifcowl_graph("m")
+    for label in ("first", "second"):
+        data = f'<urn:x> <{O.RDFS}label> "{label}" .\n'.encode()
+        how = catalog.commit_model(st, "m", {g: data}, catalog.entry("m", tiny(tmp_path), "IFC4", {g: 1}))
+        assert how == "remote"
+    rows = st.query(f"SELECT ?l WHERE {{ GRAPH <{g}> {{ ?s ?p ?l }} }}")
+    assert [r["l"].value for r in rows] == ["second"]
+    assert [m.label for m in catalog.list_models(st)] == ["m"]
