@@ -73,6 +73,26 @@ def near_ids(base: str, storey: str, x: float, y: float, radius: float) -> set[s
     return {row["feature"] for row in r.json()["features"]}
 
 
+def cli_near_ids(base: str, storey: str, x: float, y: float, radius: float) -> set[str]:
+    """The same question through `bimloc near`, with the running server as its store."""
+    out = B.bimloc(
+        "near",
+        "--store",
+        base + "/sparql",
+        "--storey",
+        storey,
+        "--pose",
+        str(x),
+        str(y),
+        "0",
+        "--radius",
+        str(radius),
+        "--format",
+        "json",
+    ).stdout
+    return {r["feature"] for r in json.loads(out)}
+
+
 def shot(driver, name: str) -> Path:
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     p = ARTEFACTS / f"{name}.png"
@@ -131,6 +151,7 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     xs = [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?(?:[eE]-?\d+)?", O.split_wkt(mid["wkt"])[1])]
     x, y = (xs[0] + xs[-2]) / 2, (xs[1] + xs[-1]) / 2
     assert face in near_ids(server, storey, x, y, 0.5)
+    assert face in cli_near_ids(server, storey, x, y, 0.5)
 
     # ...then the token goes in (memory only: not in the URL), the wall is switched off.
     driver.find_element(By.ID, "token").send_keys(TOKEN)
@@ -156,6 +177,7 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     assert colour not in ("", "none")  # drawn dashed: disabled
     shot(driver, "wall-disabled")
     assert face not in near_ids(server, storey, x, y, 0.5)
+    assert face not in cli_near_ids(server, storey, x, y, 0.5)
     [state] = sparql(server, f"SELECT ?s WHERE {{ {term(face)} blc:disabled_for ?s }}")
     assert state["s"] == O.LIDAR2D
 
