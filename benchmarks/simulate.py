@@ -85,12 +85,17 @@ def bench(name: str, features: list, cfg: SimConfig) -> None:
     dt = time.perf_counter() - t0
     n = len(run.scan_times)
     rate = n / dt
-    sample = run.scan_truth[:: max(1, n // 100)]
+    sample = run.scan_truth[:: max(1, n // 200)]
     brute = brute_force(sample, run.world.lidar_segments, cfg.lidar)
+    t1 = time.perf_counter()
+    no_legs = np.zeros((len(sample), 0, 2))
+    sensor.true_ranges(sample, run.world.lidar_segments, no_legs, 0.0, cfg.lidar)
+    culled = (time.perf_counter() - t1) / len(sample)
     print(
         f"{name:28s} {run.motion.length:6.1f} m {n:6d} scans {len(run.world.lidar_segments):5d} segs "
         f"{dt:6.2f} s  {rate:7.0f} scans/s  target ratio {TARGET_S / (TARGET_SCANS / rate):5.2f}x "
-        f"(6000 scans in {TARGET_SCANS / rate:5.1f} s)  vs brute force {brute * rate:5.1f}x"
+        f"(6000 scans in {TARGET_SCANS / rate:5.1f} s)  ray casting {1e3 * culled:5.2f} ms/scan, "
+        f"{brute / culled:5.1f}x brute force ({1e3 * brute:5.2f} ms/scan)"
     )
 
 

@@ -38,8 +38,12 @@ def walkers(
     path: LineString, walls: shapely.Geometry, n: int, speed: float, rng: np.random.Generator
 ) -> tuple[list[LineString], list[dict[str, Any]]]:
     """Each walker's lane, start (arc length), direction and speed; listed in the companion."""
+    if not n:
+        return [], []
     lanes = _lanes(path, walls)
-    picked = [lanes[i] for i in rng.integers(0, len(lanes), size=n)]
+    # one lane for everybody (walking both ways round): it leaves room beside the path for clutter
+    lane = lanes[int(rng.integers(0, len(lanes)))]
+    picked = [lane] * n
     info = [
         {
             "kind": "person",
@@ -49,7 +53,7 @@ def walkers(
             "speed": float(speed * rng.uniform(0.8, 1.2)),
             "lateral": float(shapely.Point(lane.coords[0]).distance(path)),
         }
-        for i, lane in enumerate(picked)
+        for i in range(n)
     ]
     return picked, info
 
