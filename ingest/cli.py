@@ -31,20 +31,23 @@ class IngestResult:
     timings: dict[str, float] = field(default_factory=dict)  # stage -> seconds
 
 
-def _robot_map(model, model_id: str):
-    """B's map builder if it is installed, else None (ingest then writes ifcOWL only)."""
+Progress = Callable[[str, int, int], None]  # (stage, done, total)
+
+
+def _robot_map(model, model_id: str, progress: Callable[[int, int], None] | None = None):
+    """The robot map builder if it is installed, else None (ingest then writes ifcOWL only)."""
     try:
         from bimloc.ingest.robotmap import build_map  # type: ignore[attr-defined]
     except ImportError:
         return None
-    return build_map(model, model_id)
+    return build_map(model, model_id, progress=progress)
 
 
 def run_ingest(
     source: Path,
     store_dir: str | Path,
     model_id: str | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Progress | None = None,
 ) -> IngestResult:
     from bimloc.ingest.catalog import commit_model, entry
     from bimloc.ingest.ifcowl import convert
@@ -62,10 +65,13 @@ def run_ingest(
     model = open_ifc(source)
     t = lap("open", t0)
     mid = O.slug(model_id or source.stem)
-    ifcowl = convert(model, O.model_base(mid), source=source, progress=progress)
+    stage = (
+        (lambda name: lambda done, total: progress(name, done, total)) if progress else (lambda name: None)
+    )
+    ifcowl = convert(model, O.model_base(mid), source=source, progress=stage("ifcOWL"))
     t = lap("ifcowl", t)
     graphs = {O.ifcowl_graph(mid): ifcowl}
-    result = _robot_map(model, mid)
+    result = _robot_map(model, mid, stage("robot map"))
     t = lap("robot_map", t)
     summary: dict = {"robot_map": "not built (bimloc.ingest.robotmap.build_map not available)"}
     if result is not None:
@@ -83,32 +89,29 @@ def run_ingest(
 
 
 @contextmanager
-def _progress(total: int, label: str):
-    """A rich progress bar that only appears when the job runs longer than a second."""
-    from rich.progress import Progress
+def _progress():
+    """Rich progress bars (one per stage) that appear only once the job has run a second."""
+    from rich.progress import Progress as Bars
 
     start = time.perf_counter()
-    bar: list = []
+    bars: list = []
+    tasks: dict[str, object] = {}
 
-    def update(n: int) -> None:
-        if not bar and time.perf_counter() - start > 1.0:
-            p = Progress(transient=True)
-            p.start()
-            bar.extend([p, p.add_task(label, total=total)])
-        if bar:
-            bar[0].update(bar[1], completed=n)
+    def update(stage: str, done: int, total: int) -> None:
+        if not bars:
+            if time.perf_counter() - start < 1.0:
+                return
+            bars.append(Bars(transient=True))
+            bars[0].start()
+        if stage not in tasks:
+            tasks[stage] = bars[0].add_task(stage, total=total)
+        bars[0].update(tasks[stage], completed=done, total=total)
 
     try:
         yield update
     finally:
-        if bar:
-            bar[0].stop()
-
-
-def _entity_count(path: Path) -> int:
-    """A cheap estimate of the entity count for the progress bar (lines starting with '#')."""
-    with path.open("rb") as fh:
-        return sum(1 for line in fh if line.startswith(b"#"))
+        if bars:
+            bars[0].stop()
 
 
 def _brief(v: object) -> str:
@@ -131,11 +134,7 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from bimloc.ingest.reader import open_ifc
-
-        open_ifc  # noqa: B018  (imported early so a missing ifcopenshell fails before any work)
-        total = _entity_count(model) if model.is_file() else 0
-        with _progress(total, f"ifcOWL {model.name}") as bar:
+        with _progress() as bar:
             res = run_ingest(model, store, model_id, progress=bar)
         t = Table(title=f"ingested {res.model_id} ({res.schema}) in {res.seconds:.2f} s", show_header=False)
         for g, n in res.triples.items():

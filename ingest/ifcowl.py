@@ -249,7 +249,9 @@ class _Writer:
         self.lines.append(f"{b} {TYPE} <{OWL}Ontology> .\n{b} <{OWL}imports> <{self.ns}> .\n")
 
     def run(
-        self, sink: Callable[[list[str]], None] | None = None, progress: Callable[[int], None] | None = None
+        self,
+        sink: Callable[[list[str]], None] | None = None,
+        progress: Callable[[int, int], None] | None = None,
     ) -> None:
         entities = list(self.model)
         entities.sort(key=lambda e: e.id())
@@ -281,12 +283,12 @@ class _Writer:
                 sink(out)
                 out.clear()
             if progress is not None and n % 4096 == 0:
-                progress(n)
+                progress(n, len(entities))
         if sink is not None and out:
             sink(out)
             out.clear()
         if progress is not None:
-            progress(len(entities))
+            progress(len(entities), len(entities))
 
 
 def _lexicals_for(model: ifcopenshell.file, source: str | Path | None) -> dict[object, str] | None:
@@ -297,7 +299,7 @@ def convert(
     model: ifcopenshell.file,
     base_iri: str,
     source: str | Path | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> bytes:
     """The model as ifcOWL N-Triples. ``source``: the file it was read from (for REAL spellings)."""
     w = _Writer(model, base_iri, _lexicals_for(model, source))
@@ -310,7 +312,7 @@ def convert_to_file(
     base_iri: str,
     out: str | Path | IO[bytes],
     source: str | Path | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> int:
     """Stream the N-Triples to ``out`` in chunks (bounded memory); returns bytes written."""
     w = _Writer(model, base_iri, _lexicals_for(model, source))

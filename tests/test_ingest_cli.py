@@ -53,7 +53,7 @@ class FakeMap:
 def fake_map(monkeypatch: pytest.MonkeyPatch) -> None:
     """A stand-in robot map (the real builder meshes geometry: seconds per model)."""
 
-    def build(model, model_id: str) -> FakeMap:
+    def build(model, model_id: str, progress=None) -> FakeMap:
         s = f"<{O.model_base(model_id)}storey>"
         return FakeMap(f"{s} <{O.RDF}type> <{O.BOT}Storey> .\n".encode(), {"elements": {}, "features": {}})
 
@@ -113,8 +113,10 @@ def test_unit_scale(tmp_path: Path) -> None:
 def test_ingest_then_reingest_replaces(tmp_path: Path, fake_map: None) -> None:
     store = tmp_path / "store"
     src = tiny(tmp_path)
-    first = cli.run_ingest(src, store)
+    calls: list[tuple[str, int, int]] = []
+    first = cli.run_ingest(src, store, progress=lambda *a: calls.append(a))
     assert first.path == "bulk"
+    assert calls[-1] == ("ifcOWL", 6, 6)  # the progress bar's last word: all 6 entities done
     before = _dump(store)
     second = cli.run_ingest(src, store)
     assert second.path == "diff"
@@ -153,7 +155,7 @@ def test_failed_ingest_leaves_store_unchanged(
         other.write_bytes(other.read_bytes()[:200])
     elif failure == "map_builder":
 
-        def boom(model, model_id):
+        def boom(model, model_id, progress=None):
             raise RuntimeError("map builder failed mid-way")
 
         monkeypatch.setattr(cli, "_robot_map", boom)
