@@ -14,7 +14,6 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import httpx
-import pyoxigraph as ox
 
 from bimloc.query.geosparql.compare import read_srx
 
@@ -59,7 +58,18 @@ def serve(store_dir: Path, timeout_s: float = 30.0) -> Iterator[HttpStore]:
     """``bimloc serve --store store_dir`` on a free port until the block ends."""
     port = free_port()
     proc = subprocess.Popen(
-        [str(BIMLOC), "serve", "--store", str(store_dir), "--port", str(port), "--max-results", "1000000"],
+        [
+            str(BIMLOC),
+            "serve",
+            "--store",
+            str(store_dir),
+            "--port",
+            str(port),
+            "--max-results",
+            "1000000",
+            "--timeout",
+            "600",
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         env={**os.environ, "BIMLOC_UPDATE_TOKEN": ""},
@@ -96,6 +106,3 @@ def store_dir_from(load, root: Path, name: str) -> Path:
     load(s)
     s.close()
     return d
-
-
-_ = ox  # terms come back as pyoxigraph terms through read_srx

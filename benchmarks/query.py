@@ -34,7 +34,6 @@ from bimloc.query.map import near
 from bimloc.query.store import EmbeddedStore
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _serve import free_port
 from synthetic_campus import campus
 
 OFFICE_A = Path(__file__).resolve().parents[2] / "shared" / "data" / "ifc" / "Office_A_20110811.ifc"
@@ -113,7 +112,9 @@ def office_a(root: Path, n: int) -> Dataset | None:
         return None
     t = time.perf_counter()
     res = run_ingest(OFFICE_A, root / "office", "office-a")
-    print(f"Office_A ingested (ifcOWL + robot map) in {time.perf_counter() - t:.1f} s: {sum(res.triples.values())} triples")
+    print(
+        f"Office_A ingested (ifcOWL + robot map) in {time.perf_counter() - t:.1f} s: {sum(res.triples.values())} triples"
+    )
     s = EmbeddedStore(root / "office")
     storeys = sorted(map_index(s).storeys)
     poses = poses_for(s, storeys, n)
@@ -128,9 +129,9 @@ def synthetic(root: Path, features: int, n: int) -> Dataset:
     s = EmbeddedStore(d)
     for g, data in c.ntriples.items():
         s.store.bulk_load(data, format=ox.RdfFormat.N_TRIPLES, to_graph=ox.NamedNode(g))
-    s.generation += 1
-    poses = poses_for(s, c.storeys, n)
     s.close()
+    rng = random.Random(0)
+    poses = [(rng.choice(c.storeys), rng.uniform(0, c.extent), rng.uniform(0, c.extent)) for _ in range(n)]
     print(
         f"synthetic campus: {c.features} features on {len(c.storeys)} storeys, built in {time.perf_counter() - t:.1f} s"
     )
@@ -209,7 +210,7 @@ def on_fuseki(ds: Dataset, reps: int) -> dict[str, tuple[float, float]]:
     src = EmbeddedStore(ds.store_dir, read_only=True)
     nq = src.store.dump(format=ox.RdfFormat.N_QUADS)
     with Fuseki() as f:
-        r = RemoteStore(f.url, timeout_s=300)
+        r = RemoteStore(f.url, timeout_s=1200)
         t = time.perf_counter()
         r.load(nq, ox.RdfFormat.N_QUADS)
         print(f"  [{ds.name}] Fuseki load: {time.perf_counter() - t:.1f} s")
@@ -263,6 +264,9 @@ def main() -> int:
     ap.add_argument("--reps-slow", type=int, default=20, help="queries per baseline measurement")
     ap.add_argument("--no-fuseki", action="store_true")
     ap.add_argument("--no-office", action="store_true")
+    ap.add_argument(
+        "--fuseki-campus", action="store_true", help="also load the campus into Fuseki (minutes, 1g heap)"
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bimloc-bench-") as tmp:
         root = Path(tmp)
@@ -273,13 +277,14 @@ def main() -> int:
                 continue
             res = embedded(ds, args.reps_slow)
             res |= over_http(ds)
-            if not args.no_fuseki:
+            if args.no_fuseki or (ds.name.startswith("campus") and not args.fuseki_campus):
+                print(f"  [{ds.name}] Fuseki skipped (--no-fuseki, or campus without --fuseki-campus)")
+            else:
                 try:
                     res |= on_fuseki(ds, args.reps_slow)
                 except Exception as exc:  # the comparison must not hide the other figures
                     print(f"  [{ds.name}] Fuseki run failed: {exc}")
             report(ds.name, res)
-    _ = free_port
     return 0
 
 

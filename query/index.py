@@ -13,6 +13,7 @@ caller supplies):
 
 from __future__ import annotations
 
+import threading
 import weakref
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
@@ -252,6 +253,7 @@ class MapIndex:
 
 
 T = TypeVar("T")
+_BUILD = threading.RLock()  # one index build at a time (builds call cached() for their parts)
 _CACHE: weakref.WeakKeyDictionary[object, dict[Hashable, tuple[Hashable, object]]] = (
     weakref.WeakKeyDictionary()
 )
@@ -264,14 +266,20 @@ def version(store: GraphStore) -> Hashable | None:
 
 
 def cached(store: GraphStore, kind: Hashable, marker: Hashable, build: Callable[[GraphStore], T]) -> T:
-    """The ``kind`` cache entry of ``store`` for ``marker``, built again when the marker moves."""
+    """The ``kind`` cache entry of ``store`` for ``marker``, built again when the marker moves.
+    Concurrent callers (the endpoint's worker threads) wait for one build instead of each
+    starting their own."""
     slot = _CACHE.setdefault(store, {})
     hit = slot.get(kind)
     if hit is not None and hit[0] == marker:
         return hit[1]  # type: ignore[return-value]
-    idx = build(store)
-    slot[kind] = (marker, idx)
-    return idx
+    with _BUILD:
+        hit = slot.get(kind)
+        if hit is not None and hit[0] == marker:
+            return hit[1]  # type: ignore[return-value]
+        idx = build(store)
+        slot[kind] = (marker, idx)
+        return idx
 
 
 def last_marker(store: GraphStore, kind: Hashable) -> Hashable | None:
@@ -295,7 +303,12 @@ def map_index(store: GraphStore, marker: Hashable | None = None) -> MapIndex:
     hit = slot.get(MapIndex)
     if hit is not None and hit[0] == gen:
         return hit[1]  # type: ignore[return-value]
-    fp = map_fingerprint(store)
-    idx = hit[1] if hit is not None and hit[1].fingerprint == fp else MapIndex.build(store, fp)  # type: ignore[union-attr]
-    slot[MapIndex] = (gen, idx)
-    return idx  # type: ignore[return-value]
+    with _BUILD:
+        hit = slot.get(MapIndex)
+        if hit is not None and hit[0] == gen:
+            return hit[1]  # type: ignore[return-value]
+        fp = map_fingerprint(store)
+        old = hit[1] if hit is not None else None
+        idx = old if isinstance(old, MapIndex) and old.fingerprint == fp else MapIndex.build(store, fp)
+        slot[MapIndex] = (gen, idx)
+        return idx
