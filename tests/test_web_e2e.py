@@ -405,3 +405,37 @@ def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepare
         B.wait(driver, lambda d: d.find_elements(By.ID, "el-status"), what="comparison verdict in the panel")
         assert driver.find_element(By.ID, "el-status").text == "displaced"
     shot(driver, "comparison")
+
+
+def test_pan_zoom_and_a_graph_query(server: str, driver) -> None:
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
+    from selenium.webdriver.common.by import By
+
+    pick_storey(driver, server)
+    plan = driver.find_element(By.ID, "plan")
+    root = driver.find_element(By.ID, "plan-root")
+    scale = float(plan.get_attribute("data-scale"))
+    driver.find_element(By.ID, "zoom-in").click()
+    assert float(plan.get_attribute("data-scale")) == pytest.approx(scale * 1.25, rel=1e-3)
+    ActionChains(driver).scroll_from_origin(ScrollOrigin.from_element(plan), 0, 300).perform()
+    B.wait(driver, lambda _d: float(plan.get_attribute("data-scale")) < scale * 1.25, what="wheel zoom out")
+    before = root.get_attribute("transform")
+    ActionChains(driver).move_to_element(plan).click_and_hold().move_by_offset(80, 40).release().perform()
+    after = root.get_attribute("transform")
+    tx0, ty0 = (float(v) for v in before.strip("matrix()").split()[4:6])
+    tx1, ty1 = (float(v) for v in after.strip("matrix()").split()[4:6])
+    assert (tx1 - tx0, ty1 - ty0) == pytest.approx((80, 40), abs=2)
+    assert driver.find_elements(By.CSS_SELECTOR, "#element .hint")  # a drag is not a click
+    driver.find_element(By.ID, "fit").click()
+    assert float(plan.get_attribute("data-scale")) == pytest.approx(scale, rel=1e-3)
+
+    # CONSTRUCT comes back as Turtle, shown as text.
+    text = driver.find_element(By.ID, "sparql-text")
+    text.clear()
+    text.send_keys("CONSTRUCT { ?s a ?t } WHERE { ?s a <https://w3id.org/bot#Storey> ; a ?t }")
+    driver.find_element(By.ID, "sparql-run").click()
+    box = driver.find_element(By.ID, "sparql-results")
+    B.wait(driver, lambda _d: box.get_attribute("data-state") in ("done", "error"), what="graph result")
+    assert box.get_attribute("data-state") == "done", box.text
+    assert "Storey" in box.find_element(By.TAG_NAME, "pre").text

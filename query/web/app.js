@@ -183,11 +183,15 @@ async function pick(featureIri) {
   await openElement(f.element);
 }
 
+let panelRequest = 0;
+
 async function openElement(element) {
   state.selected = element;
   plan.select(element);
+  const mine = ++panelRequest;
   try {
     await showElement($("element"), element, {
+      current: () => mine === panelRequest, // a later click wins over a slow answer
       features: state.features,
       writable: state.token !== null,
       toggle,

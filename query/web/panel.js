@@ -109,6 +109,7 @@ export async function showElement(box, element, ctx) {
     return [];
   });
   const stats = ctx.runStats ? await ctx.runStats(feats.map((f) => f.iri)) : null;
+  if (ctx.current && !ctx.current()) return;
   // A switch button, present even when read-only (disabled, saying why) so the page is honest
   // about what it could do with a token.
   const button = (label, list, action, attrs = {}) =>

@@ -64,15 +64,14 @@ export async function query(text) {
       method: "POST",
       headers: {
         "Content-Type": "application/x-www-form-urlencoded",
-        Accept: "application/sparql-results+json",
+        // Solutions as JSON; CONSTRUCT/DESCRIBE results as Turtle (shown as text).
+        Accept: "application/sparql-results+json, text/turtle;q=0.9",
       },
       body: new URLSearchParams({ query: text }),
     }),
   );
   const type = resp.headers.get("Content-Type") || "";
-  if (!type.includes("json")) {
-    return { vars: ["result"], rows: [{ result: { type: "literal", value: await resp.text() } }] };
-  }
+  if (!type.includes("json")) return { vars: [], rows: [], text: await resp.text() };
   const j = await resp.json();
   if ("boolean" in j) return { vars: ["boolean"], rows: [], boolean: j.boolean };
   return { vars: j.head.vars, rows: j.results.bindings };

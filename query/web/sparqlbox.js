@@ -19,6 +19,12 @@ function cell(term) {
 
 export function renderTable(box, res) {
   box.replaceChildren();
+  if (res.text !== undefined) {
+    const pre = document.createElement("pre");
+    pre.textContent = res.text;
+    box.appendChild(pre);
+    return;
+  }
   if (res.boolean !== undefined) {
     const p = document.createElement("p");
     p.textContent = `ASK: ${res.boolean}`;
@@ -69,8 +75,8 @@ export async function initSparqlBox() {
     try {
       const res = await query(text.value);
       renderTable(box, res);
-      const n = res.boolean !== undefined ? 1 : res.rows.length;
-      info.textContent = `${n} row(s) in ${Math.round(performance.now() - t0)} ms`;
+      const n = res.text !== undefined ? res.text.split("\n").filter((l) => l.trim()).length : res.boolean !== undefined ? 1 : res.rows.length;
+      info.textContent = `${n} ${res.text !== undefined ? "line" : "row"}(s) in ${Math.round(performance.now() - t0)} ms`;
       box.dataset.rows = String(n);
       box.dataset.state = "done";
     } catch (err) {
