@@ -49,14 +49,15 @@ def _load(store, bench: Path, entailment: bool = False) -> None:
         rdfs_closure(store)
 
 
-def load_embedded(bench: Path, entailment: bool = False):
-    """An in-memory store with the dataset and bimloc's GeoSPARQL installed."""
+def load_embedded(bench: Path, entailment: bool = False, rewrite: bool = True):
+    """An in-memory store with the dataset and bimloc's GeoSPARQL installed (``rewrite``:
+    topology properties and index-backed filters, as ``bimloc serve`` runs)."""
     from bimloc.query.geosparql import install
     from bimloc.query.store import EmbeddedStore
 
     store = EmbeddedStore(None)
     _load(store, bench, entailment)
-    install(store)
+    install(store, rewrite=rewrite)
     return store
 
 
@@ -98,6 +99,11 @@ def main() -> int:
     mode.add_argument("--embedded", action="store_true", help="query the in-process store")
     mode.add_argument("--endpoint", help="an already running SPARQL endpoint holding the dataset")
     ap.add_argument("--bench", type=Path, default=BENCH)
+    ap.add_argument(
+        "--no-rewrite",
+        action="store_true",
+        help="embedded: asserted topology triples only (requirements 4-6 expect that, 28-30 the rewrite)",
+    )
     ap.add_argument("-v", "--verbose", action="store_true", help="print each failing query")
     args = ap.parse_args()
     if not args.bench.is_dir():
@@ -110,8 +116,9 @@ def main() -> int:
             store = entailed = HttpStore(args.endpoint)
             label = f"endpoint {args.endpoint} (its own entailment regime)"
         elif args.embedded:
-            store, entailed = load_embedded(args.bench), load_embedded(args.bench, True)
-            label = "embedded store"
+            rw = not args.no_rewrite
+            store, entailed = load_embedded(args.bench, rewrite=rw), load_embedded(args.bench, True, rw)
+            label = "embedded store" + ("" if rw else " without the query rewrite")
         else:
             from _serve import serve, store_dir_from
 
