@@ -48,7 +48,8 @@ class Endpoints:
 
 class RemoteStore:
     """A remote SPARQL 1.1 dataset. ``timeout_s`` bounds every HTTP exchange (default 60 s,
-    or ``BIMLOC_HTTP_TIMEOUT``)."""
+    or ``BIMLOC_HTTP_TIMEOUT``); ``update_token`` (default ``BIMLOC_UPDATE_TOKEN``) is sent as a
+    Bearer token with writes."""
 
     def __init__(
         self,
@@ -56,12 +57,17 @@ class RemoteStore:
         endpoints: Endpoints | None = None,
         timeout_s: float | None = None,
         headers: Mapping[str, str] | None = None,
+        update_token: str | None = None,
     ) -> None:
         self.location = url
         self.endpoints = endpoints or Endpoints.derive(url)
         if timeout_s is None:  # slow endpoints (or busy machines): BIMLOC_HTTP_TIMEOUT seconds
             timeout_s = float(os.environ.get("BIMLOC_HTTP_TIMEOUT") or 60.0)
         self.client = httpx.Client(timeout=timeout_s, headers=dict(headers or {}))
+        # Writes to a token-protected endpoint (another `bimloc serve`): the token goes with
+        # updates and Graph Store writes only, never with queries.
+        token = os.environ.get("BIMLOC_UPDATE_TOKEN") if update_token is None else update_token
+        self.write_headers = {"Authorization": f"Bearer {token}"} if token else {}
 
     # -- HTTP -------------------------------------------------------------------------------
     def _send(self, method: str, url: str, timeout_s: float | None = None, **kw) -> httpx.Response:
@@ -106,14 +112,19 @@ class RemoteStore:
         return "solutions", self._post_query(text, TSV_RESULTS, timeout_s)
 
     def update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None:
-        self._send("POST", self.endpoints.update, data={"update": bind_values(sparql, bindings)})
+        text = bind_values(sparql, bindings)
+        self._send("POST", self.endpoints.update, data={"update": text}, headers=self.write_headers)
 
     def _gsp(self, method: str, data: bytes, fmt: ox.RdfFormat, graph: str | None) -> None:
         if self.endpoints.data is None:
             raise BimlocError("this endpoint has no Graph Store Protocol URL for bulk data", self.location)
         params = {"graph": graph} if graph else ({} if fmt.supports_datasets else {"default": ""})
         self._send(
-            method, self.endpoints.data, params=params, content=data, headers={"Content-Type": fmt.media_type}
+            method,
+            self.endpoints.data,
+            params=params,
+            content=data,
+            headers={"Content-Type": fmt.media_type, **self.write_headers},
         )
 
     def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:

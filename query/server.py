@@ -319,7 +319,7 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             + """SELECT ?storey ?label ?crs ?elevation (COUNT(DISTINCT ?f) AS ?features) WHERE {
   ?storey a bot:Storey ; blc:crs ?crs .
   OPTIONAL { ?storey rdfs:label ?label } OPTIONAL { ?storey blc:elevation ?elevation }
-  OPTIONAL { ?f blc:inStorey ?storey }
+  OPTIONAL { ?f blc:inStorey ?storey ; a blc:ObjectFeatureRepresentation }
 } GROUP BY ?storey ?label ?crs ?elevation ORDER BY ?elevation ?label"""
         )
         rows = await ep.run_query(lambda _l: ep.store.query(q))

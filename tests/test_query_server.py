@@ -162,12 +162,17 @@ def test_service_is_refused(sample, text: str) -> None:
     assert r.status_code == 400 and "SERVICE" in r.text
 
 
-def test_load_is_refused_even_with_the_token(sample) -> None:
+@pytest.mark.parametrize(
+    ("update", "word"),
+    [
+        ("LOAD <file:///etc/passwd> INTO GRAPH <urn:x>", "LOAD"),
+        ("INSERT { ?s ?p ?o } WHERE { SERVICE <http://127.0.0.1:9/> { ?s ?p ?o } }", "SERVICE"),
+    ],
+)
+def test_load_and_service_in_updates_are_refused_even_with_the_token(sample, update: str, word: str) -> None:
     url, _ = sample
-    r = httpx.post(
-        f"{url}/sparql", data={"update": "LOAD <file:///etc/passwd> INTO GRAPH <urn:x>"}, headers=AUTH
-    )
-    assert r.status_code == 400 and "LOAD is disabled" in r.text
+    r = httpx.post(f"{url}/sparql", data={"update": update}, headers=AUTH)
+    assert r.status_code == 400 and f"{word} " in r.text and "disabled" in r.text
 
 
 def test_words_inside_strings_and_iris_are_not_keywords(sample) -> None:
@@ -359,3 +364,35 @@ def test_bimloc_serve_command_end_to_end(tmp_path: Path) -> None:
         proc.terminate()
         proc.wait(timeout=10)
     assert proc.stdout is not None and "127.0.0.1" in proc.stdout.read().decode()
+
+
+def test_slow_client_is_cut_off() -> None:
+    with running(sample_store(), ServerConfig(body_timeout_s=0.5)) as (url, _):
+
+        def dribble() -> Iterator[bytes]:
+            yield b"SELECT * "
+            time.sleep(1.5)
+            yield b"WHERE { ?s ?p ?o }"
+
+        r = httpx.post(
+            f"{url}/sparql", content=dribble(), headers={"Content-Type": "application/sparql-query"}
+        )
+        assert r.status_code == 408
+
+
+def test_cli_commands_through_a_running_server(sample) -> None:
+    """`--store http://.../sparql` reaches the process that owns the store; writes carry the token."""
+    from bimloc.query import map as M
+    from bimloc.query import toggle as T
+    from bimloc.query.remote import RemoteStore
+
+    url, store = sample
+    anonymous = RemoteStore(f"{url}/sparql", update_token="")
+    with pytest.raises(Exception, match="HTTP 401"):
+        T.switch(anonymous, "disable", T.Selection(ifc_class="IfcColumn"))
+    remote = RemoteStore(f"{url}/sparql", update_token=TOKEN)
+    t = T.switch(remote, "disable", T.Selection(ifc_class="IfcColumn"), agent="hal")
+    assert len(t.features) == 1
+    assert M.near(store, "Level 0", 5, 3, 0.5) == []  # the owner's own object sees it at once
+    T.undo(remote)
+    assert len(M.near(remote, "Level 0", 5, 3, 0.5)) == 1
