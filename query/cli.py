@@ -343,8 +343,10 @@ def register(app: typer.Typer) -> None:
     @app.command("serve")
     def serve_cmd(
         store: Annotated[str, typer.Option("--store", help="store directory this process will own")],
-        host: Annotated[str | None, typer.Option("--host", help="bind address [default: 127.0.0.1]")] = None,
-        port: Annotated[int | None, typer.Option("--port", help="[default: 7878]")] = None,
+        host: Annotated[
+            str | None, typer.Option("--host", help="bind address (default 127.0.0.1, loopback only)")
+        ] = None,
+        port: Annotated[int | None, typer.Option("--port", help="port (default 7878)")] = None,
         update_token: Annotated[
             str | None,
             typer.Option(
@@ -353,10 +355,10 @@ def register(app: typer.Typer) -> None:
             ),
         ] = None,
         timeout: Annotated[
-            float | None, typer.Option("--timeout", help="query time limit, s [default: 10]")
+            float | None, typer.Option("--timeout", help="query time limit in seconds (default 10)")
         ] = None,
         max_results: Annotated[
-            int | None, typer.Option("--max-results", help="rows/triples limit [default: 100000]")
+            int | None, typer.Option("--max-results", help="result rows or triples limit (default 100000)")
         ] = None,
         cors: Annotated[
             list[str] | None,
@@ -369,7 +371,7 @@ def register(app: typer.Typer) -> None:
             bool, typer.Option("--allow-service", help="allow SERVICE (fetches URLs)")
         ] = False,
         config: Annotated[
-            Path | None, typer.Option("--config", help="TOML file with a [serve] table")
+            Path | None, typer.Option("--config", help="TOML file with a serve table (ServerConfig fields)")
         ] = None,
     ) -> None:
         """Serve the store over the SPARQL 1.1 Protocol (read-only unless an update token is set)."""
