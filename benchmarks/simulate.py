@@ -80,9 +80,9 @@ def office_a() -> list | None:
 
 
 def bench(name: str, features: list, cfg: SimConfig) -> None:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     run = simulate(features, cfg, seed=1)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     n = len(run.scan_times)
     rate = n / dt
     sample = run.scan_truth[:: max(1, n // 200)]
@@ -93,7 +93,7 @@ def bench(name: str, features: list, cfg: SimConfig) -> None:
     culled = (time.perf_counter() - t1) / len(sample)
     print(
         f"{name:28s} {run.motion.length:6.1f} m {n:6d} scans {len(run.world.lidar_segments):5d} segs "
-        f"{dt:6.2f} s  {rate:7.0f} scans/s  target ratio {TARGET_S / (TARGET_SCANS / rate):5.2f}x "
+        f"{dt:6.2f} s (cpu {cpu:6.2f} s)  {rate:5.0f} scans/s  target ratio {TARGET_S / (TARGET_SCANS / rate):5.2f}x "
         f"(6000 scans in {TARGET_SCANS / rate:5.1f} s)  ray casting {1e3 * culled:5.2f} ms/scan, "
         f"{brute / culled:5.1f}x brute force ({1e3 * brute:5.2f} ms/scan)"
     )
@@ -105,7 +105,8 @@ def main() -> None:
     args = ap.parse_args()
     cfg = SimConfig(trajectory=TrajectoryConfig(length=100.0))
     busy = SimConfig(trajectory=TrajectoryConfig(length=100.0), world=WorldConfig(clutter=8, people=3))
-    print("target: a 100 m run (~6,000 scans) in under 30 s; ratio > 1 meets it")
+    print("target: a 100 m run (~6,000 scans) in under 30 s; ratio > 1 meets it (wall clock; cpu")
+    print("is the process's own time, what an idle machine would take: the machine may be shared)")
     bench("ring corridor", ring_corridor(), cfg)
     bench("ring corridor + people/clutter", ring_corridor(), busy)
     ex = example_building()

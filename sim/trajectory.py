@@ -92,7 +92,10 @@ def free_region(obstacles: shapely.Geometry, robot_radius: float, start: Point |
     else the one with the most boundary to follow (a corridor ring or rooms joined by doors,
     rather than the biggest closed room). Outlines that leak are closed more and more."""
     grown = grow(obstacles, robot_radius, quad_segs=8)
+    best: Polygon | None = None
     for door in (*DOORS, None):
+        if door is None and best is not None:
+            break  # the convex hull only when no outline closes
         free = footprint(obstacles, door).difference(grown)
         pieces = [p for p in shapely.get_parts(free) if not p.is_empty and p.area > 0.5]
         if start is not None:
@@ -100,10 +103,12 @@ def free_region(obstacles: shapely.Geometry, robot_radius: float, start: Point |
             if hit:
                 return hit[0]
             continue
-        if pieces:
-            best = max(pieces, key=_score)
-            if _score(best) >= MIN_SCORE or door is None:
-                return best
+        # a wider entrance closed may enclose a bigger hall: keep the best over all closings
+        for p in pieces:
+            if _score(p) >= MIN_SCORE or door is None:
+                best = p if best is None or _score(p) > _score(best) else best
+    if best is not None:
+        return best
     if start is not None:
         raise BimlocError(
             f"trajectory: start ({start.x:.2f}, {start.y:.2f}) is not in free space inside the "
@@ -120,25 +125,43 @@ def _round(poly: Polygon, radius: float) -> Polygon:
     return max(shapely.get_parts(out), key=lambda p: p.area) if not out.is_empty else out
 
 
-def wall_loop(region: Polygon, obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> LineString:
-    """The region's outer boundary pulled in to ``clearance`` from the walls, corners rounded.
-    Narrow corridors reduce the clearance; tight corners reduce the radius, down to what fits."""
+def _loop_at(
+    region: Polygon, obstacles: shapely.Geometry, clearance: float, cfg: TrajectoryConfig
+) -> LineString | None:
+    """The region's outer boundary pulled in to ``clearance`` from the walls, corners rounded to
+    the largest radius (up to ``corner_radius``) that keeps the loop clear of every wall."""
     min_gap = cfg.robot_radius + 0.05
+    inner = region.buffer(-(clearance - cfg.robot_radius), quad_segs=32)
+    if inner.is_empty:
+        return None
+    core = max(shapely.get_parts(inner), key=lambda p: p.area)
+    radius = cfg.corner_radius
+    while radius >= 0.05:
+        loop = _round(Polygon(core.exterior), radius)
+        if not loop.is_empty:
+            ring = LineString(orient(loop, 1.0).exterior.coords)
+            if ring.distance(obstacles) >= min_gap and ring.length > 4 * np.pi * cfg.robot_radius:
+                return ring
+        radius *= 0.7
+    return None
+
+
+def wall_loop(region: Polygon, obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> LineString:
+    """A wall-following loop at ``clearance``; where that gives a short loop (a small room) or
+    none (a narrow corridor), smaller clearances are tried (down to passing through doors) and
+    the longest loop is kept."""
+    best: LineString | None = None
     clearance = cfg.clearance
-    while clearance >= min_gap:
-        inner = region.buffer(-(clearance - cfg.robot_radius), quad_segs=32)
-        if not inner.is_empty:
-            core = max(shapely.get_parts(inner), key=lambda p: p.area)
-            radius = cfg.corner_radius
-            while radius >= 0.05:
-                loop = _round(Polygon(core.exterior), radius)
-                if not loop.is_empty:
-                    ring = LineString(orient(loop, 1.0).exterior.coords)
-                    if ring.distance(obstacles) >= min_gap and ring.length > 4 * np.pi * cfg.robot_radius:
-                        return ring
-                radius *= 0.7
-        clearance *= 0.85
-    raise BimlocError("trajectory: no loop fits in the free space (corridor narrower than the robot?)")
+    while clearance >= cfg.robot_radius + 0.1:
+        ring = _loop_at(region, obstacles, clearance, cfg)
+        if ring is not None and (best is None or ring.length > 1.2 * best.length):
+            best = ring
+        if best is not None and best.length >= 0.6 * cfg.length:
+            break
+        clearance = clearance * 0.8 if clearance * 0.8 >= cfg.robot_radius + 0.1 else clearance - 1.0
+    if best is None:
+        raise BimlocError("trajectory: no loop fits in the free space (corridor narrower than the robot?)")
+    return best
 
 
 def waypoint_loop(points: np.ndarray, obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> LineString:
