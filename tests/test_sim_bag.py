@@ -159,3 +159,21 @@ def test_tum_and_companion(run, bags, tmp_path):
     assert ("glass", "W-E") in by_kind and ("person", "person:0") in by_kind
     assert doc["laser_mount"]["rpy"][0] == pytest.approx(np.pi)
     assert doc["config"]["world"]["displaced"][0]["global_id"] == "I-E"
+
+
+def test_rosbags_convert_accepts_the_bags(bags, tmp_path):
+    """rosbags' own converter (ROS1 <-> ROS2) reads our connection headers and definitions."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).with_name("rosbags-convert")
+    if not exe.exists():
+        pytest.skip("rosbags-convert not installed")
+    for src, dst in ((bags["ros1"], tmp_path / "to-ros2"), (bags["mcap"], tmp_path / "to-ros1.bag")):
+        res = subprocess.run(
+            [str(exe), "--src", str(src), "--dst", str(dst)], capture_output=True, text=True, timeout=120
+        )
+        assert res.returncode == 0, res.stderr
+        with AnyReader([dst]) as r:
+            assert {c.topic: c.msgcount for c in r.connections}["/scan"] == len(_read(src)[0]["/scan"][0])
