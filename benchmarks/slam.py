@@ -11,7 +11,7 @@
    Kümmerle's relations and are not directly comparable. Map crispness: occupied 5 cm cells of
    the same returns placed by our poses vs the reference poses (ratio 1.0 = as crisp).
 
-Run: .venv/bin/python benchmarks/slam.py [--quick]
+Run: .venv/bin/python benchmarks/slam.py [--quick] [--sim | --real]
 """
 
 from __future__ import annotations
@@ -126,5 +126,8 @@ def real(names: tuple[str, ...], limit: int | None) -> None:
 
 if __name__ == "__main__":
     quick = "--quick" in sys.argv
-    simulated([1] if quick else [1, 2], 60.0 if quick else 110.0)
-    real(LOGS[:1] if quick else LOGS, 300 if quick else None)
+    only = {a for a in sys.argv[1:] if a in ("--sim", "--real")}
+    if not only or "--sim" in only:
+        simulated([1] if quick else [1, 2, 3], 60.0 if quick else 110.0)
+    if not only or "--real" in only:
+        real(LOGS[:1] if quick else LOGS, 300 if quick else None)

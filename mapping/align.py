@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 from bimloc.mapping import se2
 from bimloc.mapping.config import AlignConfig, MatchConfig
 from bimloc.mapping.scanmatch import Reference, icp, voxel_filter
+from bimloc.mapping.surfaces import surfaces
 from bimloc.query.features import MapFeature
 
 
@@ -25,6 +26,7 @@ class Alignment:
     rmse: float
     points: int
     ok: bool  # enough agreeing returns for a fit; else the initial pose alone is used
+    margin: float = float("inf")  # support of the chosen offset over the best one >10 cm away
 
 
 def model_segments(features: list[MapFeature]) -> np.ndarray:
@@ -62,7 +64,52 @@ def model_reference(features: list[MapFeature], step: float = 0.02) -> Reference
     return Reference(pts, nrm, cKDTree(pts))
 
 
-def align(points: np.ndarray, features: list[MapFeature], cfg: AlignConfig | None = None) -> Alignment:
+def _oriented_samples(
+    features: list[MapFeature], step: float = 0.02
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points along every surface, the normal of the side it faces (NaN: either side) and the
+    element index of each."""
+    surf = surfaces(features)
+    index: dict[str, int] = {}
+    segs = np.array([[*s.a, *s.b] for s in surf]) if surf else np.zeros((0, 4))
+    pts, _, k = sample_segments(segs, step)
+    nrm = np.array([s.normal if s.normal is not None else (np.nan, np.nan) for s in surf])[k]
+    el = np.array([index.setdefault(s.feature.element, len(index)) for s in surf])[k]
+    return pts, nrm, el
+
+
+def _support(
+    pose: np.ndarray,
+    pts: np.ndarray,
+    dirs: np.ndarray | None,
+    tree: cKDTree,
+    nrm: np.ndarray,
+    element: np.ndarray,
+    cfg: AlignConfig,
+) -> float:
+    """Sum over elements of the returns within the gate of them, each element capped. A return
+    only counts for a surface it could have hit: from the side the surface faces."""
+    p = se2.apply(pose, pts)
+    d, j = tree.query(p, k=3, distance_upper_bound=cfg.tight * 2)
+    ok = np.isfinite(d)
+    jj = np.where(ok, j, 0)
+    if dirs is not None:
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        dr = dirs @ np.array([[c, s], [-s, c]])
+        facing = np.einsum("nk,nmk->nm", dr, nrm[jj])
+        ok &= ~(facing >= 0)  # NaN normal (either side) passes
+    first = np.argmax(ok, axis=1)
+    hit = ok[np.arange(len(p)), first]
+    owners = element[jj[np.arange(len(p)), first][hit]]
+    return float(np.minimum(np.bincount(owners, minlength=element.max() + 1), cfg.cap).sum())
+
+
+def align(
+    points: np.ndarray,
+    features: list[MapFeature],
+    cfg: AlignConfig | None = None,
+    dirs: np.ndarray | None = None,
+) -> Alignment:
     """Rigid transform taking ``points`` (static returns in the SLAM map frame, already placed
     by the initial pose) onto the model's surfaces."""
     cfg = cfg or AlignConfig()
@@ -79,9 +126,28 @@ def align(points: np.ndarray, features: list[MapFeature], cfg: AlignConfig | Non
         huber=0.5,
     )
     m = icp(pts, ref, np.zeros(3), mcfg)
+    # Least squares settles between walls that disagree, and a long displaced wall outvotes
+    # short correct ones point by point. So the final fit starts from the offset that the most
+    # *elements* agree with (each element's support capped), then fits tightly from there.
+    spts, snrm, el = _oriented_samples(features)
+    stree = cKDTree(spts)
+    step = max(1, len(points) // 3000)
+    sub, sdir = points[::step], (dirs[::step] if dirs is not None else None)
+    offs = np.arange(-cfg.search, cfg.search + 1e-9, cfg.search_step)
+    cand = m.pose + np.array([[dx, dy, 0.0] for dx in offs for dy in offs])
+    # a weak prior towards the initial pose breaks ties between groups of elements that agree
+    # equally well (a short bag seeing one correct and one displaced wall)
+    score = np.array([_support(p, sub, sdir, stree, snrm, el, cfg) for p in cand])
+    score -= cfg.prior * np.hypot(cand[:, 0], cand[:, 1])
+    k = int(np.argmax(score))
+    far = np.hypot(*(cand[:, :2] - cand[k, :2]).T) > 0.1
+    margin = float(score[k] - score[far].max()) if far.any() else float("inf")
+    best = (score[k], cand[k])
+    fine = replace(mcfg, gate_start=cfg.tight * 2, gate_end=cfg.tight, gate_steps=2, huber=1.0)
+    m = icp(pts, ref, best[1], fine)
     ok = m.inlier_ratio * len(pts) >= cfg.min_points and np.isfinite(m.rmse)
     t = m.pose if ok else np.zeros(3)
-    return Alignment(t, m.inlier_ratio, m.rmse, len(pts), bool(ok))
+    return Alignment(t, m.inlier_ratio, m.rmse, len(pts), bool(ok), margin)
 
 
 def apply_alignment(a: Alignment, poses: np.ndarray) -> np.ndarray:

@@ -12,7 +12,6 @@ part of a wall does not move the wall.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,15 +22,8 @@ from scipy.spatial import cKDTree
 from bimloc.mapping.align import model_reference
 from bimloc.mapping.config import CompareConfig
 from bimloc.mapping.grid import Beams, OccupancyGrid
+from bimloc.mapping.surfaces import Surface, surfaces
 from bimloc.query.features import MapFeature
-
-
-@dataclass(frozen=True)
-class Surface:
-    feature: MapFeature
-    a: np.ndarray  # (2,) start
-    b: np.ndarray  # (2,) end
-    normal: np.ndarray | None  # unit normal of the side it faces; None = not known
 
 
 @dataclass
@@ -63,36 +55,6 @@ class ElementResult:
 class Comparison:
     elements: list[ElementResult]
     unmodelled: list[shapely.Geometry]
-
-
-def surfaces(features: list[MapFeature]) -> list[Surface]:
-    """Wall faces face away from their element's other faces; column edges face outwards."""
-    out: list[Surface] = []
-    by_el: dict[str, list[MapFeature]] = {}
-    for f in features:
-        if f.kind == "wall_face":
-            by_el.setdefault(f.element, []).append(f)
-    for f in features:
-        if f.kind == "wall_face":
-            c = shapely.get_coordinates(f.geometry)
-            others = [g for g in by_el[f.element] if g.iri != f.iri]
-            for a, b in itertools.pairwise(c):
-                u = (b - a) / max(np.hypot(*(b - a)), 1e-12)
-                n = np.array([-u[1], u[0]])
-                nrm = None
-                if others:
-                    mid = (a + b) / 2
-                    o = shapely.get_coordinates(shapely.union_all([g.geometry for g in others]))
-                    side = (o - mid) @ n
-                    if np.abs(side).max() > 1e-6:
-                        nrm = -n if side[np.argmax(np.abs(side))] > 0 else n
-                out.append(Surface(f, a, b, nrm))
-        elif f.kind == "column":
-            ring = shapely.get_coordinates(shapely.geometry.polygon.orient(f.geometry, 1.0).exterior)
-            for a, b in itertools.pairwise(ring):
-                u = (b - a) / max(np.hypot(*(b - a)), 1e-12)
-                out.append(Surface(f, a, b, np.array([u[1], -u[0]])))  # right of a CCW ring = out
-    return out
 
 
 def _dominant(values: np.ndarray, width: float) -> np.ndarray:

@@ -68,6 +68,11 @@ class AlignConfig:
     gates: tuple[float, ...] = (0.5, 0.25, 0.12, 0.06)  # robust fit gates, shrinking (m)
     iterations: int = 10
     min_points: int = 50
+    tight: float = 0.03  # the agreement gate of the final fit (m)
+    search: float = 0.4  # the final fit starts from the best offset on a grid of +-search (m)...
+    search_step: float = 0.03  # ...at this step, scored by element support
+    cap: int = 40  # returns counted per element at most (so one long wall cannot outvote many)
+    prior: float = 10.0  # support lost per metre away from the initial pose (tie-breaker)
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ def map_and_compare(
     g0 = build_grid(b0, cfg.grid)
     ends = b0.endpoints[b0.hit]
     static = g0.lookup(g0.static(), ends).astype(bool)
-    al = align(ends[static], features, cfg.align)
+    al = align(ends[static], features, cfg.align, b0.direction[b0.hit][static])
     poses = apply_alignment(al, slam.poses)
     b = beams(keys, poses, cfg.grid.max_free)
     g = build_grid(b, cfg.grid)

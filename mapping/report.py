@@ -31,6 +31,9 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
             "transform": [round(float(v), 5) for v in mc.alignment.transform],
             "inlier_ratio": round(mc.alignment.inlier_ratio, 3),
             "rmse_m": round(float(mc.alignment.rmse), 4) if np.isfinite(mc.alignment.rmse) else None,
+            # small margin: another offset >10 cm away fits almost as many elements, so offsets
+            # of single walls may be the alignment's, not the wall's
+            "margin": round(mc.alignment.margin, 1) if np.isfinite(mc.alignment.margin) else None,
         },
         "counts": counts,
         "elements": [

@@ -1,0 +1,51 @@
+"""The surfaces a 2D LiDAR sees of the modelled elements, each with the side it faces: a wall
+face faces away from its element's other faces, a column edge faces outwards. Returns hitting a
+surface must have come from that side, which keeps the two faces of a wall apart."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from bimloc.query.features import MapFeature
+
+
+@dataclass(frozen=True)
+class Surface:
+    feature: MapFeature
+    a: np.ndarray  # (2,) start
+    b: np.ndarray  # (2,) end
+    normal: np.ndarray | None  # unit normal of the side it faces; None = not known
+
+
+def surfaces(features: list[MapFeature]) -> list[Surface]:
+    """Wall faces face away from their element's other faces; column edges face outwards."""
+    out: list[Surface] = []
+    by_el: dict[str, list[MapFeature]] = {}
+    for f in features:
+        if f.kind == "wall_face":
+            by_el.setdefault(f.element, []).append(f)
+    for f in features:
+        if f.kind == "wall_face":
+            c = shapely.get_coordinates(f.geometry)
+            others = [g for g in by_el[f.element] if g.iri != f.iri]
+            for a, b in itertools.pairwise(c):
+                u = (b - a) / max(np.hypot(*(b - a)), 1e-12)
+                n = np.array([-u[1], u[0]])
+                nrm = None
+                if others:
+                    mid = (a + b) / 2
+                    o = shapely.get_coordinates(shapely.union_all([g.geometry for g in others]))
+                    side = (o - mid) @ n
+                    if np.abs(side).max() > 1e-6:
+                        nrm = -n if side[np.argmax(np.abs(side))] > 0 else n
+                out.append(Surface(f, a, b, nrm))
+        elif f.kind == "column":
+            ring = shapely.get_coordinates(shapely.geometry.polygon.orient(f.geometry, 1.0).exterior)
+            for a, b in itertools.pairwise(ring):
+                u = (b - a) / max(np.hypot(*(b - a)), 1e-12)
+                out.append(Surface(f, a, b, np.array([u[1], -u[0]])))  # right of a CCW ring = out
+    return out
