@@ -46,7 +46,7 @@ def _spans_of(
     p, q, o = segs[s, :2], segs[s, 2:], origins[k]
     a1 = np.arctan2(p[:, 1] - o[:, 1], p[:, 0] - o[:, 0])
     a2 = np.arctan2(q[:, 1] - o[:, 1], q[:, 0] - o[:, 0])
-    d = np.angle(np.exp(1j * (a2 - a1)))
+    d = np.mod(a2 - a1 + np.pi, TWO_PI) - np.pi
     rel = np.mod(a1 - yaws[k] - alpha0, TWO_PI)
     lo = rel + np.minimum(d, 0.0)
     hi = rel + np.maximum(d, 0.0)
@@ -103,17 +103,20 @@ def cast_segments(
         o, y = origins[b0 : b0 + BATCH], yaws[b0 : b0 + BATCH]
         nk = len(o)
         dist = _distances(o, segs)
+        k_all, s_all = np.nonzero(dist <= rmax)
+        k_all, s_all, i0_all, n_all = _spans_of(o, y, segs, k_all, s_all, alpha0, step, beams)
+        d_all = dist[k_all, s_all]
         best = np.full(nk * beams, np.inf)
         cos_b = np.ones(nk * beams)
         hit_b = np.full(nk * beams, -1, dtype=np.int64)
         open_ = np.ones((nk, beams), bool)
         for limit in _passes(rmax):
-            k, s = np.nonzero(dist <= limit)
-            k, s, i0, n = _spans_of(o, y, segs, k, s, alpha0, step, beams)
-            # drop spans whose beams are all resolved already
+            # spans of segments within this pass's limit that still cover an unresolved beam
             cum = np.concatenate([np.zeros((nk, 1), np.int64), np.cumsum(open_, axis=1)], axis=1)
-            live = (n > 0) & (cum[k, np.minimum(i0 + n, beams)] - cum[k, np.minimum(i0, beams)] > 0)
-            k, s, i0, n = k[live], s[live], i0[live], n[live]
+            k, i0, n = k_all, i0_all, n_all
+            live = (d_all <= limit) & (n > 0)
+            live &= cum[k, np.minimum(i0 + n, beams)] - cum[k, np.minimum(i0, beams)] > 0
+            k, s, i0, n = k[live], s_all[live], i0[live], n[live]
             rep, b = _expand(i0, n)
             k, s = k[rep], s[rep]
             keep = open_[k, b]
