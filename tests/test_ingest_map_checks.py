@@ -36,6 +36,8 @@ def placement_by_hand(placement: object | None, scale: float) -> np.ndarray:
 def axis_by_hand(wall: object, storey_matrix: np.ndarray, scale: float) -> np.ndarray | None:
     """The first and last point of a wall's IfcPolyline / IfcIndexedPolyCurve axis in the storey
     frame, (2, 2), computed by hand."""
+    if wall.Representation is None:
+        return None
     reps = {r.RepresentationIdentifier: r for r in wall.Representation.Representations}
     if "Axis" not in reps:
         return None
@@ -146,30 +148,50 @@ def host_wall(door: object) -> object | None:
     return None
 
 
-def opening_cut(door: object, sm: StoreyMap) -> shapely.Geometry | None:
-    """The door's opening cut at the map's cut height, in the storey frame (None if the opening
-    does not reach that height)."""
+def _opening_mesh(opening: object) -> tuple[np.ndarray, np.ndarray] | None:
+    """World-coordinate mesh (metres) of an opening; where ifcopenshell cannot mesh the product
+    (House_Renga's openings have derived attributes it trips over), its body items are meshed
+    and placed by hand."""
     import ifcopenshell.geom
+    import ifcopenshell.util.unit
 
-    from bimloc.ingest.robotmap.mesh import Mesh, section
-
-    opening = door.FillsVoids[0].RelatingOpeningElement
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)
     try:
         shape = ifcopenshell.geom.create_shape(settings, opening)
+        return np.asarray(shape.geometry.verts).reshape(-1, 3), np.asarray(shape.geometry.faces).reshape(
+            -1, 3
+        )
     except RuntimeError:
+        pass
+    scale = ifcopenshell.util.unit.calculate_unit_scale(opening.file)
+    m = placement_by_hand(opening.ObjectPlacement, scale)
+    verts, faces = [], []
+    for rep in opening.Representation.Representations:
+        for item in rep.Items:
+            g = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), item)
+            v = np.asarray(g.verts).reshape(-1, 3)
+            faces.append(np.asarray(g.faces).reshape(-1, 3) + sum(len(x) for x in verts))
+            verts.append(v @ m[:3, :3].T + m[:3, 3])
+    return (np.concatenate(verts), np.concatenate(faces)) if verts else None
+
+
+def opening_cut(door: object, sm: StoreyMap) -> shapely.Geometry | None:
+    """The door's opening cut at the map's cut height, in the storey frame (None if the opening
+    does not reach that height)."""
+    from bimloc.ingest.robotmap.mesh import Mesh, section
+
+    mesh = _opening_mesh(door.FillsVoids[0].RelatingOpeningElement)
+    if mesh is None:
         return None
-    mesh = Mesh(
-        np.asarray(shape.geometry.verts).reshape(-1, 3), np.asarray(shape.geometry.faces).reshape(-1, 3)
-    )
-    cut = section(mesh, sm.storey.world_to_frame, sm.cut_height)
+    cut = section(Mesh(*mesh), sm.storey.world_to_frame, sm.cut_height)
     return None if cut.is_empty else cut
 
 
 def door_gap_report(sm: StoreyMap, doors: list[object]) -> tuple[int, int, list[str]]:
     """(doors checked, doors whose host wall faces have a gap there, problems): no face of the
-    host wall runs through the opening, and face ends flank it."""
+    host wall runs through the opening, and face ends flank it (had the opening not been cut,
+    a face would run straight through)."""
     index = {e.entity.id(): i for i, e in enumerate(sm.elements)}
     checked, good, problems = 0, 0, []
     for door in doors:
@@ -186,11 +208,13 @@ def door_gap_report(sm: StoreyMap, doors: list[object]) -> tuple[int, int, list[
         inner = cut.buffer(-0.02)
         through = sum(shapely.intersection(f, inner).length for f in faces)
         ends = [shapely.Point(c) for f in faces for c in (f.coords[0], f.coords[-1])]
-        flank = sum(cut.distance(p) < 0.05 for p in ends)
+        # the faces stop beside the opening (within 1 m: an adjoining opening may widen the gap)
+        flank = sum(cut.distance(p) < 1.0 for p in ends)
         if through < 0.01 and flank >= 2:
             good += 1
         else:
             problems.append(
-                f"door #{door.id()} in {sm.iris[index[wall.id()]]}: {through:.2f} m of face through it"
+                f"door #{door.id()} in {sm.iris[index[wall.id()]]}: {through:.2f} m of face through it, "
+                f"{flank} face ends beside it"
             )
     return checked, good, problems

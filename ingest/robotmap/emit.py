@@ -8,6 +8,8 @@ import pyoxigraph as ox
 import shapely
 
 from bimloc import ontology as O
+from bimloc.ingest.robotmap.frames import element_iri, spatial_parent
+from bimloc.ingest.robotmap.storeymap import StoreyMap
 
 _TYPE = ox.NamedNode(O.RDF + "type")
 _LABEL = ox.NamedNode(O.RDFS + "label")
@@ -82,3 +84,99 @@ class Triples:
 
     def ntriples(self) -> bytes:
         return ox.serialize(self.items, format=ox.RdfFormat.N_TRIPLES) or b""
+
+
+def emit_storey(t: Triples, sm: StoreyMap) -> None:
+    st = sm.storey
+    t.a(st.iri, O.BOT + "Storey")
+    t.label(st.iri, st.label)
+    t.add(st.iri, O.STOREY_CRS, st.crs)
+    t.double(st.iri, O.ELEVATION, st.elevation)
+    t.double(st.iri, O.CUT_HEIGHT, sm.cut_height)
+    t.double(st.iri, O.MIN_FACE_LENGTH, sm.min_face_length)
+    if st.synthetic_for is not None:
+        t.add(st.iri, O.SYNTHETIC_FOR, st.synthetic_for)
+        t.comment(
+            st.iri,
+            "Synthetic storey: the model has elements outside any IfcBuildingStorey; "
+            "this is their container's frame.",
+        )
+    if st.parent is not None:
+        t.add(st.parent, O.BOT + "hasStorey", st.iri)
+    for iri, el in zip(sm.iris, sm.elements, strict=True):
+        e = el.entity
+        t.a(iri, O.BOT + "Element")
+        t.text(iri, O.GLOBAL_ID, e.GlobalId)
+        t.text(iri, O.IFC_CLASS, e.is_a())
+        if getattr(e, "Name", None):
+            t.label(iri, e.Name)
+        t.boolean(iri, O.IS_GLASS, el.rule.glass)
+        t.add(st.iri, O.BOT + "containsElement", iri)
+    sensors = [el.rule.perceived_by for el in sm.elements]
+    for k, c in enumerate(sm.corners):
+        iri = sm.corner_iri(k)
+        common = set.intersection(*(set(sensors[o]) for o in c.owners)) if not c.collinear else set()
+        t.feature(
+            iri,
+            O.CORNER,
+            [sm.iris[o] for o in c.owners],
+            st.iri,
+            st.crs,
+            shapely.Point(c.point),
+            tuple(sorted(common)),
+        )
+        t.boolean(iri, O.COLLINEAR, c.collinear)
+        for rel in c.connections:
+            t.add(iri, O.CONNECTED_BY, rel)
+    for i, f in enumerate(sm.faces):
+        iri = sm.face_iri(i)
+        t.feature(
+            iri,
+            O.WALL_FACE,
+            [sm.iris[f.owner]],
+            st.iri,
+            st.crs,
+            shapely.LineString(f.coords),
+            sensors[f.owner],
+        )
+        if f.start is not None:
+            t.add(iri, O.START_CORNER, sm.corner_iri(f.start))
+        if f.end is not None:
+            t.add(iri, O.END_CORNER, sm.corner_iri(f.end))
+    for col in sm.columns:
+        iri = f"{sm.iris[col.element]}/footprint"
+        t.feature(iri, O.COLUMN, [sm.iris[col.element]], st.iri, st.crs, col.polygon, sensors[col.element])
+        t.text(iri, O.FOOTPRINT_SOURCE, col.source)
+
+
+def emit_spaces(
+    t: Triples, ifc_file: object, model_id: str, mapped: dict[int, str], storeys: dict[int, str]
+) -> int:
+    """bot:Space links from IfcRelSpaceBoundary and from containment in spaces."""
+    links: set[tuple[int, str, int]] = set()
+    for rel in ifc_file.by_type("IfcRelSpaceBoundary"):
+        space, el = rel.RelatingSpace, rel.RelatedBuildingElement
+        if space is not None and el is not None and space.is_a("IfcSpace") and el.id() in mapped:
+            links.add((space.id(), "adjacentElement", el.id()))
+    for rel in ifc_file.by_type("IfcRelContainedInSpatialStructure"):
+        space = rel.RelatingStructure
+        if space.is_a("IfcSpace"):
+            links.update(
+                (space.id(), "containsElement", e.id()) for e in rel.RelatedElements if e.id() in mapped
+            )
+    spaces = {s for s, _, _ in links}
+    for sid in sorted(spaces):
+        space = ifc_file.by_id(sid)
+        iri = element_iri(model_id, space)
+        t.a(iri, O.BOT + "Space")
+        if space.Name:
+            t.label(iri, space.Name)
+        parent = spatial_parent(space)
+        if parent is not None and parent.id() in storeys:
+            t.add(storeys[parent.id()], O.BOT + "hasSpace", iri)
+    for sid, how, eid in sorted(links):
+        space_iri = element_iri(model_id, ifc_file.by_id(sid))
+        t.add(space_iri, O.BOT + how, mapped[eid])
+        if how == "containsElement":
+            t.add(mapped[eid], O.IN_SPACE, space_iri)
+    return len(spaces)
