@@ -200,21 +200,30 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     print("browser console:\n" + "\n".join(B.console(driver)))
 
 
-def run_sparql_box(driver) -> None:
+def run_in_box(driver, text: str | None = None):
+    """Run `text` (or, with None, the first example query) from the SPARQL box; the result box."""
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import Select
 
-    examples = Select(driver.find_element(By.ID, "examples"))
-    text = driver.find_element(By.ID, "sparql-text")
-    if len(examples.options) > 1:
+    area = driver.find_element(By.ID, "sparql-text")
+    if text is None:
+        examples = Select(driver.find_element(By.ID, "examples"))
+        assert len(examples.options) > 1, "no example queries offered"
         examples.select_by_index(1)
-        assert text.get_attribute("value").strip(), "example query text not loaded"
+        assert area.get_attribute("value").strip(), "example query text not loaded"
     else:
-        text.clear()
-        text.send_keys("SELECT ?wall ?gid WHERE { ?wall <https://w3id.org/bimloc#globalId> ?gid } LIMIT 5")
+        area.clear()
+        area.send_keys(text)
     driver.find_element(By.ID, "sparql-run").click()
     box = driver.find_element(By.ID, "sparql-results")
-    B.wait(driver, lambda d: box.get_attribute("data-state") in ("done", "error"), what="query result")
+    B.wait(driver, lambda _d: box.get_attribute("data-state") in ("done", "error"), what="query result")
+    return box
+
+
+def run_sparql_box(driver) -> None:
+    from selenium.webdriver.common.by import By
+
+    box = run_in_box(driver)
     assert box.get_attribute("data-state") == "done", box.text
     assert int(box.get_attribute("data-rows")) > 0
     assert box.find_elements(By.CSS_SELECTOR, "tbody tr")
@@ -234,12 +243,7 @@ def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:
 
     # The SPARQL box sends queries only: an update typed into it is refused, nothing changes.
     before = sparql(server, "SELECT (COUNT(*) AS ?n) WHERE { ?s ?p ?o }")[0]["n"]
-    text = driver.find_element(By.ID, "sparql-text")
-    text.clear()
-    text.send_keys("DELETE WHERE { ?s ?p ?o }")
-    driver.find_element(By.ID, "sparql-run").click()
-    box = driver.find_element(By.ID, "sparql-results")
-    B.wait(driver, lambda d: box.get_attribute("data-state") in ("done", "error"), what="refusal")
+    box = run_in_box(driver, "DELETE WHERE { ?s ?p ?o }")
     assert box.get_attribute("data-state") == "error"
     assert sparql(server, "SELECT (COUNT(*) AS ?n) WHERE { ?s ?p ?o }")[0]["n"] == before
 
@@ -431,11 +435,6 @@ def test_pan_zoom_and_a_graph_query(server: str, driver) -> None:
     assert float(plan.get_attribute("data-scale")) == pytest.approx(scale, rel=1e-3)
 
     # CONSTRUCT comes back as Turtle, shown as text.
-    text = driver.find_element(By.ID, "sparql-text")
-    text.clear()
-    text.send_keys("CONSTRUCT { ?s a ?t } WHERE { ?s a <https://w3id.org/bot#Storey> ; a ?t }")
-    driver.find_element(By.ID, "sparql-run").click()
-    box = driver.find_element(By.ID, "sparql-results")
-    B.wait(driver, lambda _d: box.get_attribute("data-state") in ("done", "error"), what="graph result")
+    box = run_in_box(driver, "CONSTRUCT { ?s a ?t } WHERE { ?s a <https://w3id.org/bot#Storey> ; a ?t }")
     assert box.get_attribute("data-state") == "done", box.text
     assert "Storey" in box.find_element(By.TAG_NAME, "pre").text

@@ -51,30 +51,7 @@ def prepare_store(tmp: Path) -> Prepared:
     )
     start = json.loads(Path(f"{bag}.json").read_text())["start_pose"]
     pose = [f"{v:.6f}" for v in start]
-    B.bimloc(
-        "localize",
-        str(bag),
-        "--store",
-        str(store),
-        "--storey",
-        STOREY,
-        "--initial-pose",
-        *pose,
-        "--run-id",
-        RUN_ID,
-    )
-    B.bimloc(
-        "compare",
-        str(bag),
-        "--store",
-        str(store),
-        "--storey",
-        STOREY,
-        "--initial-pose",
-        *pose,
-        "--report",
-        str(tmp / "compare.json"),
-        "--id",
-        COMPARISON_ID,
-    )
+    on_storey = ("--store", str(store), "--storey", STOREY, "--initial-pose", *pose)
+    B.bimloc("localize", str(bag), *on_storey, "--run-id", RUN_ID)
+    B.bimloc("compare", str(bag), *on_storey, "--report", str(tmp / "compare.json"), "--id", COMPARISON_ID)
     return Prepared(store, STOREY, RUN_ID, COMPARISON_ID)
