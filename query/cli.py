@@ -51,6 +51,9 @@ def open_for(location: str, read_only: bool = False) -> GraphStore:
     Readers open the store normally; only when another process owns it (``bimloc serve``) do
     they fall back to a read-only snapshot, and say so. (A read-only open is not the default:
     it can fail on files the owner has just compacted away.)"""
+    remote = location.startswith(("http://", "https://"))
+    if read_only and not remote and not Path(location).is_dir():
+        raise BimlocError("no store here (create one with `bimloc ingest` or `bimloc load`)", location)
     try:
         store = open_store(location)
     except StoreBusyError:

@@ -209,3 +209,9 @@ def test_store_busy_is_said_clearly(store: Path) -> None:
         assert "in use by another process" in str(r.exception)
     finally:
         holder.close()
+
+
+def test_reading_a_missing_store_is_an_error_not_an_empty_store(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["query", "--store", str(tmp_path / "typo"), "-e", "ASK {}"])
+    assert isinstance(r.exception, BimlocError) and "no store here" in str(r.exception)
+    assert not (tmp_path / "typo").exists()
