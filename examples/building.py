@@ -91,20 +91,14 @@ def layout() -> tuple[list[WallSpec], list[tuple[str, str, str, str]]]:
         WallSpec("Inner W", (IX0, IY1), (IX0, IY0), INNER_T, (-hi, -hi)),
         WallSpec("Spine", (IX0, SPINE_Y), (IX1, SPINE_Y), PARTITION_T, (-hi, -hi)),
     ]
+    outer = ["Outer S", "Outer E1", "Curtain E", "Outer E2", "Outer N", "Outer W"]
+    inner = ["Inner S", "Inner E", "Inner N", "Inner W"]
     conns = [
-        ("Outer S", "Outer E1", "ATEND", "ATSTART"),
-        ("Outer E1", "Curtain E", "ATEND", "ATSTART"),
-        ("Curtain E", "Outer E2", "ATEND", "ATSTART"),
-        ("Outer E2", "Outer N", "ATEND", "ATSTART"),
-        ("Outer N", "Outer W", "ATEND", "ATSTART"),
-        ("Outer W", "Outer S", "ATEND", "ATSTART"),
-        ("Inner S", "Inner E", "ATEND", "ATSTART"),
-        ("Inner E", "Inner N", "ATEND", "ATSTART"),
-        ("Inner N", "Inner W", "ATEND", "ATSTART"),
-        ("Inner W", "Inner S", "ATEND", "ATSTART"),
-        ("Inner W", "Spine", "ATPATH", "ATSTART"),
-        ("Inner E", "Spine", "ATPATH", "ATEND"),
+        (a, b, "ATEND", "ATSTART")
+        for ring in (outer, inner)
+        for a, b in zip(ring, ring[1:] + ring[:1], strict=True)
     ]
+    conns += [("Inner W", "Spine", "ATPATH", "ATSTART"), ("Inner E", "Spine", "ATPATH", "ATEND")]
     rooms_x = (IX0, *CROSS_X, IX1)
     for i, x in enumerate(CROSS_X):
         walls.append(WallSpec(f"Partition S{i}", (x, IY0), (x, SPINE_Y), PARTITION_T, (-hi, -hp)))

@@ -8,6 +8,7 @@ import numpy as np
 import shapely
 
 from bimloc.ingest.robotmap import StoreyMap
+from bimloc.ingest.robotmap.elements import axis_points
 from bimloc.ingest.robotmap.walls import wall_axis
 
 
@@ -34,23 +35,19 @@ def placement_by_hand(placement: object | None, scale: float) -> np.ndarray:
 
 
 def axis_by_hand(wall: object, storey_matrix: np.ndarray, scale: float) -> np.ndarray | None:
-    """The first and last point of a wall's IfcPolyline / IfcIndexedPolyCurve axis in the storey
-    frame, (2, 2), computed by hand."""
-    if wall.Representation is None:
-        return None
-    reps = {r.RepresentationIdentifier: r for r in wall.Representation.Representations}
-    if "Axis" not in reps:
-        return None
-    curve = reps["Axis"].Items[0]
-    if curve.is_a("IfcPolyline"):
-        pts = [p.Coordinates for p in curve.Points]
-    elif curve.is_a("IfcIndexedPolyCurve"):
-        pts = list(curve.Points.CoordList)
-    else:
+    """The first and last point of a wall's axis in the storey frame, (2, 2), with the placement
+    chain resolved by hand (the points themselves are read as the map reads them)."""
+    pts = axis_points(wall)
+    if pts is None:
         return None
     local = np.array([[p[0] * scale, p[1] * scale, 0.0, 1.0] for p in (pts[0], pts[-1])])
     m = np.linalg.inv(storey_matrix) @ placement_by_hand(wall.ObjectPlacement, scale)
     return (local @ m.T)[:, :2]
+
+
+def summed(reports: list[tuple[int, int, list[str]]]) -> tuple[int, int, list[str]]:
+    """Per-storey (checked, good, problems) reports added up for a model."""
+    return sum(r[0] for r in reports), sum(r[1] for r in reports), [p for r in reports for p in r[2]]
 
 
 def faces_of(sm: StoreyMap, element_index: int) -> list[shapely.LineString]:

@@ -16,6 +16,7 @@ from test_ingest_map_checks import (
     check_corners,
     door_gap_report,
     faces_of,
+    summed,
     two_sided_report,
 )
 
@@ -79,16 +80,17 @@ def test_wall_faces_lie_along_axes_computed_by_hand(model):
     assert checked >= 2 or walls == 0, "too few faces to check the frames with"  # not vacuous
 
 
+def assert_share(report: tuple[int, int, list[str]], share: float, what: str, none: str) -> None:
+    checked, good, problems = report
+    if checked == 0:
+        pytest.skip(none)
+    assert good >= share * checked, f"{what} {good}/{checked}: " + "; ".join(problems[:10])
+
+
 def test_walls_two_sided(model):
     name, _f, _scale, result = model
-    checked = good = 0
-    problems: list[str] = []
-    for sm in result.storeys:
-        c, g, p = two_sided_report(sm)
-        checked, good, problems = checked + c, good + g, problems + p
-    if checked == 0:
-        pytest.skip(f"{name}: no straight rectangular wall cuts to check")
-    assert good >= 0.75 * checked, f"{good}/{checked} two-sided: " + "; ".join(problems[:10])
+    report = summed([two_sided_report(sm) for sm in result.storeys])
+    assert_share(report, 0.75, f"{name}: walls two-sided", "no straight rectangular wall cuts to check")
 
 
 def test_shared_corners(model):
@@ -109,15 +111,9 @@ def test_shared_corners(model):
 
 def test_door_gaps(model):
     name, f, _scale, result = model
-    checked = good = 0
-    problems: list[str] = []
-    for sm in result.storeys:
-        doors = [d for d in f.by_type("IfcDoor") if d.FillsVoids]
-        c, g, p = door_gap_report(sm, doors)
-        checked, good, problems = checked + c, good + g, problems + p
-    if checked == 0:
-        pytest.skip(f"{name}: no door in a mapped wall at the cut height")
-    assert good >= 0.9 * checked, f"{good}/{checked} door gaps: " + "; ".join(problems[:10])
+    doors = [d for d in f.by_type("IfcDoor") if d.FillsVoids]
+    report = summed([door_gap_report(sm, doors) for sm in result.storeys])
+    assert_share(report, 0.9, f"{name}: door gaps", "no door in a mapped wall at the cut height")
 
 
 def test_columns_closed(model):

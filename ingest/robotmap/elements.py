@@ -54,29 +54,35 @@ def select(ifc_file: object, rules: Rules, unit_scale: float) -> list[Element]:
     return sorted(out, key=lambda el: el.entity.id())
 
 
-def axis_line(element: Element, world_to_frame: np.ndarray, unit_scale: float) -> shapely.LineString | None:
-    """The wall's Axis representation (IfcPolyline or IfcIndexedPolyCurve) in the storey frame."""
-    rep = getattr(element.entity, "Representation", None)
-    if rep is None:
+def axis_points(entity: object) -> np.ndarray | None:
+    """(n, 2) points of the Axis representation in the element's own frame, file units, where
+    it is an IfcPolyline or IfcIndexedPolyCurve (what the ten test models and Revit/ArchiCAD
+    write); None otherwise."""
+    rep = getattr(entity, "Representation", None)
+    axes = [
+        r for r in (rep.Representations if rep else ()) if r.RepresentationIdentifier == "Axis" and r.Items
+    ]
+    if not axes:
         return None
-    for r in rep.Representations:
-        if r.RepresentationIdentifier != "Axis" or not r.Items:
-            continue
-        curve = r.Items[0]
-        if curve.is_a("IfcPolyline"):
-            pts = [p.Coordinates for p in curve.Points]
-        elif curve.is_a("IfcIndexedPolyCurve"):
-            pts = list(curve.Points.CoordList)
-        else:
-            return None
-        xy = np.array([(p[0], p[1]) for p in pts], dtype=float) * unit_scale
-        if len(xy) < 2:
-            return None
-        local = np.c_[xy, np.zeros(len(xy)), np.ones(len(xy))]
-        framed = local @ (world_to_frame @ element.matrix).T
-        line = shapely.LineString(framed[:, :2])
-        return line if line.length > 0 else None
-    return None
+    curve = axes[0].Items[0]
+    if curve.is_a("IfcPolyline"):
+        pts = [p.Coordinates for p in curve.Points]
+    elif curve.is_a("IfcIndexedPolyCurve"):
+        pts = list(curve.Points.CoordList)
+    else:
+        return None
+    return np.array([(p[0], p[1]) for p in pts], dtype=float) if len(pts) >= 2 else None
+
+
+def axis_line(element: Element, world_to_frame: np.ndarray, unit_scale: float) -> shapely.LineString | None:
+    """The wall's Axis in the storey frame (metres)."""
+    pts = axis_points(element.entity)
+    if pts is None:
+        return None
+    local = np.c_[pts * unit_scale, np.zeros(len(pts)), np.ones(len(pts))]
+    framed = local @ (world_to_frame @ element.matrix).T
+    line = shapely.LineString(framed[:, :2])
+    return line if line.length > 0 else None
 
 
 def connections(ifc_file: object, iri_of: dict[int, str]) -> list[tuple[int, int, str]]:
