@@ -222,7 +222,7 @@ def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[st
         if fmt == "nq":
             return ox.serialize(qs, format=ox.RdfFormat.N_QUADS) or b""
         if fmt == "ttl":
-            triples = [ox.Triple(q.subject, q.predicate, q.object) for q in qs]
+            triples = sorted((ox.Triple(q.subject, q.predicate, q.object) for q in qs), key=str)  # by subject
             return ox.serialize(triples, format=ox.RdfFormat.TURTLE, prefixes=dict(O.PREFIXES)) or b""
         return json.dumps(jsonld(qs), indent=1, ensure_ascii=False).encode()
     finally:
