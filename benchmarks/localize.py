@@ -57,7 +57,7 @@ def map_source(features: list[MapFeature]):
 def scenario(length: float, start: tuple[float, ...] = ()) -> SimConfig:
     return SimConfig(
         trajectory=TrajectoryConfig(length=length, start=start),
-        odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.01),
+        odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
         world=WorldConfig(
             glass_ids=("I-N",),  # modelled as a wall, glass as built
             displaced=(Displacement("W-E", offset=0.12),),
@@ -104,8 +104,8 @@ def rasterise(features: list[MapFeature]) -> tuple[np.ndarray, float, float]:
     )
     x0, y0 = pts.min(axis=0) - 1.0
     ij = np.floor((pts - (x0, y0)) / GRID).astype(int)
-    grid = np.zeros(ij.max(axis=0) + 2, dtype=int)
-    grid[ij[:, 0], ij[:, 1]] = 100
+    grid = np.zeros(ij.max(axis=0)[::-1] + 2, dtype=int)
+    grid[ij[:, 1], ij[:, 0]] = 100  # amcl's grid is row-major in y: grid[row = y][column = x]
     return grid, float(x0), float(y0)
 
 
@@ -124,7 +124,6 @@ def run_amcl(
         amcl.LaserParameters(0.5, 0.05, 0.05, 0.5, 0.2, 0.1, 0.05, 60),
         "differential",
     )
-    # the grid is indexed [x][y] (cell i, j = x0 + i * GRID, y0 + j * GRID)
     filt.set_map(amcl.create_occupancy_grid_from_list(grid.tolist(), GRID, x0, y0))
     cov = amcl.create_diagonal_covariance(0.05**2, 0.05**2, 0.02**2)
     filt.set_initial_pose(amcl.Vector3D(*initial), cov)

@@ -68,8 +68,9 @@ class HorizonConfig:
     objects: int = 3  # N: distinct map objects kept in the horizon
     min_poses: int = 3  # never fewer keyframes than this
     max_poses: int = 12  # never more, whatever N says
+    drop_batch: int = 3  # drop at least this many keyframes at once (each drop marginalises)
     map_points_as_variables: bool = True  # corners / column vertices as variables with priors
-    iterations: int = 8  # Levenberg-Marquardt iterations per optimisation
+    iterations: int = 6  # Levenberg-Marquardt iterations per optimisation
     initial_sigma_xy: float = 0.2  # m: trust in the initial pose (gates allow ~0.25 m)
     initial_sigma_yaw: float = 0.05  # rad
 
@@ -79,8 +80,8 @@ class LostConfig:
     """When to say that the track is lost instead of returning a wrong trajectory."""
 
     no_association_distance: float = 4.0  # m driven without any association
-    residual_limit: float = 4.0  # mean whitened residual per keyframe ...
-    residual_keyframes: int = 5  # ... over this many keyframes in a row
+    residual_limit: float = 4.0  # most associations of a keyframe beyond this (sigma) ...
+    residual_keyframes: int = 10  # ... over this many keyframes in a row
     initial_check_distance: float = 1.0  # m driven before the initial pose is judged
     relocalize: bool = True  # search around the pose from semantic features when lost
     search_radius: float = 2.0  # m

@@ -175,8 +175,13 @@ class Horizon:
             if len(seen) > self.cfg.objects:
                 keep_from = i + 1
                 break
-        keep_from = min(keep_from, max(0, n - self.cfg.min_poses))
-        keep_from = max(keep_from, n - self.cfg.max_poses)
+        # drop in batches (each drop costs a marginalisation): the horizon may hold a few
+        # keyframes beyond N objects until drop_batch of them can go at once
+        if n > self.cfg.max_poses:
+            keep_from = max(keep_from, n - self.cfg.max_poses + self.cfg.drop_batch - 1)
+        elif keep_from < self.cfg.drop_batch:
+            return []
+        keep_from = min(keep_from, n - self.cfg.min_poses)
         if keep_from <= 0:
             return []
         dropped, kept = self.frames[:keep_from], self.frames[keep_from:]

@@ -44,7 +44,8 @@ class LostMonitor:
         c = self.cfg.lost
         self._travelled += moved
         self._dry = 0.0 if n_assoc else self._dry + moved
-        big = bool(residuals) and float(np.mean(residuals)) > c.residual_limit
+        # one displaced wall must not count: lost means most associations no longer fit
+        big = bool(residuals) and float(np.mean(np.asarray(residuals) > c.residual_limit)) > 0.5
         self._bad = self._bad + 1 if big else 0
         if not self.initial_checked:
             self._matched_early += n_assoc

@@ -146,7 +146,9 @@ class Localizer:
             Detection(scan.index, scan.stamp, kf.estimate.copy(), kf.assocs, len(feats.segments))
         )
         problem = self.lost.update(scan.stamp, scan.index, moved, len(kf.assocs), kf.residual)
-        if problem is None or not self.cfg.lost.relocalize:
+        # exploding residuals alone do not mean the pose is elsewhere; no matches or a wrong
+        # start do: search around for the pose that explains the scan by map features
+        if problem not in ("initial-pose", "no-associations") or not self.cfg.lost.relocalize:
             return
         found = relocalise(
             self.map_source(

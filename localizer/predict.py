@@ -90,13 +90,12 @@ def _lines(features: list[MapFeature]) -> list[tuple[MapFeature, np.ndarray, np.
 
 
 def _legs(
-    A: np.ndarray, B: np.ndarray, p: np.ndarray, allowed: np.ndarray
+    A: np.ndarray, B: np.ndarray, j_a: np.ndarray, j_b: np.ndarray
 ) -> list[tuple[int, np.ndarray, float, bool]]:
-    """Lines ending at p: (index, unit direction away from p, length, whether p is the start)."""
+    """Lines starting (``j_a``) or ending (``j_b``) at a point: (index, unit direction away from
+    it, length, whether the point is the line's start); collinear duplicates dropped."""
     out: list[tuple[int, np.ndarray, float, bool]] = []
-    at_a = np.flatnonzero(allowed & (np.hypot(*(A - p).T) < 0.02))
-    at_b = np.flatnonzero(allowed & (np.hypot(*(B - p).T) < 0.02))
-    for j, start in [*((j, True) for j in at_a), *((j, False) for j in at_b)]:
+    for j, start in [*((j, True) for j in j_a), *((j, False) for j in j_b)]:
         d = (B[j] - A[j]) if start else (A[j] - B[j])
         n = float(np.hypot(*d))
         if all(abs(d @ o[1]) / n < 0.95 for o in out):
@@ -109,17 +108,27 @@ def prepare(features: list[MapFeature]) -> MapGeometry:
     A = np.array([a for _, a, _ in lines]).reshape(-1, 2)
     B = np.array([b for _, _, b in lines]).reshape(-1, 2)
     walls = np.array([f.kind == "wall_face" for f, _, _ in lines], dtype=bool)
-    owner = [f.iri for f, _, _ in lines]
-    cands = []
+    owner = np.array([f.iri for f, _, _ in lines], dtype=object)
+    pts: list[tuple[MapFeature, np.ndarray, str, np.ndarray]] = []  # feature, point, key, allowed lines
     for f in features:
         if f.kind == "corner":
-            p = np.asarray(f.geometry.coords[0][:2], dtype=float)
-            cands.append((f, p, _legs(A, B, p, walls), f.iri))
+            pts.append((f, np.asarray(f.geometry.coords[0][:2], dtype=float), f.iri, walls))
         elif f.kind == "column" and not f.glass:
-            mine = np.array([o == f.iri for o in owner], dtype=bool)
+            mine = owner == f.iri
             ring = np.asarray(f.geometry.exterior.coords, dtype=float)[:-1, :2]
-            cands.extend((f, v, _legs(A, B, v, mine), f"{f.iri}#v{i}") for i, v in enumerate(ring))
-    return MapGeometry(lines, A, B, [c for c in cands if len(c[2]) == 2])
+            pts.extend((f, v, f"{f.iri}#v{i}", mine) for i, v in enumerate(ring))
+    cands = []
+    if pts and len(lines):
+        P = np.array([p for _, p, _, _ in pts])
+        allowed = np.array([m for _, _, _, m in pts])  # (m, k)
+        near_a = allowed & (np.hypot(P[:, None, 0] - A[None, :, 0], P[:, None, 1] - A[None, :, 1]) < 0.02)
+        near_b = allowed & (np.hypot(P[:, None, 0] - B[None, :, 0], P[:, None, 1] - B[None, :, 1]) < 0.02)
+        for i in np.flatnonzero(near_a.any(axis=1) | near_b.any(axis=1)):
+            f, p, key, _ = pts[i]
+            legs = _legs(A, B, np.flatnonzero(near_a[i]), np.flatnonzero(near_b[i]))
+            if len(legs) == 2:
+                cands.append((f, p, legs, key))
+    return MapGeometry(lines, A, B, cands)
 
 
 def predict(
