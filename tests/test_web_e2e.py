@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Iterator
-from pathlib import Path
 
 import httpx
 import pyoxigraph as ox
@@ -20,7 +19,6 @@ from bimloc import ontology as O
 
 pytestmark = pytest.mark.usefixtures("_browser_available")
 TOKEN = "web-e2e-token-4711"
-ARTEFACTS = Path(__file__).resolve().parents[1] / "out" / "test-artefacts" / "web"
 
 
 @pytest.fixture(scope="module")
@@ -91,14 +89,6 @@ def cli_near_ids(base: str, storey: str, x: float, y: float, radius: float) -> s
         "json",
     ).stdout
     return {r["feature"] for r in json.loads(out)}
-
-
-def shot(driver, name: str) -> Path:
-    ARTEFACTS.mkdir(parents=True, exist_ok=True)
-    p = ARTEFACTS / f"{name}.png"
-    driver.save_screenshot(str(p))
-    print(f"screenshot: {p}")
-    return p
 
 
 def pick_storey(driver, base: str) -> tuple[str, str]:
@@ -175,7 +165,7 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
         face,
     )
     assert colour not in ("", "none")  # drawn dashed: disabled
-    shot(driver, "wall-disabled")
+    B.shot(driver, "wall-disabled")
     assert face not in near_ids(server, storey, x, y, 0.5)
     assert face not in cli_near_ids(server, storey, x, y, 0.5)
     [state] = sparql(server, f"SELECT ?s WHERE {{ {term(face)} blc:disabled_for ?s }}")
@@ -196,7 +186,7 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
 
     # SPARQL box: an example query (or a count when there are none) gives rows in a table.
     run_sparql_box(driver)
-    shot(driver, "sparql")
+    B.shot(driver, "sparql")
     print("browser console:\n" + "\n".join(B.console(driver)))
 
 
@@ -266,7 +256,7 @@ def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:
     assert driver.find_element(By.ID, "mode").text == "Read-only"
     toggles = driver.find_elements(By.CSS_SELECTOR, "button.toggle")
     assert all(b.get_attribute("disabled") is not None for b in toggles)
-    shot(driver, "read-only")
+    B.shot(driver, "read-only")
 
 
 WKT_CASES = {
@@ -372,7 +362,7 @@ def test_run_overlay_time_slider_and_element_associations(server: str, prepared:
     B.click_feature(driver, face)
     B.wait(driver, lambda d: d.find_elements(By.ID, "run-summary"), what="run summary in the panel")
     assert f"associated {total['n']} times" in driver.find_element(By.ID, "run-summary").text
-    shot(driver, "run")
+    B.shot(driver, "run")
 
 
 def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepared, driver) -> None:
@@ -408,7 +398,7 @@ def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepare
         B.click_feature(driver, displaced)
         B.wait(driver, lambda d: d.find_elements(By.ID, "el-status"), what="comparison verdict in the panel")
         assert driver.find_element(By.ID, "el-status").text == "displaced"
-    shot(driver, "comparison")
+    B.shot(driver, "comparison")
 
 
 def test_pan_zoom_and_a_graph_query(server: str, driver) -> None:

@@ -4,11 +4,8 @@ clicked wall read from its ifcOWL graph."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 from conftest import shared
-from test_web_e2e import ARTEFACTS
 from web_e2e import browser as B
 
 pytestmark = pytest.mark.slow
@@ -43,10 +40,7 @@ def test_office_first_draw_and_property_sets(office: str) -> None:
         B.wait(d, lambda _d: _d.find_elements(By.CSS_SELECTOR, "#psets tr td"), what="property sets")
         text = d.find_element(By.ID, "psets").text
         assert "Pset_WallCommon" in text and "IsExternal" in text
-        ARTEFACTS.mkdir(parents=True, exist_ok=True)
-        p = Path(ARTEFACTS / "office-a.png")
-        d.save_screenshot(str(p))
-        print(f"screenshot: {p}")
+        B.shot(d, "office-a")
         print("\n".join(m for m in B.console(d) if "first draw" in m))
     finally:
         d.quit()

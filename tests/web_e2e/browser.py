@@ -18,6 +18,8 @@ import pytest
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 BIMLOC = str(Path(sys.executable).with_name("bimloc"))
+# Screenshots, kept after the run (out/ is git-ignored) for a person to look at.
+ARTEFACTS = Path(__file__).resolve().parents[2] / "out" / "test-artefacts" / "web"
 
 
 def require_browser() -> None:
@@ -133,3 +135,11 @@ def click_feature(driver, iri: str) -> None:
 
 def console(driver) -> list[str]:
     return [e["message"] for e in driver.get_log("browser")]
+
+
+def shot(driver, name: str) -> Path:
+    ARTEFACTS.mkdir(parents=True, exist_ok=True)
+    p = ARTEFACTS / f"{name}.png"
+    driver.save_screenshot(str(p))
+    print(f"screenshot: {p}")
+    return p
