@@ -147,6 +147,7 @@ class Endpoint:
         try:
             return await asyncio.wait_for(asyncio.shield(fut), timeout=self.cfg.timeout_s)
         except TimeoutError:
+            fut.add_done_callback(lambda f: f.cancelled() or f.exception())  # nobody awaits it now
             with self.busy_lock:
                 if not fut.done():
                     self.overdue.add(job)

@@ -64,6 +64,17 @@ def rows(solutions: ox.QuerySolutions) -> list[Row]:
     return out
 
 
+def _materialise(res: ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples) -> Result:
+    # A pyoxigraph result holds the store open and may only be dropped on the thread that made
+    # it; as a parameter here it dies with this frame, even if a caller's frame is kept alive
+    # (a stored traceback), which would otherwise hold it and drop it later on another thread.
+    if isinstance(res, ox.QuerySolutions):
+        return rows(res)
+    if isinstance(res, ox.QueryBoolean):
+        return bool(res)
+    return list(res)
+
+
 class EmbeddedStore:
     """An on-disk (or, with ``path=None``, in-memory) pyoxigraph store owned by this process.
 
@@ -97,12 +108,7 @@ class EmbeddedStore:
 
     # -- reading ---------------------------------------------------------------------------
     def query(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> Result:
-        res = self.query_raw(sparql, bindings)
-        if isinstance(res, ox.QuerySolutions):
-            return rows(res)
-        if isinstance(res, ox.QueryBoolean):
-            return bool(res)
-        return list(res)
+        return _materialise(self.query_raw(sparql, bindings))
 
     def query_raw(
         self, sparql: str, bindings: Mapping[str, Term] | None = None
