@@ -17,6 +17,7 @@ Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm, >= 30x real time. Usage:
 from __future__ import annotations
 
 import argparse
+import itertools
 import subprocess
 import sys
 import tempfile
@@ -95,7 +96,7 @@ def rasterise(features: list[MapFeature]) -> tuple[np.ndarray, float, float]:
         if f.glass or f.kind == "corner" or not f.perceivable:
             continue
         c = np.asarray((f.geometry.exterior if f.kind == "column" else f.geometry).coords)[:, :2]
-        segs += list(zip(c[:-1], c[1:], strict=True))
+        segs += list(itertools.pairwise(c))
     pts = np.concatenate(
         [
             a + np.outer(np.linspace(0, 1, max(2, int(np.hypot(*(b - a)) / (GRID / 2)))), b - a)

@@ -110,3 +110,50 @@ def test_glass_and_disabled_features_are_never_associated(run, bags) -> None:
     r = _replay(bags["ros1"], run, features=feats)
     used = {a.feature.iri for d in r.detections for a in d.assocs}
     assert used and glass_id not in used and off_id not in used
+
+
+def test_cli_names_the_bag_and_the_missing_topic(bags, tmp_path) -> None:
+    import subprocess
+    import sys
+
+    code = "from bimloc.cli import main; main()"
+    args = [
+        "localize",
+        str(bags["ros1"]),
+        "--store",
+        str(tmp_path / "st"),
+        "--storey",
+        "L0",
+        "--initial-pose",
+        "0",
+        "0",
+        "0",
+        "--scan-topic",
+        "/nope",
+    ]
+    p = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        f"bimloc: error: {bags['ros1']}: no topic /nope in the bag (topics: "
+    )
+
+
+def test_evaluate_reads_tum_and_reports_ate(run, tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from bimloc.cli import app
+    from bimloc.localizer.evaluate import write_tum
+
+    est = run.scan_truth.copy()
+    est[:, 1] += 0.02  # 2 cm sideways everywhere
+    write_tum(tmp_path / "t.tum", run.scan_times, run.scan_truth)
+    write_tum(tmp_path / "e.tum", run.scan_times, est)
+    out = CliRunner().invoke(
+        app, ["evaluate", str(tmp_path / "t.tum"), str(tmp_path / "e.tum"), "--format", "json"]
+    )
+    assert out.exit_code == 0, out.output
+    import json
+
+    acc = json.loads(out.output)
+    assert abs(acc["ate_rmse"] - 0.02) < 1e-4 and abs(acc["ate_max"] - 0.02) < 1e-4 and acc["rpe_rmse"] < 1e-4
