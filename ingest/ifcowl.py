@@ -47,7 +47,8 @@ HAS_NEXT = f"<{LIST}hasNext>"
 _LOGICAL = {True: f"<{EXPRESS}TRUE>", False: f"<{EXPRESS}FALSE>"}
 _UNKNOWN = f"<{EXPRESS}UNKNOWN>"
 _NEG_ZERO = "-0"  # key for -0.0, which compares (and hashes) equal to 0.0
-_REAL_RE = re.compile(rb"'(?:[^']|'')*'|(?<![\w#.])([-+]?\d+\.\d*(?:[Ee][-+]?\d+)?)")
+_STRING_RE = re.compile(rb"'(?:[^']|'')*'")
+_REAL_RE = re.compile(rb"(?<![\w#.])[-+]?\d+\.\d*(?:[Ee][-+]?\d+)?")
 _CHUNK = 1 << 16  # lines per write when streaming
 
 Emit = Callable[[str, str, object], None]
@@ -57,17 +58,15 @@ Term = Callable[[object], str | None]
 def real_lexicals(path: str | Path) -> dict[object, str]:
     """Map each REAL value of the file to its spelling there (the most frequent, if several)."""
     data = Path(path).read_bytes()
-    start = data.find(b"DATA;")
-    seen: dict[object, Counter[str]] = {}
-    for m in _REAL_RE.finditer(data, max(start, 0)):
-        tok = m.group(1)
-        if tok is None:
-            continue
+    data = _STRING_RE.sub(b"''", data[max(data.find(b"DATA;"), 0) :])  # digits in text are not reals
+    best: dict[object, tuple[int, str]] = {}
+    for tok, count in Counter(_REAL_RE.findall(data)).items():
         lex = tok.decode("ascii")
         v = float(lex)
         key = _NEG_ZERO if v == 0.0 and math.copysign(1.0, v) < 0 else v
-        seen.setdefault(key, Counter())[lex] += 1
-    return {k: c.most_common(1)[0][0] for k, c in seen.items()}
+        if count > best.get(key, (0, ""))[0]:
+            best[key] = (count, lex)
+    return {k: lex for k, (_, lex) in best.items()}
 
 
 def step_real(v: float) -> str:
@@ -224,6 +223,24 @@ class _Writer:
 
     def _compile(self, shape: Shape) -> Emit:
         out = self.lines
+        iri = self.iri
+        if isinstance(shape, EntityRef):  # the most common attribute: inlined
+
+            def ref(s: str, p: str, v: object) -> None:
+                o = iri.get(v.id())
+                if o is not None:
+                    out.append(f"{s} {p} {o} .\n")
+
+            return ref
+        if isinstance(shape, Repeated) and isinstance(shape.element, EntityRef):
+
+            def refs(s: str, p: str, v: object) -> None:
+                for x in v:
+                    o = iri.get(x.id())
+                    if o is not None:
+                        out.append(f"{s} {p} {o} .\n")
+
+            return refs
         if isinstance(shape, Repeated):
             element = self.term(shape.element)
 
@@ -253,42 +270,46 @@ class _Writer:
         sink: Callable[[list[str]], None] | None = None,
         progress: Callable[[int, int], None] | None = None,
     ) -> None:
-        entities = list(self.model)
-        entities.sort(key=lambda e: e.id())
-        plans: dict[str, list[tuple[int, str, Emit]]] = {}
+        # One C++ call per entity type (3x cheaper than iterating the file), and one plan per
+        # group. Types sorted by name so the same file always numbers generated nodes alike
+        # (re-ingest then finds nothing changed).
+        model = self.model
+        groups = [(t, model.by_type(t, include_subtypes=False)) for t in sorted(model.types())]
+        total = sum(len(g) for _, g in groups)
         base = self.base
-        for e in entities:
-            self.iri[e.id()] = f"<{base}{e.is_a()}_{e.id()}>"
-        self.counter = entities[-1].id() if entities else 0
+        iri = self.iri
+        for t, ents in groups:
+            for e in ents:
+                eid = e.id()
+                iri[eid] = f"<{base}{t}_{eid}>"
+        self.counter = max(iri, default=0)
         self.header()
         out = self.lines
-        for n, e in enumerate(entities, 1):
-            name = e.is_a()
-            plan = plans.get(name)
-            if plan is None:
-                ep = entity_plan(name, self.schema)
-                plan = plans[name] = [(a.index, f"<{a.prop}>", self.emitter(a.shape)) for a in ep.attributes]
-                plan.insert(0, (-1, f"<{ep.cls}>", None))
-            s = self.iri[e.id()]
-            out.append(f"{s} {TYPE} {plan[0][1]} .\n")
-            get = e.get_argument
-            try:
-                for i, p, em in plan[1:]:
-                    v = get(i)
-                    if v is not None:
-                        em(s, p, v)
-            except Exception:  # an unreadable record (e.g. a bad enum) keeps what it had
-                pass
-            if sink is not None and len(out) >= _CHUNK:
-                sink(out)
-                out.clear()
-            if progress is not None and n % 4096 == 0:
-                progress(n, len(entities))
+        n = 0
+        for t, ents in groups:
+            ep = entity_plan(t, self.schema)
+            typed = f" {TYPE} <{ep.cls}> .\n"
+            plan = [(a.index, f"<{a.prop}>", self.emitter(a.shape)) for a in ep.attributes]
+            for e in ents:
+                s = iri[e.id()]
+                out.append(f"{s}{typed}")
+                get = e.get_argument
+                try:
+                    for i, p, em in plan:
+                        v = get(i)
+                        if v is not None:
+                            em(s, p, v)
+                except Exception:  # an unreadable record (e.g. a bad enum) keeps what it had
+                    pass
+                if sink is not None and len(out) >= _CHUNK:
+                    sink(out)
+                    out.clear()
+            n += len(ents)
+            if progress is not None:
+                progress(n, total)
         if sink is not None and out:
             sink(out)
             out.clear()
-        if progress is not None:
-            progress(len(entities), len(entities))
 
 
 def _lexicals_for(model: ifcopenshell.file, source: str | Path | None) -> dict[object, str] | None:
