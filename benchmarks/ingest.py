@@ -14,9 +14,11 @@ Run: ``.venv/bin/python benchmarks/ingest.py [MODEL ...]`` (names under ../share
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "ifc"
@@ -77,16 +79,26 @@ out = {"quads": len(st), "load_cpu": time.process_time() - c0}
 
 
 def run(job: str, *args: str) -> dict:
+    """Run a job in a fresh interpreter; ``process_s``/``process_cpu`` cover the whole child
+    (interpreter start, imports, work), as IFCtoRDF's figures include the JVM start."""
     code = _PRELUDE + JOBS[job] + _END
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"{job} {args}: failed\n{r.stderr}")
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    out["process_s"] = wall
+    out["process_cpu"] = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    return out
 
 
 def main(models: list[str]) -> None:
     print("IFCtoRDF figures are the ones GIVEN in shared/data/ifcowl/README.md (not run here).\n")
-    print("Wall times suffer when the machine is shared; CPU seconds (user+sys) are shown beside them.")
+    print("(a) covers the whole process (interpreter start, imports, open, convert, write), like")
+    print("IFCtoRDF's JVM figures. Wall times suffer on a shared machine: CPU seconds (user+sys) beside.")
     print(
         f"{'model':<20} {'(a) ifcOWL s':>12} {'cpu s':>6} {'MB':>6} {'IFCtoRDF s/MB':>14}"
         f" {'speed-up wall/cpu':>18} {'mem ratio':>9}"
@@ -101,8 +113,9 @@ def main(models: list[str]) -> None:
             a = run("ifcowl", str(src), f"{tmp}/out.nt")
             j_s, j_mb = IFCTORDF.get(name, (float("nan"), float("nan")))
             print(
-                f"{name:<20} {a['seconds']:>12.2f} {a['cpu']:>6.2f} {a['rss_mb']:>6.0f} {j_s:>7.1f}/{j_mb:<6.0f}"
-                f" {j_s / a['seconds']:>8.1f}x /{j_s / a['cpu']:>6.1f}x {a['rss_mb'] / j_mb:>9.2f}"
+                f"{name:<20} {a['process_s']:>12.2f} {a['process_cpu']:>6.2f} {a['rss_mb']:>6.0f}"
+                f" {j_s:>7.1f}/{j_mb:<6.0f} {j_s / a['process_s']:>8.1f}x /{j_s / a['process_cpu']:>6.1f}x"
+                f" {a['rss_mb'] / j_mb:>9.2f}"
             )
             b = run("ingest", str(src), f"{tmp}/store", f"{tmp}/dump.nq")
             again = run("ingest", str(src), f"{tmp}/store")
