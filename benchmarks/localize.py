@@ -55,13 +55,13 @@ def map_source(features: list[MapFeature]):
     return near
 
 
-def scenario(length: float, start: tuple[float, ...] = ()) -> SimConfig:
+def scenario(length: float, start: tuple[float, ...] = (), displaced: bool = True) -> SimConfig:
     return SimConfig(
         trajectory=TrajectoryConfig(length=length, start=start),
         odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
         world=WorldConfig(
             glass_ids=("I-N",),  # modelled as a wall, glass as built
-            displaced=(Displacement("W-E", offset=0.12),),
+            displaced=(Displacement("W-E", offset=0.12),) if displaced else (),
             clutter=15,
             extra_partitions=2,
             people=3,
@@ -115,7 +115,7 @@ def run_amcl(
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     amcl = _amcl()
     grid, x0, y0 = rasterise(features)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     filt = amcl.AMCL(
         500,
         2000,
@@ -153,7 +153,7 @@ def run_amcl(
             times.append(scan.stamp)
             poses.append((p.x, p.y, p.theta))
         span = bag.duration
-    return np.array(times), np.array(poses), time.perf_counter() - t0, span
+    return np.array(times), np.array(poses), time.perf_counter() - t0, span, time.process_time() - c0
 
 
 # -- one run ------------------------------------------------------------------------------------
@@ -173,19 +173,19 @@ def bench(
             "metres": path_len,
             "drift": odometry_drift(run),
             "scans": len(res.poses),
-            "bimloc": (acc, res.realtime_factor, len(res.poses)),
+            "bimloc": (acc, res.realtime_factor, len(res.poses), res.cpu_realtime_factor),
             "events": [e.kind for e in res.events],
         }
         if with_amcl:
-            t, p, secs, span = run_amcl(bag_path, features, run.scan_truth[0])
-            out["amcl"] = (accuracy(run.scan_times, run.scan_truth, t, p), span / secs, len(p))
+            t, p, secs, span, cpu = run_amcl(bag_path, features, run.scan_truth[0])
+            out["amcl"] = (accuracy(run.scan_times, run.scan_truth, t, p), span / secs, len(p), span / cpu)
     return out
 
 
-def _line(who: str, acc, rtf: float, n: int) -> str:
+def _line(who: str, acc, rtf: float, n: int, cpu_rtf: float) -> str:
     return (
         f"  {who:7s} ATE RMSE {acc.ate_rmse * 100:6.2f} cm  max {acc.ate_max * 100:6.2f} cm  p95 {acc.ate_p95 * 100:6.2f} cm  "
-        f"RPE {acc.rpe_rmse * 100:5.2f} cm/m  {rtf:6.1f}x real time  ({n} poses)"
+        f"RPE {acc.rpe_rmse * 100:5.2f} cm/m  {rtf:6.1f}x real time wall clock, {cpu_rtf:6.1f}x per CPU second  ({n} poses)"
     )
 
 
@@ -193,14 +193,18 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="one 30 m run")
     ap.add_argument("--no-amcl", action="store_true")
-    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--seeds", type=int, default=1)
     args = ap.parse_args()
     length = 30.0 if args.quick else 100.0
     feats = ring_corridor(glass=("I-S",))  # one curtain wall the model knows about
     results = []
-    for seed in range(1 if args.quick else args.seeds):
+    runs = [
+        (seed, displaced) for seed in range(1 if args.quick else args.seeds) for displaced in (False, True)
+    ]
+    for seed, displaced in runs:
         start = ((15.0, 1.4), (29.0, 10.0))[seed % 2]
-        r = bench("synthetic ring corridor", feats, scenario(length, start), seed, 1.2, not args.no_amcl)
+        name = "ring corridor" + (", east wall 12 cm off" if displaced else "")
+        r = bench(name, feats, scenario(length, start, displaced), seed, 1.2, not args.no_amcl)
         results.append(r)
         print(
             f"{r['name']} seed {r['seed']}: {r['metres']:.0f} m, {r['scans']} scans, odometry drift up to {r['drift'] * 100:.1f}% of distance"

@@ -36,10 +36,15 @@ class ReplayResult:
     events: list[Event]
     seconds: float  # wall-clock time of the replay
     duration: float  # bag time span
+    cpu_seconds: float = 0.0  # this process's CPU time (the honest figure on a shared machine)
 
     @property
     def realtime_factor(self) -> float:
         return self.duration / max(self.seconds, 1e-9)
+
+    @property
+    def cpu_realtime_factor(self) -> float:
+        return self.duration / max(self.cpu_seconds, 1e-9)
 
 
 def replay(
@@ -53,7 +58,7 @@ def replay(
 ) -> ReplayResult:
     loc = Localizer(map_source, bag.sensor, np.asarray(initial_pose, float), min_face, cfg, on_keyframe_done)
     times, poses = np.empty(bag.count), np.empty((bag.count, 3))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = 0
     for scan in bag.scans():
         if n >= len(times):  # msgcount may undercount in a damaged index
@@ -63,6 +68,6 @@ def replay(
         if progress is not None:
             progress(n)
     loc.finish()
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     span = float(times[n - 1] - times[0]) if n > 1 else 0.0
-    return ReplayResult(times[:n], poses[:n], loc.detections, loc.lost.events, seconds, span)
+    return ReplayResult(times[:n], poses[:n], loc.detections, loc.lost.events, seconds, span, cpu)
