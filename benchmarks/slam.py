@@ -11,7 +11,7 @@
    Kümmerle's relations and are not directly comparable. Map crispness: occupied 5 cm cells of
    the same returns placed by our poses vs the reference poses (ratio 1.0 = as crisp).
 
-Run: .venv/bin/python benchmarks/slam.py [--quick] [--sim | --real]
+Run: .venv/bin/python benchmarks/slam.py [--quick] [--sim | --real] [--logs=intel,aces]
 """
 
 from __future__ import annotations
@@ -129,5 +129,6 @@ if __name__ == "__main__":
     only = {a for a in sys.argv[1:] if a in ("--sim", "--real")}
     if not only or "--sim" in only:
         simulated([1] if quick else [1, 2, 3], 60.0 if quick else 110.0)
+    logs = next((a.split("=", 1)[1].split(",") for a in sys.argv[1:] if a.startswith("--logs=")), None)
     if not only or "--real" in only:
-        real(LOGS[:1] if quick else LOGS, 300 if quick else None)
+        real(tuple(logs) if logs else LOGS[:1] if quick else LOGS, 300 if quick else None)

@@ -34,7 +34,7 @@ class SlamConfig:
     max_range: float = 30.0  # returns beyond this are not matched (m)
     voxel: float = 0.05  # reference clouds thinned to one point per voxel (m)
     submap: int = 8  # local matching against this many previous keyframes
-    local_search: tuple[float, float] = (0.6, 0.35)  # correlative box when ICP fails (m, rad)
+    local_search: tuple[float, float] = (0.8, 0.6)  # correlative box when ICP fails (m, rad)
     odom_sigma: tuple[float, float, float] = (0.05, 0.05, 0.03)  # floor per step (m, m, rad)
     odom_rate: tuple[float, float] = (0.1, 0.1)  # sigma grows with distance (m/m) and turn (rad/rad)
     loop_radius: float = 4.0  # candidates within this distance of the current estimate (m)
