@@ -169,10 +169,15 @@ def _atomic(path: Path, overwrite: bool, write: Callable[[Path], None]) -> None:
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
     try:
         write(tmp / path.name)
+        old = tmp / ".old"
         if path.exists():
-            old = tmp / ".old"
             path.rename(old)
-        (tmp / path.name).rename(path)
+        try:
+            (tmp / path.name).rename(path)
+        except OSError:
+            if old.exists():
+                old.rename(path)  # put the previous bag back
+            raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

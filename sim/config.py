@@ -166,7 +166,7 @@ def validate(cfg: SimConfig) -> None:
         (t.length > 0, "trajectory.length must be > 0"),
         (0 < t.speed <= 3.0, "trajectory.speed must be in (0, 3] m/s"),
         (t.max_yaw_rate > 0 and t.max_accel > 0, "trajectory.max_yaw_rate and max_accel must be > 0"),
-        (t.rate >= lid.rate / 4 and t.rate > 0, "trajectory.rate must be > 0"),
+        (t.rate > 0, "trajectory.rate must be > 0"),
         (t.direction in ("ccw", "cw"), "trajectory.direction must be 'ccw' or 'cw'"),
         (len(t.start) in (0, 2, 3), "trajectory.start must be [x, y] or [x, y, yaw]"),
         (len(t.waypoints) == 0 or len(t.waypoints) >= 3, "trajectory.waypoints needs at least 3 points"),

@@ -1,9 +1,9 @@
 """A path a wheeled robot could drive through the storey, and its timing.
 
-The free space is the storey minus the as-built walls grown by the robot radius; the region
-holding the start (or the largest enclosed one) is followed at ``clearance`` from the walls
-(a wall-following loop, like a tele-operated run round a corridor), its corners rounded to
-``corner_radius``. Speed is limited by the yaw rate, the lateral and the tangential
+The free space is the building's outline (entrances closed) minus the as-built walls grown by
+the robot radius; the region holding the start (or the one with the most wall to follow) is
+followed at ``clearance`` from the walls (a wall-following loop, like a tele-operated run round
+a corridor), its corners rounded to ``corner_radius``. Speed is limited by the yaw rate, the lateral and the tangential
 acceleration, so the robot slows down in turns and starts and stops smoothly.
 """
 
