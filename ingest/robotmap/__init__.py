@@ -118,6 +118,7 @@ def _summary(
                 "cut_height": round(sm.cut_height, 4),
                 "elements": len(sm.elements),
                 "not_at_cut_height": len(sm.uncut),
+                "without_geometry": len(sm.unmeshed),
             }
             for sm in storeys
         ],

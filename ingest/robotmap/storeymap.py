@@ -41,6 +41,7 @@ class StoreyMap:
     corners: list[Corner] = field(default_factory=list)
     columns: list[Column] = field(default_factory=list)
     uncut: list[int] = field(default_factory=list)  # elements with no body at the cut height
+    unmeshed: list[int] = field(default_factory=list)  # elements ifcopenshell could not mesh
     floor: float = 0.0  # floor above the storey frame (the cut is this + the sensor height)
 
     def face_iri(self, i: int) -> str:
@@ -105,6 +106,9 @@ def storey_map(
     )
     sm.floor = floor
     for i, el in enumerate(elements):
+        if not any(src.id() in meshes for src in el.sources):
+            sm.unmeshed.append(i)
+            continue
         cut = _cut(el, meshes, w2f, sm.cut_height)
         if cut.is_empty:
             sm.uncut.append(i)
