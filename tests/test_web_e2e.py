@@ -130,8 +130,9 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     [expected] = sparql(server, f"SELECT ?gid WHERE {{ {term(element)} blc:globalId ?gid }}")
 
     B.click_feature(driver, face)
-    B.wait(driver, lambda d: d.find_elements(By.ID, "el-gid"), what="element panel")
-    assert driver.find_element(By.ID, "el-gid").text == expected["gid"]
+    B.wait(
+        driver, lambda d: B.text_of(d, "el-gid") == expected["gid"], what="the wall's GlobalId in the panel"
+    )
     assert "Wall" in driver.find_element(By.ID, "element").text  # its IFC class
     assert driver.find_element(By.ID, "mode").text == "Read-only"
     assert driver.find_element(By.ID, "el-disable").get_attribute("disabled") is not None
@@ -146,13 +147,12 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     # ...then the token goes in (memory only: not in the URL), the wall is switched off.
     driver.find_element(By.ID, "token").send_keys(TOKEN)
     driver.find_element(By.ID, "token-use").click()
-    assert driver.find_element(By.ID, "mode").text == "Updates enabled"
+    B.wait(driver, lambda d: d.find_element(By.ID, "mode").text == "Updates enabled", what="token accepted")
     assert TOKEN not in driver.current_url
     assert TOKEN not in json.dumps(
         driver.execute_script("return [localStorage, sessionStorage, document.cookie]")
     )
-    B.wait(driver, lambda d: d.find_elements(By.ID, "el-disable"), what="switch button")
-    driver.find_element(By.ID, "el-disable").click()
+    B.click_enabled(driver, "el-disable")
     B.wait(
         driver,
         lambda d: (
@@ -172,8 +172,7 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     assert state["s"] == O.LIDAR2D
 
     # Enabling from the page gives it back (and leaves the store as the next test expects).
-    B.wait(driver, lambda d: d.find_elements(By.ID, "el-enable"), what="enable button")
-    driver.find_element(By.ID, "el-enable").click()
+    B.click_enabled(driver, "el-enable")
     B.wait(
         driver,
         lambda d: (
@@ -360,8 +359,11 @@ def test_run_overlay_time_slider_and_element_associations(server: str, prepared:
         "data-iri"
     )
     B.click_feature(driver, face)
-    B.wait(driver, lambda d: d.find_elements(By.ID, "run-summary"), what="run summary in the panel")
-    assert f"associated {total['n']} times" in driver.find_element(By.ID, "run-summary").text
+    B.wait(
+        driver,
+        lambda d: f"associated {total['n']} times" in B.text_of(d, "run-summary"),
+        what=f"run summary saying {total['n']} associations",
+    )
     B.shot(driver, "run")
 
 
@@ -396,8 +398,9 @@ def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepare
             "data-iri"
         )
         B.click_feature(driver, displaced)
-        B.wait(driver, lambda d: d.find_elements(By.ID, "el-status"), what="comparison verdict in the panel")
-        assert driver.find_element(By.ID, "el-status").text == "displaced"
+        B.wait(
+            driver, lambda d: B.text_of(d, "el-status") == "displaced", what="comparison verdict in the panel"
+        )
     B.shot(driver, "comparison")
 
 

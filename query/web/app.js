@@ -208,8 +208,10 @@ async function toggle(features, action) {
     status("Read-only: enter the update token first.", true);
     return;
   }
+  let changed;
   try {
-    await post(`/api/features/${action}`, { features: features.map((f) => f.iri), sensor: "lidar2d" }, state.token);
+    const res = await post(`/api/features/${action}`, { features: features.map((f) => f.iri), sensor: "lidar2d" }, state.token);
+    changed = Array.isArray(res.features) ? res.features.length : null;
   } catch (err) {
     if (err instanceof HttpError && (err.status === 401 || err.status === 403)) {
       state.token = null;
@@ -230,7 +232,8 @@ async function toggle(features, action) {
       plan.restyle(old);
     }
   }
-  status(`${features.length} feature(s) ${action}d.`);
+  // Say what the server changed (recorded with PROV, undoable with `bimloc features undo`).
+  status(changed === 0 ? `Nothing to ${action}: no selected feature was in that state.` : `${changed ?? features.length} feature(s) ${action}d.`);
   if (state.selected) await openElement(state.selected);
 }
 

@@ -143,3 +143,34 @@ def shot(driver, name: str) -> Path:
     driver.save_screenshot(str(p))
     print(f"screenshot: {p}")
     return p
+
+
+def click_enabled(driver, element_id: str, timeout: float = 20) -> None:
+    """Click a button once it is there and enabled; the panel re-renders after every answer,
+    so a button found a moment ago may have been replaced: then find it again."""
+    from selenium.common.exceptions import StaleElementReferenceException
+    from selenium.webdriver.common.by import By
+
+    def attempt(d) -> bool:
+        try:
+            found = d.find_elements(By.ID, element_id)
+            if not found or not found[0].is_enabled():
+                return False
+            found[0].click()
+            return True
+        except StaleElementReferenceException:
+            return False
+
+    wait(driver, attempt, timeout, what=f"#{element_id} enabled")
+
+
+def text_of(driver, element_id: str) -> str:
+    """The element's text now, or "" while it is absent or being replaced."""
+    from selenium.common.exceptions import StaleElementReferenceException
+    from selenium.webdriver.common.by import By
+
+    try:
+        found = driver.find_elements(By.ID, element_id)
+        return found[0].text if found else ""
+    except StaleElementReferenceException:
+        return ""
