@@ -49,7 +49,9 @@ class LidarConfig:
     dropout_prob: float = 0.003  # per beam: no return, published as +inf (REP-117)
     nan_prob: float = 0.0005  # per beam: erroneous measurement, published as NaN (REP-117)
     grazing_deg: float = 82.0  # incidence beyond this returns nothing (+inf)
-    mount_xyz: tuple[float, float, float] = (0.2, 0.0, 0.15)  # base_link -> laser, metres
+    # base_link -> laser, metres; z should match the map's section height (rules.ttl mountingHeight
+    # 0.3 m): the simulated scan plane is that section, whatever z says
+    mount_xyz: tuple[float, float, float] = (0.2, 0.0, 0.3)
     mount_yaw: float = 0.0  # rad
     upside_down: bool = True  # roll = pi, as in the paper
     frame_id: str = "laser"
