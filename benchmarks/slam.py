@@ -75,6 +75,9 @@ def simulated(seeds: list[int], length: float) -> None:
             f"  SLAM ATE rmse {slam['ate_rmse_m'] * 100:.1f} cm (max {slam['ate_max_m'] * 100:.1f}); raw odometry "
             f"{odo['ate_rmse_m'] * 100:.1f} cm; ratio {slam['ate_rmse_m'] / odo['ate_rmse_m']:.3f}"
         )
+        print(
+            f"  alignment: fitted {mc.alignment.ok}, margin {mc.alignment.margin:.1f} (support over the best fit >10 cm away)"
+        )
         print(f"  displaced (normal offsets): {disp}")
         print(f"  comparison: {s.summary()}")
         totals["correct"] += len(s.correct)
@@ -128,7 +131,8 @@ if __name__ == "__main__":
     quick = "--quick" in sys.argv
     only = {a for a in sys.argv[1:] if a in ("--sim", "--real")}
     if not only or "--sim" in only:
-        simulated([1] if quick else [1, 2, 3], 60.0 if quick else 110.0)
+        seeds = next((a.split("=", 1)[1].split(",") for a in sys.argv[1:] if a.startswith("--seeds=")), None)
+        simulated([int(x) for x in seeds] if seeds else [1] if quick else [1, 2, 3], 60.0 if quick else 110.0)
     logs = next((a.split("=", 1)[1].split(",") for a in sys.argv[1:] if a.startswith("--logs=")), None)
     if not only or "--real" in only:
         real(tuple(logs) if logs else LOGS[:1] if quick else LOGS, 300 if quick else None)

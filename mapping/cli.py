@@ -59,7 +59,7 @@ def register(app: typer.Typer) -> None:
         from bimloc.query.store import open_store
 
         cfg = MappingConfig.from_toml(config) if config else MappingConfig()
-        started = W._now()
+        started = W.now()
         seq = load_recording(bag, scan_topic, odom_topic)
         gs = open_store(store)
         try:

@@ -21,7 +21,7 @@ def _d(v: float) -> ox.Literal:
     return ox.Literal(repr(float(v)), datatype=ox.NamedNode(O.XSD + "double"))
 
 
-def _now() -> ox.Literal:
+def now() -> ox.Literal:
     return ox.Literal(dt.datetime.now(dt.UTC).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime"))
 
 
@@ -109,7 +109,7 @@ def write_comparison(
         [
             ox.Quad(act, N(O.RDF + "type"), N(O.COMPARISON), cat),
             ox.Quad(act, N(O.GRAPH), N(graph), cat),
-            ox.Quad(act, N(O.PROV + "endedAtTime"), _now(), cat),
+            ox.Quad(act, N(O.PROV + "endedAtTime"), now(), cat),
             ox.Quad(act, N(O.COMPLETE), ox.Literal(True), cat),
         ]
     )
