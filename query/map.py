@@ -139,9 +139,17 @@ def near(
 
 
 def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[str]:
-    """Features of a storey perceivable by ``sensor`` now. On an embedded store this is one
-    query per storey and sensor per store generation: every write (a switch too) bumps the
-    generation, so the set is never stale."""
+    """Features perceivable by ``sensor`` now (at least those of ``storey_iri``). On an
+    embedded store: one scan of ``blc:perceivable_by`` per sensor per store generation. Every
+    write (a switch too) bumps the generation, so the set is never stale."""
+    raw = getattr(store, "store", None)
+    if isinstance(raw, ox.Store) and version(store) is not None:
+
+        def scan(_s: GraphStore) -> frozenset[str]:
+            quads = raw.quads_for_pattern(None, ox.NamedNode(O.PERCEIVABLE_BY), _sensor(sensor))
+            return frozenset(q.subject.value for q in quads)
+
+        return cached(store, ("perceivable", sensor), version(store), scan)
 
     def ask(s: GraphStore) -> frozenset[str]:
         rows = s.query(_STOREY_PERCEIVABLE, {"storey": ox.NamedNode(storey_iri), "sensor": _sensor(sensor)})
