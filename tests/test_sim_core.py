@@ -180,6 +180,13 @@ def test_displaced_and_missing_walls_are_applied_and_listed(features):
     north = next(p for p in kinds["displaced"] if p["global_id"] == "W-N")
     assert np.isclose(abs(north["dy"]), 0.25) and north["dx"] == pytest.approx(0.0, abs=1e-12)
     assert kinds["missing"][0]["global_id"] not in run.world.labels
+    # random picks are walls the robot sees; removals only inner ones (the building stays closed)
+    from bimloc.sim.scenario import seen_walls
+
+    inner, outer = seen_walls(features, cfg)
+    assert {"I-S", "I-E", "I-N", "I-W"} >= set(inner) and {"W-S", "W-E", "W-N", "W-W"} >= set(outer)
+    assert outer and kinds["missing"][0]["global_id"] in inner
+    assert all(p["global_id"] in inner + outer for p in kinds["displaced"])
 
 
 def test_people_and_clutter_are_seen_but_not_in_the_model(loop_run, features):
