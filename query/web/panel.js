@@ -98,7 +98,8 @@ function kindSummary(feats) {
 
 /**
  * Render the panel for one element. `ctx` gives the features loaded for the storey, whether a
- * token is held, the toggle callback and the run statistics (or null without a run).
+ * token is held, the toggle callback, the run statistics (null without a run), the chosen
+ * comparison's verdict (null without one) and `current()`, false once a later click took over.
  */
 export async function showElement(box, element, ctx) {
   box.replaceChildren(h("p", { class: "hint" }, "loading…"));
