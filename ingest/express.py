@@ -85,6 +85,7 @@ class Attribute:
     name: str
     prop: str  # property IRI
     shape: Shape
+    range: str  # the ifcOWL rdfs:range of ``prop`` (checked against the published ontologies)
 
 
 @dataclass(frozen=True)
@@ -134,6 +135,19 @@ def _class_iri(local: str, ns: str) -> str:
     # Lists of bare simple types live in the EXPRESS ontology (express:REAL_List ...).
     stem = local.split("_", 1)[0]
     return (EXPRESS if stem in {p[0] for p in PRIMITIVES.values()} else ns) + local
+
+
+def range_iri(t, ns: str) -> str:
+    """The class ifcOWL declares as the range of an attribute of type ``t``."""
+    agg = t.as_aggregation_type()
+    if agg is not None:
+        if agg.type_of_aggregation_string() in ("set", "bag"):
+            return range_iri(agg.type_of_element(), ns)
+        return _class_iri(list_local_name(agg.type_of_element()) + "_List", ns)
+    named = t.as_named_type()
+    if named is not None:
+        return ns + named.declared_type().name()
+    return EXPRESS + PRIMITIVES[t.as_simple_type().declared_type()][0]
 
 
 def list_local_name(t) -> str:
@@ -190,12 +204,7 @@ def entity_plan(name: str, schema: str) -> EntityPlan:
     for i, (a, owner) in enumerate(declaring_entities(decl)):
         if derived[i]:
             continue
-        attrs.append(
-            Attribute(
-                i,
-                a.name(),
-                ns + f"{lower_camel(a.name())}_{owner}",
-                _shape_of_type(a.type_of_attribute(), schema, ns),
-            )
-        )
+        t = a.type_of_attribute()
+        prop = ns + f"{lower_camel(a.name())}_{owner}"
+        attrs.append(Attribute(i, a.name(), prop, _shape_of_type(t, schema, ns), range_iri(t, ns)))
     return EntityPlan(decl.name(), ns + decl.name(), tuple(attrs))

@@ -145,9 +145,9 @@ def test_schema_derived_properties_exist_in_ifcowl(schema: str, onto: str) -> No
             continue
         for a in express.entity_plan(decl.name(), schema).attributes:
             assert a.prop in ranges, a.prop
-            shape = a.shape
-            if isinstance(shape, express.Chain | express.Simple) and not shape.cls.startswith(EXPRESS):
-                assert ranges[a.prop] == shape.cls, (a.prop, ranges[a.prop], shape.cls)
+            assert ranges[a.prop] == a.range, (a.prop, ranges[a.prop], a.range)
+            if isinstance(a.shape, express.Chain | express.Simple):
+                assert a.shape.cls == a.range, (a.prop, a.shape)
             checked += 1
     assert checked > 1000
 
