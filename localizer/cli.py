@@ -18,7 +18,9 @@ def register(app: typer.Typer) -> None:
 
 def localize(
     bag: Annotated[Path, typer.Argument(help="ROS1 .bag, ROS2 bag directory (sqlite3 or mcap)")],
-    store: Annotated[Path, typer.Option(help="store directory (from bimloc ingest)")],
+    store: Annotated[
+        str, typer.Option(help="store directory (from bimloc ingest), or http(s):// endpoint URL")
+    ],
     storey: Annotated[str, typer.Option(help="storey name or IRI")],
     initial_pose: Annotated[
         tuple[float, float, float], typer.Option(help="X Y YAW in the storey frame (m, rad)")
@@ -118,7 +120,7 @@ def _summary(result, associations: int) -> dict:
 
 
 def explain_cmd(
-    store: Annotated[Path, typer.Option(help="store directory")],
+    store: Annotated[str, typer.Option(help="store directory, or http(s):// endpoint URL")],
     run: Annotated[str, typer.Option(help="run id")],
     at: Annotated[float | None, typer.Option(help="only associations up to this time (unix s)")] = None,
     format: Annotated[str, typer.Option(help="table | json")] = "table",

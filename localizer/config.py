@@ -91,6 +91,17 @@ class LostConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class OdometryScaleConfig:
+    """Online calibration of the wheels' distance scale from the localizer's own estimates."""
+
+    enabled: bool = True
+    chunk: float = 1.0  # m of odometry per comparison
+    memory: float = 30.0  # m: older comparisons fade with this distance
+    min_distance: float = 3.0  # m compared before the scale is used
+    max_error: float = 0.15  # the scale stays within 1 +- this
+
+
+@dataclass(frozen=True, slots=True)
 class LocalizerConfig:
     # m: the paper's 6 m loses the far end of a corridor, often the one wall that fixes the
     # position along it; the UTM-30LX reaches 30 m (set 6.0 to reproduce the paper)
@@ -104,6 +115,7 @@ class LocalizerConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     lost: LostConfig = field(default_factory=LostConfig)
+    odometry_scale: OdometryScaleConfig = field(default_factory=OdometryScaleConfig)
 
 
 T = TypeVar("T")

@@ -54,6 +54,7 @@ class Horizon:
         self.points: dict[str, np.ndarray] = {}  # landmark -> map position (its prior mean)
         self.estimates: dict[str, np.ndarray] = {}
         self._next = 0
+        self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
         self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
         self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
 
@@ -111,7 +112,7 @@ class Horizon:
             v.insert(X(kf.index), gtsam.Pose2(*kf.estimate))
             if i:
                 prev = frames[i - 1]
-                delta = se2.between(prev.odom, kf.odom)
+                delta = se2.between(prev.odom, kf.odom) * np.array([self.odom_scale, self.odom_scale, 1.0])
                 g.add(
                     gtsam.BetweenFactorPose2(
                         X(prev.index), X(kf.index), gtsam.Pose2(*delta), odometry_noise(delta, self.noise)

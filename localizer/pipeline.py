@@ -54,6 +54,9 @@ class Localizer:
         self.detections: list[Detection] = []
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
         self._cache: tuple[np.ndarray, list[MapFeature], MapGeometry] | None = None
+        self.odom_scale = 1.0
+        self._cal_start: Keyframe | None = None
+        self._cal = (0.0, 0.0)  # forgetting sums of estimated and odometry displacement
         if self.cfg.max_range > 0:
             s = self.sensor
             self.sensor = Sensor(
@@ -80,7 +83,9 @@ class Localizer:
         if self._anchor is None:
             return self.initial_pose.copy()
         odom0, est0 = self._anchor
-        return se2.compose(est0, se2.between(odom0, odom))
+        d = se2.between(odom0, odom)
+        d[:2] *= self.odom_scale
+        return se2.compose(est0, d)
 
     def _detection_due(self, odom: np.ndarray) -> bool:
         if self._anchor is None:
@@ -129,8 +134,30 @@ class Localizer:
     # -- bookkeeping ----------------------------------------------------------------------
     def _done(self, kf: Keyframe) -> None:
         self.horizon.score(kf)
+        self._calibrate(kf)
         if self.on_keyframe_done is not None:
             self.on_keyframe_done(kf)
+
+    def _calibrate(self, kf: Keyframe) -> None:
+        """Odometry scale from final estimates: displacement over each metre driven, estimated
+        vs odometry, with a ~30 m memory. Where the map fixes the position along the path the
+        ratio shows the wheels' scale error; where it does not, the estimate follows the scaled
+        odometry and the ratio stays put. Used for the factors and between detections."""
+        c = self.cfg.odometry_scale
+        start = self._cal_start
+        if start is None or not c.enabled:
+            self._cal_start = kf
+            return
+        d_odom = float(np.hypot(*se2.between(start.odom, kf.odom)[:2]))
+        if d_odom < c.chunk:
+            return
+        d_est = float(np.hypot(*(kf.estimate[:2] - start.estimate[:2])))
+        f = float(np.exp(-d_odom / c.memory))
+        self._cal = (self._cal[0] * f + d_est, self._cal[1] * f + d_odom)
+        if self._cal[1] >= c.min_distance:
+            self.odom_scale = float(np.clip(self._cal[0] / self._cal[1], 1 - c.max_error, 1 + c.max_error))
+            self.horizon.odom_scale = self.odom_scale
+        self._cal_start = kf
 
     def finish(self) -> None:
         """Hand the keyframes still in the horizon to ``on_keyframe_done``."""
@@ -170,6 +197,8 @@ class Localizer:
         for kf in self.horizon.frames:
             self._done(kf)
         self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)
+        self.horizon.odom_scale = self.odom_scale
+        self._cal_start = None
         self._anchor = (scan.odom.copy(), pose.copy())
         self.lost.lost = False
         self.lost.events.append(
