@@ -24,6 +24,8 @@ from bimloc import ontology as O
 from bimloc.ingest.robotmap import build_map
 from bimloc.ontology.shacl import validate
 
+pytestmark = pytest.mark.slow  # ten models meshed once each: ~30 s of CPU
+
 
 @pytest.fixture(scope="module", params=real_model_params())
 def model(request):
