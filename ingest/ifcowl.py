@@ -156,11 +156,15 @@ class _Writer:
         by_value: dict[object, str] = {}
         lines = self.lines
         lexical = self._lexical(prim)
+        number = prim == "number"
 
         def value(v: object) -> str | None:
             key = v
-            if v == 0 and isinstance(v, float) and math.copysign(1.0, v) < 0:
-                key = _NEG_ZERO
+            if isinstance(v, float):
+                if v == 0 and math.copysign(1.0, v) < 0:
+                    key = _NEG_ZERO
+                elif number:
+                    key = (float, v)  # NUMBER 1 and 1. are spelled apart: keep them apart
             node = by_value.get(key)
             if node is None:
                 lex = lexical(v)

@@ -174,3 +174,17 @@ def test_real_model_converts(ifc: Path) -> None:
     assert m and f'{m.group(1)} <{EXPRESS}hasString> "{el.GlobalId}"' in text
     if ifc.stat().st_size < 1_000_000:  # a full parse as a syntax check, on the small ones
         assert len(list(ox.parse(nt, format=ox.RdfFormat.N_TRIPLES))) == n
+
+
+def test_number_keeps_integer_and_real_spellings_apart(tmp_path: Path) -> None:
+    """IfcCountMeasure is a NUMBER: IFCtoRDF writes the token as is ("3" vs "3.")."""
+    p = tmp_path / "n.ifc"
+    p.write_text(
+        "ISO-10303-21;\nHEADER;\nFILE_DESCRIPTION((''),'2;1');\nFILE_NAME('n','',(''),(''),'','','');\n"
+        "FILE_SCHEMA(('IFC2X3'));\nENDSEC;\nDATA;\n"
+        "#1=IFCPROPERTYSINGLEVALUE('a',$,IFCCOUNTMEASURE(3),$);\n"
+        "#2=IFCPROPERTYSINGLEVALUE('b',$,IFCCOUNTMEASURE(3.),$);\nENDSEC;\nEND-ISO-10303-21;\n"
+    )
+    nt = convert(ifcopenshell.open(str(p)), OURS, source=p).decode()
+    assert '"3"^^<http://www.w3.org/2001/XMLSchema#double>' in nt
+    assert '"3."^^<http://www.w3.org/2001/XMLSchema#double>' in nt
