@@ -21,7 +21,7 @@ from bimloc.localizer.bag import Scan
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.extract import ScanFeatures, extract, scan_points
 from bimloc.localizer.horizon import Horizon, Keyframe
-from bimloc.localizer.lost import LostMonitor, relocalise
+from bimloc.localizer.lost import Event, LostMonitor, relocalise
 from bimloc.localizer.predict import MapGeometry, Prediction, Sensor, predict, prepare
 from bimloc.query.features import MapFeature
 
@@ -192,8 +192,6 @@ class Localizer:
 
     def relocalised(self, scan: Scan, pose: np.ndarray) -> None:
         """Restart the horizon at a pose found from the semantic features."""
-        from bimloc.localizer.lost import Event
-
         for kf in self.horizon.frames:
             self._done(kf)
         self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)

@@ -1,5 +1,5 @@
 """Vectorised ray / segment intersection: the one geometric primitive behind visibility
-prediction, synthetic test scans and re-localisation scoring."""
+prediction (and the tests' synthetic scans)."""
 
 from __future__ import annotations
 
@@ -43,14 +43,3 @@ def first_hits(
     dist = t[rows, k]
     hit = np.isfinite(dist)
     return dist, np.where(hit, k, -1), np.where(hit, u[rows, k], 0.0)
-
-
-def blocked(
-    origin: np.ndarray, targets: np.ndarray, a: np.ndarray, b: np.ndarray, margin: float = 0.02
-) -> np.ndarray:
-    """Whether the sight line from ``origin`` to each target ((m, 2)) crosses a segment more
-    than ``margin`` metres before reaching it."""
-    v = targets - origin
-    dist = np.hypot(v[:, 0], v[:, 1])
-    d = v / np.maximum(dist, 1e-12)[:, None]
-    return ray_hits(origin, d, a, b) < dist - margin
