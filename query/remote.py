@@ -143,9 +143,29 @@ class RemoteStore:
         self.update(" ;\n".join(ops))
 
     def add_quads(self, quads: Iterable[ox.Quad]) -> None:
-        data = ox.serialize(list(quads), format=ox.RdfFormat.N_QUADS)
+        quads = list(quads)
+        if self.endpoints.data is None:  # e.g. `bimloc serve`: SPARQL only, so INSERT DATA
+            self._insert_data(quads)
+            return
+        data = ox.serialize(quads, format=ox.RdfFormat.N_QUADS)
         if data:
             self._gsp("POST", data, ox.RdfFormat.N_QUADS, None)
+
+    def _insert_data(self, quads: list[ox.Quad], max_bytes: int = 256_000) -> None:
+        """INSERT DATA requests of at most ``max_bytes`` (endpoints cap request bodies), each
+        its own transaction: callers that need all-or-nothing mark completion last (runs do)."""
+        parts: list[str] = []
+        size = 0
+        for q in quads:
+            graph = "" if isinstance(q.graph_name, ox.DefaultGraph) else str(q.graph_name)
+            line = f"GRAPH {graph} {{ {q.triple} . }}" if graph else f"{q.triple} ."
+            if parts and size + len(line) > max_bytes:
+                self.update("INSERT DATA { " + "\n".join(parts) + " }")
+                parts, size = [], 0
+            parts.append(line)
+            size += len(line) + 1
+        if parts:
+            self.update("INSERT DATA { " + "\n".join(parts) + " }")
 
     def close(self) -> None:
         self.client.close()
