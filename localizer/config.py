@@ -107,7 +107,7 @@ class LocalizerConfig:
     # position along it; the UTM-30LX reaches 30 m (set 6.0 to reproduce the paper)
     query_radius: float = 30.0
     requery_distance: float = 0.5  # m: reuse the last map answer (radius + this) until moved this far
-    trigger_distance: float = 0.1  # m driven between detections
+    trigger_distance: float = 0.15  # m driven between detections
     trigger_angle: float = 0.1  # rad turned between detections
     max_range: float = 0.0  # m; 0 takes the scan's own range_max
     extract: ExtractConfig = field(default_factory=ExtractConfig)
