@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bimloc.localizer import se2
 from bimloc.query.features import MapFeature
 
 
@@ -35,7 +36,8 @@ def plot_run(
             ax.plot(*g.coords[0][:2], ".", ms=3, color=style["color"])
     for d in result.detections[::every]:
         for a in d.assocs:
-            target = a.target.mean(axis=0) if a.kind == "wall" else a.target
+            # walls: to the middle of the segment the scan showed, points: to the map point
+            target = se2.from_frame(d.pose, a.detected).mean(axis=0) if a.kind == "wall" else a.target
             ax.plot([d.pose[0], target[0]], [d.pose[1], target[1]], color="0.6", lw=0.3, alpha=0.5)
     if truth is not None:
         ax.plot(truth[:, 0], truth[:, 1], color="#2ca02c", lw=1.0, label="ground truth")

@@ -47,3 +47,12 @@ def test_run_is_written_with_prov_and_explained(tmp_path) -> None:
     with pytest.raises(BimlocError, match="already exists"):
         RunWriter(store, "t1", tmp_path / "x.bag", "urn:storey", {})
     assert isinstance(ox.NamedNode(O.run_graph("t1")), ox.NamedNode)
+
+    from types import SimpleNamespace
+
+    from bimloc.localizer.plot import plot_run
+
+    png = tmp_path / "run.png"
+    poses = np.array([d.pose for d in loc.detections])
+    plot_run(png, feats, SimpleNamespace(detections=loc.detections, poses=poses), truth=poses)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
