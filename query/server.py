@@ -39,8 +39,10 @@ from starlette.routing import BaseRoute, Route
 from bimloc import ontology as O
 from bimloc.errors import BimlocError
 from bimloc.query import results as R
+from bimloc.query.index import map_index
 from bimloc.query.sparqltext import query_form, refuse_remote_access
-from bimloc.query.store import GraphStore
+from bimloc.query.store import EmbeddedStore, GraphStore
+from bimloc.query.webapp import web_routes
 
 SOLUTION_TYPES = {
     "application/sparql-results+json": "json",
@@ -400,12 +402,7 @@ def create_app(store: GraphStore, cfg: ServerConfig = ServerConfig()) -> Starlet
         Route("/sparql", _guard(sparql_route(ep)), methods=["GET", "POST"]),
         *api_routes(ep),
     ]
-    try:
-        from bimloc.query.webapp import web_routes
-    except ImportError:
-        pass
-    else:
-        routes.extend(web_routes())
+    routes.extend(web_routes())
     middleware = []
     if cfg.cors_origins:
         middleware.append(
@@ -426,6 +423,8 @@ def serve(store: GraphStore, cfg: ServerConfig) -> None:
     import uvicorn
 
     app = create_app(store, cfg)
+    if isinstance(store, EmbeddedStore):
+        map_index(store)  # build the spatial index before the first robot query waits for it
     mode = "read-write (token)" if cfg.update_token else "read-only"
     print(f"bimloc serve: {store.location} on http://{cfg.host}:{cfg.port}/sparql ({mode})", flush=True)
     try:

@@ -346,7 +346,7 @@ def test_bimloc_serve_command_end_to_end(tmp_path: Path) -> None:
     )
     try:
         url = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 60  # start-up imports + index build, on a loaded machine
         while True:
             try:
                 r = httpx.get(f"{url}/sparql", params={"query": STOREYS})
