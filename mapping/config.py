@@ -71,7 +71,7 @@ class AlignConfig:
     tight: float = 0.03  # the agreement gate of the final fit (m)
     search: float = 0.4  # the final fit starts from the best offset on a grid of +-search (m)...
     search_step: float = 0.03  # ...at this step, scored by element support
-    cap: int = 40  # returns counted per element at most (so one long wall cannot outvote many)
+    cap: int = 10  # returns counted per element at most (so one long wall cannot outvote many)
     prior: float = 10.0  # support lost per metre away from the initial pose (tie-breaker)
 
 
