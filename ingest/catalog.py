@@ -14,7 +14,7 @@ from pathlib import Path
 import pyoxigraph as ox
 
 from bimloc import ontology as O
-from bimloc.query.store import GraphStore
+from bimloc.query.store import PENDING_GRAPH, GraphStore
 
 MODEL = O.BLC + "Model"
 COMPLETE = O.BLC + "complete"
@@ -166,6 +166,9 @@ def commit_model(store: GraphStore, model_id: str, graphs: dict[str, bytes], cat
     existing = any(next(iter(st.quads_for_pattern(None, None, None, ox.NamedNode(g))), None) for g in graphs)
     new_entry = _quads(catalog_entry, O.CATALOG_GRAPH)
     if not old_entry and not existing:
+        # named first, so that a store reopened after a crash mid-load drops them (store.recover)
+        pending = [ox.Quad(m, PENDING_GRAPH, ox.NamedNode(g), cat) for g in graphs]
+        st.extend(pending)
         try:
             for g, data in graphs.items():
                 st.bulk_load(data, format=ox.RdfFormat.N_TRIPLES, to_graph=ox.NamedNode(g))
@@ -174,6 +177,9 @@ def commit_model(store: GraphStore, model_id: str, graphs: dict[str, bytes], cat
             for g in graphs:
                 st.remove_graph(ox.NamedNode(g))
             raise
+        finally:
+            for q in pending:
+                st.remove(q)
         st.flush()
         _bump(store)
         return "bulk"

@@ -15,6 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import pyoxigraph as ox
 
+from bimloc import ontology as O
 from bimloc.errors import BimlocError, StoreBusyError
 from bimloc.query.sparqltext import describe_syntax_error
 
@@ -22,6 +23,10 @@ Term = ox.NamedNode | ox.Literal | ox.BlankNode
 Row = dict[str, Term]
 Result = list[Row] | bool | list[ox.Triple]
 STAGING = "urn:bimloc:staging:"
+# Catalog link from a model to a graph a first ingest is still loading (see ``recover``).
+PENDING_GRAPH = ox.NamedNode(O.BLC + "pendingGraph")
+_CATALOG = ox.NamedNode(O.CATALOG_GRAPH)
+_COMPLETE = ox.NamedNode(O.COMPLETE)
 
 
 @runtime_checkable
@@ -105,6 +110,8 @@ class EmbeddedStore:
                     path,
                 ) from None
             raise BimlocError(f"cannot open store: {text}", path) from None
+        if path is not None and not read_only:
+            self.recover()
 
     # -- reading ---------------------------------------------------------------------------
     def query(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> Result:
@@ -156,6 +163,16 @@ class EmbeddedStore:
         for g in list(self.store.named_graphs()):
             if isinstance(g, ox.NamedNode) and g.value.startswith(STAGING):
                 self.store.remove_graph(g)
+
+    def recover(self) -> None:
+        """Undo what a writer killed mid-commit left (run by every read-write open): staging
+        graphs, and the graphs of a first ingest that never got its catalog entry (it names
+        them with ``PENDING_GRAPH`` before bulk-loading them; they were never listed)."""
+        self.drop_staging()
+        for q in list(self.store.quads_for_pattern(None, PENDING_GRAPH, None, _CATALOG)):
+            if next(iter(self.store.quads_for_pattern(q.subject, _COMPLETE, None, _CATALOG)), None) is None:
+                self.store.remove_graph(q.object)
+            self.store.remove(q)
 
     def add_quads(self, quads: Iterable[ox.Quad]) -> None:
         self.store.extend(quads)
