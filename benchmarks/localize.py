@@ -182,6 +182,61 @@ def bench(
     return out
 
 
+def real_model_runs(paths: list[Path], length: float, with_amcl: bool) -> list[dict]:
+    """Ingest each model into a scratch store, take its storey with the most wall faces, and
+    run the same scenario there (no glass/displacement by name: random clutter and walkers)."""
+    from bimloc.errors import BimlocError
+    from bimloc.localizer.replay import min_face_length
+    from bimloc.query import map as qmap
+    from bimloc.query.store import open_store
+
+    out = []
+    for ifc in paths:
+        with tempfile.TemporaryDirectory() as tmp:
+            st = Path(tmp) / "st"
+            p = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    "from bimloc.cli import main; main()",
+                    "ingest",
+                    str(ifc),
+                    "--store",
+                    str(st),
+                ],
+                capture_output=True,
+                text=True,
+            )
+            if p.returncode:
+                print(
+                    f"{ifc.name}: skipped, ingest failed: {p.stderr.strip().splitlines()[-1] if p.stderr.strip() else p.returncode}"
+                )
+                continue
+            gs = open_store(st)
+            try:
+                rows = gs.query("PREFIX bot: <https://w3id.org/bot#> SELECT ?s WHERE { ?s a bot:Storey }")
+                best = max(
+                    (r["s"].value for r in rows),
+                    key=lambda s: sum(f.kind == "wall_face" for f in qmap.storey_features(gs, s)),
+                )
+                feats = qmap.storey_features(gs, best)
+                min_face = min_face_length(gs, best)
+            finally:
+                gs.close()
+            cfg = SimConfig(
+                trajectory=TrajectoryConfig(length=length),
+                odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
+                world=WorldConfig(clutter=8, people=2),
+            )
+            try:
+                r = bench(ifc.stem, feats, cfg, 0, min_face, with_amcl)
+            except BimlocError as exc:
+                print(f"{ifc.name}: skipped, cannot simulate: {exc}")
+                continue
+            out.append(r)
+    return out
+
+
 def _line(who: str, acc, rtf: float, n: int, cpu_rtf: float) -> str:
     return (
         f"  {who:7s} ATE RMSE {acc.ate_rmse * 100:6.2f} cm  max {acc.ate_max * 100:6.2f} cm  p95 {acc.ate_p95 * 100:6.2f} cm  "
@@ -194,6 +249,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one 30 m run")
     ap.add_argument("--no-amcl", action="store_true")
     ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument(
+        "--models", nargs="*", default=None, help="real IFC files (default: none; '' = all shared ones)"
+    )
     args = ap.parse_args()
     length = 30.0 if args.quick else 100.0
     feats = ring_corridor(glass=("I-S",))  # one curtain wall the model knows about
@@ -218,6 +276,17 @@ def main() -> None:
             )
         if r["events"]:
             print(f"  events: {', '.join(r['events'])}")
+    if args.models is not None:
+        shared = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ifc"
+        paths = [Path(m) for m in args.models if m] or sorted(shared.glob("*.ifc"))
+        for r in real_model_runs(paths, length, not args.no_amcl):
+            results.append(r)
+            print(
+                f"{r['name']}: {r['metres']:.0f} m, {r['scans']} scans, odometry drift up to {r['drift'] * 100:.1f}% of distance"
+            )
+            print(_line("bimloc", *r["bimloc"]))
+            if "amcl" in r:
+                print(_line("AMCL", *r["amcl"]))
     worst = max(x["bimloc"][0].ate_rmse for x in results), max(x["bimloc"][0].ate_max for x in results)
     slow = min(x["bimloc"][1] for x in results)
     print(
