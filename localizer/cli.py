@@ -97,7 +97,8 @@ def localize(
         typer.echo(f"bimloc: warning: scan {e.scan}: {e.kind}: {e.message}", err=True)
     typer.echo(
         f"run {rid}: {len(result.poses)} poses, {len(result.detections)} detections, {writer.count} associations, "
-        f"{result.seconds:.1f} s for {result.duration:.1f} s of data ({result.realtime_factor:.0f}x real time)"
+        f"{result.seconds:.1f} s for {result.duration:.1f} s of data ({result.realtime_factor:.0f}x real time, "
+        f"{result.cpu_realtime_factor:.0f}x per CPU second)"
     )
     if any(e.kind in ("initial-pose",) for e in result.events) and not any(
         e.kind == "relocalised" for e in result.events
@@ -115,6 +116,7 @@ def _summary(result, associations: int) -> dict:
         "associations": associations,
         "seconds": round(result.seconds, 3),
         "realtime_factor": round(result.realtime_factor, 1),
+        "cpu_realtime_factor": round(result.cpu_realtime_factor, 1),
         "events": [f"{e.kind}@{e.scan}" for e in result.events],
     }
 
