@@ -83,9 +83,7 @@ def simulated(seeds: list[int], length: float) -> None:
         totals["correct"] += len(s.correct)
         totals["wrong"] += len(s.wrong)
         totals["false"] += len(s.false_alarms)
-        totals["reported"] += (
-            len(s.correct) + len(s.false_alarms) + sum(g != "unobserved" for _, _, g in s.wrong)
-        )
+        totals["reported"] += s.reported
     n = totals["correct"] + totals["wrong"]
     print(
         f"overall: precision {totals['correct'] / max(totals['reported'], 1):.3f}, "

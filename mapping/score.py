@@ -26,10 +26,14 @@ class Score:
 
     @property
     def precision(self) -> float:
-        reported = (
-            len(self.correct) + len(self.false_alarms) + sum(g != "unobserved" for _, _, g in self.wrong)
-        )
-        return len(self.correct) / reported if reported else 1.0
+        return len(self.correct) / self.reported if self.reported else 1.0
+
+    @property
+    def reported(self) -> int:
+        """Deviations reported: right ones, false alarms, and perturbed elements given a wrong
+        deviation (a displaced wall called absent, or displaced by the wrong offset)."""
+        wrong = sum(g in ("displaced", "absent") for _, _, g in self.wrong)
+        return len(self.correct) + len(self.false_alarms) + wrong
 
     @property
     def recall(self) -> float:
