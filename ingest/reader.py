@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 SUPPORTED_SCHEMAS = ("IFC2X3", "IFC4", "IFC4X3_ADD2")
 _SCHEMA_RE = re.compile(rb"FILE_SCHEMA\s*\(\s*\(\s*'([^']*)'", re.IGNORECASE)
 _HEAD = 64 * 1024  # the header is at the start; reading more is wasted work
+_INSTANCE_RE = re.compile(rb"^[ \t]*#(\d+)[ \t]*=", re.MULTILINE)  # an entity instance line
 
 
 def declared_schema(path: Path) -> str | None:
@@ -69,7 +70,28 @@ def open_ifc(path: str | Path) -> ifcopenshell.file:
         raise BimlocError(f"cannot read IFC file: {text}", p) from None
     if not any(True for _ in model):
         raise BimlocError("IFC file has no entities in its DATA section", p)
+    _check_complete(p, model)
     return model
+
+
+def _check_complete(path: Path, model: ifcopenshell.file) -> None:
+    """ifcopenshell stops at the first syntax error in DATA and silently returns the entities
+    before it: a partial model. Every ``#N=`` line of the file must have become an entity."""
+    data = path.read_bytes()
+    declared = _INSTANCE_RE.findall(data)
+    parsed = sum(1 for _ in model)  # 0.08 s for Office_A's 63k entities
+    if parsed >= len(declared):
+        return
+    have = {e.id() for e in model}
+    missing = next((m for m in _INSTANCE_RE.finditer(data) if int(m.group(1)) not in have), None)
+    what = "duplicate entity ids (#N= used twice)"
+    if missing:
+        line = data.count(b"\n", 0, missing.start()) + 1
+        what = f"syntax error from line {line} (#{int(missing.group(1))})"
+    raise BimlocError(
+        f"cannot read IFC file: {what}; only {parsed:,} of {len(declared):,} entities parsed",
+        path,
+    )
 
 
 def length_unit_scale(model: ifcopenshell.file) -> float:

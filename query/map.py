@@ -84,7 +84,9 @@ def _resolve_cached(store: GraphStore, storey: str, marker: Hashable) -> str:
 
 
 def _sensor(sensor: str) -> ox.NamedNode:
-    return ox.NamedNode(O.SENSORS.get(sensor, sensor))
+    from bimloc.query.toggle import sensor_iri  # checks it is an IRI (a one-line error if not)
+
+    return ox.NamedNode(sensor_iri(sensor))
 
 
 def storey_features(store: GraphStore, storey: str, sensor: str = "lidar2d") -> list[MapFeature]:

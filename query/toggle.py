@@ -86,7 +86,14 @@ def agent_name(agent: str | None = None) -> str:
 
 
 def sensor_iri(sensor: str) -> str:
-    return O.SENSORS.get(sensor, sensor)
+    iri = O.SENSORS.get(sensor, sensor)
+    try:
+        ox.NamedNode(iri)
+    except ValueError:
+        raise BimlocError(
+            f"unknown sensor {sensor!r} (a name such as {', '.join(O.SENSORS)}, or an IRI)"
+        ) from None
+    return iri
 
 
 def values_of(iris: Sequence[str]) -> str:
