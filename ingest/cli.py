@@ -18,6 +18,7 @@ from typing import Annotated
 import typer
 
 from bimloc import ontology as O
+from bimloc.errors import BimlocError
 
 
 @dataclass
@@ -68,10 +69,11 @@ def run_ingest(
     stage = (
         (lambda name: lambda done, total: progress(name, done, total)) if progress else (lambda name: None)
     )
-    ifcowl = convert(model, O.model_base(mid), source=source, progress=stage("ifcOWL"))
-    t = lap("ifcowl", t)
-    graphs = {O.ifcowl_graph(mid): ifcowl}
-    result = _robot_map(model, mid, stage("robot map"))
+    with _wrong_entity_types(source):
+        ifcowl = convert(model, O.model_base(mid), source=source, progress=stage("ifcOWL"))
+        t = lap("ifcowl", t)
+        graphs = {O.ifcowl_graph(mid): ifcowl}
+        result = _robot_map(model, mid, stage("robot map"))
     t = lap("robot_map", t)
     summary: dict = {"robot_map": "not built (bimloc.ingest.robotmap.build_map not available)"}
     if result is not None:
@@ -86,6 +88,19 @@ def run_ingest(
         store.close()
     lap("store", t)
     return IngestResult(mid, schema, counts, summary, time.perf_counter() - t0, how, timings)
+
+
+@contextmanager
+def _wrong_entity_types(source: Path):
+    """A reference to an entity of the wrong type (``#12=IFCINDEXEDPOLYCURVE(#7,...)`` with #7 a
+    direction) parses, and fails only where the attribute is read, as ifcopenshell's
+    AttributeError "entity instance of type ... has no attribute": that is bad input."""
+    try:
+        yield
+    except (AttributeError, TypeError) as exc:
+        if "entity instance of type" not in str(exc):
+            raise
+        raise BimlocError(f"inconsistent IFC model: {exc}", source) from None
 
 
 @contextmanager

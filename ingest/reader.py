@@ -20,6 +20,8 @@ SUPPORTED_SCHEMAS = ("IFC2X3", "IFC4", "IFC4X3_ADD2")
 _SCHEMA_RE = re.compile(rb"FILE_SCHEMA\s*\(\s*\(\s*'([^']*)'", re.IGNORECASE)
 _HEAD = 64 * 1024  # the header is at the start; reading more is wasted work
 _INSTANCE_RE = re.compile(rb"^[ \t]*#(\d+)[ \t]*=", re.MULTILINE)  # an entity instance line
+_REF_RE = re.compile(rb"#(\d+)")
+_STRING_RE = re.compile(rb"'(?:[^']|'')*'")  # a STEP string ('' is a quote inside it)
 
 
 def declared_schema(path: Path) -> str | None:
@@ -75,23 +77,32 @@ def open_ifc(path: str | Path) -> ifcopenshell.file:
 
 
 def _check_complete(path: Path, model: ifcopenshell.file) -> None:
-    """ifcopenshell stops at the first syntax error in DATA and silently returns the entities
-    before it: a partial model. Every ``#N=`` line of the file must have become an entity."""
+    """What ifcopenshell lets through silently: it stops at the first syntax error in DATA and
+    returns the entities before it (a partial model), and it reads a reference to a missing
+    instance as None (which code reading required attributes then trips over). Every ``#N=``
+    must have become an entity and every ``#N`` outside strings must be defined (ISO 10303-21).
+    0.14 s for Office_A (4 MB)."""
     data = path.read_bytes()
-    declared = _INSTANCE_RE.findall(data)
-    parsed = sum(1 for _ in model)  # 0.08 s for Office_A's 63k entities
-    if parsed >= len(declared):
-        return
-    have = {e.id() for e in model}
-    missing = next((m for m in _INSTANCE_RE.finditer(data) if int(m.group(1)) not in have), None)
-    what = "duplicate entity ids (#N= used twice)"
-    if missing:
-        line = data.count(b"\n", 0, missing.start()) + 1
-        what = f"syntax error from line {line} (#{int(missing.group(1))})"
-    raise BimlocError(
-        f"cannot read IFC file: {what}; only {parsed:,} of {len(declared):,} entities parsed",
-        path,
-    )
+    body = _STRING_RE.sub(b"''", data[max(0, data.find(b"DATA;")) :])
+    declared = _INSTANCE_RE.findall(body)
+    parsed = sum(1 for _ in model)
+    if parsed < len(declared):
+        have = {e.id() for e in model}
+        missing = next((m for m in _INSTANCE_RE.finditer(data) if int(m.group(1)) not in have), None)
+        what = "duplicate entity ids (#N= used twice)"
+        if missing:
+            line = data.count(b"\n", 0, missing.start()) + 1
+            what = f"syntax error from line {line} (#{int(missing.group(1))})"
+        raise BimlocError(
+            f"cannot read IFC file: {what}; only {parsed:,} of {len(declared):,} entities parsed", path
+        )
+    dangling = set(_REF_RE.findall(body)) - set(declared)
+    if dangling:
+        first = min(dangling, key=int)
+        raise BimlocError(
+            f"broken IFC file: {len(dangling)} reference(s) to entities that do not exist (e.g. #{int(first)})",
+            path,
+        )
 
 
 def length_unit_scale(model: ifcopenshell.file) -> float:
