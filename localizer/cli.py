@@ -146,9 +146,10 @@ def explain_cmd(
         typer.echo(json.dumps(report, indent=2))
         return
     t = Table(title=f"run {run}" + ("" if report["complete"] else " (INCOMPLETE)"))
-    for col in ("GlobalId", "class", "kind", "used", "inliers", "mean residual (sigma)"):
+    for col in ("GlobalId", "class", "kind", "used", "inliers", "mean residual (sigma)", "wall offset"):
         t.add_column(col)
     for e in report["elements"]:
+        off = "" if e["offset"] is None else f"{e['offset'] * 100:.1f} cm"
         t.add_row(
             e["global_id"],
             e["ifc_class"],
@@ -156,6 +157,7 @@ def explain_cmd(
             str(e["associations"]),
             str(e["inliers"]),
             f"{e['mean_residual']:.2f}",
+            off + ("" if e["fits"] else " DOES NOT FIT"),
         )
     Console().print(t)
 

@@ -53,6 +53,9 @@ class NoiseConfig:
     point_range: float = 0.02  # m (corner / column vertex)
     point_bearing: float = 0.01  # rad
     map_point: float = 0.02  # prior sigma of a map point variable (m)
+    wall_offset: float = 0.05  # prior sigma of a misfitting wall's offset variable (m)
+    wall_offset_k: float = 0.2  # Huber threshold of that prior (sigmas): near L1, most walls are right
+    offset_flag: float = 0.05  # an estimated wall offset beyond this does not fit the model (m)
     odom_translation: float = 0.05  # sigma per metre travelled (m/m)
     odom_rotation: float = 0.05  # sigma per metre travelled (rad/m)
     odom_rotation_per_rad: float = 0.05  # sigma per radian turned (rad/rad)
@@ -70,9 +73,17 @@ class HorizonConfig:
     max_poses: int = 12  # never more, whatever N says
     drop_batch: int = 3  # drop at least this many keyframes at once (each drop marginalises)
     map_points_as_variables: bool = True  # corners / column vertices as variables with priors
+    # a wall face that misfits gets a normal-offset variable with a robust prior, for the run:
+    # "misfit" (only those), "all" (every face: softens every wall), "off"
+    wall_offsets: str = "misfit"
+    offset_after: int = 2  # misfits (residual > inlier_chi) before a face gets its offset variable
     iterations: int = 6  # Levenberg-Marquardt iterations per optimisation
     initial_sigma_xy: float = 0.2  # m: trust in the initial pose (gates allow ~0.25 m)
     initial_sigma_yaw: float = 0.05  # rad
+
+    def __post_init__(self) -> None:
+        if self.wall_offsets not in ("misfit", "all", "off"):
+            raise BimlocError(f"horizon.wall_offsets must be misfit, all or off, not {self.wall_offsets!r}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,10 +16,12 @@ _ELEMENTS = (
     O.sparql_prefixes()
     + """
 SELECT ?g ?run ?element ?gid ?cls ?kind (COUNT(?a) AS ?n) (SUM(IF(?in, 1, 0)) AS ?inliers)
-       (AVG(?res) AS ?mean_residual) (MIN(?t) AS ?first) (MAX(?t) AS ?last) WHERE {
+       (AVG(?res) AS ?mean_residual) (MIN(?t) AS ?first) (MAX(?t) AS ?last)
+       (MAX(ABS(?off)) AS ?offset) WHERE {
   GRAPH ?g { ?a a blc:Association ; prov:wasGeneratedBy ?run ; blc:ofElement ?element ;
              blc:globalId ?gid ; blc:measurementKind ?kind ; blc:residual ?res ; blc:inlier ?in ;
-             prov:atTime ?t . }
+             prov:atTime ?t .
+             OPTIONAL { ?a blc:wallOffset ?off } }
   OPTIONAL { ?element blc:ifcClass ?cls }
   %s
 } GROUP BY ?g ?run ?element ?gid ?cls ?kind ORDER BY DESC(?n) ?gid
@@ -33,8 +35,10 @@ _STATUS = (
 )
 
 
-def explain(store: GraphStore, run_id: str, at: float | None = None) -> dict:
-    """Per element: associations, inliers, mean whitened residual, first and last time."""
+def explain(store: GraphStore, run_id: str, at: float | None = None, offset_flag: float = 0.05) -> dict:
+    """Per element: associations, inliers, mean whitened residual, first and last time, and,
+    for walls that misfitted, the largest estimated offset: an element whose wall stands more
+    than ``offset_flag`` metres from where the model has it does not fit."""
     run = ox.NamedNode(run_iri(run_id))
     status = store.query(_STATUS, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": run})
     assert isinstance(status, list)
@@ -62,8 +66,16 @@ def explain(store: GraphStore, run_id: str, at: float | None = None) -> dict:
             "mean_residual": float(r["mean_residual"].value),
             "first": r["first"].value,
             "last": r["last"].value,
+            **_offset(r, offset_flag),
         }
         for r in rows
     ]
     complete = "complete" in status[0] and status[0]["complete"].value == "true"
     return {"run": run_id, "complete": complete, "elements": elements}
+
+
+def _offset(row: dict, flag: float) -> dict:
+    if "offset" not in row:
+        return {"offset": None, "fits": True}
+    off = float(row["offset"].value)
+    return {"offset": off, "fits": off <= flag}

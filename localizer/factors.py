@@ -17,6 +17,11 @@ not the position alongside it. GTSAM's Pose2 retraction moves t by R(theta) v an
 One CustomFactor holds every wall row of a scan (one Python callback instead of one per wall).
 Each 2-row block is whitened by its own covariance and weighted by its own Huber weight, so an
 outlier wall is down-weighted alone, as a robust noise model per wall would do.
+
+A wall may carry an offset variable o (metres along its face normal n0 = perp(b - a) / |b - a|):
+the wall as built is the model's wall moved to a + o n0. Then rho = n . (a + o n0 - t), so
+d rho / d o = n . n0 = +-1 (the flip), and alpha does not depend on o. The offset separates map
+error (one wall, consistently) from measurement noise (every scan, independently).
 """
 
 from __future__ import annotations
@@ -40,14 +45,25 @@ def whiteners(covs: np.ndarray) -> np.ndarray:
 
 
 def wall_residuals(
-    pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray
+    pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray, offset: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Raw residuals (m, 2) = predicted - measured (rho, alpha), and their Jacobians (m, 2, 3)
-    with respect to the Pose2 tangent (body-frame v, w). ``pose`` is (3,) or one per row."""
+    with respect to the Pose2 tangent (body-frame v, w). ``pose`` is (3,) or one per row;
+    ``offset`` (m,) moves each wall along its face normal (see the module docstring)."""
+    e, H, _ = wall_terms(pose, a, b, z, offset)
+    return e, H
+
+
+def wall_terms(
+    pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray, offset: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``wall_residuals`` plus d rho / d offset (m,) (+-1: which side the robot sees)."""
     pose = np.broadcast_to(pose, (len(a), 3))
     d = b - a
     n = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 1])[:, None]
     rho = np.einsum("ij,ij->i", n, a - pose[:, :2])
+    if offset is not None:
+        rho = rho + offset
     flip = np.where(rho < 0, -1.0, 1.0)
     n, rho = n * flip[:, None], rho * flip
     alpha = np.arctan2(n[:, 1], n[:, 0]) - pose[:, 2]
@@ -57,7 +73,7 @@ def wall_residuals(
     H[:, 0, 0] = -(n[:, 0] * c + n[:, 1] * s)
     H[:, 0, 1] = -(-n[:, 0] * s + n[:, 1] * c)
     H[:, 1, 2] = -1.0
-    return e, H
+    return e, H, flip
 
 
 class WallRows:
@@ -70,6 +86,7 @@ class WallRows:
         extra: np.ndarray,
         huber_k: float,
         owner: Sequence[int] | None = None,
+        wall: Sequence[int] | None = None,
     ) -> None:
         self.a = np.array([x.target[0] for x in assocs])
         self.b = np.array([x.target[1] for x in assocs])
@@ -78,39 +95,60 @@ class WallRows:
         self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
         self.k = huber_k
         self.owner = np.zeros(len(assocs), dtype=int) if owner is None else np.asarray(owner, dtype=int)
+        # row -> its wall's offset variable (position in the factor's offset keys), -1: none
+        self.wall = np.full(len(assocs), -1) if wall is None else np.asarray(wall, dtype=int)
 
-    def whitened(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def whitened(
+        self, poses: np.ndarray, offsets: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Whitened residuals (m, 2), Jacobians (m, 2, 3) and Huber weights (m,) for the poses
-        (k, 3) of the keyframes (one pose (3,) is accepted for a single keyframe)."""
+        (k, 3) of the keyframes (one pose (3,) is accepted for a single keyframe) and the
+        walls' offsets (one per offset variable)."""
+        ew, Hw, _, w = self.whitened_with_offsets(poses, offsets)
+        return ew, Hw, w
+
+    def whitened_with_offsets(
+        self, poses: np.ndarray, offsets: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``whitened`` plus the whitened Jacobians (m, 2) with respect to each row's offset."""
         P = np.atleast_2d(poses)[self.owner]
-        e, H = wall_residuals(P, self.a, self.b, self.z)
+        o = None
+        if offsets is not None and len(offsets):
+            o = np.where(self.wall >= 0, np.asarray(offsets)[np.maximum(self.wall, 0)], 0.0)
+        e, H, flip = wall_terms(P, self.a, self.b, self.z, o)
         ew = np.einsum("mij,mj->mi", self.W, e)
         Hw = np.einsum("mij,mjk->mik", self.W, H)
-        return ew, Hw, huber_weight(np.hypot(ew[:, 0], ew[:, 1]), self.k)
+        Ho = self.W[:, :, 0] * flip[:, None]
+        return ew, Hw, Ho, huber_weight(np.hypot(ew[:, 0], ew[:, 1]), self.k)
 
 
 def pose_array(p: gtsam.Pose2) -> np.ndarray:
     return np.array([p.x(), p.y(), p.theta()])
 
 
-def wall_factor(keys: Sequence[int], rows: WallRows) -> gtsam.CustomFactor:
-    """One factor for all wall rows of the given keyframes: one Python callback per
-    linearisation, analytic Jacobians, per-row Huber weights."""
-    keys = list(keys)
+def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] = ()) -> gtsam.CustomFactor:
+    """One factor for all wall rows of the given keyframes (and the offset variables of their
+    walls): one Python callback per linearisation, analytic Jacobians, per-row Huber weights."""
+    keys, okeys = list(keys), list(offset_keys)
     m = len(rows.z)
     masks = [np.repeat(rows.owner == j, 2) for j in range(len(keys))]
+    omasks = [np.repeat(rows.wall == j, 2) for j in range(len(okeys))]
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
         poses = np.array([pose_array(values.atPose2(k)) for k in keys])
-        ew, Hw, w = rows.whitened(poses)
+        offsets = np.array([values.atVector(k)[0] for k in okeys])
+        ew, Hw, Ho, w = rows.whitened_with_offsets(poses, offsets)
         sw = np.sqrt(w)[:, None]
         if H is not None:
             J = (Hw * sw[:, :, None]).reshape(-1, 3)
             for j, mask in enumerate(masks):
                 H[j] = np.where(mask[:, None], J, 0.0)
+            Jo = (Ho * sw).reshape(-1, 1)
+            for j, mask in enumerate(omasks):
+                H[len(keys) + j] = np.where(mask[:, None], Jo, 0.0)
         return (ew * sw).reshape(-1)
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * m), keys, error)
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * m), keys + okeys, error)
 
 
 def robust(cov: np.ndarray, k: float) -> gtsam.noiseModel.Base:

@@ -3,6 +3,14 @@ points they saw, truncated to the last N map objects (the paper: N = 3).
 
 What leaves the horizon is not forgotten: before keyframes are dropped, the factors that only
 they touch are marginalised onto the oldest kept pose, which then carries them as a prior.
+
+A wall face that misfits (``offset_after`` times) gets an offset variable (metres along its
+normal) for the rest of the run, with a robust, near-L1 prior of the model's expected accuracy:
+a wall that stands elsewhere is then corrected by its offset instead of pulling the estimate by
+its displacement, and the offset says which element does not fit. Faces that fit get none (an
+offset per face softens every wall: measured, the ring run went from 0.61 to 0.8-2.8 cm RMSE),
+and the prior is not updated from the data (carrying the marginal over made the offsets
+over-confident and let the whole map drift with the pose).
 """
 
 from __future__ import annotations
@@ -26,6 +34,10 @@ def L(i: int) -> int:
     return gtsam.symbol("l", i)
 
 
+def O(i: int) -> int:  # noqa: E743 - the gtsam symbol letter
+    return gtsam.symbol("o", i)
+
+
 @dataclass
 class Keyframe:
     index: int  # keyframe number (its variable is X(index))
@@ -36,6 +48,7 @@ class Keyframe:
     assocs: list[Association]
     inlier: list[bool] = field(default_factory=list)
     residual: list[float] = field(default_factory=list)  # whitened residual norm per association
+    offset: list[float | None] = field(default_factory=list)  # the wall's estimated offset (m)
 
 
 def odometry_noise(delta: np.ndarray, cfg: NoiseConfig) -> gtsam.noiseModel.Base:
@@ -53,10 +66,17 @@ class Horizon:
         self.landmarks: dict[str, int] = {}
         self.points: dict[str, np.ndarray] = {}  # landmark -> map position (its prior mean)
         self.estimates: dict[str, np.ndarray] = {}
+        self.walls: dict[str, int] = {}  # wall face -> offset variable number
+        self.offset_estimates: dict[str, float] = {}  # wall face -> current estimate
+        self.misfits: dict[str, int] = {}  # wall face -> keyframes where it did not fit
         self._next = 0
         self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
         self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
         self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
+        self._offset_prior = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(noise.wall_offset_k),
+            gtsam.noiseModel.Isotropic.Sigma(1, noise.wall_offset),
+        )
 
     # -- building -------------------------------------------------------------------------
     def add(
@@ -77,6 +97,24 @@ class Horizon:
                 self.points[a.landmark] = np.asarray(a.target, dtype=float)
         return kf
 
+    def suspect(self, kf: Keyframe) -> None:
+        """Count each wall face's misfits (scored keyframe); a face that misfits
+        ``offset_after`` times gets an offset variable from then on. Faces that fit keep none:
+        an offset per face would soften every wall, and most of the model is right."""
+        if self.cfg.wall_offsets == "off":
+            return
+        for a, r in zip(kf.assocs, kf.residual, strict=True):
+            if a.kind != "wall" or a.landmark in self.walls:
+                continue
+            if self.cfg.wall_offsets == "all" or r > self.noise.inlier_chi:
+                n = self.misfits.get(a.landmark, 0) + 1
+                self.misfits[a.landmark] = n
+                if self.cfg.wall_offsets == "all" or n >= self.cfg.offset_after:
+                    self.walls[a.landmark] = len(self.walls)
+
+    def keep_walls(self, other: Horizon) -> None:
+        self.walls, self.offset_estimates, self.misfits = other.walls, other.offset_estimates, other.misfits
+
     def set_prior(self, pose: np.ndarray, cov: np.ndarray) -> None:
         self.prior = (pose.copy(), cov)
 
@@ -87,10 +125,17 @@ class Horizon:
         if walls:
             used = sorted({j for j, _ in walls})
             pos = {j: i for i, j in enumerate(used)}
+            faces = sorted({a.landmark for _, a in walls if a.landmark in self.walls})
+            col = {lm: i for i, lm in enumerate(faces)}
             rows = WallRows(
-                [a for _, a in walls], self._wall_extra, self.noise.huber_k, [pos[j] for j, _ in walls]
+                [a for _, a in walls],
+                self._wall_extra,
+                self.noise.huber_k,
+                [pos[j] for j, _ in walls],
+                [col.get(a.landmark, -1) for _, a in walls],
             )
-            out.append(wall_factor([X(frames[j].index) for j in used], rows))
+            okeys = [O(self.walls[lm]) for lm in faces]
+            out.append(wall_factor([X(frames[j].index) for j in used], rows, okeys))
         for kf in frames:
             for a in kf.assocs:
                 if a.kind != "wall":
@@ -108,6 +153,7 @@ class Horizon:
             )
         )
         seen: set[str] = set()
+        faces: set[str] = set()
         for i, kf in enumerate(frames):
             v.insert(X(kf.index), gtsam.Pose2(*kf.estimate))
             if i:
@@ -119,6 +165,7 @@ class Horizon:
                     )
                 )
             seen.update(a.landmark for a in kf.assocs if a.kind != "wall")
+            faces.update(a.landmark for a in kf.assocs if a.landmark in self.walls)
         for f in self._measurement_factors(frames if own else frames[:-1]):
             g.add(f)
         sigma = gtsam.noiseModel.Isotropic.Sigma(2, self.noise.map_point)
@@ -126,6 +173,10 @@ class Horizon:
             key = L(self.landmarks[lm])
             g.add(gtsam.PriorFactorPoint2(key, self.points[lm], sigma))
             v.insert(key, self.estimates.get(lm, self.points[lm]))
+        for lm in faces:
+            key = O(self.walls[lm])
+            g.add(gtsam.PriorFactorVector(key, np.zeros(1), self._offset_prior))
+            v.insert(key, np.array([self.offset_estimates.get(lm, 0.0)]))
         return g, v
 
     # -- solving --------------------------------------------------------------------------
@@ -143,7 +194,14 @@ class Horizon:
         for lm, j in self.landmarks.items():
             if result.exists(L(j)):
                 self.estimates[lm] = np.asarray(result.atPoint2(L(j)))
+        for lm, j in self.walls.items():
+            if result.exists(O(j)):
+                self.offset_estimates[lm] = float(result.atVector(O(j))[0])
         return self.frames[-1].estimate
+
+    def offset(self, face: str) -> float | None:
+        """The wall face's estimated offset (m, along its normal), if it has a variable."""
+        return self.offset_estimates.get(face, 0.0) if face in self.walls else None
 
     def score(self, kf: Keyframe) -> None:
         """Whitened residual of each association at the current estimate, and whether the
@@ -152,9 +210,11 @@ class Horizon:
         kf.residual = [0.0] * len(kf.assocs)
         walls = [i for i, a in enumerate(kf.assocs) if a.kind == "wall"]
         if walls:
-            ew, _, _ = WallRows([kf.assocs[i] for i in walls], extra_w, self.noise.huber_k).whitened(
-                kf.estimate
-            )
+            faces = [kf.assocs[i].landmark for i in walls]
+            offsets = np.array([self.offset_estimates.get(f, 0.0) for f in faces])
+            ew, _, _ = WallRows(
+                [kf.assocs[i] for i in walls], extra_w, self.noise.huber_k, wall=range(len(walls))
+            ).whitened(kf.estimate, offsets)
             for i, r in zip(walls, np.hypot(ew[:, 0], ew[:, 1]), strict=True):
                 kf.residual[i] = float(r)
         for i, a in enumerate(kf.assocs):
@@ -164,6 +224,7 @@ class Horizon:
                 cov = a.cov + np.diag(extra_p[::-1])
                 kf.residual[i] = float(np.sqrt(e @ np.linalg.solve(cov, e)))
         kf.inlier = [r <= self.noise.inlier_chi for r in kf.residual]
+        kf.offset = [self.offset(a.landmark) if a.kind == "wall" else None for a in kf.assocs]
 
     def truncate(self) -> list[Keyframe]:
         """Drop the oldest keyframes until the horizon holds at most N map objects (and at

@@ -169,6 +169,7 @@ class Localizer:
         prev = self.detections[-1].pose if self.detections else self.initial_pose
         moved = float(np.hypot(*(kf.estimate[:2] - prev[:2])))
         self.horizon.score(kf)
+        self.horizon.suspect(kf)
         self.detections.append(
             Detection(scan.index, scan.stamp, kf.estimate.copy(), kf.assocs, len(feats.segments))
         )
@@ -194,8 +195,9 @@ class Localizer:
         """Restart the horizon at a pose found from the semantic features."""
         for kf in self.horizon.frames:
             self._done(kf)
-        self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)
+        old, self.horizon = self.horizon, Horizon(self.cfg.noise, self.cfg.horizon)
         self.horizon.odom_scale = self.odom_scale
+        self.horizon.keep_walls(old)  # what was learnt about misfitting walls still holds
         self._cal_start = None
         self._anchor = (scan.odom.copy(), pose.copy())
         self.lost.lost = False
