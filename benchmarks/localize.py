@@ -10,6 +10,9 @@ localizers replay that bag (bag reading is part of their time):
   venv here if missing), on an occupancy grid rasterised from the same map at 5 cm, updated with
   Nav2's gating (0.25 m / 0.2 rad), so it gives a pose per update only.
 
+It also lists the walls bimloc found not to fit the model (estimated offset beyond
+``noise.offset_flag``): the displaced wall should be there, and only walls that really differ.
+
 Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm, >= 30x real time. Usage:
     .venv/bin/python benchmarks/localize.py [--quick] [--models]
 """
@@ -164,8 +167,16 @@ def bench(
     path_len = float(np.sum(np.hypot(*np.diff(run.truth[:, :2], axis=0).T)))
     with tempfile.TemporaryDirectory() as tmp:
         bag_path = write_bag(run, Path(tmp) / "run.bag", "ros1")
+        misfits: dict[str, float] = {}  # element -> largest estimated wall offset (m)
+
+        def note(kf) -> None:
+            for a, off in zip(kf.assocs, kf.offset, strict=True):
+                if off is not None:
+                    misfits[a.feature.global_id] = max(misfits.get(a.feature.global_id, 0.0), abs(off))
+
+        lc = LocalizerConfig()
         with BagReplay(bag_path) as bag:
-            res = replay(bag, map_source(features), run.scan_truth[0], min_face, LocalizerConfig())
+            res = replay(bag, map_source(features), run.scan_truth[0], min_face, lc, note)
         acc = accuracy(run.scan_times, run.scan_truth, res.times, res.poses)
         out = {
             "name": name,
@@ -175,6 +186,7 @@ def bench(
             "scans": len(res.poses),
             "bimloc": (acc, res.realtime_factor, len(res.poses), res.cpu_realtime_factor),
             "events": [e.kind for e in res.events],
+            "misfits": {g: o for g, o in misfits.items() if o > lc.noise.offset_flag},
         }
         if with_amcl:
             t, p, secs, span, cpu = run_amcl(bag_path, features, run.scan_truth[0])
@@ -276,6 +288,9 @@ def main() -> None:
             )
         if r["events"]:
             print(f"  events: {', '.join(r['events'])}")
+        if r["misfits"]:
+            walls = ", ".join(f"{g} {o * 100:.1f} cm" for g, o in sorted(r["misfits"].items()))
+            print(f"  walls that do not fit the model (estimated offset): {walls}")
     if args.models is not None:
         shared = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ifc"
         paths = [Path(m) for m in args.models if m] or sorted(shared.glob("*.ifc"))
