@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -93,3 +94,18 @@ def example_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, t
     qz, qw = float(first[6]), float(first[7])
     yaw = 2 * math.atan2(qz, qw)
     return store, bag, (first[1], first[2], f"{yaw:.6f}")
+
+
+def ingest_in_worker(path: str) -> str:
+    """'model' | 'error' | 'OTHER <type>: <message>' (the fuzz test's worker process)."""
+    from bimloc.errors import BimlocError
+    from bimloc.ingest.cli import run_ingest
+
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            run_ingest(Path(path), Path(d) / "store")
+        return "model"
+    except BimlocError:
+        return "error"
+    except Exception as exc:
+        return f"OTHER {type(exc).__name__}: {exc}"

@@ -7,35 +7,19 @@ parse are ingested for real (ifcOWL, robot map, store) in the worker too."""
 
 from __future__ import annotations
 
+import multiprocessing
 import re
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path
 
 import pytest
-from hardening_util import EXAMPLE_IFC, one_line_error, run
+from hardening_util import EXAMPLE_IFC, ingest_in_worker, one_line_error, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 GOOD = EXAMPLE_IFC.read_bytes()
 LINES = GOOD.split(b"\n")
 REFS = [m.start() for m in re.finditer(rb"#\d+", GOOD)]
-
-
-def ingest_in_worker(path: str) -> str:
-    """'model' | 'error' | 'OTHER <type>: <message>' (the last fails the test)."""
-    from bimloc.errors import BimlocError
-    from bimloc.ingest.cli import run_ingest
-
-    try:
-        with tempfile.TemporaryDirectory() as d:
-            run_ingest(Path(path), Path(d) / "store")
-        return "model"
-    except BimlocError:
-        return "error"
-    except Exception as exc:
-        return f"OTHER {type(exc).__name__}: {exc}"
 
 
 Recipe = tuple  # (kind, parameters): small, so a failing example reads well
@@ -85,9 +69,14 @@ recipes = st.one_of(
 )
 
 
+def _pool() -> ProcessPoolExecutor:
+    # spawn, not fork: a forked child inherits the locks of this process's store threads
+    return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+
+
 @pytest.fixture(scope="module")
 def worker():
-    pool = [ProcessPoolExecutor(1)]
+    pool = [_pool()]
     yield pool
     pool[0].shutdown(cancel_futures=True)
 
@@ -104,7 +93,7 @@ def test_mutated_ifc_gives_a_model_or_a_bimloc_error(worker, tmp_path_factory, r
     try:
         outcome = worker[0].submit(ingest_in_worker, str(path)).result(timeout=120)
     except BrokenProcessPool:
-        worker[0] = ProcessPoolExecutor(1)
+        worker[0] = _pool()
         pytest.fail(f"the IFC parser crashed the process on {path} (kept)")
     SEEN[outcome.split(":")[0]] = SEEN.get(outcome.split(":")[0], 0) + 1
     assert not outcome.startswith("OTHER"), f"{outcome} on {path} (kept)"
