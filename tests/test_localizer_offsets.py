@@ -79,19 +79,32 @@ def _run(tmp_path, displaced: bool, cfg: LocalizerConfig, writer: RunWriter | No
 
 
 def test_displaced_wall_is_corrected_and_flagged(tmp_path) -> None:
-    store = EmbeddedStore(None)
+    store = EmbeddedStore(tmp_path / "st")
     writer = RunWriter(store, "moved", tmp_path / "r.bag", "urn:storey", {})
     on = _run(tmp_path, True, LocalizerConfig(), writer)
     writer.finish({})
+    report = {e["global_id"]: e for e in explain(store, "moved")["elements"]}
+    store.close()
     off_cfg = LocalizerConfig(horizon=replace(HorizonConfig(), wall_offsets="off"))
     off = _run(tmp_path, True, off_cfg)
     # without the offset the estimate follows the wall by most of its 12 cm
     assert off.ate_max > 0.08
     assert on.ate_rmse < 0.5 * off.ate_rmse and on.ate_max < 0.06
-    report = {e["global_id"]: e for e in explain(store, "moved")["elements"]}
     assert not report["W-E"]["fits"]
     assert abs(report["W-E"]["offset"] - 0.12) < 0.03
     assert all(e["fits"] for g, e in report.items() if g != "W-E")
+
+    from typer.testing import CliRunner
+
+    from bimloc.cli import app
+
+    out = CliRunner().invoke(
+        app, ["explain", "--store", str(tmp_path / "st"), "--run", "moved"], env={"COLUMNS": "200"}
+    )
+    assert out.exit_code == 0, out.output
+    (line,) = [x for x in out.output.splitlines() if "W-E" in x]
+    assert "DOES NOT FIT" in line and "12." in line
+    assert out.output.count("DOES NOT FIT") == 1
 
 
 def test_offsets_leave_an_undisturbed_run_alone(tmp_path) -> None:
