@@ -256,41 +256,32 @@ def register(app: typer.Typer) -> None:
             f"{action}d {len(t.features)} feature(s) for {t.sensor}; undo with: bimloc features undo --store {store} {t.activity}"
         )
 
-    @features.command("disable")
-    def disable_cmd(
-        store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-        iris: Annotated[list[str] | None, typer.Argument(help="feature IRIs")] = None,
-        sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
-        ifc_class: Annotated[
-            str | None, typer.Option("--class", help="IFC class of the represented element")
-        ] = None,
-        where: Annotated[
-            str | None, typer.Option("--where", help="SPARQL group pattern over ?feature")
-        ] = None,
-        agent: Annotated[
-            str | None, typer.Option("--agent", help="who switches (default $BIMLOC_AGENT or login)")
-        ] = None,
-    ) -> None:
-        """Stop SENSOR from using the selected features (perceivable_by off, disabled_for on)."""
-        _switch("disable", store, iris or [], ifc_class, where, sensor, agent)
+    def switch_command(action: str, doc: str):
+        """``features disable`` and ``features enable`` take the same selection; only the verb differs."""
 
-    @features.command("enable")
-    def enable_cmd(
-        store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-        iris: Annotated[list[str] | None, typer.Argument(help="feature IRIs")] = None,
-        sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
-        ifc_class: Annotated[
-            str | None, typer.Option("--class", help="IFC class of the represented element")
-        ] = None,
-        where: Annotated[
-            str | None, typer.Option("--where", help="SPARQL group pattern over ?feature")
-        ] = None,
-        agent: Annotated[
-            str | None, typer.Option("--agent", help="who switches (default $BIMLOC_AGENT or login)")
-        ] = None,
-    ) -> None:
-        """Give disabled features back to SENSOR."""
-        _switch("enable", store, iris or [], ifc_class, where, sensor, agent)
+        def command(
+            store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
+            iris: Annotated[list[str] | None, typer.Argument(help="feature IRIs")] = None,
+            sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
+            ifc_class: Annotated[
+                str | None, typer.Option("--class", help="IFC class of the represented element")
+            ] = None,
+            where: Annotated[
+                str | None, typer.Option("--where", help="SPARQL group pattern over ?feature")
+            ] = None,
+            agent: Annotated[
+                str | None, typer.Option("--agent", help="who switches (default $BIMLOC_AGENT or login)")
+            ] = None,
+        ) -> None:
+            _switch(action, store, iris or [], ifc_class, where, sensor, agent)
+
+        command.__doc__ = doc
+        features.command(action)(command)
+
+    switch_command(
+        "disable", "Stop SENSOR from using the selected features (perceivable_by off, disabled_for on)."
+    )
+    switch_command("enable", "Give disabled features back to SENSOR.")
 
     @features.command("undo")
     def undo_cmd(
