@@ -256,6 +256,25 @@ def _line(who: str, acc, rtf: float, n: int, cpu_rtf: float) -> str:
     )
 
 
+def _print_run(title: str, r: dict) -> None:
+    """One run's lines: bimloc and AMCL on the same bag, their ratio, and what did not fit."""
+    print(
+        f"{title}: {r['metres']:.0f} m, {r['scans']} scans, odometry drift up to {r['drift'] * 100:.1f}% of distance"
+    )
+    print(_line("bimloc", *r["bimloc"]))
+    if "amcl" in r:
+        print(_line("AMCL", *r["amcl"]))
+        a, b = r["bimloc"][0], r["amcl"][0]
+        print(
+            f"  ratio   ATE RMSE AMCL/bimloc {b.ate_rmse / a.ate_rmse:.1f}x, real time bimloc/AMCL {r['bimloc'][1] / r['amcl'][1]:.1f}x"
+        )
+    if r.get("events"):
+        print(f"  events: {', '.join(r['events'])}")
+    if r.get("misfits"):
+        walls = ", ".join(f"{g} {o * 100:.1f} cm" for g, o in sorted(r["misfits"].items()))
+        print(f"  walls that do not fit the model (estimated offset): {walls}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="one 30 m run")
@@ -276,32 +295,13 @@ def main() -> None:
         name = "ring corridor" + (", east wall 12 cm off" if displaced else "")
         r = bench(name, feats, scenario(length, start, displaced), seed, 1.2, not args.no_amcl)
         results.append(r)
-        print(
-            f"{r['name']} seed {r['seed']}: {r['metres']:.0f} m, {r['scans']} scans, odometry drift up to {r['drift'] * 100:.1f}% of distance"
-        )
-        print(_line("bimloc", *r["bimloc"]))
-        if "amcl" in r:
-            print(_line("AMCL", *r["amcl"]))
-            a, b = r["bimloc"][0], r["amcl"][0]
-            print(
-                f"  ratio   ATE RMSE AMCL/bimloc {b.ate_rmse / a.ate_rmse:.1f}x, real time bimloc/AMCL {r['bimloc'][1] / r['amcl'][1]:.1f}x"
-            )
-        if r["events"]:
-            print(f"  events: {', '.join(r['events'])}")
-        if r["misfits"]:
-            walls = ", ".join(f"{g} {o * 100:.1f} cm" for g, o in sorted(r["misfits"].items()))
-            print(f"  walls that do not fit the model (estimated offset): {walls}")
+        _print_run(f"{r['name']} seed {r['seed']}", r)
     if args.models is not None:
         shared = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ifc"
         paths = [Path(m) for m in args.models if m] or sorted(shared.glob("*.ifc"))
         for r in real_model_runs(paths, length, not args.no_amcl):
             results.append(r)
-            print(
-                f"{r['name']}: {r['metres']:.0f} m, {r['scans']} scans, odometry drift up to {r['drift'] * 100:.1f}% of distance"
-            )
-            print(_line("bimloc", *r["bimloc"]))
-            if "amcl" in r:
-                print(_line("AMCL", *r["amcl"]))
+            _print_run(r["name"], r)
     worst = max(x["bimloc"][0].ate_rmse for x in results), max(x["bimloc"][0].ate_max for x in results)
     slow = min(x["bimloc"][1] for x in results)
     print(
