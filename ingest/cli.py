@@ -36,11 +36,9 @@ Progress = Callable[[str, int, int], None]  # (stage, done, total)
 
 
 def _robot_map(model, model_id: str, progress: Callable[[int, int], None] | None = None):
-    """The robot map builder if it is installed, else None (ingest then writes ifcOWL only)."""
-    try:
-        from bimloc.ingest.robotmap import build_map  # type: ignore[attr-defined]
-    except ImportError:
-        return None
+    """The robot map of the model (a seam: tests put a fast stand-in here)."""
+    from bimloc.ingest.robotmap import build_map
+
     return build_map(model, model_id, progress=progress)
 
 
@@ -64,30 +62,32 @@ def run_ingest(
         return now
 
     model = open_ifc(source)
-    t = lap("open", t0)
-    mid = O.slug(model_id or source.stem)
-    stage = (
-        (lambda name: lambda done, total: progress(name, done, total)) if progress else (lambda name: None)
-    )
-    with _wrong_entity_types(source):
-        ifcowl = convert(model, O.model_base(mid), source=source, progress=stage("ifcOWL"))
-        t = lap("ifcowl", t)
-        graphs = {O.ifcowl_graph(mid): ifcowl}
-        result = _robot_map(model, mid, stage("robot map"))
-    t = lap("robot_map", t)
-    summary: dict = {"robot_map": "not built (bimloc.ingest.robotmap.build_map not available)"}
-    if result is not None:
-        graphs[O.map_graph(mid)] = result.ntriples
-        summary = dict(result.summary)
-    counts = {g: data.count(b"\n") for g, data in graphs.items()}
-    schema = model.schema_identifier if hasattr(model, "schema_identifier") else model.schema
-    store = open_store(store_dir)
+    store = open_store(store_dir)  # before the work: a busy store is refused at once
     try:
+        t = lap("open", t0)
+        mid = O.slug(model_id or source.stem)
+        stage = (
+            (lambda name: lambda done, total: progress(name, done, total))
+            if progress
+            else (lambda name: None)
+        )
+        with _wrong_entity_types(source):
+            graphs = {
+                O.ifcowl_graph(mid): convert(
+                    model, O.model_base(mid), source=source, progress=stage("ifcOWL")
+                )
+            }
+            t = lap("ifcowl", t)
+            result = _robot_map(model, mid, stage("robot map"))
+        t = lap("robot_map", t)
+        graphs[O.map_graph(mid)] = result.ntriples
+        counts = {g: data.count(b"\n") for g, data in graphs.items()}
+        schema = model.schema_identifier if hasattr(model, "schema_identifier") else model.schema
         how = commit_model(store, mid, graphs, entry(mid, source, schema, counts))
     finally:
         store.close()
     lap("store", t)
-    return IngestResult(mid, schema, counts, summary, time.perf_counter() - t0, how, timings)
+    return IngestResult(mid, schema, counts, dict(result.summary), time.perf_counter() - t0, how, timings)
 
 
 @contextmanager
