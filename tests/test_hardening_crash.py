@@ -131,7 +131,9 @@ def test_sigkill_mid_replay_leaves_runs_complete_or_marked(example_run, tmp_path
         finally:
             st.close()
         assert set(counts.values()) == {nodes}, f"half-written associations: {counts} vs {nodes}"
-        assert report["complete"] == (not killed)
+        # A kill may land after the run's commit marker (while the process closes the store):
+        # then the run is complete. What must never happen is a run that ended but is not.
+        assert report["complete"] or killed
         seen.append("complete" if report["complete"] else "incomplete")
         if not report["complete"]:
             p = run("explain", "--store", str(store), "--run", rid)
