@@ -24,7 +24,6 @@ XSD_BOOL = ox.NamedNode(O.XSD + "boolean")
 XSD_DT = ox.NamedNode(O.XSD + "dateTime")
 A = ox.NamedNode(O.RDF + "type")
 # xsd:double: the estimated offset (m, along the face normal) of a wall that misfitted
-WALL_OFFSET = O.BLC + "wallOffset"
 
 
 def run_iri(run_id: str) -> str:
@@ -108,7 +107,7 @@ class RunWriter:
                 ]
                 off = kf.offset[i] if kf.offset else None
                 if off is not None:
-                    q.append((ox.NamedNode(WALL_OFFSET), _n(off)))
+                    q.append((ox.NamedNode(O.WALL_OFFSET), _n(off)))
             else:
                 q += [
                     (ox.NamedNode(O.MEASURED_RANGE), _n(a.z[0])),
