@@ -298,17 +298,11 @@ def map_index(store: GraphStore, marker: Hashable | None = None) -> MapIndex:
     write, the index is kept if the map's fingerprint did not change."""
     if marker is not None:
         return cached(store, MapIndex, marker, MapIndex.build)
-    gen = version(store)
-    slot = _CACHE.setdefault(store, {})
-    hit = slot.get(MapIndex)
-    if hit is not None and hit[0] == gen:
-        return hit[1]  # type: ignore[return-value]
-    with _BUILD:
-        hit = slot.get(MapIndex)
-        if hit is not None and hit[0] == gen:
-            return hit[1]  # type: ignore[return-value]
-        fp = map_fingerprint(store)
+
+    def rebuild(s: GraphStore) -> MapIndex:
+        fp = map_fingerprint(s)
+        hit = _CACHE.get(s, {}).get(MapIndex)
         old = hit[1] if hit is not None else None
-        idx = old if isinstance(old, MapIndex) and old.fingerprint == fp else MapIndex.build(store, fp)
-        slot[MapIndex] = (gen, idx)
-        return idx
+        return old if isinstance(old, MapIndex) and old.fingerprint == fp else MapIndex.build(s, fp)
+
+    return cached(store, MapIndex, version(store), rebuild)
