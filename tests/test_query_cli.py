@@ -92,6 +92,11 @@ def test_update_then_query(store: Path) -> None:
     assert out.splitlines()[1] == "c"
 
 
+def csv_rows(store: Path, query: str) -> list[str]:
+    """The rows of ``bimloc query -f csv`` (header dropped)."""
+    return run("query", "--store", store, "-f", "csv", "-e", query).splitlines()[1:]
+
+
 @pytest.mark.parametrize(
     ("suffix", "fmt"),
     [
@@ -107,32 +112,17 @@ def test_load_triple_formats_into_a_graph(tmp_path: Path, suffix: str, fmt: ox.R
         ox.serialize([ox.Triple(ox.NamedNode("urn:a"), ox.NamedNode("urn:b"), ox.Literal("c"))], format=fmt)
     )
     run("load", f, "--store", tmp_path / "s", "--graph", "urn:g")
-    out = run(
-        "query",
-        "--store",
-        tmp_path / "s",
-        "-f",
-        "csv",
-        "-e",
-        "SELECT ?o WHERE { GRAPH <urn:g> { ?s ?p ?o } }",
-    )
-    assert out.splitlines()[1] == "c"
+    assert csv_rows(tmp_path / "s", "SELECT ?o WHERE { GRAPH <urn:g> { ?s ?p ?o } }") == ["c"]
 
 
 def test_load_quads_keeps_their_graphs(tmp_path: Path) -> None:
     f = tmp_path / "d.nq"
     f.write_text("<urn:a> <urn:b> <urn:c> <urn:g1> .\n<urn:a> <urn:b> <urn:d> <urn:g2> .\n")
     run("load", f, "--store", tmp_path / "s")
-    out = run(
-        "query",
-        "--store",
-        tmp_path / "s",
-        "-f",
-        "csv",
-        "-e",
-        "SELECT ?g WHERE { GRAPH ?g { ?s ?p ?o } } ORDER BY ?g",
-    )
-    assert out.splitlines()[1:] == ["urn:g1", "urn:g2"]
+    assert csv_rows(tmp_path / "s", "SELECT ?g WHERE { GRAPH ?g { ?s ?p ?o } } ORDER BY ?g") == [
+        "urn:g1",
+        "urn:g2",
+    ]
 
 
 def test_bad_file_leaves_the_store_as_it_was(store: Path, tmp_path: Path) -> None:
