@@ -3,16 +3,17 @@ with an offset and angle), not there although beams crossed its place (``absent`
 case), or never in view (``unobserved``: no verdict)? Plus static structure the model lacks
 (``unmodelled``). All evidence is in the storey frame, after alignment.
 
-Each surface (a wall face, a column edge) is cut into bins along its length. A bin is *hit* when
+Each wall face is cut into bins along its length. A bin is *hit* when
 static returns lie within ``band`` of it and came from the side the surface faces; it is
 *crossed* when beams passed through its cells and nothing static lies within the band. Offsets
 are fitted to the per-bin median offsets around their dominant value, so furniture in front of
-part of a wall does not move the wall.
+part of a wall does not move the wall. A column is judged as one closed footprint
+(:mod:`bimloc.mapping.footprint`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
@@ -21,21 +22,10 @@ from scipy.spatial import cKDTree
 
 from bimloc.mapping.align import model_reference
 from bimloc.mapping.config import CompareConfig
+from bimloc.mapping.footprint import judge_footprint
 from bimloc.mapping.grid import Beams, OccupancyGrid
-from bimloc.mapping.surfaces import Surface, surfaces
+from bimloc.mapping.surfaces import Surface, SurfaceResult, surfaces
 from bimloc.query.features import MapFeature
-
-
-@dataclass
-class SurfaceResult:
-    status: str
-    offset: float = 0.0  # along ``normal`` (m); + = towards the side it faces
-    normal: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    angle: float = 0.0  # rad, observed direction minus modelled
-    coverage: float = 0.0  # share of bins with any evidence
-    hit_bins: int = 0
-    crossed_share: float = 0.0
-    agreement: float = 0.0
 
 
 @dataclass
@@ -202,8 +192,13 @@ def compare(
     pts, dirs = hit_ends[static], hit_dirs[static]
     tree = cKDTree(pts) if len(pts) else cKDTree(np.zeros((1, 2)))
     per: dict[str, list[tuple[Surface, SurfaceResult]]] = {}
-    for s in surfaces(features):
+    for s in surfaces([f for f in features if f.kind != "column"]):
         per.setdefault(s.feature.element, []).append((s, judge(s, tree, pts, dirs, grid, cfg)))
+    for f in features:
+        if f.kind == "column":  # one closed shape: its outline edges are too short to judge alone
+            c = np.array(f.geometry.centroid.coords[0])
+            r = judge_footprint(f.geometry, tree, pts, dirs, beams, grid.resolution, cfg)
+            per.setdefault(f.element, []).append((Surface(f, c, c, None), r))
     elements, explained = [], []
     for el, items in per.items():
         f = items[0][0].feature

@@ -5,7 +5,7 @@ surface must have come from that side, which keeps the two faces of a wall apart
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -19,6 +19,18 @@ class Surface:
     a: np.ndarray  # (2,) start
     b: np.ndarray  # (2,) end
     normal: np.ndarray | None  # unit normal of the side it faces; None = not known
+
+
+@dataclass
+class SurfaceResult:
+    status: str
+    offset: float = 0.0  # along ``normal`` (m); + = towards the side it faces
+    normal: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    angle: float = 0.0  # rad, observed direction minus modelled
+    coverage: float = 0.0  # share of bins with any evidence
+    hit_bins: int = 0
+    crossed_share: float = 0.0
+    agreement: float = 0.0
 
 
 def surfaces(features: list[MapFeature]) -> list[Surface]:

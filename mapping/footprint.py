@@ -1,0 +1,133 @@
+"""A column judged as one closed footprint, not per outline edge. A round column's outline has
+edges of a few cm: one bin each, never enough for a verdict of its own, and the free cells just
+outside an edge (beams grazing past) looked like beams crossing it. Here the bins run round the
+whole outline, a hit counts on the side it came from (the outward normal at its nearest outline
+point), the offset is one 2D translation, and *crossed* needs beams that went through the
+footprint's interior (eroded by a cell, against alignment error) and ended beyond it."""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from bimloc.mapping.config import CompareConfig
+from bimloc.mapping.grid import Beams
+from bimloc.mapping.surfaces import SurfaceResult
+
+
+def _outline(poly: shapely.Geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Edge starts, unit directions, lengths and outward normals of a CCW outline."""
+    ring = shapely.get_coordinates(shapely.geometry.polygon.orient(poly, 1.0).exterior)
+    d = np.diff(ring, axis=0)
+    L = np.hypot(d[:, 0], d[:, 1])
+    ok = L > 1e-9
+    a, d, L = ring[:-1][ok], d[ok], L[ok]
+    u = d / L[:, None]
+    return a, u, L, np.stack([u[:, 1], -u[:, 0]], 1)
+
+
+def _nearest(
+    q: np.ndarray, a: np.ndarray, u: np.ndarray, L: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point: arc-length position of its nearest outline point, that point, its edge."""
+    t = np.clip(((q[:, None, :] - a[None]) * u[None]).sum(-1), 0.0, L[None])
+    foot = a[None] + u[None] * t[..., None]
+    k = np.argmin(np.hypot(*(q[:, None, :] - foot).transpose(2, 0, 1)), 1)
+    r = np.arange(len(q))
+    return np.concatenate([[0.0], np.cumsum(L)])[k] + t[r, k], foot[r, k], k
+
+
+def _crossing(poly: shapely.Geometry, b: Beams, res: float) -> np.ndarray:
+    """Points where beams that crossed the footprint's interior entered it (on its bounding
+    circle): beams through the eroded footprint that ended outside the footprint."""
+    inner = poly.buffer(-res)
+    if inner.is_empty:
+        inner = poly.centroid.buffer(res / 2)
+    c = np.array(inner.centroid.coords[0])
+    R = float(np.hypot(*(shapely.get_coordinates(inner) - c).T).max())
+    tc = ((c - b.origin) * b.direction).sum(1)
+    perp = np.hypot(*(b.origin + b.direction * tc[:, None] - c).T)
+    cand = np.flatnonzero((perp < R) & (tc > 0) & (tc - R < b.length))
+    if not len(cand):
+        return np.zeros((0, 2))
+    o, e = b.origin[cand], b.endpoints[cand]
+    through = shapely.intersects(shapely.linestrings(np.stack([o, e], 1)), inner)
+    through &= ~shapely.contains_xy(poly, e[:, 0], e[:, 1]) & ~shapely.contains_xy(poly, o[:, 0], o[:, 1])
+    cand = cand[through]
+    back = np.sqrt(np.maximum(R**2 - perp[cand] ** 2, 0.0))
+    return b.origin[cand] + b.direction[cand] * (tc[cand] - back)[:, None]
+
+
+def _translation(med: np.ndarray, nrm: np.ndarray, cfg: CompareConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The 2D offset most bins agree with (grid vote, smallest offset on ties, so a side never
+    seen is not moved), refined by least squares on the agreeing bins; and their mask."""
+    g = np.arange(-cfg.band, cfg.band + 1e-9, cfg.agree)
+    V = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    votes = (np.abs(med[None] - V @ nrm.T) <= cfg.agree).sum(1)
+    best = votes.max()
+    top = V[votes == best]
+    v = top[np.argmin(np.hypot(*top.T))]
+    for _ in range(3):
+        keep = np.abs(med - nrm @ v) <= cfg.agree
+        if keep.sum() < 2:
+            break
+        v = np.linalg.lstsq(nrm[keep], med[keep], rcond=0.3)[0]
+    return v, np.abs(med - nrm @ v) <= cfg.agree
+
+
+def judge_footprint(
+    poly: shapely.Geometry,
+    tree: cKDTree,
+    pts: np.ndarray,
+    dirs: np.ndarray,
+    beams: Beams,
+    res: float,
+    cfg: CompareConfig,
+) -> SurfaceResult:
+    """One :class:`SurfaceResult` for the whole footprint; ``offset`` along ``normal`` is its
+    translation (so the element's least-squares over ``normal`` gives the translation back)."""
+    a, u, L, out = _outline(poly)
+    per = float(L.sum())
+    nb = max(int(per / cfg.step), 1)
+    c = np.array(poly.centroid.coords[0])
+    R = float(np.hypot(*(a - c).T).max())
+    idx = tree.query_ball_point(c, r=R + cfg.band) if len(pts) else []
+    q = pts[idx] if len(idx) else np.zeros((0, 2))
+    qd = dirs[idx] if len(idx) else np.zeros((0, 2))
+    s, foot, k = _nearest(q, a, u, L)
+    gap = np.hypot(*(q - foot).T)
+    inside = shapely.contains_xy(poly, q[:, 0], q[:, 1])
+    sign = np.where(inside, -1.0, 1.0)
+    nrm = np.where(gap[:, None] > 1e-6, sign[:, None] * (q - foot) / np.maximum(gap, 1e-12)[:, None], out[k])
+    near = (gap <= cfg.band) & ((qd * nrm).sum(1) < 0)  # came from the side it faces
+    e, bins, k = sign[near] * gap[near], np.minimum((s[near] / per * nb).astype(int), nb - 1), k[near]
+    hit = np.bincount(bins, minlength=nb) > 0
+    entry = _crossing(poly, beams, res)
+    cbins = np.minimum((_nearest(entry, a, u, L)[0] / per * nb).astype(int), nb - 1)
+    crossed = (np.bincount(cbins, minlength=nb) >= cfg.min_passes) & ~hit
+    observed = hit | crossed
+    r = SurfaceResult(
+        "unobserved", normal=np.zeros(2), coverage=float(observed.mean()), hit_bins=int(hit.sum())
+    )
+    r.crossed_share = float(crossed.sum() / max(observed.sum(), 1))
+    if r.coverage < cfg.min_coverage:
+        return r
+    if r.crossed_share >= cfg.pass_ratio:
+        r.status = "absent"
+        return r
+    if r.hit_bins < max(3, 0.2 * nb):
+        return r
+    order = np.argsort(bins, kind="stable")
+    groups = np.split(np.arange(len(bins))[order], np.cumsum(np.bincount(bins, minlength=nb))[:-1])
+    med = np.array([np.median(e[g]) for g in groups if len(g)])
+    bn = np.array([out[k[g]].mean(0) for g in groups if len(g)])
+    bn /= np.hypot(*bn.T)[:, None]
+    v, keep = _translation(med, bn, cfg)
+    r.agreement = float(keep.mean())
+    if r.agreement < cfg.min_agree:
+        return r
+    size = float(np.hypot(*v))
+    r.offset, r.normal = size, (v / size if size > 1e-12 else np.zeros(2))
+    r.status = "displaced" if size > cfg.tolerance else "confirmed"
+    return r
