@@ -59,21 +59,46 @@ def _crossing(poly: shapely.Geometry, b: Beams, res: float) -> np.ndarray:
     return b.origin[cand] + b.direction[cand] * (tc[cand] - back)[:, None]
 
 
-def _translation(med: np.ndarray, nrm: np.ndarray, cfg: CompareConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The 2D offset most bins agree with (grid vote, smallest offset on ties, so a side never
-    seen is not moved), refined by least squares on the agreeing bins; and their mask."""
+def _evidence(
+    q: np.ndarray, qd: np.ndarray, poly: shapely.Geometry, v: np.ndarray, nb: int, cfg: CompareConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hit bins, per-bin median signed distance and per-bin outward normal of the returns that
+    came from outside the footprint moved by ``v``; bins are placed round the moved outline."""
+    a, u, L, out = _outline(poly)
+    s, foot, k = _nearest(q, a + v, u, L)
+    gap = np.hypot(*(q - foot).T)
+    sign = np.where(shapely.contains_xy(poly, *(q - v).T), -1.0, 1.0)
+    nrm = np.where(gap[:, None] > 1e-6, sign[:, None] * (q - foot) / np.maximum(gap, 1e-12)[:, None], out[k])
+    near = (gap <= cfg.band) & ((qd * nrm).sum(1) < 0)  # came from the side it faces
+    e, k = sign[near] * gap[near], k[near]
+    bins = np.minimum((s[near] / L.sum() * nb).astype(int), nb - 1)
+    count = np.bincount(bins, minlength=nb)
+    groups = np.split(np.argsort(bins, kind="stable"), np.cumsum(count)[:-1])
+    med = np.array([np.median(e[g]) for g in groups if len(g)])
+    bn = np.array([out[k[g]].mean(0) for g in groups if len(g)]).reshape(-1, 2)
+    return count > 0, med, bn / np.maximum(np.hypot(*bn.T), 1e-12)[:, None]
+
+
+def _translation(
+    q: np.ndarray, qd: np.ndarray, poly: shapely.Geometry, nb: int, cfg: CompareConfig
+) -> tuple[np.ndarray, float]:
+    """The 2D offset most bins agree with (a grid vote, the smallest offset on ties, so a side
+    never seen is not moved), then refined against the moved outline (a large offset of a small
+    round column is not linear in the first residuals); and the share of bins agreeing."""
+    _, med, bn = _evidence(q, qd, poly, np.zeros(2), nb, cfg)
     g = np.arange(-cfg.band, cfg.band + 1e-9, cfg.agree)
     V = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
-    votes = (np.abs(med[None] - V @ nrm.T) <= cfg.agree).sum(1)
-    best = votes.max()
-    top = V[votes == best]
+    votes = (np.abs(med[None] - V @ bn.T) <= cfg.agree).sum(1)
+    top = V[votes == votes.max()]
     v = top[np.argmin(np.hypot(*top.T))]
-    for _ in range(3):
-        keep = np.abs(med - nrm @ v) <= cfg.agree
+    for gate in (0.15, 0.08, cfg.agree, cfg.agree, cfg.agree):
+        _, med, bn = _evidence(q, qd, poly, v, nb, cfg)
+        keep = np.abs(med) <= max(gate, cfg.agree)
         if keep.sum() < 2:
             break
-        v = np.linalg.lstsq(nrm[keep], med[keep], rcond=0.3)[0]
-    return v, np.abs(med - nrm @ v) <= cfg.agree
+        v = v + np.linalg.lstsq(bn[keep], med[keep], rcond=0.3)[0]
+    _, med, _ = _evidence(q, qd, poly, v, nb, cfg)
+    return v, float((np.abs(med) <= cfg.agree).mean()) if len(med) else 0.0
 
 
 def judge_footprint(
@@ -87,7 +112,7 @@ def judge_footprint(
 ) -> SurfaceResult:
     """One :class:`SurfaceResult` for the whole footprint; ``offset`` along ``normal`` is its
     translation (so the element's least-squares over ``normal`` gives the translation back)."""
-    a, u, L, out = _outline(poly)
+    a, u, L, _ = _outline(poly)
     per = float(L.sum())
     nb = max(int(per / cfg.step), 1)
     c = np.array(poly.centroid.coords[0])
@@ -95,14 +120,7 @@ def judge_footprint(
     idx = tree.query_ball_point(c, r=R + cfg.band) if len(pts) else []
     q = pts[idx] if len(idx) else np.zeros((0, 2))
     qd = dirs[idx] if len(idx) else np.zeros((0, 2))
-    s, foot, k = _nearest(q, a, u, L)
-    gap = np.hypot(*(q - foot).T)
-    inside = shapely.contains_xy(poly, q[:, 0], q[:, 1])
-    sign = np.where(inside, -1.0, 1.0)
-    nrm = np.where(gap[:, None] > 1e-6, sign[:, None] * (q - foot) / np.maximum(gap, 1e-12)[:, None], out[k])
-    near = (gap <= cfg.band) & ((qd * nrm).sum(1) < 0)  # came from the side it faces
-    e, bins, k = sign[near] * gap[near], np.minimum((s[near] / per * nb).astype(int), nb - 1), k[near]
-    hit = np.bincount(bins, minlength=nb) > 0
+    hit, _, _ = _evidence(q, qd, poly, np.zeros(2), nb, cfg)
     entry = _crossing(poly, beams, res)
     cbins = np.minimum((_nearest(entry, a, u, L)[0] / per * nb).astype(int), nb - 1)
     crossed = (np.bincount(cbins, minlength=nb) >= cfg.min_passes) & ~hit
@@ -118,13 +136,7 @@ def judge_footprint(
         return r
     if r.hit_bins < max(3, 0.2 * nb):
         return r
-    order = np.argsort(bins, kind="stable")
-    groups = np.split(np.arange(len(bins))[order], np.cumsum(np.bincount(bins, minlength=nb))[:-1])
-    med = np.array([np.median(e[g]) for g in groups if len(g)])
-    bn = np.array([out[k[g]].mean(0) for g in groups if len(g)])
-    bn /= np.hypot(*bn.T)[:, None]
-    v, keep = _translation(med, bn, cfg)
-    r.agreement = float(keep.mean())
+    v, r.agreement = _translation(q, qd, poly, nb, cfg)
     if r.agreement < cfg.min_agree:
         return r
     size = float(np.hypot(*v))
