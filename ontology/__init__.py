@@ -136,6 +136,7 @@ ANGLE = BLC + "angle"  # xsd:double radians, observed minus modelled direction
 COVERAGE = BLC + "coverage"  # xsd:double 0..1, share of the element's surface with evidence
 PROPOSED_DISABLE = BLC + "proposesDisabling"  # Comparison -> feature it proposes to switch off
 COMPLETE = BLC + "complete"  # catalog marker: xsd:boolean, written last
+PENDING_GRAPH = BLC + "pendingGraph"  # model -> graph being loaded (crash recovery drops it)
 GRAPH = BLC + "graph"  # catalog entry -> its named graph
 
 AS_WKT = GEO + "asWKT"

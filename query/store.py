@@ -24,7 +24,7 @@ Row = dict[str, Term]
 Result = list[Row] | bool | list[ox.Triple]
 STAGING = "urn:bimloc:staging:"
 # Catalog link from a model to a graph a first ingest is still loading (see ``recover``).
-PENDING_GRAPH = ox.NamedNode(O.BLC + "pendingGraph")
+PENDING_GRAPH = ox.NamedNode(O.PENDING_GRAPH)
 _CATALOG = ox.NamedNode(O.CATALOG_GRAPH)
 _COMPLETE = ox.NamedNode(O.COMPLETE)
 
