@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from bimloc.localizer import se2
+from bimloc import se2
 from bimloc.localizer.bag import BagReplay
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy

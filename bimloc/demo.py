@@ -31,13 +31,10 @@ def _run(*args: str) -> None:
 
 def _first_pose(tum: Path) -> tuple[float, float, float]:
     """The start pose from the simulator's ground truth: the operator's initial pose estimate."""
-    import math
+    from bimloc.tum import read_tum
 
-    for line in tum.read_text().splitlines():
-        if line.strip() and not line.startswith("#"):
-            _, x, y, _, qx, qy, qz, qw = (float(v) for v in line.split()[:8])
-            return x, y, math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    raise BimlocError("empty ground-truth file", tum)
+    _, poses = read_tum(tum)
+    return float(poses[0, 0]), float(poses[0, 1]), float(poses[0, 2])
 
 
 def demo(

@@ -48,11 +48,11 @@ def localize(
     from bimloc.errors import BimlocError
     from bimloc.localizer.bag import BagReplay, mount_from_pose
     from bimloc.localizer.config import load_config
-    from bimloc.localizer.evaluate import write_tum
     from bimloc.localizer.replay import min_face_length, replay
     from bimloc.localizer.writeback import RunWriter
     from bimloc.query import map as qmap
     from bimloc.query.store import open_store
+    from bimloc.tum import write_tum
 
     cfg = load_config(config)
     mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
@@ -168,7 +168,8 @@ def evaluate_cmd(
     format: Annotated[str, typer.Option(help="text | json")] = "text",
 ) -> None:
     """ATE (RMSE, max, p95; no alignment: both are in the storey frame) and RPE per metre."""
-    from bimloc.localizer.evaluate import accuracy, read_tum
+    from bimloc.localizer.evaluate import accuracy
+    from bimloc.tum import read_tum
 
     tt, tp = read_tum(truth)
     et, ep = read_tum(estimate)

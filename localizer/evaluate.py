@@ -1,46 +1,14 @@
-"""Trajectory accuracy: ATE (no alignment: both trajectories are in the storey frame) and RPE,
-with TUM files (``t x y z qx qy qz qw``) that also open in evo."""
+"""Trajectory accuracy: ATE (no alignment: both trajectories are in the storey frame) and RPE.
+Trajectories come and go as TUM files (:mod:`bimloc.tum`), which also open in evo."""
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
+from bimloc import se2
 from bimloc.errors import BimlocError
-from bimloc.localizer import se2
-
-
-def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray) -> None:
-    half = np.asarray(poses)[:, 2] / 2
-    lines = [
-        f"{t:.6f} {x:.6f} {y:.6f} 0 0 0 {np.sin(h):.9f} {np.cos(h):.9f}"
-        for t, (x, y, _), h in zip(times, poses, half, strict=True)
-    ]
-    Path(path).write_text("\n".join(lines) + "\n")
-
-
-def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(times, poses (n, 3)) from a TUM file; comments and blank lines are skipped."""
-    p = Path(path)
-    if not p.exists():
-        raise BimlocError("trajectory file not found", p)
-    rows = []
-    for k, line in enumerate(p.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.replace(",", " ").split()
-        try:
-            t, x, y, _z, qx, qy, qz, qw = map(float, parts[:8])
-        except ValueError:
-            raise BimlocError(f"line {k}: expected 't x y z qx qy qz qw'", p) from None
-        rows.append((t, x, y, np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))))
-    if not rows:
-        raise BimlocError("no poses in trajectory file", p)
-    a = np.array(rows)
-    return a[:, 0], a[:, 1:]
 
 
 @dataclass(frozen=True)

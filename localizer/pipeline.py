@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc.localizer import se2
+from bimloc import se2
 from bimloc.localizer.associate import Association, associate
 from bimloc.localizer.bag import Scan
 from bimloc.localizer.config import LocalizerConfig

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.localizer import se2
+from bimloc import se2
 from bimloc.query.features import MapFeature
 
 

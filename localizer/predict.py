@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc.localizer import se2
+from bimloc import se2
 from bimloc.localizer.rays import first_hits
 from bimloc.query.features import MapFeature
 

@@ -12,7 +12,7 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from bimloc.mapping import se2
+from bimloc import se2
 from bimloc.mapping.config import AlignConfig, MatchConfig
 from bimloc.mapping.scanmatch import Reference, icp, voxel_filter
 from bimloc.mapping.surfaces import surfaces
@@ -89,7 +89,7 @@ def _support(
 ) -> float:
     """Sum over elements of the returns within the gate of them, each element capped. A return
     only counts for a surface it could have hit: from the side the surface faces."""
-    p = se2.apply(pose, pts)
+    p = se2.from_frame(pose, pts)
     d, j = tree.query(p, k=3, distance_upper_bound=cfg.tight * 2)
     ok = np.isfinite(d)
     jj = np.where(ok, j, 0)

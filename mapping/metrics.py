@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bimloc.mapping import se2
+from bimloc import se2
 from bimloc.mapping.scans import ScanSequence
 
 
@@ -47,5 +47,5 @@ def occupied_cells(
     seq: ScanSequence, poses: np.ndarray, resolution: float = 0.05, max_range: float = 15.0
 ) -> int:
     """Cells hit by the returns placed with ``poses``: a blurred or doubled map fills more."""
-    pts = np.concatenate([se2.apply(p, seq.points(i, max_range)) for i, p in enumerate(poses)])
+    pts = np.concatenate([se2.from_frame(p, seq.points(i, max_range)) for i, p in enumerate(poses)])
     return len(np.unique(np.floor(pts / resolution).astype(np.int64), axis=0))

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc.mapping import se2
+from bimloc import se2
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc.mapping import se2
+from bimloc import se2
 from bimloc.mapping.config import MatchConfig, SlamConfig
 from bimloc.mapping.scanmatch import Reference, match, voxel_filter
 from bimloc.mapping.scans import ScanSequence
@@ -27,7 +27,7 @@ class SlamResult:
         """All returns in the map frame and the keyframe index of each."""
         out, owner = [], []
         for k, pose in enumerate(self.poses):
-            p = se2.apply(pose, self.scans.points(k))
+            p = se2.from_frame(pose, self.scans.points(k))
             out.append(p)
             owner.append(np.full(len(p), k))
         return np.concatenate(out), np.concatenate(owner)
@@ -77,7 +77,7 @@ class _Builder:
         self.last_loop = 0
 
     def cloud(self, ks: range, frame: np.ndarray) -> np.ndarray:
-        pts = [se2.apply(se2.between(frame, self.poses[j]), self.pts[j]) for j in ks]
+        pts = [se2.from_frame(se2.between(frame, self.poses[j]), self.pts[j]) for j in ks]
         return np.concatenate(pts) if pts else np.zeros((0, 2))
 
     def between_factor(self, a: int, b: int, rel: np.ndarray, noise) -> None:

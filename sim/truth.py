@@ -7,8 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from bimloc import tum
 from bimloc.sim import sensor
 from bimloc.sim.bag import FRAMES, TOPICS
 from bimloc.sim.config import to_dict
@@ -23,34 +22,9 @@ def companion_path(bag: str | Path) -> Path:
     return p.with_name(p.name + ".json")
 
 
-def tum_lines(times: np.ndarray, poses: np.ndarray) -> str:
-    q = np.column_stack(
-        [np.zeros(len(poses)), np.zeros(len(poses)), np.sin(poses[:, 2] / 2), np.cos(poses[:, 2] / 2)]
-    )
-    rows = np.column_stack([times, poses[:, 0], poses[:, 1], np.zeros(len(poses)), q])
-    return "".join(
-        f"{r[0]:.9f} {r[1]:.6f} {r[2]:.6f} {r[3]:.6f} {r[4]:.9f} {r[5]:.9f} {r[6]:.9f} {r[7]:.9f}\n"
-        for r in rows
-    )
-
-
 def write_tum(run: SimRun, path: str | Path) -> Path:
     """base_link in the storey frame at the odometry rate."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.partial")
-    tmp.write_text(
-        "# t x y z qx qy qz qw  (base_link in map = storey frame)\n" + tum_lines(run.times, run.truth)
-    )
-    tmp.replace(p)
-    return p
-
-
-def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Times and ``(x, y, yaw)`` from a planar TUM file."""
-    a = np.loadtxt(path, comments="#", ndmin=2)
-    yaw = 2 * np.arctan2(a[:, 6], a[:, 7])
-    return a[:, 0], np.column_stack([a[:, 1], a[:, 2], yaw])
+    return tum.write_tum(path, run.times, run.truth, "base_link in map = storey frame")
 
 
 def describe(run: SimRun, **extra: Any) -> dict[str, Any]:

@@ -143,7 +143,7 @@ def test_evaluate_reads_tum_and_reports_ate(run, tmp_path) -> None:
     from typer.testing import CliRunner
 
     from bimloc.cli import app
-    from bimloc.localizer.evaluate import write_tum
+    from bimloc.tum import write_tum
 
     est = run.scan_truth.copy()
     est[:, 1] += 0.02  # 2 cm sideways everywhere

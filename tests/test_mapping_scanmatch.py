@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 
-from bimloc.mapping import se2
+from bimloc import se2
 from bimloc.mapping.config import GridConfig, MatchConfig
 from bimloc.mapping.grid import beams, build_grid
 from bimloc.mapping.scanmatch import Reference, correlative, icp, match
@@ -23,7 +23,7 @@ def room(n: int = 400) -> np.ndarray:
 def test_icp_recovers_a_small_motion() -> None:
     ref = Reference.build(room())
     true = np.array([0.12, -0.08, 0.05])
-    src = se2.apply(se2.inverse(true), room(380) + np.random.default_rng(0).normal(0, 0.005, (378, 2)))
+    src = se2.from_frame(se2.inverse(true), room(380) + np.random.default_rng(0).normal(0, 0.005, (378, 2)))
     m = icp(src, ref, np.zeros(3), MatchConfig())
     assert np.abs(m.pose[:2] - true[:2]).max() < 0.01 and abs(m.pose[2] - true[2]) < 0.005
     assert m.good(MatchConfig())
@@ -33,7 +33,7 @@ def test_correlative_search_reaches_beyond_icp_basin() -> None:
     cfg = MatchConfig()
     ref = Reference.build(room())
     true = np.array([0.7, 0.5, 0.4])
-    src = se2.apply(se2.inverse(true), room(380))
+    src = se2.from_frame(se2.inverse(true), room(380))
     start, score = correlative(src, ref.points, np.zeros(3), 1.0, 0.5, cfg)
     assert np.abs(start[:2] - true[:2]).max() < 0.1 and score > 0.5
     m = match(src, ref, np.zeros(3), cfg, 1.0, 0.5)

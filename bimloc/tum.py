@@ -1,0 +1,49 @@
+"""Planar trajectories as TUM files (``t x y z qx qy qz qw``), the format evo reads: one reader
+and one writer for the simulator's ground truth and the localizer's estimates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bimloc.errors import BimlocError
+
+
+def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray, comment: str = "") -> Path:
+    """Write (n,) times and (n, 3) poses; written beside and renamed, so never half a file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    poses = np.asarray(poses, float)
+    half = poses[:, 2] / 2
+    head = f"# t x y z qx qy qz qw{f'  ({comment})' if comment else ''}\n"
+    body = "".join(
+        f"{t:.9f} {x:.6f} {y:.6f} 0 0 0 {np.sin(h):.9f} {np.cos(h):.9f}\n"
+        for t, (x, y, _), h in zip(np.asarray(times, float), poses, half, strict=True)
+    )
+    tmp = p.with_name(f".{p.name}.partial")
+    tmp.write_text(head + body)
+    tmp.replace(p)
+    return p
+
+
+def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(times, poses (n, 3)) from a TUM file; comments and blank lines are skipped."""
+    p = Path(path)
+    if not p.exists():
+        raise BimlocError("trajectory file not found", p)
+    rows = []
+    for k, line in enumerate(p.read_text().splitlines(), 1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.replace(",", " ").split()
+        try:
+            t, x, y, _z, qx, qy, qz, qw = map(float, parts[:8])
+        except ValueError:
+            raise BimlocError(f"line {k}: expected 't x y z qx qy qz qw'", p) from None
+        rows.append((t, x, y, np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))))
+    if not rows:
+        raise BimlocError("no poses in trajectory file", p)
+    a = np.array(rows)
+    return a[:, 0], a[:, 1:]
