@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 from typing import Annotated
 
@@ -38,8 +37,7 @@ def run_scenario(
     try:
         features = storey_features(gs, storey)
     finally:
-        with contextlib.suppress(RuntimeError):  # EmbeddedStore.close flushes, refused read-only
-            gs.close()
+        gs.close()
     run = simulate(features, cfg, seed)
     write_bag(run, out, fmt, overwrite=overwrite)
     side = companion_path(out)
