@@ -1,8 +1,9 @@
 """The catalog entry that makes an ingested model visible, and the listing of what is stored.
 
-The entry (``<model> a blc:Model ; blc:complete true ...`` in ``CATALOG_GRAPH``) is written in
-the same transaction as the model's graphs (see ``EmbeddedStore.replace_graphs``), so a model
-is listed exactly when its graphs are complete.
+The entry (``<model> a blc:Model ; blc:complete true ...`` in ``CATALOG_GRAPH``) is the commit
+marker: a first ingest records its graphs as ``blc:pendingGraph``, bulk-loads them and writes
+the entry last (``EmbeddedStore.recover`` drops pending graphs after a crash); a re-ingest is one
+SPARQL update of the difference. So a model is listed exactly when its graphs are complete.
 """
 
 from __future__ import annotations

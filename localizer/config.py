@@ -72,7 +72,6 @@ class HorizonConfig:
     min_poses: int = 3  # never fewer keyframes than this
     max_poses: int = 12  # never more, whatever N says
     drop_batch: int = 3  # drop at least this many keyframes at once (each drop marginalises)
-    map_points_as_variables: bool = True  # corners / column vertices as variables with priors
     # a wall face that misfits gets a normal-offset variable with a robust prior, for the run:
     # "misfit" (only those), "all" (every face: softens every wall), "off"
     wall_offsets: str = "misfit"
