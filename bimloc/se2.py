@@ -4,6 +4,8 @@ yaw in radians counter-clockwise. Plain numpy: per scan this is cheaper than a G
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 Pose = np.ndarray  # shape (..., 3): x, y, yaw
@@ -17,6 +19,10 @@ def wrap(a: np.ndarray | float) -> np.ndarray:
 def compose(a: Pose, b: Pose) -> Pose:
     """a ⊕ b: b expressed in a's frame, taken to a's parent frame."""
     a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.ndim == 1 and b.ndim == 1:  # the localizer's per-scan case: plain floats are ~5x faster
+        c, s = math.cos(a[2]), math.sin(a[2])
+        yaw = (a[2] + b[2] + math.pi) % (2 * math.pi) - math.pi
+        return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], yaw])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
@@ -25,6 +31,11 @@ def compose(a: Pose, b: Pose) -> Pose:
 
 def inverse(a: Pose) -> Pose:
     a = np.asarray(a, float)
+    if a.ndim == 1:
+        c, s = math.cos(a[2]), math.sin(a[2])
+        return np.array(
+            [-c * a[0] - s * a[1], s * a[0] - c * a[1], (math.pi - a[2]) % (2 * math.pi) - math.pi]
+        )
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = -c * a[..., 0] - s * a[..., 1]
     y = s * a[..., 0] - c * a[..., 1]
