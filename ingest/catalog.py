@@ -9,7 +9,7 @@ SPARQL update of the difference. So a model is listed exactly when its graphs ar
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import datetime, timezone
 from pathlib import Path
 
 import pyoxigraph as ox
@@ -35,7 +35,7 @@ def entry(
 ) -> bytes:
     """N-Triples of one model's catalog entry; ``graphs`` maps graph IRI -> triple count."""
     m = ox.NamedNode(model_iri(model_id))
-    when = when or datetime.now(UTC)
+    when = when or datetime.now(timezone.utc)
     triples = [
         ox.Triple(m, ox.NamedNode(O.RDF + "type"), ox.NamedNode(MODEL)),
         ox.Triple(m, ox.NamedNode(O.RDFS + "label"), ox.Literal(model_id)),

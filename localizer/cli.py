@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from datetime import UTC, datetime
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated
 
@@ -61,7 +61,7 @@ def localize(
         try:
             storey_iri = qmap.resolve_storey(gs, storey)
             min_face = min_face_length(gs, storey_iri)
-            rid = run_id or f"{bag.stem}-{datetime.now(UTC).strftime('%Y%m%dT%H%M%S')}"
+            rid = run_id or f"{bag.stem}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')}"
             writer = RunWriter(gs, rid, bag, storey_iri, dataclasses.asdict(cfg))
 
             def source(x: float, y: float, r: float):

@@ -7,7 +7,11 @@ horizon) and the Hokuyo UTM-30LX datasheet for the sensor noise.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar

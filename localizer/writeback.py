@@ -8,7 +8,7 @@ written last; a run without it is incomplete (``bimloc explain`` says so).
 from __future__ import annotations
 
 import json
-from datetime import UTC, datetime
+from datetime import datetime, timezone
 from pathlib import Path
 
 import pyoxigraph as ox
@@ -35,7 +35,7 @@ def _n(x: float) -> ox.Literal:
 
 
 def _dt(stamp: float) -> ox.Literal:
-    return ox.Literal(datetime.fromtimestamp(stamp, UTC).isoformat(), datatype=XSD_DT)
+    return ox.Literal(datetime.fromtimestamp(stamp, timezone.utc).isoformat(), datatype=XSD_DT)
 
 
 def run_exists(store: GraphStore, run_id: str) -> bool:
@@ -56,7 +56,7 @@ class RunWriter:
         self._buf: list[ox.Quad] = []
         g, r = self.graph, self.run
         bag_node = ox.NamedNode(Path(bag).resolve().as_uri())
-        now = ox.Literal(datetime.now(UTC).isoformat(), datatype=XSD_DT)
+        now = ox.Literal(datetime.now(timezone.utc).isoformat(), datatype=XSD_DT)
         cat = ox.NamedNode(O.CATALOG_GRAPH)
         self.store.add_quads(
             [
@@ -128,7 +128,7 @@ class RunWriter:
         """Flush, then mark the run complete: the marker goes in its own, last transaction."""
         self.flush()
         g = self.graph
-        end = ox.Literal(datetime.now(UTC).isoformat(), datatype=XSD_DT)
+        end = ox.Literal(datetime.now(timezone.utc).isoformat(), datatype=XSD_DT)
         self.store.add_quads(
             [
                 ox.Quad(self.run, ox.NamedNode(O.PROV + "endedAtTime"), end, g),

@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
             feats = storey_features(gs, storey_iri)
             mc = map_and_compare(seq, feats, np.array(initial_pose, float), cfg)
             rep = report(mc, str(bag), storey_iri)
-            cid = comparison_id or f"{bag.name}-{dt.datetime.now(dt.UTC).strftime('%Y%m%dT%H%M%S')}"
+            cid = comparison_id or f"{bag.name}-{dt.datetime.now(dt.timezone.utc).strftime('%Y%m%dT%H%M%S')}"
             rep["comparison"] = W.write_comparison(gs, mc.comparison, cid, bag, storey_iri, started)
             rep["graph"] = comparison_graph(cid)
             proposed = sorted(

@@ -3,7 +3,10 @@ tables are named like the fields of :class:`MappingConfig` (``[slam]``, ``[match
 
 from __future__ import annotations
 
-import tomllib
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 

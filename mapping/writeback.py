@@ -22,7 +22,7 @@ def _d(v: float) -> ox.Literal:
 
 
 def now() -> ox.Literal:
-    return ox.Literal(dt.datetime.now(dt.UTC).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime"))
+    return ox.Literal(dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime"))
 
 
 def storey_crs(store: GraphStore, storey_iri: str) -> str | None:

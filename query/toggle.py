@@ -169,7 +169,7 @@ def _apply(
         "sensor": ox.NamedNode(sensor),
         "agent": ox.NamedNode(f"{O.BASE}agent/{O.slug(name)}"),
         "agentName": ox.Literal(name),
-        "time": ox.Literal(dt.datetime.now(dt.UTC).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")),
+        "time": ox.Literal(dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")),
         "toggles": ox.NamedNode(O.TOGGLE_GRAPH),
     }
     if undoes:
