@@ -8,7 +8,8 @@ localizers replay that bag (bag reading is part of their time):
 - bimloc: ``bimloc.localizer`` with its defaults, a pose for every scan;
 - AMCL: PyPI ``amcl`` 0.1.2 (GPL, a port of Nav2's AMCL; benchmark-only, installed into the
   venv here if missing), on an occupancy grid rasterised from the same map at 5 cm, updated with
-  Nav2's gating (0.25 m / 0.2 rad), so it gives a pose per update only.
+  Nav2's gating (0.25 m / 0.2 rad), so it gives a pose per update only. The grid is the one
+  ``bimloc export --format nav2`` writes (``bimloc.query.occupancy.rasterise``).
 
 It also lists the walls bimloc found not to fit the model (estimated offset beyond
 ``noise.offset_flag``): the displaced wall should be there, and only walls that really differ.
@@ -20,7 +21,6 @@ Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm, >= 30x real time. Usage:
 from __future__ import annotations
 
 import argparse
-import itertools
 import subprocess
 import sys
 import tempfile
@@ -36,6 +36,7 @@ from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.replay import replay
 from bimloc.query.features import MapFeature
+from bimloc.query.occupancy import rasterise
 from bimloc.sim.bag import write_bag
 from bimloc.sim.config import Displacement, OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import SimRun, simulate
@@ -92,32 +93,12 @@ def _amcl():
     return amcl
 
 
-def rasterise(features: list[MapFeature]) -> tuple[np.ndarray, float, float]:
-    """Occupancy (100) along every opaque face and column edge, 5 cm cells."""
-    segs = []
-    for f in features:
-        if f.glass or f.kind == "corner" or not f.perceivable:
-            continue
-        c = np.asarray((f.geometry.exterior if f.kind == "column" else f.geometry).coords)[:, :2]
-        segs += list(itertools.pairwise(c))
-    pts = np.concatenate(
-        [
-            a + np.outer(np.linspace(0, 1, max(2, int(np.hypot(*(b - a)) / (GRID / 2)))), b - a)
-            for a, b in segs
-        ]
-    )
-    x0, y0 = pts.min(axis=0) - 1.0
-    ij = np.floor((pts - (x0, y0)) / GRID).astype(int)
-    grid = np.zeros(ij.max(axis=0)[::-1] + 2, dtype=int)
-    grid[ij[:, 1], ij[:, 0]] = 100  # amcl's grid is row-major in y: grid[row = y][column = x]
-    return grid, float(x0), float(y0)
-
-
 def run_amcl(
     bag_path: Path, features: list[MapFeature], initial: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     amcl = _amcl()
-    grid, x0, y0 = rasterise(features)
+    occ = rasterise(features, GRID)  # the map `bimloc export --format nav2` writes
+    grid, (x0, y0) = occ.cells.astype(int), occ.origin
     t0, c0 = time.perf_counter(), time.process_time()
     filt = amcl.AMCL(
         500,

@@ -19,7 +19,7 @@ from bimloc import ontology as O
 from bimloc.errors import BimlocError, StoreBusyError
 from bimloc.query.store import GraphStore, open_store
 
-FORMATS = ("jsonld", "ttl", "nq", "geojson")
+FORMATS = ("jsonld", "ttl", "nq", "geojson", "nav2")
 
 _MAP_GRAPHS = (
     O.sparql_prefixes()
@@ -200,6 +200,48 @@ def geojson(store: GraphStore, graphs: list[str]) -> dict[str, dict]:
     return out
 
 
+def nav2(
+    location: str, out: Path, model: str | None = None, storey: str | None = None, resolution: float = 0.05
+) -> list[Path]:
+    """One Nav2 map_server YAML + PGM per storey (or only ``storey``) in ``out``: the perceivable
+    geometry rasterised by :func:`bimloc.query.occupancy.rasterise`, in the storey frame."""
+    from bimloc.query.map import resolve_storey, storey_features
+    from bimloc.query.occupancy import rasterise, write_nav2
+
+    store = _open_existing(location)
+    try:
+        if storey is not None:
+            iri = resolve_storey(store, storey)
+            storeys = [(storey, iri)]
+        else:
+            storeys = []
+            for g in map_graphs(store, model):
+                rows = store.query(_STOREYS, {"g": ox.NamedNode(g)})
+                assert isinstance(rows, list)
+                storeys += [
+                    (r["label"].value if "label" in r else r["storey"].value, r["storey"].value) for r in rows
+                ]
+        written, names = [], set()
+        for label, iri in storeys:
+            feats = storey_features(store, iri)
+            if storey is None and not any(
+                f.perceivable and f.kind != "corner" and not f.glass for f in feats
+            ):
+                continue  # a storey without walls (a roof level, a site) has no map to navigate
+            name = O.slug(label) if O.slug(label) not in names else O.slug(iri)
+            names.add(name)
+            written.append(write_nav2(rasterise(feats, resolution), out, name))
+        return written
+    finally:
+        store.close()
+
+
+def _open_existing(location: str) -> GraphStore:
+    if not Path(location).exists() and not location.startswith(("http://", "https://")):
+        raise BimlocError("no such store", location)
+    return _open(location)
+
+
 def _open(location: str) -> GraphStore:
     try:
         return open_store(location)
@@ -209,11 +251,11 @@ def _open(location: str) -> GraphStore:
 
 def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[str, dict]:
     """The map serialised as ``fmt``; for geojson, FeatureCollections by storey."""
-    if fmt not in FORMATS:
-        raise BimlocError(f"unknown export format {fmt!r} (choose from {', '.join(FORMATS)})")
-    if not Path(location).exists() and not location.startswith(("http://", "https://")):
-        raise BimlocError("no such store", location)
-    store = _open(location)
+    if fmt not in FORMATS or fmt == "nav2":
+        raise BimlocError(
+            f"unknown export format {fmt!r} (choose from {', '.join(FORMATS[:-1])}; nav2: see nav2())"
+        )
+    store = _open_existing(location)
     try:
         graphs = map_graphs(store, model)
         if fmt == "geojson":
@@ -252,13 +294,29 @@ def register(app: typer.Typer) -> None:
     @app.command("export")
     def export_cmd(
         store: Annotated[str, typer.Option("--store", help="store directory or SPARQL endpoint URL")],
-        fmt: Annotated[str, typer.Option("--format", "-f", help="jsonld | ttl | nq | geojson")] = "jsonld",
+        fmt: Annotated[
+            str, typer.Option("--format", "-f", help="jsonld | ttl | nq | geojson | nav2")
+        ] = "jsonld",
         model: Annotated[str | None, typer.Option("--model", help="one model's map (default: all)")] = None,
         output: Annotated[
-            Path | None, typer.Option("-o", "--output", help="file (geojson: directory for several storeys)")
+            Path | None,
+            typer.Option(
+                "-o", "--output", help="file (geojson: directory for several storeys; nav2: directory)"
+            ),
         ] = None,
+        storey: Annotated[str | None, typer.Option(help="nav2: only this storey (name or IRI)")] = None,
+        resolution: Annotated[float, typer.Option(help="nav2: cell size, m")] = 0.05,
     ) -> None:
-        """Write the robot map as JSON-LD (the paper's property graph), Turtle, N-Quads or GeoJSON."""
+        """Write the robot map as JSON-LD (the paper's property graph), Turtle, N-Quads, GeoJSON,
+        or Nav2 map_server maps (YAML + PGM per storey, perceivable geometry)."""
+        if fmt == "nav2":
+            if output is None:
+                raise BimlocError("--format nav2 writes a YAML + PGM per storey: pass -o DIRECTORY")
+            maps = nav2(store, output, model, storey, resolution)
+            if not maps:
+                raise BimlocError("no storey has perceivable walls or columns to rasterise", store)
+            typer.echo(f"{output}: {len(maps)} Nav2 maps ({', '.join(m.stem for m in maps)})", err=True)
+            return
         result = export(store, fmt, model)
         if isinstance(result, dict):
             _write_geojson(result, output)
