@@ -37,6 +37,13 @@ class TrajectoryConfig:
     waypoints: tuple[tuple[float, float], ...] = ()  # closed loop through these instead
     direction: str = "ccw"  # "ccw" | "cw" round the wall-following loop
     rate: float = 50.0  # Hz: ground truth and odometry sample rate
+    # "loop": the wall-following (or waypoint) loop; "route": an open drive through free space from
+    # goal to goal (``waypoints`` in order, else random goals), stopping at each goal and turning
+    # on the spot towards the next leg (an out-and-back at a dead end is a U-turn in place)
+    mode: str = "loop"
+    max_yaw_accel: float = 1.0  # rad/s^2: ramps the yaw rate of a turn on the spot
+    uturns: int = 2  # random routes: at least this many goals where the robot turns back (> 150 deg)
+    grid: float = 0.1  # m: cell of the free-space grid random routes are planned on
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +57,7 @@ class LidarConfig:
     range_min: float = 0.1
     range_max: float = 30.0
     noise_sigma: float = 0.015  # m, Gaussian on the true range
+    noise_range: float = 0.0  # fraction of the range added to noise_sigma (far returns are worse)
     dropout_prob: float = 0.003  # per beam: no return, published as +inf (REP-117)
     nan_prob: float = 0.0005  # per beam: erroneous measurement, published as NaN (REP-117)
     grazing_deg: float = 82.0  # incidence beyond this returns nothing (+inf)
@@ -72,6 +80,9 @@ class OdometryConfig:
     yaw_rate_bias: float = 0.0  # rad/s (gyro-like bias, also while standing)
     sigma_xy: float = 0.01  # m per sqrt(m) driven
     sigma_yaw: float = 0.005  # rad per sqrt(m) driven
+    # turning on the spot: the wheels slip, so the rotation is the worst part of wheel odometry
+    sigma_yaw_turn: float = 0.0  # rad per sqrt(rad) turned
+    turn_slip: float = 0.0  # m of false translation per rad turned (true translation is zero)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,6 +104,10 @@ class WorldConfig:
     displaced: tuple[Displacement, ...] = ()
     displaced_random: int = 0  # how many further random walls to displace
     displaced_range: tuple[float, float] = (0.1, 0.5)  # metres, random offset magnitude
+    # one side of a two-walled corridor moved (into it), the facing wall left where modelled
+    displaced_corridor: int = 0
+    # walls facing a displaced wall across free space that are glass as built (see through)
+    glass_opposite: int = 0
     missing_ids: tuple[str, ...] = ()  # walls modelled but not built
     missing_random: int = 0
     clutter: int = 0  # furniture boxes not in the model, beside the path
@@ -101,6 +116,9 @@ class WorldConfig:
     partition_length: tuple[float, float] = (1.0, 2.5)
     people: int = 0  # people walking through the beam (two legs each)
     people_speed: float = 1.0  # m/s
+    # "lane": everybody walks one offset copy of the robot's loop; "own": each person walks their
+    # own route between random points of the free space, back and forth
+    people_paths: str = "lane"
     leg_radius: float = 0.06
     max_cap: float = 0.6  # m: wall end caps closing a wall's two faces up to this thickness
 
@@ -174,8 +192,21 @@ def validate(cfg: SimConfig) -> None:
         (t.max_yaw_rate > 0 and t.max_accel > 0, "trajectory.max_yaw_rate and max_accel must be > 0"),
         (t.rate > 0, "trajectory.rate must be > 0"),
         (t.direction in ("ccw", "cw"), "trajectory.direction must be 'ccw' or 'cw'"),
+        (t.mode in ("loop", "route"), "trajectory.mode must be 'loop' or 'route'"),
+        (
+            t.max_yaw_accel > 0 and t.uturns >= 0 and t.grid > 0,
+            "trajectory.max_yaw_accel, grid > 0, uturns >= 0",
+        ),
+        (
+            cfg.world.people_paths in ("lane", "own"),
+            "world.people_paths must be 'lane' or 'own'",
+        ),
+        (lid.noise_range >= 0, "lidar.noise_range must be >= 0"),
         (len(t.start) in (0, 2, 3), "trajectory.start must be [x, y] or [x, y, yaw]"),
-        (len(t.waypoints) == 0 or len(t.waypoints) >= 3, "trajectory.waypoints needs at least 3 points"),
+        (
+            len(t.waypoints) == 0 or len(t.waypoints) >= (2 if t.mode == "route" else 3),
+            "trajectory.waypoints needs at least 3 points (2 for a route)",
+        ),
         (lid.beams >= 2 and 0 < lid.fov_deg <= 360, "lidar.beams >= 2 and 0 < lidar.fov_deg <= 360"),
         (0 <= lid.range_min < lid.range_max, "lidar.range_min must be below lidar.range_max"),
         (lid.rate > 0 and lid.noise_sigma >= 0, "lidar.rate > 0 and lidar.noise_sigma >= 0"),

@@ -1,6 +1,9 @@
 """Wheel odometry that drifts like a real one: each true step, seen in the robot frame, is scaled
 (``scale_error``), its rotation scaled and biased (``yaw_scale_error``, ``heading_bias`` per
 metre, ``yaw_rate_bias`` per second) and perturbed by a random walk growing with distance.
+On the spot the wheels slip: a turn's rotation gets its own noise (``sigma_yaw_turn``) and the
+odometry reports a small translation where there was none (``turn_slip``, along one direction of
+the body fixed per run: the true centre of rotation is not midway between the wheels).
 The odometry frame starts at the origin (``odom`` = where the robot was switched on)."""
 
 from __future__ import annotations
@@ -40,6 +43,11 @@ def simulate_odometry(
     noise_yaw = rng.normal(0.0, 1.0, ds.shape) * cfg.sigma_yaw * np.sqrt(ds)
     m_steps = steps * (1.0 + cfg.scale_error) + noise_xy
     m_dyaw = dyaw * (1.0 + cfg.yaw_scale_error) + cfg.heading_bias * ds + cfg.yaw_rate_bias * dt + noise_yaw
+    if cfg.sigma_yaw_turn or cfg.turn_slip:
+        turned = np.abs(dyaw)
+        m_dyaw += rng.normal(0.0, 1.0, ds.shape) * cfg.sigma_yaw_turn * np.sqrt(turned)
+        u = rng.normal(0.0, 1.0, 2)
+        m_steps += np.outer(turned * cfg.turn_slip, u / np.hypot(*u))
     odom = integrate(m_steps, m_dyaw)
     twist = np.zeros((len(times), 2))
     twist[1:, 0] = m_steps[:, 0] / np.maximum(dt, 1e-9)

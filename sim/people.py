@@ -1,6 +1,8 @@
-"""People walking through the beam (the paper's third run): each walks along the robot's loop,
-offset to one side, either way round, at walking speed; the 2D LiDAR close to the floor sees
-two legs swinging in gait."""
+"""People walking through the beam (the paper's third run), two legs swinging in gait as the
+2D LiDAR close to the floor sees them. Either all walk one offset copy of the robot's loop,
+either way round (``people_paths = "lane"``), or each walks their own route through the free
+space, between two random places, back and forth (``"own"``): they cross the robot's path,
+come towards it in corridors and step out of doors, as people in an office do."""
 
 from __future__ import annotations
 
@@ -58,15 +60,72 @@ def walkers(
     return picked, info
 
 
+WALK = (8.0, 40.0)  # m: path cost range of a person's own route
+
+
+def own_routes(
+    grid, n: int, speed: float, rng: np.random.Generator
+) -> tuple[list[LineString], list[dict[str, Any]]]:
+    """Each person's own route on the free-space ``grid`` (a :class:`~bimloc.sim.freespace.FreeGrid`
+    for a person's width), walked back and forth from a random point of it."""
+    from bimloc.sim.freespace import resample, trace
+
+    if not n:
+        return [], []
+    cells = np.flatnonzero(grid.inside)
+    routes, info = [], []
+    for i in range(n):
+        for _attempt in range(20):
+            a = int(cells[rng.integers(len(cells))])
+            dist, pred = grid.distances(a)
+            far = cells[(dist[cells] >= WALK[0]) & (dist[cells] <= WALK[1])]
+            if len(far):
+                break
+        else:
+            far = cells[np.isfinite(dist[cells]) & (dist[cells] > 1.0)]
+        if not len(far):
+            return routes, info
+        b = int(far[rng.integers(len(far))])
+        line = LineString(resample(grid.centre(trace(pred, a, b)), 0.1))
+        routes.append(line)
+        info.append(
+            {
+                "kind": "person",
+                "id": f"person:{i}",
+                "start_s": float(rng.uniform(0, 2 * line.length)),
+                "direction": 1,
+                "speed": float(speed * rng.uniform(0.8, 1.2)),
+                "back_and_forth": True,
+                "route": [list(map(float, line.coords[0])), list(map(float, line.coords[-1]))],
+            }
+        )
+    return routes, info
+
+
+def _walked(p: dict[str, Any], L: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Arc length along the route and walking direction (+1 / -1) at ``times``."""
+    u = p["start_s"] + p["direction"] * p["speed"] * times
+    if not p.get("back_and_forth"):
+        return np.mod(u, L), np.full(len(times), float(p["direction"]))
+    u = np.mod(u, 2 * L)
+    return np.where(u < L, u, 2 * L - u), np.where(u < L, 1.0, -1.0)
+
+
 def legs(lanes: list[LineString], people: list[dict[str, Any]], times: np.ndarray) -> np.ndarray:
     """Leg centres ``(len(times), 2 * len(people), 2)`` at each time."""
     out = np.zeros((len(times), 2 * len(people), 2))
     for j, (path, p) in enumerate(zip(lanes, people, strict=True)):
         L = path.length
-        s = np.mod(p["start_s"] + p["direction"] * p["speed"] * times, L)
+        s, way = _walked(p, L, times)
         here = shapely.get_coordinates(shapely.line_interpolate_point(path, s))
-        ahead = shapely.get_coordinates(shapely.line_interpolate_point(path, np.mod(s + 0.1, L)))
-        t = (ahead - here) * p["direction"]
+        if path.is_ring:
+            back, ahead = s, np.mod(s + 0.1, L)
+        else:
+            back, ahead = np.clip(s - 0.1, 0.0, L), np.clip(s + 0.1, 0.0, L)
+        t = shapely.get_coordinates(shapely.line_interpolate_point(path, ahead)) - shapely.get_coordinates(
+            shapely.line_interpolate_point(path, back)
+        )
+        t *= way[:, None]
         t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
         nrm = np.column_stack([-t[:, 1], t[:, 0]])
         body = here

@@ -12,13 +12,15 @@ from typing import Any
 
 import numpy as np
 import shapely
+from shapely.geometry import Point
 
 from bimloc.query.features import MapFeature
 from bimloc.sim import people as P
 from bimloc.sim import sensor
 from bimloc.sim.config import SimConfig, validate
+from bimloc.sim.freespace import free_grid
 from bimloc.sim.odometry import simulate_odometry
-from bimloc.sim.trajectory import Motion, footprint, plan
+from bimloc.sim.trajectory import DOORS, Motion, footprint, free_region, plan
 from bimloc.sim.world import World, add_unmodelled, build_world
 
 
@@ -70,21 +72,32 @@ class SimRun:
         return np.column_stack([x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]])
 
 
+def model_world(features: Sequence[MapFeature], cfg: SimConfig) -> World:
+    """The world with only the named (not the random) as-built changes."""
+    quiet = replace(cfg.world, displaced_random=0, missing_random=0, displaced_corridor=0, glass_opposite=0)
+    return build_world(features, quiet, np.random.default_rng(0))
+
+
 def seen_walls(
-    features: Sequence[MapFeature], cfg: SimConfig, min_hits: int = 200
+    features: Sequence[MapFeature],
+    cfg: SimConfig,
+    min_hits: int = 200,
+    model: World | None = None,
+    motion: Motion | None = None,
 ) -> tuple[list[str], list[str]]:
     """GlobalIds of the modelled walls the robot's LiDAR sees along its planned loop: (inner,
     outer). Random displacements pick from both, removals from the inner ones only, so every
-    perturbation is observable and a removal does not open the building."""
-    model = build_world(
-        features, replace(cfg.world, displaced_random=0, missing_random=0), np.random.default_rng(0)
-    )
-    motion = plan(model.lines(), cfg.trajectory)
+    perturbation is observable and a removal does not open the building. ``model`` and
+    ``motion``: the model world and the motion planned in it, if already at hand."""
+    model = model or model_world(features, cfg)
+    motion = motion or plan(model.lines(), cfg.trajectory)
     poses, _, _ = motion.sample(np.arange(0.0, motion.duration, 0.5))
     _, _, hit = sensor.true_ranges(poses, model.lidar_segments, np.zeros((len(poses), 0, 2)), 0.0, cfg.lidar)
     owner = model.owner[model.visible][hit[hit >= 0]]
     counts = np.bincount(owner, minlength=len(model.labels))
-    outline = footprint(model.lines()).exterior
+    # the outline closed over the widest door that still keeps it inside the building: a
+    # narrow closing leaves a facade with wide openings partly outside the outline
+    outline = max((footprint(model.lines(), d) for d in DOORS), key=lambda g: g.area).boundary
     seen = [(model.labels[i], i) for i in np.flatnonzero(counts >= min_hits)]
     segs = model.segments
     outer = {
@@ -95,6 +108,22 @@ def seen_walls(
     return [lab for lab, _ in seen if lab not in outer], [lab for lab, _ in seen if lab in outer]
 
 
+def _people_and_clutter(
+    world: World, motion: Motion, cfg: SimConfig, r_world: np.random.Generator, r_people: np.random.Generator
+) -> tuple[World, list, list[dict[str, Any]]]:
+    """Clutter beside the path and people: on one lane (clutter kept off it), or on their own
+    routes (planned after the clutter, round it)."""
+    w, clear = cfg.world, cfg.trajectory.robot_radius + 0.25
+    if w.people_paths == "own":
+        world = add_unmodelled(world, motion.path, clear, w, r_world)
+        region = free_region(world.lines(), P.HIP + w.leg_radius + 0.05, Point(motion.xy[0]))
+        lanes, people = P.own_routes(free_grid(region, 0.1), w.people, w.people_speed, r_people)
+        return world, lanes, people
+    lanes, people = P.walkers(motion.path, world.lines(), w.people, w.people_speed, r_people)
+    avoid = shapely.union_all([lane.buffer(P.HIP + w.leg_radius + 0.15) for lane in lanes]) if lanes else None
+    return add_unmodelled(world, motion.path, clear, w, r_world, avoid), lanes, people
+
+
 def simulate(
     features: Sequence[MapFeature], config: SimConfig | None = None, seed: int | None = None
 ) -> SimRun:
@@ -103,21 +132,22 @@ def simulate(
     cfg = config or SimConfig()
     validate(cfg)
     seed = cfg.seed if seed is None else seed
-    r_world, r_people, r_odom, r_lidar = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)
+    r_world, r_people, r_odom, r_lidar, r_route = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)
     )
     inner = outer = None
-    if cfg.world.displaced_random or cfg.world.missing_random:
-        inner, outer = seen_walls(features, cfg)
+    goals: tuple[tuple[float, float], ...] = ()
+    w = cfg.world
+    if w.displaced_random or w.missing_random or w.displaced_corridor or w.glass_opposite:
+        # the route is drawn in the model; the random changes are picked among the walls it sees,
+        # then the same goals are driven to in the building as built
+        model = model_world(features, cfg)
+        motion = plan(model.lines(), cfg.trajectory, r_route)
+        goals = motion.goals
+        inner, outer = seen_walls(features, cfg, model=model, motion=motion)
     world = build_world(features, cfg.world, r_world, inner, outer)
-    motion = plan(world.lines(), cfg.trajectory)
-    lanes, people = P.walkers(motion.path, world.lines(), cfg.world.people, cfg.world.people_speed, r_people)
-    avoid = (
-        shapely.union_all([lane.buffer(P.HIP + cfg.world.leg_radius + 0.15) for lane in lanes])
-        if lanes
-        else None
-    )
-    world = add_unmodelled(world, motion.path, cfg.trajectory.robot_radius + 0.25, cfg.world, r_world, avoid)
+    motion = plan(world.lines(), cfg.trajectory, r_route, goals)
+    world, lanes, people = _people_and_clutter(world, motion, cfg, r_world, r_people)
 
     duration = motion.duration + 1.0  # the robot also stands still for a second at the end
     rel = np.arange(0.0, duration, 1.0 / cfg.trajectory.rate)

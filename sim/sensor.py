@@ -91,9 +91,12 @@ def true_ranges(
 
 
 def measure(true_r: np.ndarray, cosinc: np.ndarray, cfg: LidarConfig, rng: np.random.Generator) -> np.ndarray:
-    """What the scanner reports: Gaussian noise, grazing and random dropouts (+inf), a few NaN,
+    """What the scanner reports: Gaussian noise (``noise_sigma`` plus ``noise_range`` of the
+    range), grazing and random dropouts (+inf), a few NaN,
     ``-inf`` below ``range_min``; float32 like the message."""
-    r = true_r + rng.normal(0.0, cfg.noise_sigma, true_r.shape)
+    fin = np.isfinite(true_r)
+    sigma = cfg.noise_sigma + cfg.noise_range * np.where(fin, true_r, 0.0)
+    r = true_r + rng.normal(0.0, 1.0, true_r.shape) * sigma
     r[~np.isfinite(true_r) | (r > cfg.range_max)] = np.inf
     r[cosinc < np.cos(np.deg2rad(cfg.grazing_deg))] = np.inf
     u = rng.random(true_r.shape)

@@ -1,5 +1,10 @@
 """A path a wheeled robot could drive through the storey, and its timing.
 
+Two kinds of drive (``TrajectoryConfig.mode``): a closed ``loop`` (below), or an open ``route``
+from goal to goal through the free space (planned on a grid, :mod:`bimloc.sim.freespace`), where
+the robot stops at every goal and turns on the spot towards the next leg: an out-and-back to a
+dead end is a U-turn in place, the manoeuvre wheel odometry gets most wrong.
+
 The free space is the building's outline (entrances closed) minus the as-built walls grown by
 the robot radius; the region holding the start (or the one with the most wall to follow) is
 followed at ``clearance`` from the walls (a wall-following loop, like a tele-operated run round
@@ -25,8 +30,10 @@ PAUSE = 1.0  # s standing still at the start and the end (lets a localizer settl
 
 @dataclass(frozen=True)
 class Motion:
-    """The planned motion. ``path`` is the geometric loop (one lap); the arrays are a dense
-    arc-length table ``s -> (x, y, yaw)`` with time ``t`` and speed ``v`` along it."""
+    """The planned motion. ``path`` is the geometric loop (one lap) or the whole route; the
+    arrays are a dense table over time ``t`` (strictly increasing, s from the end of the first
+    pause) of arc length ``s``, pose ``(x, y, yaw)`` and forward speed ``v``. During a turn on
+    the spot ``s`` and ``xy`` stay put while ``yaw`` changes."""
 
     path: LineString
     closed: bool
@@ -36,6 +43,9 @@ class Motion:
     yaw: np.ndarray  # unwrapped
     t: np.ndarray
     v: np.ndarray
+    goals: tuple[tuple[float, float], ...] = ()  # route: the goals driven to, in order
+    # route: (start, end, angle) of each turn on the spot, run time in s (first pause included)
+    turns: tuple[tuple[float, float, float], ...] = ()
 
     @property
     def duration(self) -> float:
@@ -49,13 +59,11 @@ class Motion:
         """Poses ``(n, 3)`` (x, y, yaw unwrapped), forward speed and yaw rate at ``times`` (s
         from the start)."""
         tt = np.asarray(times, float) - PAUSE
-        s = np.interp(tt, self.t, self.s)
-        x = np.interp(s, self.s, self.xy[:, 0])
-        y = np.interp(s, self.s, self.xy[:, 1])
-        yaw = np.interp(s, self.s, self.yaw)
+        x = np.interp(tt, self.t, self.xy[:, 0])
+        y = np.interp(tt, self.t, self.xy[:, 1])
+        yaw = np.interp(tt, self.t, self.yaw)
         v = np.interp(tt, self.t, self.v, left=0.0, right=0.0)
-        dyaw = np.gradient(self.yaw, self.s, edge_order=1)
-        w = np.interp(s, self.s, dyaw) * v
+        w = np.interp(tt, self.t, np.gradient(self.yaw, self.t), left=0.0, right=0.0)
         return np.column_stack([x, y, yaw]), v, w
 
 
@@ -234,9 +242,36 @@ def _profile(s: np.ndarray, kappa: np.ndarray, cfg: TrajectoryConfig) -> tuple[n
     return v, np.concatenate([[0.0], np.cumsum(dt)])
 
 
-def plan(obstacles: shapely.Geometry, cfg: TrajectoryConfig) -> Motion:
-    """The robot's motion through the as-built storey (``obstacles``: every physical surface)."""
+def leg_profile(
+    pts: np.ndarray, cfg: TrajectoryConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Arc length, unwrapped heading, speed and time along an open path of points ``DS`` apart,
+    from standstill to standstill."""
+    d = np.gradient(pts, axis=0)
+    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    kappa = np.abs(np.gradient(yaw, s))
+    pad = np.pad(kappa, 4, mode="edge")
+    kappa = np.max([pad[k : k + len(kappa)] for k in range(9)], axis=0)  # conservative |kappa|
+    v, t = _profile(s, kappa, cfg)
+    return s, yaw, v, t
+
+
+def plan(
+    obstacles: shapely.Geometry,
+    cfg: TrajectoryConfig,
+    rng: np.random.Generator | None = None,
+    goals: tuple[tuple[float, float], ...] = (),
+) -> Motion:
+    """The robot's motion through the as-built storey (``obstacles``: every physical surface).
+    A random route draws its goals from ``rng``; ``goals`` replays the goals of a route planned
+    before (in the model, before the as-built changes moved walls into its way)."""
     start = Point(cfg.start[:2]) if cfg.start else None
+    if cfg.mode == "route":
+        from bimloc.sim.route import plan_route
+
+        region = free_region(obstacles, cfg.robot_radius + 0.05, start)
+        return plan_route(region, obstacles, cfg, rng or np.random.default_rng(0), goals)
     if cfg.waypoints:
         ring = waypoint_loop(np.asarray(cfg.waypoints, float), obstacles, cfg)
     else:

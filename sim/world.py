@@ -20,7 +20,12 @@ from shapely.geometry import LineString, Polygon
 
 from bimloc.errors import BimlocError
 from bimloc.query.features import MapFeature
+from bimloc.sim import asbuilt as A
 from bimloc.sim.config import WorldConfig
+
+CORRIDOR = (1.2, 4.0)  # m: clear width of a two-walled corridor
+ACROSS = (1.0, 8.0)  # m: free space between a displaced wall and the glass wall facing it
+MIN_PASSAGE = 0.9  # m: a wall moved towards the one facing it leaves at least this much room
 
 
 @dataclass(frozen=True)
@@ -102,6 +107,47 @@ def _pick(ids: Sequence[str], n: int, rng: np.random.Generator, what: str) -> li
     return [ids[i] for i in sorted(rng.choice(len(ids), size=n, replace=False))] if n else []
 
 
+def _possible_shift(
+    g: str, offset: float, by_el: dict[str, list[np.ndarray]], els: A.Elements
+) -> np.ndarray | None:
+    """``offset`` along the wall's normal, or the other way if that way is blocked; None if both
+    would pass through another element."""
+    n = _normal(np.vstack(by_el[g]))
+    for vec in (offset * n, -offset * n):
+        if A.blocker(g, vec, els) is None:
+            return vec
+    return None
+
+
+def _facing_pair(
+    movable: Sequence[str],
+    taken: set[str],
+    kind: str,
+    gap: tuple[float, float],
+    offsets: tuple[float, float],
+    by_el: dict[str, list[np.ndarray]],
+    els: A.Elements,
+    rng: np.random.Generator,
+) -> tuple[str, str, np.ndarray]:
+    """A random wall ``g`` with a wall ``h`` facing it across ``gap`` metres of free space, and
+    a possible displacement of ``g``: into the corridor for ``kind == "corridor"`` (``h`` stays
+    where modelled), either way for ``"glass"`` (``h`` becomes glass)."""
+    free = [g for g in movable if g not in taken]
+    for i in rng.permutation(len(free)):
+        g = free[i]
+        for h, width, side in A.facing(g, els, gap, [x for x in free if x != g]):
+            room = width - MIN_PASSAGE
+            if room < offsets[0]:
+                continue
+            off = rng.uniform(offsets[0], min(offsets[1], room))
+            sign = side if kind == "corridor" else side * rng.choice([-1.0, 1.0])
+            vec = sign * off * A.frame(els.by_el[g]).n
+            if A.blocker(g, vec, els) is None:
+                return g, h, vec
+    what = "one side of a two-walled corridor" if kind == "corridor" else "a wall with a wall facing it"
+    raise BimlocError(f"world: found no {what} seen from the path that can be displaced")
+
+
 def build_world(
     features: Sequence[MapFeature],
     cfg: WorldConfig,
@@ -152,15 +198,45 @@ def build_world(
     )
     perturbations += [{"kind": "missing", "global_id": g} for g in missing]
 
+    full = {g: np.vstack([*faces, _caps(faces, cfg.max_cap)]) for g, faces in by_el.items()}
+    els = A.Elements(full)
     shifts: dict[str, np.ndarray] = {}
+    notes: dict[str, dict[str, Any]] = {}
     for d in cfg.displaced:
         n = _normal(np.vstack(by_el[d.global_id]))
         vec = np.array([d.dx or 0.0, d.dy or 0.0]) if d.dx is not None or d.dy is not None else d.offset * n
+        A.refuse_impossible(d.global_id, vec, els)
         shifts[d.global_id] = vec
     pool = [g for g in movable if g not in missing and g not in shifts]
     lo, hi = cfg.displaced_range
-    for g in _pick(pool, cfg.displaced_random, rng, "displace"):
-        shifts[g] = rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]) * _normal(np.vstack(by_el[g]))
+    picked = _pick(pool, cfg.displaced_random, rng, "displace")
+    spare = [g for g in pool if g not in picked]
+    for g in picked:
+        vec = _possible_shift(g, rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]), by_el, els)
+        while vec is None and spare:
+            g = spare.pop(int(rng.integers(len(spare))))
+            vec = _possible_shift(g, rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]), by_el, els)
+        if vec is None:
+            raise BimlocError(
+                f"world: cannot displace {cfg.displaced_random} random walls: the others would pass "
+                "through a wall or column"
+            )
+        shifts[g] = vec
+    keep = set(missing) | {g for g, v in glass.items() if v}
+    for kind, count, gap in (
+        ("corridor", cfg.displaced_corridor, CORRIDOR),
+        ("glass", cfg.glass_opposite, ACROSS),
+    ):
+        for _ in range(count):
+            g, h, vec = _facing_pair(movable, set(shifts) | keep, kind, gap, (lo, hi), by_el, els, rng)
+            shifts[g] = vec
+            keep.add(h)
+            notes[g] = {"corridor_opposite" if kind == "corridor" else "opposite_glass": h}
+            if kind == "glass":
+                glass[h] = True
+                perturbations.append(
+                    {"kind": "glass", "global_id": h, "modelled_as_glass": False, "opposite_of": g}
+                )
     for g, vec in shifts.items():
         n = _normal(np.vstack(by_el[g]))
         perturbations.append(
@@ -172,13 +248,14 @@ def build_world(
                 "offset": float(np.hypot(*vec)),
                 "normal_offset": float(vec @ n),
                 "normal": [float(n[0]), float(n[1])],
+                **notes.get(g, {}),
             }
         )
 
     segs_all, owner, visible = [], [], []
     labels = tuple(g for g in by_el if g not in missing)
     for i, g in enumerate(labels):
-        segs = np.vstack([*by_el[g], _caps(by_el[g], cfg.max_cap)])
+        segs = full[g]
         if g in shifts:
             segs = segs + np.tile(shifts[g], 2)
         segs_all.append(segs)

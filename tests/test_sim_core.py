@@ -160,7 +160,7 @@ def test_glass_is_invisible_and_blocks_nothing(features):
 
 
 def test_displaced_and_missing_walls_are_applied_and_listed(features):
-    cfg = _cfg(15.0, displaced=(Displacement("W-N", 0.25),), displaced_random=2, missing_random=1)
+    cfg = _cfg(15.0, displaced=(Displacement("W-E", 0.25),), displaced_random=2, missing_random=1)
     run = simulate(features, cfg, seed=4)
     kinds = {}
     for p in run.perturbations:
@@ -177,14 +177,16 @@ def test_displaced_and_missing_walls_are_applied_and_listed(features):
         moved = model + np.array([p["dx"], p["dy"]])
         gap = np.min(np.hypot(*(built[:, None] - moved[None]).transpose(2, 0, 1)), axis=1)
         assert gap.max() < 1e-9
-    north = next(p for p in kinds["displaced"] if p["global_id"] == "W-N")
-    assert np.isclose(abs(north["dy"]), 0.25) and north["dx"] == pytest.approx(0.0, abs=1e-12)
+    east = next(p for p in kinds["displaced"] if p["global_id"] == "W-E")
+    assert np.isclose(abs(east["dx"]), 0.25) and east["dy"] == pytest.approx(0.0, abs=1e-12)
     assert kinds["missing"][0]["global_id"] not in run.world.labels
     # random picks are walls the robot sees; removals only inner ones (the building stays closed)
     from bimloc.sim.scenario import seen_walls
 
     inner, outer = seen_walls(features, cfg)
-    assert {"I-S", "I-E", "I-N", "I-W"} >= set(inner) and {"W-S", "W-E", "W-N", "W-W"} >= set(outer)
+    # (the pilasters stand out of the outer walls' inner faces: seen, and inner)
+    assert {"I-S", "I-E", "I-N", "I-W", "C-1", "C-2"} >= set(inner)
+    assert {"W-S", "W-E", "W-N", "W-W"} >= set(outer)
     assert outer and kinds["missing"][0]["global_id"] in inner
     assert all(p["global_id"] in inner + outer for p in kinds["displaced"])
 
