@@ -42,11 +42,16 @@ def wall_prediction(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[flo
     return rho, float(se2.wrap(np.arctan2(n[1], n[0]) - pose[2])), n
 
 
-def _wall_candidates(seg: Segment, pose: np.ndarray, walls: list[VisibleWall], cfg: AssociateConfig):
+def _wall_candidates(
+    seg: Segment,
+    pose: np.ndarray,
+    walls: list[tuple[VisibleWall, float, float, np.ndarray]],
+    cfg: AssociateConfig,
+):
+    """The visible walls (with their predicted (rho, alpha) and normal) the segment could be."""
     ends = se2.from_frame(pose, np.stack([seg.p1, seg.p2]))
     out = []
-    for w in walls:
-        rho, alpha, n = wall_prediction(pose, w.a, w.b)
+    for w, rho, alpha, n in walls:
         dr, da = seg.rho - rho, float(se2.wrap(seg.alpha - alpha))
         if abs(dr) > cfg.distance_gate or abs(da) > cfg.angle_gate:
             continue
@@ -77,10 +82,11 @@ def associate_walls(
     feats: ScanFeatures, pose: np.ndarray, pred: Prediction, min_length: float, cfg: AssociateConfig
 ) -> list[Association]:
     by_face: dict[tuple[str, int], tuple[float, Association]] = {}
+    walls = [(w, *wall_prediction(pose, w.a, w.b)) for w in pred.walls]  # once per pose
     for seg in feats.segments:
         if seg.length < min_length:
             continue  # shorter segments may be doors, furniture, people: not trusted as walls
-        cands = _wall_candidates(seg, pose, pred.walls, cfg)
+        cands = _wall_candidates(seg, pose, walls, cfg)
 
         def same(c1, c2) -> bool:
             return abs(c1[2] - c2[2]) < cfg.same_line_distance and abs(c1[3] @ c2[3]) > 0.999

@@ -22,7 +22,8 @@ from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.extract import ScanFeatures, extract, scan_points
 from bimloc.localizer.horizon import Horizon, Keyframe
 from bimloc.localizer.lost import Event, LostMonitor, relocalise
-from bimloc.localizer.predict import MapGeometry, Prediction, Sensor, predict, prepare
+from bimloc.localizer.predict import GeometryCache, MapGeometry, Prediction, Sensor, predict, prepare
+from bimloc.localizer.rays import first_hits, first_hits_brute
 from bimloc.query.features import MapFeature
 
 MapSource = Callable[[float, float, float], list[MapFeature]]
@@ -47,6 +48,9 @@ class Localizer:
     min_face_length: float
     cfg: LocalizerConfig = field(default_factory=LocalizerConfig)
     on_keyframe_done: Callable[[Keyframe], None] | None = None  # a keyframe left the horizon
+    # the unoptimised visibility (every ray against every face, map arrays rebuilt per query):
+    # the oracle for tests and the speed benchmark's baseline, same results
+    reference: bool = False
 
     def __post_init__(self) -> None:
         self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)
@@ -54,6 +58,8 @@ class Localizer:
         self.detections: list[Detection] = []
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
         self._cache: tuple[np.ndarray, list[MapFeature], MapGeometry] | None = None
+        self._geometry_cache = GeometryCache()
+        self._caster = first_hits_brute if self.reference else first_hits
         self.odom_scale = 1.0
         self._cal_start: Keyframe | None = None
         self._cal = (0.0, 0.0)  # forgetting sums of estimated and odometry displacement
@@ -71,7 +77,7 @@ class Localizer:
             return pose
         features = self.query_perceivable_features_nearby(pose)
         scan_features = self.split_and_merge(scan)
-        visible = predict(self._geometry(features), pose, self.sensor)
+        visible = predict(self._geometry(features), pose, self.sensor, caster=self._caster)
         assocs = self.associate_map_to_sensor(scan_features, pose, visible)
         kf = self.add_pose_and_measurements(scan, pose, assocs)
         self.truncate_horizon_to_n_objects()
@@ -99,8 +105,10 @@ class Localizer:
         c = self.cfg
         if self._cache is not None and np.hypot(*(pose[:2] - self._cache[0])) < c.requery_distance:
             return self._cache[1]
-        feats = self.map_source(float(pose[0]), float(pose[1]), c.query_radius + c.requery_distance)
-        self._cache = (pose[:2].copy(), feats, prepare(feats))
+        radius = c.query_radius + c.requery_distance
+        feats = self.map_source(float(pose[0]), float(pose[1]), radius)
+        geo = prepare(feats) if self.reference else self._geometry_cache.prepare(feats, pose[:2], radius)
+        self._cache = (pose[:2].copy(), feats, geo)
         return feats
 
     def _geometry(self, features: list[MapFeature]) -> MapGeometry:

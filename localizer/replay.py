@@ -55,8 +55,13 @@ def replay(
     cfg: LocalizerConfig,
     on_keyframe_done: Callable[[Keyframe], None] | None = None,
     progress: Callable[[int], None] | None = None,
+    reference: bool = False,
 ) -> ReplayResult:
-    loc = Localizer(map_source, bag.sensor, np.asarray(initial_pose, float), min_face, cfg, on_keyframe_done)
+    """Every scan of the bag through one :class:`Localizer` (``reference``: its unoptimised
+    visibility path, for comparisons)."""
+    loc = Localizer(
+        map_source, bag.sensor, np.asarray(initial_pose, float), min_face, cfg, on_keyframe_done, reference
+    )
     times, poses = np.empty(bag.count), np.empty((bag.count, 3))
     t0, c0 = time.perf_counter(), time.process_time()
     n = 0
