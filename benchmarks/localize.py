@@ -15,7 +15,11 @@ It also lists the walls bimloc found not to fit the model (estimated offset beyo
 ``noise.offset_flag``): the displaced wall should be there, and only walls that really differ.
 
 Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm, >= 30x real time. Usage:
-    .venv/bin/python benchmarks/localize.py [--quick] [--models]
+    .venv/bin/python benchmarks/localize.py [--quick] [--models] [--speed]
+
+``--speed`` runs ``benchmarks/localize_speed.py`` too: Office_A's large storeys, the current
+code path beside the brute-force reference path in the same run (CPU and wall real-time
+factor, ATE of both).
 """
 
 from __future__ import annotations
@@ -264,7 +268,13 @@ def main() -> None:
     ap.add_argument(
         "--models", nargs="*", default=None, help="real IFC files (default: none; '' = all shared ones)"
     )
+    ap.add_argument("--speed", action="store_true", help="also the Office_A speed benchmark")
     args = ap.parse_args()
+    if args.speed:
+        sys.path.insert(0, str(Path(__file__).parent))
+        import localize_speed
+
+        localize_speed.main([])
     length = 30.0 if args.quick else 100.0
     feats = ring_corridor(glass=("I-S",))  # one curtain wall the model knows about
     results = []

@@ -42,25 +42,40 @@ def wall_prediction(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[flo
     return rho, float(se2.wrap(np.arctan2(n[1], n[0]) - pose[2])), n
 
 
-def _wall_candidates(
-    seg: Segment,
-    pose: np.ndarray,
-    walls: list[tuple[VisibleWall, float, float, np.ndarray]],
-    cfg: AssociateConfig,
-):
-    """The visible walls (with their predicted (rho, alpha) and normal) the segment could be."""
+@dataclass(frozen=True)
+class _Walls:
+    """The visible walls seen from one pose, as arrays (computed once per detection)."""
+
+    walls: list[VisibleWall]
+    rho: np.ndarray  # (w,) predicted distances (m)
+    alpha: np.ndarray  # (w,) predicted normal angles, base frame (rad)
+    normal: np.ndarray  # (w, 2) world unit normals pointing away from the robot
+
+    @classmethod
+    def seen_from(cls, pose: np.ndarray, walls: list[VisibleWall]) -> _Walls:
+        preds = [wall_prediction(pose, w.a, w.b) for w in walls]
+        return cls(
+            walls,
+            np.array([p[0] for p in preds]),
+            np.array([p[1] for p in preds]),
+            np.array([p[2] for p in preds]).reshape(-1, 2),
+        )
+
+
+def _wall_candidates(seg: Segment, pose: np.ndarray, walls: _Walls, cfg: AssociateConfig):
+    """(cost, overlap, line offset, normal, wall) of each visible wall the segment could be."""
+    dr = seg.rho - walls.rho
+    da = np.mod(seg.alpha - walls.alpha + np.pi, 2 * np.pi) - np.pi
     ends = se2.from_frame(pose, np.stack([seg.p1, seg.p2]))
     out = []
-    for w, rho, alpha, n in walls:
-        dr, da = seg.rho - rho, float(se2.wrap(seg.alpha - alpha))
-        if abs(dr) > cfg.distance_gate or abs(da) > cfg.angle_gate:
-            continue
+    for i in np.flatnonzero((np.abs(dr) <= cfg.distance_gate) & (np.abs(da) <= cfg.angle_gate)):
+        w, n = walls.walls[i], walls.normal[i]
         u = (w.b - w.a) / np.hypot(*(w.b - w.a))
         s = np.sort((ends - w.a) @ u)
         lo, hi = max(s[0], w.s0 - cfg.overlap_tolerance), min(s[1], w.s1 + cfg.overlap_tolerance)
         if hi - lo < cfg.min_overlap * (s[1] - s[0]):
             continue
-        cost = (dr / cfg.distance_gate) ** 2 + (da / cfg.angle_gate) ** 2
+        cost = float((dr[i] / cfg.distance_gate) ** 2 + (da[i] / cfg.angle_gate) ** 2)
         out.append((cost, hi - lo, float(n @ w.a), n, w))
     return out
 
@@ -82,7 +97,7 @@ def associate_walls(
     feats: ScanFeatures, pose: np.ndarray, pred: Prediction, min_length: float, cfg: AssociateConfig
 ) -> list[Association]:
     by_face: dict[tuple[str, int], tuple[float, Association]] = {}
-    walls = [(w, *wall_prediction(pose, w.a, w.b)) for w in pred.walls]  # once per pose
+    walls = _Walls.seen_from(pose, pred.walls)
     for seg in feats.segments:
         if seg.length < min_length:
             continue  # shorter segments may be doors, furniture, people: not trusted as walls

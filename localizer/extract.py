@@ -12,6 +12,7 @@ Corners and column faces come from L-shapes: two neighbouring segments that meet
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,40 +114,47 @@ def _weights(points: np.ndarray, origin: np.ndarray, normal: np.ndarray, cfg: Ex
     return 1.0 / np.maximum(var, 1e-10)
 
 
-def _tls(points: np.ndarray, w: np.ndarray) -> tuple[float, float, np.ndarray]:
-    """Weighted total least squares: (rho, alpha, centroid), rho >= 0."""
-    W = w.sum()
-    m = (w[:, None] * points).sum(axis=0) / W
-    d = points - m
-    sxx, syy, sxy = (w * d[:, 0] ** 2).sum(), (w * d[:, 1] ** 2).sum(), (w * d[:, 0] * d[:, 1]).sum()
-    alpha = 0.5 * np.arctan2(-2.0 * sxy, syy - sxx)
-    rho = m[0] * np.cos(alpha) + m[1] * np.sin(alpha)
+def _tls(points: np.ndarray, w: np.ndarray | None) -> tuple[float, float, np.ndarray]:
+    """Weighted total least squares (``w`` None: unit weights): (rho, alpha, centroid), rho >= 0.
+    Scalars go through ``math``: a scan fits thousands of short lines, numpy's per-call cost
+    would dominate."""
+    if w is None:
+        m = points.mean(axis=0)
+        d = points - m
+        S = d.T @ d
+    else:
+        m = (w @ points) / w.sum()
+        d = points - m
+        S = (d.T * w) @ d
+    alpha = 0.5 * math.atan2(-2.0 * float(S[0, 1]), float(S[1, 1] - S[0, 0]))
+    rho = float(m[0]) * math.cos(alpha) + float(m[1]) * math.sin(alpha)
     if rho < 0:
-        rho, alpha = -rho, alpha + np.pi
-    return float(rho), float((alpha + np.pi) % (2 * np.pi) - np.pi), m
+        rho, alpha = -rho, alpha + math.pi
+    return rho, (alpha + math.pi) % (2 * math.pi) - math.pi, m
 
 
 def fit_segment(points: np.ndarray, origin: np.ndarray, first: int, cfg: ExtractConfig) -> Segment | None:
     """The weighted fit of one run of points, with its (rho, alpha) covariance; None if the
     points do not form one line (a residual beyond the split distance)."""
-    rho, alpha, _ = _tls(points, np.ones(len(points)))
-    n = np.array([np.cos(alpha), np.sin(alpha)])
-    w = _weights(points, origin, n, cfg)
+    rho, alpha, _ = _tls(points, None)
+    w = _weights(points, origin, np.array([math.cos(alpha), math.sin(alpha)]), cfg)
     rho, alpha, m = _tls(points, w)
-    n = np.array([np.cos(alpha), np.sin(alpha)])
-    t = np.array([-n[1], n[0]])
+    c, sn = math.cos(alpha), math.sin(alpha)
+    n = np.array([c, sn])
+    t = np.array([-sn, c])
     res = points @ n - rho
-    if np.max(np.abs(res)) > cfg.split_distance:
+    if float(np.max(np.abs(res))) > cfg.split_distance:
         return None
     s = (points - m) @ t
     # Pfister: at the weighted centroid, offset and angle are independent
-    var_offset = 1.0 / w.sum()
-    var_alpha = 1.0 / max(float((w * s**2).sum()), 1e-12)
+    var_offset = 1.0 / float(w.sum())
+    var_alpha = 1.0 / max(float(w @ (s * s)), 1e-12)
     # the model noise may be optimistic (texture, mixed pixels): scale by the observed fit
     dof = max(len(points) - 2, 1)
-    scale = max(1.0, float((w * res**2).sum()) / dof)
-    J = np.array([[1.0, float(m @ t)], [0.0, 1.0]])
-    cov = scale * J @ np.diag([var_offset, var_alpha]) @ J.T
+    scale = max(1.0, float(w @ (res * res)) / dof)
+    # J = [[1, m.t], [0, 1]] moves the offset from the centroid to the foot: J diag J^T
+    mt = float(m @ t)
+    cov = scale * np.array([[var_offset + mt * mt * var_alpha, mt * var_alpha], [mt * var_alpha, var_alpha]])
     foot = rho * n
     s1, s2 = float(points[0] @ t), float(points[-1] @ t)
     return Segment(rho, alpha, cov, foot + s1 * t, foot + s2 * t, len(points), first, first + len(points))

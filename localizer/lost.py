@@ -11,7 +11,8 @@ import numpy as np
 from bimloc.localizer.associate import associate
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.extract import ScanFeatures
-from bimloc.localizer.predict import MapGeometry, Prediction, Sensor, predict, prepare
+from bimloc.localizer.geometry import MapGeometry, prepare
+from bimloc.localizer.predict import Prediction, Sensor, predict
 from bimloc.query.features import MapFeature
 
 

@@ -20,9 +20,10 @@ from bimloc.localizer.associate import Association, associate
 from bimloc.localizer.bag import Scan
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.extract import ScanFeatures, extract, scan_points
+from bimloc.localizer.geometry import GeometryCache, MapGeometry, prepare
 from bimloc.localizer.horizon import Horizon, Keyframe
 from bimloc.localizer.lost import Event, LostMonitor, relocalise
-from bimloc.localizer.predict import GeometryCache, MapGeometry, Prediction, Sensor, predict, prepare
+from bimloc.localizer.predict import Prediction, Sensor, predict
 from bimloc.localizer.rays import first_hits, first_hits_brute
 from bimloc.query.features import MapFeature
 

@@ -1,0 +1,146 @@
+"""Localizer speed on Office_A's large storeys: the current code path beside the reference path
+(brute-force visibility, every ray against every face, map arrays rebuilt per query), in the
+same run, on the same bags, with ATE for both (the two paths must give the same poses).
+
+- Level 1 (about 1,500 features): a seeded drive of bimloc's own simulator (clutter, people,
+  drifting odometry);
+- Level 2 (open plan): the independent validation drives in ``../shared/data/validation/``
+  (localised from their ``initial_pose_guess``; used here as a speed check, not tuned to).
+
+The machine may be shared: the CPU-time real-time factor (bag seconds per CPU second of this
+process) is the figure to trust; wall clock is printed beside it. Target: >= 30x real time.
+Usage: ``.venv/bin/python benchmarks/localize_speed.py [--no-reference] [--length 100]``
+(``benchmarks/localize.py --speed`` runs the same).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from bimloc.localizer.bag import BagReplay
+from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.evaluate import accuracy
+from bimloc.localizer.replay import ReplayResult, min_face_length, replay
+from bimloc.query import map as qmap
+from bimloc.query.store import open_store
+from bimloc.sim.bag import write_bag
+from bimloc.sim.config import OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
+from bimloc.sim.scenario import simulate
+from bimloc.tum import read_tum
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+OFFICE = SHARED / "ifc" / "Office_A_20110811.ifc"
+VALIDATION = SHARED / "validation"
+SKIP_START = 5.0  # s: the validation README's ATE skips the first 5 s
+
+
+def ingest(ifc: Path, store: Path) -> None:
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from bimloc.cli import main; main()",
+            "ingest",
+            str(ifc),
+            "--store",
+            str(store),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    if p.returncode:
+        raise SystemExit(f"ingest of {ifc} failed: {p.stderr.strip()[-300:]}")
+
+
+def run(bag: Path, source, initial: np.ndarray, min_face: float, reference: bool) -> ReplayResult:
+    with BagReplay(bag) as b:
+        return replay(b, source, initial, min_face, LocalizerConfig(), reference=reference)
+
+
+def report(name: str, truth: tuple[np.ndarray, np.ndarray], results: dict[str, ReplayResult]) -> dict:
+    t, p = truth
+    out = {}
+    for who, res in results.items():
+        keep = res.times >= res.times[0] + SKIP_START
+        acc = accuracy(t, p, res.times[keep], res.poses[keep])
+        out[who] = (acc, res)
+        print(
+            f"  {who:9s} ATE RMSE {acc.ate_rmse * 100:5.2f} cm  max {acc.ate_max * 100:5.2f} cm  p95 {acc.ate_p95 * 100:5.2f} cm  "
+            f"{res.cpu_realtime_factor:6.1f}x real time per CPU second ({res.cpu_seconds:6.1f} s CPU), "
+            f"{res.realtime_factor:6.1f}x wall clock  ({res.duration:.0f} s of data, {len(res.poses)} poses, "
+            f"{len(res.detections)} detections)"
+        )
+    if "reference" in results:
+        new, old = results["current"], results["reference"]
+        same = float(np.max(np.hypot(*(new.poses[:, :2] - old.poses[:, :2]).T)))
+        print(
+            f"  speed-up  {old.cpu_seconds / new.cpu_seconds:.1f}x CPU, {old.seconds / new.seconds:.1f}x wall; "
+            f"largest pose difference current vs reference {same * 100:.3f} cm"
+        )
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-reference", action="store_true", help="skip the reference path")
+    ap.add_argument("--length", type=float, default=100.0, help="Level 1 simulated drive (m)")
+    args = ap.parse_args(argv)
+    if not OFFICE.is_file():
+        print(f"skipped: {OFFICE} not found (the shared data is absent)")
+        return
+    paths = ("current",) if args.no_reference else ("current", "reference")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Path(tmp) / "store"
+        ingest(OFFICE, store)
+        gs = open_store(store, read_only=True)
+        try:
+            drives: list[tuple[str, str, Path, np.ndarray, tuple[np.ndarray, np.ndarray]]] = []
+            l1 = qmap.resolve_storey(gs, "Level 1")
+            feats = qmap.storey_features(gs, l1)
+            cfg = SimConfig(
+                trajectory=TrajectoryConfig(length=args.length),
+                odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
+                world=WorldConfig(clutter=8, people=2),
+            )
+            sim = simulate(feats, cfg, seed=0)
+            bag = write_bag(sim, Path(tmp) / "l1.bag", "ros1")
+            title = f"Office_A Level 1 ({len(feats)} features), simulated seed 0, {args.length:.0f} m"
+            drives.append((title, l1, bag, sim.scan_truth[0], (sim.scan_times, sim.scan_truth)))
+            for d in sorted(VALIDATION.glob("*/truth.json")):
+                info = json.loads(d.read_text())
+                st = qmap.resolve_storey(gs, info["storey"])
+                title = f"Office_A {info['storey']} ({len(qmap.storey_features(gs, st))} features), validation drive {d.parent.name}"
+                drives.append(
+                    (
+                        title,
+                        st,
+                        d.parent / "run.bag",
+                        np.array(info["initial_pose_guess"]),
+                        read_tum(d.parent / "truth.tum"),
+                    )
+                )
+            for title, st, bag, initial, truth in drives:
+                print(title)
+
+                def source(x: float, y: float, r: float, st: str = st):
+                    return qmap.near(gs, st, x, y, r, "lidar2d")
+
+                mf = min_face_length(gs, st)
+                results = {who: run(bag, source, initial, mf, who == "reference") for who in paths}
+                rows.append(report(title, truth, results))
+        finally:
+            gs.close()
+    cpu = min(r["current"][1].cpu_realtime_factor for r in rows)
+    print(f"target: slowest drive {cpu:.1f}x real time per CPU second >= 30x: {cpu >= 30}")
+
+
+if __name__ == "__main__":
+    main()
