@@ -99,15 +99,15 @@ def facing(
     return sorted(out, key=lambda x: x[1])
 
 
-def blocker(g: str, vec: np.ndarray, els: Elements) -> str | None:
-    """The element a displacement of wall ``g`` by ``vec`` would pass through, or None."""
+def blockers(g: str, vec: np.ndarray, els: Elements) -> list[str]:
+    """The elements a displacement of wall ``g`` by ``vec`` would pass through (GlobalIds)."""
     segs = els.by_el[g]
     fg = frame(segs)
     pts = segs.reshape(-1, 2)
     swept = MultiPoint(np.vstack([pts, pts + vec])).convex_hull
     lo, hi = fg.along[0] + END_TRIM, fg.along[1] - END_TRIM
     if hi <= lo:
-        return None  # a stub: nothing but its ends, which slide along what they abut
+        return []  # a stub: nothing but its ends, which slide along what they abut
     span = 2 * (np.hypot(*vec) + fg.across[1] - fg.across[0] + 1.0)
     mid = 0.5 * (fg.across[0] + fg.across[1])
     band = shapely.Polygon(
@@ -119,17 +119,15 @@ def blocker(g: str, vec: np.ndarray, els: Elements) -> str | None:
         ]
     )
     zone = swept.intersection(band).difference(MultiPoint(pts).convex_hull.buffer(0.02))
-    if zone.is_empty:
-        return None
-    hit = els.touched(zone, g)
-    return hit[0] if hit else None
+    return [] if zone.is_empty else els.touched(zone, g)
 
 
 def refuse_impossible(g: str, vec: np.ndarray, els: Elements) -> None:
     """One-line refusal of a wall displaced through another element."""
-    h = blocker(g, vec, els)
-    if h is not None:
+    hit = blockers(g, vec, els)
+    if hit:
         raise BimlocError(
-            f"world: wall {g} displaced by ({vec[0]:.2f}, {vec[1]:.2f}) m would pass through {h}: "
+            f"world: wall {g} displaced by ({vec[0]:.2f}, {vec[1]:.2f}) m would pass through "
+            f"{', '.join(hit)}: "
             "no building can be built like that"
         )

@@ -64,7 +64,8 @@ def free_grid(region: Polygon, res: float) -> FreeGrid:
     inside = shapely.contains_xy(region, X, Y)
     if not inside.any():
         raise BimlocError(f"trajectory: the free space has no {res} m cell to plan a route on")
-    clear = ndimage.distance_transform_edt(inside) * res
+    # padded: the bounding box's edge is the region's edge too
+    clear = ndimage.distance_transform_edt(np.pad(inside, 1))[1:-1, 1:-1] * res
     flat = np.arange(w * h).reshape(h, w)
     rows, cols, wts = [], [], []
     for dr, dc in STEPS:

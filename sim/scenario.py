@@ -48,6 +48,7 @@ class SimRun:
     world: World
     motion: Motion
     people: list[dict[str, Any]] = field(default_factory=list)
+    walkers: list = field(default_factory=list)  # each person's path (LineString), as ``people``
 
     @property
     def perturbations(self) -> list[dict[str, Any]]:
@@ -178,4 +179,5 @@ def simulate(
         world=world,
         motion=motion,
         people=people,
+        walkers=lanes,
     )

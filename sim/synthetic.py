@@ -73,3 +73,26 @@ def ring_corridor(
                 )
             )
     return feats
+
+
+def corridor_and_rooms(
+    length: float = 20.0, corridor: float = 2.0, depth: float = 8.0, door: float = 1.0, thickness: float = 0.2
+) -> list[MapFeature]:
+    """A corridor ``corridor`` wide along the south of a ``length x depth`` storey, closed at both
+    ends (two dead ends), and two rooms north of it, each entered by a ``door`` from the
+    corridor: walls ``W-S, W-E, W-N, W-W`` (outer), ``K-1, K-2, K-3`` (the corridor's north side,
+    cut by the doors at 1/4 and 3/4 of the length) and ``R-1`` (between the rooms)."""
+    t, L, y = thickness, length, corridor + thickness
+    feats: list[MapFeature] = []
+    corners = [(0.0, 0.0), (L, 0.0), (L, depth), (0.0, depth)]
+    for k, name in enumerate("SENW"):
+        feats += _wall(f"W-{name}", corners[k], corners[(k + 1) % 4], t, False)
+    d1, d2 = L / 4, 3 * L / 4
+    for gid, (x0, x1) in (
+        ("K-1", (0.0, d1 - door / 2)),
+        ("K-2", (d1 + door / 2, d2 - door / 2)),
+        ("K-3", (d2 + door / 2, L)),
+    ):
+        feats += _wall(gid, (x0, y), (x1, y), t, False)
+    feats += _wall("R-1", (L / 2, y), (L / 2, depth), t, False)
+    return feats

@@ -114,7 +114,7 @@ def _possible_shift(
     would pass through another element."""
     n = _normal(np.vstack(by_el[g]))
     for vec in (offset * n, -offset * n):
-        if A.blocker(g, vec, els) is None:
+        if not A.blockers(g, vec, els):
             return vec
     return None
 
@@ -142,7 +142,7 @@ def _facing_pair(
             off = rng.uniform(offsets[0], min(offsets[1], room))
             sign = side if kind == "corridor" else side * rng.choice([-1.0, 1.0])
             vec = sign * off * A.frame(els.by_el[g]).n
-            if A.blocker(g, vec, els) is None:
+            if not A.blockers(g, vec, els):
                 return g, h, vec
     what = "one side of a two-walled corridor" if kind == "corridor" else "a wall with a wall facing it"
     raise BimlocError(f"world: found no {what} seen from the path that can be displaced")
