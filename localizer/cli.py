@@ -38,6 +38,13 @@ def localize(
         typer.Option(help="X Y YAW of the laser on the robot, if not in /tf_static"),
     ] = None,
     laser_upside_down: bool = False,
+    out_bag: Annotated[
+        Path | None,
+        typer.Option(help="write the run as a bag for Foxglove / rviz: poses, tf, path, markers, the scans"),
+    ] = None,
+    bag_format: Annotated[
+        str, typer.Option("--format", help="--out-bag format: mcap | ros2-sqlite3 | ros1")
+    ] = "mcap",
 ) -> None:
     """Track the robot through a bag against the storey's map; associations go to the graph."""
     import dataclasses
@@ -52,9 +59,19 @@ def localize(
     from bimloc.localizer.writeback import RunWriter
     from bimloc.query import map as qmap
     from bimloc.query.store import open_store
+    from bimloc.rosbag import FORMATS
     from bimloc.tum import write_tum
 
+    if bag_format not in FORMATS:
+        raise BimlocError(f"unknown --format {bag_format!r} (use one of {', '.join(FORMATS)})")
     cfg = load_config(config)
+    kfs: list = []  # keyframes as they leave the horizon, for the flagged walls of --out-bag
+
+    def keyframe_done(kf) -> None:
+        writer.keyframe(kf)
+        if out_bag is not None:
+            kfs.append(kf)
+
     mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
     with BagReplay(bag, scan_topic, odom_topic, mount) as replayer:
         gs = open_store(store)
@@ -79,12 +96,12 @@ def localize(
                     np.array(initial_pose),
                     min_face,
                     cfg,
-                    writer.keyframe,
+                    keyframe_done,
                     lambda n: bar.update(task, completed=n),
                 )
             summary = _summary(result, writer.count)
             writer.finish(summary)
-            map_features = qmap.storey_features(gs, storey_iri) if plot else []
+            map_features = qmap.storey_features(gs, storey_iri) if plot or out_bag else []
         finally:
             gs.close()
     if trajectory:
@@ -93,6 +110,14 @@ def localize(
         from bimloc.localizer.plot import plot_run
 
         plot_run(plot, map_features, result)
+    if out_bag:
+        from bimloc.localizer.ros.outbag import write_run_bag
+
+        write_run_bag(
+            out_bag, bag_format, bag, result, map_features, kfs,
+            covariances=getattr(result, "covariances", None),  # per-pose marginals, where the localizer gives them
+            offset_flag=cfg.noise.offset_flag, scan_topic=scan_topic, odom_topic=odom_topic,
+        )  # fmt: skip
     for e in result.events:
         typer.echo(f"bimloc: warning: scan {e.scan}: {e.kind}: {e.message}", err=True)
     typer.echo(

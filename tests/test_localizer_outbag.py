@@ -109,3 +109,25 @@ def test_flagged_walls_and_covariance_layout():
     c6 = covariance6(cov).reshape(6, 6)
     assert c6[0, 0] == 1 and c6[1, 1] == 2 and c6[5, 5] == 3 and c6[0, 5] == 0.2 and c6[5, 1] == 0.3
     assert not covariance6(np.full((3, 3), np.nan)).any()
+
+
+pytest_plugins = ("hardening_util",)  # the example_run fixture: example building store + short bag
+
+
+def test_cli_out_bag_on_the_example_building(example_run, tmp_path):
+    import shutil
+
+    from hardening_util import one_line_error, run
+
+    store = tmp_path / "store"
+    shutil.copytree(example_run[0], store)
+    _, bag, pose = example_run
+    args = ["localize", str(bag), "--store", str(store), "--storey", "Level 0", "--initial-pose", *pose]
+    p = run(*args, "--out-bag", str(tmp_path / "run.mcap"), "--run-id", "outbag")
+    assert p.returncode == 0, p.stderr
+    got = read_outputs(tmp_path / "run.mcap")
+    with BagReplay(bag) as b:
+        assert len(got["pose"]) == len(got["scan"]) == b.count
+    assert got["map"] and got["associations"] and got["path"]
+    bad = run(*args, "--out-bag", str(tmp_path / "x"), "--format", "png", "--run-id", "bad")
+    assert bad.returncode == 2 and "unknown --format 'png'" in one_line_error(bad)
