@@ -83,6 +83,9 @@ class OdometryConfig:
     # turning on the spot: the wheels slip, so the rotation is the worst part of wheel odometry
     sigma_yaw_turn: float = 0.0  # rad per sqrt(rad) turned
     turn_slip: float = 0.0  # m of false translation per rad turned (true translation is zero)
+    # > 0: scale_error and heading_bias are scaled together so the odometry strays at most this
+    # fraction of the whole distance from the truth (their signs and ratio kept)
+    drift: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +109,7 @@ class WorldConfig:
     displaced_range: tuple[float, float] = (0.1, 0.5)  # metres, random offset magnitude
     # one side of a two-walled corridor moved (into it), the facing wall left where modelled
     displaced_corridor: int = 0
+    corridor_range: tuple[float, float] = (0.25, 0.5)  # m: beyond a 0.25 m association gate
     # walls facing a displaced wall across free space that are glass as built (see through)
     glass_opposite: int = 0
     missing_ids: tuple[str, ...] = ()  # walls modelled but not built
@@ -202,6 +206,7 @@ def validate(cfg: SimConfig) -> None:
             "world.people_paths must be 'lane' or 'own'",
         ),
         (lid.noise_range >= 0, "lidar.noise_range must be >= 0"),
+        (cfg.odometry.drift >= 0, "odometry.drift must be >= 0"),
         (len(t.start) in (0, 2, 3), "trajectory.start must be [x, y] or [x, y, yaw]"),
         (
             len(t.waypoints) == 0 or len(t.waypoints) >= (2 if t.mode == "route" else 3),

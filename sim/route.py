@@ -26,6 +26,7 @@ CANDIDATES = 40  # random cells tried for each next goal
 LEG = (6.0, 45.0)  # m: path cost range of a random leg
 SMOOTH = 1.0  # m: moving-average window of a leg
 TURN_DT = 0.02  # s: sampling of a turn on the spot
+SLACK = 1.05  # cell paths zig-zag: smoothed, a route is a few per cent shorter than its cells
 
 
 def _wrap(a: float) -> float:
@@ -52,7 +53,7 @@ def random_goals(grid: FreeGrid, cfg: TrajectoryConfig, rng: np.random.Generator
     visited = grid.centre(np.array([cur]))
     arrival: float | None = None
     total, uturns = 0.0, 0
-    while total < cfg.length:
+    while total < SLACK * cfg.length:
         dist, pred = grid.distances(cur)
         pool = wide[(dist[wide] >= LEG[0]) & (dist[wide] <= LEG[1])]
         if not len(pool):

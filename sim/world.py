@@ -148,6 +148,57 @@ def _facing_pair(
     raise BimlocError(f"world: found no {what} seen from the path that can be displaced")
 
 
+def _shifts(
+    cfg: WorldConfig,
+    movable: list[str],
+    missing: list[str],
+    glass: dict[str, bool],
+    by_el: dict[str, list[np.ndarray]],
+    els: A.Elements,
+    rng: np.random.Generator,
+) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]], dict[str, str]]:
+    """Every wall displacement (GlobalId -> (dx, dy)), notes on the paired ones, and the walls
+    made glass opposite a displaced one (displaced -> glass). Named ones first (refused if
+    impossible), then the pairs (the most constrained picks), then the random ones."""
+    shifts: dict[str, np.ndarray] = {}
+    notes: dict[str, dict[str, Any]] = {}
+    new_glass: dict[str, str] = {}
+    for d in cfg.displaced:
+        n = _normal(np.vstack(by_el[d.global_id]))
+        vec = np.array([d.dx or 0.0, d.dy or 0.0]) if d.dx is not None or d.dy is not None else d.offset * n
+        A.refuse_impossible(d.global_id, vec, els)
+        shifts[d.global_id] = vec
+    lo, hi = cfg.displaced_range
+    keep = set(missing) | {g for g, v in glass.items() if v}
+    facing_kinds = (
+        ("corridor", cfg.displaced_corridor, CORRIDOR, cfg.corridor_range),
+        ("glass", cfg.glass_opposite, ACROSS, (lo, hi)),
+    )
+    for kind, count, gap, offsets in facing_kinds:
+        for _ in range(count):
+            g, h, vec = _facing_pair(movable, set(shifts) | keep, kind, gap, offsets, by_el, els, rng)
+            shifts[g] = vec
+            keep.add(h)
+            notes[g] = {"corridor_opposite" if kind == "corridor" else "opposite_glass": h}
+            if kind == "glass":
+                new_glass[g] = h
+    pool = [g for g in movable if g not in keep and g not in shifts]
+    picked = _pick(pool, cfg.displaced_random, rng, "displace")
+    spare = [g for g in pool if g not in picked]
+    for g in picked:
+        vec = _possible_shift(g, rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]), by_el, els)
+        while vec is None and spare:
+            g = spare.pop(int(rng.integers(len(spare))))
+            vec = _possible_shift(g, rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]), by_el, els)
+        if vec is None:
+            raise BimlocError(
+                f"world: cannot displace {cfg.displaced_random} random walls: the others would pass "
+                "through a wall or column"
+            )
+        shifts[g] = vec
+    return shifts, notes, new_glass
+
+
 def build_world(
     features: Sequence[MapFeature],
     cfg: WorldConfig,
@@ -199,44 +250,10 @@ def build_world(
     perturbations += [{"kind": "missing", "global_id": g} for g in missing]
 
     full = {g: np.vstack([*faces, _caps(faces, cfg.max_cap)]) for g, faces in by_el.items()}
-    els = A.Elements(full)
-    shifts: dict[str, np.ndarray] = {}
-    notes: dict[str, dict[str, Any]] = {}
-    for d in cfg.displaced:
-        n = _normal(np.vstack(by_el[d.global_id]))
-        vec = np.array([d.dx or 0.0, d.dy or 0.0]) if d.dx is not None or d.dy is not None else d.offset * n
-        A.refuse_impossible(d.global_id, vec, els)
-        shifts[d.global_id] = vec
-    pool = [g for g in movable if g not in missing and g not in shifts]
-    lo, hi = cfg.displaced_range
-    picked = _pick(pool, cfg.displaced_random, rng, "displace")
-    spare = [g for g in pool if g not in picked]
-    for g in picked:
-        vec = _possible_shift(g, rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]), by_el, els)
-        while vec is None and spare:
-            g = spare.pop(int(rng.integers(len(spare))))
-            vec = _possible_shift(g, rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]), by_el, els)
-        if vec is None:
-            raise BimlocError(
-                f"world: cannot displace {cfg.displaced_random} random walls: the others would pass "
-                "through a wall or column"
-            )
-        shifts[g] = vec
-    keep = set(missing) | {g for g, v in glass.items() if v}
-    for kind, count, gap in (
-        ("corridor", cfg.displaced_corridor, CORRIDOR),
-        ("glass", cfg.glass_opposite, ACROSS),
-    ):
-        for _ in range(count):
-            g, h, vec = _facing_pair(movable, set(shifts) | keep, kind, gap, (lo, hi), by_el, els, rng)
-            shifts[g] = vec
-            keep.add(h)
-            notes[g] = {"corridor_opposite" if kind == "corridor" else "opposite_glass": h}
-            if kind == "glass":
-                glass[h] = True
-                perturbations.append(
-                    {"kind": "glass", "global_id": h, "modelled_as_glass": False, "opposite_of": g}
-                )
+    shifts, notes, new_glass = _shifts(cfg, movable, missing, glass, by_el, A.Elements(full), rng)
+    for g, h in new_glass.items():
+        glass[h] = True
+        perturbations.append({"kind": "glass", "global_id": h, "modelled_as_glass": False, "opposite_of": g})
     for g, vec in shifts.items():
         n = _normal(np.vstack(by_el[g]))
         perturbations.append(

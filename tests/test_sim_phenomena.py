@@ -93,7 +93,7 @@ def _faces(features, gid: str) -> shapely.MultiLineString:
 def test_one_side_of_a_corridor_moves_its_returns_by_the_displacement(rooms):
     cfg = SimConfig(
         trajectory=TrajectoryConfig(mode="route", waypoints=((2.0, 1.1), (18.0, 1.1))),
-        world=WorldConfig(displaced_corridor=1, displaced_range=(0.3, 0.5)),
+        world=WorldConfig(displaced_corridor=1, corridor_range=(0.3, 0.5)),
         lidar=SHARP_LIDAR,
     )
     run = simulate(rooms, cfg, seed=2)

@@ -1,0 +1,259 @@
+"""Seeded drives as mean as real ones, for benchmarks and tests: one call gives a bag, its ground
+truth and the as-built truth in the validation drives' schema, cached under ``out/drives``.
+
+    from bimloc.sim.scenarios import seeded_drive
+    bag, truth, perturbations = seeded_drive("office_a", "Level 1", seed=3)
+
+Each seed draws its own drive: a random route of at least ``length`` metres through the free
+space (through doors, in-place U-turns where it turns back), random walls displaced up to
+``max_offset`` (one of them one side of a two-walled corridor, displaced beyond the localizer's
+0.25 m association gate; another with a glass wall facing it), odometry drifting about 10 % of
+the distance (scale, rotation scale, heading bias, slip on the spot), scanner dropouts (+inf)
+and NaNs at real scanners' rates, range-proportional noise, clutter, and people on their own
+routes. The parameters are drawn from the seed, not fitted to any recorded drive.
+
+The cache key is every parameter, the model file (path, size, mtime) and a hash of the code
+that makes the drive (sim/, the map builder, the map query), so a change to the simulator makes
+new drives instead of serving stale ones. An entry is written to a temporary folder and renamed
+into place: it is either complete or absent.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from bimloc import se2
+from bimloc.errors import BimlocError
+from bimloc.query.features import MapFeature
+from bimloc.sim.config import LidarConfig, OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE_IFC = ROOT / "examples" / "building.ifc"
+SHARED_IFC = ROOT.parent / "shared" / "data" / "ifc"
+MODELS = {  # short names for the models benchmarks drive through
+    "example": EXAMPLE_IFC,
+    "office_a": SHARED_IFC / "Office_A_20110811.ifc",
+    "duplex": SHARED_IFC / "duplex.ifc",
+}
+CODE = ("sim", "ingest/robotmap", "query/map.py", "query/features.py")  # what a drive depends on
+FORMAT = "bimloc-seeded-drive"
+
+
+class Drive(NamedTuple):
+    """The files of one seeded drive (unpacks as ``bag, truth, perturbations``)."""
+
+    bag: Path  # ROS1 bag: /scan, /odom, /tf_static
+    truth: Path  # TUM: base_link in the storey frame at the odometry rate
+    perturbations: Path  # JSON: the as-built truth by GlobalId + the run's description
+
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """What a seeded drive is made of; ``config(seed)`` turns it into the simulator's config."""
+
+    length: float = 110.0  # m, at least
+    displaced: int = 3  # random walls displaced (``displaced_range``)
+    max_offset: float = 0.5  # m
+    corridor: int = 1  # one side of a two-walled corridor, displaced beyond the gate
+    glass_opposite: int = 1  # a displaced wall with a glass wall facing it
+    uturns: int = 2
+    clutter: int = 4
+    people: int = 2
+    drift: float = 0.10  # odometry's typical end error as a fraction of the distance
+    dropout: float = 0.01  # +inf per beam
+    nan: float = 0.002  # NaN per beam
+
+    def config(self, seed: int) -> SimConfig:
+        """The simulator's config for ``seed``: the odometry's errors (signs and sizes) are drawn
+        from the seed; scale error and heading bias are then scaled together so the odometry
+        ends ``drift`` times the distance off (``OdometryConfig.drift``)."""
+        rng = np.random.default_rng([seed, 0x5EED])
+        sign = lambda: float(rng.choice([-1.0, 1.0]))  # noqa: E731
+        odo = OdometryConfig(
+            scale_error=sign() * rng.uniform(0.02, 0.04),
+            yaw_scale_error=sign() * rng.uniform(0.015, 0.02),
+            heading_bias=sign() * rng.uniform(0.002, 0.004),  # rad per metre
+            drift=self.drift,
+            sigma_xy=0.01,
+            sigma_yaw=0.005,
+            sigma_yaw_turn=0.01,
+            turn_slip=rng.uniform(0.005, 0.03),
+        )
+        return SimConfig(
+            trajectory=TrajectoryConfig(mode="route", length=self.length, uturns=self.uturns),
+            lidar=LidarConfig(
+                noise_sigma=0.01, noise_range=0.001, dropout_prob=self.dropout, nan_prob=self.nan
+            ),
+            odometry=odo,
+            world=WorldConfig(
+                displaced_random=self.displaced,
+                displaced_range=(0.1, self.max_offset),
+                displaced_corridor=self.corridor,
+                corridor_range=(min(0.26, self.max_offset), self.max_offset),
+                glass_opposite=self.glass_opposite,
+                clutter=self.clutter,
+                people=self.people,
+                people_paths="own",
+            ),
+            seed=seed,
+        )
+
+
+def model_path(model: str | Path) -> Path:
+    """A short name of :data:`MODELS` or an IFC file; the example building is generated if absent."""
+    p = MODELS.get(str(model), Path(model))
+    if p == EXAMPLE_IFC and not p.exists():
+        subprocess.run([sys.executable, str(ROOT / "examples" / "building.py"), "-o", str(p)], check=True)
+    if not p.is_file():
+        raise BimlocError("no IFC model here (a path, or one of: " + ", ".join(MODELS) + ")", p)
+    return p
+
+
+def storey_map(ifc: Path, storey: str) -> list[MapFeature]:
+    """The storey's map features (name or IRI) through the map builder and the map query, in
+    memory: what ``bimloc ingest`` + ``bimloc.query.map.storey_features`` give."""
+    from bimloc import ontology as O
+    from bimloc.ingest import robotmap
+    from bimloc.ingest.reader import open_ifc
+    from bimloc.query.map import storey_features
+    from bimloc.query.store import EmbeddedStore
+
+    mid = O.slug(ifc.stem)
+    store = EmbeddedStore(None)
+    store.replace_graphs({O.map_graph(mid): robotmap.build_map(open_ifc(ifc), mid).ntriples})
+    rows = store.query(
+        O.sparql_prefixes() + "SELECT ?s ?n WHERE { ?s a bot:Storey OPTIONAL { ?s rdfs:label ?n } }"
+    )
+    names = {r["s"].value: (r["n"].value if r.get("n") is not None else "") for r in rows}
+    hit = [s for s, n in names.items() if storey in (s, n)]
+    if not hit:
+        raise BimlocError(
+            f"no storey {storey!r} (storeys: {', '.join(sorted(filter(None, names.values())))})", ifc
+        )
+    return storey_features(store, hit[0])
+
+
+def code_hash() -> str:
+    """Hash of the source a drive depends on (a changed simulator makes new drives)."""
+    h = hashlib.sha256()
+    for rel in CODE:
+        p = ROOT / rel
+        for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
+            h.update(f.relative_to(ROOT).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_key(ifc: Path, storey: str, seed: int, spec: DriveSpec) -> str:
+    st = ifc.stat()
+    ident = {
+        "model": str(ifc.resolve()),
+        "size": st.st_size,
+        "mtime_ns": st.st_mtime_ns,
+        "storey": storey,
+        "seed": seed,
+        "spec": spec.__dict__,
+        "code": code_hash(),
+    }
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def as_built_truth(run, features: list[MapFeature]) -> dict[str, Any]:
+    """The as-built errors by GlobalId in the validation drives' ``truth.json`` schema:
+    ``glass_walls``, ``displaced_walls`` (GlobalId -> [dx, dy], m, storey frame),
+    ``missing_walls`` and ``unchanged_walls`` (every other wall of the storey, seen or not);
+    walls the model already calls glass are ``modelled_glass_walls``."""
+    walls = sorted({f.global_id for f in features if f.kind == "wall_face"})
+    pert = run.world.perturbations
+    glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and not p["modelled_as_glass"])
+    modelled_glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and p["modelled_as_glass"])
+    displaced = {p["global_id"]: [p["dx"], p["dy"]] for p in pert if p["kind"] == "displaced"}
+    missing = sorted(p["global_id"] for p in pert if p["kind"] == "missing")
+    changed = {*glass, *modelled_glass, *displaced, *missing}
+    return {
+        "glass_walls": glass,
+        "displaced_walls": {g: displaced[g] for g in sorted(displaced) if g in walls},
+        "displaced_columns": {g: displaced[g] for g in sorted(displaced) if g not in walls},
+        "missing_walls": missing,
+        "modelled_glass_walls": modelled_glass,
+        "unchanged_walls": [g for g in walls if g not in changed],
+    }
+
+
+def drive_summary(run, rng: np.random.Generator) -> dict[str, Any]:
+    """Duration, length, scans, final odometry drift, the turns on the spot, and an initial pose
+    guess a few decimetres and degrees off the truth (an operator's click on the map)."""
+    start = run.truth[0]
+    every = slice(None, None, max(1, len(run.odom) // 2000))
+    odo = np.array([se2.compose(start, se2.between(run.odom[0], p)) for p in run.odom[every]])
+    odo_end = se2.compose(start, se2.between(run.odom[0], run.odom[-1]))
+    guess = start + np.array([*rng.normal(0.0, 0.25, 2), rng.normal(0.0, np.deg2rad(3.0))])
+    return {
+        "duration_s": float(run.times[-1] - run.times[0]),
+        "path_length_m": float(run.motion.length),
+        "scans": len(run.scan_times),
+        "odometry_drift_final_m": float(np.hypot(*(odo_end[:2] - run.truth[-1, :2]))),
+        "odometry_drift_max_m": float(np.hypot(*(odo[:, :2] - run.truth[every, :2]).T).max()),
+        "initial_pose_guess": [float(v) for v in guess],
+        "turns_in_place": [{"start_s": a, "end_s": b, "angle_rad": float(c)} for a, b, c in run.motion.turns],
+    }
+
+
+def seeded_drive(
+    model: str | Path,
+    storey: str,
+    seed: int,
+    spec: DriveSpec | None = None,
+    cache: str | Path | None = None,
+    **changes: Any,
+) -> Drive:
+    """The seeded drive through ``storey`` of ``model`` (a name of :data:`MODELS` or an IFC
+    path): generated once, then served from ``cache`` (default ``out/drives`` of the checkout,
+    or ``$BIMLOC_DRIVES``). ``changes`` override fields of ``spec`` (e.g. ``length=60``)."""
+    from bimloc.sim.bag import write_bag
+    from bimloc.sim.scenario import simulate
+    from bimloc.sim.truth import describe, write_tum
+
+    spec = replace(spec or DriveSpec(), **changes)
+    ifc = model_path(model)
+    root = Path(cache or os.environ.get("BIMLOC_DRIVES") or ROOT / "out" / "drives")
+    slug = "".join(c if c.isalnum() else "_" for c in f"{ifc.stem}-{storey}")
+    entry = root / f"{slug}-s{seed}-{cache_key(ifc, storey, seed, spec)}"
+    drive = Drive(entry / "run.bag", entry / "truth.tum", entry / "truth.json")
+    if drive.perturbations.is_file():
+        return drive
+    features = storey_map(ifc, storey)
+    run = simulate(features, spec.config(seed))
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}.", dir=root))
+    try:
+        write_bag(run, tmp / "run.bag", "ros1")
+        write_tum(run, tmp / "truth.tum")
+        doc = {
+            "format": FORMAT,
+            "model": ifc.name,
+            "storey": storey,
+            **drive_summary(run, np.random.default_rng([seed, 0x6E55])),
+            **as_built_truth(run, features),
+            "spec": spec.__dict__,
+            "run": describe(run),
+        }
+        (tmp / "truth.json").write_text(json.dumps(doc, indent=1) + "\n")
+        try:
+            tmp.rename(entry)
+        except OSError:  # another process made the same drive meanwhile: keep theirs
+            if not drive.perturbations.is_file():
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return drive
