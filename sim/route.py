@@ -29,6 +29,10 @@ TURN_DT = 0.02  # s: sampling of a turn on the spot
 SLACK = 1.05  # cell paths zig-zag: smoothed, a route is a few per cent shorter than its cells
 
 
+class UnreachableError(BimlocError):
+    """A goal of the route cannot be reached through the free space."""
+
+
 def _wrap(a: float) -> float:
     return float(np.angle(np.exp(1j * a)))
 
@@ -94,7 +98,7 @@ def waypoint_legs(grid: FreeGrid, waypoints: np.ndarray) -> list[np.ndarray]:
         _, pred = grid.distances(a)
         path = trace(pred, a, b)
         if not len(path):
-            raise BimlocError(
+            raise UnreachableError(
                 f"trajectory: waypoint ({wp[0]:.2f}, {wp[1]:.2f}) cannot be reached through the free space"
             )
         legs.append(grid.centre(path))

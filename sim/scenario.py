@@ -20,6 +20,7 @@ from bimloc.sim import sensor
 from bimloc.sim.config import SimConfig, validate
 from bimloc.sim.freespace import free_grid
 from bimloc.sim.odometry import simulate_odometry
+from bimloc.sim.route import UnreachableError
 from bimloc.sim.trajectory import DOORS, Motion, footprint, free_region, plan
 from bimloc.sim.world import World, add_unmodelled, build_world
 
@@ -71,6 +72,9 @@ class SimRun:
         x, y, th = self.scan_truth[i]
         c, s = np.cos(th), np.sin(th)
         return np.column_stack([x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]])
+
+
+REDRAWS = 5  # times the random as-built changes are drawn again when they block the route
 
 
 def model_world(features: Sequence[MapFeature], cfg: SimConfig) -> World:
@@ -146,8 +150,14 @@ def simulate(
         motion = plan(model.lines(), cfg.trajectory, r_route)
         goals = motion.goals
         inner, outer = seen_walls(features, cfg, model=model, motion=motion)
-    world = build_world(features, cfg.world, r_world, inner, outer)
-    motion = plan(world.lines(), cfg.trajectory, r_route, goals)
+    for attempt in range(REDRAWS + 1):
+        world = build_world(features, cfg.world, r_world, inner, outer)
+        try:
+            motion = plan(world.lines(), cfg.trajectory, r_route, goals)
+            break
+        except UnreachableError:  # a moved wall narrowed a door the route needs: draw the changes again
+            if not goals or attempt == REDRAWS:
+                raise
     world, lanes, people = _people_and_clutter(world, motion, cfg, r_world, r_people)
 
     duration = motion.duration + 1.0  # the robot also stands still for a second at the end
