@@ -364,6 +364,12 @@ def register(app: typer.Typer) -> None:
         allow_service: Annotated[
             bool, typer.Option("--allow-service", help="allow SERVICE (fetches URLs)")
         ] = False,
+        allowed_host: Annotated[
+            list[str] | None,
+            typer.Option(
+                "--allowed-host", help="Host header name to accept (repeatable); default: the bind address"
+            ),
+        ] = None,
         config: Annotated[
             Path | None, typer.Option("--config", help="TOML file with a serve table (ServerConfig fields)")
         ] = None,
@@ -379,6 +385,7 @@ def register(app: typer.Typer) -> None:
             "timeout_s": timeout,
             "max_results": max_results,
             "cors_origins": tuple(cors or ()) or None,
+            "allowed_hosts": tuple(allowed_host or ()) or None,
             "allow_load": allow_load or None,
             "allow_service": allow_service or None,
         }

@@ -1,17 +1,18 @@
 """``bimloc serve``: the SPARQL 1.1 Protocol over the store this process owns, plus small JSON
 routes for the robot query, the storeys and feature switches.
 
-Security model (SECURITY.md): read-only unless started with an update token; updates and
-switches need ``Authorization: Bearer TOKEN`` (constant-time compare); loopback by default; no
-CORS unless origins are given; ``LOAD`` and ``SERVICE`` refused unless enabled; request bodies
-capped; queries limited in time and result size.
+Security model (SECURITY.md):
 
-Limits, honestly: pyoxigraph cannot cancel a query. Each query runs in a worker thread and
-streams its rows through a sink that stops it at the deadline or the row limit. The client gets
-its 503 at the deadline in every case; a query that computes long *before its first row*
-(ORDER BY/GROUP BY/COUNT over a huge join) keeps its worker until that row appears. Workers
-are few and counted: when all are held by such queries, new queries get 503 at once instead of
-queueing. Updates are never abandoned halfway: they run to their commit (token holders only).
+- users' SPARQL text is parsed and run only in worker processes (:mod:`bimloc.query.workers`)
+  that cannot open network sockets, are killed at the time limit and replaced when they die;
+  ``SERVICE``/``LOAD`` are refused on rdflib's parse of the text (:mod:`bimloc.query.guard`);
+- updates and switches need ``Authorization: Bearer TOKEN`` (constant-time compare); an update
+  is checked by a worker first, then run here on the read-write store, one at a time;
+- the JSON routes run only queries bimloc wrote (values bound as terms), in-process, so the
+  robot's ``/api/near`` keeps its spatial index and never waits for a worker;
+- on the event loop only bounded, linear work: reading the capped body, UTF-8, form decoding;
+- every response gets ``nosniff`` and the CSP, ``Host`` must be allow-listed, foreign
+  a foreign ``Origin`` is refused unless listed for CORS, and error messages name no paths.
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import asynccontextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,7 @@ from urllib.parse import parse_qs
 from starlette.applications import Starlette
 from starlette.middleware import Middleware
 from starlette.middleware.cors import CORSMiddleware
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.requests import Request
 from starlette.responses import JSONResponse, PlainTextResponse, Response
 from starlette.routing import BaseRoute, Route
@@ -43,10 +46,12 @@ from starlette.routing import BaseRoute, Route
 from bimloc import ontology as O
 from bimloc.errors import BimlocError
 from bimloc.query import results as R
+from bimloc.query import sandbox
+from bimloc.query.httpedge import SameOrigin, SecurityHeaders
 from bimloc.query.index import map_index
-from bimloc.query.sparqltext import query_form, refuse_remote_access
 from bimloc.query.store import EmbeddedStore, GraphStore
 from bimloc.query.webapp import web_routes
+from bimloc.query.workers import PoolConfig, QueryPool, WorkerError
 
 SOLUTION_TYPES = {
     "application/sparql-results+json": "json",
@@ -56,6 +61,8 @@ SOLUTION_TYPES = {
     "text/csv": "csv",
     "text/tab-separated-values": "tsv",
 }
+_MAX_FORM_FIELDS = 20
+_UPDATE_PARSE_BYTES = 32_000
 GRAPH_TYPES = {
     "text/turtle": "ttl",
     "application/n-triples": "nt",
@@ -74,10 +81,25 @@ class ServerConfig:
     max_results: int = 100_000
     cors_origins: tuple[str, ...] = ()
     max_body_bytes: int = 1_000_000
-    body_timeout_s: float = 10.0  # a client slower than this sending its request is cut off
-    workers: int = 4
+    body_timeout_s: float = 10.0  # a client slower than this sending its body is cut off
+    header_timeout_s: float = 10.0  # ... or sending its request line and headers
+    workers: int = 2  # query worker processes (users' SPARQL)
+    worker_memory_mb: int = 2048  # address-space cap of each worker
+    max_depth: int = 64  # bracket nesting allowed in users' SPARQL
+    local_threads: int = 4  # threads for the JSON routes' own queries
+    allowed_hosts: tuple[str, ...] = ()  # Host header names; default: the bound address
     allow_load: bool = False
     allow_service: bool = False
+
+    def hosts(self) -> list[str]:
+        """The Host names accepted: the configured ones, else the bound address (and
+        ``localhost`` when that is a loopback address)."""
+        if self.allowed_hosts:
+            return list(self.allowed_hosts)
+        out = [self.host]
+        if self.host in ("127.0.0.1", "::1", "localhost"):
+            out += ["127.0.0.1", "localhost"]
+        return sorted(set(out))
 
     @classmethod
     def from_toml(cls, path: str | Path) -> ServerConfig:
@@ -89,8 +111,9 @@ class ServerConfig:
         known = {f.name for f in fields(cls)}
         if bad := set(table) - known:
             raise BimlocError(f"unknown [serve] keys: {', '.join(sorted(bad))}", path)
-        if "cors_origins" in table:
-            table["cors_origins"] = tuple(table["cors_origins"])
+        for key in ("cors_origins", "allowed_hosts"):
+            if key in table:
+                table[key] = tuple(table[key])
         return cls(**table)
 
 
@@ -124,35 +147,83 @@ def negotiate(accept: str, table: dict[str, str], default: str) -> str:
 
 class Endpoint:
     """The app's state: the one store object (so switches are seen by the next robot query),
-    a bounded worker pool and a write lock."""
+    the query worker pool for users' SPARQL, threads for bimloc's own queries, a write lock."""
 
     def __init__(self, store: GraphStore, cfg: ServerConfig) -> None:
+        if not isinstance(store, EmbeddedStore) or store.location == ":memory:" or store.read_only:
+            raise BimlocError(
+                "the endpoint serves an on-disk store it owns read-write (its query workers open it read-only)"
+            )
         self.store = store
         self.cfg = cfg
-        self.pool = ThreadPoolExecutor(max_workers=cfg.workers, thread_name_prefix="bimloc-query")
-        self.busy = 0  # query jobs submitted and not finished (running or queued)
-        self.overdue: set[int] = set()  # jobs whose client already got its 503, still running
+        self.pool = QueryPool(
+            store.location,
+            PoolConfig(cfg.workers, cfg.worker_memory_mb, cfg.max_depth, cfg.allow_service, cfg.allow_load),
+            self.generation,
+        )
+        self.pool.start()
+        self.local = ThreadPoolExecutor(max_workers=cfg.local_threads, thread_name_prefix="bimloc-query")
+        self.busy = 0  # local jobs submitted and not finished (running or queued)
+        self.overdue: set[int] = set()  # local jobs whose client already got its 503, still running
         self.busy_lock = threading.Lock()
         self.write_lock = threading.Lock()
+        self.network_blocked = False  # this process's own block (set once seen; it cannot be lifted)
 
-    # -- running work off the event loop --------------------------------------------------
-    async def run_query(self, fn: Callable[[R.Limits], Any]) -> Any:
-        """Run ``fn(limits)`` on a worker; answer 503 at the deadline whatever it does."""
+    def close(self) -> None:
+        self.pool.close()
+        self.local.shutdown(wait=False, cancel_futures=True)
+
+    # -- users' SPARQL: in a worker process ------------------------------------------------
+    async def in_worker(self, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
+        try:
+            header, data = await self.pool.run(job, self.cfg.timeout_s)
+        except WorkerError as exc:
+            raise HttpError(exc.status, str(exc)) from None
+        if header.get("status") != 200:
+            raise HttpError(int(header.get("status", 500)), str(header.get("message", "query failed")))
+        return header, data
+
+    def generation(self) -> int:
+        return int(getattr(self.store, "generation", 0))
+
+    # -- updates: checked in a worker, run here ----------------------------------------------
+    def parse_update(self, text: str) -> bool:
+        """Whether a worker must check the update on rdflib's parse. Always, unless this process
+        is network-blocked (``serve``), where SERVICE/LOAD cannot reach the network anyway and
+        only updates up to ``_UPDATE_PARSE_BYTES`` are parsed: rdflib needs seconds for a
+        256 kB ``INSERT DATA`` (a localizer batch)."""
+        if len(text) <= _UPDATE_PARSE_BYTES:
+            return True
+        if not self.network_blocked:
+            self.network_blocked = sandbox.network_blocked()
+        return not self.network_blocked
+
+    def update(self, text: str) -> None:
+        try:
+            self.store.update(text)
+        except PermissionError:  # the network block stopped a SERVICE or LOAD; nothing was written
+            raise HttpError(
+                400, "this update tried to reach the network (SERVICE or LOAD), which is blocked"
+            ) from None
+
+    # -- bimloc's own queries: in-process threads --------------------------------------------
+    async def run_local(self, fn: Callable[[R.Limits], Any]) -> Any:
+        """Run ``fn(limits)`` on a thread; answer 503 at the deadline whatever it does. Only for
+        queries bimloc wrote (they cannot be cancelled, but they are bounded by the data)."""
         with self.busy_lock:
             if len(self.overdue) >= self.cfg.workers:
                 raise HttpError(
                     503,
-                    "all query workers are held by queries past their time limit (pyoxigraph "
-                    "cannot cancel a query); try again later",
+                    "all threads for the map routes are held by queries past their time limit; try again later",
                     {"Retry-After": str(max(int(self.cfg.timeout_s), 1))},
                 )
             self.busy += 1
         limits = R.Limits.of(self.cfg.timeout_s, self.cfg.max_results)
         job = id(limits)
-        fut = asyncio.get_running_loop().run_in_executor(self.pool, self._counted, fn, limits, job)
+        fut = asyncio.get_running_loop().run_in_executor(self.local, self._counted, fn, limits, job)
         try:
             return await asyncio.wait_for(asyncio.shield(fut), timeout=self.cfg.timeout_s)
-        except TimeoutError:
+        except asyncio.TimeoutError:
             fut.add_done_callback(lambda f: f.cancelled() or f.exception())  # nobody awaits it now
             with self.busy_lock:
                 if not fut.done():
@@ -183,15 +254,26 @@ class Endpoint:
         return await asyncio.get_running_loop().run_in_executor(None, locked)
 
     # -- request checks ---------------------------------------------------------------------
-    def authorize(self, request: Request) -> None:
+    def has_token(self, request: Request) -> bool:
         token = self.cfg.update_token
         if not token:
+            return False
+        scheme, _, value = request.headers.get("authorization", "").partition(" ")
+        return scheme.lower() == "bearer" and hmac.compare_digest(value.strip().encode(), token.encode())
+
+    def authorize(self, request: Request) -> None:
+        if not self.cfg.update_token:
             raise HttpError(403, "this endpoint is read-only (start it with --update-token to allow updates)")
-        given = request.headers.get("authorization", "")
-        scheme, _, value = given.partition(" ")
-        ok = scheme.lower() == "bearer" and hmac.compare_digest(value.strip().encode(), token.encode())
-        if not ok:
+        if not self.has_token(request):
             raise HttpError(401, "updates need Authorization: Bearer TOKEN", {"WWW-Authenticate": "Bearer"})
+
+    def public(self, message: str, request: Request) -> str:
+        """``message`` as a client may see it: the store's path only for token holders."""
+        if self.has_token(request):
+            return message
+        for path in {self.store.location, str(Path(self.store.location).resolve())}:
+            message = message.replace(f"{path}: ", "").replace(path, "the store")
+        return message
 
     async def body(self, request: Request) -> bytes:
         limit = self.cfg.max_body_bytes
@@ -210,25 +292,27 @@ class Endpoint:
 
         try:
             return await asyncio.wait_for(read(), timeout=self.cfg.body_timeout_s)
-        except TimeoutError:
+        except asyncio.TimeoutError:
             raise HttpError(408, f"request body not received within {self.cfg.body_timeout_s:g} s") from None
 
 
-def _error(exc: Exception) -> Response:
+def _error(exc: Exception) -> tuple[int, str, dict[str, str]]:
     if isinstance(exc, HttpError):
-        return PlainTextResponse(str(exc) + "\n", status_code=exc.status, headers=exc.headers)
+        return exc.status, str(exc), exc.headers
     if isinstance(exc, R.QueryLimitError):
-        status = 503 if exc.kind == "timeout" else 422
-        return PlainTextResponse(str(exc) + "\n", status_code=status)
-    return PlainTextResponse(str(exc) + "\n", status_code=400)
+        return (503 if exc.kind == "timeout" else 422), str(exc), {}
+    return 400, str(exc), {}
 
 
-def _guard(handler: Callable) -> Callable:
+def _guard(ep: Endpoint, handler: Callable) -> Callable:
+    """The handler with its errors as plain-text answers, paths hidden from clients without a token."""
+
     async def wrapped(request: Request) -> Response:
         try:
             return await handler(request)
         except (HttpError, BimlocError) as exc:
-            return _error(exc)
+            status, message, headers = _error(exc)
+            return PlainTextResponse(ep.public(message, request) + "\n", status_code=status, headers=headers)
 
     return wrapped
 
@@ -253,7 +337,10 @@ async def _operation(ep: Endpoint, request: Request) -> tuple[str, str]:
     if ctype == "application/sparql-update":
         return "update", text
     if ctype == "application/x-www-form-urlencoded":
-        form = parse_qs(text, keep_blank_values=True)
+        try:
+            form = parse_qs(text, keep_blank_values=True, max_num_fields=_MAX_FORM_FIELDS)
+        except ValueError:
+            raise HttpError(400, f"more than {_MAX_FORM_FIELDS} form fields") from None
         for key in ("query", "update"):
             if key in form:
                 if len(form[key]) != 1:
@@ -263,25 +350,40 @@ async def _operation(ep: Endpoint, request: Request) -> tuple[str, str]:
     raise HttpError(415, f"unsupported content type {ctype!r}")
 
 
+def _formats(request: Request) -> tuple[dict[str, str | None], dict[str, str]]:
+    """The result format for each kind of result (solutions, graph) the client accepts, and
+    the 406 message for a kind it does not: the query's form is known only once it is parsed."""
+    wanted = request.query_params.get("format")
+    accept = request.headers.get("accept", "*/*")
+    formats: dict[str, str | None] = {}
+    refusals: dict[str, str] = {}
+    for kind, table, default in (("solutions", SOLUTION_TYPES, "json"), ("graph", GRAPH_TYPES, "ttl")):
+        try:
+            formats[kind] = wanted if wanted in table.values() else negotiate(accept, table, default)
+        except HttpError as exc:
+            formats[kind], refusals[kind] = None, str(exc)
+    return formats, refusals
+
+
 def sparql_route(ep: Endpoint) -> Callable:
     async def sparql(request: Request) -> Response:
         op, text = await _operation(ep, request)
         if op == "update":
             ep.authorize(request)
-            refuse_remote_access(text, ep.cfg.allow_load, ep.cfg.allow_service)
-            await ep.run_write(lambda: ep.store.update(text))
+            await ep.in_worker({"op": "check_update", "text": text, "parse": ep.parse_update(text)})
+            await ep.run_write(lambda: ep.update(text))
             return Response(status_code=204)
-        refuse_remote_access(text, ep.cfg.allow_load, ep.cfg.allow_service)
-        graph = query_form(text) in ("CONSTRUCT", "DESCRIBE")
-        table, default = (GRAPH_TYPES, "ttl") if graph else (SOLUTION_TYPES, "json")
-        wanted = request.query_params.get("format")
-        fmt = (
-            wanted
-            if wanted in table.values()
-            else negotiate(request.headers.get("accept", "*/*"), table, default)
-        )
-        ser = await ep.run_query(lambda limits: R.evaluate(ep.store, text, fmt, limits=limits))
-        return Response(ser.data, media_type=ser.media_type, headers={"Vary": "Accept"})
+        formats, refusals = _formats(request)
+        job = {
+            "op": "query",
+            "text": text,
+            "generation": ep.generation(),
+            "formats": formats,
+            "refusals": refusals,
+            "max_results": ep.cfg.max_results,
+        }
+        header, data = await ep.in_worker(job)
+        return Response(data, media_type=header["media_type"], headers={"Vary": "Accept"})
 
     return sparql
 
@@ -316,7 +418,7 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             raise HttpError(400, "radius must be within 0..10000 m")
         sensor = request.query_params.get("sensor", "lidar2d")
         t0 = time.perf_counter()
-        found = await ep.run_query(lambda _l: M.near(ep.store, storey, x, y, radius, sensor))
+        found = await ep.run_local(lambda _l: M.near(ep.store, storey, x, y, radius, sensor))
         rows = R.feature_rows(found, x, y)
         return JSONResponse({"features": rows, "count": len(rows), "ms": (time.perf_counter() - t0) * 1e3})
 
@@ -329,7 +431,7 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
   OPTIONAL { ?f blc:inStorey ?storey ; a blc:ObjectFeatureRepresentation }
 } GROUP BY ?storey ?label ?crs ?elevation ORDER BY ?elevation ?label"""
         )
-        rows = await ep.run_query(lambda _l: ep.store.query(q))
+        rows = await ep.run_local(lambda _l: ep.store.query(q))
         out = [
             {
                 k: (float(v.value) if k == "elevation" else int(v.value) if k == "features" else v.value)
@@ -344,15 +446,19 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             request.query_params.getlist("feature"), request.query_params.get("class"), None
         )
         sensor = request.query_params.get("sensor", "lidar2d")
-        rows = await ep.run_query(lambda _l: T.list_features(ep.store, sensor, sel))
+        rows = await ep.run_local(lambda _l: T.list_features(ep.store, sensor, sel))
         return JSONResponse([{k: v.value for k, v in r.items()} for r in rows])
 
     async def payload(request: Request) -> dict[str, Any]:
         ep.authorize(request)
         try:
-            data = json.loads(await ep.body(request) or b"{}")
+            data = json.loads((await ep.body(request)).decode("utf-8") or "{}")
+        except UnicodeDecodeError:
+            raise HttpError(400, "body is not UTF-8") from None
         except json.JSONDecodeError as exc:
             raise HttpError(400, f"body is not JSON: {exc}") from None
+        except RecursionError:
+            raise HttpError(400, "body is nested too deeply") from None
         if not isinstance(data, dict):
             raise HttpError(400, "body must be a JSON object")
         return data
@@ -390,24 +496,29 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
         )
 
     return [
-        Route("/api/near", _guard(near), methods=["GET"]),
-        Route("/api/storeys", _guard(storeys), methods=["GET"]),
-        Route("/api/features", _guard(features), methods=["GET"]),
-        Route("/api/features/disable", _guard(toggle_route("disable")), methods=["POST"]),
-        Route("/api/features/enable", _guard(toggle_route("enable")), methods=["POST"]),
-        Route("/api/features/undo", _guard(undo), methods=["POST"]),
+        Route("/api/near", _guard(ep, near), methods=["GET"]),
+        Route("/api/storeys", _guard(ep, storeys), methods=["GET"]),
+        Route("/api/features", _guard(ep, features), methods=["GET"]),
+        Route("/api/features/disable", _guard(ep, toggle_route("disable")), methods=["POST"]),
+        Route("/api/features/enable", _guard(ep, toggle_route("enable")), methods=["POST"]),
+        Route("/api/features/undo", _guard(ep, undo), methods=["POST"]),
     ]
 
 
 def create_app(store: GraphStore, cfg: ServerConfig = ServerConfig()) -> Starlette:
-    """The ASGI app over ``store`` (the same object all requests share)."""
+    """The ASGI app over ``store`` (the same object all requests share). Starts the query
+    workers now; they stop with the app (its lifespan) or :meth:`Endpoint.close`."""
     ep = Endpoint(store, cfg)
     routes: list[BaseRoute] = [
-        Route("/sparql", _guard(sparql_route(ep)), methods=["GET", "POST"]),
+        Route("/sparql", _guard(ep, sparql_route(ep)), methods=["GET", "POST"]),
         *api_routes(ep),
     ]
     routes.extend(web_routes())
-    middleware = []
+    middleware = [
+        Middleware(SecurityHeaders),
+        Middleware(TrustedHostMiddleware, allowed_hosts=cfg.hosts(), www_redirect=False),
+        Middleware(SameOrigin, allowed=cfg.cors_origins),
+    ]
     if cfg.cors_origins:
         middleware.append(
             Middleware(
@@ -417,22 +528,35 @@ def create_app(store: GraphStore, cfg: ServerConfig = ServerConfig()) -> Starlet
                 allow_headers=["Authorization", "Content-Type", "Accept"],
             )
         )
-    app = Starlette(routes=routes, middleware=middleware)
+
+    @asynccontextmanager
+    async def lifespan(_app: Starlette) -> AsyncIterator[None]:
+        try:
+            yield
+        finally:
+            ep.close()
+
+    app = Starlette(routes=routes, middleware=middleware, lifespan=lifespan)
     app.state.endpoint = ep
     return app
 
 
 def serve(store: GraphStore, cfg: ServerConfig) -> None:
-    """Run until interrupted (uvicorn); the store is flushed and closed on the way out."""
-    import uvicorn
+    """Run until interrupted (uvicorn); the store is flushed and closed on the way out.
+
+    Refuses to start (``SandboxError``) when the network block cannot be installed, unless
+    ``SERVICE``/``LOAD`` were allowed, which need the network by definition."""
+    from bimloc.query import httpedge
 
     app = create_app(store, cfg)
-    if isinstance(store, EmbeddedStore):
-        map_index(store)  # build the spatial index before the first robot query waits for it
-    mode = "read-write (token)" if cfg.update_token else "read-only"
-    print(f"bimloc serve: {store.location} on http://{cfg.host}:{cfg.port}/sparql ({mode})", flush=True)
     try:
-        uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning", timeout_keep_alive=5)
+        map_index(store)  # build the spatial index before the first robot query waits for it
+        mode = "read-write (token)" if cfg.update_token else "read-only"
+        open_net = cfg.allow_service or cfg.allow_load
+        print(f"bimloc serve: {store.location} on http://{cfg.host}:{cfg.port}/sparql ({mode})", flush=True)
+        if open_net:
+            print("bimloc serve: warning: SERVICE/LOAD allowed, so queries can reach the network", flush=True)
+        httpedge.run(app, cfg.host, cfg.port, cfg.header_timeout_s, block_network=not open_net)
     finally:
-        app.state.endpoint.pool.shutdown(wait=False, cancel_futures=True)
+        app.state.endpoint.close()
         store.close()

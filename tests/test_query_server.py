@@ -49,23 +49,24 @@ def running(store: EmbeddedStore, cfg: ServerConfig) -> Iterator[tuple[str, obje
         thread.join(timeout=10)
 
 
-def sample_store() -> EmbeddedStore:
-    s = EmbeddedStore()
+def sample_store(root: Path) -> EmbeddedStore:
+    """The sample map in an on-disk store under ``root`` (the endpoint's workers open it)."""
+    s = EmbeddedStore(root / "sample")
     s.store.load(path=str(SAMPLE), format=ox.RdfFormat.TRIG)
     return s
 
 
 @pytest.fixture(scope="module")
-def sample() -> Iterator[tuple[str, EmbeddedStore]]:
-    store = sample_store()
+def sample(tmp_path_factory) -> Iterator[tuple[str, EmbeddedStore]]:
+    store = sample_store(tmp_path_factory.mktemp("sample"))
     with running(store, ServerConfig(update_token=TOKEN, max_body_bytes=20_000)) as (url, _ep):
         yield url, store
 
 
 @pytest.fixture(scope="module")
-def big() -> EmbeddedStore:
+def big(tmp_path_factory) -> EmbeddedStore:
     """2,000 triples: a join of the store with itself has 4 million rows."""
-    s = EmbeddedStore()
+    s = EmbeddedStore(tmp_path_factory.mktemp("big") / "store")
     s.store.extend(
         ox.Quad(ox.NamedNode(f"urn:s{i}"), ox.NamedNode("urn:p"), ox.Literal(i), ox.DefaultGraph())
         for i in range(2000)
@@ -141,8 +142,8 @@ def test_update_needs_the_token(sample) -> None:
     assert httpx.get(f"{url}/sparql", params={"update": upd}).status_code == 405
 
 
-def test_read_only_without_a_token() -> None:
-    with running(sample_store(), ServerConfig()) as (url, _):
+def test_read_only_without_a_token(tmp_path: Path) -> None:
+    with running(sample_store(tmp_path), ServerConfig()) as (url, _):
         r = httpx.post(f"{url}/sparql", data={"update": "CLEAR ALL"}, headers=AUTH)
         assert r.status_code == 403 and "read-only" in r.text
         r = httpx.post(f"{url}/api/features/disable", json={"class": "IfcWall"}, headers=AUTH)
@@ -202,14 +203,26 @@ def test_oversized_body_is_refused(sample) -> None:
     assert r.status_code == 413
 
 
+def _gone(pid: int, limit: float = 10) -> bool:
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def test_runaway_streaming_query_is_stopped_at_the_time_limit(big) -> None:
-    with running(big, ServerConfig(timeout_s=0.5, max_results=10**9)) as (url, ep):
+    with running(big, ServerConfig(timeout_s=0.5, max_results=10**9, workers=1)) as (url, ep):
+        [pid] = ep.pool.pids()
         t0 = time.monotonic()
         r = httpx.get(f"{url}/sparql", params={"query": "SELECT * WHERE { ?a ?b ?c . ?d ?e ?f }"}, timeout=30)
         took = time.monotonic() - t0
         assert r.status_code == 503 and "time limit of 0.5 s" in r.text
         assert took < 3
-        _wait_idle(ep)  # the worker stopped too: the sink raised at the deadline
+        assert _gone(pid)  # killed, not left running
 
 
 def test_result_size_limit(big) -> None:
@@ -220,28 +233,41 @@ def test_result_size_limit(big) -> None:
         assert ok.status_code == 200 and len(ok.json()["results"]["bindings"]) == 1000
 
 
-def _wait_idle(ep, limit: float = 30) -> None:
-    deadline = time.monotonic() + limit
-    while ep.busy and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert ep.busy == 0
-
-
-def test_query_without_early_rows_is_answered_at_the_deadline_and_holds_its_worker(big) -> None:
-    """A COUNT over 4M rows yields nothing until it is done: the client still gets 503 at the
-    deadline; the worker stays busy until pyoxigraph returns (documented), and with every
-    worker held the next query is refused at once rather than queued."""
+def test_query_without_early_rows_is_killed_at_the_deadline(big) -> None:
+    """A COUNT over 4M rows yields nothing until it is done: at the deadline the client gets
+    503 and the worker running it is killed, then replaced; the next query is answered."""
     count = "SELECT (COUNT(*) AS ?n) WHERE { ?a ?b ?c . ?d ?e ?f FILTER(?c < ?f) }"
-    with running(big, ServerConfig(timeout_s=0.2, workers=1)) as (url, ep):
+    with running(big, ServerConfig(timeout_s=0.3, workers=1)) as (url, ep):
+        [pid] = ep.pool.pids()
         t0 = time.monotonic()
         r = httpx.get(f"{url}/sparql", params={"query": count}, timeout=30)
         assert r.status_code == 503 and "time limit" in r.text
         assert time.monotonic() - t0 < 1.5
-        if ep.overdue:  # still computing: the only worker is held
-            busy = httpx.get(f"{url}/sparql", params={"query": "ASK {}"})
-            assert busy.status_code == 503 and "held by queries past their time limit" in busy.text
-        _wait_idle(ep)
-        assert httpx.get(f"{url}/sparql", params={"query": "ASK {}"}).status_code == 200
+        assert _gone(pid)
+        deadline = time.monotonic() + 10
+        while not ep.pool.pids() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ep.pool.replaced == 1 and len(ep.pool.pids()) == 1 and ep.pool.pids() != [pid]
+        ok = httpx.get(f"{url}/sparql", params={"query": "ASK {}"}, timeout=30)
+        assert ok.status_code == 200
+
+
+def test_a_crashed_worker_costs_its_query_only(big) -> None:
+    """A worker killed by SIGSEGV mid-query (what a parser stack overflow does): that query
+    gets 500, the worker is replaced, the map routes and the next query are answered."""
+    import signal
+
+    count = "SELECT (COUNT(*) AS ?n) WHERE { ?a ?b ?c . ?d ?e ?f FILTER(?c < ?f) }"
+    with running(big, ServerConfig(timeout_s=20, workers=1)) as (url, ep):
+        [pid] = ep.pool.pids()
+        with ThreadPoolExecutor(1) as pool:
+            pending = pool.submit(httpx.get, f"{url}/sparql", params={"query": count}, timeout=30)
+            time.sleep(0.5)
+            assert httpx.get(f"{url}/api/storeys", timeout=5).status_code == 200
+            os.kill(pid, signal.SIGSEGV)
+            r = pending.result()
+        assert r.status_code == 500 and "SIGSEGV" in r.text and "replaced" in r.text
+        assert httpx.get(f"{url}/sparql", params={"query": "ASK {}"}, timeout=30).status_code == 200
 
 
 def test_several_clients_at_once(sample) -> None:
@@ -298,11 +324,12 @@ def test_api_values_are_inert(sample) -> None:
     assert len(store.store) == before
 
 
-def test_cors_is_off_unless_asked(sample) -> None:
+def test_cors_is_off_unless_asked(sample, tmp_path: Path) -> None:
     url, _ = sample
     r = httpx.get(f"{url}/sparql", params={"query": "ASK {}"}, headers={"Origin": "http://evil.example"})
-    assert "access-control-allow-origin" not in r.headers
-    with running(sample_store(), ServerConfig(cors_origins=("http://localhost:8000",))) as (url2, _):
+    assert "access-control-allow-origin" not in r.headers and r.status_code == 403
+    cfg = ServerConfig(cors_origins=("http://localhost:8000",))
+    with running(sample_store(tmp_path), cfg) as (url2, _):
         pre = httpx.options(
             f"{url2}/sparql",
             headers={"Origin": "http://localhost:8000", "Access-Control-Request-Method": "POST"},
@@ -366,8 +393,8 @@ def test_bimloc_serve_command_end_to_end(tmp_path: Path) -> None:
     assert proc.stdout is not None and "127.0.0.1" in proc.stdout.read().decode()
 
 
-def test_slow_client_is_cut_off() -> None:
-    with running(sample_store(), ServerConfig(body_timeout_s=0.5)) as (url, _):
+def test_slow_client_is_cut_off(tmp_path: Path) -> None:
+    with running(sample_store(tmp_path), ServerConfig(body_timeout_s=0.5)) as (url, _):
 
         def dribble() -> Iterator[bytes]:
             yield b"SELECT * "

@@ -1,0 +1,152 @@
+"""The worker side of :mod:`bimloc.query.workers`: set the process up, then answer jobs.
+
+A job is ``{"op": "query", ...}`` (evaluate and serialise a user's query on the worker's
+read-only snapshot) or ``{"op": "check_update", "text": ...}`` (everything that can be decided
+about an update without the read-write store: nesting depth, rdflib's parse, pyoxigraph's parse
+on an empty in-memory store; the server then runs it). The answer header always has a
+``status``: 200 with ``media_type``/``kind``/``count`` and the result bytes, or an error
+status with a ``message``.
+"""
+
+from __future__ import annotations
+
+import resource
+from multiprocessing.connection import Connection
+from typing import Any
+
+import pyoxigraph as ox
+
+from bimloc.errors import BimlocError
+from bimloc.query import guard
+from bimloc.query import results as R
+from bimloc.query.store import EmbeddedStore
+from bimloc.query.workers import encode
+
+
+class _Checked:
+    """A pyoxigraph store whose ``query`` first checks the exact text pyoxigraph will parse
+    (after bimloc's GeoSPARQL rewrite), so no rewrite can slip a ``SERVICE`` past the guard."""
+
+    def __init__(self, inner: ox.Store, policy: dict[str, Any]) -> None:
+        self._inner = inner
+        self._policy = policy
+
+    def query(self, text: str, **kw: Any) -> Any:
+        guard.check_depth(text, self._policy["max_depth"])
+        guard.refuse_remote_access(
+            text,
+            update=False,
+            allow_load=self._policy["allow_load"],
+            allow_service=self._policy["allow_service"],
+        )
+        return self._inner.query(text, **kw)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+class _Snapshot:
+    """The worker's read-only view, reopened when the server's store generation moves on."""
+
+    def __init__(self, location: str, policy: dict[str, Any]) -> None:
+        self.location = location
+        self.policy = policy
+        self.generation: int | None = None
+        self.store: EmbeddedStore | None = None
+
+    def at(self, generation: int) -> EmbeddedStore:
+        if self.store is None or generation != self.generation:
+            self.drop()
+            s = EmbeddedStore(self.location, read_only=True)
+            s.store = _Checked(s.store, self.policy)  # type: ignore[assignment]
+            try:
+                from bimloc.query.geosparql import install
+            except ImportError:
+                pass
+            else:
+                install(s)
+            self.store, self.generation = s, generation
+        return self.store
+
+    def drop(self) -> None:
+        if self.store is not None:
+            self.store.close()
+            self.store = None
+
+
+def _query(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
+    text = job["text"]
+    guard.check_depth(text, snap.policy["max_depth"])  # before the rewrite's own parsing
+    store = snap.at(int(job["generation"]))
+    limits = R.Limits.of(job["timeout_s"], job["max_results"])
+    raw = store.query_raw(text)
+    kind = "graph" if isinstance(raw, ox.QueryTriples) else "solutions"
+    fmt = job["formats"].get(kind)
+    if fmt is None:
+        return {"status": 406, "message": job["refusals"][kind]}, b""
+    ser = R.serialize_raw(raw, fmt, limits)
+    return {"status": 200, "media_type": ser.media_type, "kind": ser.kind, "count": ser.count}, ser.data
+
+
+def _check_update(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
+    text, p = job["text"], snap.policy
+    guard.check_depth(text, p["max_depth"])
+    if job["parse"]:
+        guard.refuse_remote_access(
+            text, update=True, allow_load=p["allow_load"], allow_service=p["allow_service"]
+        )
+    guard.pyoxigraph_syntax(text, update=True)
+    return {"status": 200}, b""
+
+
+_JOBS = {"query": _query, "check_update": _check_update}
+
+
+def answer(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
+    """The reply to one job; failures become an error status, never an exception."""
+    try:
+        return _JOBS[job["op"]](snap, job)
+    except R.QueryLimitError as exc:
+        return {"status": 503 if exc.kind == "timeout" else 422, "message": str(exc)}, b""
+    except BimlocError as exc:
+        return {"status": 400, "message": str(exc)}, b""
+    except MemoryError:
+        return {"status": 503, "message": "query ran out of the worker's memory limit", "exit": True}, b""
+    except OSError as exc:  # the snapshot went stale (e.g. files compacted away): reopen next time
+        snap.drop()
+        return {
+            "status": 503,
+            "message": f"store read failed, try again ({exc.strerror or type(exc).__name__})",
+        }, b""
+    except Exception as exc:
+        return {"status": 500, "message": f"query failed in the engine ({type(exc).__name__})"}, b""
+
+
+def serve_jobs(conn: Connection, location: str, cfg: dict[str, Any], generation: int) -> None:
+    """A worker's whole life: limits, network block, the snapshot (labelled with the store
+    generation read before opening it), then one job at a time until EOF."""
+    from bimloc.query.sandbox import block_network
+
+    try:
+        if cfg["memory_mb"]:
+            cap = cfg["memory_mb"] * 1024 * 1024
+            resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+        if not cfg["allow_service"]:  # LOAD is never run here (updates run in the server)
+            block_network()
+        snap = _Snapshot(location, cfg)
+        snap.at(generation)
+    except BaseException as exc:
+        conn.send_bytes(encode({"ready": False, "error": str(exc)}))
+        return
+    conn.send_bytes(encode({"ready": True}))
+    import json
+
+    while True:
+        try:
+            job = json.loads(conn.recv_bytes())
+        except (EOFError, OSError):
+            return
+        header, data = answer(snap, job)
+        conn.send_bytes(encode(header, data))
+        if header.get("exit"):
+            return
