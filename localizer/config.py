@@ -120,7 +120,9 @@ class LocalizerConfig:
     # m: the paper's 6 m loses the far end of a corridor, often the one wall that fixes the
     # position along it; the UTM-30LX reaches 30 m (set 6.0 to reproduce the paper)
     query_radius: float = 30.0
-    requery_distance: float = 0.5  # m: reuse the last map answer (radius + this) until moved this far
+    # m: reuse the last map answer (asked with radius + this) until moved this far; it only
+    # trades how often the map is asked against how big the answer is (predictions are the same)
+    requery_distance: float = 2.0
     trigger_distance: float = 0.15  # m driven between detections
     trigger_angle: float = 0.1  # rad turned between detections
     max_range: float = 0.0  # m; 0 takes the scan's own range_max

@@ -50,7 +50,8 @@ def explain(store: GraphStore, run_id: str, at: float | None = None, offset_flag
         # pyoxigraph's substitutions do not reach below GROUP BY; the cut-off is a float we
         # formatted ourselves and serialised by pyoxigraph, so no user text enters the query
         lit = ox.Literal(
-            datetime.fromtimestamp(float(at), timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")
+            datetime.fromtimestamp(float(at), timezone.utc).isoformat(),
+            datatype=ox.NamedNode(O.XSD + "dateTime"),
         )
         cutoff = f"FILTER({lit} >= ?t)"
     rows = store.query(_ELEMENTS % cutoff, b)

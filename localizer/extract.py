@@ -11,8 +11,8 @@ Corners and column faces come from L-shapes: two neighbouring segments that meet
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,59 +105,74 @@ def _split(points: np.ndarray, lo: int, hi: int, cfg: ExtractConfig) -> list[tup
     return sorted(out)
 
 
-def _weights(points: np.ndarray, origin: np.ndarray, normal: np.ndarray, cfg: ExtractConfig) -> np.ndarray:
-    """Inverse perpendicular variance of each beam endpoint for a line with this normal."""
-    v = points - origin
-    r = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-6)
-    cos_phi = np.abs(v @ normal) / r
-    var = cfg.range_sigma**2 * cos_phi**2 + (r * cfg.bearing_sigma) ** 2 * (1 - cos_phi**2)
-    return 1.0 / np.maximum(var, 1e-10)
-
-
-def _tls(points: np.ndarray, w: np.ndarray | None) -> tuple[float, float, np.ndarray]:
-    """Weighted total least squares (``w`` None: unit weights): (rho, alpha, centroid), rho >= 0.
-    Scalars go through ``math``: a scan fits thousands of short lines, numpy's per-call cost
-    would dominate."""
-    if w is None:
-        m = points.mean(axis=0)
-        d = points - m
-        S = d.T @ d
-    else:
-        m = (w @ points) / w.sum()
-        d = points - m
-        S = (d.T * w) @ d
-    alpha = 0.5 * math.atan2(-2.0 * float(S[0, 1]), float(S[1, 1] - S[0, 0]))
-    rho = float(m[0]) * math.cos(alpha) + float(m[1]) * math.sin(alpha)
-    if rho < 0:
-        rho, alpha = -rho, alpha + math.pi
-    return rho, (alpha + math.pi) % (2 * math.pi) - math.pi, m
-
-
 def fit_segment(points: np.ndarray, origin: np.ndarray, first: int, cfg: ExtractConfig) -> Segment | None:
-    """The weighted fit of one run of points, with its (rho, alpha) covariance; None if the
-    points do not form one line (a residual beyond the split distance)."""
-    rho, alpha, _ = _tls(points, None)
-    w = _weights(points, origin, np.array([math.cos(alpha), math.sin(alpha)]), cfg)
-    rho, alpha, m = _tls(points, w)
-    c, sn = math.cos(alpha), math.sin(alpha)
-    n = np.array([c, sn])
-    t = np.array([-sn, c])
-    res = points @ n - rho
-    if float(np.max(np.abs(res))) > cfg.split_distance:
-        return None
-    s = (points - m) @ t
-    # Pfister: at the weighted centroid, offset and angle are independent
-    var_offset = 1.0 / float(w.sum())
-    var_alpha = 1.0 / max(float(w @ (s * s)), 1e-12)
-    # the model noise may be optimistic (texture, mixed pixels): scale by the observed fit
-    dof = max(len(points) - 2, 1)
-    scale = max(1.0, float(w @ (res * res)) / dof)
-    # J = [[1, m.t], [0, 1]] moves the offset from the centroid to the foot: J diag J^T
-    mt = float(m @ t)
-    cov = scale * np.array([[var_offset + mt * mt * var_alpha, mt * var_alpha], [mt * var_alpha, var_alpha]])
-    foot = rho * n
-    s1, s2 = float(points[0] @ t), float(points[-1] @ t)
-    return Segment(rho, alpha, cov, foot + s1 * t, foot + s2 * t, len(points), first, first + len(points))
+    """The weighted fit of one run of points (the first is the scan's point ``first``), with
+    its (rho, alpha) covariance; None if the points do not form one line (a residual beyond
+    the split distance)."""
+    seg = fit_segments(points, origin, [(0, len(points))], cfg)[0]
+    return None if seg is None else dataclasses.replace(seg, first=first, last=first + len(points))
+
+
+def _weighted_tls(P: np.ndarray, w: np.ndarray, starts: np.ndarray, n: np.ndarray):
+    """Weighted total least squares of many runs at once, the runs being consecutive blocks of
+    ``P`` (start indices ``starts``, lengths ``n``): (rho >= 0, alpha, centroid, total weight)
+    arrays, one entry per run."""
+    W = np.add.reduceat(w, starts)
+    m = np.add.reduceat(w[:, None] * P, starts) / W[:, None]
+    d = P - np.repeat(m, n, axis=0)
+    sxx = np.add.reduceat(w * d[:, 0] * d[:, 0], starts)
+    syy = np.add.reduceat(w * d[:, 1] * d[:, 1], starts)
+    sxy = np.add.reduceat(w * d[:, 0] * d[:, 1], starts)
+    alpha = 0.5 * np.arctan2(-2.0 * sxy, syy - sxx)
+    rho = m[:, 0] * np.cos(alpha) + m[:, 1] * np.sin(alpha)
+    neg = rho < 0
+    rho, alpha = np.where(neg, -rho, rho), np.where(neg, alpha + np.pi, alpha)
+    return rho, (alpha + np.pi) % (2 * np.pi) - np.pi, m, W
+
+
+def fit_segments(
+    points: np.ndarray, origin: np.ndarray, runs: list[tuple[int, int]], cfg: ExtractConfig
+) -> list[Segment | None]:
+    """The weighted line fit (Pfister) of each run ``[a, b)`` of ``points``, vectorised over the
+    runs: a scan has a few dozen, and one numpy pass over all of them costs what one fit costs.
+    Each beam's weight is its inverse variance perpendicular to the unweighted fit's line."""
+    if not runs:
+        return []
+    n = np.array([b - a for a, b in runs])
+    starts = np.concatenate([[0], np.cumsum(n)[:-1]])
+    P = np.concatenate([points[a:b] for a, b in runs])
+    _, alpha0, _, _ = _weighted_tls(P, np.ones(len(P)), starts, n)
+    v = P - origin
+    r = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-6)
+    a0 = np.repeat(alpha0, n)
+    cos_phi = np.abs(v[:, 0] * np.cos(a0) + v[:, 1] * np.sin(a0)) / r
+    var = cfg.range_sigma**2 * cos_phi**2 + (r * cfg.bearing_sigma) ** 2 * (1 - cos_phi**2)
+    w = 1.0 / np.maximum(var, 1e-10)
+    rho, alpha, m, W = _weighted_tls(P, w, starts, n)
+    nx, ny = np.cos(alpha), np.sin(alpha)
+    res = P[:, 0] * np.repeat(nx, n) + P[:, 1] * np.repeat(ny, n) - np.repeat(rho, n)
+    worst = np.maximum.reduceat(np.abs(res), starts)
+    d = P - np.repeat(m, n, axis=0)
+    s = -d[:, 0] * np.repeat(ny, n) + d[:, 1] * np.repeat(nx, n)
+    var_offset = 1.0 / W
+    var_alpha = 1.0 / np.maximum(np.add.reduceat(w * s * s, starts), 1e-12)
+    scale = np.maximum(1.0, np.add.reduceat(w * res * res, starts) / np.maximum(n - 2, 1))
+    # Pfister: at the weighted centroid, offset and angle are independent; the model noise may
+    # be optimistic (texture, mixed pixels), so it is scaled by the observed fit; J = [[1, m.t],
+    # [0, 1]] moves the offset from the centroid to the foot of the normal: cov = J diag J^T
+    mt = -m[:, 0] * ny + m[:, 1] * nx
+    out: list[Segment | None] = []
+    for i, (a, b) in enumerate(runs):
+        if worst[i] > cfg.split_distance:
+            out.append(None)
+            continue
+        nv, tv = np.array([nx[i], ny[i]]), np.array([-ny[i], nx[i]])
+        va, k = float(var_alpha[i]), float(mt[i])
+        cov = float(scale[i]) * np.array([[float(var_offset[i]) + k * k * va, k * va], [k * va, va]])
+        foot = float(rho[i]) * nv
+        s1, s2 = float(points[a] @ tv), float(points[b - 1] @ tv)
+        out.append(Segment(float(rho[i]), float(alpha[i]), cov, foot + s1 * tv, foot + s2 * tv, b - a, a, b))
+    return out
 
 
 def _gaps_ok(points: np.ndarray, seg: Segment, cfg: ExtractConfig) -> bool:
@@ -229,12 +244,10 @@ def lshapes(segments: list[Segment], cfg: ExtractConfig) -> list[LShape]:
 
 def extract(points: np.ndarray, origin: np.ndarray, cfg: ExtractConfig) -> ScanFeatures:
     """Segments and L-shapes of one scan (points in the base frame, ``origin`` = the sensor)."""
+    per_cluster = [_split(points, lo, hi, cfg) for lo, hi in _clusters(points, origin, cfg)]
+    fits = iter(fit_segments(points, origin, [r for runs in per_cluster for r in runs], cfg))
     segs: list[Segment] = []
-    for lo, hi in _clusters(points, origin, cfg):
-        run: list[Segment] = []
-        for a, b in _split(points, lo, hi, cfg):
-            seg = fit_segment(points[a:b], origin, a, cfg)
-            if seg is not None:
-                run.append(seg)
+    for runs in per_cluster:
+        run = [seg for seg in (next(fits) for _ in runs) if seg is not None]
         segs.extend(s for s in _merge(points, origin, run, cfg) if _gaps_ok(points[s.first : s.last], s, cfg))
     return ScanFeatures(points, segs, lshapes(segs, cfg))

@@ -101,12 +101,14 @@ class Localizer:
         return bool(np.hypot(d[0], d[1]) >= self.cfg.trigger_distance or abs(d[2]) >= self.cfg.trigger_angle)
 
     def query_perceivable_features_nearby(self, pose: np.ndarray) -> list[MapFeature]:
-        """Ask the map (only perceivable features come back); optionally reuse the last answer
-        while the robot is within ``requery_distance`` of where it was asked."""
+        """Ask the map (only perceivable features come back), and reuse the answer while the
+        robot stays within ``requery_distance`` of where it asked: the question covers
+        ``query_radius`` around the sensor (the mount's offset included) from anywhere in that
+        margin, so reusing it changes no prediction, only how often the map is asked."""
         c = self.cfg
         if self._cache is not None and np.hypot(*(pose[:2] - self._cache[0])) < c.requery_distance:
             return self._cache[1]
-        radius = c.query_radius + c.requery_distance
+        radius = c.query_radius + c.requery_distance + float(np.hypot(*self.sensor.origin))
         feats = self.map_source(float(pose[0]), float(pose[1]), radius)
         geo = prepare(feats) if self.reference else self._geometry_cache.prepare(feats, pose[:2], radius)
         self._cache = (pose[:2].copy(), feats, geo)

@@ -86,7 +86,7 @@ def predict(
     local = np.stack([np.cos(ang), np.sin(ang)], axis=1) @ sensor.mount[:, :2].T
     c, s = np.cos(pose[2]), np.sin(pose[2])
     dirs = local @ np.array([[c, s], [-s, c]])
-    dist, k, u = caster(origin, dirs, A, B)
+    dist, k, u = caster(origin, dirs, A, B, sensor.range_max)
     ok = (k >= 0) & (dist <= sensor.range_max) & (dist >= sensor.range_min)
     k, u, dist = k[ok], u[ok], dist[ok]
     L = np.hypot(*(B - A).T)

@@ -36,7 +36,7 @@ def _intersect(
 
 
 def first_hits_brute(
-    origin: np.ndarray, directions: np.ndarray, a: np.ndarray, b: np.ndarray
+    origin: np.ndarray, directions: np.ndarray, a: np.ndarray, b: np.ndarray, max_range: float = np.inf
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`first_hits` by testing every ray against every segment ((m, k) arrays)."""
     m = len(directions)
@@ -47,6 +47,7 @@ def first_hits_brute(
     k = np.argmin(t, axis=1)
     rows = np.arange(m)
     dist = t[rows, k]
+    dist[dist > max_range] = np.inf
     hit = np.isfinite(dist)
     return dist, np.where(hit, k, -1), np.where(hit, u[rows, k], 0.0)
 
@@ -62,17 +63,34 @@ def _runs(sorted_angles: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np
     return np.concatenate([i0, np.zeros_like(j1)]), np.concatenate([i1 - i0, j1])
 
 
+def _within(origin: np.ndarray, a: np.ndarray, b: np.ndarray, r: float) -> np.ndarray:
+    """Indices of the segments that come within ``r`` of ``origin``."""
+    e, w = b - a, origin - a
+    u = np.clip((w * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-18), 0.0, 1.0)
+    return np.flatnonzero(np.hypot(*(w - u[:, None] * e).T) <= r)
+
+
 def first_hits(
-    origin: np.ndarray, directions: np.ndarray, a: np.ndarray, b: np.ndarray
+    origin: np.ndarray, directions: np.ndarray, a: np.ndarray, b: np.ndarray, max_range: float = np.inf
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each ray (unit ``directions``, (m, 2), from ``origin``): distance to the first of the
-    segments ``a[k] -> b[k]`` it hits (``inf`` if none), that segment's index (-1 if none; the
-    lowest index among equally near ones) and where along it the hit lies (0..1).
+    segments ``a[k] -> b[k]`` it hits (``inf`` if none, or if beyond ``max_range``), that
+    segment's index (-1 if none; the lowest index among equally near ones) and where along it
+    the hit lies (0..1).
 
-    Only the rays within each segment's angular interval are tested (see the module docstring);
-    the result equals :func:`first_hits_brute`."""
+    Segments farther than ``max_range`` are dropped first (a hit within range lies on a segment
+    within range), then only the rays within each segment's angular interval are tested (see
+    the module docstring); the result equals :func:`first_hits_brute`."""
     m = len(directions)
     dist, seg, along = np.full(m, np.inf), np.full(m, -1), np.zeros(m)
+    if np.isfinite(max_range) and len(a):
+        keep = _within(origin, a, b, max_range)
+        if not len(keep):
+            return dist, seg, along
+        dist, seg, along = first_hits(origin, directions, a[keep], b[keep])
+        dist[dist > max_range] = np.inf
+        hit = np.isfinite(dist)
+        return dist, np.where(hit, keep[np.maximum(seg, 0)], -1), np.where(hit, along, 0.0)
     if len(a) == 0 or m == 0:
         return dist, seg, along
     ray_angle = np.arctan2(directions[:, 1], directions[:, 0])

@@ -30,9 +30,10 @@ def test_culled_caster_equals_brute_force(seed: int) -> None:
     sign = (-1) ** seed  # an upside-down laser's fan turns the other way
     ang = rng.uniform(-4, 4) + sign * np.linspace(0, fov, int(rng.integers(1, 721)))
     dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    fast, slow = first_hits(origin, dirs, a, b), first_hits_brute(origin, dirs, a, b)
-    for x, y in zip(fast, slow, strict=True):
-        np.testing.assert_array_equal(x, y)
+    for r in (np.inf, 8.0):
+        fast, slow = first_hits(origin, dirs, a, b, r), first_hits_brute(origin, dirs, a, b, r)
+        for x, y in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(x, y)
 
 
 def _offices() -> list[MapFeature]:
