@@ -1,7 +1,11 @@
 """Simulator speed: scans per second for a ~100 m run, against the target (a 100 m run, about
 6,000 scans, in under 30 s) and against brute-force ray casting measured in the same run.
 
-    .venv/bin/python benchmarks/simulate.py [--real]   # --real: also Office_A, the largest model
+    .venv/bin/python benchmarks/simulate.py [--real] [--seeded]
+        --real: also Office_A, the largest model
+        --seeded: the time to generate the seeded drives benchmarks use (bimloc.sim.scenarios:
+        random route with in-place turns, displaced walls, glass, drift, dropouts, people), from
+        the IFC to the bag, uncached, on the example building, Office_A Level 1 and 2, the duplex
 
 Scenarios: the synthetic ring corridor (bimloc.sim.synthetic), the example building
 (examples/building.ifc through ingest, if importable) and, with --real, the storey of
@@ -99,10 +103,48 @@ def bench(name: str, features: list, cfg: SimConfig) -> None:
     )
 
 
+SEEDED = (("example", "Level 0"), ("office_a", "Level 1"), ("office_a", "Level 2"), ("duplex", "Level 1"))
+
+
+def seeded(seed: int) -> None:
+    """Generation time of one seeded drive per model, from the IFC (map built in memory) to the
+    written bag, truth and as-built JSON, in a scratch cache so nothing is served from out/."""
+    import json
+    import tempfile
+
+    from bimloc.errors import BimlocError
+    from bimloc.sim.scenarios import seeded_drive
+
+    print(f"seeded drives (seed {seed}), generated uncached; cpu = this process's own time")
+    for model, storey in SEEDED:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                drive = seeded_drive(model, storey, seed, cache=tmp)
+            except BimlocError as exc:
+                print(f"  {model} {storey}: skipped: {exc}")
+                continue
+            dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+            doc = json.loads(drive.perturbations.read_text())
+        length = doc["path_length_m"]
+        print(
+            f"  {model:8s} {storey:8s} {length:6.1f} m {doc['scans']:6d} scans "
+            f"{len(doc['turns_in_place'])} turns in place, {len(doc['displaced_walls'])} walls displaced "
+            f"(max {max(abs(complex(*v)) for v in doc['displaced_walls'].values()):.2f} m), odometry off "
+            f"{doc['odometry_drift_max_m']:.1f} m at worst: cpu {cpu:5.1f} s, wall {dt:5.1f} s "
+            f"({100 * cpu / length:.1f} cpu s per 100 m)"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--real", action="store_true", help="also the largest real model (Office_A)")
+    ap.add_argument("--seeded", action="store_true", help="only the seeded drives' generation time")
+    ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
+    if args.seeded:
+        seeded(args.seed)
+        return
     cfg = SimConfig(trajectory=TrajectoryConfig(length=100.0))
     busy = SimConfig(trajectory=TrajectoryConfig(length=100.0), world=WorldConfig(clutter=8, people=3))
     print("target: a 100 m run (~6,000 scans) in under 30 s; ratio > 1 meets it (wall clock; cpu")

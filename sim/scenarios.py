@@ -92,8 +92,10 @@ class DriveSpec:
         )
         return SimConfig(
             trajectory=TrajectoryConfig(mode="route", length=self.length, uturns=self.uturns),
+            # the paper's 1.5 cm, growing with range as the UTM-30LX's accuracy does (+-30 mm to
+            # 10 m, +-50 mm to 30 m: about 0.05 % of the range in sigma)
             lidar=LidarConfig(
-                noise_sigma=0.01, noise_range=0.001, dropout_prob=self.dropout, nan_prob=self.nan
+                noise_sigma=0.015, noise_range=0.0005, dropout_prob=self.dropout, nan_prob=self.nan
             ),
             odometry=odo,
             world=WorldConfig(
