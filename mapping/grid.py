@@ -21,8 +21,9 @@ class Beams:
     origin: np.ndarray  # (M, 2)
     direction: np.ndarray  # (M, 2)
     length: np.ndarray  # (M,)
-    hit: np.ndarray  # (M,) bool: the beam returned (length is its range)
+    hit: np.ndarray  # (M,) bool: the beam returned within max_free (length is its range)
     scan: np.ndarray  # (M,) scan index
+    returned: np.ndarray  # (M,) bool: the beam returned at all (else +inf: no return)
 
     @property
     def endpoints(self) -> np.ndarray:
@@ -36,6 +37,7 @@ def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
     ang = lp[:, 2:3] + seq.angles[None, :]
     r = seq.ranges
     hit = np.isfinite(r) & (r > 0.05) & (r <= seq.max_range)
+    returned = hit.copy()
     length = np.where(hit, r, max_free)
     keep = hit | ~np.isnan(r)  # NaN = erroneous measurement: no evidence at all
     # a return farther than max_free is still free space up to there, but not a hit we trust
@@ -45,7 +47,7 @@ def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
     d = np.stack([np.cos(ang), np.sin(ang)], -1)
     o = np.broadcast_to(lp[:, None, :2], (n, b, 2))
     sc = np.broadcast_to(np.arange(n)[:, None], (n, b))
-    return Beams(o[keep], d[keep], length[keep], hit[keep], sc[keep])
+    return Beams(o[keep], d[keep], length[keep], hit[keep], sc[keep], returned[keep])
 
 
 @dataclass(frozen=True)
@@ -89,7 +91,9 @@ class OccupancyGrid:
 
 def build_grid(b: Beams, cfg: GridConfig, chunk: int = 2_000_000) -> OccupancyGrid:
     """Ray sampling at the cell size: each beam counts one pass per sample before its end cell
-    (a cell may be sampled twice by one beam; the counts are evidence, not probabilities)."""
+    (a cell may be sampled twice by one beam; the counts are evidence, not probabilities). A
+    beam with no return is not traced: "no return" (a dropout on a dark or shiny surface) is no
+    proof that the space along it is free."""
     res = cfg.resolution
     ends = b.endpoints
     pts = np.concatenate([b.origin, ends]) if len(ends) else np.zeros((1, 2))
@@ -105,6 +109,7 @@ def build_grid(b: Beams, cfg: GridConfig, chunk: int = 2_000_000) -> OccupancyGr
     he = ends[b.hit]
     hits += np.bincount(lin(he), minlength=hits.size) if len(he) else 0
     nsamp = np.maximum(np.floor(b.length / res).astype(np.int64) - 1, 0)  # stop a cell short of the end
+    nsamp[~b.returned] = 0
     start = 0
     while start < len(nsamp):
         stop = start + 1

@@ -70,13 +70,15 @@ def test_grid_hits_passes_and_dynamic_cells() -> None:
     assert static.tolist() == [True, False]  # the wall is structure, the person is not
 
 
-def test_no_return_beams_are_free_space_nan_beams_are_nothing() -> None:
-    r = np.array([[np.inf, np.nan]])
-    seq = _seq(r, np.array([0.0, np.pi / 2]))
+def test_no_return_beams_are_no_evidence_far_returns_are_free_space() -> None:
+    # +inf (no return: a dropout), NaN (erroneous), and a return from 20 m (beyond max_free)
+    r = np.array([[np.inf, np.nan, 20.0]])
+    seq = _seq(r, np.array([0.0, np.pi / 2, np.pi]))
     b = beams(seq, np.zeros((1, 3)), 5.0)
-    assert len(b.length) == 1 and not b.hit[0] and b.length[0] == 5.0
+    assert len(b.length) == 2 and not b.hit.any() and b.returned.tolist() == [False, True]
     g = build_grid(b, GridConfig())
-    assert g.hits.sum() == 0 and g.lookup(g.passes, np.array([[4.0, 0.01]]))[0] >= 1
+    assert g.hits.sum() == 0 and g.lookup(g.passes, np.array([[4.0, 0.01]]))[0] == 0
+    assert g.lookup(g.passes, np.array([[-4.0, 0.01]]))[0] >= 1
 
 
 def test_line_map_finds_the_walls_of_a_room() -> None:
