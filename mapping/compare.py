@@ -13,15 +13,16 @@ part of a wall does not move the wall. A column is judged as one closed footprin
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from bimloc.mapping.align import model_reference
+from bimloc.mapping.align import model_reference, oriented_samples
 from bimloc.mapping.config import CompareConfig
+from bimloc.mapping.crossing import THROUGH, BeamIndex, Crossings, crossings, spread
 from bimloc.mapping.footprint import judge_footprint
 from bimloc.mapping.grid import Beams, OccupancyGrid
 from bimloc.mapping.surfaces import Surface, SurfaceResult, surfaces
@@ -39,6 +40,7 @@ class ElementResult:
     angle: float
     coverage: float
     features: list[tuple[str, SurfaceResult]]
+    reason: str = ""  # why unobserved although there was evidence
 
 
 @dataclass
@@ -53,17 +55,75 @@ def _dominant(values: np.ndarray, width: float) -> np.ndarray:
     return d[np.argmax(d.sum(1))]
 
 
-def _crossed(grid: OccupancyGrid, pts: np.ndarray, nrm: np.ndarray, cfg: CompareConfig) -> np.ndarray:
-    off = np.array([-1.0, 0.0, 1.0]) * grid.resolution
-    probe = pts[:, None, :] + off[None, :, None] * nrm[None, None, :]
-    P = grid.lookup(grid.passes, probe).sum(1)
-    H = grid.lookup(grid.hits, probe).sum(1)
-    return (cfg.min_passes <= P) & (H <= 0.1 * P)
+@dataclass(frozen=True)
+class Evidence:
+    """What the map offers every surface: static returns (with the direction they came from,
+    their keyframe, and the element whose modelled surface already explains them) and the beams
+    that could cross it. Storey frame, metres."""
+
+    pts: np.ndarray  # (P, 2) static returns
+    dirs: np.ndarray  # (P, 2) unit direction of the beam that made each
+    scan: np.ndarray  # (P,) its keyframe
+    explained_by: np.ndarray  # (P,) element index of a modelled surface within cfg.explained, or -1
+    tree: cKDTree
+    beams: BeamIndex
+    element_index: dict[str, int]
+    distrusted: np.ndarray  # (K,) bool per keyframe: the map's self-check found it inconsistent
 
 
-def judge(
-    s: Surface, tree: cKDTree, pts: np.ndarray, dirs: np.ndarray, grid: OccupancyGrid, cfg: CompareConfig
-) -> SurfaceResult:
+def evidence(
+    features: list[MapFeature],
+    beams: Beams,
+    grid: OccupancyGrid,
+    cfg: CompareConfig,
+    distrusted: np.ndarray | None = None,
+) -> Evidence:
+    hit = beams.hit
+    ends, dirs, scan = beams.endpoints[hit], beams.direction[hit], beams.scan[hit]
+    static = grid.lookup(grid.static(), ends).astype(bool)
+    pts, dirs, scan = ends[static], dirs[static], scan[static]
+    order = list(dict.fromkeys(s.feature.element for s in surfaces(features)))
+    explained = np.full(len(pts), -1)
+    if order and len(pts):
+        spts, _, el = oriented_samples(features)
+        d, j = cKDTree(spts).query(pts, distance_upper_bound=cfg.explained)
+        ok = np.isfinite(d)
+        explained[ok] = el[j[ok]]
+    n = int(beams.scan.max()) + 1 if len(beams.scan) else 0
+    bad = np.zeros(n, bool) if distrusted is None else np.asarray(distrusted, bool)
+    tree = cKDTree(pts) if len(pts) else cKDTree(np.zeros((1, 2)))
+    return Evidence(
+        pts, dirs, scan, explained, tree, BeamIndex.build(beams), {e: i for i, e in enumerate(order)}, bad
+    )
+
+
+def _through(s: Surface, ev: Evidence, edges: np.ndarray, cfg: CompareConfig):
+    """Per bin, the beams that went through the surface and returned from beyond it; the
+    origins of them; and the counts of every kind of crossing (for the report)."""
+    c = crossings(s.a, s.b, ev.beams, cfg.band, cfg.max_incidence)
+    inside = (c.position >= edges[0]) & (c.position <= edges[-1])
+    kinds = Crossings(c.position[inside], c.kind[inside], c.scan[inside], c.origin[inside])
+    t = kinds.kind == THROUGH
+    bins = np.clip(np.searchsorted(edges, kinds.position[t]) - 1, 0, len(edges) - 2)
+    return bins, kinds.origin[t], kinds.scan[t], kinds.counts()
+
+
+def _visits(scan: np.ndarray, gap: int) -> np.ndarray:
+    """Visit number of each keyframe index: a new visit starts after ``gap`` keyframes unseen."""
+    u = np.unique(scan)
+    first = u[np.r_[True, np.diff(u) > gap]]
+    return np.searchsorted(first, scan, side="right") - 1
+
+
+def _passes_disagree(e: np.ndarray, scan: np.ndarray, cfg: CompareConfig) -> float:
+    """Largest difference between the median offsets of two visits that each saw the surface
+    well (m); 0 with one visit. The same wall seen on two passes must come out in one place."""
+    v = _visits(scan, cfg.visit_gap)
+    med = [np.median(e[v == k]) for k in np.unique(v) if (v == k).sum() >= cfg.visit_min_hits]
+    return float(max(med) - min(med)) if len(med) > 1 else 0.0
+
+
+def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
     d = s.b - s.a
     L = float(np.hypot(*d))
     u = d / max(L, 1e-12)
@@ -71,31 +131,42 @@ def judge(
     trim = min(cfg.end_trim, 0.2 * L)
     nb = max(int((L - 2 * trim) / cfg.step), 1)
     edges = np.linspace(trim, L - trim, nb + 1)
-    centres = s.a + u * ((edges[:-1] + edges[1:]) / 2)[:, None]
-    idx = tree.query_ball_point((s.a + s.b) / 2, r=L / 2 + cfg.band) if len(pts) else []
-    q = pts[idx] if len(idx) else np.zeros((0, 2))
-    qd = dirs[idx] if len(idx) else np.zeros((0, 2))
+    pts = ev.pts
+    idx = np.asarray(ev.tree.query_ball_point((s.a + s.b) / 2, r=L / 2 + cfg.band), int) if len(pts) else []
+    idx = np.asarray(idx, int)
+    q, qd, qs, qx = pts[idx], ev.dirs[idx], ev.scan[idx], ev.explained_by[idx]
     along = (q - s.a) @ u
     near = (along >= trim) & (along <= L - trim) & (np.abs((q - s.a) @ n0) <= cfg.band)
-    q, qd, along = q[near], qd[near], along[near]
+    q, qd, qs, qx, along = q[near], qd[near], qs[near], qx[near], along[near]
     bins = np.clip(np.searchsorted(edges, along) - 1, 0, nb - 1)
-    any_hit = np.bincount(bins, minlength=nb) > 0
-    crossed = _crossed(grid, centres, n0, cfg) & ~any_hit
+    any_hit = np.bincount(bins, minlength=nb) > 0  # any return near the surface: not free there
+    tb, torg, tscan, kinds = _through(s, ev, edges, cfg)
+    crossed = (np.bincount(tb, minlength=nb) >= cfg.min_passes) & ~any_hit
+    # a return on another element's modelled surface is that element's evidence, not a sign
+    # that this one moved there
+    me = ev.element_index.get(s.feature.element, -2)
+    own = (qx == -1) | (qx == me)
     best: SurfaceResult | None = None
     for n in [s.normal] if s.normal is not None else [n0, -n0]:
-        front = (qd @ n) < 0  # the beam travelled against the normal: it came from that side
-        e, bb = (q[front] - s.a) @ n, bins[front]
+        front = own & ((qd @ n) < 0)  # the beam travelled against the normal: it came from that side
+        e, bb, es, af = (q[front] - s.a) @ n, bins[front], qs[front], along[front] - L / 2
         hit = np.bincount(bb, minlength=nb) > 0
         observed = hit | crossed
         cov = float(observed.mean())
-        r = SurfaceResult("unobserved", normal=n, coverage=cov, hit_bins=int(hit.sum()))
+        r = SurfaceResult("unobserved", normal=n, coverage=cov, hit_bins=int(hit.sum()), crossings=kinds)
         r.crossed_share = float(crossed.sum() / max(observed.sum(), 1))
         if best is None or r.hit_bins > best.hit_bins:
             best = r
         if cov < cfg.min_coverage:
             continue
         if r.crossed_share >= cfg.pass_ratio:
-            r.status = "absent"
+            through = crossed[tb]
+            r.viewpoints = spread(torg[through])
+            r.distrust = float(ev.distrusted[tscan[through]].mean()) if through.any() else 0.0
+            if r.viewpoints < cfg.min_baseline:
+                r.reason = f"crossed from one viewpoint only ({r.viewpoints:.2f} m apart)"
+            else:
+                r.status = "absent"
             continue
         if r.hit_bins < max(3, 0.2 * nb):
             continue
@@ -116,39 +187,72 @@ def judge(
             A = np.stack([np.ones(keep.sum()), pos[keep]], 1)
             if keep.sum() < 2:
                 break
+        # a slope over a few centimetres of wall is noise, not a rotation
+        span = float(np.ptp(pos[keep])) if keep.sum() > 1 else 0.0
+        if span < cfg.min_angle_span:
+            c0, c1 = float(np.median(med[keep])) if keep.any() else float(c0), 0.0
         r.offset, r.angle = float(c0), float(np.arctan(c1))
         worst = abs(c0) + abs(c1) * L / 2
         displaced = worst > cfg.tolerance or abs(r.angle) > cfg.angle_tolerance
         r.status = "displaced" if displaced else "confirmed"
+        on = np.abs(e - (c0 + c1 * af)) <= cfg.agree  # the returns on the fitted surface
+        r.distrust = float(ev.distrusted[es[on]].mean()) if on.any() else 0.0
+        if displaced:
+            win = np.abs(e - (c0 + c1 * af)) <= cfg.pass_window  # both laps of a doubled wall
+            gap = _passes_disagree(e[win], es[win], cfg) if win.any() else 0.0
+            if gap > cfg.pass_agree:
+                r.status, r.reason = "unobserved", f"passes disagree by {gap:.3f} m"
     assert best is not None
     return best
+
+
+def _length(s: Surface) -> float:
+    return float(np.hypot(*(s.b - s.a)))
 
 
 _RANK = {"displaced": 3, "confirmed": 3, "absent": 2, "unobserved": 0}
 
 
-def _element(feats: list[tuple[Surface, SurfaceResult]]) -> tuple[str, np.ndarray, float, float]:
+def _element(
+    feats: list[tuple[Surface, SurfaceResult]], cfg: CompareConfig
+) -> tuple[str, np.ndarray, float, float, str]:
     """One verdict from an element's surfaces: seen surfaces outvote crossed ones (a wall seen
-    from one side is crossed on neither), weighted by their hit bins."""
+    from one side is crossed on neither), weighted by their hit bins. A rigid element moves as
+    a whole: if its seen surfaces disagree with one translation, or its evidence comes from a
+    part of the map the self-check distrusts, it gets no verdict, and the reason."""
     seen = [(s, r) for s, r in feats if r.status in ("confirmed", "displaced")]
     cov = max((r.coverage for _, r in feats), default=0.0)
+
+    def none(why: str) -> tuple[str, np.ndarray, float, float, str]:
+        return "unobserved", np.zeros(2), 0.0, cov, why
+
     if seen:
         w = {k: sum(r.hit_bins for _, r in seen if r.status == k) for k in ("confirmed", "displaced")}
-        if w["displaced"] > w["confirmed"]:
-            disp = [(s, r) for s, r in seen if r.status == "displaced"]
-            if disp[0][0].feature.kind == "column":
-                N = np.array([r.normal for _, r in disp])
-                o = np.array([r.offset for _, r in disp])
-                vec = np.linalg.lstsq(N, o, rcond=None)[0]
-            else:
-                ws = np.array([r.hit_bins for _, r in disp], float)
-                vec = (np.array([r.offset * r.normal for _, r in disp]) * ws[:, None]).sum(0) / ws.sum()
-            ang = float(np.average([r.angle for _, r in disp], weights=[r.hit_bins for _, r in disp]))
-            return "displaced", vec, ang, cov
-        return "confirmed", np.zeros(2), 0.0, cov
-    if any(r.status == "absent" for _, r in feats):
-        return "absent", np.zeros(2), 0.0, cov
-    return "unobserved", np.zeros(2), 0.0, cov
+        if w["displaced"] <= w["confirmed"]:
+            return "confirmed", np.zeros(2), 0.0, cov, ""
+        disp = [(s, r) for s, r in seen if r.status == "displaced"]
+        ws = np.sqrt(np.array([r.hit_bins for _, r in seen], float))[:, None]
+        N = np.array([r.normal for _, r in seen])
+        o = np.array([r.offset for _, r in seen])
+        vec = np.linalg.lstsq(N * ws, o * ws[:, 0], rcond=1e-3)[0]
+        ang = float(np.average([r.angle for _, r in disp], weights=[r.hit_bins for _, r in disp]))
+        misfit = float(np.abs(N @ vec - o).max())
+        distrust = float(np.average([r.distrust for _, r in disp], weights=[r.hit_bins for _, r in disp]))
+        # as judged per face: the offset at the farther end of each displaced face
+        worst = max(abs(vec @ r.normal) + abs(ang) * _length(s) / 2 for s, r in disp)
+        if worst <= cfg.tolerance and abs(ang) <= cfg.angle_tolerance:
+            return "confirmed", np.zeros(2), 0.0, cov, ""
+        if misfit > cfg.element_agree:
+            return none(f"its faces disagree with one offset by {misfit:.3f} m")
+        if distrust > cfg.max_distrust:
+            return none("seen from keyframes the map's self-check distrusts")
+        return "displaced", vec, ang, cov, ""
+    absent = [r for _, r in feats if r.status == "absent"]
+    if absent:
+        if float(np.mean([r.distrust for r in absent])) > cfg.max_distrust:
+            return none("crossed from keyframes the map's self-check distrusts")
+        return "absent", np.zeros(2), 0.0, cov, ""
+    return none(next((r.reason for _, r in feats if r.reason), ""))
 
 
 def unmodelled(
@@ -183,26 +287,27 @@ def unmodelled(
 
 
 def compare(
-    features: list[MapFeature], beams: Beams, grid: OccupancyGrid, cfg: CompareConfig | None = None
+    features: list[MapFeature],
+    beams: Beams,
+    grid: OccupancyGrid,
+    cfg: CompareConfig | None = None,
+    distrusted: np.ndarray | None = None,
 ) -> Comparison:
+    """``distrusted``: per keyframe, whether the map's self-check found it inconsistent."""
     cfg = cfg or CompareConfig()
-    hit_ends = beams.endpoints[beams.hit]
-    hit_dirs = beams.direction[beams.hit]
-    static = grid.lookup(grid.static(), hit_ends).astype(bool)
-    pts, dirs = hit_ends[static], hit_dirs[static]
-    tree = cKDTree(pts) if len(pts) else cKDTree(np.zeros((1, 2)))
+    ev = evidence(features, beams, grid, cfg, distrusted)
     per: dict[str, list[tuple[Surface, SurfaceResult]]] = {}
     for s in surfaces([f for f in features if f.kind != "column"]):
-        per.setdefault(s.feature.element, []).append((s, judge(s, tree, pts, dirs, grid, cfg)))
+        per.setdefault(s.feature.element, []).append((s, judge(s, ev, cfg)))
     for f in features:
         if f.kind == "column":  # one closed shape: its outline edges are too short to judge alone
             c = np.array(f.geometry.centroid.coords[0])
-            r = judge_footprint(f.geometry, tree, pts, dirs, beams, grid.resolution, cfg)
+            r = judge_footprint(f.geometry, ev.tree, ev.pts, ev.dirs, beams, grid.resolution, cfg)
             per.setdefault(f.element, []).append((Surface(f, c, c, None), r))
     elements, explained = [], []
     for el, items in per.items():
         f = items[0][0].feature
-        status, vec, ang, cov = _element(items)
+        status, vec, ang, cov, why = _element(items, cfg)
         if status == "displaced":
             explained.append(
                 shapely.affinity.translate(shapely.union_all([s.feature.geometry for s, _ in items]), *vec)
@@ -214,8 +319,14 @@ def compare(
                 by_feature[s.feature.iri] = r
         elements.append(
             ElementResult(
-                f.global_id, el, f.ifc_class, f.kind, status, vec, ang, cov, list(by_feature.items())
+                f.global_id, el, f.ifc_class, f.kind, status, vec, ang, cov, list(by_feature.items()), why
             )
         )
     elements.sort(key=lambda e: e.global_id)
     return Comparison(elements, unmodelled(grid, features, explained, cfg))
+
+
+def withhold(cmp: Comparison, why: str) -> Comparison:
+    """Every element unobserved, saying why: for a map too weakly tied to the model to judge."""
+    out = [replace(e, status="unobserved", offset=np.zeros(2), angle=0.0, reason=why) for e in cmp.elements]
+    return Comparison(out, cmp.unmodelled)

@@ -74,8 +74,8 @@ class AlignConfig:
     tight: float = 0.03  # the agreement gate of the final fit (m)
     search: float = 0.4  # the final fit starts from the best offset on a grid of +-search (m)...
     search_step: float = 0.03  # ...at this step, scored by element support
-    cap: int = 10  # returns counted per element at most (so one long wall cannot outvote many)
-    prior: float = 10.0  # support lost per metre away from the initial pose (tie-breaker)
+    cap: int = 10  # an element with fewer returns than this at its best offset weighs less than 1
+    prior: float = 1.0  # support (elements) lost per metre away from the initial pose (tie-breaker)
 
 
 @dataclass(frozen=True)
@@ -89,9 +89,36 @@ class CompareConfig:
     min_agree: float = 0.5  # share of hit samples that must agree with the fitted offset
     agree: float = 0.04  # m
     pass_ratio: float = 0.6  # share of observed samples crossed by beams -> absent
-    min_passes: int = 2  # beams through a cell with no hit before it counts as crossed
+    min_passes: int = 2  # beams through a bin, returning from beyond it, before it counts as crossed
+    max_incidence: float = 1.31  # beams farther than this from a surface's normal graze it (rad, 75 deg)
+    min_baseline: float = 1.0  # "absent" needs beams through it cast from points this far apart (m)
+    explained: float = 0.05  # a return this close to another element's surface is that element's (m)
+    min_angle_span: float = 1.0  # a face's angle is judged over at least this much seen length (m)
+    element_agree: float = 0.06  # an element's seen faces fit one offset within this (m)
+    visit_gap: int = 20  # keyframes without seeing a surface that end one visit of it
+    visit_min_hits: int = 20  # returns a visit needs before its offset counts
+    pass_agree: float = 0.05  # two visits placing a surface this far apart: the map disagrees (m)
+    pass_window: float = 0.3  # returns this close to the fitted surface count for a visit's place (m)
+    max_distrust: float = 0.5  # most evidence from distrusted keyframes -> no verdict
     unmodelled_distance: float = 0.2  # static cells farther than this from the model (m)
     unmodelled_min_cells: int = 6
+
+
+@dataclass(frozen=True)
+class CheckConfig:
+    min_inlier_ratio: float = 0.3  # alignment weaker than this: no verdicts, --apply refuses
+    min_margin: float = 0.5  # support of the chosen alignment over the best one >10 cm away (elements)
+    every: int = 4  # check every n-th keyframe against the other passes (and every loop edge)
+    gap: int = 30  # keyframes at least this far apart in the sequence are another pass
+    radius: float = 2.0  # ...and within this distance (m)
+    min_frames: int = 3  # keyframes of other passes needed for a check
+    max_frames: int = 12
+    max_range: float = 12.0  # returns used (m)
+    voxel: float = 0.05  # m
+    min_overlap: float = 0.5  # share of the scan on the other passes' map, else not checkable
+    lever: float = 3.0  # a rotation counts as the motion of a point this far away (m)
+    min_information: float = 0.01  # directions constrained less than this share of the best: ignored
+    max_residual: float = 0.05  # a correction beyond this: the map disagrees with itself here (m)
 
 
 @dataclass(frozen=True)
@@ -101,6 +128,7 @@ class MappingConfig:
     grid: GridConfig = field(default_factory=GridConfig)
     align: AlignConfig = field(default_factory=AlignConfig)
     compare: CompareConfig = field(default_factory=CompareConfig)
+    check: CheckConfig = field(default_factory=CheckConfig)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> MappingConfig:

@@ -48,7 +48,7 @@ def _crossing(poly: shapely.Geometry, b: Beams, res: float) -> np.ndarray:
     R = float(np.hypot(*(shapely.get_coordinates(inner) - c).T).max())
     tc = ((c - b.origin) * b.direction).sum(1)
     perp = np.hypot(*(b.origin + b.direction * tc[:, None] - c).T)
-    cand = np.flatnonzero((perp < R) & (tc > 0) & (tc - R < b.length))
+    cand = np.flatnonzero((perp < R) & (tc > 0) & (tc - R < b.length) & b.returned)  # no return: no evidence
     if not len(cand):
         return np.zeros((0, 2))
     o, e = b.origin[cand], b.endpoints[cand]

@@ -31,6 +31,10 @@ class SurfaceResult:
     hit_bins: int = 0
     crossed_share: float = 0.0
     agreement: float = 0.0
+    crossings: dict[str, int] = field(default_factory=dict)  # beams across it, by kind (crossing.KINDS)
+    viewpoints: float = 0.0  # spread of the origins of the beams through it (m)
+    distrust: float = 0.0  # share of its evidence from keyframes the map's self-check distrusts
+    reason: str = ""  # why no verdict, where evidence existed
 
 
 def surfaces(features: list[MapFeature]) -> list[Surface]:
