@@ -26,7 +26,7 @@ class Alignment:
     rmse: float
     points: int
     ok: bool  # enough agreeing returns for a fit; else the initial pose alone is used
-    margin: float = float("inf")  # support of the chosen offset over the best one >10 cm away
+    margin: float = float("inf")  # support of the chosen offset over the best one >10 cm away (elements)
 
 
 def model_segments(features: list[MapFeature]) -> np.ndarray:
@@ -64,7 +64,7 @@ def model_reference(features: list[MapFeature], step: float = 0.02) -> Reference
     return Reference(pts, nrm, cKDTree(pts))
 
 
-def _oriented_samples(
+def oriented_samples(
     features: list[MapFeature], step: float = 0.02
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points along every surface, the normal of the side it faces (NaN: either side) and the
@@ -86,9 +86,9 @@ def _support(
     nrm: np.ndarray,
     element: np.ndarray,
     cfg: AlignConfig,
-) -> float:
-    """Sum over elements of the returns within the gate of them, each element capped. A return
-    only counts for a surface it could have hit: from the side the surface faces."""
+) -> np.ndarray:
+    """Per element, the returns within the gate of it. A return only counts for a surface it
+    could have hit: from the side the surface faces."""
     p = se2.from_frame(pose, pts)
     d, j = tree.query(p, k=3, distance_upper_bound=cfg.tight * 2)
     ok = np.isfinite(d)
@@ -101,7 +101,7 @@ def _support(
     first = np.argmax(ok, axis=1)
     hit = ok[np.arange(len(p)), first]
     owners = element[jj[np.arange(len(p)), first][hit]]
-    return float(np.minimum(np.bincount(owners, minlength=element.max() + 1), cfg.cap).sum())
+    return np.bincount(owners, minlength=element.max() + 1)
 
 
 def align(
@@ -129,15 +129,20 @@ def align(
     # Least squares settles between walls that disagree, and a long displaced wall outvotes
     # short correct ones point by point. So the final fit starts from the offset that the most
     # *elements* agree with (each element's support capped), then fits tightly from there.
-    spts, snrm, el = _oriented_samples(features)
+    spts, snrm, el = oriented_samples(features)
     stree = cKDTree(spts)
     step = max(1, len(points) // 3000)
     sub, sdir = points[::step], (dirs[::step] if dirs is not None else None)
     offs = np.arange(-cfg.search, cfg.search + 1e-9, cfg.search_step)
     cand = m.pose + np.array([[dx, dy, 0.0] for dx in offs for dy in offs])
-    # a weak prior towards the initial pose breaks ties between groups of elements that agree
-    # equally well (a short bag seeing one correct and one displaced wall)
-    score = np.array([_support(p, sub, sdir, stree, snrm, el, cfg) for p in cand])
+    # Each element votes with the share of its own best support (at least ``cap`` returns), so
+    # every element weighs at most 1 and the score is in elements: a long wall cannot outvote
+    # many short ones, and an element fitted fully at one offset and half at another says so
+    # (a fixed cap per element saturates: every offset near the right one reached it). A weak
+    # prior towards the initial pose breaks ties between groups of elements that agree equally
+    # well (a short bag seeing one correct and one displaced wall).
+    counts = np.array([_support(p, sub, sdir, stree, snrm, el, cfg) for p in cand], float)
+    score = (counts / np.maximum(counts.max(0), cfg.cap)).sum(1)
     score -= cfg.prior * np.hypot(cand[:, 0], cand[:, 1])
     k = int(np.argmax(score))
     far = np.hypot(*(cand[:, :2] - cand[k, :2]).T) > 0.1
