@@ -40,6 +40,12 @@ def register(app: typer.Typer) -> None:
             str | None, typer.Option("--id", help="comparison id (default: bag + time)")
         ] = None,
         config: Annotated[Path | None, typer.Option("--config", help="mapping TOML config")] = None,
+        localized: Annotated[
+            Path | None,
+            typer.Option(
+                "--localized", help="TUM trajectory of the same bag from bimloc localize (cross-check)"
+            ),
+        ] = None,
         scan_topic: Annotated[str, typer.Option("--scan-topic")] = "/scan",
         odom_topic: Annotated[str, typer.Option("--odom-topic")] = "/odom",
         agent: Annotated[str | None, typer.Option("--agent", help="who applies the switch (PROV)")] = None,
@@ -50,6 +56,7 @@ def register(app: typer.Typer) -> None:
 
         import numpy as np
 
+        from bimloc.errors import BimlocError
         from bimloc.mapping import writeback as W
         from bimloc.mapping.config import MappingConfig
         from bimloc.mapping.pipeline import map_and_compare
@@ -59,13 +66,20 @@ def register(app: typer.Typer) -> None:
         from bimloc.query.store import open_store
 
         cfg = MappingConfig.from_toml(config) if config else MappingConfig()
+        loc = None
+        if localized is not None:
+            from bimloc.tum import read_tum
+
+            loc = read_tum(localized)
         started = W.now()
         seq = load_recording(bag, scan_topic, odom_topic)
         gs = open_store(store)
         try:
             storey_iri = resolve_storey(gs, storey)
             feats = storey_features(gs, storey_iri)
-            mc = map_and_compare(seq, feats, np.array(initial_pose, float), cfg)
+            mc = map_and_compare(seq, feats, np.array(initial_pose, float), cfg, loc)
+            if apply and mc.check.weak_alignment:
+                raise BimlocError(f"--apply refused, nothing written: {mc.check.weak_alignment}", bag)
             rep = report(mc, str(bag), storey_iri)
             cid = comparison_id or f"{bag.name}-{dt.datetime.now(dt.timezone.utc).strftime('%Y%m%dT%H%M%S')}"
             rep["comparison"] = W.write_comparison(gs, mc.comparison, cid, bag, storey_iri, started)
@@ -89,6 +103,10 @@ def register(app: typer.Typer) -> None:
             f"{len(rep['elements'])} elements: {c['confirmed']} confirmed, {c['displaced']} displaced, "
             f"{c['absent']} absent, {c['unobserved']} unobserved; {c['unmodelled']} unmodelled; report {report_path}"
         )
+        if mc.check.weak_alignment:
+            typer.echo(f"no verdicts: {mc.check.weak_alignment}")
+        if mc.cross is not None:
+            typer.echo(mc.cross.summary())
         if proposed and not apply:
             typer.echo(
                 f"proposed: disable perceivable_by for {len(proposed)} features of absent elements (--apply)"

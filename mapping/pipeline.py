@@ -8,11 +8,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from bimloc.mapping.align import Alignment, align, apply_alignment
-from bimloc.mapping.compare import Comparison, compare
+from bimloc.mapping.compare import Comparison, compare, withhold
 from bimloc.mapping.config import MappingConfig
+from bimloc.mapping.crosscheck import CrossCheck, cross_check
 from bimloc.mapping.grid import Beams, OccupancyGrid, beams, build_grid
 from bimloc.mapping.lines import line_map
 from bimloc.mapping.scans import ScanSequence
+from bimloc.mapping.selfcheck import SelfCheck, check_map
 from bimloc.mapping.slam import SlamResult, run_slam
 from bimloc.query.features import MapFeature
 
@@ -26,11 +28,19 @@ class MapComparison:
     grid: OccupancyGrid
     comparison: Comparison
     lines: np.ndarray  # (S, 4) line map of the static structure, storey frame
+    check: SelfCheck
+    cross: CrossCheck | None = None  # against the localizer's trajectory, if one was given
 
 
 def map_and_compare(
-    seq: ScanSequence, features: list[MapFeature], initial_pose: np.ndarray, cfg: MappingConfig | None = None
+    seq: ScanSequence,
+    features: list[MapFeature],
+    initial_pose: np.ndarray,
+    cfg: MappingConfig | None = None,
+    localized: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MapComparison:
+    """``localized``: the BIM localizer's trajectory (times, storey-frame poses) of the same
+    recording; where it and the SLAM disagree and the SLAM is judged wrong, no verdicts."""
     cfg = cfg or MappingConfig()
     slam = run_slam(seq, cfg.slam, cfg.match, origin=np.asarray(initial_pose, float))
     keys = slam.scans
@@ -43,4 +53,12 @@ def map_and_compare(
     poses = apply_alignment(al, slam.poses)
     b = beams(keys, poses, cfg.grid.max_free)
     g = build_grid(b, cfg.grid)
-    return MapComparison(slam, al, poses, b, g, compare(features, b, g, cfg.compare), line_map(g))
+    chk = check_map(keys, poses, slam.loops, al, cfg.check)
+    distrusted, cc = chk.distrusted, None
+    if localized is not None:
+        cc = cross_check(keys, poses, *localized, features, chk.distrusted)
+        distrusted = distrusted | cc.slam_wrong
+    cmp = compare(features, b, g, cfg.compare, distrusted)
+    if chk.weak_alignment:
+        cmp = withhold(cmp, chk.weak_alignment)
+    return MapComparison(slam, al, poses, b, g, cmp, line_map(g), chk, cc)

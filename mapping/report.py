@@ -11,6 +11,11 @@ import shapely
 from bimloc.mapping.pipeline import MapComparison
 
 
+def _p95(v: np.ndarray) -> float | None:
+    v = v[np.isfinite(v)]
+    return round(float(np.percentile(v, 95)), 4) if len(v) else None
+
+
 def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
     c = mc.comparison
     counts = {
@@ -35,6 +40,24 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
             # of single walls may be the alignment's, not the wall's
             "margin": round(mc.alignment.margin, 1) if np.isfinite(mc.alignment.margin) else None,
         },
+        "self_check": {
+            "weak_alignment": mc.check.weak_alignment or None,
+            "keyframes_checked": int(np.isfinite(mc.check.residual).sum()),
+            "keyframes_distrusted": int(mc.check.distrusted.sum()),
+            "residual_p95_m": _p95(mc.check.residual),
+            "loop_edges": mc.check.loops,
+        },
+        "cross_check": None
+        if mc.cross is None
+        else {
+            "threshold_m": mc.cross.threshold,
+            "keyframes_compared": mc.cross.compared,
+            "keyframes_disagreeing": int(np.nansum(mc.cross.gap > mc.cross.threshold)),
+            "slam_judged_wrong": int(mc.cross.slam_wrong.sum()),
+            "localizer_judged_wrong": int(mc.cross.localizer_wrong.sum()),
+            "stretches": mc.cross.intervals,
+            "summary": mc.cross.summary(),
+        },
         "counts": counts,
         "elements": [
             {
@@ -47,6 +70,7 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
                 "offset_xy_m": [round(float(v), 4) for v in e.offset],
                 "angle_rad": round(float(e.angle), 4),
                 "coverage": round(float(e.coverage), 3),
+                "reason": e.reason or None,
                 "features": [
                     {
                         "feature": iri,
@@ -55,6 +79,10 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
                         "coverage": round(r.coverage, 3),
                         "crossed_share": round(r.crossed_share, 3),
                         "agreement": round(r.agreement, 3),
+                        "crossings": r.crossings,
+                        "viewpoint_spread_m": round(r.viewpoints, 2),
+                        "distrust": round(r.distrust, 3),
+                        "reason": r.reason or None,
                     }
                     for iri, r in e.features
                 ],

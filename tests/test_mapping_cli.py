@@ -127,3 +127,37 @@ def test_bad_bag_is_one_line_error(tmp_path: Path) -> None:
     )
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "x.bag" in r.stderr, r.stderr
     assert not (tmp_path / "r.json").exists()
+
+
+def _graph_sizes(path: Path, *graphs: str) -> list[int]:
+    store = EmbeddedStore(path)
+    try:
+        q = "SELECT ?g (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } } GROUP BY ?g"
+        rows = [store.query(q, {"g": N(g)}) for g in graphs]
+        return [int(r[0]["n"].value) if r else 0 for r in rows]
+    finally:
+        store.close()
+
+
+def test_apply_refuses_a_weak_alignment(setup) -> None:
+    """An initial pose 1.8 m and 17 degrees off: the map cannot be tied to the model, so the
+    comparison judges nothing, and --apply refuses in one line with nothing written."""
+    bag, d, start = setup
+    off = start + np.array([1.5, 1.0, 0.3])
+    bimloc = str(Path(sys.executable).parent / "bimloc")
+    args = [bimloc, "compare", str(bag), "--store", str(d / "store"), "--storey", "Ring", "--id", "weak"]
+    args += ["--initial-pose", *map(str, off), "--report", str(d / "weak.json"), "--apply"]
+    graphs = (O.comparison_graph("weak"), O.TOGGLE_GRAPH, O.CATALOG_GRAPH, O.map_graph("ring"))
+    before = _graph_sizes(d / "store", *graphs)
+    r = subprocess.run(args, capture_output=True, text=True, check=False)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "--apply refused" in r.stderr and "alignment inlier ratio" in r.stderr, r.stderr
+    assert not (d / "weak.json").exists()
+    assert _graph_sizes(d / "store", *graphs) == before and before[0] == 0
+    # without --apply the same comparison is reported, every element unobserved with the reason
+    r = subprocess.run(args[:-1], capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((d / "weak.json").read_text())
+    assert {e["status"] for e in rep["elements"]} == {"unobserved"}
+    assert "inlier ratio" in rep["self_check"]["weak_alignment"] and rep["proposed_disable"] == []
+    assert all("inlier ratio" in e["reason"] for e in rep["elements"])

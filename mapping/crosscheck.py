@@ -1,0 +1,90 @@
+"""The SLAM trajectory against the localizer's (``bimloc localize``: BIM-anchored, with wall
+offsets), both in the storey frame. Where they differ by more than ``threshold`` one of them is
+wrong. Which one is decided per keyframe, by a referee neither of them made: the share of that
+keyframe's returns that land on a modelled surface (within ``gate``) when the scan is placed by
+each pose. The localizer fits the model by construction, so a tie goes to the SLAM pose only
+if the map's self-check trusts it there; a pose that puts clearly more returns on the walls wins.
+Keyframes where the SLAM pose loses are distrusted: their evidence cannot make a wall absent or
+displaced.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bimloc import se2
+from bimloc.mapping.align import model_reference
+from bimloc.mapping.scans import ScanSequence
+from bimloc.query.features import MapFeature
+
+
+@dataclass(frozen=True)
+class CrossCheck:
+    threshold: float  # m
+    compared: int  # keyframes within the localizer's time span
+    gap: np.ndarray  # (K,) position difference per keyframe (m); NaN outside the span
+    slam_wrong: np.ndarray  # (K,) bool: disagreeing, and the referee sides with the localizer
+    localizer_wrong: np.ndarray  # (K,) bool
+    intervals: list[dict] = field(default_factory=list)
+
+    def summary(self) -> str:
+        n = int(np.nansum(self.gap > self.threshold))
+        return (
+            f"SLAM vs localizer: {n} of {self.compared} keyframes differ by more than "
+            f"{self.threshold * 100:.0f} cm ({len(self.intervals)} stretches; SLAM judged wrong at "
+            f"{int(self.slam_wrong.sum())}, the localizer at {int(self.localizer_wrong.sum())})"
+        )
+
+
+def interpolate(t: np.ndarray, times: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Poses at ``t`` (linear, yaw unwrapped); NaN outside ``times``."""
+    yaw = np.unwrap(poses[:, 2])
+    out = np.stack([np.interp(t, times, poses[:, i]) for i in (0, 1)] + [np.interp(t, times, yaw)], 1)
+    out[(t < times[0]) | (t > times[-1])] = np.nan
+    return out
+
+
+def _on_model(scan: np.ndarray, pose: np.ndarray, tree, gate: float) -> float:
+    d, _ = tree.query(se2.from_frame(pose, scan), distance_upper_bound=gate)
+    return float(np.isfinite(d).mean()) if len(d) else 0.0
+
+
+def cross_check(
+    keys: ScanSequence,
+    slam_poses: np.ndarray,
+    loc_times: np.ndarray,
+    loc_poses: np.ndarray,
+    features: list[MapFeature],
+    distrusted: np.ndarray,
+    threshold: float = 0.10,
+    gate: float = 0.05,
+    decisive: float = 0.05,
+) -> CrossCheck:
+    """``keys``: the keyframes' scans (stamps on the localizer's clock); ``slam_poses``: their
+    poses in the storey frame; ``decisive``: the share of returns by which a pose must win."""
+    loc = interpolate(keys.stamps, loc_times, loc_poses)
+    gap = np.hypot(*(loc[:, :2] - slam_poses[:, :2]).T)
+    off = np.nan_to_num(gap, nan=0.0) > threshold
+    slam_wrong, loc_wrong = np.zeros(len(gap), bool), np.zeros(len(gap), bool)
+    tree = model_reference(features).tree if features else None
+    for k in np.flatnonzero(off):
+        pts = keys.points(k, 12.0)
+        s, m = (_on_model(pts, p, tree, gate) for p in (slam_poses[k], loc[k])) if tree else (0.0, 0.0)
+        if m > s + decisive or (m >= s - decisive and distrusted[k]):
+            slam_wrong[k] = True
+        else:
+            loc_wrong[k] = True
+    runs = np.flatnonzero(np.diff(np.r_[0, off.astype(int), 0]))
+    intervals = [
+        {
+            "from_s": round(float(keys.stamps[a]), 3),
+            "to_s": round(float(keys.stamps[b - 1]), 3),
+            "keyframes": int(b - a),
+            "max_gap_m": round(float(gap[a:b].max()), 3),
+            "judged_wrong": "slam" if slam_wrong[a:b].sum() >= loc_wrong[a:b].sum() else "localizer",
+        }
+        for a, b in zip(runs[::2], runs[1::2], strict=True)
+    ]
+    return CrossCheck(threshold, int(np.isfinite(gap).sum()), gap, slam_wrong, loc_wrong, intervals)

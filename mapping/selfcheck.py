@@ -1,0 +1,98 @@
+"""The SLAM map checks itself before it judges the building. Two questions:
+
+- Is the alignment to the BIM strong? A low inlier ratio (few returns on modelled surfaces) or a
+  small margin (another offset >10 cm away fits almost as many elements) means any offset or
+  absence found may be the alignment's. Then no element gets a verdict, and ``--apply`` refuses.
+- Is the map consistent where it is judged? Where the robot came back (a loop, or a second pass
+  down a corridor), a keyframe's scan is matched again against the map made by the *other*
+  passes, with the final poses. A consistent map needs no correction; a correction larger than
+  ``max_residual`` marks the keyframe (and its neighbours) distrusted, and evidence from
+  distrusted keyframes cannot make a wall absent or displaced. The correction is counted only
+  along directions the match constrains, so a featureless corridor is not called inconsistent
+  because a match could slide along it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bimloc import se2
+from bimloc.mapping.align import Alignment
+from bimloc.mapping.config import CheckConfig, MatchConfig
+from bimloc.mapping.scanmatch import Reference, icp, voxel_filter
+from bimloc.mapping.scans import ScanSequence
+
+
+@dataclass(frozen=True)
+class SelfCheck:
+    weak_alignment: str  # "" if strong, else why not
+    residual: np.ndarray  # (K,) per keyframe: correction against the other passes (m); NaN: not checked
+    distrusted: np.ndarray  # (K,) bool
+    loops: list[dict] = field(default_factory=list)  # per loop edge: keyframes and residual at it
+
+
+def alignment_weakness(al: Alignment, cfg: CheckConfig) -> str:
+    """Why the alignment is too weak to judge walls by, or "" if it is not."""
+    if not al.ok:
+        return "the alignment found too few returns agreeing with the model"
+    if al.inlier_ratio < cfg.min_inlier_ratio:
+        return f"alignment inlier ratio {al.inlier_ratio:.3f} is below {cfg.min_inlier_ratio}"
+    if al.margin < cfg.min_margin:
+        return (
+            f"alignment margin {al.margin:.1f} is below {cfg.min_margin} (another offset fits almost as well)"
+        )
+    return ""
+
+
+def _residual(
+    k: int, others: np.ndarray, clouds: list[np.ndarray], poses: np.ndarray, cfg: CheckConfig
+) -> float:
+    """Correction of keyframe k against the clouds of ``others``, in k's own frame, counted along
+    the directions the match constrains (m at ``cfg.lever`` from the robot)."""
+    T = se2.inverse(poses[k])
+    ref = np.concatenate([se2.from_frame(se2.compose(T, poses[j]), clouds[j]) for j in others])
+    if len(ref) < 30 or len(clouds[k]) < 30:
+        return np.nan
+    m = icp(
+        clouds[k],
+        Reference.build(ref, voxel=cfg.voxel),
+        np.zeros(3),
+        MatchConfig(gate_start=0.3, gate_end=0.1),
+    )
+    if m.inlier_ratio < cfg.min_overlap or not np.isfinite(m.rmse):
+        return np.nan
+    scale = np.array([1.0, 1.0, cfg.lever])  # a rotation moves points at the lever arm this far
+    info = m.information / np.outer(scale, scale)
+    w, v = np.linalg.eigh(0.5 * (info + info.T))
+    c = (v.T @ (m.pose * scale))[w > cfg.min_information * w.max()]
+    return float(np.hypot.reduce(c)) if len(c) else np.nan
+
+
+def check_map(
+    keys: ScanSequence, poses: np.ndarray, loops: list[tuple[int, int]], al: Alignment, cfg: CheckConfig
+) -> SelfCheck:
+    """``keys``: the keyframes' scans; ``poses``: their final poses (any one frame)."""
+    K = len(poses)
+    residual = np.full(K, np.nan)
+    clouds = [voxel_filter(keys.points(k, cfg.max_range), cfg.voxel) for k in range(K)]
+    todo = sorted(set(range(0, K, cfg.every)) | {k for _, k in loops})
+    for k in todo:
+        d = np.hypot(*(poses[:, :2] - poses[k, :2]).T)
+        others = np.flatnonzero((np.abs(np.arange(K) - k) > cfg.gap) & (d < cfg.radius))
+        if len(others) < cfg.min_frames:
+            continue
+        others = others[np.argsort(d[others])[: cfg.max_frames]]
+        residual[k] = _residual(k, others, clouds, poses, cfg)
+    bad = np.nan_to_num(residual, nan=0.0) > cfg.max_residual
+    distrusted = np.convolve(bad, np.ones(2 * cfg.every + 1), mode="same") > 0
+    out = [
+        {
+            "from": int(j),
+            "to": int(k),
+            "residual_m": None if np.isnan(residual[k]) else round(float(residual[k]), 4),
+        }
+        for j, k in loops
+    ]
+    return SelfCheck(alignment_weakness(al, cfg), residual, distrusted, out)

@@ -1,0 +1,87 @@
+"""The map checks itself before it judges: a second lap that the SLAM placed 15 cm off the first
+(a missed loop closure) doubles every wall. Walls must then come out unobserved, with the
+reason, never displaced or absent. Poses are the simulator's truth, corrupted on purpose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bimloc.mapping.align import Alignment
+from bimloc.mapping.compare import compare
+from bimloc.mapping.config import CheckConfig, CompareConfig, GridConfig
+from bimloc.mapping.grid import beams, build_grid
+from bimloc.mapping.selfcheck import alignment_weakness, check_map
+from bimloc.mapping.sources import from_sim
+from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
+from bimloc.sim.scenario import simulate
+from bimloc.sim.synthetic import ring_corridor
+
+FEATS = ring_corridor(width=14, depth=10)
+STRONG = Alignment(np.zeros(3), 0.9, 0.01, 1000, True, 5.0)
+
+
+@pytest.fixture(scope="module")
+def laps():
+    cfg = SimConfig(
+        trajectory=TrajectoryConfig(length=75),
+        lidar=LidarConfig(beams=360, rate=10, dropout_prob=0.01),
+        world=WorldConfig(),
+    )
+    run = simulate(FEATS, cfg, seed=4)
+    seq = from_sim(run)
+    k = seq.keyframes(0.15, 0.15)
+    truth = run.scan_truth[k]
+    s = np.cumsum(np.r_[0, np.hypot(*np.diff(truth[:, :2], axis=0).T)])
+    second = s > s[-1] / 2
+    bad = truth.copy()
+    bad[second, 0] += 0.15  # the second lap 15 cm east of the first
+    return seq.subset(k), truth, bad, second
+
+
+def test_a_consistent_map_is_trusted(laps) -> None:
+    keys, truth, _, _ = laps
+    chk = check_map(keys, truth, [], STRONG, CheckConfig())
+    assert np.isfinite(chk.residual).sum() > 20  # the revisits were checked
+    assert np.nanmax(chk.residual) < 0.03 and not chk.distrusted.any()
+    assert chk.weak_alignment == ""
+
+
+def test_an_inconsistent_map_gives_no_displaced_walls(laps) -> None:
+    keys, _, bad, second = laps
+    chk = check_map(keys, bad, [], STRONG, CheckConfig())
+    assert chk.distrusted[second].mean() > 0.5
+    assert np.nanpercentile(chk.residual, 90) > 0.1
+    b = beams(keys, bad, 12.0)
+    g = build_grid(b, GridConfig())
+    blind = compare(FEATS, b, g, CompareConfig(pass_agree=np.inf))  # without the self-checks...
+    assert any(e.status in ("displaced", "absent") for e in blind.elements)  # ...walls move
+    for distrusted in (None, chk.distrusted):  # either check alone withholds the verdicts
+        out = compare(FEATS, b, g, CompareConfig(), distrusted)
+        assert [e.global_id for e in out.elements if e.status in ("displaced", "absent")] == []
+        assert any(e.reason for e in out.elements if e.status == "unobserved")
+
+
+def test_weak_alignment_is_named() -> None:
+    cfg = CheckConfig()
+    assert "inlier ratio 0.055" in alignment_weakness(Alignment(np.zeros(3), 0.055, 0.1, 900, True, 9.0), cfg)
+    assert "margin 0.2" in alignment_weakness(Alignment(np.zeros(3), 0.8, 0.01, 900, True, 0.2), cfg)
+    assert alignment_weakness(STRONG, cfg) == ""
+
+
+def test_cross_check_finds_and_blames_the_wrong_trajectory(laps) -> None:
+    """The localizer's poses pushed 0.3 m sideways over a stretch: the SLAM is right there (its
+    scans land on the walls); then the same bump on the SLAM side: the SLAM is wrong."""
+    from bimloc.mapping.crosscheck import cross_check
+
+    keys, truth, _, _ = laps
+    bumped = truth.copy()
+    stretch = slice(40, 60)
+    bumped[stretch, 1] += 0.3
+    none = np.zeros(len(truth), bool)
+    cc = cross_check(keys, truth, keys.stamps, bumped, FEATS, none)
+    assert len(cc.intervals) == 1 and cc.intervals[0]["keyframes"] == 20
+    assert cc.intervals[0]["judged_wrong"] == "localizer" and not cc.slam_wrong.any()
+    cc = cross_check(keys, bumped, keys.stamps, truth, FEATS, none)
+    assert cc.slam_wrong[stretch].all() and cc.slam_wrong.sum() == 20
+    assert "20 of" in cc.summary()
