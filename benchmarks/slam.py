@@ -1,95 +1,345 @@
-"""SLAM and comparison figures (issue 6).
+"""SLAM and comparison figures (issues 6 and 13).
 
-1. Simulated runs (bimloc.sim, ring corridor with glass, displaced walls 0.1-0.5 m, furniture,
-   walkers): SLAM trajectory error against ground truth, with raw odometry as the baseline
-   measured in the same run; comparison precision/recall against the known perturbations.
+1. Drives (``--drives``): bimloc's own seeded drives (1 % dropouts as real scanners give, random
+   displacements 0.1-0.5 m, glass, missing walls, furniture, people; on Office_A and duplex open
+   routes with U-turns on the spot) and every validation drive in ../shared/data/validation
+   (made by a generator that shares no code with bimloc; a check, never tuned to). Per drive:
+   SLAM ATE against the truth (keyframe poses in the storey frame after the BIM alignment, no
+   fit), the alignment and the map's self-check, per status precision and recall against the
+   listed as-built errors, displaced-wall offset errors, unchanged walls flagged, and where the
+   SLAM trajectory and the BIM localizer's (``replay``, the engine of ``bimloc localize``)
+   disagree by more than 10 cm, with which one the referee called wrong and which one truth says.
 2. Real CARMEN logs (../shared/data/slam-benchmark): SLAM from raw odometry + scans, and its
    relation error against the logs' CORRECTED poses. Those poses are a SLAM result (a particle
    filter), not surveyed ground truth, and the pairs are ours (consecutive keyframes and random
    pairs), not Kümmerle's relations files (absent here): the figures are consistency with a
-   reference, not accuracy. Cartographer's published 2.3 cm (Intel) / 4.5 cm (fr079) are on
-   Kümmerle's relations and are not directly comparable. Map crispness: occupied 5 cm cells of
-   the same returns placed by our poses vs the reference poses (ratio 1.0 = as crisp).
+   reference, not accuracy. Map crispness: occupied 5 cm cells of the same returns placed by our
+   poses vs the reference poses (ratio 1.0 = as crisp).
 
-Run: .venv/bin/python benchmarks/slam.py [--quick] [--sim | --real] [--logs=intel,aces]
+Run: .venv/bin/python benchmarks/slam.py [--quick] [--drives | --real] [--only=NAME,..] [--no-localizer]
 """
 
 from __future__ import annotations
 
+import json
 import sys
+import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from bimloc.mapping.carmen import read_carmen
+from bimloc.mapping.crosscheck import cross_check, interpolate
 from bimloc.mapping.metrics import (
     consecutive_pairs,
     occupied_cells,
     random_pairs,
     relation_error,
-    trajectory_error,
 )
-from bimloc.mapping.pipeline import map_and_compare
-from bimloc.mapping.score import score
+from bimloc.mapping.pipeline import MapComparison, map_and_compare
+from bimloc.mapping.score import StatusScore, expected_from_run, expected_from_truth, status_score
 from bimloc.mapping.slam import run_slam
-from bimloc.mapping.sources import from_sim
+from bimloc.mapping.sources import from_bag, from_sim
 from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate
 from bimloc.sim.synthetic import ring_corridor
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "slam-benchmark"
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED / "slam-benchmark"
+VALIDATION = SHARED / "validation"
 LOGS = ("intel", "aces", "freiburg-079", "csail")
+OFF = np.array([0.2, -0.15, 0.03])  # own drives: the initial pose given this far off the truth
 
 
-def simulated(seeds: list[int], length: float) -> None:
-    print(
-        "== simulated runs (ring corridor 30 x 20 m, glass I-N, 3 random walls displaced 0.1-0.5 m, 4 boxes, 3 walkers)"
-    )
-    feats = ring_corridor(glass=("I-N",))
-    totals = {"correct": 0, "wrong": 0, "false": 0, "reported": 0}
-    for seed in seeds:
-        cfg = SimConfig(
-            world=WorldConfig(displaced_random=3, clutter=4, people=3),
-            trajectory=TrajectoryConfig(length=length),
-            lidar=LidarConfig(beams=720, rate=20),
-        )
-        run = simulate(feats, cfg, seed=seed)
-        seq = from_sim(run)
-        t = time.perf_counter()
-        mc = map_and_compare(seq, feats, run.scan_truth[0] + np.array([0.15, -0.1, 0.02]))
-        dt = time.perf_counter() - t
-        truth = run.scan_truth[mc.slam.keyframes]
-        slam = trajectory_error(mc.poses, truth)
-        odo = trajectory_error(seq.odom[mc.slam.keyframes], truth)
-        s = score(mc.comparison, run)
-        disp = {
-            p["global_id"]: round(p["normal_offset"], 3)
-            for p in run.world.perturbations
-            if p["kind"] == "displaced"
+@dataclass(frozen=True)
+class Drive:
+    name: str
+    model: str  # IFC file under ../shared/data/ifc, or "ring" (the synthetic ring corridor)
+    storey: str
+    seed: int
+    trajectory: TrajectoryConfig
+    world: WorldConfig = field(default_factory=WorldConfig)
+
+
+def _route(length: float) -> TrajectoryConfig:
+    return TrajectoryConfig(mode="route", length=length, uturns=2)
+
+
+OWN = (
+    Drive(
+        "ring-1",
+        "ring",
+        "Ring",
+        1,
+        TrajectoryConfig(length=110.0),
+        WorldConfig(displaced_random=3, missing_random=1, clutter=4, people=3),
+    ),
+    Drive(
+        "ring-2",
+        "ring",
+        "Ring",
+        2,
+        TrajectoryConfig(length=110.0),
+        WorldConfig(displaced_random=3, missing_random=1, clutter=4, people=3),
+    ),
+    Drive(
+        "officeA-L1-uturns",
+        "Office_A_20110811.ifc",
+        "Level 1",
+        21,
+        _route(130.0),
+        WorldConfig(
+            displaced_random=3,
+            displaced_corridor=1,
+            glass_opposite=1,
+            missing_random=1,
+            clutter=5,
+            people=2,
+            people_paths="own",
+        ),
+    ),
+    Drive(
+        "officeA-L2-uturns",
+        "Office_A_20110811.ifc",
+        "Level 2",
+        22,
+        _route(130.0),
+        WorldConfig(
+            displaced_random=3,
+            displaced_corridor=1,
+            glass_opposite=1,
+            missing_random=1,
+            clutter=5,
+            people=2,
+            people_paths="own",
+        ),
+    ),
+    Drive(
+        "duplex-L1-uturns",
+        "duplex.ifc",
+        "Level 1",
+        23,
+        _route(90.0),
+        WorldConfig(displaced_random=2, missing_random=1, clutter=3, people=2, people_paths="own"),
+    ),
+)
+
+
+class Stores:
+    """One store per IFC model, ingested once into a temporary directory."""
+
+    def __init__(self, root: Path) -> None:
+        self.root, self.done = root, {}
+
+    def features(self, model: str, storey: str):
+        from bimloc.ingest.cli import run_ingest
+        from bimloc.localizer.replay import min_face_length
+        from bimloc.query.map import resolve_storey, storey_features
+        from bimloc.query.store import open_store
+
+        if model == "ring":
+            return ring_corridor(glass=("I-N",)), 1.2
+        path = self.root / Path(model).stem
+        if model not in self.done:
+            run_ingest(SHARED / "ifc" / model, path)
+            self.done[model] = path
+        gs = open_store(str(path))
+        try:
+            iri = resolve_storey(gs, storey)
+            return storey_features(gs, iri), min_face_length(gs, iri)
+        finally:
+            gs.close()
+
+
+def _localize(bag: Path, feats, start: np.ndarray, min_face: float) -> tuple[np.ndarray, np.ndarray]:
+    import shapely
+
+    from bimloc.localizer.bag import BagReplay
+    from bimloc.localizer.config import LocalizerConfig
+    from bimloc.localizer.replay import replay
+
+    tree = shapely.STRtree([f.geometry for f in feats])
+
+    def near(x: float, y: float, r: float):
+        return [feats[i] for i in tree.query(shapely.Point(x, y).buffer(r)) if feats[i].perceivable]
+
+    with BagReplay(bag) as b:
+        r = replay(b, near, start, min_face, LocalizerConfig())
+    return r.times, r.poses
+
+
+@dataclass
+class Row:
+    name: str
+    kind: str  # own | validation
+    ate: float
+    ate_max: float
+    score: StatusScore
+    mc: MapComparison
+    cross: dict
+    cpu: float
+
+
+def _evaluate(name, kind, seq, feats, start, expected, truth_t, truth_p, bag, min_face, localize) -> Row:
+    c0 = time.process_time()
+    mc = map_and_compare(seq, feats, start)
+    cpu = time.process_time() - c0
+    keys = mc.slam.scans
+    truth = interpolate(keys.stamps, truth_t, truth_p)
+    d = np.hypot(*(mc.poses[:, :2] - truth[:, :2]).T)
+    d = d[np.isfinite(d)]
+    cross: dict = {}
+    if localize and bag is not None:
+        lt, lp = _localize(bag, feats, start, min_face)
+        cc = cross_check(keys, mc.poses, lt, lp, feats, mc.check.distrusted)
+        off = np.nan_to_num(cc.gap, nan=0.0) > cc.threshold
+        loc = interpolate(keys.stamps, lt, lp)
+        e_slam = np.hypot(*(mc.poses[:, :2] - truth[:, :2]).T)
+        e_loc = np.hypot(*(loc[:, :2] - truth[:, :2]).T)
+        really = np.where(e_slam > e_loc, "slam", "localizer")
+        said = np.where(cc.slam_wrong, "slam", "localizer")
+        cross = {
+            "summary": cc.summary(),
+            "disagree": int(off.sum()),
+            "referee_right": int((said[off] == really[off]).sum()),
+            "truly_slam_wrong": int((really[off] == "slam").sum()),
+            "loc_ate_m": float(np.sqrt(np.nanmean(e_loc**2))),
         }
-        print(
-            f"seed {seed}: {len(seq)} scans, {len(mc.poses)} keyframes, {len(mc.slam.loops)} loops, {dt:.1f} s"
-        )
-        print(
-            f"  SLAM ATE rmse {slam['ate_rmse_m'] * 100:.1f} cm (max {slam['ate_max_m'] * 100:.1f}); raw odometry "
-            f"{odo['ate_rmse_m'] * 100:.1f} cm; ratio {slam['ate_rmse_m'] / odo['ate_rmse_m']:.3f}"
-        )
-        print(
-            f"  alignment: fitted {mc.alignment.ok}, margin {mc.alignment.margin:.1f} (support over the best fit >10 cm away)"
-        )
-        print(f"  displaced (normal offsets): {disp}")
-        print(f"  comparison: {s.summary()}")
-        totals["correct"] += len(s.correct)
-        totals["wrong"] += len(s.wrong)
-        totals["false"] += len(s.false_alarms)
-        totals["reported"] += s.reported
-    n = totals["correct"] + totals["wrong"]
-    print(
-        f"overall: precision {totals['correct'] / max(totals['reported'], 1):.3f}, "
-        f"recall {totals['correct'] / max(n, 1):.3f} ({totals['correct']}/{n} perturbed elements right, "
-        f"{totals['false']} false alarms on unperturbed elements)"
+    return Row(
+        name,
+        kind,
+        float(np.sqrt(np.mean(d**2))),
+        float(d.max()),
+        status_score(mc.comparison, expected),
+        mc,
+        cross,
+        cpu,
     )
+
+
+def own_drive(dr: Drive, stores: Stores, tmp: Path, localize: bool) -> Row:
+    from bimloc.sim.bag import write_bag
+
+    feats, min_face = stores.features(dr.model, dr.storey)
+    cfg = SimConfig(
+        world=dr.world,
+        trajectory=dr.trajectory,
+        lidar=LidarConfig(dropout_prob=0.01),
+    )
+    run = simulate(feats, cfg, seed=dr.seed)
+    bag = write_bag(run, tmp / f"{dr.name}.bag") if localize else None
+    start = run.scan_truth[0] + OFF
+    return _evaluate(
+        dr.name,
+        "own",
+        from_sim(run),
+        feats,
+        start,
+        expected_from_run(run),
+        run.scan_times,
+        run.scan_truth,
+        bag,
+        min_face,
+        localize,
+    )
+
+
+def validation_drive(d: Path, stores: Stores, localize: bool) -> Row:
+    from bimloc.tum import read_tum
+
+    truth = json.loads((d / "truth.json").read_text())
+    feats, min_face = stores.features(truth["model"], truth["storey"])
+    t, p = read_tum(d / "truth.tum")
+    start = np.array(truth["initial_pose_guess"], float)
+    return _evaluate(
+        d.name,
+        "validation",
+        from_bag(d / "run.bag"),
+        feats,
+        start,
+        expected_from_truth(truth),
+        t,
+        p,
+        d / "run.bag",
+        min_face,
+        localize,
+    )
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.2f}"
+
+
+def drives(quick: bool, only: set[str], localize: bool) -> None:
+    print("== drives: own seeded (1 % dropouts) and validation (not made by bimloc; a check)")
+    rows: list[Row] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        stores = Stores(Path(tmp))
+        todo = [dr for dr in OWN if not only or dr.name in only]
+        for dr in todo[:2] if quick else todo:
+            rows.append(own_drive(dr, stores, Path(tmp), localize))
+            _print(rows[-1])
+        for d in sorted(VALIDATION.glob("*/truth.json")) if VALIDATION.exists() else []:
+            if not only or d.parent.name in only:
+                rows.append(validation_drive(d.parent, stores, localize))
+                _print(rows[-1])
+    print()
+    print(
+        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf | displaced P / R | absent P / R | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm (referee right) | CPU s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        s, a = r.score, r.mc.alignment
+        off = max(s.offset_errors.values(), default=float("nan")) * 100
+        x = f"{r.cross['disagree']} ({r.cross['referee_right']})" if r.cross else "-"
+        print(
+            f"| {r.name} | {r.kind} | {r.ate * 100:.1f} / {r.ate_max * 100:.1f} | {a.inlier_ratio:.2f} / {a.margin:.1f} | "
+            f"{int(r.mc.check.distrusted.sum())}/{len(r.mc.poses)} | {_fmt(s.precision['displaced'])} / {_fmt(s.recall['displaced'])} | "
+            f"{_fmt(s.precision['absent'])} / {_fmt(s.recall['absent'])} | {off:.1f} | {len(s.unchanged_flagged)} | {x} | {r.cpu:.0f} |"
+        )
+    for kind in ("own", "validation"):
+        sub = [r for r in rows if r.kind == kind]
+        if sub:
+            print(f"{kind}: {_targets(sub)}")
+
+
+def _targets(rows: list[Row]) -> str:
+    out = []
+    for st in ("displaced", "absent"):
+        p = min(r.score.precision[st] for r in rows)
+        rc = min(r.score.recall[st] for r in rows)
+        out.append(
+            f"{st} precision min {p:.2f} (>= 0.95 {'met' if p >= 0.95 else 'NOT met'}), recall min {rc:.2f} (>= 0.9 {'met' if rc >= 0.9 else 'NOT met'})"
+        )
+    off = max((max(r.score.offset_errors.values(), default=0.0) for r in rows), default=0.0)
+    fl = max(len(r.score.unchanged_flagged) for r in rows)
+    ate = max(r.ate for r in rows)
+    out.append(f"offset error max {off * 100:.1f} cm (<= 3 {'met' if off <= 0.03 else 'NOT met'})")
+    out.append(f"unchanged flagged max {fl} per drive (<= 1 {'met' if fl <= 1 else 'NOT met'})")
+    out.append(f"SLAM ATE max {ate * 100:.1f} cm (<= 5 {'met' if ate <= 0.05 else 'NOT met'})")
+    return "; ".join(out)
+
+
+def _print(r: Row) -> None:
+    s = r.score
+    print(
+        f"{r.name} ({r.kind}): {len(r.mc.slam.scans)} keyframes, {len(r.mc.slam.loops)} loops, SLAM ATE {r.ate * 100:.1f} cm, {r.cpu:.0f} CPU s"
+    )
+    print(
+        f"  alignment inlier {r.mc.alignment.inlier_ratio:.3f} margin {r.mc.alignment.margin:.2f}; self-check: {r.mc.check.weak_alignment or 'strong'}, "
+        f"{int(r.mc.check.distrusted.sum())} keyframes distrusted"
+    )
+    print(
+        f"  precision {s.precision} recall {s.recall} offset errors (m) { {k: round(v, 3) for k, v in s.offset_errors.items()} }"
+    )
+    print(f"  missed {s.missed}; unchanged flagged {s.unchanged_flagged}")
+    if r.cross:
+        print(
+            f"  {r.cross['summary']}; referee right at {r.cross['referee_right']} of {r.cross['disagree']} "
+            f"(truth: SLAM the farther one at {r.cross['truly_slam_wrong']}); localizer ATE {r.cross['loc_ate_m'] * 100:.1f} cm"
+        )
 
 
 def real(names: tuple[str, ...], limit: int | None) -> None:
@@ -126,11 +376,12 @@ def real(names: tuple[str, ...], limit: int | None) -> None:
 
 
 if __name__ == "__main__":
-    quick = "--quick" in sys.argv
-    only = {a for a in sys.argv[1:] if a in ("--sim", "--real")}
-    if not only or "--sim" in only:
-        seeds = next((a.split("=", 1)[1].split(",") for a in sys.argv[1:] if a.startswith("--seeds=")), None)
-        simulated([int(x) for x in seeds] if seeds else [1] if quick else [1, 2, 3], 60.0 if quick else 110.0)
-    logs = next((a.split("=", 1)[1].split(",") for a in sys.argv[1:] if a.startswith("--logs=")), None)
-    if not only or "--real" in only:
+    args = sys.argv[1:]
+    quick = "--quick" in args
+    picked = {a for a in args if a in ("--drives", "--real")}
+    only = set(next((a.split("=", 1)[1].split(",") for a in args if a.startswith("--only=")), []))
+    if not picked or "--drives" in picked:
+        drives(quick, only, "--no-localizer" not in args)
+    logs = next((a.split("=", 1)[1].split(",") for a in args if a.startswith("--logs=")), None)
+    if not picked or "--real" in picked:
         real(tuple(logs) if logs else LOGS[:1] if quick else LOGS, 300 if quick else None)

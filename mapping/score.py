@@ -83,3 +83,60 @@ def score(cmp: Comparison, run, offset_tolerance: float = 0.03, object_distance:
     s.unmodelled_found = sum(any(o.distance(u) <= object_distance for u in cmp.unmodelled) for o in objects)
     s.unmodelled_spurious = sum(all(o.distance(u) > object_distance for o in objects) for u in cmp.unmodelled)
     return s
+
+
+@dataclass
+class StatusScore:
+    """Per status, precision and recall of the deviations a comparison reports, against a list
+    of the as-built errors (any source: a simulated run, a validation drive's truth.json)."""
+
+    precision: dict[str, float]
+    recall: dict[str, float]
+    offset_errors: dict[str, float]  # displaced and found displaced: |estimate - truth| (m)
+    unchanged_flagged: list[tuple[str, str]]  # (GlobalId, status) of unchanged elements called off
+    missed: list[tuple[str, str, str]]  # (GlobalId, expected, got)
+
+
+def expected_from_run(run) -> dict[str, tuple[str, np.ndarray | None]]:
+    """GlobalId -> (status the as-built world implies, offset) from a simulated run."""
+    out = {}
+    for p in run.world.perturbations:
+        if "global_id" in p:
+            st = TRUTH_STATUS[p["kind"]]
+            out[p["global_id"]] = (st, np.array([p["dx"], p["dy"]]) if st == "displaced" else None)
+    return out
+
+
+def expected_from_truth(truth: dict[str, Any]) -> dict[str, tuple[str, np.ndarray | None]]:
+    """The same from a validation drive's ``truth.json`` (glass_walls, displaced_walls)."""
+    out: dict[str, tuple[str, np.ndarray | None]] = {
+        g: ("absent", None) for g in truth.get("glass_walls", [])
+    }
+    for g, v in truth.get("displaced_walls", {}).items():
+        out[g] = ("displaced", np.asarray(v, float))
+    return out
+
+
+def status_score(
+    cmp: Comparison, expected: dict[str, tuple[str, np.ndarray | None]], statuses=("displaced", "absent")
+) -> StatusScore:
+    """Elements not in ``expected`` are unchanged. A displaced element counts as right with its
+    status; its offset error is reported beside (the 3 cm target is checked on those)."""
+    got = {e.global_id: e for e in cmp.elements}
+    prec, rec, errs, flagged, missed = {}, {}, {}, [], []
+    for st in statuses:
+        want = {g for g, (s, _) in expected.items() if s == st}
+        said = {g for g, e in got.items() if e.status == st}
+        tp = len(want & said)
+        prec[st] = tp / len(said) if said else 1.0
+        rec[st] = tp / len(want) if want else 1.0
+    for g, (st, off) in expected.items():
+        e = got.get(g)
+        if e is None or e.status != st:
+            missed.append((g, st, e.status if e else "not in the model"))
+        elif st == "displaced" and off is not None:
+            errs[g] = float(np.hypot(*(e.offset - off)))
+    for g, e in got.items():
+        if g not in expected and e.status in ("displaced", "absent"):
+            flagged.append((g, e.status))
+    return StatusScore(prec, rec, errs, flagged, missed)
