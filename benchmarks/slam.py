@@ -67,63 +67,24 @@ def _route(length: float) -> TrajectoryConfig:
     return TrajectoryConfig(mode="route", length=length, uturns=2)
 
 
+RING = WorldConfig(displaced_random=3, missing_random=1, clutter=4, people=3)
+OFFICE = WorldConfig(
+    displaced_random=3,
+    displaced_corridor=1,
+    glass_opposite=1,
+    missing_random=1,
+    clutter=5,
+    people=2,
+    people_paths="own",
+)
+HOUSE = WorldConfig(displaced_random=2, missing_random=1, clutter=3, people=2, people_paths="own")
+OFFICE_A = "Office_A_20110811.ifc"
 OWN = (
-    Drive(
-        "ring-1",
-        "ring",
-        "Ring",
-        1,
-        TrajectoryConfig(length=110.0),
-        WorldConfig(displaced_random=3, missing_random=1, clutter=4, people=3),
-    ),
-    Drive(
-        "ring-2",
-        "ring",
-        "Ring",
-        2,
-        TrajectoryConfig(length=110.0),
-        WorldConfig(displaced_random=3, missing_random=1, clutter=4, people=3),
-    ),
-    Drive(
-        "officeA-L1-uturns",
-        "Office_A_20110811.ifc",
-        "Level 1",
-        21,
-        _route(130.0),
-        WorldConfig(
-            displaced_random=3,
-            displaced_corridor=1,
-            glass_opposite=1,
-            missing_random=1,
-            clutter=5,
-            people=2,
-            people_paths="own",
-        ),
-    ),
-    Drive(
-        "officeA-L2-uturns",
-        "Office_A_20110811.ifc",
-        "Level 2",
-        22,
-        _route(130.0),
-        WorldConfig(
-            displaced_random=3,
-            displaced_corridor=1,
-            glass_opposite=1,
-            missing_random=1,
-            clutter=5,
-            people=2,
-            people_paths="own",
-        ),
-    ),
-    Drive(
-        "duplex-L1-uturns",
-        "duplex.ifc",
-        "Level 1",
-        23,
-        _route(90.0),
-        WorldConfig(displaced_random=2, missing_random=1, clutter=3, people=2, people_paths="own"),
-    ),
+    Drive("ring-1", "ring", "Ring", 1, TrajectoryConfig(length=110.0), RING),
+    Drive("ring-2", "ring", "Ring", 2, TrajectoryConfig(length=110.0), RING),
+    Drive("officeA-L1-uturns", OFFICE_A, "Level 1", 21, _route(130.0), OFFICE),
+    Drive("officeA-L2-uturns", OFFICE_A, "Level 2", 22, _route(130.0), OFFICE),
+    Drive("duplex-L1-uturns", "duplex.ifc", "Level 1", 23, _route(90.0), HOUSE),
 )
 
 
