@@ -113,6 +113,10 @@ class WorldConfig:
     # walls facing a displaced wall across free space that are glass as built (see through)
     glass_opposite: int = 0
     missing_ids: tuple[str, ...] = ()  # walls modelled but not built
+    # walls seen from the path that are dark or shiny: a beam hitting one returns nothing with
+    # probability dark_dropout (where they stand, as modelled: no proof of free space)
+    dark_walls: int = 0
+    dark_dropout: float = 0.3
     missing_random: int = 0
     clutter: int = 0  # furniture boxes not in the model, beside the path
     clutter_size: tuple[float, float] = (0.3, 0.8)  # metres, box side range
@@ -207,6 +211,7 @@ def validate(cfg: SimConfig) -> None:
         ),
         (lid.noise_range >= 0, "lidar.noise_range must be >= 0"),
         (cfg.odometry.drift >= 0, "odometry.drift must be >= 0"),
+        (0 <= cfg.world.dark_dropout <= 1, "world.dark_dropout must be in [0, 1]"),
         (len(t.start) in (0, 2, 3), "trajectory.start must be [x, y] or [x, y, yaw]"),
         (
             len(t.waypoints) == 0 or len(t.waypoints) >= (2 if t.mode == "route" else 3),

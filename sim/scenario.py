@@ -79,7 +79,9 @@ REDRAWS = 5  # times the random as-built changes are drawn again when they block
 
 def model_world(features: Sequence[MapFeature], cfg: SimConfig) -> World:
     """The world with only the named (not the random) as-built changes."""
-    quiet = replace(cfg.world, displaced_random=0, missing_random=0, displaced_corridor=0, glass_opposite=0)
+    quiet = replace(
+        cfg.world, displaced_random=0, missing_random=0, displaced_corridor=0, glass_opposite=0, dark_walls=0
+    )
     return build_world(features, quiet, np.random.default_rng(0))
 
 
@@ -143,7 +145,7 @@ def simulate(
     inner = outer = None
     goals: tuple[tuple[float, float], ...] = ()
     w = cfg.world
-    if w.displaced_random or w.missing_random or w.displaced_corridor or w.glass_opposite:
+    if w.displaced_random or w.missing_random or w.displaced_corridor or w.glass_opposite or w.dark_walls:
         # the route is drawn in the model; the random changes are picked among the walls it sees,
         # then the same goals are driven to in the building as built
         model = model_world(features, cfg)
@@ -168,10 +170,13 @@ def simulate(
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
     legs = P.legs(lanes, people, scan_rel)
-    true_r, cosinc, _ = sensor.true_ranges(
+    true_r, cosinc, hit = sensor.true_ranges(
         scan_truth, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar
     )
-    ranges = sensor.measure(true_r, cosinc, cfg.lidar, r_lidar)
+    dark = None
+    if world.dropout is not None:
+        dark = np.where(hit >= 0, world.lidar_dropout[np.maximum(hit, 0)], 0.0)
+    ranges = sensor.measure(true_r, cosinc, cfg.lidar, r_lidar, dark)
     t0 = cfg.start_time
     return SimRun(
         config=cfg,

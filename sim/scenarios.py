@@ -63,10 +63,11 @@ class DriveSpec:
     """What a seeded drive is made of; ``config(seed)`` turns it into the simulator's config."""
 
     length: float = 110.0  # m, at least
-    displaced: int = 3  # random walls displaced (``displaced_range``)
+    displaced: int = 2  # random walls displaced (``displaced_range``), besides the paired ones
     max_offset: float = 0.5  # m
     corridor: int = 1  # one side of a two-walled corridor, displaced beyond the gate
     glass_opposite: int = 1  # a displaced wall with a glass wall facing it
+    dark: int = 1  # walls where 30 % of the beams return nothing (dark or shiny), as modelled
     uturns: int = 2
     clutter: int = 4
     people: int = 2
@@ -104,6 +105,7 @@ class DriveSpec:
                 displaced_corridor=self.corridor,
                 corridor_range=(min(0.26, self.max_offset), self.max_offset),
                 glass_opposite=self.glass_opposite,
+                dark_walls=self.dark,
                 clutter=self.clutter,
                 people=self.people,
                 people_paths="own",
@@ -174,13 +176,15 @@ def as_built_truth(run, features: list[MapFeature]) -> dict[str, Any]:
     """The as-built errors by GlobalId in the validation drives' ``truth.json`` schema:
     ``glass_walls``, ``displaced_walls`` (GlobalId -> [dx, dy], m, storey frame),
     ``missing_walls`` and ``unchanged_walls`` (every other wall of the storey, seen or not);
-    walls the model already calls glass are ``modelled_glass_walls``."""
+    walls the model already calls glass are ``modelled_glass_walls``; ``dark_walls`` stand
+    where modelled (so they are also unchanged) but swallow many beams."""
     walls = sorted({f.global_id for f in features if f.kind == "wall_face"})
     pert = run.world.perturbations
     glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and not p["modelled_as_glass"])
     modelled_glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and p["modelled_as_glass"])
     displaced = {p["global_id"]: [p["dx"], p["dy"]] for p in pert if p["kind"] == "displaced"}
     missing = sorted(p["global_id"] for p in pert if p["kind"] == "missing")
+    dark = sorted(p["global_id"] for p in pert if p["kind"] == "dark")
     changed = {*glass, *modelled_glass, *displaced, *missing}
     return {
         "glass_walls": glass,
@@ -189,6 +193,7 @@ def as_built_truth(run, features: list[MapFeature]) -> dict[str, Any]:
         "missing_walls": missing,
         "modelled_glass_walls": modelled_glass,
         "unchanged_walls": [g for g in walls if g not in changed],
+        "dark_walls": dark,  # unchanged, but many beams return nothing
     }
 
 

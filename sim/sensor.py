@@ -90,10 +90,17 @@ def true_ranges(
     return r[:, inv], cosinc[:, inv], hit[:, inv]
 
 
-def measure(true_r: np.ndarray, cosinc: np.ndarray, cfg: LidarConfig, rng: np.random.Generator) -> np.ndarray:
+def measure(
+    true_r: np.ndarray,
+    cosinc: np.ndarray,
+    cfg: LidarConfig,
+    rng: np.random.Generator,
+    surface_dropout: np.ndarray | None = None,
+) -> np.ndarray:
     """What the scanner reports: Gaussian noise (``noise_sigma`` plus ``noise_range`` of the
     range), grazing and random dropouts (+inf), a few NaN,
-    ``-inf`` below ``range_min``; float32 like the message."""
+    ``-inf`` below ``range_min``; float32 like the message. ``surface_dropout`` (per beam)
+    adds the no-return probability of the surface each beam hits."""
     fin = np.isfinite(true_r)
     sigma = cfg.noise_sigma + cfg.noise_range * np.where(fin, true_r, 0.0)
     r = true_r + rng.normal(0.0, 1.0, true_r.shape) * sigma
@@ -102,5 +109,7 @@ def measure(true_r: np.ndarray, cosinc: np.ndarray, cfg: LidarConfig, rng: np.ra
     u = rng.random(true_r.shape)
     r[u < cfg.dropout_prob] = np.inf
     r[(u >= cfg.dropout_prob) & (u < cfg.dropout_prob + cfg.nan_prob)] = np.nan
+    if surface_dropout is not None:  # per beam, from the surface it hits (dark, shiny)
+        r[rng.random(true_r.shape) < surface_dropout] = np.inf
     r[r < cfg.range_min] = -np.inf
     return r.astype(np.float32)

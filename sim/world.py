@@ -39,6 +39,15 @@ class World:
     labels: tuple[str, ...]
     visible: np.ndarray
     perturbations: tuple[dict[str, Any], ...] = field(default=())
+    # per segment: probability that a beam hitting it returns nothing (dark or shiny surfaces),
+    # on top of the scanner's own random dropouts; None = none
+    dropout: np.ndarray | None = None
+
+    @property
+    def lidar_dropout(self) -> np.ndarray:
+        """``dropout`` of the segments the LiDAR sees, in ``lidar_segments`` order."""
+        d = self.dropout if self.dropout is not None else np.zeros(len(self.segments))
+        return d[self.visible]
 
     @property
     def lidar_segments(self) -> np.ndarray:
@@ -58,6 +67,7 @@ class World:
             owner=np.concatenate([self.owner, np.full(len(segs), len(labels) - 1)]),
             labels=labels,
             visible=np.concatenate([self.visible, np.ones(len(segs), bool)]),
+            dropout=None if self.dropout is None else np.concatenate([self.dropout, np.zeros(len(segs))]),
             perturbations=(*self.perturbations, perturbation),
         )
 
@@ -269,6 +279,14 @@ def build_world(
             }
         )
 
+    changed = set(shifts) | set(missing) | {g for g, v in glass.items() if v}
+    dark = (
+        _pick([g for g in movable if g not in changed], cfg.dark_walls, rng, "make dark")
+        if cfg.dark_walls
+        else []
+    )
+    perturbations += [{"kind": "dark", "global_id": g, "dropout": cfg.dark_dropout} for g in dark]
+
     segs_all, owner, visible = [], [], []
     labels = tuple(g for g in by_el if g not in missing)
     for i, g in enumerate(labels):
@@ -284,6 +302,11 @@ def build_world(
         labels=labels,
         visible=np.concatenate(visible),
         perturbations=tuple(perturbations),
+        dropout=np.where(
+            np.isin(np.concatenate(owner), [labels.index(g) for g in dark]), cfg.dark_dropout, 0.0
+        )
+        if dark
+        else None,
     )
 
 

@@ -198,3 +198,26 @@ def test_people_walk_their_own_routes_in_free_space(rooms):
     feet = P.legs(run.walkers, people, times).reshape(-1, 2)
     assert shapely.distance(shapely.points(feet), run.world.lines()).min() >= run.config.world.leg_radius
     assert all(w.length > 3.0 for w in run.walkers)
+
+
+def test_a_dark_wall_swallows_its_share_of_the_beams_and_stays_where_modelled(rooms):
+    cfg = SimConfig(
+        trajectory=TrajectoryConfig(mode="route", waypoints=((2.0, 1.1), (18.0, 1.1))),
+        world=WorldConfig(dark_walls=1, dark_dropout=0.4),
+        lidar=LidarConfig(rate=10.0, beams=360, dropout_prob=0.0, nan_prob=0.0),
+    )
+    run = simulate(rooms, cfg, seed=6)
+    (dark,) = [p for p in run.perturbations if p["kind"] == "dark"]
+    assert not [p for p in run.perturbations if p["kind"] in ("displaced", "missing", "glass")]
+    # the beams that would hit it: cast again without noise or dropouts
+    from bimloc.sim.sensor import true_ranges
+
+    _, _, hit = true_ranges(
+        run.scan_truth, run.world.lidar_segments, np.zeros((len(run.scan_truth), 0, 2)), 0.0, cfg.lidar
+    )
+    owner = np.where(hit >= 0, run.world.owner[run.world.visible][np.maximum(hit, 0)], -1)
+    on_dark = owner == run.world.labels.index(dark["global_id"])
+    lost = ~np.isfinite(run.ranges)
+    assert on_dark.sum() > 5000
+    assert lost[on_dark].mean() == pytest.approx(0.4, abs=0.03)
+    assert lost[(owner >= 0) & ~on_dark].mean() < 0.02  # (grazing beams only)

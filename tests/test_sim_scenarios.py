@@ -101,5 +101,5 @@ def test_a_seeded_drive_through_office_a_is_long_and_drivable(tmp_path):
     assert run.motion.length >= 100.0
     assert shapely.LineString(run.truth[:, :2]).distance(run.world.lines()) >= cfg.trajectory.robot_radius
     kinds = [p for p in run.perturbations if p["kind"] == "displaced"]
-    assert len(kinds) == 5 and max(p["offset"] for p in kinds) <= 0.5
+    assert len(kinds) == 4 and max(p["offset"] for p in kinds) <= 0.5
     assert sum(abs(a) > np.deg2rad(150) for _, _, a in run.motion.turns) >= 2
