@@ -25,7 +25,7 @@ import json
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,52 +39,25 @@ from bimloc.mapping.metrics import (
     relation_error,
 )
 from bimloc.mapping.pipeline import MapComparison, map_and_compare
-from bimloc.mapping.score import StatusScore, expected_from_run, expected_from_truth, status_score
+from bimloc.mapping.score import StatusScore, expected_from_truth, status_score
 from bimloc.mapping.slam import run_slam
-from bimloc.mapping.sources import from_bag, from_sim
-from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
-from bimloc.sim.scenario import simulate
-from bimloc.sim.synthetic import ring_corridor
+from bimloc.mapping.sources import from_bag
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 DATA = SHARED / "slam-benchmark"
 VALIDATION = SHARED / "validation"
 LOGS = ("intel", "aces", "freiburg-079", "csail")
-OFF = np.array([0.2, -0.15, 0.03])  # own drives: the initial pose given this far off the truth
 
 
-@dataclass(frozen=True)
-class Drive:
-    name: str
-    model: str  # IFC file under ../shared/data/ifc, or "ring" (the synthetic ring corridor)
-    storey: str
-    seed: int
-    trajectory: TrajectoryConfig
-    world: WorldConfig = field(default_factory=WorldConfig)
-
-
-def _route(length: float) -> TrajectoryConfig:
-    return TrajectoryConfig(mode="route", length=length, uturns=2)
-
-
-RING = WorldConfig(displaced_random=3, missing_random=1, clutter=4, people=3)
-OFFICE = WorldConfig(
-    displaced_random=3,
-    displaced_corridor=1,
-    glass_opposite=1,
-    missing_random=1,
-    clutter=5,
-    people=2,
-    people_paths="own",
-)
-HOUSE = WorldConfig(displaced_random=2, missing_random=1, clutter=3, people=2, people_paths="own")
-OFFICE_A = "Office_A_20110811.ifc"
+# own seeded drives (bimloc.sim.scenarios: random routes with U-turns on the spot, 10 % odometry
+# drift, 1 % dropouts, random walls displaced up to 0.5 m, glass, clutter, people), fixed seeds
 OWN = (
-    Drive("ring-1", "ring", "Ring", 1, TrajectoryConfig(length=110.0), RING),
-    Drive("ring-2", "ring", "Ring", 2, TrajectoryConfig(length=110.0), RING),
-    Drive("officeA-L1-uturns", OFFICE_A, "Level 1", 21, _route(130.0), OFFICE),
-    Drive("officeA-L2-uturns", OFFICE_A, "Level 2", 22, _route(130.0), OFFICE),
-    Drive("duplex-L1-uturns", "duplex.ifc", "Level 1", 23, _route(90.0), HOUSE),
+    ("office_a", "Level 1", 1),
+    ("office_a", "Level 1", 2),
+    ("office_a", "Level 2", 3),
+    ("office_a", "Level 2", 4),
+    ("duplex", "Level 1", 5),
+    ("duplex", "Level 2", 6),
 )
 
 
@@ -100,8 +73,6 @@ class Stores:
         from bimloc.query.map import resolve_storey, storey_features
         from bimloc.query.store import open_store
 
-        if model == "ring":
-            return ring_corridor(glass=("I-N",)), 1.2
         path = self.root / Path(model).stem
         if model not in self.done:
             run_ingest(SHARED / "ifc" / model, path)
@@ -143,7 +114,9 @@ class Row:
     cpu: float
 
 
-def _evaluate(name, kind, seq, feats, start, expected, truth_t, truth_p, bag, min_face, localize) -> Row:
+def _evaluate(
+    name, kind, seq, feats, start, expected, ignore, truth_t, truth_p, bag, min_face, localize
+) -> Row:
     c0 = time.process_time()
     mc = map_and_compare(seq, feats, start)
     cpu = time.process_time() - c0
@@ -173,60 +146,24 @@ def _evaluate(name, kind, seq, feats, start, expected, truth_t, truth_p, bag, mi
         kind,
         float(np.sqrt(np.mean(d**2))),
         float(d.max()),
-        status_score(mc.comparison, expected),
+        status_score(mc.comparison, expected, ignore=ignore),
         mc,
         cross,
         cpu,
     )
 
 
-def own_drive(dr: Drive, stores: Stores, tmp: Path, localize: bool) -> Row:
-    from bimloc.sim.bag import write_bag
-
-    feats, min_face = stores.features(dr.model, dr.storey)
-    cfg = SimConfig(
-        world=dr.world,
-        trajectory=dr.trajectory,
-        lidar=LidarConfig(dropout_prob=0.01),
-    )
-    run = simulate(feats, cfg, seed=dr.seed)
-    bag = write_bag(run, tmp / f"{dr.name}.bag") if localize else None
-    start = run.scan_truth[0] + OFF
-    return _evaluate(
-        dr.name,
-        "own",
-        from_sim(run),
-        feats,
-        start,
-        expected_from_run(run),
-        run.scan_times,
-        run.scan_truth,
-        bag,
-        min_face,
-        localize,
-    )
-
-
-def validation_drive(d: Path, stores: Stores, localize: bool) -> Row:
+def file_drive(name: str, kind: str, d: Path, stores: Stores, localize: bool) -> Row:
+    """A drive on disk in the validation schema: run.bag, truth.tum, truth.json."""
     from bimloc.tum import read_tum
 
     truth = json.loads((d / "truth.json").read_text())
     feats, min_face = stores.features(truth["model"], truth["storey"])
     t, p = read_tum(d / "truth.tum")
     start = np.array(truth["initial_pose_guess"], float)
-    return _evaluate(
-        d.name,
-        "validation",
-        from_bag(d / "run.bag"),
-        feats,
-        start,
-        expected_from_truth(truth),
-        t,
-        p,
-        d / "run.bag",
-        min_face,
-        localize,
-    )
+    seq = from_bag(d / "run.bag")
+    expected, ignore = expected_from_truth(truth)
+    return _evaluate(name, kind, seq, feats, start, expected, ignore, t, p, d / "run.bag", min_face, localize)
 
 
 def _fmt(v: float) -> str:
@@ -238,13 +175,16 @@ def drives(quick: bool, only: set[str], localize: bool) -> None:
     rows: list[Row] = []
     with tempfile.TemporaryDirectory() as tmp:
         stores = Stores(Path(tmp))
-        todo = [dr for dr in OWN if not only or dr.name in only]
-        for dr in todo[:2] if quick else todo:
-            rows.append(own_drive(dr, stores, Path(tmp), localize))
+        from bimloc.sim.scenarios import seeded_drive
+
+        todo = [(f"{m}-{st.replace(' ', '')}-s{seed}", m, st, seed) for m, st, seed in OWN]
+        todo = [x for x in todo if not only or x[0] in only]
+        for name, m, st, seed in todo[:2] if quick else todo:
+            rows.append(file_drive(name, "own", seeded_drive(m, st, seed).bag.parent, stores, localize))
             _print(rows[-1])
         for d in sorted(VALIDATION.glob("*/truth.json")) if VALIDATION.exists() else []:
             if not only or d.parent.name in only:
-                rows.append(validation_drive(d.parent, stores, localize))
+                rows.append(file_drive(d.parent.name, "validation", d.parent, stores, localize))
                 _print(rows[-1])
     print()
     print(

@@ -107,22 +107,29 @@ def expected_from_run(run) -> dict[str, tuple[str, np.ndarray | None]]:
     return out
 
 
-def expected_from_truth(truth: dict[str, Any]) -> dict[str, tuple[str, np.ndarray | None]]:
-    """The same from a validation drive's ``truth.json`` (glass_walls, displaced_walls)."""
-    out: dict[str, tuple[str, np.ndarray | None]] = {
-        g: ("absent", None) for g in truth.get("glass_walls", [])
-    }
-    for g, v in truth.get("displaced_walls", {}).items():
-        out[g] = ("displaced", np.asarray(v, float))
-    return out
+def expected_from_truth(
+    truth: dict[str, Any],
+) -> tuple[dict[str, tuple[str, np.ndarray | None]], set[str]]:
+    """The same from a drive's ``truth.json`` (the validation drives' schema, which bimloc's
+    seeded drives share): glass and missing walls absent, displaced walls and columns displaced;
+    and the walls the model already calls glass, which are neither an error nor unchanged."""
+    absent = [*truth.get("glass_walls", []), *truth.get("missing_walls", [])]
+    out: dict[str, tuple[str, np.ndarray | None]] = {g: ("absent", None) for g in absent}
+    for key in ("displaced_walls", "displaced_columns"):
+        for g, v in truth.get(key, {}).items():
+            out[g] = ("displaced", np.asarray(v, float))
+    return out, set(truth.get("modelled_glass_walls", []))
 
 
 def status_score(
-    cmp: Comparison, expected: dict[str, tuple[str, np.ndarray | None]], statuses=("displaced", "absent")
+    cmp: Comparison,
+    expected: dict[str, tuple[str, np.ndarray | None]],
+    statuses=("displaced", "absent"),
+    ignore: set[str] | frozenset[str] = frozenset(),
 ) -> StatusScore:
-    """Elements not in ``expected`` are unchanged. A displaced element counts as right with its
-    status; its offset error is reported beside (the 3 cm target is checked on those)."""
-    got = {e.global_id: e for e in cmp.elements}
+    """Elements not in ``expected`` (nor in ``ignore``) are unchanged. A displaced element counts
+    as right with its status; its offset error is reported beside (the 3 cm target)."""
+    got = {e.global_id: e for e in cmp.elements if e.global_id not in ignore}
     prec, rec, errs, flagged, missed = {}, {}, {}, [], []
     for st in statuses:
         want = {g for g, (s, _) in expected.items() if s == st}
