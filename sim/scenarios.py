@@ -172,31 +172,6 @@ def cache_key(ifc: Path, storey: str, seed: int, spec: DriveSpec) -> str:
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def as_built_truth(run, features: list[MapFeature]) -> dict[str, Any]:
-    """The as-built errors by GlobalId in the validation drives' ``truth.json`` schema:
-    ``glass_walls``, ``displaced_walls`` (GlobalId -> [dx, dy], m, storey frame),
-    ``missing_walls`` and ``unchanged_walls`` (every other wall of the storey, seen or not);
-    walls the model already calls glass are ``modelled_glass_walls``; ``dark_walls`` stand
-    where modelled (so they are also unchanged) but swallow many beams."""
-    walls = sorted({f.global_id for f in features if f.kind == "wall_face"})
-    pert = run.world.perturbations
-    glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and not p["modelled_as_glass"])
-    modelled_glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and p["modelled_as_glass"])
-    displaced = {p["global_id"]: [p["dx"], p["dy"]] for p in pert if p["kind"] == "displaced"}
-    missing = sorted(p["global_id"] for p in pert if p["kind"] == "missing")
-    dark = sorted(p["global_id"] for p in pert if p["kind"] == "dark")
-    changed = {*glass, *modelled_glass, *displaced, *missing}
-    return {
-        "glass_walls": glass,
-        "displaced_walls": {g: displaced[g] for g in sorted(displaced) if g in walls},
-        "displaced_columns": {g: displaced[g] for g in sorted(displaced) if g not in walls},
-        "missing_walls": missing,
-        "modelled_glass_walls": modelled_glass,
-        "unchanged_walls": [g for g in walls if g not in changed],
-        "dark_walls": dark,  # unchanged, but many beams return nothing
-    }
-
-
 def drive_summary(run, rng: np.random.Generator) -> dict[str, Any]:
     """Duration, length, scans, final odometry drift, the turns on the spot, and an initial pose
     guess a few decimetres and degrees off the truth (an operator's click on the map)."""
@@ -229,7 +204,7 @@ def seeded_drive(
     or ``$BIMLOC_DRIVES``). ``changes`` override fields of ``spec`` (e.g. ``length=60``)."""
     from bimloc.sim.bag import write_bag
     from bimloc.sim.scenario import simulate
-    from bimloc.sim.truth import describe, write_tum
+    from bimloc.sim.truth import as_built_truth, describe, write_tum
 
     spec = replace(spec or DriveSpec(), **changes)
     ifc = model_path(model)
@@ -251,7 +226,7 @@ def seeded_drive(
             "model": ifc.name,
             "storey": storey,
             **drive_summary(run, np.random.default_rng([seed, 0x6E55])),
-            **as_built_truth(run, features),
+            **as_built_truth(run),
             "spec": spec.__dict__,
             "run": describe(run),
         }

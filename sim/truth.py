@@ -51,7 +51,33 @@ def describe(run: SimRun, **extra: Any) -> dict[str, Any]:
             "upside_down": lid.upside_down,
         },
         "perturbations": run.perturbations,
+        **as_built_truth(run),
         "config": to_dict(run.config),
+    }
+
+
+def as_built_truth(run: SimRun) -> dict[str, Any]:
+    """The as-built errors by GlobalId in the validation drives' ``truth.json`` schema:
+    ``glass_walls``, ``displaced_walls`` (GlobalId -> [dx, dy], m, storey frame),
+    ``missing_walls`` and ``unchanged_walls`` (every other wall of the storey, seen or not);
+    walls the model already calls glass are ``modelled_glass_walls``; ``dark_walls`` stand
+    where modelled (so they are also unchanged) but swallow many beams."""
+    walls = sorted(run.world.walls)
+    pert = run.world.perturbations
+    glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and not p["modelled_as_glass"])
+    modelled_glass = sorted(p["global_id"] for p in pert if p["kind"] == "glass" and p["modelled_as_glass"])
+    displaced = {p["global_id"]: [p["dx"], p["dy"]] for p in pert if p["kind"] == "displaced"}
+    missing = sorted(p["global_id"] for p in pert if p["kind"] == "missing")
+    dark = sorted(p["global_id"] for p in pert if p["kind"] == "dark")
+    changed = {*glass, *modelled_glass, *displaced, *missing}
+    return {
+        "glass_walls": glass,
+        "displaced_walls": {g: displaced[g] for g in sorted(displaced) if g in walls},
+        "displaced_columns": {g: displaced[g] for g in sorted(displaced) if g not in walls},
+        "missing_walls": missing,
+        "modelled_glass_walls": modelled_glass,
+        "unchanged_walls": [g for g in walls if g not in changed],
+        "dark_walls": dark,  # unchanged, but many beams return nothing
     }
 
 

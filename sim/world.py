@@ -42,6 +42,7 @@ class World:
     # per segment: probability that a beam hitting it returns nothing (dark or shiny surfaces),
     # on top of the scanner's own random dropouts; None = none
     dropout: np.ndarray | None = None
+    walls: tuple[str, ...] = ()  # GlobalIds of the model's walls (missing ones included)
 
     @property
     def lidar_dropout(self) -> np.ndarray:
@@ -302,6 +303,7 @@ def build_world(
         labels=labels,
         visible=np.concatenate(visible),
         perturbations=tuple(perturbations),
+        walls=tuple(walls),
         dropout=np.where(
             np.isin(np.concatenate(owner), [labels.index(g) for g in dark]), cfg.dark_dropout, 0.0
         )

@@ -103,3 +103,22 @@ def test_a_seeded_drive_through_office_a_is_long_and_drivable(tmp_path):
     kinds = [p for p in run.perturbations if p["kind"] == "displaced"]
     assert len(kinds) == 4 and max(p["offset"] for p in kinds) <= 0.5
     assert sum(abs(a) > np.deg2rad(150) for _, _, a in run.motion.turns) >= 2
+
+
+def test_every_companion_has_the_validation_schema():
+    """``bimloc simulate``'s companion (describe) lists the as-built truth the same way."""
+    from bimloc.sim import SimConfig, simulate
+    from bimloc.sim.config import Displacement, LidarConfig, TrajectoryConfig, WorldConfig
+    from bimloc.sim.synthetic import ring_corridor
+    from bimloc.sim.truth import describe
+
+    cfg = SimConfig(
+        trajectory=TrajectoryConfig(length=10.0),
+        lidar=LidarConfig(rate=5.0, beams=90),
+        world=WorldConfig(displaced=(Displacement("W-E", 0.2),), glass_ids=("I-N",), missing_ids=("I-W",)),
+    )
+    doc = json.loads(json.dumps(describe(simulate(ring_corridor(glass=("I-S",)), cfg, seed=0))))
+    assert doc["displaced_walls"] == {"W-E": [pytest.approx(-0.2), pytest.approx(0.0)]}
+    assert doc["glass_walls"] == ["I-N"] and doc["modelled_glass_walls"] == ["I-S"]
+    assert doc["missing_walls"] == ["I-W"]
+    assert doc["unchanged_walls"] == ["I-E", "W-N", "W-S", "W-W"]
