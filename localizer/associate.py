@@ -3,11 +3,15 @@ fits two different map features is refused, not guessed.
 
 Walls are gated on the normal angle, the distance and the overlap of the measured segment with
 the visible part of the map face; corners and column vertices on position and on the direction
-of the two faces meeting there.
+of the two faces meeting there. A face whose offset the horizon has estimated (it stands
+elsewhere as built) is expected where it stands, not where the model draws it, and a segment up
+to ``displaced_gate`` from a face may still be that face standing elsewhere, when no other face
+explains it as well (the ambiguity test).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,15 +55,27 @@ class _Walls:
     alpha: np.ndarray  # (w,) predicted normal angles, base frame (rad)
     normal: np.ndarray  # (w, 2) world unit normals pointing away from the robot
 
+    line: np.ndarray  # (w,) n . a of each face as expected (at its offset)
+
     @classmethod
-    def seen_from(cls, pose: np.ndarray, walls: list[VisibleWall]) -> _Walls:
-        preds = [wall_prediction(pose, w.a, w.b) for w in walls]
+    def seen_from(cls, pose: np.ndarray, walls: list[VisibleWall], offsets: Mapping[str, float]) -> _Walls:
+        shifted_ends = [shifted(w.a, w.b, offsets.get(w.feature.iri, 0.0)) for w in walls]
+        preds = [wall_prediction(pose, a, b) for a, b in shifted_ends]
+        normal = np.array([p[2] for p in preds]).reshape(-1, 2)
         return cls(
             walls,
             np.array([p[0] for p in preds]),
             np.array([p[1] for p in preds]),
-            np.array([p[2] for p in preds]).reshape(-1, 2),
+            normal,
+            np.array([n @ a for n, (a, _) in zip(normal, shifted_ends, strict=True)]),
         )
+
+
+def shifted(a: np.ndarray, b: np.ndarray, offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """The face a-b moved ``offset`` metres along its normal perp(b - a) (factors.py's sign)."""
+    d = b - a
+    n0 = np.array([-d[1], d[0]]) / np.hypot(*d)
+    return a + offset * n0, b + offset * n0
 
 
 def _wall_candidates(seg: Segment, pose: np.ndarray, walls: _Walls, cfg: AssociateConfig):
@@ -68,7 +84,8 @@ def _wall_candidates(seg: Segment, pose: np.ndarray, walls: _Walls, cfg: Associa
     da = np.mod(seg.alpha - walls.alpha + np.pi, 2 * np.pi) - np.pi
     ends = se2.from_frame(pose, np.stack([seg.p1, seg.p2]))
     out = []
-    for i in np.flatnonzero((np.abs(dr) <= cfg.distance_gate) & (np.abs(da) <= cfg.angle_gate)):
+    gate = max(cfg.distance_gate, cfg.displaced_gate)
+    for i in np.flatnonzero((np.abs(dr) <= gate) & (np.abs(da) <= cfg.angle_gate)):
         w, n = walls.walls[i], walls.normal[i]
         u = (w.b - w.a) / np.hypot(*(w.b - w.a))
         s = np.sort((ends - w.a) @ u)
@@ -76,7 +93,7 @@ def _wall_candidates(seg: Segment, pose: np.ndarray, walls: _Walls, cfg: Associa
         if hi - lo < cfg.min_overlap * (s[1] - s[0]):
             continue
         cost = float((dr[i] / cfg.distance_gate) ** 2 + (da[i] / cfg.angle_gate) ** 2)
-        out.append((cost, hi - lo, float(n @ w.a), n, w))
+        out.append((cost, hi - lo, float(walls.line[i]), n, w))
     return out
 
 
@@ -94,10 +111,16 @@ def _pick(cands: list, cfg: AssociateConfig, same) -> object | None:
 
 
 def associate_walls(
-    feats: ScanFeatures, pose: np.ndarray, pred: Prediction, min_length: float, cfg: AssociateConfig
+    feats: ScanFeatures,
+    pose: np.ndarray,
+    pred: Prediction,
+    min_length: float,
+    cfg: AssociateConfig,
+    offsets: Mapping[str, float] | None = None,
 ) -> list[Association]:
+    """Segments -> the wall face each one matches (at its ``offsets``: face IRI -> m)."""
     by_face: dict[tuple[str, int], tuple[float, Association]] = {}
-    walls = _Walls.seen_from(pose, pred.walls)
+    walls = _Walls.seen_from(pose, pred.walls, offsets or {})
     for seg in feats.segments:
         if seg.length < min_length:
             continue  # shorter segments may be doors, furniture, people: not trusted as walls
@@ -171,9 +194,14 @@ def associate_points(
 
 
 def associate(
-    feats: ScanFeatures, pose: np.ndarray, pred: Prediction, min_length: float, cfg: AssociateConfig
+    feats: ScanFeatures,
+    pose: np.ndarray,
+    pred: Prediction,
+    min_length: float,
+    cfg: AssociateConfig,
+    offsets: Mapping[str, float] | None = None,
 ) -> list[Association]:
     """Every detection that matches exactly one visible, perceivable, non-glass map feature."""
-    return associate_walls(feats, pose, pred, min_length, cfg) + associate_points(
+    return associate_walls(feats, pose, pred, min_length, cfg, offsets) + associate_points(
         feats, pose, pred, min_length, cfg
     )

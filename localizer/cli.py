@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated
@@ -27,7 +28,10 @@ def localize(
     ],
     scan_topic: str = "/scan",
     odom_topic: str = "/odom",
-    trajectory: Annotated[Path | None, typer.Option(help="write the pose of every scan (TUM)")] = None,
+    trajectory: Annotated[
+        Path | None,
+        typer.Option(help="write the pose of every scan (TUM) and its covariance beside it (.cov)"),
+    ] = None,
     run_id: Annotated[
         str | None, typer.Option(help="name of the run graph (default: bag name + time)")
     ] = None,
@@ -79,7 +83,14 @@ def localize(
             storey_iri = qmap.resolve_storey(gs, storey)
             min_face = min_face_length(gs, storey_iri)
             rid = run_id or f"{bag.stem}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')}"
-            writer = RunWriter(gs, rid, bag, storey_iri, dataclasses.asdict(cfg))
+            writer = RunWriter(
+                gs,
+                rid,
+                bag,
+                storey_iri,
+                dataclasses.asdict(cfg),
+                degenerate_sigma=cfg.horizon.degenerate_sigma,
+            )
 
             def source(x: float, y: float, r: float):
                 return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
@@ -105,7 +116,11 @@ def localize(
         finally:
             gs.close()
     if trajectory:
+        from bimloc.localizer.covariance import covariance_path, write_covariances
+
         write_tum(trajectory, result.times, result.poses)
+        if result.covariances is not None:
+            write_covariances(covariance_path(trajectory), result.times, result.covariances)
     if plot:
         from bimloc.localizer.plot import plot_run
 
@@ -184,7 +199,29 @@ def explain_cmd(
             f"{e['mean_residual']:.2f}",
             off + ("" if e["fits"] else " DOES NOT FIT"),
         )
-    Console().print(t)
+    console = Console()
+    console.print(t)
+    u = report["uncertainty"]
+    if u["keyframes"]:
+        console.print(
+            f"pose uncertainty: {u['keyframes']} keyframes, largest position sigma median "
+            f"{u['sigma_median'] * 100:.1f} cm, max {u['sigma_max'] * 100:.1f} cm"
+        )
+    if report["degenerate"]:
+        d = Table(title="where nothing in view fixed the pose (DEGENERATE)")
+        for col in ("from", "to", "keyframes", "from (x, y)", "to (x, y)", "sigma max", "weak direction"):
+            d.add_column(col)
+        for s in report["degenerate"]:
+            d.add_row(
+                s["first"],
+                s["last"],
+                str(s["keyframes"]),
+                f"{s['from'][0]:.2f}, {s['from'][1]:.2f}",
+                f"{s['to'][0]:.2f}, {s['to'][1]:.2f}",
+                f"{s['sigma_max'] * 100:.1f} cm",
+                f"{math.degrees(s['direction']) % 180:.0f} deg",
+            )
+        console.print(d)
 
 
 def evaluate_cmd(

@@ -40,7 +40,10 @@ class AssociateConfig:
     """Gates of the map -> sensor association; ambiguous matches are refused."""
 
     angle_gate: float = 0.12  # |measured - predicted wall normal angle| (rad)
-    distance_gate: float = 0.25  # |measured - predicted wall distance| (m)
+    distance_gate: float = 0.25  # |measured - predicted wall distance| (m): the scale of the match cost
+    # m: a segment this far from a face (at its estimated offset) may still be that face standing
+    # elsewhere as built, if no other face explains it (the ambiguity test decides)
+    displaced_gate: float = 0.6
     overlap_tolerance: float = 0.3  # a segment may stick out of the visible wall part by this (m)
     min_overlap: float = 0.7  # fraction of the measured segment lying on the map wall
     point_gate: float = 0.3  # corner / column vertex distance gate (m)
@@ -57,10 +60,14 @@ class NoiseConfig:
     point_range: float = 0.02  # m (corner / column vertex)
     point_bearing: float = 0.01  # rad
     map_point: float = 0.02  # prior sigma of a map point variable (m)
-    wall_offset: float = 0.05  # prior sigma of a misfitting wall's offset variable (m)
-    wall_offset_k: float = 0.2  # Huber threshold of that prior (sigmas): near L1, most walls are right
+    # a wall face's offset prior: Huber, core sigma = the model's as-built tolerance (m), linear
+    # beyond k sigmas, so a wall may stand 0.1-0.5 m elsewhere at a bounded cost
+    wall_offset: float = 0.02
+    wall_offset_k: float = 1.0
+    wall_offset_kernel: str = "cauchy"  # "huber" (constant pull beyond k) | "cauchy" (fading pull)
     offset_flag: float = 0.05  # an estimated wall offset beyond this does not fit the model (m)
-    odom_translation: float = 0.05  # sigma per metre travelled (m/m)
+    odom_translation: float = 0.05  # sigma along the motion per metre travelled (m/m)
+    odom_lateral: float = 0.01  # sigma across the motion per metre travelled (m/m): no side slip
     odom_rotation: float = 0.05  # sigma per metre travelled (rad/m)
     odom_rotation_per_rad: float = 0.05  # sigma per radian turned (rad/rad)
     odom_floor: float = 0.002  # minimum odometry sigma (m and rad)
@@ -76,13 +83,15 @@ class HorizonConfig:
     min_poses: int = 3  # never fewer keyframes than this
     max_poses: int = 12  # never more, whatever N says
     drop_batch: int = 3  # drop at least this many keyframes at once (each drop marginalises)
-    # a wall face that misfits gets a normal-offset variable with a robust prior, for the run:
-    # "misfit" (only those), "all" (every face: softens every wall), "off"
-    wall_offsets: str = "misfit"
+    # wall faces' normal-offset variables: "all" (every face from its first sight), "misfit"
+    # (only faces that misfitted offset_after times), "off" (the model is the building)
+    wall_offsets: str = "all"
     offset_after: int = 2  # misfits (residual > inlier_chi) before a face gets its offset variable
     iterations: int = 6  # Levenberg-Marquardt iterations per optimisation
     initial_sigma_xy: float = 0.2  # m: trust in the initial pose (gates allow ~0.25 m)
     initial_sigma_yaw: float = 0.05  # rad
+    covariance: bool = True  # each keyframe's marginal covariance (GTSAM Marginals)
+    degenerate_sigma: float = 0.05  # m: a pose whose largest position sigma exceeds this is degenerate
 
     def __post_init__(self) -> None:
         if self.wall_offsets not in ("misfit", "all", "off"):

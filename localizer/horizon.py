@@ -1,16 +1,23 @@
-"""The moving horizon: keyframe poses linked by odometry, their map measurements, and the map
-points they saw, truncated to the last N map objects (the paper: N = 3).
+"""The moving horizon: keyframe poses linked by odometry, their map measurements, the map points
+they saw and the offsets of the wall faces they saw, truncated to the last N map objects (the
+paper: N = 3).
 
-What leaves the horizon is not forgotten: before keyframes are dropped, the factors that only
-they touch are marginalised onto the oldest kept pose, which then carries them as a prior.
+What leaves the horizon is not forgotten: before keyframes are dropped, the factors that touch
+them are linearised and the dropped variables eliminated (a fixed-lag smoother's
+marginalisation), leaving one Gaussian on what stays: the oldest kept pose *and* the offsets of
+the faces still in view, with their correlation. So a face's offset, once estimated from a pose
+that other references fixed, keeps that knowledge while the robot drives on with nothing else to
+go by, and the pose cannot slide along with the wall.
 
-A wall face that misfits (``offset_after`` times) gets an offset variable (metres along its
-normal) for the rest of the run, with a robust, near-L1 prior of the model's expected accuracy:
-a wall that stands elsewhere is then corrected by its offset instead of pulling the estimate by
-its displacement, and the offset says which element does not fit. Faces that fit get none (an
-offset per face softens every wall: measured, the ring run went from 0.61 to 0.8-2.8 cm RMSE),
-and the prior is not updated from the data (carrying the marginal over made the offsets
-over-confident and let the whole map drift with the pose).
+Map faces as variables (``wall_offsets = "all"``, the default): every wall face gets an offset
+(metres along its normal) from its first sight, with a robust prior whose core is the model's
+as-built tolerance and whose linear tail lets a wall stand 0.1-0.5 m elsewhere at a bounded
+cost. Where references disagree, the estimate settles where most of them fit (the robust
+priors add up like a median), and the face that stands elsewhere takes the difference as its
+offset. The prior of a face still in view is never linearised (it stays robust for the rest of
+its sight); only a face that leaves the horizon is eliminated, and its estimate is remembered
+as the centre of its prior should it come into view again. ``"misfit"`` gives a face its offset
+only after it misfitted ``offset_after`` times; ``"off"`` trusts the model.
 """
 
 from __future__ import annotations
@@ -49,32 +56,57 @@ class Keyframe:
     inlier: list[bool] = field(default_factory=list)
     residual: list[float] = field(default_factory=list)  # whitened residual norm per association
     offset: list[float | None] = field(default_factory=list)  # the wall's estimated offset (m)
+    # the pose as reported online (right after its own optimisation) and its marginal covariance
+    # (3 x 3, storey frame: x, y in m, yaw in rad); None where the solver could not give one
+    online: np.ndarray | None = None
+    cov: np.ndarray | None = None
+
+
+def odometry_sigmas(delta: np.ndarray, cfg: NoiseConfig) -> np.ndarray:
+    """Sigmas of an odometry step in the frame of the earlier pose: along the robot's heading
+    (the wheels' scale), across it (a differential drive cannot move sideways: only a heading
+    error within the step shows there) and in yaw."""
+    dist = float(np.hypot(delta[0], delta[1]))
+    along = max(cfg.odom_floor, cfg.odom_translation * dist)
+    across = max(cfg.odom_floor, cfg.odom_lateral * dist)
+    sr = max(cfg.odom_floor, cfg.odom_rotation * dist + cfg.odom_rotation_per_rad * abs(float(delta[2])))
+    return np.array([along, across, sr])
 
 
 def odometry_noise(delta: np.ndarray, cfg: NoiseConfig) -> gtsam.noiseModel.Base:
-    dist = float(np.hypot(delta[0], delta[1]))
-    st = max(cfg.odom_floor, cfg.odom_translation * dist)
-    sr = max(cfg.odom_floor, cfg.odom_rotation * dist + cfg.odom_rotation_per_rad * abs(float(delta[2])))
-    return gtsam.noiseModel.Diagonal.Sigmas(np.array([st, st, sr]))
+    return gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(delta, cfg))
+
+
+def world_covariance(pose: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """A Pose2 tangent covariance (body-frame x, y, yaw, as GTSAM gives it) in the storey frame."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    T = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return T @ cov @ T.T
 
 
 class Horizon:
     def __init__(self, noise: NoiseConfig, cfg: HorizonConfig) -> None:
         self.noise, self.cfg = noise, cfg
         self.frames: list[Keyframe] = []
-        self.prior: tuple[np.ndarray, np.ndarray] | None = None  # (pose, covariance) on frames[0]
+        # what the dropped keyframes knew, on the oldest kept pose and the offsets in `_carried`
+        self.marginal: list[gtsam.NonlinearFactor] = []
+        self._carried: set[str] = set()
         self.landmarks: dict[str, int] = {}
         self.points: dict[str, np.ndarray] = {}  # landmark -> map position (its prior mean)
         self.estimates: dict[str, np.ndarray] = {}
-        self.walls: dict[str, int] = {}  # wall face -> offset variable number
-        self.offset_estimates: dict[str, float] = {}  # wall face -> current estimate
+        self.walls: dict[str, int] = {}  # wall face in the horizon -> offset variable number
+        self.offset_estimates: dict[str, float] = {}  # wall face in the horizon -> estimate (m)
+        self.learnt: dict[str, float] = {}  # face that left the horizon -> its last estimate (m)
         self.misfits: dict[str, int] = {}  # wall face -> keyframes where it did not fit
+        self.qualified: set[str] = set()  # faces that get an offset when seen ("misfit" mode)
         self._next = 0
+        self._next_offset = 0
         self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
         self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
         self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
+        kernel = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
         self._offset_prior = gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Huber.Create(noise.wall_offset_k),
+            kernel[noise.wall_offset_kernel].Create(noise.wall_offset_k),
             gtsam.noiseModel.Isotropic.Sigma(1, noise.wall_offset),
         )
 
@@ -86,37 +118,51 @@ class Horizon:
         self._next += 1
         if not self.frames:
             c = self.cfg
-            self.prior = (
-                guess.copy(),
-                np.diag([c.initial_sigma_xy, c.initial_sigma_xy, c.initial_sigma_yaw]) ** 2,
-            )
+            cov = np.diag([c.initial_sigma_xy, c.initial_sigma_xy, c.initial_sigma_yaw]) ** 2
+            self.marginal = [
+                gtsam.PriorFactorPose2(
+                    X(kf.index), gtsam.Pose2(*guess), gtsam.noiseModel.Gaussian.Covariance(cov)
+                )
+            ]
+            self._carried = set()
         self.frames.append(kf)
         for a in assocs:
             if a.kind != "wall" and a.landmark not in self.landmarks:
                 self.landmarks[a.landmark] = len(self.landmarks)
                 self.points[a.landmark] = np.asarray(a.target, dtype=float)
+            elif a.kind == "wall" and (self.cfg.wall_offsets == "all" or a.landmark in self.qualified):
+                self._open(a.landmark)
         return kf
 
+    def _open(self, face: str) -> None:
+        """A face comes into the horizon: a fresh offset variable, centred where it was last."""
+        if face not in self.walls:
+            self.walls[face] = self._next_offset
+            self._next_offset += 1
+            self.offset_estimates[face] = self.learnt.get(face, 0.0)
+
     def suspect(self, kf: Keyframe) -> None:
-        """Count each wall face's misfits (scored keyframe); a face that misfits
-        ``offset_after`` times gets an offset variable from then on. Faces that fit keep none:
-        an offset per face would soften every wall, and most of the model is right."""
-        if self.cfg.wall_offsets == "off":
+        """``"misfit"`` mode: count each wall face's misfits (scored keyframe); a face that
+        misfits ``offset_after`` times gets an offset variable from then on."""
+        if self.cfg.wall_offsets != "misfit":
             return
         for a, r in zip(kf.assocs, kf.residual, strict=True):
-            if a.kind != "wall" or a.landmark in self.walls:
+            if a.kind != "wall" or a.landmark in self.qualified or r <= self.noise.inlier_chi:
                 continue
-            if self.cfg.wall_offsets == "all" or r > self.noise.inlier_chi:
-                n = self.misfits.get(a.landmark, 0) + 1
-                self.misfits[a.landmark] = n
-                if self.cfg.wall_offsets == "all" or n >= self.cfg.offset_after:
-                    self.walls[a.landmark] = len(self.walls)
+            n = self.misfits.get(a.landmark, 0) + 1
+            self.misfits[a.landmark] = n
+            if n >= self.cfg.offset_after:
+                self.qualified.add(a.landmark)
+                self._open(a.landmark)
 
     def keep_walls(self, other: Horizon) -> None:
-        self.walls, self.offset_estimates, self.misfits = other.walls, other.offset_estimates, other.misfits
+        """What another horizon learnt about the walls (after a re-localisation)."""
+        self.learnt = {**other.learnt, **other.offset_estimates}
+        self.misfits, self.qualified = other.misfits, other.qualified
 
-    def set_prior(self, pose: np.ndarray, cov: np.ndarray) -> None:
-        self.prior = (pose.copy(), cov)
+    def offsets_in_view(self) -> dict[str, float]:
+        """Face -> estimated offset (m, along its normal) for the association to expect."""
+        return {**self.learnt, **self.offset_estimates}
 
     def _measurement_factors(self, frames: list[Keyframe]) -> list[gtsam.NonlinearFactor]:
         """One wall factor for the whole horizon, one range-bearing factor per point."""
@@ -144,16 +190,16 @@ class Horizon:
         return out
 
     def _graph(
-        self, frames: list[Keyframe], prior: tuple[np.ndarray, np.ndarray], own: bool = True
-    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+        self, frames: list[Keyframe], measured: list[Keyframe], priors: set[str] | None = None
+    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, set[str]]:
+        """The carried marginal, odometry along ``frames``, the measurements of ``measured``,
+        map point priors, and the robust prior of each face in ``priors`` (default: every face
+        in the graph). Returns the graph, its starting values and the faces it holds."""
         g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        g.add(
-            gtsam.PriorFactorPose2(
-                X(frames[0].index), gtsam.Pose2(*prior[0]), gtsam.noiseModel.Gaussian.Covariance(prior[1])
-            )
-        )
+        for f in self.marginal:
+            g.add(f)
         seen: set[str] = set()
-        faces: set[str] = set()
+        faces = set(self._carried)
         for i, kf in enumerate(frames):
             v.insert(X(kf.index), gtsam.Pose2(*kf.estimate))
             if i:
@@ -164,9 +210,10 @@ class Horizon:
                         X(prev.index), X(kf.index), gtsam.Pose2(*delta), odometry_noise(delta, self.noise)
                     )
                 )
+        for kf in measured:
             seen.update(a.landmark for a in kf.assocs if a.kind != "wall")
             faces.update(a.landmark for a in kf.assocs if a.landmark in self.walls)
-        for f in self._measurement_factors(frames if own else frames[:-1]):
+        for f in self._measurement_factors(measured):
             g.add(f)
         sigma = gtsam.noiseModel.Isotropic.Sigma(2, self.noise.map_point)
         for lm in seen:
@@ -175,15 +222,16 @@ class Horizon:
             v.insert(key, self.estimates.get(lm, self.points[lm]))
         for lm in faces:
             key = O(self.walls[lm])
-            g.add(gtsam.PriorFactorVector(key, np.zeros(1), self._offset_prior))
+            if priors is None or lm in priors:
+                g.add(gtsam.PriorFactorVector(key, np.array([self.learnt.get(lm, 0.0)]), self._offset_prior))
             v.insert(key, np.array([self.offset_estimates.get(lm, 0.0)]))
-        return g, v
+        return g, v, faces
 
     # -- solving --------------------------------------------------------------------------
     def optimise(self) -> np.ndarray:
-        """MAP estimate of the whole horizon (warm-started); returns the newest pose."""
-        assert self.prior is not None
-        g, v = self._graph(self.frames, self.prior)
+        """MAP estimate of the whole horizon (warm-started); returns the newest pose and sets
+        its marginal covariance (``Keyframe.cov``, storey frame)."""
+        g, v, _ = self._graph(self.frames, self.frames)
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.cfg.iterations)
         params.setRelativeErrorTol(1e-4)
@@ -197,11 +245,21 @@ class Horizon:
         for lm, j in self.walls.items():
             if result.exists(O(j)):
                 self.offset_estimates[lm] = float(result.atVector(O(j))[0])
-        return self.frames[-1].estimate
+        last = self.frames[-1]
+        last.online = last.estimate.copy()
+        if self.cfg.covariance:
+            try:
+                cov = gtsam.Marginals(g, result).marginalCovariance(X(last.index))
+                last.cov = world_covariance(last.estimate, cov)
+            except RuntimeError:  # indeterminate: nothing fixes some direction at all
+                last.cov = None
+        return last.estimate
 
     def offset(self, face: str) -> float | None:
-        """The wall face's estimated offset (m, along its normal), if it has a variable."""
-        return self.offset_estimates.get(face, 0.0) if face in self.walls else None
+        """The wall face's estimated offset (m, along its normal), if it has had a variable."""
+        if face in self.offset_estimates:
+            return self.offset_estimates[face]
+        return self.learnt.get(face)
 
     def score(self, kf: Keyframe) -> None:
         """Whitened residual of each association at the current estimate, and whether the
@@ -210,8 +268,7 @@ class Horizon:
         kf.residual = [0.0] * len(kf.assocs)
         walls = [i for i, a in enumerate(kf.assocs) if a.kind == "wall"]
         if walls:
-            faces = [kf.assocs[i].landmark for i in walls]
-            offsets = np.array([self.offset_estimates.get(f, 0.0) for f in faces])
+            offsets = np.array([self.offset(kf.assocs[i].landmark) or 0.0 for i in walls])
             ew, _, _ = WallRows(
                 [kf.assocs[i] for i in walls], extra_w, self.noise.huber_k, wall=range(len(walls))
             ).whitened(kf.estimate, offsets)
@@ -247,20 +304,33 @@ class Horizon:
         if keep_from <= 0:
             return []
         dropped, kept = self.frames[:keep_from], self.frames[keep_from:]
-        self.prior = self._marginal(dropped, kept[0])
+        self._marginalise(dropped, kept)
         self.frames = kept
         live = {a.landmark for kf in kept for a in kf.assocs}
         for lm in [lm for lm in self.estimates if lm not in live]:
             del self.estimates[lm]
         return dropped
 
-    def _marginal(self, dropped: list[Keyframe], first: Keyframe) -> tuple[np.ndarray, np.ndarray]:
-        """What the dropped keyframes knew about the new first pose, as a Gaussian prior."""
-        assert self.prior is not None
+    def _marginalise(self, dropped: list[Keyframe], kept: list[Keyframe]) -> None:
+        """Replace the dropped keyframes by what they knew about the new first pose and the
+        offsets of the faces still in view (one joint Gaussian). Faces no kept keyframe sees
+        are eliminated with their prior; the priors of faces still in view stay outside, robust."""
+        first = kept[0]
+        live = {a.landmark for kf in kept for a in kf.assocs if a.landmark in self.walls}
+        held = self._carried | {a.landmark for kf in dropped for a in kf.assocs if a.landmark in self.walls}
         # the new first pose's own measurements stay in the horizon: do not count them twice
-        g2, v = self._graph([*dropped, first], self.prior, own=False)
+        g2, v, faces = self._graph([*dropped, first], dropped, priors=held - live)
+        keep = [X(first.index)] + [O(self.walls[f]) for f in sorted(faces & live)]
         try:
-            cov = gtsam.Marginals(g2, v).marginalCovariance(X(first.index))
+            lin = g2.linearize(v)
+            marginal = lin.marginal(keep)
+            self.marginal = [gtsam.LinearContainerFactor(marginal.at(i), v) for i in range(marginal.size())]
+            self._carried = faces & live
         except RuntimeError:
             cov = np.diag([0.05, 0.05, 0.02]) ** 2
-        return first.estimate.copy(), cov
+            noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+            self.marginal = [gtsam.PriorFactorPose2(X(first.index), gtsam.Pose2(*first.estimate), noise)]
+            self._carried = set()
+        for face in [f for f in self.walls if f not in live]:
+            self.learnt[face] = self.offset_estimates.pop(face)
+            del self.walls[face]

@@ -4,7 +4,7 @@ to find it again from the semantic features (a local search scored by explicit a
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -100,13 +100,15 @@ def relocalise(
     wide = Sensor(sensor.mount, -np.pi, np.pi, sensor.range_min, sensor.range_max)
     scored: list[tuple[float, np.ndarray]] = []
     geo = prepare(features)
+    # the search scores poses by how many features match: the tight gate, no room for map error
+    gates = replace(cfg.associate, displaced_gate=0.0)
     for dx in steps:
         for dy in steps:
             xy = around[:2] + np.array([dx, dy])
             pred_all = predict_fn(geo, np.array([*xy, around[2]]), wide)
             for dyaw in yaws:
                 pose = np.array([*xy, around[2] + dyaw])
-                assocs = associate(scan, pose, pred_all, min_length, cfg.associate)
+                assocs = associate(scan, pose, pred_all, min_length, gates)
                 score = sum(2.0 if a.kind != "wall" else 1.0 for a in assocs)
                 if score:
                     scored.append((score, pose))

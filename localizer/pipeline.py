@@ -19,9 +19,10 @@ from bimloc import se2
 from bimloc.localizer.associate import Association, associate
 from bimloc.localizer.bag import Scan
 from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.covariance import propagate
 from bimloc.localizer.extract import ScanFeatures, extract, scan_points
 from bimloc.localizer.geometry import GeometryCache, MapGeometry, prepare
-from bimloc.localizer.horizon import Horizon, Keyframe
+from bimloc.localizer.horizon import Horizon, Keyframe, odometry_sigmas
 from bimloc.localizer.lost import Event, LostMonitor, relocalise
 from bimloc.localizer.predict import Prediction, Sensor, predict
 from bimloc.localizer.rays import first_hits, first_hits_brute
@@ -58,6 +59,8 @@ class Localizer:
         self.lost = LostMonitor(self.cfg)
         self.detections: list[Detection] = []
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
+        h = self.cfg.horizon
+        self._anchor_cov = np.diag([h.initial_sigma_xy, h.initial_sigma_xy, h.initial_sigma_yaw]) ** 2
         self._cache: tuple[np.ndarray, list[MapFeature], MapGeometry] | None = None
         self._geometry_cache = GeometryCache()
         self._caster = first_hits_brute if self.reference else first_hits
@@ -94,6 +97,16 @@ class Localizer:
         d[:2] *= self.odom_scale
         return se2.compose(est0, d)
 
+    def covariance(self, odom: np.ndarray) -> np.ndarray:
+        """Covariance (storey frame) of ``predict_pose(odom)``: the last keyframe's marginal,
+        carried by the odometry noise since (nan where the solver could not give one)."""
+        if self._anchor is None:
+            return self._anchor_cov.copy()
+        odom0, est0 = self._anchor
+        d = se2.between(odom0, odom)
+        d[:2] *= self.odom_scale
+        return propagate(est0, self._anchor_cov, d, odometry_sigmas(d, self.cfg.noise))
+
     def _detection_due(self, odom: np.ndarray) -> bool:
         if self._anchor is None:
             return True
@@ -127,7 +140,8 @@ class Localizer:
     def associate_map_to_sensor(
         self, feats: ScanFeatures, pose: np.ndarray, visible: Prediction
     ) -> list[Association]:
-        return associate(feats, pose, visible, self.min_face_length, self.cfg.associate)
+        offsets = self.horizon.offsets_in_view()
+        return associate(feats, pose, visible, self.min_face_length, self.cfg.associate, offsets)
 
     def add_pose_and_measurements(self, scan: Scan, pose: np.ndarray, assocs: list[Association]) -> Keyframe:
         return self.horizon.add(scan.index, scan.stamp, scan.odom, pose, assocs)
@@ -140,6 +154,7 @@ class Localizer:
         est = self.horizon.optimise()
         last = self.horizon.frames[-1]
         self._anchor = (last.odom.copy(), est.copy())
+        self._anchor_cov = last.cov if last.cov is not None else np.full((3, 3), np.nan)
         return est
 
     # -- bookkeeping ----------------------------------------------------------------------

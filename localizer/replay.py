@@ -37,6 +37,7 @@ class ReplayResult:
     seconds: float  # wall-clock time of the replay
     duration: float  # bag time span
     cpu_seconds: float = 0.0  # this process's CPU time (the honest figure on a shared machine)
+    covariances: np.ndarray | None = None  # (n, 3, 3) per pose, storey frame (see covariance.py)
 
     @property
     def realtime_factor(self) -> float:
@@ -62,17 +63,19 @@ def replay(
     loc = Localizer(
         map_source, bag.sensor, np.asarray(initial_pose, float), min_face, cfg, on_keyframe_done, reference
     )
-    times, poses = np.empty(bag.count), np.empty((bag.count, 3))
+    times, poses, covs = np.empty(bag.count), np.empty((bag.count, 3)), np.empty((bag.count, 3, 3))
     t0, c0 = time.perf_counter(), time.process_time()
     n = 0
     for scan in bag.scans():
         if n >= len(times):  # msgcount may undercount in a damaged index
             times, poses = np.resize(times, 2 * n), np.resize(poses, (2 * n, 3))
+            covs = np.resize(covs, (2 * n, 3, 3))
         times[n], poses[n] = scan.stamp, loc.step(scan)
+        covs[n] = loc.covariance(scan.odom)
         n += 1
         if progress is not None:
             progress(n)
     loc.finish()
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     span = float(times[n - 1] - times[0]) if n > 1 else 0.0
-    return ReplayResult(times[:n], poses[:n], loc.detections, loc.lost.events, seconds, span, cpu)
+    return ReplayResult(times[:n], poses[:n], loc.detections, loc.lost.events, seconds, span, cpu, covs[:n])

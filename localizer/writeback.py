@@ -11,10 +11,12 @@ import json
 from datetime import datetime, timezone
 from pathlib import Path
 
+import numpy as np
 import pyoxigraph as ox
 
 from bimloc import ontology as O
 from bimloc.errors import BimlocError
+from bimloc.localizer.covariance import principal
 from bimloc.localizer.horizon import Keyframe
 from bimloc.query.store import GraphStore
 
@@ -45,11 +47,18 @@ def run_exists(store: GraphStore, run_id: str) -> bool:
 
 class RunWriter:
     def __init__(
-        self, store: GraphStore, run_id: str, bag: Path, storey: str, config: dict, batch: int = 5000
+        self,
+        store: GraphStore,
+        run_id: str,
+        bag: Path,
+        storey: str,
+        config: dict,
+        batch: int = 5000,
+        degenerate_sigma: float = 0.05,
     ) -> None:
         if run_exists(store, run_id):
             raise BimlocError(f"run {run_id!r} already exists; pass another --run-id", store.location)
-        self.store, self.batch = store, batch
+        self.store, self.batch, self.degenerate_sigma = store, batch, degenerate_sigma
         self.run = ox.NamedNode(run_iri(run_id))
         self.graph = ox.NamedNode(O.run_graph(run_id))
         self.count = 0
@@ -76,8 +85,10 @@ class RunWriter:
         )
 
     def keyframe(self, kf: Keyframe) -> None:
-        """Every association of a keyframe that has left the horizon (final estimate)."""
+        """Every association of a keyframe that has left the horizon (final estimate), and the
+        keyframe's online pose with its marginal covariance."""
         g, P = self.graph, O.PROV
+        self._pose(kf)
         for i, a in enumerate(kf.assocs):
             node = ox.NamedNode(f"{self.run.value}/assoc/{kf.scan}-{i}")
             q = [
@@ -118,6 +129,37 @@ class RunWriter:
             self.count += 1
         if len(self._buf) >= self.batch:
             self.flush()
+
+    def _pose(self, kf: Keyframe) -> None:
+        """A blc:PoseEstimate: the pose as reported online, its covariance, whether degenerate."""
+        if kf.online is None or kf.cov is None or not np.all(np.isfinite(kf.cov)):
+            return
+        node = ox.NamedNode(f"{self.run.value}/pose/{kf.scan}")
+        sigma, direction, _ = principal(kf.cov)
+        c = kf.cov
+        q = [
+            (A, ox.NamedNode(O.POSE_ESTIMATE)),
+            (A, ox.NamedNode(O.PROV + "Entity")),
+            (ox.NamedNode(O.PROV + "wasGeneratedBy"), self.run),
+            (ox.NamedNode(O.PROV + "atTime"), _dt(kf.stamp)),
+            (ox.NamedNode(O.SCAN_INDEX), ox.Literal(str(kf.scan), datatype=XSD_INT)),
+            (ox.NamedNode(O.POSE_X), _n(kf.online[0])),
+            (ox.NamedNode(O.POSE_Y), _n(kf.online[1])),
+            (ox.NamedNode(O.POSE_YAW), _n(kf.online[2])),
+            (ox.NamedNode(O.COV_XX), _n(c[0, 0])),
+            (ox.NamedNode(O.COV_XY), _n(c[0, 1])),
+            (ox.NamedNode(O.COV_XYAW), _n(c[0, 2])),
+            (ox.NamedNode(O.COV_YY), _n(c[1, 1])),
+            (ox.NamedNode(O.COV_YYAW), _n(c[1, 2])),
+            (ox.NamedNode(O.COV_YAWYAW), _n(c[2, 2])),
+            (ox.NamedNode(O.SIGMA_MAJOR), _n(sigma)),
+            (ox.NamedNode(O.WEAK_DIRECTION), _n(direction)),
+            (
+                ox.NamedNode(O.DEGENERATE),
+                ox.Literal("true" if sigma > self.degenerate_sigma else "false", datatype=XSD_BOOL),
+            ),
+        ]
+        self._buf.extend(ox.Quad(node, p, o, self.graph) for p, o in q)
 
     def flush(self) -> None:
         if self._buf:

@@ -116,6 +116,13 @@ MEASURED_BEARING = BLC + "measuredBearing"  # corner/column: rad
 WALL_OFFSET = BLC + "wallOffset"  # xsd:double metres: estimated offset of a wall that did not fit
 RESIDUAL = BLC + "residual"  # xsd:double, whitened (sigma units) at the final estimate
 INLIER = BLC + "inlier"  # xsd:boolean: the robust optimiser kept it
+# Pose uncertainty (written by the localizer per keyframe; read by `bimloc explain`).
+POSE_ESTIMATE = BLC + "PoseEstimate"  # a pose of the run with its marginal covariance (prov:Entity)
+COV_XX, COV_XY, COV_XYAW = BLC + "covXX", BLC + "covXY", BLC + "covXYaw"  # m^2, m^2, m rad
+COV_YY, COV_YYAW, COV_YAWYAW = BLC + "covYY", BLC + "covYYaw", BLC + "covYawYaw"  # m^2, m rad, rad^2
+SIGMA_MAJOR = BLC + "sigmaMajor"  # xsd:double m: largest position standard deviation
+WEAK_DIRECTION = BLC + "weakDirection"  # xsd:double rad, storey frame: the direction of sigmaMajor
+DEGENERATE = BLC + "degenerate"  # xsd:boolean: sigmaMajor beyond the run's degenerate_sigma
 COMPARISON = BLC + "Comparison"  # as-built vs BIM comparison (prov:Activity)
 ELEMENT_DEVIATION = BLC + "ElementDeviation"  # one element's comparison result (prov:Entity)
 DEVIATION_STATUS = BLC + "DeviationStatus"  # class of the status individuals below

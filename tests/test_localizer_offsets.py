@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import gtsam
@@ -103,7 +104,8 @@ def test_displaced_wall_is_corrected_and_flagged(tmp_path) -> None:
     )
     assert out.exit_code == 0, out.output
     (line,) = [x for x in out.output.splitlines() if "W-E" in x]
-    assert "DOES NOT FIT" in line and "12." in line
+    assert "DOES NOT FIT" in line
+    assert abs(abs(float(re.search(r"(-?[\d.]+) cm", line).group(1))) - 12.0) < 3.0
     assert out.output.count("DOES NOT FIT") == 1
 
 
@@ -111,3 +113,29 @@ def test_offsets_leave_an_undisturbed_run_alone(tmp_path) -> None:
     on = _run(tmp_path, False, LocalizerConfig())
     off = _run(tmp_path, False, LocalizerConfig(horizon=replace(HorizonConfig(), wall_offsets="off")))
     assert on.ate_rmse < 0.02 and on.ate_rmse <= off.ate_rmse * 1.1 + 1e-3
+
+
+def test_one_side_of_a_corridor_moved_beyond_the_gate(tmp_path) -> None:
+    # the south corridor's inner wall stands 0.35 m into the 2.5 m corridor (beyond the 0.25 m
+    # distance gate); the outer wall, the far end and odometry are right
+    feats = ring_corridor(columns=False)
+    sim = SimConfig(
+        trajectory=TrajectoryConfig(length=14.0, start=(12.0, 1.4)),
+        odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
+        world=WorldConfig(displaced=(Displacement("I-S", dx=0.0, dy=-0.35),)),
+    )
+    run = simulate(feats, sim, seed=3)
+    bag_path = write_bag(run, tmp_path / "c35.bag", "ros1")
+    store = EmbeddedStore(tmp_path / "st")
+    writer = RunWriter(store, "c35", bag_path, "urn:storey", {})
+    near = [f for f in feats if f.perceivable]
+    with BagReplay(bag_path) as bag:
+        res = replay(bag, lambda x, y, r: near, run.scan_truth[0], 1.2, LocalizerConfig(), writer.keyframe)
+    writer.finish({})
+    report = {e["global_id"]: e for e in explain(store, "c35")["elements"]}
+    store.close()
+    acc = accuracy(run.scan_times, run.scan_truth, res.times, res.poses)
+    assert acc.ate_max < 0.05, acc
+    assert not report["I-S"]["fits"]
+    assert abs(abs(report["I-S"]["offset"]) - 0.35) < 0.03, report["I-S"]
+    assert all(e["fits"] for g, e in report.items() if g != "I-S"), report

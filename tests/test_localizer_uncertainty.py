@@ -1,0 +1,88 @@
+"""Each pose's marginal covariance: it grows where nothing in view fixes a direction (along a
+featureless corridor), stays small where walls do, is written beside the TUM file and into the
+run graph, and ``explain`` says where the pose was degenerate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyoxigraph as ox
+import pytest
+from test_localizer_synth import BEAMS, column, scan, wall
+
+from bimloc import ontology as O
+from bimloc.localizer.bag import Scan, mount_from_pose
+from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.covariance import principal, propagate, read_covariances, write_covariances
+from bimloc.localizer.explain import explain
+from bimloc.localizer.pipeline import Localizer
+from bimloc.localizer.predict import Sensor
+from bimloc.localizer.writeback import RunWriter
+from bimloc.ontology.shacl import validate
+from bimloc.query.store import EmbeddedStore
+
+
+def _corridor() -> list:
+    """A 2 m wide, 80 m long corridor; one pilaster at x = 4 is all that fixes x."""
+    return [wall("s", 0, 0, 80, 0), wall("n", 80, 2, 0, 2), column("p", 4.0, 0.15, 0.15)]
+
+
+@pytest.mark.filterwarnings("ignore:Parsing weird boolean")  # the broken copy, on purpose
+def test_covariance_grows_along_a_featureless_corridor(tmp_path) -> None:
+    feats = _corridor()
+    sensor = Sensor(mount_from_pose(0, 0, 0), BEAMS[0], BEAMS[-1], 0.05, 8.0)
+    store = EmbeddedStore(None)
+    writer = RunWriter(store, "corr", tmp_path / "x.bag", "urn:storey", {})
+    start = np.array([1.0, 1.0, 0.0])
+    loc = Localizer(
+        lambda x, y, r: feats, sensor, start, 1.2, LocalizerConfig(max_range=8.0), writer.keyframe
+    )
+    sig_along, sig_across = [], []
+    for i, x in enumerate(np.arange(1.0, 25.0, 0.15)):
+        pose = np.array([x, 1.0, 0.0])
+        loc.step(Scan(i, 100.0 + i * 0.2, scan(feats, pose, sigma=0.005, seed=i, max_range=8.0), BEAMS, pose))
+        cov = loc.covariance(pose)
+        sig_along.append(np.sqrt(cov[0, 0]))
+        sig_across.append(np.sqrt(cov[1, 1]))
+    loc.finish()
+    writer.finish({})
+    sig_along, sig_across = np.array(sig_along), np.array(sig_across)
+    at = np.arange(1.0, 25.0, 0.15)
+    # the pilaster fixes x while it is in view; beyond it only odometry carries x
+    assert sig_along[(at > 3) & (at < 5)].max() < 0.05
+    assert sig_along[-1] > 0.1 and sig_along[-1] > 3 * sig_along[(at > 3) & (at < 5)].max()
+    assert np.all(np.diff(sig_along[at > 12]) > -1e-4)  # it only grows along the corridor
+    assert sig_across.max() < 0.03  # the two walls fix y throughout
+    report = explain(store, "corr")
+    # degenerate: at the start (only the initial pose's 0.2 m until the pilaster is in view),
+    # then from some metres past the pilaster to the end
+    start, stretch = report["degenerate"]
+    assert start["to"][0] < 3
+    assert stretch["to"][0] > 24 and 6 < stretch["from"][0] < 15
+    assert abs(np.cos(stretch["direction"])) > 0.99  # uncertain along x
+    assert report["uncertainty"]["keyframes"] > 100
+    # the run graph's pose estimates conform to their shape
+    triples = store.query_raw(
+        "CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": ox.NamedNode(O.run_graph("corr"))}
+    )
+    data = ox.serialize(triples, format=ox.RdfFormat.N_TRIPLES)
+    assert data.count(O.POSE_ESTIMATE.encode()) > 100
+    conforms, text = validate(data.decode())
+    assert conforms, text
+    broken = data.replace(b'#degenerate> "true"', b'#degenerate> "yes"', 1)
+    assert broken != data and not validate(broken.decode())[0]
+
+
+def test_covariance_file_round_trip_and_propagation(tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(5, 3, 3))
+    covs = A @ A.transpose(0, 2, 1)
+    t = 1.7e9 + np.arange(5) * 0.025
+    write_covariances(tmp_path / "est.cov", t, covs)
+    t2, c2 = read_covariances(tmp_path / "est.cov")
+    assert np.allclose(t2, t) and np.allclose(c2, covs, rtol=1e-6)
+    # moving 2 m ahead with a yaw sigma turns the yaw uncertainty into a lateral one
+    p0 = np.diag([0.0, 0.0, 0.01**2])
+    c = propagate(np.array([0.0, 0.0, np.pi / 2]), p0, np.array([2.0, 0.0, 0.0]), np.zeros(3))
+    assert np.isclose(np.sqrt(c[0, 0]), 0.02) and np.isclose(c[1, 1], 0.0)
+    sigma, direction, minor = principal(c)
+    assert np.isclose(sigma, 0.02) and abs(np.sin(direction)) < 1e-6 and minor < 1e-9
