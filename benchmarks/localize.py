@@ -1,9 +1,19 @@
 """Localization accuracy and speed: bimloc beside AMCL, same bag, same map.
 
-Seeded simulated runs of ~100 m (the paper's upside-down UTM-30LX, 40 Hz, 720 beams) with
-drifting odometry, a glass wall the model calls a wall, a known curtain wall, displaced walls,
-clutter, unmodelled partitions and people walking. Each run is written as a ROS1 bag and both
-localizers replay that bag (bag reading is part of their time):
+Two suites (``--suite own validation``, both by default):
+
+- **own**: bimloc's seeded simulated drives of ~100 m (the paper's upside-down UTM-30LX, 40 Hz,
+  720 beams) round a 30 x 20 m ring corridor: ``--seeds`` open routes with U-turns on the spot,
+  one random wall and one side of a corridor displaced 0.1-0.5 m, wheel slip in turns; and as
+  many loops where the north corridor's inner wall is glass as built and two random walls are
+  displaced 0.1-0.5 m (a displaced wall may face glass). Clutter, unmodelled partitions, people.
+  Each run is written as a ROS1 bag. Settings are tuned on these only.
+- **validation**: every drive in ``../shared/data/validation/`` (ROS1 bags from a generator
+  that shares no code with bimloc; its README), its IFC ingested with ``bimloc ingest``,
+  localized from the drive's ``initial_pose_guess``, scored from 5 s on. A check, not a target
+  to fit: whatever it shows is reported.
+
+Both localizers replay the same bag (bag reading is part of their time):
 
 - bimloc: ``bimloc.localizer`` with its defaults, a pose for every scan;
 - AMCL: PyPI ``amcl`` 0.1.2 (GPL, a port of Nav2's AMCL; benchmark-only, installed into the
@@ -14,8 +24,9 @@ localizers replay that bag (bag reading is part of their time):
 It also lists the walls bimloc found not to fit the model (estimated offset beyond
 ``noise.offset_flag``): the displaced wall should be there, and only walls that really differ.
 
-Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm, >= 30x real time. Usage:
-    .venv/bin/python benchmarks/localize.py [--quick] [--models] [--speed]
+Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm on every drive, >= 30x real time. Usage:
+    .venv/bin/python benchmarks/localize.py [--quick] [--suite own validation] [--seeds 4]
+        [--no-amcl] [--models [IFC ...]] [--speed]
 
 ``--speed`` runs ``benchmarks/localize_speed.py`` too: Office_A's large storeys, the current
 code path beside the brute-force reference path in the same run (CPU and wall real-time
@@ -42,7 +53,7 @@ from bimloc.localizer.replay import replay
 from bimloc.query.features import MapFeature
 from bimloc.query.occupancy import rasterise
 from bimloc.sim.bag import write_bag
-from bimloc.sim.config import Displacement, OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
+from bimloc.sim.config import OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import SimRun, simulate
 from bimloc.sim.synthetic import ring_corridor
 
@@ -61,20 +72,6 @@ def map_source(features: list[MapFeature]):
         ]
 
     return near
-
-
-def scenario(length: float, start: tuple[float, ...] = (), displaced: bool = True) -> SimConfig:
-    return SimConfig(
-        trajectory=TrajectoryConfig(length=length, start=start),
-        odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
-        world=WorldConfig(
-            glass_ids=("I-N",),  # modelled as a wall, glass as built
-            displaced=(Displacement("W-E", offset=0.12),) if displaced else (),
-            clutter=15,
-            extra_partitions=2,
-            people=3,
-        ),
-    )
 
 
 def odometry_drift(run: SimRun) -> float:
@@ -145,37 +142,135 @@ def run_amcl(
 
 
 # -- one run ------------------------------------------------------------------------------------
+def replay_both(
+    bag_path: Path,
+    features: list[MapFeature],
+    initial: np.ndarray,
+    min_face: float,
+    truth: tuple[np.ndarray, np.ndarray],
+    with_amcl: bool,
+    skip: float = 0.0,
+) -> dict:
+    """bimloc (defaults) and AMCL on one bag from the same initial pose, scored against
+    ``truth`` (times, poses) from ``skip`` seconds after the first scan on; bimloc's wall
+    faces whose median estimated offset exceeds ``noise.offset_flag`` (GlobalId -> m)."""
+    offsets: dict[str, list[float]] = {}
+
+    def note(kf) -> None:
+        for a, off in zip(kf.assocs, kf.offset, strict=True):
+            if off is not None:
+                offsets.setdefault(a.feature.global_id, []).append(off)
+
+    def score(t: np.ndarray, p: np.ndarray):
+        keep = t >= t[0] + skip
+        return accuracy(*truth, t[keep], p[keep])
+
+    lc = LocalizerConfig()
+    with BagReplay(bag_path) as bag:
+        res = replay(bag, map_source(features), initial, min_face, lc, note)
+    median = {g: float(np.median(v)) for g, v in offsets.items()}
+    out = {
+        "scans": len(res.poses),
+        "bimloc": (score(res.times, res.poses), res.realtime_factor, len(res.poses), res.cpu_realtime_factor),
+        "events": [e.kind for e in res.events],
+        "misfits": {g: o for g, o in median.items() if abs(o) > lc.noise.offset_flag},
+    }
+    if with_amcl:
+        t, p, secs, span, cpu = run_amcl(bag_path, features, initial)
+        out["amcl"] = (score(t, p), span / secs, len(p), span / cpu)
+    return out
+
+
 def bench(
     name: str, features: list[MapFeature], cfg: SimConfig, seed: int, min_face: float, with_amcl: bool
 ) -> dict:
     run = simulate(features, cfg, seed=seed)
-    path_len = float(np.sum(np.hypot(*np.diff(run.truth[:, :2], axis=0).T)))
     with tempfile.TemporaryDirectory() as tmp:
         bag_path = write_bag(run, Path(tmp) / "run.bag", "ros1")
-        misfits: dict[str, float] = {}  # element -> largest estimated wall offset (m)
+        out = replay_both(
+            bag_path, features, run.scan_truth[0], min_face, (run.scan_times, run.scan_truth), with_amcl
+        )
+    moved = {p["global_id"]: p["offset"] for p in run.world.perturbations if p.get("kind") == "displaced"}
+    return {
+        "name": name,
+        "seed": seed,
+        "metres": float(np.sum(np.hypot(*np.diff(run.truth[:, :2], axis=0).T))),
+        "drift": odometry_drift(run),
+        "displaced": moved,
+        **out,
+    }
 
-        def note(kf) -> None:
-            for a, off in zip(kf.assocs, kf.offset, strict=True):
-                if off is not None:
-                    misfits[a.feature.global_id] = max(misfits.get(a.feature.global_id, 0.0), abs(off))
 
-        lc = LocalizerConfig()
-        with BagReplay(bag_path) as bag:
-            res = replay(bag, map_source(features), run.scan_truth[0], min_face, lc, note)
-        acc = accuracy(run.scan_times, run.scan_truth, res.times, res.poses)
-        out = {
-            "name": name,
-            "seed": seed,
-            "metres": path_len,
-            "drift": odometry_drift(run),
-            "scans": len(res.poses),
-            "bimloc": (acc, res.realtime_factor, len(res.poses), res.cpu_realtime_factor),
-            "events": [e.kind for e in res.events],
-            "misfits": {g: o for g, o in misfits.items() if o > lc.noise.offset_flag},
-        }
-        if with_amcl:
-            t, p, secs, span, cpu = run_amcl(bag_path, features, run.scan_truth[0])
-            out["amcl"] = (accuracy(run.scan_times, run.scan_truth, t, p), span / secs, len(p), span / cpu)
+def _ingest(ifc: Path, store_dir: Path) -> str | None:
+    """``bimloc ingest`` in a fresh process (as a user runs it); the error line if it failed."""
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from bimloc.cli import main; main()",
+            "ingest",
+            str(ifc),
+            "--store",
+            str(store_dir),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    if p.returncode:
+        return p.stderr.strip().splitlines()[-1] if p.stderr.strip() else str(p.returncode)
+    return None
+
+
+def validation_runs(root: Path, with_amcl: bool) -> list[dict]:
+    """Every drive in ``root`` (``run.bag``, ``truth.tum``, ``truth.json``; made by a generator
+    that shares no code with bimloc): its model ingested from ``../ifc``, localized from
+    ``initial_pose_guess`` as a user would, scored from 5 s on (the drives' README)."""
+    import json
+
+    from bimloc.localizer.replay import min_face_length
+    from bimloc.query import map as qmap
+    from bimloc.query.store import open_store
+    from bimloc.tum import read_tum
+
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        maps: dict[tuple[str, str], tuple[list[MapFeature], float]] = {}
+        for drive in sorted(d for d in root.iterdir() if (d / "run.bag").exists()):
+            meta = json.loads((drive / "truth.json").read_text())
+            key = (meta["model"], meta["storey"])
+            if key not in maps:
+                st = Path(tmp) / f"st{len(maps)}"
+                err = _ingest(root.parent / "ifc" / meta["model"], st)
+                if err:
+                    print(f"{drive.name}: skipped, ingest failed: {err}")
+                    continue
+                gs = open_store(st)
+                try:
+                    storey = qmap.resolve_storey(gs, meta["storey"])
+                    maps[key] = (qmap.storey_features(gs, storey), min_face_length(gs, storey))
+                finally:
+                    gs.close()
+            feats, min_face = maps[key]
+            r = replay_both(
+                drive / "run.bag",
+                feats,
+                np.array(meta["initial_pose_guess"], float),
+                min_face,
+                read_tum(drive / "truth.tum"),
+                with_amcl,
+                skip=5.0,
+            )
+            moved = {g: float(np.hypot(*v)) for g, v in meta.get("displaced_walls", {}).items()}
+            out.append(
+                {
+                    "name": f"validation {drive.name}",
+                    "seed": None,
+                    "metres": float(meta["path_length_m"]),
+                    "drift": float(meta["odometry_drift_final_m"]) / float(meta["path_length_m"]),
+                    "displaced": moved,
+                    **r,
+                }
+            )
     return out
 
 
@@ -191,23 +286,9 @@ def real_model_runs(paths: list[Path], length: float, with_amcl: bool) -> list[d
     for ifc in paths:
         with tempfile.TemporaryDirectory() as tmp:
             st = Path(tmp) / "st"
-            p = subprocess.run(
-                [
-                    sys.executable,
-                    "-c",
-                    "from bimloc.cli import main; main()",
-                    "ingest",
-                    str(ifc),
-                    "--store",
-                    str(st),
-                ],
-                capture_output=True,
-                text=True,
-            )
-            if p.returncode:
-                print(
-                    f"{ifc.name}: skipped, ingest failed: {p.stderr.strip().splitlines()[-1] if p.stderr.strip() else p.returncode}"
-                )
+            err = _ingest(ifc, st)
+            if err:
+                print(f"{ifc.name}: skipped, ingest failed: {err}")
                 continue
             gs = open_store(st)
             try:
@@ -255,16 +336,69 @@ def _print_run(title: str, r: dict) -> None:
         )
     if r.get("events"):
         print(f"  events: {', '.join(r['events'])}")
-    if r.get("misfits"):
-        walls = ", ".join(f"{g} {o * 100:.1f} cm" for g, o in sorted(r["misfits"].items()))
-        print(f"  walls that do not fit the model (estimated offset): {walls}")
+    if r.get("misfits") or r.get("displaced"):
+        flagged = r.get("misfits", {})
+        walls = ", ".join(
+            f"{g} {abs(o) * 100:.1f} cm"
+            + (f" (truth {r['displaced'][g] * 100:.1f})" if g in r.get("displaced", {}) else "")
+            for g, o in sorted(flagged.items())
+        )
+        missed = sorted(set(r.get("displaced", {})) - set(flagged))
+        print(f"  walls bimloc found not to fit (median estimated offset): {walls or 'none'}")
+        if missed:
+            print(f"  displaced but not flagged: {', '.join(missed)} (never seen, or within the flag)")
+
+
+def own_drive(seed: int, length: float) -> SimConfig:
+    """bimloc's own seeded drive round the ring corridor: an open route with U-turns on the
+    spot, one random wall and one side of a corridor displaced 0.1-0.5 m, wheel slip when
+    turning, clutter, unmodelled partitions, people on their own routes."""
+    return SimConfig(
+        trajectory=TrajectoryConfig(length=length, mode="route", uturns=2),
+        odometry=OdometryConfig(
+            scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006, sigma_yaw_turn=0.01, turn_slip=0.01
+        ),
+        world=WorldConfig(
+            displaced_random=1,
+            displaced_range=(0.1, 0.5),
+            displaced_corridor=1,
+            clutter=10,
+            extra_partitions=2,
+            people=3,
+            people_paths="own",
+        ),
+    )
+
+
+def glass_drive(seed: int, length: float) -> SimConfig:
+    """The ring loop where the north corridor's inner wall is glass as built and two random
+    walls stand 0.1-0.5 m off: a displaced wall may face glass (nothing but odometry then)."""
+    return SimConfig(
+        trajectory=TrajectoryConfig(length=length, start=((15.0, 1.4), (29.0, 10.0))[seed % 2]),
+        odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
+        world=WorldConfig(
+            glass_ids=("I-N",),
+            displaced_random=2,
+            displaced_range=(0.1, 0.5),
+            clutter=15,
+            extra_partitions=2,
+            people=3,
+        ),
+    )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="one 30 m run")
     ap.add_argument("--no-amcl", action="store_true")
-    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--seeds", type=int, default=4, help="own seeded drives of each kind")
+    ap.add_argument(
+        "--suite",
+        nargs="+",
+        default=["own", "validation"],
+        choices=["own", "validation"],
+        help="which drives",
+    )
     ap.add_argument(
         "--models", nargs="*", default=None, help="real IFC files (default: none; '' = all shared ones)"
     )
@@ -276,17 +410,38 @@ def main() -> None:
 
         localize_speed.main([])
     length = 30.0 if args.quick else 100.0
-    feats = ring_corridor(glass=("I-S",))  # one curtain wall the model knows about
     results = []
-    runs = [
-        (seed, displaced) for seed in range(1 if args.quick else args.seeds) for displaced in (False, True)
-    ]
-    for seed, displaced in runs:
-        start = ((15.0, 1.4), (29.0, 10.0))[seed % 2]
-        name = "ring corridor" + (", east wall 12 cm off" if displaced else "")
-        r = bench(name, feats, scenario(length, start, displaced), seed, 1.2, not args.no_amcl)
-        results.append(r)
-        _print_run(f"{r['name']} seed {r['seed']}", r)
+    if "own" in args.suite:
+        seeds = range(1 if args.quick else args.seeds)
+        for seed in seeds:
+            r = bench(
+                "own drive (route, U-turns, 2 walls off)",
+                ring_corridor(),
+                own_drive(seed, length),
+                seed,
+                1.2,
+                not args.no_amcl,
+            )
+            results.append(r)
+            _print_run(f"{r['name']} seed {r['seed']}", r)
+        for seed in seeds if not args.quick else ():
+            r = bench(
+                "own drive (loop, glass I-N, 2 walls off)",
+                ring_corridor(glass=("I-S",)),
+                glass_drive(seed, length),
+                seed,
+                1.2,
+                not args.no_amcl,
+            )
+            results.append(r)
+            _print_run(f"{r['name']} seed {r['seed']}", r)
+    if "validation" in args.suite:
+        root = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "validation"
+        if not root.is_dir():
+            print(f"validation drives: skipped, {root} is absent")
+        for r in validation_runs(root, not args.no_amcl) if root.is_dir() else []:
+            results.append(r)
+            _print_run(r["name"], r)
     if args.models is not None:
         shared = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ifc"
         paths = [Path(m) for m in args.models if m] or sorted(shared.glob("*.ifc"))

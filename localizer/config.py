@@ -92,6 +92,10 @@ class HorizonConfig:
     initial_sigma_yaw: float = 0.05  # rad
     covariance: bool = True  # each keyframe's marginal covariance (GTSAM Marginals)
     degenerate_sigma: float = 0.05  # m: a pose whose largest position sigma exceeds this is degenerate
+    # report the covariance as if the one wall element the position rests on most stood elsewhere
+    # (where a single element fixes a direction, pose and wall cannot be told apart)
+    redundancy: bool = True
+    redundancy_cap: float = 0.6  # m: largest sigma that removal can give (the map-error gate)
 
     def __post_init__(self) -> None:
         if self.wall_offsets not in ("misfit", "all", "off"):

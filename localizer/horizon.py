@@ -31,6 +31,7 @@ from bimloc import se2
 from bimloc.localizer.associate import Association
 from bimloc.localizer.config import HorizonConfig, NoiseConfig
 from bimloc.localizer.factors import WallRows, point_factor, point_residual, pose_array, wall_factor
+from bimloc.localizer.redundancy import face_information, without_one
 
 
 def X(i: int) -> int:
@@ -164,24 +165,32 @@ class Horizon:
         """Face -> estimated offset (m, along its normal) for the association to expect."""
         return {**self.learnt, **self.offset_estimates}
 
+    def _wall_rows(
+        self, frames: list[Keyframe]
+    ) -> tuple[WallRows, list[Keyframe], list[str], list[Association]]:
+        """Every wall row of ``frames``: the rows, the keyframes they belong to (``rows.owner``
+        indexes them), the faces with offsets (``rows.wall`` indexes them), the associations."""
+        walls = [(j, a) for j, kf in enumerate(frames) for a in kf.assocs if a.kind == "wall"]
+        used = sorted({j for j, _ in walls})
+        pos = {j: i for i, j in enumerate(used)}
+        faces = sorted({a.landmark for _, a in walls if a.landmark in self.walls})
+        col = {lm: i for i, lm in enumerate(faces)}
+        rows = WallRows(
+            [a for _, a in walls],
+            self._wall_extra,
+            self.noise.huber_k,
+            [pos[j] for j, _ in walls],
+            [col.get(a.landmark, -1) for _, a in walls],
+        )
+        return rows, [frames[j] for j in used], faces, [a for _, a in walls]
+
     def _measurement_factors(self, frames: list[Keyframe]) -> list[gtsam.NonlinearFactor]:
         """One wall factor for the whole horizon, one range-bearing factor per point."""
         out: list[gtsam.NonlinearFactor] = []
-        walls = [(j, a) for j, kf in enumerate(frames) for a in kf.assocs if a.kind == "wall"]
-        if walls:
-            used = sorted({j for j, _ in walls})
-            pos = {j: i for i, j in enumerate(used)}
-            faces = sorted({a.landmark for _, a in walls if a.landmark in self.walls})
-            col = {lm: i for i, lm in enumerate(faces)}
-            rows = WallRows(
-                [a for _, a in walls],
-                self._wall_extra,
-                self.noise.huber_k,
-                [pos[j] for j, _ in walls],
-                [col.get(a.landmark, -1) for _, a in walls],
-            )
+        if any(a.kind == "wall" for kf in frames for a in kf.assocs):
+            rows, owners, faces, _ = self._wall_rows(frames)
             okeys = [O(self.walls[lm]) for lm in faces]
-            out.append(wall_factor([X(frames[j].index) for j in used], rows, okeys))
+            out.append(wall_factor([X(kf.index) for kf in owners], rows, okeys))
         for kf in frames:
             for a in kf.assocs:
                 if a.kind != "wall":
@@ -253,7 +262,50 @@ class Horizon:
                 last.cov = world_covariance(last.estimate, cov)
             except RuntimeError:  # indeterminate: nothing fixes some direction at all
                 last.cov = None
+            if last.cov is not None and self.cfg.redundancy:
+                last.cov = self._without_one_element(last.cov)
         return last.estimate
+
+    def _prior_information(self, face: str) -> float:
+        """The offset prior's information (1/m^2) at the face's estimate: its robust weight
+        there over sigma^2 (a wall far in the tail hardly constrains anything)."""
+        n = self.noise
+        e = (self.offset_estimates.get(face, 0.0) - self.learnt.get(face, 0.0)) / n.wall_offset
+        k = n.wall_offset_k
+        w = (
+            1.0 / (1.0 + (e / k) ** 2)
+            if n.wall_offset_kernel == "cauchy"
+            else min(1.0, k / max(abs(e), 1e-12))
+        )
+        return w / n.wall_offset**2
+
+    def _without_one_element(self, cov: np.ndarray) -> np.ndarray:
+        """``cov`` (storey frame) with its position block as uncertain as it would be if any one
+        wall element stood elsewhere (see :mod:`bimloc.localizer.redundancy`)."""
+        if not any(a.kind == "wall" for kf in self.frames for a in kf.assocs):
+            return cov
+        rows, owners, faces, assocs = self._wall_rows(self.frames)
+        poses = np.array([kf.estimate for kf in owners])
+        offsets = np.array([self.offset_estimates.get(f, 0.0) for f in faces])
+        _, Hw, Ho, w = rows.whitened_with_offsets(poses, offsets)
+        sw = np.sqrt(w)[:, None]
+        th = poses[rows.owner, 2]
+        c, s = np.cos(th), np.sin(th)
+        R_T = np.stack([np.stack([c, s], axis=1), np.stack([-s, c], axis=1)], axis=1)  # R(theta)^T
+        J_xy = np.einsum("mrk,mkj->mrj", Hw[:, :, :2] * sw[:, :, None], R_T)
+        # faces without an offset variable are rows of their own, with no offset to absorb them
+        keys = sorted({a.landmark for a in assocs})
+        face_of = {f: i for i, f in enumerate(keys)}
+        face = np.array([face_of[a.landmark] for a in assocs])
+        J_o = np.where((rows.wall >= 0)[:, None], Ho * sw, 0.0)
+        prior = np.array([self._prior_information(f) if f in self.walls else np.inf for f in keys])
+        infos = face_information(J_xy, J_o, face, len(keys), prior)
+        element_of = {a.landmark: a.feature.element for a in assocs}
+        elements = sorted(set(element_of.values()))
+        per_element = [sum(infos[face_of[f]] for f in keys if element_of[f] == e) for e in elements]
+        out = cov.copy()
+        out[:2, :2] = without_one(cov[:2, :2], per_element, self.cfg.redundancy_cap)
+        return out
 
     def offset(self, face: str) -> float | None:
         """The wall face's estimated offset (m, along its normal), if it has had a variable."""

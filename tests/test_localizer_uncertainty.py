@@ -4,6 +4,8 @@ run graph, and ``explain`` says where the pose was degenerate."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pyoxigraph as ox
 import pytest
@@ -11,7 +13,7 @@ from test_localizer_synth import BEAMS, column, scan, wall
 
 from bimloc import ontology as O
 from bimloc.localizer.bag import Scan, mount_from_pose
-from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.config import HorizonConfig, LocalizerConfig
 from bimloc.localizer.covariance import principal, propagate, read_covariances, write_covariances
 from bimloc.localizer.explain import explain
 from bimloc.localizer.pipeline import Localizer
@@ -86,3 +88,31 @@ def test_covariance_file_round_trip_and_propagation(tmp_path) -> None:
     assert np.isclose(np.sqrt(c[0, 0]), 0.02) and np.isclose(c[1, 1], 0.0)
     sigma, direction, minor = principal(c)
     assert np.isclose(sigma, 0.02) and abs(np.sin(direction)) < 1e-6 and minor < 1e-9
+
+
+def _drive(feats: list, redundancy: bool = True) -> np.ndarray:
+    """Position sigmas (x, y) along a 5 m drive, a pose per detection (an 8 m sensor)."""
+    sensor = Sensor(mount_from_pose(0, 0, 0), BEAMS[0], BEAMS[-1], 0.05, 8.0)
+    cfg = LocalizerConfig(max_range=8.0, horizon=replace(HorizonConfig(), redundancy=redundancy))
+    loc = Localizer(lambda x, y, r: feats, sensor, np.array([7.0, 1.0, 0.0]), 1.2, cfg)
+    out = []
+    for i, x in enumerate(np.arange(7.0, 12.0, 0.15)):
+        pose = np.array([x, 1.0, 0.0])
+        ranges = scan(feats, pose, sigma=0.005, seed=i, max_range=8.0)
+        loc.step(Scan(i, 100.0 + i * 0.2, ranges, BEAMS, pose))
+        out.append(np.sqrt(np.diag(loc.covariance(pose))[:2]))
+    return np.array(out)
+
+
+def test_a_direction_fixed_by_one_wall_alone_is_degenerate() -> None:
+    # across the corridor only the south wall fixes y when the north one is glass: had it
+    # moved, the pose would have moved with it, so the covariance must not be confident there
+    south, end = wall("s", 0, 0, 30, 0), wall("e", 14, -1, 14, 3)
+    one = _drive([south, wall("n", 30, 2, 0, 2, glass=True), end])
+    two = _drive([south, wall("n", 30, 2, 0, 2), end])
+    naive = _drive([south, wall("n", 30, 2, 0, 2, glass=True), end], redundancy=False)
+    late = slice(10, None)  # once the initial pose's own uncertainty is gone
+    assert one[late, 1].min() > 0.05  # y rests on the south wall alone
+    assert two[late, 1].max() < 0.05  # two walls fix y: either alone would
+    assert naive[late, 1].max() < 0.05  # the plain marginal trusts the wall's tolerance
+    assert one[late, 0].max() > 0.05  # and x on the end wall alone, in every case
