@@ -25,7 +25,6 @@ XSD_INT = ox.NamedNode(O.XSD + "integer")
 XSD_BOOL = ox.NamedNode(O.XSD + "boolean")
 XSD_DT = ox.NamedNode(O.XSD + "dateTime")
 A = ox.NamedNode(O.RDF + "type")
-# xsd:double: the estimated offset (m, along the face normal) of a wall that misfitted
 
 
 def run_iri(run_id: str) -> str:

@@ -113,7 +113,7 @@ MEASURED_DISTANCE = BLC + "measuredDistance"  # wall: metres
 MEASURED_ANGLE = BLC + "measuredAngle"  # wall: normal direction in the robot frame, rad
 MEASURED_RANGE = BLC + "measuredRange"  # corner/column: metres
 MEASURED_BEARING = BLC + "measuredBearing"  # corner/column: rad
-WALL_OFFSET = BLC + "wallOffset"  # xsd:double metres: estimated offset of a wall that did not fit
+WALL_OFFSET = BLC + "wallOffset"  # xsd:double metres: the face's estimated offset from the model
 RESIDUAL = BLC + "residual"  # xsd:double, whitened (sigma units) at the final estimate
 INLIER = BLC + "inlier"  # xsd:boolean: the robust optimiser kept it
 # Pose uncertainty (written by the localizer per keyframe; read by `bimloc explain`).
