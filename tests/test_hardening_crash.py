@@ -123,11 +123,19 @@ def test_sigkill_mid_replay_leaves_runs_complete_or_marked(example_run, tmp_path
                 seen.append("absent")
                 continue
             g = ox.NamedNode(O.run_graph(rid))
+            # pose estimates share some properties (scanIndex, poseX, ...): count associations' own
+            assoc = {
+                q.subject for q in st.store.quads_for_pattern(None, None, ox.NamedNode(O.ASSOCIATION), g)
+            }
             counts = {
-                p: sum(1 for _ in st.store.quads_for_pattern(None, ox.NamedNode(O.BLC + p), None, g))
+                p: sum(
+                    1
+                    for q in st.store.quads_for_pattern(None, ox.NamedNode(O.BLC + p), None, g)
+                    if q.subject in assoc
+                )
                 for p in ASSOC_PROPS
             }
-            nodes = sum(1 for _ in st.store.quads_for_pattern(None, None, ox.NamedNode(O.ASSOCIATION), g))
+            nodes = len(assoc)
         finally:
             st.close()
         assert set(counts.values()) == {nodes}, f"half-written associations: {counts} vs {nodes}"
