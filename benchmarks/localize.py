@@ -2,12 +2,16 @@
 
 Two suites (``--suite own validation``, both by default):
 
-- **own**: bimloc's seeded simulated drives of ~100 m (the paper's upside-down UTM-30LX, 40 Hz,
-  720 beams) round a 30 x 20 m ring corridor: ``--seeds`` open routes with U-turns on the spot,
-  one random wall and one side of a corridor displaced 0.1-0.5 m, wheel slip in turns; and as
-  many loops where the north corridor's inner wall is glass as built and two random walls are
-  displaced 0.1-0.5 m (a displaced wall may face glass). Clutter, unmodelled partitions, people.
-  Each run is written as a ROS1 bag. Settings are tuned on these only.
+- **own**: bimloc's seeded drives (``bimloc.sim.scenarios.seeded_drive``, the paper's
+  upside-down UTM-30LX, 40 Hz, 720 beams; ``OWN`` lists them): 110 m random routes through the
+  example building and Office_A with U-turns on the spot, ~10 % odometry drift, 1 % dropouts,
+  two random walls displaced up to 0.5 m, one side of a two-walled corridor displaced beyond the
+  0.25 m gate, a glass wall facing a displaced one, dark walls, clutter, people; localized from
+  the drive's initial pose guess (a few decimetres off), scored from 5 s on.
+- **ring** (not by default): in-memory drives round a 30 x 20 m ring corridor, ``--seeds`` open
+  routes with U-turns (one random wall and one corridor side displaced 0.1-0.5 m) and as many
+  loops where the north corridor's inner wall is glass as built and two random walls are
+  displaced 0.1-0.5 m, from the true start. The localizer's settings were tuned on these.
 - **validation**: every drive in ``../shared/data/validation/`` (ROS1 bags from a generator
   that shares no code with bimloc; its README), its IFC ingested with ``bimloc ingest``,
   localized from the drive's ``initial_pose_guess``, scored from 5 s on. A check, not a target
@@ -221,10 +225,29 @@ def _ingest(ifc: Path, store_dir: Path) -> str | None:
     return None
 
 
-def validation_runs(root: Path, with_amcl: bool) -> list[dict]:
-    """Every drive in ``root`` (``run.bag``, ``truth.tum``, ``truth.json``; made by a generator
-    that shares no code with bimloc): its model ingested from ``../ifc``, localized from
-    ``initial_pose_guess`` as a user would, scored from 5 s on (the drives' README)."""
+# own seeded drives (bimloc.sim.scenarios: random routes with U-turns on the spot, ~10 % odometry
+# drift, 1 % dropouts, walls displaced up to 0.5 m, one side of a corridor beyond the 0.25 m gate,
+# a glass wall facing a displaced one, dark walls, clutter, people), fixed seeds
+OWN = (
+    ("example", "Level 0", 1),
+    ("example", "Level 0", 2),
+    ("office_a", "Level 2", 3),
+    ("office_a", "Level 2", 4),
+    ("office_a", "Level 1", 1),
+)
+
+
+def _model_file(name: str) -> Path:
+    """An IFC named in a drive's truth.json: a shared model, or bimloc's example building."""
+    from bimloc.sim.scenarios import EXAMPLE_IFC, SHARED_IFC
+
+    return EXAMPLE_IFC if name == EXAMPLE_IFC.name else SHARED_IFC / name
+
+
+def file_drives(drives: list[tuple[str, Path]], with_amcl: bool) -> list[dict]:
+    """Drives as folders (``run.bag``, ``truth.tum``, ``truth.json`` in the validation drives'
+    schema): each model ingested once with ``bimloc ingest``, localized from the drive's
+    ``initial_pose_guess`` as a user would, scored from 5 s on (the validation README)."""
     import json
 
     from bimloc.localizer.replay import min_face_length
@@ -235,14 +258,14 @@ def validation_runs(root: Path, with_amcl: bool) -> list[dict]:
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         maps: dict[tuple[str, str], tuple[list[MapFeature], float]] = {}
-        for drive in sorted(d for d in root.iterdir() if (d / "run.bag").exists()):
+        for name, drive in drives:
             meta = json.loads((drive / "truth.json").read_text())
             key = (meta["model"], meta["storey"])
             if key not in maps:
-                st = Path(tmp) / f"st{len(maps)}"
-                err = _ingest(root.parent / "ifc" / meta["model"], st)
+                st = Path(tmp) / meta["model"]
+                err = None if st.exists() else _ingest(_model_file(meta["model"]), st)
                 if err:
-                    print(f"{drive.name}: skipped, ingest failed: {err}")
+                    print(f"{name}: skipped, ingest failed: {err}")
                     continue
                 gs = open_store(st)
                 try:
@@ -263,7 +286,7 @@ def validation_runs(root: Path, with_amcl: bool) -> list[dict]:
             moved = {g: float(np.hypot(*v)) for g, v in meta.get("displaced_walls", {}).items()}
             out.append(
                 {
-                    "name": f"validation {drive.name}",
+                    "name": name,
                     "seed": None,
                     "metres": float(meta["path_length_m"]),
                     "drift": float(meta["odometry_drift_final_m"]) / float(meta["path_length_m"]),
@@ -271,6 +294,7 @@ def validation_runs(root: Path, with_amcl: bool) -> list[dict]:
                     **r,
                 }
             )
+            _print_run(name, out[-1])
     return out
 
 
@@ -411,37 +435,35 @@ def main() -> None:
         localize_speed.main([])
     length = 30.0 if args.quick else 100.0
     results = []
+    if "ring" in args.suite:
+        for seed in range(1 if args.quick else args.seeds):
+            for name, feats, cfg in (
+                ("ring route (U-turns, 2 walls off)", ring_corridor(), own_drive(seed, length)),
+                (
+                    "ring loop (glass I-N, 2 walls off)",
+                    ring_corridor(glass=("I-S",)),
+                    glass_drive(seed, length),
+                ),
+            ):
+                r = bench(name, feats, cfg, seed, 1.2, not args.no_amcl)
+                results.append(r)
+                _print_run(f"{r['name']} seed {r['seed']}", r)
+    drives: list[tuple[str, Path]] = []
     if "own" in args.suite:
-        seeds = range(1 if args.quick else args.seeds)
-        for seed in seeds:
-            r = bench(
-                "own drive (route, U-turns, 2 walls off)",
-                ring_corridor(),
-                own_drive(seed, length),
-                seed,
-                1.2,
-                not args.no_amcl,
-            )
-            results.append(r)
-            _print_run(f"{r['name']} seed {r['seed']}", r)
-        for seed in seeds if not args.quick else ():
-            r = bench(
-                "own drive (loop, glass I-N, 2 walls off)",
-                ring_corridor(glass=("I-S",)),
-                glass_drive(seed, length),
-                seed,
-                1.2,
-                not args.no_amcl,
-            )
-            results.append(r)
-            _print_run(f"{r['name']} seed {r['seed']}", r)
+        from bimloc.sim.scenarios import seeded_drive
+
+        for model, storey, seed in OWN[:2] if args.quick else OWN:
+            d = seeded_drive(model, storey, seed, **({"length": 40.0} if args.quick else {}))
+            drives.append((f"own {model} {storey} seed {seed}", d.bag.parent))
     if "validation" in args.suite:
         root = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "validation"
         if not root.is_dir():
             print(f"validation drives: skipped, {root} is absent")
-        for r in validation_runs(root, not args.no_amcl) if root.is_dir() else []:
-            results.append(r)
-            _print_run(r["name"], r)
+        else:
+            drives += [
+                (f"validation {d.name}", d) for d in sorted(root.iterdir()) if (d / "run.bag").exists()
+            ]
+    results += file_drives(drives, not args.no_amcl)
     if args.models is not None:
         shared = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ifc"
         paths = [Path(m) for m in args.models if m] or sorted(shared.glob("*.ifc"))
