@@ -22,6 +22,7 @@ from bimloc.sim.bag import write_bag
 from bimloc.sim.config import Displacement, LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate
 from bimloc.sim.synthetic import ring_corridor
+from bimloc.tum import write_tum
 
 STOREY, CRS = O.model_base("ring") + "IfcBuildingStorey_1", O.storey_crs("ring", 1)
 N = ox.NamedNode
@@ -65,6 +66,10 @@ def setup(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, np.ndar
     )
     run = simulate(feats, cfg, seed=5)
     bag = write_bag(run, d / "run.bag")
+    # the localizer's trajectory for the cross-check: here the truth, 25 cm off for 3 s
+    loc = run.truth.copy()
+    loc[(run.times > run.times[0] + 20) & (run.times < run.times[0] + 23), 1] += 0.25
+    write_tum(d / "loc.tum", run.times, loc)
     store = EmbeddedStore(d / "store")
     store.add_quads(map_quads(feats))
     store.close()
@@ -75,9 +80,13 @@ def test_compare_writes_report_graph_and_applies(setup) -> None:
     bag, d, start = setup
     args = ["compare", str(bag), "--store", str(d / "store"), "--storey", "Ring", "--id", "t1"]
     args += ["--initial-pose", *map(str, start), "--report", str(d / "r.json"), "--plot", str(d / "p.png")]
-    res = CliRunner().invoke(app, [*args, "--apply", "--agent", "tester"])
+    res = CliRunner().invoke(app, [*args, "--apply", "--agent", "tester", "--localized", str(d / "loc.tum")])
     assert res.exit_code == 0, res.output
     rep = json.loads((d / "r.json").read_text())
+    cc = rep["cross_check"]
+    assert len(cc["stretches"]) == 1 and cc["stretches"][0]["judged_wrong"] == "localizer"
+    assert cc["slam_judged_wrong"] == 0 and 5 <= cc["keyframes_disagreeing"] <= 20
+    assert "SLAM vs localizer" in res.output and rep["self_check"]["weak_alignment"] is None
     by = {e["global_id"]: e for e in rep["elements"]}
     assert len(by) == 10 and by["I-N"]["status"] == "absent" and by["I-S"]["status"] == "displaced"
     assert by["I-S"]["offset_m"] == pytest.approx(0.25, abs=0.03)
