@@ -9,14 +9,16 @@
 - :func:`header_timeout_protocol`: uvicorn's h11 protocol with a deadline for the request line
   and headers (uvicorn has none: a client could hold a connection open forever); h11 already
   caps their size.
-- :func:`run`: binds the listening socket, then installs the network block in this process
-  too (updates and the map routes run here), then serves. Accepting connections on a socket
-  bound before the block needs no new socket.
+- :func:`bind` and :func:`run`: the listening socket is bound first, so that ``serve`` can
+  install the network block in its own process (updates and the map routes run there) before
+  it starts anything else; accepting connections on a socket bound before the block needs no
+  new socket.
 """
 
 from __future__ import annotations
 
 import asyncio
+import socket
 from typing import Any
 
 from starlette.datastructures import Headers, MutableHeaders
@@ -117,24 +119,32 @@ def header_timeout_protocol(timeout_s: float) -> type:
     return HeaderTimeoutProtocol
 
 
-def run(app: Any, host: str, port: int, header_timeout_s: float, block_network: bool) -> None:
-    """Serve ``app`` with uvicorn until interrupted; with ``block_network``, this process can
-    open no IP socket once the listening one is bound (raises ``SandboxError`` if it cannot)."""
-    import uvicorn
+def bind(host: str, port: int) -> socket.socket:
+    """The listening TCP socket (bound before the network block and before any other process
+    is started). Its protocol is named (``IPPROTO_TCP``) because asyncio turns Nagle off only
+    on such sockets; without it every response waits ~40 ms for a delayed ACK."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        from bimloc.errors import BimlocError
 
-    from bimloc.query import sandbox
+        raise BimlocError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+    return sock
+
+
+def run(app: Any, sock: socket.socket, header_timeout_s: float) -> None:
+    """Serve ``app`` on the bound ``sock`` with uvicorn until interrupted."""
+    import uvicorn
 
     config = uvicorn.Config(
         app,
-        host=host,
-        port=port,
         log_level="warning",
         timeout_keep_alive=5,
         http=header_timeout_protocol(header_timeout_s),
         limit_concurrency=200,
     )
-    server = uvicorn.Server(config)
-    sock = config.bind_socket()
-    if block_network:
-        sandbox.block_network()
-    server.run(sockets=[sock])
+    uvicorn.Server(config).run(sockets=[sock])

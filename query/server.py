@@ -544,19 +544,24 @@ def create_app(store: GraphStore, cfg: ServerConfig = ServerConfig()) -> Starlet
 def serve(store: GraphStore, cfg: ServerConfig) -> None:
     """Run until interrupted (uvicorn); the store is flushed and closed on the way out.
 
-    Refuses to start (``SandboxError``) when the network block cannot be installed, unless
+    The listening socket is bound first, then this process blocks its own network access
+    (inherited by every process it starts: the workers' fork server, the workers), then the
+    app starts. Refuses to start (``SandboxError``) when the block cannot be installed, unless
     ``SERVICE``/``LOAD`` were allowed, which need the network by definition."""
     from bimloc.query import httpedge
 
+    open_net = cfg.allow_service or cfg.allow_load
+    sock = httpedge.bind(cfg.host, cfg.port)
+    if not open_net:
+        sandbox.block_network()
     app = create_app(store, cfg)
     try:
         map_index(store)  # build the spatial index before the first robot query waits for it
         mode = "read-write (token)" if cfg.update_token else "read-only"
-        open_net = cfg.allow_service or cfg.allow_load
         print(f"bimloc serve: {store.location} on http://{cfg.host}:{cfg.port}/sparql ({mode})", flush=True)
         if open_net:
             print("bimloc serve: warning: SERVICE/LOAD allowed, so queries can reach the network", flush=True)
-        httpedge.run(app, cfg.host, cfg.port, cfg.header_timeout_s, block_network=not open_net)
+        httpedge.run(app, sock, cfg.header_timeout_s)
     finally:
         app.state.endpoint.close()
         store.close()
