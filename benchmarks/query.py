@@ -2,13 +2,17 @@
 (``bimloc serve``, ``/api/near``) and on Apache Jena Fuseki GeoSPARQL with the same data, in
 one run, on the Office_A model and on a synthetic campus of ~100,000 features.
 
-    .venv/bin/python benchmarks/query.py [--features 100000] [--n 400] [--no-fuseki]
+    .venv/bin/python benchmarks/query.py [--features 100000] [--n 400] [--no-fuseki] [--before REV]
 
 Targets: embedded p50 <= 1 ms on Office_A and <= 2 ms at 100k features; HTTP >= 10x faster than
 Fuseki. Baselines measured here in the same run: the same question as a plain SPARQL FILTER on
 ``geof:distance`` (the Python function on every geometry), embedded; and Fuseki answering it
 with its own GeoSPARQL (``uom:degree``: on a local CRS Fuseki's metre distance is unbound, its
 degree distance is the Cartesian one).
+
+The endpoint's isolation (query workers, network block; SECURITY.md) is priced on the first
+data set by ``_endpoint_cost``: p50 and server CPU per request of ``/api/near`` and of a small
+SELECT, this tree against the tree of ``--before`` (in-process queries), both run now.
 """
 
 from __future__ import annotations
@@ -267,6 +271,12 @@ def main() -> int:
     ap.add_argument(
         "--fuseki-campus", action="store_true", help="also load the campus into Fuseki (minutes, 1g heap)"
     )
+    ap.add_argument(
+        "--before",
+        default="8ae5634~1",
+        help="commit whose endpoint is the per-request cost baseline (default: the last one with in-process queries)",
+    )
+    ap.add_argument("--no-before", action="store_true", help="skip the endpoint cost comparison")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bimloc-bench-") as tmp:
         root = Path(tmp)
@@ -285,6 +295,11 @@ def main() -> int:
                 except Exception as exc:  # the comparison must not hide the other figures
                     print(f"  [{ds.name}] Fuseki run failed: {exc}")
             report(ds.name, res)
+        first = next((ds for ds in sets if ds is not None), None)
+        if first is not None and not args.no_before:
+            from _endpoint_cost import compare
+
+            compare(first.store_dir, first.poses, RADIUS, args.n, args.before)
     return 0
 
 
