@@ -51,11 +51,11 @@ def _errors() -> tuple[type[BaseException], ...]:
     )
 
 
-def _stamp(header) -> float:
+def stamp(header) -> float:
     return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
 
 
-def _yaw(q) -> float:
+def yaw(q) -> float:
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
@@ -72,6 +72,45 @@ def _matrix(tr) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, [tr.translation.x, tr.translation.y, tr.translation.z]
     return T
+
+
+def odom_at(times: np.ndarray, poses: np.ndarray, t: float) -> np.ndarray:
+    """Odometry pose at time ``t`` from a track (``poses``' yaw unwrapped), interpolated between
+    the two samples around ``t`` and held at the ends. The live node uses this too, so a scan
+    gets the same odometry live as in replay once the sample after it has arrived."""
+    x = np.interp(t, times, poses[:, 0])
+    y = np.interp(t, times, poses[:, 1])
+    yaw = np.interp(t, times, poses[:, 2])
+    return np.array([x, y, (yaw + np.pi) % (2 * np.pi) - np.pi])
+
+
+def mount_from_transforms(transforms: list, laser_frame: str, base_frame: str) -> np.ndarray | None:
+    """The 2x3 laser -> base mount from geometry_msgs/TransformStamped messages, composing the
+    chain of parent frames (the first transform seen for a frame wins); None if there is none."""
+    if laser_frame in ("", base_frame):
+        return mount_from_pose(0.0, 0.0, 0.0)
+    edges: dict[str, tuple[str, np.ndarray]] = {}
+    for tr in transforms:
+        edges.setdefault(
+            tr.child_frame_id.lstrip("/"), (tr.header.frame_id.lstrip("/"), _matrix(tr.transform))
+        )
+    frame, T = laser_frame.lstrip("/"), np.eye(4)
+    for _ in range(32):
+        if frame == base_frame.lstrip("/"):
+            return planar(T)
+        if frame not in edges:
+            return None
+        parent, M = edges[frame]
+        T, frame = M @ T, parent
+    return None
+
+
+def beam_angles(msg, cache: dict) -> np.ndarray:
+    """Beam angles (sensor frame) of a sensor_msgs/LaserScan, shared by scans of one layout."""
+    key = (float(msg.angle_min), float(msg.angle_increment), len(msg.ranges))
+    if key not in cache:
+        cache[key] = key[0] + key[1] * np.arange(key[2])
+    return cache[key]
 
 
 def mount_from_pose(x: float, y: float, yaw: float, upside_down: bool = False) -> np.ndarray:
@@ -156,8 +195,8 @@ class BagReplay:
         times, poses, base = [], [], "base_link"
         for msg in self._messages(conns):
             p = msg.pose.pose
-            times.append(_stamp(msg.header))
-            poses.append((p.position.x, p.position.y, _yaw(p.orientation)))
+            times.append(stamp(msg.header))
+            poses.append((p.position.x, p.position.y, yaw(p.orientation)))
             base = msg.child_frame_id or base
         if not times:
             raise BimlocError(f"topic {self.odom_topic} has no messages", self.path)
@@ -174,44 +213,25 @@ class BagReplay:
 
     def _tf_mount(self, topics: dict[str, str]) -> np.ndarray:
         """sensor -> base from /tf_static (and /tf), composing the chain of parent frames."""
-        if self.laser_frame in ("", self.base_frame):
-            return mount_from_pose(0.0, 0.0, 0.0)
-        edges: dict[str, tuple[str, np.ndarray]] = {}
         conns = [
             c for c in self.reader.connections if c.topic in ("/tf_static", "/tf") and c.msgtype == TF_TYPE
         ]
-        for msg in self._messages(conns):
-            for tr in msg.transforms:
-                edges.setdefault(
-                    tr.child_frame_id.lstrip("/"), (tr.header.frame_id.lstrip("/"), _matrix(tr.transform))
-                )
-        frame, T = self.laser_frame.lstrip("/"), np.eye(4)
-        for _ in range(32):
-            if frame == self.base_frame.lstrip("/"):
-                return planar(T)
-            if frame not in edges:
-                break
-            parent, M = edges[frame]
-            T, frame = M @ T, parent
-        raise BimlocError(
-            f"no transform from laser frame {self.laser_frame!r} to base frame {self.base_frame!r} in /tf_static; "
-            "pass the mount with --laser-pose X Y YAW [--laser-upside-down]",
-            self.path,
-        )
+        transforms = [tr for msg in self._messages(conns) for tr in msg.transforms]
+        m = mount_from_transforms(transforms, self.laser_frame, self.base_frame)
+        if m is None:
+            raise BimlocError(
+                f"no transform from laser frame {self.laser_frame!r} to base frame {self.base_frame!r} in /tf_static; "
+                "pass the mount with --laser-pose X Y YAW [--laser-upside-down]",
+                self.path,
+            )
+        return m
 
     def odom_at(self, t: float) -> np.ndarray:
         """Odometry pose at time t, interpolated (held at the ends)."""
-        x = np.interp(t, self.odom_times, self.odom_poses[:, 0])
-        y = np.interp(t, self.odom_times, self.odom_poses[:, 1])
-        yaw = np.interp(t, self.odom_times, self.odom_poses[:, 2])
-        return np.array([x, y, (yaw + np.pi) % (2 * np.pi) - np.pi])
+        return odom_at(self.odom_times, self.odom_poses, t)
 
     def scans(self) -> Iterator[Scan]:
         cache: dict[tuple[float, float, int], np.ndarray] = {}
         for i, msg in enumerate(self._messages(self._scan_conns)):
-            r = np.asarray(msg.ranges, dtype=float)
-            key = (float(msg.angle_min), float(msg.angle_increment), len(r))
-            if key not in cache:
-                cache[key] = key[0] + key[1] * np.arange(len(r))
-            t = _stamp(msg.header)
-            yield Scan(i, t, r, cache[key], self.odom_at(t))
+            t = stamp(msg.header)
+            yield Scan(i, t, np.asarray(msg.ranges, dtype=float), beam_angles(msg, cache), self.odom_at(t))

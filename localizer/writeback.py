@@ -49,12 +49,14 @@ class RunWriter:
         self,
         store: GraphStore,
         run_id: str,
-        bag: Path,
+        bag: Path | str,
         storey: str,
         config: dict,
         batch: int = 5000,
         degenerate_sigma: float = 0.05,
     ) -> None:
+        """``bag``: the replayed bag, or (a ``str``) the IRI of what the run read instead (the live
+        node's topics)."""
         if run_exists(store, run_id):
             raise BimlocError(f"run {run_id!r} already exists; pass another --run-id", store.location)
         self.store, self.batch, self.degenerate_sigma = store, batch, degenerate_sigma
@@ -63,7 +65,7 @@ class RunWriter:
         self.count = 0
         self._buf: list[ox.Quad] = []
         g, r = self.graph, self.run
-        bag_node = ox.NamedNode(Path(bag).resolve().as_uri())
+        bag_node = ox.NamedNode(bag if isinstance(bag, str) else Path(bag).resolve().as_uri())
         now = ox.Literal(datetime.now(timezone.utc).isoformat(), datatype=XSD_DT)
         cat = ox.NamedNode(O.CATALOG_GRAPH)
         self.store.add_quads(
