@@ -25,6 +25,7 @@ _LAYERS = (
     "bimloc.query.cli",
     "bimloc.sim.cli",
     "bimloc.localizer.cli",
+    "bimloc.localizer.ros.cli",
     "bimloc.mapping.cli",
     "bimloc.demo",
 )

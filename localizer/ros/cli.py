@@ -1,0 +1,140 @@
+"""``bimloc live``: a thin wrapper over :class:`bimloc.localizer.ros.live.LiveNode`."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    app.command("live")(live)
+
+
+def live(
+    store: Annotated[
+        str, typer.Option(help="store directory (from bimloc ingest), or http(s):// endpoint URL")
+    ],
+    storey: Annotated[str, typer.Option(help="storey name or IRI")],
+    initial_pose: Annotated[
+        tuple[float, float, float] | None,
+        typer.Option(help="X Y YAW in the storey frame (m, rad); else the first /initialpose"),
+    ] = None,
+    run_id: Annotated[str | None, typer.Option(help="name of the run graph (default: live + time)")] = None,
+    config: Annotated[Path | None, typer.Option(help="localizer settings (TOML)")] = None,
+    domain_id: Annotated[
+        int | None, typer.Option(help="ROS domain id (default: $ROS_DOMAIN_ID or 0)")
+    ] = None,
+    listen: Annotated[
+        list[str] | None, typer.Option(help="Zenoh endpoint to listen on (loopback only)")
+    ] = None,
+    connect: Annotated[
+        list[str] | None,
+        typer.Option(help="Zenoh endpoint to connect to (default: rmw_zenoh's router; '' for none)"),
+    ] = None,
+    scan_topic: str = "/scan",
+    odom_topic: str = "/odom",
+    tf_static_topic: str = "/tf_static",
+    initialpose_topic: str = "/initialpose",
+    pose_topic: str = "/bimloc/pose",
+    path_topic: str = "/bimloc/path",
+    tf_topic: str = "/tf",
+    map_topic: str = "/bimloc/map",
+    associations_topic: str = "/bimloc/associations",
+    flagged_topic: str = "/bimloc/flagged_walls",
+    map_frame: str = "map",
+    odom_frame: Annotated[str, typer.Option(help="(the odometry's header frame, once it arrives)")] = "odom",
+    base_frame: Annotated[
+        str, typer.Option(help="(the odometry's child frame, once it arrives)")
+    ] = "base_link",
+    laser_pose: Annotated[
+        tuple[float, float, float] | None,
+        typer.Option(help="X Y YAW of the laser on the robot, if not on /tf_static"),
+    ] = None,
+    laser_upside_down: bool = False,
+    trajectory: Annotated[Path | None, typer.Option(help="at exit: the pose of every scan (TUM)")] = None,
+    stats: Annotated[Path | None, typer.Option(help="at exit: latency figures (JSON)")] = None,
+    idle_exit: Annotated[
+        float | None, typer.Option(help="exit after this many seconds without a scan, once scans came")
+    ] = None,
+) -> None:
+    """Localize live: ROS 2 over Zenoh (rmw_zenoh's format), no ROS installation needed."""
+    from datetime import datetime, timezone
+
+    import numpy as np
+
+    from bimloc.errors import BimlocError
+    from bimloc.localizer.bag import mount_from_pose
+    from bimloc.localizer.config import load_config
+    from bimloc.localizer.replay import min_face_length
+    from bimloc.localizer.ros.live import LiveConfig, LiveNode
+    from bimloc.localizer.ros.outputs import Frames
+    from bimloc.localizer.writeback import RunWriter
+    from bimloc.query import map as qmap
+    from bimloc.query.store import open_store
+    from bimloc.tum import write_tum
+
+    try:
+        import zenoh  # noqa: F401
+    except ModuleNotFoundError:
+        raise BimlocError("bimloc live needs eclipse-zenoh: pip install 'bimloc[live]'") from None
+    cfg = load_config(config)
+    domain = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    topics = {
+        "scan": scan_topic, "odom": odom_topic, "tf_static": tf_static_topic, "initialpose": initialpose_topic,
+        "pose": pose_topic, "path": path_topic, "tf": tf_topic, "map": map_topic,
+        "associations": associations_topic, "flagged": flagged_topic,
+    }  # fmt: skip
+    lc = LiveConfig(
+        domain=domain,
+        listen=tuple(listen or ("tcp/127.0.0.1:0",)),
+        connect=tuple(e for e in (connect if connect is not None else ["tcp/127.0.0.1:7447"]) if e),
+        topics=topics,
+        frames=Frames(map_frame, odom_frame, base_frame),
+    )
+    mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
+    gs = open_store(store)
+    try:
+        storey_iri = qmap.resolve_storey(gs, storey)
+        rid = run_id or f"live-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')}"
+        import dataclasses
+
+        source_iri = f"urn:bimloc:zenoh:{domain}:{scan_topic.strip('/')}"
+        writer = RunWriter(gs, rid, source_iri, storey_iri, dataclasses.asdict(cfg))
+
+        def source(x: float, y: float, r: float):
+            return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
+
+        node = LiveNode(
+            source, qmap.storey_features(gs, storey_iri), min_face_length(gs, storey_iri), cfg, lc,
+            initial_pose=np.array(initial_pose) if initial_pose else None, mount=mount,
+            on_keyframe_done=writer.keyframe, warn=lambda s: typer.echo(f"bimloc: warning: {s}", err=True),
+        )  # fmt: skip
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: node.stop())
+        node.open()
+        typer.echo(
+            f"bimloc live: node /{lc.node_name} on domain {domain}, listening on {', '.join(lc.listen)}, "
+            f"connecting to {', '.join(lc.connect) or 'nothing'}; ready",
+            err=True,
+        )
+        try:
+            node.spin(idle_exit)
+        finally:
+            node.close()
+        summary = node.stats.summary()
+        writer.finish({**summary, "poses": len(node.poses), "associations": writer.count})
+    finally:
+        gs.close()
+    if trajectory and node.poses:
+        write_tum(trajectory, np.array(node.times), np.array(node.poses))
+    if stats:
+        stats.write_text(json.dumps(summary, indent=1))
+    typer.echo(
+        f"run {rid}: {summary['scans']} scans, {writer.count} associations; scan arrival -> pose published "
+        f"p50 {summary['latency_ms_p50']:.1f} ms, p99 {summary['latency_ms_p99']:.1f} ms"
+    )

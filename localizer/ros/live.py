@@ -1,0 +1,360 @@
+"""``bimloc live``: the localizer as a ROS 2 node over Zenoh, no ROS installation needed.
+
+It subscribes to the scan, odometry, ``/tf_static`` and ``/initialpose`` topics of an rmw_zenoh
+system (:mod:`bimloc.localizer.ros.rmw`), runs the same per-scan step as a replay
+(:class:`bimloc.localizer.pipeline.Localizer`), writes every association to the run graph as a
+replay does (:class:`bimloc.localizer.writeback.RunWriter`), and publishes what ``--out-bag``
+writes (:class:`bimloc.localizer.ros.outputs.RosOutputs`), stamped with the scan's time.
+
+A scan waits for the first odometry sample at or after its stamp, so its odometry is
+interpolated exactly as replay interpolates it (``bimloc.localizer.bag.odom_at``); after
+``odom_wait`` seconds without one it goes on with the last odometry held. A topic that stays
+silent, carries another type, or does not deserialise is reported in one warning line, once,
+and the node keeps running.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bimloc.errors import BimlocError
+from bimloc.localizer.bag import Scan, beam_angles, mount_from_transforms, odom_at, stamp, yaw
+from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.pipeline import Localizer, MapSource
+from bimloc.localizer.predict import Sensor
+from bimloc.localizer.ros import rmw
+from bimloc.localizer.ros.outputs import TOPICS, Frames, RosOutputs
+from bimloc.query.features import MapFeature
+from bimloc.rosbag import Messages, typestore
+
+INPUTS = {
+    "scan": ("/scan", "sensor_msgs/msg/LaserScan"),
+    "odom": ("/odom", "nav_msgs/msg/Odometry"),
+    "tf_static": ("/tf_static", "tf2_msgs/msg/TFMessage"),
+    "initialpose": ("/initialpose", "geometry_msgs/msg/PoseWithCovarianceStamped"),
+}
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    domain: int = 0
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)  # rmw_zenoh's router
+    topics: dict[str, str] = field(default_factory=dict)  # stream -> topic, over the defaults
+    frames: Frames = field(default_factory=Frames)
+    odom_wait: float = 0.5  # s (wall clock) a scan waits for the odometry after its stamp
+    warn_after: float = 5.0  # s of silence on a needed input before a warning
+    node_name: str = "bimloc"
+
+    def topic(self, stream: str) -> str:
+        return self.topics.get(stream) or (INPUTS.get(stream) or TOPICS[stream])[0]
+
+
+@dataclass
+class LiveStats:
+    latencies: list[float] = field(default_factory=list)  # s, scan arrival -> pose published
+    compute: list[float] = field(default_factory=list)  # s, processing start -> pose published
+    scans: int = 0
+
+    def summary(self) -> dict:
+        lat = np.array(self.latencies) * 1e3
+        cpu = np.array(self.compute) * 1e3
+        pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
+        return {
+            "scans": self.scans,
+            "latency_ms_p50": pct(lat, 50),
+            "latency_ms_p99": pct(lat, 99),
+            "compute_ms_p50": pct(cpu, 50),
+            "compute_ms_p99": pct(cpu, 99),
+        }
+
+
+class LiveNode:
+    """One live localization run; :meth:`spin` until stopped, then :meth:`close`."""
+
+    def __init__(
+        self,
+        map_source: MapSource,
+        features: list[MapFeature],
+        min_face: float,
+        cfg: LocalizerConfig,
+        live: LiveConfig,
+        *,
+        initial_pose: np.ndarray | None = None,
+        mount: np.ndarray | None = None,
+        on_keyframe_done: Callable | None = None,
+        warn: Callable[[str], None] = print,
+    ) -> None:
+        self.map_source, self.features, self.min_face, self.cfg, self.live = (
+            map_source, features, min_face, cfg, live,
+        )  # fmt: skip
+        self.initial_pose, self.mount, self.on_keyframe_done, self.warn = (
+            initial_pose, mount, on_keyframe_done, warn,
+        )  # fmt: skip
+        self.ts = typestore("ros2")
+        self.m = Messages(self.ts, False)
+        self.outputs = RosOutputs(self.m, features, live.frames, cfg.noise.offset_flag)
+        self.loc: Localizer | None = None
+        self.inbox: queue.Queue = queue.Queue()
+        self.stats = LiveStats()
+        self.times: list[float] = []
+        self.poses: list[np.ndarray] = []
+        self._odom_t: list[float] = []
+        self._odom_p: list[tuple[float, float, float]] = []
+        self._raw_yaw: float | None = None
+        self._unwrap = 0.0
+        self._pending: list[tuple[float, object]] = []  # (arrival, LaserScan) waiting for odometry
+        self._transforms: list = []
+        self._angles: dict = {}
+        self._index = 0
+        self._seen: dict[str, float] = {}
+        self._warned: set[str] = set()
+        self._stop = threading.Event()
+        self._started = time.monotonic()
+        self._pubs: dict[str, tuple] = {}
+
+    # -- Zenoh -------------------------------------------------------------------------------
+    def open(self) -> None:
+        import zenoh
+        from zenoh import ext
+
+        lc = self.live
+        try:
+            self.session = zenoh.open(rmw.loopback_config(list(lc.listen), list(lc.connect)))
+        except zenoh.ZError as exc:
+            raise BimlocError(f"cannot open the Zenoh session on {', '.join(lc.listen)}: {exc}") from None
+        self.node = rmw.Node(lc.domain, str(self.session.zid()), lc.node_name)
+        live = self.session.liveliness()
+        self._tokens = [live.declare_token(self.node.token())]
+        self._subs = []
+        for i, (stream, (_, typ)) in enumerate(INPUTS.items(), start=1):
+            topic = lc.topic(stream)
+            latched = stream == "tf_static"
+            qos = rmw.qos_key(
+                durability=rmw.TRANSIENT_LOCAL if latched else rmw.VOLATILE, depth=1 if latched else 10
+            )
+            h = self.ts.hash_rihs01(typ)
+            self._tokens.append(live.declare_token(self.node.endpoint_token(i, "MS", topic, typ, h, qos)))
+            key = f"{lc.domain}/{topic.strip('/')}/*/*"
+            cb = self._callback(stream)
+            if latched:  # rmw_zenoh's transient-local: ask the publishers' caches for history
+                hist = ext.HistoryConfig(detect_late_publishers=True)
+                self._subs.append(ext.declare_advanced_subscriber(self.session, key, cb, history=hist))
+            else:
+                self._subs.append(self.session.declare_subscriber(key, cb))
+        for j, (stream, (_, typ)) in enumerate(TOPICS.items(), start=len(INPUTS) + 1):
+            topic = lc.topic(stream)
+            h = self.ts.hash_rihs01(typ)
+            key = rmw.topic_key(lc.domain, topic, typ, h)
+            latched = stream == "map"
+            qos = rmw.qos_key(
+                durability=rmw.TRANSIENT_LOCAL if latched else rmw.VOLATILE, depth=1 if latched else 10
+            )
+            token = self.node.endpoint_token(j, "MP", topic, typ, h, qos)
+            self._tokens.append(live.declare_token(token))
+            if latched:
+                pub = ext.declare_advanced_publisher(
+                    self.session, key, cache=ext.CacheConfig(max_samples=1), publisher_detection=True
+                )
+            else:
+                pub = self.session.declare_publisher(key)
+            self._pubs[stream] = (pub, typ, rmw.gid(token), [0])
+        self._publish("map", 0, self.outputs.map_markers(0))
+
+    def _callback(self, stream: str):
+        def on_sample(sample) -> None:
+            self.inbox.put((stream, time.perf_counter(), str(sample.key_expr), sample.payload.to_bytes()))
+
+        return on_sample
+
+    def _publish(self, stream: str, t_ns: int, msg) -> None:
+        pub, typ, gid, seq = self._pubs[stream]
+        seq[0] += 1
+        payload = bytes(self.ts.serialize_cdr(msg, typ))
+        pub.put(payload, attachment=rmw.attachment(seq[0], time.time_ns(), gid))
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # -- the loop ----------------------------------------------------------------------------
+    def spin(self, idle_exit: float | None = None) -> None:
+        """Handle messages until :meth:`stop` (or ``idle_exit`` s without a scan, once one came)."""
+        while not self._stop.is_set():
+            try:
+                item = self.inbox.get(timeout=0.05)
+            except queue.Empty:
+                item = None
+            if item is not None:
+                self._handle(*item)
+            self._process(time.perf_counter())
+            self._watch()
+            last = self._seen.get("scan")
+            if idle_exit is not None and last is not None and time.monotonic() - last > idle_exit:
+                break
+
+    def _handle(self, stream: str, arrival: float, key: str, payload: bytes) -> None:
+        want = INPUTS[stream][1]
+        topic = self.live.topic(stream)
+        parts = key.split("/")
+        got_type, got_hash = parts[-2], parts[-1]
+        if got_type != rmw.dds_type(want) or got_hash != self.ts.hash_rihs01(want):
+            self._warn_once(
+                f"type:{topic}:{got_type}",
+                f"topic {topic} carries {got_type} ({got_hash[:14]}...), expected {want}: ignored",
+            )
+            return
+        try:
+            msg = self.ts.deserialize_cdr(payload, want)
+        except Exception as exc:  # a malformed payload must not stop the node
+            self._warn_once(f"cdr:{topic}", f"topic {topic}: cannot deserialise a {want} ({exc}): ignored")
+            return
+        self._seen[stream] = time.monotonic()
+        getattr(self, f"_on_{stream}")(msg, arrival)
+
+    def _on_odom(self, msg, arrival: float) -> None:
+        t, p = stamp(msg.header), msg.pose.pose
+        raw = yaw(p.orientation)
+        if self._raw_yaw is not None:  # np.unwrap's arithmetic, one sample at a time
+            dd = raw - self._raw_yaw
+            ddmod = (dd + np.pi) % (2 * np.pi) - np.pi
+            if ddmod == -np.pi and dd > 0:
+                ddmod = np.pi
+            if abs(dd) >= np.pi:
+                self._unwrap += ddmod - dd
+        self._raw_yaw = raw
+        self._odom_t.append(t)
+        self._odom_p.append((p.position.x, p.position.y, raw + self._unwrap))
+        if self.live.frames.odom != msg.header.frame_id.lstrip("/") and msg.header.frame_id:
+            self.live = dataclasses.replace(
+                self.live, frames=dataclasses.replace(self.live.frames, odom=msg.header.frame_id.lstrip("/"))
+            )
+            self.outputs.frames = self.live.frames
+        if msg.child_frame_id and self.live.frames.base != msg.child_frame_id.lstrip("/"):
+            self.live = dataclasses.replace(
+                self.live, frames=dataclasses.replace(self.live.frames, base=msg.child_frame_id.lstrip("/"))
+            )
+            self.outputs.frames = self.live.frames
+
+    def _on_scan(self, msg, arrival: float) -> None:
+        self._pending.append((arrival, msg))
+
+    def _on_tf_static(self, msg, arrival: float) -> None:
+        self._transforms += list(msg.transforms)
+
+    def _on_initialpose(self, msg, arrival: float) -> None:
+        p = msg.pose.pose
+        self.initial_pose = np.array([p.position.x, p.position.y, yaw(p.orientation)])
+        if self.loc is not None:  # start over from the given pose at the next scan
+            self.loc.finish()
+            self.loc = None
+        self.warn(
+            f"initial pose set to x={self.initial_pose[0]:.2f} y={self.initial_pose[1]:.2f} yaw={self.initial_pose[2]:.3f}"
+        )
+
+    def _process(self, now: float) -> None:
+        while self._pending:
+            arrival, msg = self._pending[0]
+            t = stamp(msg.header)
+            ready = self._odom_t and self._odom_t[-1] >= t
+            if not ready and now - arrival < self.live.odom_wait:
+                return
+            if not self._odom_t:
+                self._warn_once(
+                    "no-odom", f"scans arrive but no odometry on {self.live.topic('odom')} yet: waiting"
+                )
+                return
+            self._pending.pop(0)
+            self._step(msg, t, arrival)
+
+    def _sensor(self, msg) -> Sensor | None:
+        mount = self.mount
+        if mount is None:
+            mount = mount_from_transforms(self._transforms, msg.header.frame_id, self.live.frames.base)
+        if mount is None:
+            self._warn_once(
+                "mount",
+                f"no transform {msg.header.frame_id!r} -> {self.live.frames.base!r} on "
+                f"{self.live.topic('tf_static')} yet (or pass --laser-pose): scans skipped",
+            )
+            return None
+        self.mount = mount
+        return Sensor(
+            mount, float(msg.angle_min), float(msg.angle_max), float(msg.range_min), float(msg.range_max)
+        )
+
+    def _step(self, msg, t: float, arrival: float) -> None:
+        start = time.perf_counter()
+        odom = odom_at(np.asarray(self._odom_t), np.asarray(self._odom_p), t)
+        if self.loc is None:
+            if self.initial_pose is None:
+                self._warn_once(
+                    "initial",
+                    f"no initial pose (--initial-pose or {self.live.topic('initialpose')}): scans skipped",
+                )
+                return
+            sensor = self._sensor(msg)
+            if sensor is None:
+                return
+            self.loc = Localizer(
+                self.map_source,
+                sensor,
+                np.asarray(self.initial_pose, float),
+                self.min_face,
+                self.cfg,
+                self._done,
+            )
+        scan = Scan(self._index, t, np.asarray(msg.ranges, dtype=float), beam_angles(msg, self._angles), odom)
+        self._index += 1
+        n = len(self.loc.detections)
+        pose = self.loc.step(scan)
+        det = self.loc.detections[-1] if len(self.loc.detections) > n else None
+        cov = (
+            self.loc.covariance(odom) if hasattr(self.loc, "covariance") else None
+        )  # where the localizer has one
+        for stream, t_ns, out in self.outputs.scan(t, pose, cov, odom, det):
+            self._publish(stream, t_ns, out)
+            if stream == "pose":
+                done = time.perf_counter()
+                self.stats.latencies.append(done - arrival)
+                self.stats.compute.append(done - start)
+        self.stats.scans += 1
+        self.times.append(t)
+        self.poses.append(pose)
+
+    def _done(self, kf) -> None:
+        self.outputs.keyframe_done(kf)
+        if self.on_keyframe_done is not None:
+            self.on_keyframe_done(kf)
+
+    def _watch(self) -> None:
+        quiet = time.monotonic() - self._started > self.live.warn_after
+        for stream in ("scan", "odom"):
+            if quiet and stream not in self._seen:
+                topic = self.live.topic(stream)
+                self._warn_once(f"silent:{stream}", f"no messages on {topic} ({INPUTS[stream][1]}) yet")
+
+    def _warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.warn(text)
+
+    def close(self) -> None:
+        """Process what is pending (odometry held), hand the horizon to the writer, publish the
+        last Path and flagged walls, and leave the ROS graph."""
+        self._process(float("inf"))
+        if self.loc is not None:
+            self.loc.finish()
+            if self.times:
+                for stream, t_ns, out in self.outputs.finish(self.times[-1], self.poses[-1]):
+                    self._publish(stream, t_ns, out)
+        for tok in getattr(self, "_tokens", []):
+            tok.undeclare()
+        if hasattr(self, "session"):
+            self.session.close()
