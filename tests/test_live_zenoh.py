@@ -67,6 +67,30 @@ def sdk(monkeypatch, tmp_path):
         ZenohSession._instance = None
 
 
+def _start_live(*args: str) -> tuple[subprocess.Popen, list[str]]:
+    """``bimloc live ARGS`` in a subprocess, returned once it says it is ready; its stderr lines
+    keep arriving in the list."""
+    live = subprocess.Popen(
+        [str(Path(os.sys.executable).parent / "bimloc"), "live", *args], stderr=subprocess.PIPE, text=True
+    )
+    lines: list[str] = []
+    ready = threading.Event()
+
+    def read_stderr() -> None:
+        for line in live.stderr:
+            lines.append(line)
+            if "ready" in line:
+                ready.set()
+
+    threading.Thread(target=read_stderr, daemon=True).start()
+    t0 = time.perf_counter()
+    while not ready.wait(0.2):
+        if live.poll() is not None or time.perf_counter() - t0 > 60:
+            live.kill()
+            raise AssertionError("bimloc live did not start: " + "".join(lines))
+    return live, lines
+
+
 def _bag_messages(bag: Path) -> list[tuple[float, str, object]]:
     from rosbags.highlevel import AnyReader
 
@@ -102,26 +126,12 @@ def test_live_equals_offline_through_an_independent_client(example_run, sdk, tmp
     assert p.returncode == 0, p.stderr
 
     port = _port()
-    live = subprocess.Popen(
-        [str(Path(os.sys.executable).parent / "bimloc"), "live", "--store", str(live_store), *common,
-         "--run-id", "r", "--listen", f"tcp/127.0.0.1:{port}", "--connect", "", "--idle-exit", "4",
-         "--trajectory", str(tmp_path / "live.tum"), "--stats", str(tmp_path / "stats.json")],
-        stderr=subprocess.PIPE, text=True,
+    live, lines = _start_live(
+        "--store", str(live_store), *common, "--run-id", "r", "--listen", f"tcp/127.0.0.1:{port}",
+        "--connect", "", "--idle-exit", "4", "--trajectory", str(tmp_path / "live.tum"),
+        "--stats", str(tmp_path / "stats.json"),
     )  # fmt: skip
-    lines: list[str] = []
-    ready = threading.Event()
-
-    def read_stderr() -> None:
-        for line in live.stderr:
-            lines.append(line)
-            if "ready" in line:
-                ready.set()
-
-    threading.Thread(target=read_stderr, daemon=True).start()
-    t_start = time.perf_counter()
     try:
-        while not ready.wait(0.2):
-            assert live.poll() is None and time.perf_counter() - t_start < 60, "".join(lines)
         got_pose: dict[int, tuple] = {}
         got_tf: dict[int, tuple] = {}
 
@@ -207,3 +217,54 @@ def test_live_equals_offline_through_an_independent_client(example_run, sdk, tmp
         f"{stats['latency_ms_p99']:.1f} ms; player -> node -> client p50 {np.percentile(e2e, 50):.1f} ms "
         f"p99 {np.percentile(e2e, 99):.1f} ms"
     )
+
+
+def test_wrong_type_garbage_and_silence_are_one_line_warnings(example_run, tmp_path):
+    import signal
+
+    import zenoh
+
+    from bimloc.localizer.ros import rmw
+    from bimloc.rosbag import typestore
+
+    store = tmp_path / "store"
+    shutil.copytree(example_run[0], store)
+    port = _port()
+    live, lines = _start_live(
+        "--store", str(store), "--storey", "Level 0", "--listen", f"tcp/127.0.0.1:{port}", "--connect", "",
+        "--warn-after", "1", "--run-id", "w",
+    )  # fmt: skip
+    try:
+        ts = typestore("ros2")
+        s = zenoh.open(rmw.loopback_config([], [f"tcp/127.0.0.1:{port}"]))
+        odom = rmw.topic_key(0, "/scan", "nav_msgs/msg/Odometry", ts.hash_rihs01("nav_msgs/msg/Odometry"))
+        scan = rmw.topic_key(
+            0, "/scan", "sensor_msgs/msg/LaserScan", ts.hash_rihs01("sensor_msgs/msg/LaserScan")
+        )
+        time.sleep(1.0)
+        for _ in range(3):
+            s.put(
+                odom,
+                b"\x00\x01\x00\x00" + bytes(300),
+                attachment=rmw.attachment(1, time.time_ns(), bytes(16)),
+            )
+            s.put(scan, b"\x00\x01\x00\x00\x07", attachment=rmw.attachment(2, time.time_ns(), bytes(16)))
+            time.sleep(0.3)
+        time.sleep(1.5)
+        assert live.poll() is None  # still running
+        s.close()
+    finally:
+        live.send_signal(signal.SIGTERM)
+        live.wait(timeout=30)
+    time.sleep(0.2)  # the reader thread takes the last lines
+    err = "".join(lines)
+    assert live.returncode == 0, err
+    warnings = [line for line in err.splitlines() if line.startswith("bimloc: warning:")]
+    assert "Traceback" not in err
+    want = [
+        "topic /scan carries nav_msgs::msg::dds_::Odometry_",
+        "topic /scan: cannot deserialise a sensor_msgs/msg/LaserScan",
+        "no messages on /odom (nav_msgs/msg/Odometry) yet",
+    ]
+    for w in want:
+        assert sum(w in line for line in warnings) == 1, (w, err)  # once each, one line each

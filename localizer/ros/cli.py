@@ -58,6 +58,9 @@ def live(
     laser_upside_down: bool = False,
     trajectory: Annotated[Path | None, typer.Option(help="at exit: the pose of every scan (TUM)")] = None,
     stats: Annotated[Path | None, typer.Option(help="at exit: latency figures (JSON)")] = None,
+    warn_after: Annotated[
+        float, typer.Option(help="warn when the scan or odometry topic is silent this long (s)")
+    ] = 5.0,
     idle_exit: Annotated[
         float | None, typer.Option(help="exit after this many seconds without a scan, once scans came")
     ] = None,
@@ -95,6 +98,7 @@ def live(
         connect=tuple(e for e in (connect if connect is not None else ["tcp/127.0.0.1:7447"]) if e),
         topics=topics,
         frames=Frames(map_frame, odom_frame, base_frame),
+        warn_after=warn_after,
     )
     mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
     gs = open_store(store)
@@ -134,7 +138,10 @@ def live(
         write_tum(trajectory, np.array(node.times), np.array(node.poses))
     if stats:
         stats.write_text(json.dumps(summary, indent=1))
-    typer.echo(
-        f"run {rid}: {summary['scans']} scans, {writer.count} associations; scan arrival -> pose published "
-        f"p50 {summary['latency_ms_p50']:.1f} ms, p99 {summary['latency_ms_p99']:.1f} ms"
+    latency = (
+        f"; scan arrival -> pose published p50 {summary['latency_ms_p50']:.1f} ms, "
+        f"p99 {summary['latency_ms_p99']:.1f} ms"
+        if summary["scans"]
+        else ""
     )
+    typer.echo(f"run {rid}: {summary['scans']} scans, {writer.count} associations{latency}")
