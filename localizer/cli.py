@@ -130,7 +130,7 @@ def localize(
 
         write_run_bag(
             out_bag, bag_format, bag, result, map_features, kfs,
-            covariances=getattr(result, "covariances", None),  # per-pose marginals, where the localizer gives them
+            covariances=result.covariances,
             offset_flag=cfg.noise.offset_flag, scan_topic=scan_topic, odom_topic=odom_topic,
         )  # fmt: skip
     for e in result.events:

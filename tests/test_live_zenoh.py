@@ -143,6 +143,7 @@ def test_live_equals_offline_through_an_independent_client(example_run, sdk, tmp
                 msg.pose.pose.position.y,
                 2 * np.arctan2(q.z, q.w),
                 time.perf_counter(),
+                np.array(msg.pose.covariance).reshape(6, 6)[np.ix_((0, 1, 5), (0, 1, 5))],
             )
 
         def on_tf(msg) -> None:
@@ -196,6 +197,13 @@ def test_live_equals_offline_through_an_independent_client(example_run, sdk, tmp
     err = np.hypot(*(live_p[:, :2] - p_off[:, :2]).T)
     assert err.max() < 1e-3, err.max()
     assert np.abs(se2.wrap(live_p[:, 2] - p_off[:, 2])).max() < 1e-3
+    # the same per-pose marginal covariance as the replay wrote beside its trajectory
+    from bimloc.localizer.covariance import read_covariances
+
+    _, c_off = read_covariances(tmp_path / "off.cov")
+    c_live = np.array([got_pose[int(s)][4] for s in stamps])
+    ok = np.isfinite(c_off).all(axis=(1, 2))
+    assert ok.mean() > 0.9 and np.allclose(c_live[ok], c_off[ok], rtol=1e-5, atol=1e-12)
     # REP-105: map -> odom (as the client decoded it) composed with the odometry gives the pose
     with BagReplay(bag) as b:
         for s in stamps[:: max(1, len(stamps) // 20)]:

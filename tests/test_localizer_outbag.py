@@ -50,8 +50,9 @@ def replayed(tmp_path_factory):
 def test_out_bag_holds_the_run(replayed, fmt):
     d, bag, result, kfs = replayed
     out = write_run_bag(
-        d / ("out.bag" if fmt == "ros1" else f"out-{fmt}"), fmt, bag, result, ring_corridor(), kfs
-    )
+        d / ("out.bag" if fmt == "ros1" else f"out-{fmt}"), fmt, bag, result, ring_corridor(), kfs,
+        covariances=result.covariances,
+    )  # fmt: skip
     got = read_outputs(out)
     poses = got["pose"]
     assert len(poses) == len(result.poses)
@@ -60,6 +61,11 @@ def test_out_bag_holds_the_run(replayed, fmt):
     xy = np.array([[p.pose.pose.position.x, p.pose.pose.position.y] for p in poses])
     assert np.allclose(xy, result.poses[:, :2], atol=1e-9)
     assert {p.header.frame_id for p in poses} == {"map"}
+    # the localizer's per-pose marginal covariance, in ROS's 6x6 layout
+    assert result.covariances is not None
+    cov = np.array([p.pose.covariance for p in poses])
+    want = np.array([covariance6(c) for c in result.covariances])
+    assert np.allclose(cov, want) and np.count_nonzero(cov[:, 0]) > 0.9 * len(cov)
     # REP-105: map -> odom composed with the odometry at the scan gives the estimate
     tf = [t for m in got["tf"] for t in m.transforms if t.header.frame_id == "map"]
     assert len(tf) == len(result.poses) and {t.child_frame_id for t in tf} == {"odom"}

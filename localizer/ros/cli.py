@@ -56,7 +56,10 @@ def live(
         typer.Option(help="X Y YAW of the laser on the robot, if not on /tf_static"),
     ] = None,
     laser_upside_down: bool = False,
-    trajectory: Annotated[Path | None, typer.Option(help="at exit: the pose of every scan (TUM)")] = None,
+    trajectory: Annotated[
+        Path | None,
+        typer.Option(help="at exit: the pose of every scan (TUM) and its covariance beside it (.cov)"),
+    ] = None,
     stats: Annotated[Path | None, typer.Option(help="at exit: latency figures (JSON)")] = None,
     warn_after: Annotated[
         float, typer.Option(help="warn when the scan or odometry topic is silent this long (s)")
@@ -135,7 +138,10 @@ def live(
     finally:
         gs.close()
     if trajectory and node.poses:
+        from bimloc.localizer.covariance import covariance_path, write_covariances
+
         write_tum(trajectory, np.array(node.times), np.array(node.poses))
+        write_covariances(covariance_path(trajectory), np.array(node.times), np.array(node.covariances))
     if stats:
         stats.write_text(json.dumps(summary, indent=1))
     latency = (

@@ -106,6 +106,7 @@ class LiveNode:
         self.stats = LiveStats()
         self.times: list[float] = []
         self.poses: list[np.ndarray] = []
+        self.covariances: list[np.ndarray] = []
         self._odom_t: list[float] = []
         self._odom_p: list[tuple[float, float, float]] = []
         self._raw_yaw: float | None = None
@@ -327,6 +328,7 @@ class LiveNode:
         self.stats.scans += 1
         self.times.append(t)
         self.poses.append(pose)
+        self.covariances.append(cov)
 
     def _done(self, kf) -> None:
         self.outputs.keyframe_done(kf)
