@@ -62,7 +62,7 @@ class _Msgs(Messages):
             angle_min=run.angle_min,
             angle_max=run.angle_min + run.angle_increment * (len(ranges) - 1),
             angle_increment=run.angle_increment,
-            time_increment=0.0,
+            time_increment=lid.time_increment,
             scan_time=1.0 / lid.rate,
             range_min=lid.range_min,
             range_max=lid.range_max,

@@ -58,6 +58,9 @@ class LidarConfig:
     range_max: float = 30.0
     noise_sigma: float = 0.015  # m, Gaussian on the true range
     noise_range: float = 0.0  # fraction of the range added to noise_sigma (far returns are worse)
+    # s between consecutive beams (LaserScan.time_increment); 0 = an instantaneous scan. A
+    # UTM-30LX turns once per 25 ms in 1,440 steps of 0.25 deg: 17.4 us
+    time_increment: float = 0.0
     dropout_prob: float = 0.003  # per beam: no return, published as +inf (REP-117)
     nan_prob: float = 0.0005  # per beam: erroneous measurement, published as NaN (REP-117)
     grazing_deg: float = 82.0  # incidence beyond this returns nothing (+inf)
@@ -210,6 +213,10 @@ def validate(cfg: SimConfig) -> None:
             "world.people_paths must be 'lane' or 'own'",
         ),
         (lid.noise_range >= 0, "lidar.noise_range must be >= 0"),
+        (
+            0 <= lid.time_increment * lid.beams <= 1.0 / lid.rate,
+            "lidar.time_increment must be >= 0 and the sweep no longer than a scan period",
+        ),
         (cfg.odometry.drift >= 0, "odometry.drift must be >= 0"),
         (0 <= cfg.world.dark_dropout <= 1, "world.dark_dropout must be in [0, 1]"),
         (len(t.start) in (0, 2, 3), "trajectory.start must be [x, y] or [x, y, yaw]"),

@@ -50,6 +50,8 @@ class SimRun:
     motion: Motion
     people: list[dict[str, Any]] = field(default_factory=list)
     walkers: list = field(default_factory=list)  # each person's path (LineString), as ``people``
+    # (scans, chunks, 3): base_link at each part of a swept scan (sensor.sweep_chunks)
+    sweep: np.ndarray | None = None
 
     @property
     def perturbations(self) -> list[dict[str, Any]]:
@@ -69,7 +71,12 @@ class SimRun:
         pts = np.column_stack([r[ok] * np.cos(a), r[ok] * np.sin(a)]) + lid.mount_xyz[:2]
         if frame == "base_link":
             return pts
-        x, y, th = self.scan_truth[i]
+        if self.sweep is None:  # one pose for the whole scan
+            x, y, th = self.scan_truth[i]
+        else:  # each beam from where the robot was when it was measured
+            chunks = sensor.sweep_chunks(lid)
+            at = np.concatenate([np.full(b.stop - b.start, k) for k, (b, _) in enumerate(chunks)])[ok]
+            x, y, th = self.sweep[i][at].T
         c, s = np.cos(th), np.sin(th)
         return np.column_stack([x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]])
 
@@ -170,9 +177,16 @@ def simulate(
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
     legs = P.legs(lanes, people, scan_rel)
-    true_r, cosinc, hit = sensor.true_ranges(
-        scan_truth, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar
-    )
+    lid = cfg.lidar
+    true_r, cosinc = np.empty((len(scan_rel), lid.beams)), np.empty((len(scan_rel), lid.beams))
+    hit = np.empty((len(scan_rel), lid.beams), np.int64)
+    sweep = []
+    for beams, dt in sensor.sweep_chunks(lid):
+        at = motion.sample(scan_rel + dt)[0] if dt else scan_truth
+        sweep.append(at)
+        true_r[:, beams], cosinc[:, beams], hit[:, beams] = sensor.true_ranges(
+            at, world.lidar_segments, legs, cfg.world.leg_radius, lid, beams
+        )
     dark = None
     if world.dropout is not None:
         dark = np.where(hit >= 0, world.lidar_dropout[np.maximum(hit, 0)], 0.0)
@@ -195,4 +209,5 @@ def simulate(
         motion=motion,
         people=people,
         walkers=lanes,
+        sweep=np.stack(sweep, axis=1),
     )

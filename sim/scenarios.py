@@ -95,8 +95,14 @@ class DriveSpec:
             trajectory=TrajectoryConfig(mode="route", length=self.length, uturns=self.uturns),
             # the paper's 1.5 cm, growing with range as the UTM-30LX's accuracy does (+-30 mm to
             # 10 m, +-50 mm to 30 m: about 0.05 % of the range in sigma)
+            # swept like a UTM-30LX: 25 ms a turn in 1,440 steps, so a scan taken while turning
+            # on the spot is sheared
             lidar=LidarConfig(
-                noise_sigma=0.015, noise_range=0.0005, dropout_prob=self.dropout, nan_prob=self.nan
+                noise_sigma=0.015,
+                noise_range=0.0005,
+                dropout_prob=self.dropout,
+                nan_prob=self.nan,
+                time_increment=0.025 / 1440,
             ),
             odometry=odo,
             world=WorldConfig(

@@ -9,10 +9,15 @@ Convention (the one ROS tools assume, so tf does the mirroring):
   at ``mount_yaw - theta_i`` in base_link: the beam order is mirrored (index 0 is on the robot's
   left instead of its right). Re-project with the tf, never by assuming ``+theta``.
 - No return within range is ``+inf``, an erroneous reading ``NaN``, closer than ``range_min``
-  ``-inf`` (REP-117). Scans are instantaneous (``time_increment = 0``): no motion distortion.
+  ``-inf`` (REP-117). Scans are instantaneous (``time_increment = 0``, the default) or swept:
+  beam ``i`` is measured ``i * time_increment`` after the stamp, from where the robot is then,
+  so a scan taken while turning is sheared (the motion distortion a real spinning scanner has;
+  :func:`sweep_chunks` approximates the sweep by ``SWEEP_CHUNKS`` instants per scan).
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
@@ -68,19 +73,37 @@ def laser_origins(poses: np.ndarray, cfg: LidarConfig) -> tuple[np.ndarray, np.n
     return xy, poses[:, 2]
 
 
+SWEEP_CHUNKS = 8  # instants a swept scan is cast from (the shear within one is 1/8 of the sweep's)
+
+
+def sweep_chunks(cfg: LidarConfig) -> list[tuple[slice, float]]:
+    """Laser-order beam slices of a swept scan and the time of each one's middle beam after the
+    stamp; one slice at time 0 for an instantaneous scanner."""
+    if cfg.time_increment <= 0:
+        return [(slice(0, cfg.beams), 0.0)]
+    edges = np.linspace(0, cfg.beams, SWEEP_CHUNKS + 1).round().astype(int)
+    return [(slice(a, b), 0.5 * (a + b - 1) * cfg.time_increment) for a, b in itertools.pairwise(edges)]
+
+
 def true_ranges(
-    poses: np.ndarray, segments: np.ndarray, legs: np.ndarray, leg_radius: float, cfg: LidarConfig
+    poses: np.ndarray,
+    segments: np.ndarray,
+    legs: np.ndarray,
+    leg_radius: float,
+    cfg: LidarConfig,
+    beams: slice | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Noise-free ranges ``(N, beams)`` in laser-frame beam order, the incidence cosine, and the
-    index of the segment each beam hit (-1: nothing, or a leg)."""
+    index of the segment each beam hit (-1: nothing, or a leg); ``beams``: only this contiguous
+    part of the fan."""
     xy, yaw = laser_origins(poses, cfg)
-    base = base_angles(cfg)
+    base = base_angles(cfg)[beams or slice(None)]
     # cast an ascending fan, then put it back in laser order (mirrored when upside down)
     order = np.argsort(base)
-    a0, step = float(base[order[0]]), increment(cfg)
-    r, cosinc, hit = cast_segments(xy, yaw, segments, a0, step, cfg.beams, cfg.range_max)
+    a0, step, n = float(base[order[0]]), increment(cfg), len(base)
+    r, cosinc, hit = cast_segments(xy, yaw, segments, a0, step, n, cfg.range_max)
     if legs.size:
-        r_legs = cast_circles(xy, yaw, legs, leg_radius, a0, step, cfg.beams)
+        r_legs = cast_circles(xy, yaw, legs, leg_radius, a0, step, n)
         people = r_legs < r
         r = np.minimum(r, r_legs)
         cosinc[people] = 1.0

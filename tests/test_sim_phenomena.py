@@ -5,6 +5,8 @@ people on their own routes."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import shapely
@@ -221,3 +223,25 @@ def test_a_dark_wall_swallows_its_share_of_the_beams_and_stays_where_modelled(ro
     assert on_dark.sum() > 5000
     assert lost[on_dark].mean() == pytest.approx(0.4, abs=0.03)
     assert lost[(owner >= 0) & ~on_dark].mean() < 0.02  # (grazing beams only)
+
+
+def test_a_scan_swept_while_turning_on_the_spot_is_sheared(rooms):
+    """Beams measured later in the sweep come from a turned robot: reprojected from the sweep's
+    own poses they lie on the walls, from the stamp's pose alone the last ones do not."""
+    lid = LidarConfig(
+        rate=20.0, beams=360, noise_sigma=0.0, dropout_prob=0.0, nan_prob=0.0, time_increment=1 / 20 / 360
+    )
+    cfg = SimConfig(
+        trajectory=TrajectoryConfig(mode="route", waypoints=((2.0, 1.1), (18.0, 1.1), (4.0, 1.1))), lidar=lid
+    )
+    run = simulate(rooms, cfg, seed=1)
+    ((start, end, _),) = run.motion.turns
+    rel = run.scan_times - run.times[0]
+    i = int(np.flatnonzero((rel > start + 2.0) & (rel < end - 2.0))[0])  # turning at full rate
+    seen = run.world.lidar_segments
+    walls = shapely.multilinestrings(np.stack([seen[:, :2], seen[:, 2:]], axis=1))
+    swept = shapely.distance(shapely.points(run.scan_points(i)), walls)
+    assert swept.max() < 1e-6
+    flat = dataclasses.replace(run, sweep=None)  # every beam from the stamp's pose
+    d = shapely.distance(shapely.points(flat.scan_points(i)), walls)
+    assert np.percentile(d, 90) > 0.005  # sheared: 0.6 rad/s x 50 ms is 3 cm at 1 m
