@@ -423,3 +423,16 @@ def test_cli_commands_through_a_running_server(sample) -> None:
     assert M.near(store, "Level 0", 5, 3, 0.5) == []  # the owner's own object sees it at once
     T.undo(remote)
     assert len(M.near(remote, "Level 0", 5, 3, 0.5)) == 1
+
+
+def test_a_query_past_the_memory_cap_costs_its_worker_only(tmp_path: Path) -> None:
+    """An ORDER BY over a 16M-row join grows past a 900 MB address-space cap: the worker's
+    allocation fails and it dies (SIGABRT), the client gets 500, the next query is answered."""
+    from security_util import RUNAWAY, make_store
+
+    store = EmbeddedStore(make_store(tmp_path / "store"))
+    with running(store, ServerConfig(timeout_s=120, worker_memory_mb=900, workers=1)) as (url, ep):
+        r = httpx.get(f"{url}/sparql", params={"query": RUNAWAY}, timeout=180)
+        assert r.status_code == 500 and "memory limit" in r.text, r.text
+        assert httpx.get(f"{url}/sparql", params={"query": "ASK {}"}, timeout=30).status_code == 200
+        assert ep.pool.replaced == 1
