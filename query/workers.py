@@ -191,7 +191,10 @@ class QueryPool:
         except BaseException:  # the worker died, or the client went away mid-query
             self._replace(w)
             raise
-        idle.put_nowait(w)
+        if answer[0].get("exit"):  # the worker stops after this answer (it ran out of memory)
+            self._replace(w)
+        else:
+            idle.put_nowait(w)
         return answer
 
     def _replace(self, dead: _Worker) -> None:
