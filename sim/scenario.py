@@ -177,16 +177,9 @@ def simulate(
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
     legs = P.legs(lanes, people, scan_rel)
-    lid = cfg.lidar
-    true_r, cosinc = np.empty((len(scan_rel), lid.beams)), np.empty((len(scan_rel), lid.beams))
-    hit = np.empty((len(scan_rel), lid.beams), np.int64)
-    sweep = []
-    for beams, dt in sensor.sweep_chunks(lid):
-        at = motion.sample(scan_rel + dt)[0] if dt else scan_truth
-        sweep.append(at)
-        true_r[:, beams], cosinc[:, beams], hit[:, beams] = sensor.true_ranges(
-            at, world.lidar_segments, legs, cfg.world.leg_radius, lid, beams
-        )
+    true_r, cosinc, hit, sweep = sensor.swept_ranges(
+        motion.sample, scan_rel, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar
+    )
     dark = None
     if world.dropout is not None:
         dark = np.where(hit >= 0, world.lidar_dropout[np.maximum(hit, 0)], 0.0)
@@ -209,5 +202,5 @@ def simulate(
         motion=motion,
         people=people,
         walkers=lanes,
-        sweep=np.stack(sweep, axis=1),
+        sweep=sweep if sweep.shape[1] > 1 else None,
     )

@@ -18,6 +18,7 @@ Convention (the one ROS tools assume, so tf does the mirroring):
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 
@@ -74,14 +75,16 @@ def laser_origins(poses: np.ndarray, cfg: LidarConfig) -> tuple[np.ndarray, np.n
 
 
 SWEEP_CHUNKS = 8  # instants a swept scan is cast from (the shear within one is 1/8 of the sweep's)
+STRAIGHT_CHUNKS = 2  # for scans taken while hardly turning (translation shears them by millimetres)
+TURNING = 1e-3  # rad of heading change over one sweep: more is "turning"
 
 
-def sweep_chunks(cfg: LidarConfig) -> list[tuple[slice, float]]:
+def sweep_chunks(cfg: LidarConfig, n: int = SWEEP_CHUNKS) -> list[tuple[slice, float]]:
     """Laser-order beam slices of a swept scan and the time of each one's middle beam after the
     stamp; one slice at time 0 for an instantaneous scanner."""
     if cfg.time_increment <= 0:
         return [(slice(0, cfg.beams), 0.0)]
-    edges = np.linspace(0, cfg.beams, SWEEP_CHUNKS + 1).round().astype(int)
+    edges = np.linspace(0, cfg.beams, n + 1).round().astype(int)
     return [(slice(a, b), 0.5 * (a + b - 1) * cfg.time_increment) for a, b in itertools.pairwise(edges)]
 
 
@@ -111,6 +114,42 @@ def true_ranges(
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
     return r[:, inv], cosinc[:, inv], hit[:, inv]
+
+
+def swept_ranges(
+    sample: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
+    stamps: np.ndarray,
+    segments: np.ndarray,
+    legs: np.ndarray,
+    leg_radius: float,
+    cfg: LidarConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`true_ranges` of scans stamped ``stamps`` (s) for a robot whose poses and yaw rate
+    ``sample(times)`` gives, each part of the sweep cast from where the robot is then; also the
+    pose of each :func:`sweep_chunks` part ``(scans, chunks, 3)``. Scans taken while turning
+    get every part, the others ``STRAIGHT_CHUNKS`` (a coarser split of the same beams)."""
+    chunks = sweep_chunks(cfg)
+    n, k = len(stamps), len(chunks)
+    if k == 1:
+        poses = sample(stamps)[0]
+        return (*true_ranges(poses, segments, legs, leg_radius, cfg), poses[:, None])
+    r, cosinc = np.empty((n, cfg.beams)), np.empty((n, cfg.beams))
+    hit = np.empty((n, cfg.beams), np.int64)
+    sweep = np.empty((n, k, 3))
+    yaw_rate = sample(stamps + 0.5 * cfg.time_increment * cfg.beams)[2]
+    turning = np.abs(yaw_rate) * cfg.time_increment * cfg.beams > TURNING
+    for sel, parts in ((turning, chunks), (~turning, sweep_chunks(cfg, STRAIGHT_CHUNKS))):
+        if not sel.any():
+            continue
+        for beams, dt in parts:
+            at = sample(stamps[sel] + dt)[0]
+            r[sel, beams], cosinc[sel, beams], hit[sel, beams] = true_ranges(
+                at, segments, legs[sel], leg_radius, cfg, beams
+            )
+            for j, (b, _) in enumerate(chunks):
+                if beams.start <= b.start and b.stop <= beams.stop:
+                    sweep[sel, j] = at
+    return r, cosinc, hit, sweep
 
 
 def measure(

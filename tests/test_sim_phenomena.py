@@ -242,6 +242,8 @@ def test_a_scan_swept_while_turning_on_the_spot_is_sheared(rooms):
     walls = shapely.multilinestrings(np.stack([seen[:, :2], seen[:, 2:]], axis=1))
     swept = shapely.distance(shapely.points(run.scan_points(i)), walls)
     assert swept.max() < 1e-6
+    driving = int(np.flatnonzero(rel > 10.0)[0])  # straight down the corridor: fewer parts, exact
+    assert shapely.distance(shapely.points(run.scan_points(driving)), walls).max() < 1e-6
     flat = dataclasses.replace(run, sweep=None)  # every beam from the stamp's pose
     d = shapely.distance(shapely.points(flat.scan_points(i)), walls)
     assert np.percentile(d, 90) > 0.005  # sheared: 0.6 rad/s x 50 ms is 3 cm at 1 m

@@ -3,6 +3,7 @@ schema, the cache, and a drive on a real office model."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -97,7 +98,10 @@ def test_a_seeded_drive_through_office_a_is_long_and_drivable(tmp_path):
     shared("ifc/Office_A_20110811.ifc")
     features = storey_map(shared("ifc/Office_A_20110811.ifc"), "Level 1")
     cfg = DriveSpec().config(1)
-    run = simulate(features, cfg)
+    # the drive as benchmarks get it, but fewer beams: the route and the world are the point here
+    run = simulate(
+        features, dataclasses.replace(cfg, lidar=dataclasses.replace(cfg.lidar, rate=5.0, beams=90))
+    )
     assert run.motion.length >= 100.0
     assert shapely.LineString(run.truth[:, :2]).distance(run.world.lines()) >= cfg.trajectory.robot_radius
     kinds = [p for p in run.perturbations if p["kind"] == "displaced"]
