@@ -13,6 +13,27 @@ import typer
 
 def register(app: typer.Typer) -> None:
     app.command("live")(live)
+    app.command("play")(play)
+
+
+def play(
+    bag: Annotated[Path, typer.Argument(help="ROS1 .bag, ROS2 bag directory (sqlite3 or mcap)")],
+    connect: Annotated[list[str], typer.Option(help="Zenoh endpoint to connect to (loopback only)")],
+    topic: Annotated[
+        list[str] | None, typer.Option(help="topics to play (default: /scan /odom /tf_static)")
+    ] = None,
+    domain_id: Annotated[
+        int | None, typer.Option(help="ROS domain id (default: $ROS_DOMAIN_ID or 0)")
+    ] = None,
+    rate: Annotated[float, typer.Option(help="playback speed (1 = real time)")] = 1.0,
+) -> None:
+    """Play a bag onto ROS 2 over Zenoh in real time (rmw_zenoh's format), e.g. for bimloc live."""
+    from bimloc.localizer.ros.player import play as play_bag
+
+    domain = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    topics = tuple(topic or ("/scan", "/odom", "/tf_static"))
+    seconds = play_bag(bag, list(connect), topics, domain=domain, rate=rate)
+    typer.echo(f"played {', '.join(topics)} of {bag} in {seconds:.1f} s", err=True)
 
 
 def live(

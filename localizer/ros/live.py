@@ -7,8 +7,9 @@ replay does (:class:`bimloc.localizer.writeback.RunWriter`), and publishes what 
 writes (:class:`bimloc.localizer.ros.outputs.RosOutputs`), stamped with the scan's time.
 
 A scan waits for the first odometry sample at or after its stamp, so its odometry is
-interpolated exactly as replay interpolates it (``bimloc.localizer.bag.odom_at``); after
-``odom_wait`` seconds without one it goes on with the last odometry held. A topic that stays
+interpolated exactly as replay interpolates it (``bimloc.localizer.bag.odom_at``), and, before
+the first, for the laser mount on ``/tf_static``; after ``odom_wait`` seconds (once everything
+that arrived is handled) it goes on with the last odometry held. A topic that stays
 silent, carries another type, or does not deserialise is reported in one warning line, once,
 and the node keeps running.
 """
@@ -61,7 +62,10 @@ class LiveConfig:
 class LiveStats:
     latencies: list[float] = field(default_factory=list)  # s, scan arrival -> pose published
     compute: list[float] = field(default_factory=list)  # s, processing start -> pose published
+    compute_cpu: list[float] = field(default_factory=list)  # s of this thread's CPU for the same
     scans: int = 0
+    cpu_ready: float = 0.0  # process CPU s when the node was ready (start-up)
+    cpu_end: float = 0.0  # process CPU s at close (all threads: Zenoh's too)
 
     def summary(self) -> dict:
         lat = np.array(self.latencies) * 1e3
@@ -73,6 +77,10 @@ class LiveStats:
             "latency_ms_p99": pct(lat, 99),
             "compute_ms_p50": pct(cpu, 50),
             "compute_ms_p99": pct(cpu, 99),
+            "compute_cpu_ms_p50": pct(np.array(self.compute_cpu) * 1e3, 50),
+            "compute_cpu_ms_p99": pct(np.array(self.compute_cpu) * 1e3, 99),
+            "cpu_s_startup": self.cpu_ready,
+            "cpu_s_running": self.cpu_end - self.cpu_ready,
         }
 
 
@@ -168,6 +176,7 @@ class LiveNode:
                 pub = self.session.declare_publisher(key)
             self._pubs[stream] = (pub, typ, rmw.gid(token), [0])
         self._publish("map", 0, self.outputs.map_markers(0))
+        self.stats.cpu_ready = time.process_time()
 
     def _callback(self, stream: str):
         def on_sample(sample) -> None:
@@ -263,8 +272,10 @@ class LiveNode:
         while self._pending:
             arrival, msg = self._pending[0]
             t = stamp(msg.header)
-            ready = self._odom_t and self._odom_t[-1] >= t
-            if not ready and now - arrival < self.live.odom_wait:
+            ready = self._odom_t and self._odom_t[-1] >= t and self._mount_known(msg)
+            # the wait is over only once everything that has arrived is handled: a busy node
+            # must not give up on odometry that is already in its inbox
+            if not ready and (now - arrival < self.live.odom_wait or not self.inbox.empty()):
                 return
             if not self._odom_t:
                 self._warn_once(
@@ -273,6 +284,12 @@ class LiveNode:
                 return
             self._pending.pop(0)
             self._step(msg, t, arrival)
+
+    def _mount_known(self, msg) -> bool:
+        """The laser mount is given or on /tf_static (a scan and /tf_static may come together)."""
+        if self.mount is not None or self.loc is not None:
+            return True
+        return mount_from_transforms(self._transforms, msg.header.frame_id, self.live.frames.base) is not None
 
     def _sensor(self, msg) -> Sensor | None:
         mount = self.mount
@@ -291,7 +308,7 @@ class LiveNode:
         )
 
     def _step(self, msg, t: float, arrival: float) -> None:
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         odom = odom_at(np.asarray(self._odom_t), np.asarray(self._odom_p), t)
         if self.loc is None:
             if self.initial_pose is None:
@@ -325,6 +342,7 @@ class LiveNode:
                 done = time.perf_counter()
                 self.stats.latencies.append(done - arrival)
                 self.stats.compute.append(done - start)
+                self.stats.compute_cpu.append(time.thread_time() - start_cpu)
         self.stats.scans += 1
         self.times.append(t)
         self.poses.append(pose)
@@ -350,12 +368,15 @@ class LiveNode:
     def close(self) -> None:
         """Process what is pending (odometry held), hand the horizon to the writer, publish the
         last Path and flagged walls, and leave the ROS graph."""
+        while not self.inbox.empty():
+            self._handle(*self.inbox.get())
         self._process(float("inf"))
         if self.loc is not None:
             self.loc.finish()
             if self.times:
                 for stream, t_ns, out in self.outputs.finish(self.times[-1], self.poses[-1]):
                     self._publish(stream, t_ns, out)
+        self.stats.cpu_end = time.process_time()
         for tok in getattr(self, "_tokens", []):
             tok.undeclare()
         if hasattr(self, "session"):
