@@ -62,14 +62,23 @@ def demo(
     _run(
         "localize", str(bag), "--store", str(store), "--storey", STOREY, "--initial-pose", *pose,
         "--run-id", "demo", "--trajectory", str(est), "--plot", str(out / "localize.png"),
+        "--out-bag", str(out / "run.mcap"),
     )  # fmt: skip
+    from bimloc.localizer.ros.view import render_bag
+
+    render_bag(out / "run.mcap", out / "run-mcap.png")  # the output bag read back, as rviz draws it
+    _run("export", "--store", str(store), "--format", "nav2", "-o", str(out / "nav2"))
     _run("explain", "--store", str(store), "--run", "demo")
     _run("evaluate", str(truth), str(est))
     _run(
         "compare", str(bag), "--store", str(store), "--storey", STOREY, "--initial-pose", *pose,
         "--report", str(out / "compare.json"), "--plot", str(out / "compare.png"),
     )  # fmt: skip
-    typer.secho(f"\nall outputs in {out}/ (plots: localize.png, compare.png)", fg="green")
+    typer.secho(
+        f"\nall outputs in {out}/ (plots: localize.png, compare.png; Foxglove / rviz: run.mcap, drawn in "
+        "run-mcap.png; Nav2 maps: nav2/)",
+        fg="green",
+    )
 
 
 def register(app: typer.Typer) -> None:

@@ -227,7 +227,7 @@ def test_live_equals_offline_through_an_independent_client(example_run, sdk, tmp
     )
 
 
-def test_wrong_type_garbage_and_silence_are_one_line_warnings(example_run, tmp_path):
+def test_wrong_type_garbage_silence_and_initialpose(example_run, tmp_path):
     import signal
 
     import zenoh
@@ -258,6 +258,15 @@ def test_wrong_type_garbage_and_silence_are_one_line_warnings(example_run, tmp_p
             )
             s.put(scan, b"\x00\x01\x00\x00\x07", attachment=rmw.attachment(2, time.time_ns(), bytes(16)))
             time.sleep(0.3)
+        m = Messages(ts, False)
+        typ = "geometry_msgs/msg/PoseWithCovarianceStamped"
+        initial = m.make(
+            typ,
+            header=m.header(0, "map", "p"),
+            pose=m.make("geometry_msgs/msg/PoseWithCovariance", pose=m.pose2d(np.array([1.0, 2.0, 0.5]))),
+        )
+        s.put(rmw.topic_key(0, "/initialpose", typ, ts.hash_rihs01(typ)), bytes(ts.serialize_cdr(initial, typ)),
+              attachment=rmw.attachment(1, time.time_ns(), bytes(16)))  # fmt: skip
         time.sleep(1.5)
         assert live.poll() is None  # still running
         s.close()
@@ -273,6 +282,7 @@ def test_wrong_type_garbage_and_silence_are_one_line_warnings(example_run, tmp_p
         "topic /scan carries nav_msgs::msg::dds_::Odometry_",
         "topic /scan: cannot deserialise a sensor_msgs/msg/LaserScan",
         "no messages on /odom (nav_msgs/msg/Odometry) yet",
+        "initial pose set to x=1.00 y=2.00 yaw=0.500",
     ]
     for w in want:
         assert sum(w in line for line in warnings) == 1, (w, err)  # once each, one line each

@@ -46,7 +46,7 @@ def replayed(tmp_path_factory):
     return d, bag, result, kfs
 
 
-@pytest.mark.parametrize("fmt", ["mcap", "ros1"])
+@pytest.mark.parametrize("fmt", ["mcap", "ros2-sqlite3", "ros1"])
 def test_out_bag_holds_the_run(replayed, fmt):
     d, bag, result, kfs = replayed
     out = write_run_bag(
