@@ -120,6 +120,10 @@ def answer(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]
         }, b""
     except Exception as exc:
         return {"status": 500, "message": f"query failed in the engine ({type(exc).__name__})"}, b""
+    except BaseException as exc:  # pyo3's PanicException: the engine's state is unknown, so stop
+        if isinstance(exc, KeyboardInterrupt | SystemExit):
+            raise
+        return {"status": 500, "message": f"the engine panicked ({type(exc).__name__})", "exit": True}, b""
 
 
 def serve_jobs(conn: Connection, location: str, cfg: dict[str, Any], generation: int) -> None:
