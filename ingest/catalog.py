@@ -1,9 +1,8 @@
 """The catalog entry that makes an ingested model visible, and the listing of what is stored.
 
 The entry (``<model> a blc:Model ; blc:complete true ...`` in ``CATALOG_GRAPH``) is the commit
-marker: a first ingest records its graphs as ``blc:pendingGraph``, bulk-loads them and writes
-the entry last (``EmbeddedStore.recover`` drops pending graphs after a crash); a re-ingest is one
-SPARQL update of the difference. So a model is listed exactly when its graphs are complete.
+marker that :meth:`bimloc.query.store.GraphStore.commit` writes after the model's graphs (see
+:mod:`bimloc.query.commit`), so a model is listed exactly when its graphs are complete.
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ from pathlib import Path
 import pyoxigraph as ox
 
 from bimloc import ontology as O
-from bimloc.query.store import PENDING_GRAPH, GraphStore
+from bimloc.query.store import GraphStore
 
 MODEL = O.BLC + "Model"
 COMPLETE = O.BLC + "complete"
@@ -82,8 +81,7 @@ _LIST = (
 
 
 def list_models(store: GraphStore) -> list[ModelRecord]:
-    rows = store.query(_LIST)
-    assert isinstance(rows, list)
+    rows = store.select(_LIST)
 
     def val(r: dict, k: str) -> str:
         return r[k].value if k in r else ""
@@ -100,111 +98,3 @@ def list_models(store: GraphStore) -> list[ModelRecord]:
         )
         for r in rows
     ]
-
-
-def _quads(data: bytes, graph: str) -> set[ox.Quad]:
-    g = ox.NamedNode(graph)
-    return {
-        ox.Quad(t.subject, t.predicate, t.object, g) for t in ox.parse(data, format=ox.RdfFormat.N_TRIPLES)
-    }
-
-
-def _lines(nt: bytes) -> set[bytes]:
-    """N-Triples as a set of lines in pyoxigraph's own spelling (so both sides compare)."""
-    canon = ox.serialize(ox.parse(nt, format=ox.RdfFormat.N_TRIPLES), format=ox.RdfFormat.N_TRIPLES)
-    return set(canon.splitlines())
-
-
-def _stored_lines(st: ox.Store, graph: str) -> set[bytes]:
-    # The store keeps some literals by value ("2."^^xsd:double comes back as "2"): such lines
-    # differ from the new ones and are deleted and re-inserted, which stores the same value.
-    data = st.dump(format=ox.RdfFormat.N_TRIPLES, from_graph=ox.NamedNode(graph)) or b""
-    return set(data.splitlines())
-
-
-def _triples_nt(quads: set[ox.Quad]) -> bytes:
-    return ox.serialize([q.triple for q in quads], format=ox.RdfFormat.N_TRIPLES) or b""
-
-
-def _update_text(remove: dict[str, set[bytes]], add: dict[str, set[bytes]]) -> str:
-    """One SPARQL update applying a line-level difference (N-Triples lines are valid SPARQL
-    triples); empty when nothing changed."""
-
-    def block(op: str, parts: dict[str, set[bytes]]) -> str | None:
-        body = " ".join(
-            f"GRAPH <{g}> {{ {b' '.join(lines).decode('utf-8')} }}" for g, lines in parts.items() if lines
-        )
-        return f"{op} {{ {body} }}" if body else None
-
-    return " ;\n".join(b for b in (block("DELETE DATA", remove), block("INSERT DATA", add)) if b)
-
-
-def commit_model(store: GraphStore, model_id: str, graphs: dict[str, bytes], catalog_entry: bytes) -> str:
-    """Make ``graphs`` the model's content and its catalog entry current, atomically.
-
-    Measured on FZK-Haus (325k triples): a transactional ``load`` takes 13 s, staging + MOVE
-    65 s, one big INSERT DATA update 34 s, ``bulk_load`` 2.9 s but it is not atomic. So:
-
-    - first ingest (the model's graphs are empty and it has no catalog entry): ``bulk_load``
-      the graphs, then write the catalog entry (the commit marker) in its own transaction. A
-      model without an entry is not listed; if the load fails its partial graphs are removed.
-    - re-ingest: the difference between the stored and the new triples (compared as lines in
-      pyoxigraph's own N-Triples spelling) is applied in ONE SPARQL update (DELETE DATA +
-      INSERT DATA), so readers see the old model or the new one, never a mix; re-ingesting an
-      unchanged file rewrites only the catalog timestamp. A change of the whole model costs
-      as much as that big update (about 34 s for FZK-Haus); blank nodes force a DROP + INSERT.
-
-    Returns which path was taken ("bulk" or "diff")."""
-    st: ox.Store | None = getattr(store, "store", None)
-    m = ox.NamedNode(model_iri(model_id))
-    cat = ox.NamedNode(O.CATALOG_GRAPH)
-    if st is None:  # a remote store: its own replace_graphs is atomic per graph set
-        store.replace_graphs(graphs)
-        store.update(f"DELETE WHERE {{ GRAPH <{O.CATALOG_GRAPH}> {{ ?m ?p ?o }} }}", {"m": m})
-        store.update(_update_text({}, {O.CATALOG_GRAPH: _lines(catalog_entry)}))
-        return "remote"
-    old_entry = set(st.quads_for_pattern(m, None, None, cat))
-    existing = any(next(iter(st.quads_for_pattern(None, None, None, ox.NamedNode(g))), None) for g in graphs)
-    new_entry = _quads(catalog_entry, O.CATALOG_GRAPH)
-    if not old_entry and not existing:
-        # named first, so that a store reopened after a crash mid-load drops them (store.recover)
-        pending = [ox.Quad(m, PENDING_GRAPH, ox.NamedNode(g), cat) for g in graphs]
-        st.extend(pending)
-        try:
-            for g, data in graphs.items():
-                st.bulk_load(data, format=ox.RdfFormat.N_TRIPLES, to_graph=ox.NamedNode(g))
-            st.extend(new_entry)
-        except BaseException:
-            for g in graphs:
-                st.remove_graph(ox.NamedNode(g))
-            raise
-        finally:
-            for q in pending:
-                st.remove(q)
-        st.flush()
-        _bump(store)
-        return "bulk"
-    remove: dict[str, set[bytes]] = {}
-    add: dict[str, set[bytes]] = {}
-    drop: list[str] = []
-    for g, data in graphs.items():
-        new, old = _lines(data), _stored_lines(st, g)
-        remove[g], add[g] = old - new, new - old
-        if any(line.startswith(b"_:") or b" _:" in line for line in remove[g]):
-            drop.append(g)  # DELETE DATA cannot name blank nodes: rewrite this graph whole
-            remove[g], add[g] = set(), new
-    old_cat, new_cat = _lines(_triples_nt(old_entry)), _lines(_triples_nt(new_entry))
-    remove[O.CATALOG_GRAPH], add[O.CATALOG_GRAPH] = old_cat - new_cat, new_cat - old_cat
-    ops = [f"DROP SILENT GRAPH <{g}>" for g in drop]
-    ops += [t for t in (_update_text(remove, add),) if t]
-    text = " ;\n".join(ops)
-    if text:
-        st.update(text)
-        st.flush()
-    _bump(store)
-    return "diff"
-
-
-def _bump(store: GraphStore) -> None:
-    if hasattr(store, "generation"):
-        store.generation += 1  # caches (spatial index) key on it

@@ -1,6 +1,6 @@
-"""The graph layer: stores (embedded pyoxigraph by default, a remote SPARQL endpoint for larger
-deployments), GeoSPARQL functions, the spatial index and the robot's feature query."""
+"""The query layer: stores behind :class:`GraphStore`, opened by :func:`open_store`."""
 
-from bimloc.query.store import EmbeddedStore, GraphStore, open_store
+from bimloc.query.open import open_store, opened
+from bimloc.query.store import EmbeddedStore, GraphStore
 
-__all__ = ["EmbeddedStore", "GraphStore", "open_store"]
+__all__ = ["EmbeddedStore", "GraphStore", "open_store", "opened"]

@@ -1,8 +1,8 @@
 """Spatial indexes over a store's geometry literals, rebuilt when the store changes.
 
 Two views of one store, each an STRtree built once per store generation (every write through
-:class:`EmbeddedStore` bumps ``generation``; a remote store is keyed by a version marker the
-caller supplies):
+an embedded store bumps ``GraphStore.generation``; a remote store, whose generation is None, is
+keyed by a version marker the caller supplies):
 
 - :class:`GeometryIndex`: every ``geo:asWKT`` / ``geo:asGML`` literal, with the geometry node
   and feature (``geo:hasDefaultGeometry``) that carry it, for the GeoSPARQL query rewrite and
@@ -65,8 +65,7 @@ class GeometryIndex:
 
     @classmethod
     def build(cls, store: GraphStore) -> GeometryIndex:
-        rows = store.query(_GEOMETRIES)
-        assert isinstance(rows, list)
+        rows = store.select(_GEOMETRIES)
         literals: list[ox.Literal] = []
         geos: list[Geo] = []
         seen: dict[ox.Literal, int] = {}
@@ -83,8 +82,7 @@ class GeometryIndex:
                 geos.append(g)
             if isinstance(r["g"], ox.NamedNode):
                 nodes.setdefault(r["g"].value, []).append(i)
-        drows = store.query(_DEFAULTS)
-        assert isinstance(drows, list)
+        drows = store.select(_DEFAULTS)
         defaults: dict[str, list[str]] = {}
         for r in drows:
             if isinstance(r["f"], ox.NamedNode) and isinstance(r["g"], ox.NamedNode):
@@ -166,24 +164,29 @@ def group_features(rows: list[dict[str, str]]) -> dict[str, list[MapFeature]]:
     return out
 
 
-def _objects(raw: ox.Store, predicate: str) -> dict[str, list[str]]:
+def _objects(store: GraphStore, predicate: str) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
-    for q in raw.quads_for_pattern(None, ox.NamedNode(predicate), None):
+    for q in store.quads(None, ox.NamedNode(predicate)):
         out.setdefault(q.subject.value, []).append(q.object.value)
     return out
 
 
-def embedded_rows(raw: ox.Store) -> list[dict[str, str]]:
-    """The rows of :data:`MAP_FEATURES`, read by predicate scans over all graphs: several
-    times faster than the SPARQL join on a large map, with the same result."""
+def scanned_rows(store: GraphStore) -> list[dict[str, str]]:
+    """The rows of :data:`MAP_FEATURES`, read by predicate scans over all graphs: on a store
+    this process owns, several times faster than the SPARQL join on a large map, with the same
+    result."""
     kinds = {
         q.subject.value: k
         for k in O.FEATURE_KINDS.values()
-        for q in raw.quads_for_pattern(None, ox.NamedNode(O.RDF + "type"), ox.NamedNode(k))
+        for q in store.quads(None, ox.NamedNode(O.RDF + "type"), ox.NamedNode(k))
     }
-    storey, geom, wkt = _objects(raw, O.IN_STOREY), _objects(raw, O.HAS_GEOMETRY), _objects(raw, O.AS_WKT)
-    reps, gid, cls = _objects(raw, O.REPRESENTS), _objects(raw, O.GLOBAL_ID), _objects(raw, O.IFC_CLASS)
-    glass = _objects(raw, O.IS_GLASS)
+    storey, geom, wkt = (
+        _objects(store, O.IN_STOREY),
+        _objects(store, O.HAS_GEOMETRY),
+        _objects(store, O.AS_WKT),
+    )
+    reps, gid, cls = _objects(store, O.REPRESENTS), _objects(store, O.GLOBAL_ID), _objects(store, O.IFC_CLASS)
+    glass = _objects(store, O.IS_GLASS)
     rows = []
     for f, kind in kinds.items():
         for st in storey.get(f, ()):
@@ -211,19 +214,18 @@ def map_fingerprint(store: GraphStore) -> str:
     """What the map index is built from, condensed: a write that leaves it unchanged (a feature
     switched off, a run written back) keeps the index instead of rebuilding it. Geometry and
     storey membership are hashed; other attributes change only with a model commit, whose
-    catalog marker is part of the fingerprint."""
-    raw: ox.Store | None = getattr(store, "store", None)
-    if raw is None:
+    catalog marker is part of the fingerprint. Empty for a store others write (it scans)."""
+    if store.generation is None:
         return ""
     h = 0
     n = 0
     for p in (O.AS_WKT, O.IN_STOREY, O.REPRESENTS):
-        for q in raw.quads_for_pattern(None, ox.NamedNode(p), None):
+        for q in store.quads(None, ox.NamedNode(p)):
             h ^= hash((q.subject.value, p, q.object.value))
             n += 1
     catalog = [
         (q.subject.value, q.object.value)
-        for q in raw.quads_for_pattern(None, None, None, ox.NamedNode(O.CATALOG_GRAPH))
+        for q in store.quads(None, None, None, ox.NamedNode(O.CATALOG_GRAPH))
     ]
     return f"{n}:{h}:{hash(tuple(sorted(catalog)))}"
 
@@ -235,13 +237,10 @@ class MapIndex:
 
     @classmethod
     def build(cls, store: GraphStore, fingerprint: str = "") -> MapIndex:
-        raw: ox.Store | None = getattr(store, "store", None)
-        if isinstance(raw, ox.Store):
-            rows = embedded_rows(raw)
+        if store.generation is not None:  # in-process scans
+            rows = scanned_rows(store)
         else:
-            res = store.query(MAP_FEATURES)
-            assert isinstance(res, list)
-            rows = [{k: v.value for k, v in r.items()} for r in res]
+            rows = [{k: v.value for k, v in r.items()} for r in store.select(MAP_FEATURES)]
         storeys = {}
         for storey, feats in group_features(rows).items():
             feats.sort(key=lambda f: f.iri)
@@ -260,9 +259,9 @@ _CACHE: weakref.WeakKeyDictionary[object, dict[Hashable, tuple[Hashable, object]
 
 
 def version(store: GraphStore) -> Hashable | None:
-    """What a cached index is keyed on: the embedded store's write counter, or None where the
-    store cannot say (a remote endpoint: callers pass their own marker)."""
-    return getattr(store, "generation", None)
+    """What a cached index is keyed on: the store's write counter, or None where the store
+    cannot say (a remote endpoint: callers pass their own marker)."""
+    return store.generation
 
 
 def cached(store: GraphStore, kind: Hashable, marker: Hashable, build: Callable[[GraphStore], T]) -> T:

@@ -29,6 +29,8 @@ _STOREYS = (
 SELECT ?storey ?label ?crs WHERE { ?storey a bot:Storey ; blc:crs ?crs . OPTIONAL { ?storey rdfs:label ?label } }
 """
 )
+_MIN_FACE = O.sparql_prefixes() + "SELECT * WHERE { ?storey blc:minFaceLength ?len }"
+_CRS = O.sparql_prefixes() + "SELECT ?storey ?crs WHERE { ?storey blc:crs ?crs }"
 _STOREY_PERCEIVABLE = (
     O.sparql_prefixes()
     + "SELECT ?f ?storey ?sensor WHERE { ?f blc:inStorey ?storey ; blc:perceivable_by ?sensor }"
@@ -69,9 +71,21 @@ def _pick(rows: list[dict], storey: str, location: str) -> str:
 
 def resolve_storey(store: GraphStore, storey: str) -> str:
     """A storey IRI from an IRI or a name; a name shared by several models is refused."""
-    rows = store.query(_STOREYS)
-    assert isinstance(rows, list)
+    rows = store.select(_STOREYS)
     return _pick(rows, storey, store.location)
+
+
+def min_face_length(store: GraphStore, storey_iri: str, default: float = 1.2) -> float:
+    """The storey's ``blc:minFaceLength`` in metres (the shortest wall face worth matching);
+    the paper's 1.2 m if it has none."""
+    rows = store.select(_MIN_FACE, {"storey": ox.NamedNode(storey_iri)})
+    return float(rows[0]["len"].value) if rows else default
+
+
+def storey_crs(store: GraphStore, storey_iri: str) -> str | None:
+    """The IRI of the storey's local frame (its ``blc:crs``), or None."""
+    rows = store.select(_CRS, {"storey": ox.NamedNode(storey_iri)})
+    return rows[0]["crs"].value if rows else None
 
 
 class _Storeys(list):
@@ -79,7 +93,7 @@ class _Storeys(list):
 
 
 def _resolve_cached(store: GraphStore, storey: str, marker: Hashable) -> str:
-    rows = cached(store, _Storeys, marker, lambda s: _Storeys(s.query(_STOREYS)))
+    rows = cached(store, _Storeys, marker, lambda s: _Storeys(s.select(_STOREYS)))
     return _pick(rows, storey, store.location)
 
 
@@ -102,8 +116,7 @@ def _marker(store: GraphStore) -> Hashable:
     v = version(store)
     if v is not None:
         return v
-    rows = store.query(_STAMP)
-    assert isinstance(rows, list)
+    rows = store.select(_STAMP)
     return rows[0]["stamp"].value if rows and "stamp" in rows[0] else ""
 
 
@@ -130,8 +143,7 @@ def near(
     if not remote:
         on = perceivable(store, storey_iri, sensor)
         return [sm.features[i] for i in hits if sm.iris[i] in on]
-    rows = store.query(_PERCEIVABLE_STAMPED % _values(sm, hits), {"sensor": _sensor(sensor)})
-    assert isinstance(rows, list)
+    rows = store.select(_PERCEIVABLE_STAMPED % _values(sm, hits), {"sensor": _sensor(sensor)})
     stamp = next((r["stamp"].value for r in rows if "stamp" in r), "")
     if stamp != marker:  # a model changed since the index was built: rebuild, ask again
         map_index(store, stamp)
@@ -144,18 +156,16 @@ def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[st
     """Features perceivable by ``sensor`` now (at least those of ``storey_iri``). On an
     embedded store: one scan of ``blc:perceivable_by`` per sensor per store generation. Every
     write (a switch too) bumps the generation, so the set is never stale."""
-    raw = getattr(store, "store", None)
-    if isinstance(raw, ox.Store) and version(store) is not None:
+    if version(store) is not None:
 
-        def scan(_s: GraphStore) -> frozenset[str]:
-            quads = raw.quads_for_pattern(None, ox.NamedNode(O.PERCEIVABLE_BY), _sensor(sensor))
+        def scan(s: GraphStore) -> frozenset[str]:
+            quads = s.quads(None, ox.NamedNode(O.PERCEIVABLE_BY), _sensor(sensor))
             return frozenset(q.subject.value for q in quads)
 
         return cached(store, ("perceivable", sensor), version(store), scan)
 
     def ask(s: GraphStore) -> frozenset[str]:
-        rows = s.query(_STOREY_PERCEIVABLE, {"storey": ox.NamedNode(storey_iri), "sensor": _sensor(sensor)})
-        assert isinstance(rows, list)
+        rows = s.select(_STOREY_PERCEIVABLE, {"storey": ox.NamedNode(storey_iri), "sensor": _sensor(sensor)})
         return frozenset(r["f"].value for r in rows)
 
     return cached(store, ("perceivable", storey_iri, sensor), _marker(store), ask)

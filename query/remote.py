@@ -13,16 +13,17 @@ a URL ending in ``/sparql``, ``/query`` or ``/update`` is taken as the endpoint 
 from __future__ import annotations
 
 import os
-import uuid
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 
 import httpx
 import pyoxigraph as ox
 
+from bimloc import ontology
 from bimloc.errors import BimlocError
+from bimloc.query.commit import lines, update_text
 from bimloc.query.sparqltext import bind_values, query_form
-from bimloc.query.store import STAGING, Result, Term, rows
+from bimloc.query.store import Bindings, Row, Stream, Term, rows, staged_swap, wrong_form
 
 JSON_RESULTS = "application/sparql-results+json"
 TSV_RESULTS = "text/tab-separated-values"
@@ -46,6 +47,15 @@ class Endpoints:
         return cls(f"{base}/query", f"{base}/update", f"{base}/data")
 
 
+def _copy(staging: str, graph: str) -> str:
+    # Not MOVE or ADD: Fuseki 5.6's GeoSPARQL dataset keeps only some triples when either
+    # lands on a graph that held data before (tests/test_store_contract.py shows it).
+    return (
+        f"DROP SILENT GRAPH <{graph}> ; INSERT {{ GRAPH <{graph}> {{ ?s ?p ?o }} }} "
+        f"WHERE {{ GRAPH <{staging}> {{ ?s ?p ?o }} }} ; DROP SILENT GRAPH <{staging}>"
+    )
+
+
 class RemoteStore:
     """A remote SPARQL 1.1 dataset. ``timeout_s`` bounds every HTTP exchange (default 60 s,
     or ``BIMLOC_HTTP_TIMEOUT``); ``update_token`` (default ``BIMLOC_UPDATE_TOKEN``) is sent as a
@@ -60,6 +70,7 @@ class RemoteStore:
         update_token: str | None = None,
     ) -> None:
         self.location = url
+        self.read_only = False  # the endpoint decides (an update without its token gets 401/403)
         self.endpoints = endpoints or Endpoints.derive(url)
         if timeout_s is None:  # slow endpoints (or busy machines): BIMLOC_HTTP_TIMEOUT seconds
             timeout_s = float(os.environ.get("BIMLOC_HTTP_TIMEOUT") or 60.0)
@@ -90,26 +101,62 @@ class RemoteStore:
         return r.content
 
     # -- GraphStore -------------------------------------------------------------------------
-    def query(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> Result:
+    @property
+    def generation(self) -> None:
+        return None  # others write the endpoint too: callers ask the data for a version
+
+    def _form(self, sparql: str, bindings: Bindings, *expected: str) -> str:
         text = bind_values(sparql, bindings)
-        if query_form(text) in ("CONSTRUCT", "DESCRIBE"):
-            return list(ox.parse(self._post_query(text, N_TRIPLES), ox.RdfFormat.N_TRIPLES))
+        if query_form(text) not in expected:
+            raise wrong_form(" or ".join(expected), text)
+        return text
+
+    def select(self, sparql: str, bindings: Bindings = None) -> list[Row]:
+        text = self._form(sparql, bindings, "SELECT")
         parsed = ox.parse_query_results(self._post_query(text, JSON_RESULTS), ox.QueryResultsFormat.JSON)
-        if isinstance(parsed, ox.QueryBoolean):
-            return bool(parsed)
+        if not isinstance(parsed, ox.QuerySolutions):
+            raise wrong_form("SELECT", text)
         return rows(parsed)
 
-    def query_bytes(
-        self, sparql: str, bindings: Mapping[str, Term] | None = None, timeout_s: float | None = None
-    ) -> tuple[str, bytes]:
-        """("solutions", TSV) | ("boolean", JSON) | ("graph", N-Triples), for ``results``."""
+    def ask(self, sparql: str, bindings: Bindings = None) -> bool:
+        text = self._form(sparql, bindings, "ASK")
+        parsed = ox.parse_query_results(self._post_query(text, JSON_RESULTS), ox.QueryResultsFormat.JSON)
+        if not isinstance(parsed, ox.QueryBoolean):
+            raise wrong_form("ASK", text)
+        return bool(parsed)
+
+    def construct(self, sparql: str, bindings: Bindings = None) -> list[ox.Triple]:
+        text = self._form(sparql, bindings, "CONSTRUCT", "DESCRIBE")
+        return [q.triple for q in ox.parse(self._post_query(text, N_TRIPLES), ox.RdfFormat.N_TRIPLES)]
+
+    def stream(self, sparql: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
         text = bind_values(sparql, bindings)
         form = query_form(text)
         if form in ("CONSTRUCT", "DESCRIBE"):
-            return "graph", self._post_query(text, N_TRIPLES, timeout_s)
-        if form == "ASK":
-            return "boolean", self._post_query(text, JSON_RESULTS, timeout_s)
-        return "solutions", self._post_query(text, TSV_RESULTS, timeout_s)
+            kind, accept = "graph", N_TRIPLES
+        elif form == "ASK":
+            kind, accept = "boolean", JSON_RESULTS
+        else:
+            kind, accept = "solutions", TSV_RESULTS
+        data = self._post_query(text, accept, timeout_s)
+        return Stream(kind, lambda out: out.write(data))
+
+    def quads(
+        self,
+        subject: Term | None = None,
+        predicate: ox.NamedNode | None = None,
+        obj: Term | None = None,
+        graph: ox.NamedNode | None = None,
+    ) -> Iterator[ox.Quad]:
+        given = {"s": subject, "p": predicate, "o": obj, "g": graph}
+        found = self.select(
+            "SELECT ?s ?p ?o ?g WHERE { GRAPH ?g { ?s ?p ?o } }",
+            {k: v for k, v in given.items() if v is not None},
+        )
+        for r in found:
+            yield ox.Quad(
+                given["s"] or r["s"], given["p"] or r["p"], given["o"] or r["o"], given["g"] or r["g"]
+            )  # type: ignore[arg-type]
 
     def update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None:
         text = bind_values(sparql, bindings)
@@ -134,13 +181,16 @@ class RemoteStore:
     def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
         # As in the embedded store: PUT each graph under a staging name, then swap all of them
         # in with ONE update request, so readers see the old graphs or the new ones, never a mix.
-        staged = {}
-        for g, data in graphs.items():
-            s = f"{STAGING}{uuid.uuid4().hex}"
-            self._gsp("PUT", data, fmt, s)
-            staged[g] = s
-        ops = [f"DROP SILENT GRAPH <{g}> ; MOVE SILENT GRAPH <{s}> TO GRAPH <{g}>" for g, s in staged.items()]
-        self.update(" ;\n".join(ops))
+        self.update(staged_swap(graphs, lambda s, data: self._gsp("PUT", data, fmt, s), _copy))
+
+    def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
+        # The endpoint has no bulk path and no recovery hook: the graphs are swapped in at once
+        # and the entry replaced after them, so a subject is listed only once its graphs are in.
+        self.replace_graphs(graphs)
+        # DELETE WHERE takes no VALUES block: the subject goes in as pyoxigraph writes the IRI
+        self.update(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ {ox.NamedNode(subject)} ?p ?o }} }}")
+        self.update(update_text({}, {ontology.CATALOG_GRAPH: lines(entry)}))
+        return "remote"
 
     def add_quads(self, quads: Iterable[ox.Quad]) -> None:
         quads = list(quads)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import pyoxigraph as ox
 
 from bimloc.errors import BimlocError
-from bimloc.query.store import GraphStore, Term
+from bimloc.query.store import GraphStore, Stream, Term
 
 SOLUTION_FORMATS = {
     "json": ox.QueryResultsFormat.JSON,
@@ -102,25 +102,6 @@ def _pick(table: Mapping[str, object], fmt: str, what: str) -> object:
     return table[fmt]
 
 
-def serialize_raw(
-    raw: ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples, fmt: str, limits: Limits = Limits()
-) -> Serialized:
-    """pyoxigraph's lazy result -> bytes in ``fmt`` (json|xml|csv|tsv for solutions and
-    booleans; ttl|nt|xml|json(-ld) for graphs), within ``limits``."""
-    if isinstance(raw, ox.QueryBoolean):
-        rf = _pick(SOLUTION_FORMATS, fmt, "an ASK result")
-        return Serialized(raw.serialize(format=rf), rf.media_type, "boolean", 1)
-    if isinstance(raw, ox.QuerySolutions):
-        rf = _pick(SOLUTION_FORMATS, fmt, "SELECT results")
-        sink = _Sink(limits, header_lines=1)
-        raw.serialize(sink, ox.QueryResultsFormat.TSV)
-        return solutions_from_tsv(sink.data, fmt, max(sink.lines, 0))
-    _pick(GRAPH_FORMATS, fmt, "CONSTRUCT/DESCRIBE results")
-    sink = _Sink(limits, header_lines=0)
-    raw.serialize(sink, ox.RdfFormat.N_TRIPLES)
-    return graph_from_ntriples(sink.data, fmt, sink.lines)
-
-
 def solutions_from_tsv(tsv: bytes, fmt: str, count: int) -> Serialized:
     rf = SOLUTION_FORMATS[fmt]
     if rf == ox.QueryResultsFormat.TSV:
@@ -158,22 +139,30 @@ def evaluate(
     bindings: Mapping[str, Term] | None = None,
     limits: Limits = Limits(),
 ) -> Serialized:
-    """Run a query on any store and serialise it; stores without ``query_raw`` (remote ones)
-    hand back TSV/N-Triples from ``query_bytes`` and go through the same conversion."""
-    if hasattr(store, "query_raw"):
-        return serialize_raw(store.query_raw(sparql, bindings), fmt, limits)
-    kind, data = store.query_bytes(sparql, bindings, timeout_s=limits.timeout_s)  # type: ignore[attr-defined]
-    if kind == "boolean":
-        value = ox.parse_query_results(data, ox.QueryResultsFormat.JSON)
-        return serialize_raw(value, fmt, limits)
-    count = data.count(b"\n") - (1 if kind == "solutions" else 0)
-    if limits.max_results is not None and count > limits.max_results:
-        raise QueryLimitError("size", f"result has more than {limits.max_results} rows/triples (the limit)")
-    if kind == "solutions":
+    """Run a query on any store and serialise it in ``fmt`` within ``limits``: the store
+    streams TSV / SPARQL-JSON / N-Triples into a sink that stops at a limit, and pyoxigraph
+    converts that to the asked format."""
+    return serialize(store.stream(sparql, bindings, timeout_s=limits.timeout_s), fmt, limits)
+
+
+def serialize(result: Stream, fmt: str, limits: Limits = Limits()) -> Serialized:
+    """A streamed result in ``fmt`` (json|xml|csv|tsv for solutions and booleans;
+    ttl|nt|xml|json(-ld) for graphs), stopped at ``limits``."""
+    if result.kind == "boolean":
+        rf = _pick(SOLUTION_FORMATS, fmt, "an ASK result")
+        sink = _Sink(Limits(), header_lines=0)
+        result.write_to(sink)
+        value = ox.parse_query_results(sink.data, ox.QueryResultsFormat.JSON)
+        return Serialized(value.serialize(format=rf), rf.media_type, "boolean", 1)
+    if result.kind == "solutions":
         _pick(SOLUTION_FORMATS, fmt, "SELECT results")
-        return solutions_from_tsv(data, fmt, count)
+        sink = _Sink(limits, header_lines=1)
+        result.write_to(sink)
+        return solutions_from_tsv(sink.data, fmt, max(sink.lines, 0))
     _pick(GRAPH_FORMATS, fmt, "CONSTRUCT/DESCRIBE results")
-    return graph_from_ntriples(data, fmt, count)
+    sink = _Sink(limits, header_lines=0)
+    result.write_to(sink)
+    return graph_from_ntriples(sink.data, fmt, sink.lines)
 
 
 def compact(term: Term | None) -> str:

@@ -49,7 +49,7 @@ from bimloc.query import results as R
 from bimloc.query import sandbox
 from bimloc.query.httpedge import SameOrigin, SecurityHeaders
 from bimloc.query.index import map_index
-from bimloc.query.store import EmbeddedStore, GraphStore
+from bimloc.query.store import GraphStore
 from bimloc.query.webapp import web_routes
 from bimloc.query.workers import PoolConfig, QueryPool, WorkerError
 
@@ -150,7 +150,7 @@ class Endpoint:
     the query worker pool for users' SPARQL, threads for bimloc's own queries, a write lock."""
 
     def __init__(self, store: GraphStore, cfg: ServerConfig) -> None:
-        if not isinstance(store, EmbeddedStore) or store.location == ":memory:" or store.read_only:
+        if store.generation is None or store.location == ":memory:" or store.read_only:
             raise BimlocError(
                 "the endpoint serves an on-disk store it owns read-write (its query workers open it read-only)"
             )
@@ -184,7 +184,7 @@ class Endpoint:
         return header, data
 
     def generation(self) -> int:
-        return int(getattr(self.store, "generation", 0))
+        return int(self.store.generation or 0)
 
     # -- updates: checked in a worker, run here ----------------------------------------------
     def parse_update(self, text: str) -> bool:
@@ -431,7 +431,7 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
   OPTIONAL { ?f blc:inStorey ?storey ; a blc:ObjectFeatureRepresentation }
 } GROUP BY ?storey ?label ?crs ?elevation ORDER BY ?elevation ?label"""
         )
-        rows = await ep.run_local(lambda _l: ep.store.query(q))
+        rows = await ep.run_local(lambda _l: ep.store.select(q))
         out = [
             {
                 k: (float(v.value) if k == "elevation" else int(v.value) if k == "features" else v.value)

@@ -1,56 +1,123 @@
-"""Stores behind one small interface, so every layer above speaks SPARQL and RDF terms only.
+"""Stores behind one interface, so every layer above speaks SPARQL and RDF terms only.
 
 Results use pyoxigraph terms (``NamedNode``, ``Literal``, ``BlankNode``) whatever the backend:
-a SELECT gives a list of ``{variable: term}`` rows, ASK a bool, CONSTRUCT/DESCRIBE a list of
-triples. Values that come from users are always passed as ``bindings`` (terms), never spliced.
+:meth:`GraphStore.select` gives ``{variable: term}`` rows, :meth:`~GraphStore.ask` a bool,
+:meth:`~GraphStore.construct` triples, and :meth:`~GraphStore.stream` the serialised result for
+the endpoint. Values that come from users are always passed as ``bindings`` (terms), never
+spliced. :meth:`~GraphStore.commit` is the one way a model's graphs become visible: the store
+writes the catalog entry as the commit marker and undoes a half-done commit when it reopens.
 """
 
 from __future__ import annotations
 
 import re
 import uuid
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 import pyoxigraph as ox
 
-from bimloc import ontology as O
 from bimloc.errors import BimlocError, StoreBusyError
-from bimloc.query.sparqltext import describe_syntax_error
+from bimloc.query import commit
+from bimloc.query.commit import STAGING
+from bimloc.query.sparqltext import describe_syntax_error, query_form
 
 Term = ox.NamedNode | ox.Literal | ox.BlankNode
 Row = dict[str, Term]
-Result = list[Row] | bool | list[ox.Triple]
-STAGING = "urn:bimloc:staging:"
-# Catalog link from a model to a graph a first ingest is still loading (see ``recover``).
-PENDING_GRAPH = ox.NamedNode(O.PENDING_GRAPH)
-_CATALOG = ox.NamedNode(O.CATALOG_GRAPH)
-_COMPLETE = ox.NamedNode(O.COMPLETE)
+Bindings = Mapping[str, Term] | None
+ResultKind = Literal["solutions", "boolean", "graph"]
+
+
+class Writable(Protocol):
+    """Where a result is streamed to (a file, or a sink that stops at a limit by raising)."""
+
+    def write(self, chunk: bytes, /) -> int: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Stream:
+    """A query result not yet serialised. ``write_to(out)`` writes it in the interchange
+    format of its kind: solutions as SPARQL TSV, a boolean as SPARQL JSON, a graph as
+    N-Triples (all lossless), chunk by chunk, so ``out`` can stop a large result early."""
+
+    kind: ResultKind
+    write_to: Callable[[Writable], None]
 
 
 @runtime_checkable
 class GraphStore(Protocol):
-    """What every backend offers. ``location`` is the path or URL it was opened from."""
+    """What every backend offers. ``location`` is the path or URL it was opened from.
+
+    The default graph of a query is the union of all graphs (the models and the map live in
+    named graphs). Queries of the wrong form for the method (an ASK given to ``select``) are
+    refused with a :class:`BimlocError`."""
 
     location: str
+    read_only: bool  # writes are refused (a snapshot of a store another process owns)
 
-    def query(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> Result: ...
+    @property
+    def generation(self) -> int | None:
+        """A counter bumped by every write, when this process owns the store (every write goes
+        through this object, and :meth:`quads` scans are in-process and cheap); ``None`` when
+        others may write it (a remote endpoint): caches then ask the data for a version."""
+        ...
 
-    def update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None: ...
+    def select(self, sparql: str, bindings: Bindings = None) -> list[Row]:
+        """Rows of a SELECT; an unbound variable is absent from its row."""
+        ...
 
-    def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
-        """Atomically replace each named graph by the given serialised triples."""
+    def ask(self, sparql: str, bindings: Bindings = None) -> bool: ...
+
+    def construct(self, sparql: str, bindings: Bindings = None) -> list[ox.Triple]:
+        """Triples of a CONSTRUCT or DESCRIBE."""
+        ...
+
+    def stream(self, sparql: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
+        """Any query form, for serialising with limits (:mod:`bimloc.query.results`)."""
+        ...
+
+    def quads(
+        self,
+        subject: Term | None = None,
+        predicate: ox.NamedNode | None = None,
+        obj: Term | None = None,
+        graph: ox.NamedNode | None = None,
+    ) -> Iterator[ox.Quad]:
+        """The quads matching a pattern (``None`` matches anything) in any named graph, or in
+        ``graph``."""
+        ...
+
+    def update(self, sparql: str, bindings: Bindings = None) -> None:
+        """One SPARQL Update request, applied atomically."""
+        ...
+
+    def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
+        """Add a serialised RDF file in one transaction (to ``graph`` if it holds triples)."""
         ...
 
     def add_quads(self, quads: Iterable[ox.Quad]) -> None:
-        """Add quads in one transaction."""
+        """Add quads (one transaction on an embedded store)."""
+        ...
+
+    def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
+        """Replace each named graph by the given serialised triples; readers see all the old
+        graphs or all the new ones."""
+        ...
+
+    def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
+        """Make ``graphs`` (graph IRI -> N-Triples) the content of the catalogued ``subject``
+        and ``entry`` (N-Triples, its ``CATALOG_GRAPH`` record with ``blc:complete``) its
+        record, so that the subject is listed exactly when its graphs are complete. Returns
+        how: "bulk" (first commit), "diff" (one update of the difference) or "remote"."""
         ...
 
     def close(self) -> None: ...
 
 
-def _bind(bindings: Mapping[str, Term] | None) -> dict[ox.Variable, Term] | None:
+def bind(bindings: Bindings) -> dict[ox.Variable, Term] | None:
+    """``{"name": term}`` as pyoxigraph ``substitutions``."""
     if not bindings:
         return None
     return {ox.Variable(k.lstrip("?$")): v for k, v in bindings.items()}
@@ -69,38 +136,55 @@ def rows(solutions: ox.QuerySolutions) -> list[Row]:
     return out
 
 
-def _materialise(res: ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples) -> Result:
-    # A pyoxigraph result holds the store open and may only be dropped on the thread that made
-    # it; as a parameter here it dies with this frame, even if a caller's frame is kept alive
-    # (a stored traceback), which would otherwise hold it and drop it later on another thread.
-    if isinstance(res, ox.QuerySolutions):
-        return rows(res)
-    if isinstance(res, ox.QueryBoolean):
-        return bool(res)
-    return list(res)
+def wrong_form(expected: str, sparql: str) -> BimlocError:
+    return BimlocError(f"expected a {expected} query, got {query_form(sparql)}")
+
+
+def move(staging: str, graph: str) -> str:
+    """The update that makes ``staging`` the content of ``graph``."""
+    return f"DROP SILENT GRAPH <{graph}> ; MOVE SILENT GRAPH <{staging}> TO GRAPH <{graph}>"
+
+
+def staged_swap(
+    graphs: Mapping[str, bytes], put: Callable[[str, bytes], None], swap: Callable[[str, str], str] = move
+) -> str:
+    """Put each graph under a fresh staging name (``put(name, data)``) and return the ONE
+    update that swaps them all in (``swap(staging, graph)`` each); a crash before the swap
+    leaves only staging graphs, which a reopened store drops."""
+    staged = {}
+    for g, data in graphs.items():
+        s = f"{STAGING}{uuid.uuid4().hex}"
+        put(s, data)
+        staged[g] = s
+    return " ;\n".join(swap(s, g) for g, s in staged.items())
 
 
 class EmbeddedStore:
     """An on-disk (or, with ``path=None``, in-memory) pyoxigraph store owned by this process.
 
     pyoxigraph takes an exclusive lock on a read-write store: a second writer fails, and we say
-    so as :class:`StoreBusyError` (go through the owner, e.g. ``bimloc serve``)."""
+    so as :class:`StoreBusyError` (go through the owner, e.g. ``bimloc serve``). Every
+    read-write open undoes what a writer killed mid-commit left (:mod:`bimloc.query.commit`).
+    ``functions`` are SPARQL extension functions (IRI -> callable on terms)."""
 
-    def __init__(self, path: str | Path | None = None, read_only: bool = False) -> None:
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        read_only: bool = False,
+        functions: Mapping[ox.NamedNode, Callable[..., Term | None]] | None = None,
+    ) -> None:
         self.location = str(path) if path is not None else ":memory:"
         self.read_only = read_only and path is not None
-        self.custom_functions: dict[ox.NamedNode, object] = {}
-        # Bumped on every write made through this object, so caches (the spatial index) know
-        # when to refresh; one process owns a store, so this sees every write.
-        self.generation = 0
+        self._functions = dict(functions or {})
+        self._generation = 0
         try:
             if path is None:
-                self.store = ox.Store()
+                self._store = ox.Store()
             elif read_only:
-                self.store = ox.Store.read_only(str(path))
+                self._store = ox.Store.read_only(str(path))
             else:
                 Path(path).mkdir(parents=True, exist_ok=True)
-                self.store = ox.Store(str(path))
+                self._store = ox.Store(str(path))
         except OSError as exc:
             text = str(exc)
             if "lock" in text.lower():
@@ -111,91 +195,108 @@ class EmbeddedStore:
                 ) from None
             raise BimlocError(f"cannot open store: {text}", path) from None
         if path is not None and not read_only:
-            self.recover()
+            commit.recover(self._store)
+
+    @property
+    def generation(self) -> int:
+        return self._generation
+
+    def add_functions(self, table: Mapping[ox.NamedNode, Callable[..., Term | None]]) -> None:
+        """Register SPARQL extension functions (IRI -> callable on terms) for later queries."""
+        self._functions.update(table)
 
     # -- reading ---------------------------------------------------------------------------
-    def query(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> Result:
-        return _materialise(self.query_raw(sparql, bindings))
-
-    def query_raw(
-        self, sparql: str, bindings: Mapping[str, Term] | None = None
+    def _query(
+        self, sparql: str, bindings: Bindings
     ) -> ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples:
-        """pyoxigraph's own lazy result, for streaming serialisation with limits (``results``).
-        The default graph is the union of all graphs: the map and models live in named graphs."""
         try:
-            return self.store.query(
+            return self._store.query(
                 sparql,
-                substitutions=_bind(bindings),
-                custom_functions=self.custom_functions or None,
+                substitutions=bind(bindings),
+                custom_functions=self._functions or None,
                 use_default_graph_as_union=True,
             )
         except SyntaxError as exc:
             raise BimlocError(describe_syntax_error(exc, sparql)) from None
 
+    # A pyoxigraph result holds the store open and may only be dropped on the thread that made
+    # it: each method below consumes it before returning, so no caller's frame keeps it.
+    def select(self, sparql: str, bindings: Bindings = None) -> list[Row]:
+        res = self._query(sparql, bindings)
+        if not isinstance(res, ox.QuerySolutions):
+            raise wrong_form("SELECT", sparql)
+        return rows(res)
+
+    def ask(self, sparql: str, bindings: Bindings = None) -> bool:
+        res = self._query(sparql, bindings)
+        if not isinstance(res, ox.QueryBoolean):
+            raise wrong_form("ASK", sparql)
+        return bool(res)
+
+    def construct(self, sparql: str, bindings: Bindings = None) -> list[ox.Triple]:
+        res = self._query(sparql, bindings)
+        if not isinstance(res, ox.QueryTriples):
+            raise wrong_form("CONSTRUCT or DESCRIBE", sparql)
+        return list(res)
+
+    def stream(self, sparql: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
+        res = self._query(sparql, bindings)
+        if isinstance(res, ox.QuerySolutions):
+            return Stream("solutions", lambda out: res.serialize(out, ox.QueryResultsFormat.TSV))
+        if isinstance(res, ox.QueryBoolean):
+            data = res.serialize(format=ox.QueryResultsFormat.JSON)
+            return Stream("boolean", lambda out: out.write(data))
+        return Stream("graph", lambda out: res.serialize(out, ox.RdfFormat.N_TRIPLES))
+
+    def quads(
+        self,
+        subject: Term | None = None,
+        predicate: ox.NamedNode | None = None,
+        obj: Term | None = None,
+        graph: ox.NamedNode | None = None,
+    ) -> Iterator[ox.Quad]:
+        return self._store.quads_for_pattern(subject, predicate, obj, graph)
+
     # -- writing ---------------------------------------------------------------------------
-    def update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None:
+    def update(self, sparql: str, bindings: Bindings = None) -> None:
         # pyoxigraph's update() has no ``substitutions``: each bound variable is replaced by the
         # term as pyoxigraph itself serialises it (escaped N-Triples syntax), never by user text.
         for name, term in (bindings or {}).items():
             sparql = re.sub(rf"[?$]{re.escape(name.lstrip('?$'))}\b", lambda _m, t=term: str(t), sparql)
         try:
-            self.store.update(sparql, custom_functions=self.custom_functions or None)
-            self.generation += 1
+            self._store.update(sparql, custom_functions=self._functions or None)
+            self._generation += 1
         except SyntaxError as exc:
             raise BimlocError(describe_syntax_error(exc, sparql)) from None
 
     def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
         # Each load() is its own transaction, so graphs are staged under temporary names and then
-        # swapped in by one multi-operation update (SPARQL Update requests are atomic here). A
-        # crash before the swap leaves only staging graphs, which ``drop_staging`` removes.
-        staged = {}
-        for g, data in graphs.items():
-            s = f"{STAGING}{uuid.uuid4().hex}"
-            self.store.load(data, format=fmt, to_graph=ox.NamedNode(s))
-            staged[g] = s
-        ops = [f"DROP SILENT GRAPH <{g}> ; MOVE SILENT GRAPH <{s}> TO GRAPH <{g}>" for g, s in staged.items()]
-        self.store.update(" ;\n".join(ops))
-        self.store.flush()
-        self.generation += 1
+        # swapped in by one multi-operation update (SPARQL Update requests are atomic here).
+        swap = staged_swap(
+            graphs, lambda s, data: self._store.load(data, format=fmt, to_graph=ox.NamedNode(s))
+        )
+        self._store.update(swap)
+        self._store.flush()
+        self._generation += 1
 
-    def drop_staging(self) -> None:
-        """Remove staging graphs left by a crash mid-ingest (they were never visible as data)."""
-        for g in list(self.store.named_graphs()):
-            if isinstance(g, ox.NamedNode) and g.value.startswith(STAGING):
-                self.store.remove_graph(g)
-
-    def recover(self) -> None:
-        """Undo what a writer killed mid-commit left (run by every read-write open): staging
-        graphs, and the graphs of a first ingest that never got its catalog entry (it names
-        them with ``PENDING_GRAPH`` before bulk-loading them; they were never listed)."""
-        self.drop_staging()
-        for q in list(self.store.quads_for_pattern(None, PENDING_GRAPH, None, _CATALOG)):
-            if next(iter(self.store.quads_for_pattern(q.subject, _COMPLETE, None, _CATALOG)), None) is None:
-                self.store.remove_graph(q.object)
-            self.store.remove(q)
+    def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
+        try:
+            return commit.commit_embedded(self._store, subject, graphs, entry)
+        finally:
+            self._generation += 1  # caches (spatial index) key on it
 
     def add_quads(self, quads: Iterable[ox.Quad]) -> None:
-        self.store.extend(quads)
-        self.generation += 1
+        self._store.extend(quads)
+        self._generation += 1
 
     def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
-        """Add a serialised RDF file in one transaction (to ``graph`` if it holds triples)."""
         try:
-            self.store.load(data, format=fmt, to_graph=ox.NamedNode(graph) if graph else None)
+            self._store.load(data, format=fmt, to_graph=ox.NamedNode(graph) if graph else None)
         except SyntaxError as exc:
             raise BimlocError(f"not valid {fmt.name}: {exc}") from None
-        self.generation += 1
+        self._generation += 1
 
     def close(self) -> None:
         if not self.read_only:  # a read-only store cannot flush
-            self.store.flush()
-        del self.store
-
-
-def open_store(location: str | Path | None, read_only: bool = False) -> GraphStore:
-    """``http(s)://...`` -> a remote SPARQL 1.1 endpoint; anything else -> an on-disk store."""
-    if location is not None and str(location).startswith(("http://", "https://")):
-        from bimloc.query.remote import RemoteStore
-
-        return RemoteStore(str(location))
-    return EmbeddedStore(location, read_only=read_only)
+            self._store.flush()
+        del self._store

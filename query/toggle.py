@@ -151,8 +151,7 @@ def switch(
 def select(store: GraphStore, selection: Selection) -> list[str]:
     """Feature IRIs matching a selection."""
     text = f"{O.sparql_prefixes()}SELECT DISTINCT ?feature ?ifcClass WHERE {{\n  ?feature a blc:ObjectFeatureRepresentation .\n  {selection.pattern()}\n}}"
-    rows = store.query(text, selection.bindings())
-    assert isinstance(rows, list)
+    rows = store.select(text, selection.bindings())
     return sorted({r["feature"].value for r in rows})
 
 
@@ -180,11 +179,10 @@ def _apply(
 
 def affected(store: GraphStore, activity: str) -> tuple[str, ...]:
     # pyoxigraph substitutes only projected variables: ?act is projected on purpose.
-    rows = store.query(
+    rows = store.select(
         f"SELECT ?act ?f WHERE {{ GRAPH <{O.TOGGLE_GRAPH}> {{ ?act <{AFFECTED}> ?f }} }} ORDER BY ?f",
         {"act": ox.NamedNode(activity)},
     )
-    assert isinstance(rows, list)
     return tuple(r["f"].value for r in rows)
 
 
@@ -207,8 +205,7 @@ SELECT ?act ?action ?sensor ?agentName ?time (COUNT(?f) AS ?n) ?undoes ?undoneBy
 
 def history(store: GraphStore) -> list[dict[str, Term]]:
     """Every recorded switch, newest first."""
-    rows = store.query(_HISTORY)
-    assert isinstance(rows, list)
+    rows = store.select(_HISTORY)
     return rows
 
 
@@ -255,8 +252,7 @@ def list_features(
     perceivable at all (the ontology's rules never made them so)."""
     sel = selection if selection and (selection.iris or selection.ifc_class or selection.where) else None
     text = _LIST.replace("SELECTION", sel.pattern() if sel else "")
-    rows = store.query(text, {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))})
-    assert isinstance(rows, list)
+    rows = store.select(text, {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))})
     first: dict[str, dict[str, Term]] = {}
     for r in rows:  # a corner represents several elements: one row per feature
         first.setdefault(r["feature"].value, r)

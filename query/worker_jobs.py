@@ -19,19 +19,20 @@ import pyoxigraph as ox
 from bimloc.errors import BimlocError
 from bimloc.query import guard
 from bimloc.query import results as R
-from bimloc.query.store import EmbeddedStore
+from bimloc.query.geosparql import GeoSparqlStore
+from bimloc.query.store import Bindings, EmbeddedStore, GraphStore, Row, Stream
 from bimloc.query.workers import encode
 
 
 class _Checked:
-    """A pyoxigraph store whose ``query`` first checks the exact text pyoxigraph will parse
-    (after bimloc's GeoSPARQL rewrite), so no rewrite can slip a ``SERVICE`` past the guard."""
+    """A store whose queries first check the exact text pyoxigraph will parse (after bimloc's
+    GeoSPARQL rewrite, which wraps this), so no rewrite can slip a ``SERVICE`` past the guard."""
 
-    def __init__(self, inner: ox.Store, policy: dict[str, Any]) -> None:
+    def __init__(self, inner: EmbeddedStore, policy: dict[str, Any]) -> None:
         self._inner = inner
         self._policy = policy
 
-    def query(self, text: str, **kw: Any) -> Any:
+    def _check(self, text: str) -> str:
         guard.check_depth(text, self._policy["max_depth"])
         guard.refuse_remote_access(
             text,
@@ -39,7 +40,19 @@ class _Checked:
             allow_load=self._policy["allow_load"],
             allow_service=self._policy["allow_service"],
         )
-        return self._inner.query(text, **kw)
+        return text
+
+    def select(self, text: str, bindings: Bindings = None) -> list[Row]:
+        return self._inner.select(self._check(text), bindings)
+
+    def ask(self, text: str, bindings: Bindings = None) -> bool:
+        return self._inner.ask(self._check(text), bindings)
+
+    def construct(self, text: str, bindings: Bindings = None) -> list[ox.Triple]:
+        return self._inner.construct(self._check(text), bindings)
+
+    def stream(self, text: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
+        return self._inner.stream(self._check(text), bindings, timeout_s)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
@@ -52,20 +65,13 @@ class _Snapshot:
         self.location = location
         self.policy = policy
         self.generation: int | None = None
-        self.store: EmbeddedStore | None = None
+        self.store: GraphStore | None = None
 
-    def at(self, generation: int) -> EmbeddedStore:
+    def at(self, generation: int) -> GraphStore:
         if self.store is None or generation != self.generation:
             self.drop()
-            s = EmbeddedStore(self.location, read_only=True)
-            s.store = _Checked(s.store, self.policy)  # type: ignore[assignment]
-            try:
-                from bimloc.query.geosparql import install
-            except ImportError:
-                pass
-            else:
-                install(s)
-            self.store, self.generation = s, generation
+            checked = _Checked(EmbeddedStore(self.location, read_only=True), self.policy)
+            self.store, self.generation = GeoSparqlStore(checked), generation  # type: ignore[arg-type]
         return self.store
 
     def drop(self) -> None:
@@ -79,12 +85,12 @@ def _query(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]
     guard.check_depth(text, snap.policy["max_depth"])  # before the rewrite's own parsing
     store = snap.at(int(job["generation"]))
     limits = R.Limits.of(job["timeout_s"], job["max_results"])
-    raw = store.query_raw(text)
-    kind = "graph" if isinstance(raw, ox.QueryTriples) else "solutions"
+    result = store.stream(text)
+    kind = "graph" if result.kind == "graph" else "solutions"
     fmt = job["formats"].get(kind)
     if fmt is None:
         return {"status": 406, "message": job["refusals"][kind]}, b""
-    ser = R.serialize_raw(raw, fmt, limits)
+    ser = R.serialize(result, fmt, limits)
     return {"status": 200, "media_type": ser.media_type, "kind": ser.kind, "count": ser.count}, ser.data
 
 

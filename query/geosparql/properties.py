@@ -172,18 +172,20 @@ _RULES = [
 ]
 
 
-def rdfs_closure(store, max_rounds: int = 20) -> int:
+def rdfs_closure(store: GraphStore, max_rounds: int = 20) -> int:
     """Materialise RDFS subclass/subproperty/domain/range entailments (with the GeoSPARQL
-    schema) in the default graph of an embedded store; returns the triples added."""
-    raw: ox.Store = store.store
-    raw.load(GEOSPARQL_SCHEMA.encode(), format=ox.RdfFormat.TURTLE)
-    before = len(raw)
+    schema) in the default graph of a store; returns the triples added (each rule inserts only
+    triples not yet in any graph, so the count of the union grows by exactly those)."""
+
+    def count() -> int:
+        return int(store.select("SELECT (COUNT(*) AS ?n) WHERE { ?s ?p ?o }")[0]["n"].value)
+
+    store.load(GEOSPARQL_SCHEMA.encode(), ox.RdfFormat.TURTLE)
+    before = count()
     for _ in range(max_rounds):
-        n = len(raw)
+        n = count()
         for rule in _RULES:
-            raw.update(rule)
-        if len(raw) == n:
+            store.update(rule)
+        if count() == n:
             break
-    if hasattr(store, "generation"):
-        store.generation += 1
-    return len(raw) - before
+    return count() - before

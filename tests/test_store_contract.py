@@ -1,0 +1,124 @@
+"""One contract for every store: embedded, embedded with GeoSPARQL, and a real Fuseki (remote).
+
+Each test runs on all three and checks what layers above rely on: typed results per query form,
+bindings as terms, pattern scans, the write paths, the generation and the commit marker."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pyoxigraph as ox
+import pytest
+
+from bimloc import ontology
+from bimloc.errors import BimlocError
+from bimloc.query.geosparql import GeoSparqlStore
+from bimloc.query.results import evaluate
+from bimloc.query.store import EmbeddedStore, GraphStore
+
+G1, G2 = "urn:contract:g1", "urn:contract:g2"
+SUBJECT = "urn:contract:model"
+LABEL = ox.NamedNode(ontology.RDFS + "label")
+
+
+@pytest.fixture(params=["embedded", "geosparql", "remote"])
+def store(request: pytest.FixtureRequest, tmp_path) -> Iterator[GraphStore]:
+    if request.param == "remote":
+        from bimloc.query.remote import RemoteStore
+
+        s: GraphStore = RemoteStore(request.getfixturevalue("fuseki").url)
+    elif request.param == "geosparql":
+        s = GeoSparqlStore(EmbeddedStore(None))
+    else:
+        s = EmbeddedStore(tmp_path / "store")
+    s.update(f"DROP SILENT GRAPH <{G1}> ; DROP SILENT GRAPH <{G2}>")
+    s.update(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ <{SUBJECT}> ?p ?o }} }}")
+    yield s
+    s.update(f"DROP SILENT GRAPH <{G1}> ; DROP SILENT GRAPH <{G2}>")
+    s.update(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ <{SUBJECT}> ?p ?o }} }}")
+    s.close()
+
+
+def nt(*labels: str) -> bytes:
+    return "".join(f'<urn:contract:s{i}> <{LABEL.value}> "{x}" .\n' for i, x in enumerate(labels)).encode()
+
+
+def labels(store: GraphStore, graph: str) -> list[str]:
+    rows = store.select(
+        "SELECT ?l ?g WHERE { GRAPH ?g { ?s ?p ?l } } ORDER BY ?l", {"g": ox.NamedNode(graph)}
+    )
+    return [r["l"].value for r in rows]
+
+
+def test_each_query_form_has_its_own_typed_method(store: GraphStore) -> None:
+    store.load(nt("a", "b"), ox.RdfFormat.N_TRIPLES, G1)
+    assert labels(store, G1) == ["a", "b"]
+    assert store.ask("ASK { GRAPH ?g { ?s ?p 'a' } }", {"g": ox.NamedNode(G1)}) is True
+    triples = store.construct(f"CONSTRUCT {{ ?s ?p ?o }} WHERE {{ GRAPH <{G1}> {{ ?s ?p ?o }} }}")
+    assert sorted(t.object.value for t in triples) == ["a", "b"]
+    assert all(isinstance(t, ox.Triple) for t in triples)
+    with pytest.raises(BimlocError, match="expected a SELECT query, got ASK"):
+        store.select("ASK { ?s ?p ?o }")
+    with pytest.raises(BimlocError, match="expected a ASK query, got SELECT"):
+        store.ask("SELECT * WHERE { ?s ?p ?o }")
+
+
+def test_a_bound_value_is_a_term_never_syntax(store: GraphStore) -> None:
+    store.load(nt("a"), ox.RdfFormat.N_TRIPLES, G1)
+    hostile = ox.Literal(f'x" }} }} ; DROP GRAPH <{G1}> ; #')
+    assert store.select("SELECT ?s ?l WHERE { ?s ?p ?l }", {"l": hostile}) == []
+    store.update(f"INSERT {{ GRAPH <{G1}> {{ <urn:contract:x> <{LABEL.value}> ?l }} }} WHERE {{}}", {"l": hostile})
+    assert labels(store, G1) == ["a", hostile.value]
+
+
+def test_pattern_scans_and_writes(store: GraphStore) -> None:
+    before = store.generation
+    store.add_quads([ox.Quad(ox.NamedNode("urn:contract:q"), LABEL, ox.Literal("q"), ox.NamedNode(G2))])
+    found = list(store.quads(None, LABEL, ox.Literal("q"), ox.NamedNode(G2)))
+    assert found == [ox.Quad(ox.NamedNode("urn:contract:q"), LABEL, ox.Literal("q"), ox.NamedNode(G2))]
+    assert list(store.quads(ox.NamedNode("urn:contract:q"), None, None, ox.NamedNode(G1))) == []
+    if before is None:
+        assert store.generation is None  # another process may write: no counter to trust
+    else:
+        assert store.generation > before
+
+
+def test_replace_graphs_swaps_all_and_leaves_no_staging(store: GraphStore) -> None:
+    store.load(nt("old"), ox.RdfFormat.N_TRIPLES, G1)
+    store.replace_graphs({G1: nt("new1"), G2: nt("new2")})
+    assert labels(store, G1) == ["new1"] and labels(store, G2) == ["new2"]
+    graphs = {r["g"].value for r in store.select("SELECT DISTINCT ?g WHERE { GRAPH ?g { ?s ?p ?o } }")}
+    assert not any(g.startswith("urn:bimloc:staging:") for g in graphs)
+
+
+def test_commit_lists_the_subject_with_its_latest_graphs(store: GraphStore) -> None:
+    complete = ox.NamedNode(ontology.COMPLETE)
+    entry = f'<{SUBJECT}> <{complete.value}> "true"^^<{ontology.XSD}boolean> .\n'.encode()
+    listed = f"ASK {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ <{SUBJECT}> <{complete.value}> true }} }}"
+    first = store.commit(SUBJECT, {G1: nt("first")}, entry)
+    assert store.ask(listed) and labels(store, G1) == ["first"]
+    second = store.commit(SUBJECT, {G1: nt("second", "more")}, entry)
+    assert labels(store, G1) == ["more", "second"]
+    assert (first, second) in (("bulk", "diff"), ("remote", "remote"))
+    pending = ox.NamedNode(ontology.PENDING_GRAPH)
+    assert list(store.quads(None, pending, None, None)) == []
+
+
+@pytest.mark.parametrize(
+    ("query", "fmt", "kind"),
+    [
+        ("SELECT ?l WHERE { GRAPH <urn:contract:g1> { ?s ?p ?l } } ORDER BY ?l", "json", "solutions"),
+        ("ASK { GRAPH <urn:contract:g1> { ?s ?p 'b' } }", "xml", "boolean"),
+        ("CONSTRUCT { ?s ?p ?l } WHERE { GRAPH <urn:contract:g1> { ?s ?p ?l } }", "nt", "graph"),
+    ],
+)
+def test_streamed_results_serialise_alike(store: GraphStore, query: str, fmt: str, kind: str) -> None:
+    store.load(nt("a", "b"), ox.RdfFormat.N_TRIPLES, G1)
+    ser = evaluate(store, query, fmt)
+    assert ser.kind == kind
+    if kind == "solutions":
+        assert ser.count == 2 and b'"a"' in ser.data and b'"b"' in ser.data
+    elif kind == "boolean":
+        assert b"<boolean>true</boolean>" in ser.data
+    else:
+        assert ser.count == 2 and len(list(ox.parse(ser.data, ox.RdfFormat.N_TRIPLES))) == 2
