@@ -44,7 +44,7 @@ def _load(store, bench: Path, entailment: bool = False) -> None:
     (bimloc reasons no RDFS on the fly; the queries marked ``# INFERENCE`` need it)."""
     from bimloc.query.geosparql.properties import rdfs_closure
 
-    store.store.load(path=str(bench / "gsb_dataset" / "dataset.rdf"), format=ox.RdfFormat.RDF_XML)
+    store.load((bench / "gsb_dataset" / "dataset.rdf").read_bytes(), ox.RdfFormat.RDF_XML)
     if entailment:
         rdfs_closure(store)
 
@@ -52,23 +52,28 @@ def _load(store, bench: Path, entailment: bool = False) -> None:
 def load_embedded(bench: Path, entailment: bool = False, rewrite: bool = True):
     """An in-memory store with the dataset and bimloc's GeoSPARQL installed (``rewrite``:
     topology properties and index-backed filters, as ``bimloc serve`` runs)."""
-    from bimloc.query.geosparql import install
+    from bimloc.query.geosparql import GeoSparqlStore
     from bimloc.query.store import EmbeddedStore
 
-    store = EmbeddedStore(None)
+    store = GeoSparqlStore(EmbeddedStore(None), rewrite=rewrite)
     _load(store, bench, entailment)
-    install(store, rewrite=rewrite)
     return store
 
 
 def run(store, query_file: Path) -> list[Solution] | bool | str:
     from bimloc.errors import BimlocError
+    from bimloc.query.sparqltext import query_form
 
     try:
-        res = store.query(query_file.read_text())
+        text = query_file.read_text()
+        form = query_form(text)
+        if form == "ASK":
+            return store.ask(text)
+        if form == "SELECT":
+            return store.select(text)
     except (BimlocError, OSError, ValueError) as exc:
         return f"error: {exc}"
-    return res if isinstance(res, bool | list) else "error: not a SELECT/ASK result"
+    return "error: not a SELECT/ASK result"
 
 
 def score(store, entailed, bench: Path, verbose: bool = False) -> dict[str, list[bool]]:

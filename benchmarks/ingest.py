@@ -47,23 +47,22 @@ out = {"bytes": convert_to_file(open_ifc(src), "http://example.org/inst/", out_p
 """,
     "ingest": """
 from pathlib import Path
-from bimloc.ingest.cli import run_ingest
-import bimloc.ingest.catalog as catalog
-commit, store_cpu = catalog.commit_model, []
+from bimloc.ingest.pipeline import run_ingest
+from bimloc.query.store import EmbeddedStore
+commit, store_cpu = EmbeddedStore.commit, []
 def timed(*a):
     c = time.process_time()
     try:
         return commit(*a)
     finally:
         store_cpu.append(time.process_time() - c)
-catalog.commit_model = timed
+EmbeddedStore.commit = timed
 r = run_ingest(Path(sys.argv[1]), sys.argv[2])
 out = {"triples": sum(r.triples.values()), "timings": r.timings, "path": r.path, "store_cpu": store_cpu[0]}
 if len(sys.argv) > 3:  # dump what was written, for the floor job
-    from bimloc.query.store import open_store
     import pyoxigraph as ox
-    st = open_store(sys.argv[2], read_only=True)
-    Path(sys.argv[3]).write_bytes(ox.serialize(st.store, format=ox.RdfFormat.N_QUADS))
+    st = EmbeddedStore(sys.argv[2], read_only=True)
+    Path(sys.argv[3]).write_bytes(ox.serialize(list(st.quads()), format=ox.RdfFormat.N_QUADS))
 """,
     "floor": """
 import pyoxigraph as ox

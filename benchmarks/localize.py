@@ -302,9 +302,8 @@ def real_model_runs(paths: list[Path], length: float, with_amcl: bool) -> list[d
     """Ingest each model into a scratch store, take its storey with the most wall faces, and
     run the same scenario there (no glass/displacement by name: random clutter and walkers)."""
     from bimloc.errors import BimlocError
-    from bimloc.localizer.replay import min_face_length
     from bimloc.query import map as qmap
-    from bimloc.query.store import open_store
+    from bimloc.query.open import opened
 
     out = []
     for ifc in paths:
@@ -314,17 +313,14 @@ def real_model_runs(paths: list[Path], length: float, with_amcl: bool) -> list[d
             if err:
                 print(f"{ifc.name}: skipped, ingest failed: {err}")
                 continue
-            gs = open_store(st)
-            try:
-                rows = gs.query("PREFIX bot: <https://w3id.org/bot#> SELECT ?s WHERE { ?s a bot:Storey }")
+            with opened(st) as gs:
+                rows = gs.select("PREFIX bot: <https://w3id.org/bot#> SELECT ?s WHERE { ?s a bot:Storey }")
                 best = max(
                     (r["s"].value for r in rows),
                     key=lambda s: sum(f.kind == "wall_face" for f in qmap.storey_features(gs, s)),
                 )
                 feats = qmap.storey_features(gs, best)
-                min_face = min_face_length(gs, best)
-            finally:
-                gs.close()
+                min_face = qmap.min_face_length(gs, best)
             cfg = SimConfig(
                 trajectory=TrajectoryConfig(length=length),
                 odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),

@@ -32,7 +32,7 @@ import httpx
 import pyoxigraph as ox
 
 from bimloc import ontology as O
-from bimloc.query.geosparql import functions, install
+from bimloc.query.geosparql import GeoSparqlStore
 from bimloc.query.index import map_index
 from bimloc.query.map import near
 from bimloc.query.store import EmbeddedStore
@@ -110,7 +110,7 @@ def office_a(root: Path, n: int) -> Dataset | None:
         print(f"Office_A skipped: {OFFICE_A} not found")
         return None
     try:
-        from bimloc.ingest.cli import run_ingest
+        from bimloc.ingest.pipeline import run_ingest
     except ImportError as exc:
         print(f"Office_A skipped: ingest not available ({exc})")
         return None
@@ -131,8 +131,8 @@ def synthetic(root: Path, features: int, n: int) -> Dataset:
     c = campus(features)
     d = root / "campus"
     s = EmbeddedStore(d)
-    for g, data in c.ntriples.items():
-        s.store.bulk_load(data, format=ox.RdfFormat.N_TRIPLES, to_graph=ox.NamedNode(g))
+    subject = f"{O.BASE}model/campus"
+    s.commit(subject, c.ntriples, f"<{subject}> <{O.COMPLETE}> true .\n".encode())
     s.close()
     rng = random.Random(0)
     poses = [(rng.choice(c.storeys), rng.uniform(0, c.extent), rng.uniform(0, c.extent)) for _ in range(n)]
@@ -143,28 +143,23 @@ def synthetic(root: Path, features: int, n: int) -> Dataset:
 
 
 def embedded(ds: Dataset, reps_filter: int) -> dict[str, tuple[float, float]]:
-    s = EmbeddedStore(ds.store_dir)
-    install(s)
+    inner = EmbeddedStore(ds.store_dir)
+    s, unindexed = GeoSparqlStore(inner), GeoSparqlStore(inner, rewrite=False)
     t = time.perf_counter()
     near(s, *ds.poses[0])
     build = time.perf_counter() - t
     out = {"embedded near()": timed(lambda st, x, y: near(s, st, x, y, RADIUS), ds.poses)}
-    fns = functions()
     q = FILTER_QUERY.replace("UNIT", "uom:metre")
 
     def plain(st: str, x: float, y: float) -> object:
         b = {
-            ox.Variable("storey"): ox.NamedNode(st),
-            ox.Variable("sensor"): ox.NamedNode(O.LIDAR2D),
-            ox.Variable("pt"): ox.Literal(
-                f"<{_crs(s, st)}> POINT ({x} {y})", datatype=ox.NamedNode(O.WKT_LITERAL)
-            ),
-            ox.Variable("r"): ox.Literal(str(RADIUS), datatype=ox.NamedNode(O.XSD + "double")),
+            "storey": ox.NamedNode(st),
+            "sensor": ox.NamedNode(O.LIDAR2D),
+            "pt": ox.Literal(f"<{_crs(s, st)}> POINT ({x} {y})", datatype=ox.NamedNode(O.WKT_LITERAL)),
+            "r": ox.Literal(str(RADIUS), datatype=ox.NamedNode(O.XSD + "double")),
         }
         text = q.replace("SELECT ?f", "SELECT ?storey ?sensor ?pt ?r ?f")
-        return list(
-            s.store.query(text, substitutions=b, custom_functions=fns, use_default_graph_as_union=True)
-        )
+        return unindexed.select(text, b)
 
     out["embedded plain FILTER (baseline)"] = timed(plain, ds.poses[:reps_filter])
     print(f"  [{ds.name}] index build on first near(): {build * 1e3:.0f} ms")
@@ -177,7 +172,7 @@ _CRS: dict[str, str] = {}
 
 def _crs(store, storey: str) -> str:
     if storey not in _CRS:
-        rows = store.query(
+        rows = store.select(
             O.sparql_prefixes() + "SELECT ?storey ?c WHERE { ?storey blc:crs ?c }",
             {"storey": ox.NamedNode(storey)},
         )
@@ -212,7 +207,7 @@ def on_fuseki(ds: Dataset, reps: int) -> dict[str, tuple[float, float]]:
         print(f"  [{ds.name}] Fuseki skipped: {', '.join(missing_tools())} not on PATH")
         return {}
     src = EmbeddedStore(ds.store_dir, read_only=True)
-    nq = src.store.dump(format=ox.RdfFormat.N_QUADS)
+    nq = ox.serialize(list(src.quads()), format=ox.RdfFormat.N_QUADS)
     with Fuseki() as f:
         r = RemoteStore(f.url, timeout_s=1200)
         t = time.perf_counter()
@@ -221,7 +216,7 @@ def on_fuseki(ds: Dataset, reps: int) -> dict[str, tuple[float, float]]:
         q = FILTER_QUERY.replace("UNIT", "uom:degree")
 
         def geosparql(st: str, x: float, y: float) -> object:
-            return r.query(
+            return r.select(
                 q,
                 {
                     "storey": ox.NamedNode(st),

@@ -66,7 +66,7 @@ def _features(path, storey, O, open_ifc, build_map, storey_features, EmbeddedSto
     store = EmbeddedStore(None)
     store.replace_graphs({O.map_graph(mid): build_map(open_ifc(path), mid).ntriples})
     if storey is None:  # the storey with the most wall faces
-        rows = store.query(O.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
+        rows = store.select(O.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
         maps = [storey_features(store, r["s"].value) for r in rows]
         return max(maps, key=lambda fs: sum(f.kind == "wall_face" for f in fs))
     return storey_features(store, storey)

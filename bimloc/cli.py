@@ -21,7 +21,7 @@ app = typer.Typer(
 # Layers that register commands; each module exposes ``register(app: typer.Typer) -> None``.
 _LAYERS = (
     "bimloc.ingest.cli",
-    "bimloc.ingest.export",
+    "bimloc.query.export",
     "bimloc.query.cli",
     "bimloc.sim.cli",
     "bimloc.localizer.cli",

@@ -1,106 +1,17 @@
-"""``bimloc ingest``, ``bimloc ifcowl`` and ``bimloc models``: thin commands over the library.
-
-``run_ingest`` does all the work in memory first (open, ifcOWL, robot map) and touches the
-store only at the end, in :func:`bimloc.ingest.catalog.commit_model`, so a bad file or an error
-mid-way leaves the store exactly as it was.
-"""
+"""``bimloc ingest``, ``bimloc ifcowl`` and ``bimloc models``: thin commands over the library
+(:mod:`bimloc.ingest.pipeline`)."""
 
 from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
-
-
-@dataclass
-class IngestResult:
-    model_id: str
-    schema: str
-    triples: dict[str, int]  # graph IRI -> triples
-    summary: dict = field(default_factory=dict)  # from the robot map builder
-    seconds: float = 0.0
-    path: str = ""  # "bulk" or "diff" (see commit_model)
-    timings: dict[str, float] = field(default_factory=dict)  # stage -> seconds
-
-
-Progress = Callable[[str, int, int], None]  # (stage, done, total)
-
-
-def _robot_map(model, model_id: str, progress: Callable[[int, int], None] | None = None):
-    """The robot map of the model (a seam: tests put a fast stand-in here)."""
-    from bimloc.ingest.robotmap import build_map
-
-    return build_map(model, model_id, progress=progress)
-
-
-def run_ingest(
-    source: Path,
-    store_dir: str | Path,
-    model_id: str | None = None,
-    progress: Progress | None = None,
-) -> IngestResult:
-    from bimloc.ingest.catalog import commit_model, entry
-    from bimloc.ingest.ifcowl import convert
-    from bimloc.ingest.reader import open_ifc
-    from bimloc.query.store import open_store
-
-    t0 = time.perf_counter()
-    timings: dict[str, float] = {}
-
-    def lap(stage: str, start: float) -> float:
-        now = time.perf_counter()
-        timings[stage] = now - start
-        return now
-
-    model = open_ifc(source)
-    store = open_store(store_dir)  # before the work: a busy store is refused at once
-    try:
-        t = lap("open", t0)
-        mid = O.slug(model_id or source.stem)
-        stage = (
-            (lambda name: lambda done, total: progress(name, done, total))
-            if progress
-            else (lambda name: None)
-        )
-        with _wrong_entity_types(source):
-            graphs = {
-                O.ifcowl_graph(mid): convert(
-                    model, O.model_base(mid), source=source, progress=stage("ifcOWL")
-                )
-            }
-            t = lap("ifcowl", t)
-            result = _robot_map(model, mid, stage("robot map"))
-        t = lap("robot_map", t)
-        graphs[O.map_graph(mid)] = result.ntriples
-        counts = {g: data.count(b"\n") for g, data in graphs.items()}
-        schema = model.schema_identifier if hasattr(model, "schema_identifier") else model.schema
-        how = commit_model(store, mid, graphs, entry(mid, source, schema, counts))
-    finally:
-        store.close()
-    lap("store", t)
-    return IngestResult(mid, schema, counts, dict(result.summary), time.perf_counter() - t0, how, timings)
-
-
-@contextmanager
-def _wrong_entity_types(source: Path):
-    """A reference to an entity of the wrong type (``#12=IFCINDEXEDPOLYCURVE(#7,...)`` with #7 a
-    direction) parses, and fails only where the attribute is read, as ifcopenshell's
-    AttributeError "entity instance of type ... has no attribute": that is bad input."""
-    try:
-        yield
-    except (AttributeError, TypeError) as exc:
-        if "entity instance of type" not in str(exc):
-            raise
-        raise BimlocError(f"inconsistent IFC model: {exc}", source) from None
 
 
 @contextmanager
@@ -149,6 +60,8 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
+        from bimloc.ingest.pipeline import run_ingest
+
         with _progress() as bar:
             res = run_ingest(model, store, model_id, progress=bar)
         t = Table(title=f"ingested {res.model_id} ({res.schema}) in {res.seconds:.2f} s", show_header=False)
@@ -181,13 +94,10 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from bimloc.ingest.catalog import list_models
-        from bimloc.query.store import open_store
+        from bimloc.query.open import opened
 
-        st = open_store(store)
-        try:
+        with opened(store, read_only=True) as st:
             records = list_models(st)
-        finally:
-            st.close()
         if not records:
             typer.echo(f"no models in {store}")
             return

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated
 
@@ -51,114 +50,36 @@ def localize(
     ] = "mcap",
 ) -> None:
     """Track the robot through a bag against the storey's map; associations go to the graph."""
-    import dataclasses
-
-    import numpy as np
     from rich.progress import Progress
 
     from bimloc.errors import BimlocError
-    from bimloc.localizer.bag import BagReplay, mount_from_pose
+    from bimloc.localizer.bag import mount_from_pose
     from bimloc.localizer.config import load_config
-    from bimloc.localizer.replay import min_face_length, replay
-    from bimloc.localizer.writeback import RunWriter
-    from bimloc.query import map as qmap
-    from bimloc.query.store import open_store
-    from bimloc.rosbag import FORMATS
-    from bimloc.tum import write_tum
+    from bimloc.localizer.run import localize_bag, lost_at_start
 
-    if bag_format not in FORMATS:
-        raise BimlocError(f"unknown --format {bag_format!r} (use one of {', '.join(FORMATS)})")
     cfg = load_config(config)
-    kfs: list = []  # keyframes as they leave the horizon, for the flagged walls of --out-bag
-
-    def keyframe_done(kf) -> None:
-        writer.keyframe(kf)
-        if out_bag is not None:
-            kfs.append(kf)
-
     mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
-    with BagReplay(bag, scan_topic, odom_topic, mount) as replayer:
-        gs = open_store(store)
-        try:
-            storey_iri = qmap.resolve_storey(gs, storey)
-            min_face = min_face_length(gs, storey_iri)
-            rid = run_id or f"{bag.stem}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')}"
-            writer = RunWriter(
-                gs,
-                rid,
-                bag,
-                storey_iri,
-                dataclasses.asdict(cfg),
-                degenerate_sigma=cfg.horizon.degenerate_sigma,
-            )
-
-            def source(x: float, y: float, r: float):
-                return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
-
-            if not source(*initial_pose[:2], cfg.query_radius):
-                raise BimlocError(
-                    f"no perceivable map features within {cfg.query_radius} m of the initial pose {initial_pose[0]} {initial_pose[1]}"
-                )
-            with Progress(transient=True) as bar:
-                task = bar.add_task("localizing", total=replayer.count)
-                result = replay(
-                    replayer,
-                    source,
-                    np.array(initial_pose),
-                    min_face,
-                    cfg,
-                    keyframe_done,
-                    lambda n: bar.update(task, completed=n),
-                )
-            summary = _summary(result, writer.count)
-            writer.finish(summary)
-            map_features = qmap.storey_features(gs, storey_iri) if plot or out_bag else []
-        finally:
-            gs.close()
-    if trajectory:
-        from bimloc.localizer.covariance import covariance_path, write_covariances
-
-        write_tum(trajectory, result.times, result.poses)
-        if result.covariances is not None:
-            write_covariances(covariance_path(trajectory), result.times, result.covariances)
-    if plot:
-        from bimloc.localizer.plot import plot_run
-
-        plot_run(plot, map_features, result)
-    if out_bag:
-        from bimloc.localizer.ros.outbag import write_run_bag
-
-        write_run_bag(
-            out_bag, bag_format, bag, result, map_features, kfs,
-            covariances=result.covariances,
-            offset_flag=cfg.noise.offset_flag, scan_topic=scan_topic, odom_topic=odom_topic,
+    with Progress(transient=True) as bar:
+        task = bar.add_task("localizing", total=None)
+        run = localize_bag(
+            bag, store, storey, initial_pose, cfg,
+            scan_topic=scan_topic, odom_topic=odom_topic, mount=mount, run_id=run_id,
+            trajectory=trajectory, plot=plot, out_bag=out_bag, bag_format=bag_format,
+            progress=lambda n, total: bar.update(task, completed=n, total=total),
         )  # fmt: skip
+    result = run.result
     for e in result.events:
         typer.echo(f"bimloc: warning: scan {e.scan}: {e.kind}: {e.message}", err=True)
     typer.echo(
-        f"run {rid}: {len(result.poses)} poses, {len(result.detections)} detections, {writer.count} associations, "
+        f"run {run.run_id}: {len(result.poses)} poses, {len(result.detections)} detections, {run.associations} associations, "
         f"{result.seconds:.1f} s for {result.duration:.1f} s of data ({result.realtime_factor:.0f}x real time, "
         f"{result.cpu_realtime_factor:.0f}x per CPU second)"
     )
-    if any(e.kind in ("initial-pose",) for e in result.events) and not any(
-        e.kind == "relocalised" for e in result.events
-    ):
+    if lost_at_start(result):
         raise BimlocError(
             "the initial pose does not match the map (off by more than a metre?); the trajectory is not trustworthy",
             bag,
         )
-
-
-def _summary(result, associations: int) -> dict:
-    return {
-        "poses": len(result.poses),
-        "detections": len(result.detections),
-        "associations": associations,
-        "seconds": round(result.seconds, 3),
-        "realtime_factor": round(result.realtime_factor, 1),
-        "cpu_realtime_factor": round(result.cpu_realtime_factor, 1),
-        "events": [f"{e.kind}@{e.scan}" for e in result.events],
-    }
 
 
 def explain_cmd(
@@ -173,15 +94,12 @@ def explain_cmd(
 
     from bimloc.errors import BimlocError
     from bimloc.localizer.explain import explain
-    from bimloc.query.store import open_store
+    from bimloc.query.open import opened
 
     if format not in ("table", "json"):
         raise BimlocError(f"unknown format {format!r} (table or json)")
-    gs = open_store(store, read_only=True)
-    try:
+    with opened(store, read_only=True) as gs:
         report = explain(gs, run, at)
-    finally:
-        gs.close()
     if format == "json":
         typer.echo(json.dumps(report, indent=2))
         return

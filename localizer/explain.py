@@ -56,8 +56,7 @@ def explain(store: GraphStore, run_id: str, at: float | None = None, offset_flag
     stretches of the run where the pose was degenerate (``degenerate``), and the keyframes'
     position sigmas (``uncertainty``)."""
     run = ox.NamedNode(run_iri(run_id))
-    status = store.query(_STATUS, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": run})
-    assert isinstance(status, list)
+    status = store.select(_STATUS, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": run})
     if not status:
         raise BimlocError(f"no localization run {run_id!r} in the store", store.location)
     b: dict = {"g": status[0]["graph"], "run": run}
@@ -70,8 +69,7 @@ def explain(store: GraphStore, run_id: str, at: float | None = None, offset_flag
             datatype=ox.NamedNode(O.XSD + "dateTime"),
         )
         cutoff = f"FILTER({lit} >= ?t)"
-    rows = store.query(_ELEMENTS % cutoff, b)
-    assert isinstance(rows, list)
+    rows = store.select(_ELEMENTS % cutoff, b)
     elements = [
         {
             "element": r["element"].value,

@@ -8,24 +8,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pyoxigraph as ox
 
-from bimloc import ontology as O
 from bimloc.localizer.bag import BagReplay
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.horizon import Keyframe
 from bimloc.localizer.lost import Event
 from bimloc.localizer.pipeline import Detection, Localizer, MapSource
-from bimloc.query.store import GraphStore
-
-_MIN_FACE = O.sparql_prefixes() + "SELECT * WHERE { ?storey blc:minFaceLength ?len }"
-
-
-def min_face_length(store: GraphStore, storey_iri: str, default: float = 1.2) -> float:
-    """The storey's blc:minFaceLength (one SPARQL SELECT); the paper's 1.2 m if it has none."""
-    rows = store.query(_MIN_FACE, {"storey": ox.NamedNode(storey_iri)})
-    assert isinstance(rows, list)
-    return float(rows[0]["len"].value) if rows else default
 
 
 @dataclass

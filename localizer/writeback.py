@@ -41,7 +41,7 @@ def _dt(stamp: float) -> ox.Literal:
 
 def run_exists(store: GraphStore, run_id: str) -> bool:
     q = "ASK { GRAPH ?c { ?run ?p ?o } }"
-    return bool(store.query(q, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": ox.NamedNode(run_iri(run_id))}))
+    return store.ask(q, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": ox.NamedNode(run_iri(run_id))})
 
 
 class RunWriter:

@@ -2,21 +2,10 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
 import typer
-
-
-def load_recording(path: Path, scan_topic: str, odom_topic: str):
-    from bimloc.mapping.carmen import read_carmen
-    from bimloc.mapping.sources import from_bag
-
-    name = path.name.lower()
-    if name.endswith((".log", ".log.gz", ".clf", ".clf.gz")):
-        return read_carmen(path)
-    return from_bag(path, scan_topic=scan_topic, odom_topic=odom_topic)
 
 
 def register(app: typer.Typer) -> None:
@@ -52,52 +41,17 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Map the bag by SLAM (scans + odometry only), align the map to the storey, and judge
         every wall face and column: confirmed, displaced, absent, unobserved; plus unmodelled."""
-        import datetime as dt
-
-        import numpy as np
-
-        from bimloc.errors import BimlocError
-        from bimloc.mapping import writeback as W
         from bimloc.mapping.config import MappingConfig
-        from bimloc.mapping.pipeline import map_and_compare
-        from bimloc.mapping.report import report
-        from bimloc.ontology import comparison_graph
-        from bimloc.query.map import resolve_storey, storey_features
-        from bimloc.query.store import open_store
+        from bimloc.mapping.run import compare_recording
 
         cfg = MappingConfig.from_toml(config) if config else MappingConfig()
-        loc = None
-        if localized is not None:
-            from bimloc.tum import read_tum
-
-            loc = read_tum(localized)
-        started = W.now()
-        seq = load_recording(bag, scan_topic, odom_topic)
-        gs = open_store(store)
-        try:
-            storey_iri = resolve_storey(gs, storey)
-            feats = storey_features(gs, storey_iri)
-            mc = map_and_compare(seq, feats, np.array(initial_pose, float), cfg, loc)
-            if apply and mc.check.weak_alignment:
-                raise BimlocError(f"--apply refused, nothing written: {mc.check.weak_alignment}", bag)
-            rep = report(mc, str(bag), storey_iri)
-            cid = comparison_id or f"{bag.name}-{dt.datetime.now(dt.timezone.utc).strftime('%Y%m%dT%H%M%S')}"
-            rep["comparison"] = W.write_comparison(gs, mc.comparison, cid, bag, storey_iri, started)
-            rep["graph"] = comparison_graph(cid)
-            proposed = sorted(
-                {i for e in mc.comparison.elements if e.status == "absent" for i, _ in e.features}
-            )
-            rep["proposed_disable"] = proposed
-            if apply and proposed:
-                act, done = W.apply_disable(gs, mc.comparison, agent)
-                rep["applied"] = {"toggle": act, "features": list(done)}
-        finally:
-            gs.close()
-        report_path.write_text(json.dumps(rep, indent=2))
-        if plot_path:
-            from bimloc.mapping.plot import plot
-
-            plot(mc, feats, plot_path)
+        run = compare_recording(
+            bag, store, storey, initial_pose, report_path, cfg,
+            plot_path=plot_path, apply=apply, comparison_id=comparison_id, localized=localized,
+            scan_topic=scan_topic, odom_topic=odom_topic, agent=agent,
+        )  # fmt: skip
+        rep, mc = run.report, run.result
+        proposed = rep["proposed_disable"]
         c = rep["counts"]
         typer.echo(
             f"{len(rep['elements'])} elements: {c['confirmed']} confirmed, {c['displaced']} displaced, "

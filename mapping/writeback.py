@@ -12,9 +12,8 @@ import pyoxigraph as ox
 
 from bimloc import ontology as O
 from bimloc.mapping.compare import Comparison
+from bimloc.query.map import storey_crs
 from bimloc.query.store import GraphStore
-
-_CRS = O.sparql_prefixes() + "SELECT ?storey ?crs WHERE { ?storey blc:crs ?crs }"
 
 
 def _d(v: float) -> ox.Literal:
@@ -23,12 +22,6 @@ def _d(v: float) -> ox.Literal:
 
 def now() -> ox.Literal:
     return ox.Literal(dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime"))
-
-
-def storey_crs(store: GraphStore, storey_iri: str) -> str | None:
-    rows = store.query(_CRS, {"storey": ox.NamedNode(storey_iri)})
-    assert isinstance(rows, list)
-    return rows[0]["crs"].value if rows else None
 
 
 def comparison_quads(

@@ -8,20 +8,18 @@ query text.
 from __future__ import annotations
 
 import dataclasses
-import gc
 import json
 import os
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import pyoxigraph as ox
 import typer
 
-from bimloc.errors import BimlocError, StoreBusyError
-from bimloc.query.store import EmbeddedStore, GraphStore, Term, open_store
+from bimloc.errors import BimlocError
+from bimloc.query.open import open_store, opened
+from bimloc.query.store import Term
 
 STORE_HELP = "store directory, or http(s):// URL of a SPARQL endpoint (e.g. a Fuseki dataset)"
 RDF_EXTENSIONS = {
@@ -43,44 +41,6 @@ RDF_FORMAT_NAMES = {
     "jsonld": ox.RdfFormat.JSON_LD,
     "trig": ox.RdfFormat.TRIG,
 }
-
-
-def open_for(location: str, read_only: bool = False) -> GraphStore:
-    """A store with bimloc's GeoSPARQL functions installed (when that module is present).
-
-    Readers open the store normally; only when another process owns it (``bimloc serve``) do
-    they fall back to a read-only snapshot, and say so. (A read-only open is not the default:
-    it can fail on files the owner has just compacted away.)"""
-    remote = location.startswith(("http://", "https://"))
-    if read_only and not remote and not Path(location).is_dir():
-        raise BimlocError("no store here (create one with `bimloc ingest` or `bimloc load`)", location)
-    try:
-        store = open_store(location)
-    except StoreBusyError:
-        if not read_only:
-            raise
-        typer.echo(f"bimloc: note: {location} is owned by another process; reading a snapshot", err=True)
-        store = open_store(location, read_only=True)
-    if isinstance(store, EmbeddedStore):
-        try:
-            from bimloc.query.geosparql import install
-        except ImportError:
-            return store
-        install(store)
-    return store
-
-
-@contextmanager
-def opened(location: str, read_only: bool = False) -> Iterator[GraphStore]:
-    """``open_for`` that always closes (releasing the store's lock for the next command)."""
-    store = open_for(location, read_only)
-    try:
-        yield store
-    finally:
-        store.close()
-        # pyoxigraph result iterators keep the store (and its lock) alive; one caught in a
-        # reference cycle would hold the lock until the next collection.
-        gc.collect()
 
 
 def read_sparql(expr: str | None, file: Path | None, kind: str) -> str:
@@ -117,277 +77,276 @@ def _echo(data: bytes) -> None:
     sys.stdout.flush()
 
 
-def register(app: typer.Typer) -> None:
-    features = typer.Typer(help="Switch map features off and on for a sensor (recorded with PROV).")
-    app.add_typer(features, name="features")
+FEATURES = typer.Typer(help="Switch map features off and on for a sensor (recorded with PROV).")
 
-    @app.command("query")
-    def query_cmd(
-        store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-        file: Annotated[Path | None, typer.Argument(help="a .rq file with the query")] = None,
-        expr: Annotated[str | None, typer.Option("-e", "--expr", help="the query text")] = None,
-        fmt: Annotated[
-            str,
-            typer.Option(
-                "--format",
-                "-f",
-                help="table | json | xml | csv | tsv (SELECT/ASK); table | ttl | nt | xml | json (graphs)",
-            ),
-        ] = "table",
-        bind: Annotated[
-            list[str] | None, typer.Option("--bind", help="NAME=VALUE bound as an RDF term (repeatable)")
-        ] = None,
-    ) -> None:
-        """Run a SPARQL query (SELECT, ASK, CONSTRUCT, DESCRIBE)."""
-        from bimloc.query import results as R
-        from bimloc.query.sparqltext import query_form
 
-        sparql = read_sparql(expr, file, "query")
-        bindings = dict(parse_binding(b) for b in bind or [])
-        graph = query_form(sparql) in ("CONSTRUCT", "DESCRIBE")
-        with opened(store, read_only=True) as s:
-            ser = R.evaluate(s, sparql, ("nt" if graph else "tsv") if fmt == "table" else fmt, bindings)
-        if fmt == "table":
-            from rich.console import Console
+def query_cmd(
+    store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
+    file: Annotated[Path | None, typer.Argument(help="a .rq file with the query")] = None,
+    expr: Annotated[str | None, typer.Option("-e", "--expr", help="the query text")] = None,
+    fmt: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            "-f",
+            help="table | json | xml | csv | tsv (SELECT/ASK); table | ttl | nt | xml | json (graphs)",
+        ),
+    ] = "table",
+    bind: Annotated[
+        list[str] | None, typer.Option("--bind", help="NAME=VALUE bound as an RDF term (repeatable)")
+    ] = None,
+) -> None:
+    """Run a SPARQL query (SELECT, ASK, CONSTRUCT, DESCRIBE)."""
+    from bimloc.query import results as R
+    from bimloc.query.sparqltext import query_form
 
-            Console().print(R.table(ser))
-            return
-        _echo(ser.data)
-
-    @app.command("update")
-    def update_cmd(
-        store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-        file: Annotated[Path | None, typer.Argument(help="a .ru file with the update")] = None,
-        expr: Annotated[str | None, typer.Option("-e", "--expr", help="the update text")] = None,
-        bind: Annotated[
-            list[str] | None, typer.Option("--bind", help="NAME=VALUE bound as an RDF term (repeatable)")
-        ] = None,
-    ) -> None:
-        """Run a SPARQL Update (one transaction)."""
-        sparql = read_sparql(expr, file, "update")
-        with opened(store) as s:
-            s.update(sparql, dict(parse_binding(b) for b in bind or []))
-        typer.echo("update applied", err=True)
-
-    @app.command("load")
-    def load_cmd(
-        file: Annotated[Path, typer.Argument(help="RDF file: .ttl .nt .nq .rdf/.owl .jsonld .trig")],
-        store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-        graph: Annotated[
-            str | None, typer.Option("--graph", help="named graph IRI for a triples file")
-        ] = None,
-        fmt: Annotated[
-            str | None, typer.Option("--format", help="ttl | nt | nq | xml | jsonld | trig")
-        ] = None,
-    ) -> None:
-        """Load an RDF file into the store in one transaction (all of it or nothing)."""
-        rdf_format = RDF_FORMAT_NAMES.get(fmt) if fmt else RDF_EXTENSIONS.get(file.suffix.lower())
-        if rdf_format is None:
-            raise BimlocError(
-                f"unknown RDF format {fmt or file.suffix!r} (use --format {'|'.join(RDF_FORMAT_NAMES)})", file
-            )
-        if graph is not None:
-            if rdf_format in (ox.RdfFormat.N_QUADS, ox.RdfFormat.TRIG):
-                raise BimlocError(
-                    f"{rdf_format.name} names its own graphs; --graph is for triple files", file
-                )
-            try:
-                ox.NamedNode(graph)
-            except ValueError as exc:
-                raise BimlocError(f"--graph is not an IRI: {exc}") from None
-        try:
-            data = file.read_bytes()
-        except OSError as exc:
-            raise BimlocError(f"cannot read: {exc.strerror}", file) from None
-        with opened(store) as s:
-            try:
-                s.load(data, rdf_format, graph)  # type: ignore[attr-defined]
-            except BimlocError as exc:
-                raise BimlocError(str(exc), file) from None
-        typer.echo(f"loaded {file} ({rdf_format.name}) into {graph or 'the default graph'}", err=True)
-
-    @app.command("near")
-    def near_cmd(
-        store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-        storey: Annotated[str, typer.Option("--storey", help="storey name (rdfs:label) or IRI")],
-        pose: Annotated[
-            tuple[float, float, float], typer.Option("--pose", help="X Y YAW in the storey frame (m, rad)")
-        ],
-        radius: Annotated[float, typer.Option("--radius", help="metres")] = 6.0,
-        sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
-        fmt: Annotated[str, typer.Option("--format", "-f", help="table | json")] = "table",
-    ) -> None:
-        """The robot's query: features perceivable by SENSOR within RADIUS of the pose."""
-        from bimloc.query import map as M
-        from bimloc.query.results import feature_rows
-
-        x, y, _yaw = pose
-        with opened(store, read_only=True) as s:
-            rows = feature_rows(M.near(s, storey, x, y, radius, sensor), x, y)
-        if fmt == "json":
-            _echo(json.dumps(rows, indent=1).encode())
-            return
-        if fmt != "table":
-            raise BimlocError(f"--format {fmt!r}: use table or json")
+    sparql = read_sparql(expr, file, "query")
+    bindings = dict(parse_binding(b) for b in bind or [])
+    graph = query_form(sparql) in ("CONSTRUCT", "DESCRIBE")
+    with opened(store, read_only=True) as s:
+        ser = R.evaluate(s, sparql, ("nt" if graph else "tsv") if fmt == "table" else fmt, bindings)
+    if fmt == "table":
         from rich.console import Console
-        from rich.table import Table
 
-        t = Table(
-            "feature", "kind", "ifcClass", "globalId", "distance", "wkt", caption=f"{len(rows)} feature(s)"
+        Console().print(R.table(ser))
+        return
+    _echo(ser.data)
+
+
+def update_cmd(
+    store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
+    file: Annotated[Path | None, typer.Argument(help="a .ru file with the update")] = None,
+    expr: Annotated[str | None, typer.Option("-e", "--expr", help="the update text")] = None,
+    bind: Annotated[
+        list[str] | None, typer.Option("--bind", help="NAME=VALUE bound as an RDF term (repeatable)")
+    ] = None,
+) -> None:
+    """Run a SPARQL Update (one transaction)."""
+    sparql = read_sparql(expr, file, "update")
+    with opened(store) as s:
+        s.update(sparql, dict(parse_binding(b) for b in bind or []))
+    typer.echo("update applied", err=True)
+
+
+def load_cmd(
+    file: Annotated[Path, typer.Argument(help="RDF file: .ttl .nt .nq .rdf/.owl .jsonld .trig")],
+    store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
+    graph: Annotated[str | None, typer.Option("--graph", help="named graph IRI for a triples file")] = None,
+    fmt: Annotated[str | None, typer.Option("--format", help="ttl | nt | nq | xml | jsonld | trig")] = None,
+) -> None:
+    """Load an RDF file into the store in one transaction (all of it or nothing)."""
+    rdf_format = RDF_FORMAT_NAMES.get(fmt) if fmt else RDF_EXTENSIONS.get(file.suffix.lower())
+    if rdf_format is None:
+        raise BimlocError(
+            f"unknown RDF format {fmt or file.suffix!r} (use --format {'|'.join(RDF_FORMAT_NAMES)})", file
         )
-        for r in rows:
-            t.add_row(r["feature"], r["kind"], r["ifcClass"], r["globalId"], f"{r['distance']:.3f}", r["wkt"])
-        Console().print(t)
+    if graph is not None:
+        if rdf_format in (ox.RdfFormat.N_QUADS, ox.RdfFormat.TRIG):
+            raise BimlocError(f"{rdf_format.name} names its own graphs; --graph is for triple files", file)
+        try:
+            ox.NamedNode(graph)
+        except ValueError as exc:
+            raise BimlocError(f"--graph is not an IRI: {exc}") from None
+    try:
+        data = file.read_bytes()
+    except OSError as exc:
+        raise BimlocError(f"cannot read: {exc.strerror}", file) from None
+    with opened(store) as s:
+        try:
+            s.load(data, rdf_format, graph)
+        except BimlocError as exc:
+            raise BimlocError(str(exc), file) from None
+    typer.echo(f"loaded {file} ({rdf_format.name}) into {graph or 'the default graph'}", err=True)
 
-    def _selection(iris: list[str], ifc_class: str | None, where: str | None):
-        from bimloc.query.toggle import parse_selection
 
-        return parse_selection(iris, ifc_class, where)
+def near_cmd(
+    store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
+    storey: Annotated[str, typer.Option("--storey", help="storey name (rdfs:label) or IRI")],
+    pose: Annotated[
+        tuple[float, float, float], typer.Option("--pose", help="X Y YAW in the storey frame (m, rad)")
+    ],
+    radius: Annotated[float, typer.Option("--radius", help="metres")] = 6.0,
+    sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
+    fmt: Annotated[str, typer.Option("--format", "-f", help="table | json")] = "table",
+) -> None:
+    """The robot's query: features perceivable by SENSOR within RADIUS of the pose."""
+    from bimloc.query import map as M
+    from bimloc.query.results import feature_rows
 
-    def _switch(action: str, store: str, iris: list[str], ifc_class, where, sensor: str, agent) -> None:
-        from bimloc.query.toggle import switch
+    x, y, _yaw = pose
+    with opened(store, read_only=True) as s:
+        rows = feature_rows(M.near(s, storey, x, y, radius, sensor), x, y)
+    if fmt == "json":
+        _echo(json.dumps(rows, indent=1).encode())
+        return
+    if fmt != "table":
+        raise BimlocError(f"--format {fmt!r}: use table or json")
+    from rich.console import Console
+    from rich.table import Table
 
-        with opened(store) as s:
-            t = switch(s, action, _selection(iris, ifc_class, where), sensor=sensor, agent=agent)
-        if not t.features:
-            typer.echo(f"nothing to {action}: no selected feature is in that state", err=True)
-            return
-        typer.echo(
-            f"{action}d {len(t.features)} feature(s) for {t.sensor}; undo with: bimloc features undo --store {store} {t.activity}"
-        )
+    t = Table("feature", "kind", "ifcClass", "globalId", "distance", "wkt", caption=f"{len(rows)} feature(s)")
+    for r in rows:
+        t.add_row(r["feature"], r["kind"], r["ifcClass"], r["globalId"], f"{r['distance']:.3f}", r["wkt"])
+    Console().print(t)
 
-    def switch_command(action: str, doc: str):
-        """``features disable`` and ``features enable`` take the same selection; only the verb differs."""
 
-        def command(
-            store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-            iris: Annotated[list[str] | None, typer.Argument(help="feature IRIs")] = None,
-            sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
-            ifc_class: Annotated[
-                str | None, typer.Option("--class", help="IFC class of the represented element")
-            ] = None,
-            where: Annotated[
-                str | None, typer.Option("--where", help="SPARQL group pattern over ?feature")
-            ] = None,
-            agent: Annotated[
-                str | None, typer.Option("--agent", help="who switches (default $BIMLOC_AGENT or login)")
-            ] = None,
-        ) -> None:
-            _switch(action, store, iris or [], ifc_class, where, sensor, agent)
+def _selection(iris: list[str], ifc_class: str | None, where: str | None):
+    from bimloc.query.toggle import parse_selection
 
-        command.__doc__ = doc
-        features.command(action)(command)
+    return parse_selection(iris, ifc_class, where)
 
-    switch_command(
-        "disable", "Stop SENSOR from using the selected features (perceivable_by off, disabled_for on)."
+
+def _switch(action: str, store: str, iris: list[str], ifc_class, where, sensor: str, agent) -> None:
+    from bimloc.query.toggle import switch
+
+    with opened(store) as s:
+        t = switch(s, action, _selection(iris, ifc_class, where), sensor=sensor, agent=agent)
+    if not t.features:
+        typer.echo(f"nothing to {action}: no selected feature is in that state", err=True)
+        return
+    typer.echo(
+        f"{action}d {len(t.features)} feature(s) for {t.sensor}; undo with: bimloc features undo --store {store} {t.activity}"
     )
-    switch_command("enable", "Give disabled features back to SENSOR.")
 
-    @features.command("undo")
-    def undo_cmd(
-        store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
-        activity: Annotated[
-            str | None, typer.Argument(help="the switch to undo (default: the latest)")
-        ] = None,
-        agent: Annotated[str | None, typer.Option("--agent")] = None,
-    ) -> None:
-        """Reverse a recorded switch, exactly on the features it changed."""
-        from bimloc.query.toggle import undo
 
-        with opened(store) as s:
-            t = undo(s, activity, agent=agent)
-        typer.echo(f"{t.action}d {len(t.features)} feature(s) again ({t.activity})")
+def switch_command(action: str, doc: str):
+    """``features disable`` and ``features enable`` take the same selection; only the verb differs."""
 
-    @features.command("list")
-    def list_cmd(
+    def command(
         store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
         iris: Annotated[list[str] | None, typer.Argument(help="feature IRIs")] = None,
         sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
-        ifc_class: Annotated[str | None, typer.Option("--class")] = None,
+        ifc_class: Annotated[
+            str | None, typer.Option("--class", help="IFC class of the represented element")
+        ] = None,
         where: Annotated[
             str | None, typer.Option("--where", help="SPARQL group pattern over ?feature")
         ] = None,
-        history: Annotated[
-            bool, typer.Option("--history", help="list the recorded switches instead")
-        ] = False,
-        fmt: Annotated[str, typer.Option("--format", "-f", help="table | json")] = "table",
-    ) -> None:
-        """Features and their state for SENSOR (on / disabled / not perceivable), or the switches."""
-        from bimloc.query import toggle as T
-        from bimloc.query.results import compact
-
-        with opened(store, read_only=True) as s:
-            if history:
-                rows = T.history(s)
-                cols = ["act", "action", "sensor", "agentName", "time", "n", "undoes", "undoneBy"]
-            else:
-                rows = T.list_features(s, sensor, _selection(iris or [], ifc_class, where))
-                cols = ["feature", "kind", "ifcClass", "globalId", "state"]
-        if fmt == "json":
-            _echo(json.dumps([{c: r[c].value for c in cols if c in r} for r in rows], indent=1).encode())
-            return
-        from rich.console import Console
-        from rich.table import Table
-
-        t = Table(*cols, caption=f"{len(rows)} row(s)")
-        for r in rows:
-            t.add_row(*(compact(r.get(c)) for c in cols))
-        Console().print(t)
-
-    @app.command("serve")
-    def serve_cmd(
-        store: Annotated[str, typer.Option("--store", help="store directory this process will own")],
-        host: Annotated[
-            str | None, typer.Option("--host", help="bind address (default 127.0.0.1, loopback only)")
-        ] = None,
-        port: Annotated[int | None, typer.Option("--port", help="port (default 7878)")] = None,
-        update_token: Annotated[
-            str | None,
-            typer.Option(
-                "--update-token",
-                help="enables updates for `Authorization: Bearer TOKEN` (or $BIMLOC_UPDATE_TOKEN)",
-            ),
-        ] = None,
-        timeout: Annotated[
-            float | None, typer.Option("--timeout", help="query time limit in seconds (default 10)")
-        ] = None,
-        max_results: Annotated[
-            int | None, typer.Option("--max-results", help="result rows or triples limit (default 100000)")
-        ] = None,
-        cors: Annotated[
-            list[str] | None,
-            typer.Option("--cors", help="allowed browser origin (repeatable); none by default"),
-        ] = None,
-        allow_load: Annotated[
-            bool, typer.Option("--allow-load", help="allow SPARQL LOAD (reads URLs/files)")
-        ] = False,
-        allow_service: Annotated[
-            bool, typer.Option("--allow-service", help="allow SERVICE (fetches URLs)")
-        ] = False,
-        allowed_host: Annotated[
-            list[str] | None,
-            typer.Option(
-                "--allowed-host", help="Host header name to accept (repeatable); default: the bind address"
-            ),
-        ] = None,
-        config: Annotated[
-            Path | None, typer.Option("--config", help="TOML file with a serve table (ServerConfig fields)")
+        agent: Annotated[
+            str | None, typer.Option("--agent", help="who switches (default $BIMLOC_AGENT or login)")
         ] = None,
     ) -> None:
-        """Serve the store over the SPARQL 1.1 Protocol (read-only unless an update token is set)."""
-        from bimloc.query.server import ServerConfig, serve
+        _switch(action, store, iris or [], ifc_class, where, sensor, agent)
 
-        base = ServerConfig.from_toml(config) if config else ServerConfig()
-        given = {
-            "host": host,
-            "port": port,
-            "update_token": update_token or os.environ.get("BIMLOC_UPDATE_TOKEN"),
-            "timeout_s": timeout,
-            "max_results": max_results,
-            "cors_origins": tuple(cors or ()) or None,
-            "allowed_hosts": tuple(allowed_host or ()) or None,
-            "allow_load": allow_load or None,
-            "allow_service": allow_service or None,
-        }
-        cfg = dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
-        serve(open_for(store), cfg)
+    command.__doc__ = doc
+    FEATURES.command(action)(command)
+
+
+switch_command(
+    "disable", "Stop SENSOR from using the selected features (perceivable_by off, disabled_for on)."
+)
+switch_command("enable", "Give disabled features back to SENSOR.")
+
+
+@FEATURES.command("undo")
+def undo_cmd(
+    store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
+    activity: Annotated[str | None, typer.Argument(help="the switch to undo (default: the latest)")] = None,
+    agent: Annotated[str | None, typer.Option("--agent")] = None,
+) -> None:
+    """Reverse a recorded switch, exactly on the features it changed."""
+    from bimloc.query.toggle import undo
+
+    with opened(store) as s:
+        t = undo(s, activity, agent=agent)
+    typer.echo(f"{t.action}d {len(t.features)} feature(s) again ({t.activity})")
+
+
+@FEATURES.command("list")
+def list_cmd(
+    store: Annotated[str, typer.Option("--store", help=STORE_HELP)],
+    iris: Annotated[list[str] | None, typer.Argument(help="feature IRIs")] = None,
+    sensor: Annotated[str, typer.Option("--sensor")] = "lidar2d",
+    ifc_class: Annotated[str | None, typer.Option("--class")] = None,
+    where: Annotated[str | None, typer.Option("--where", help="SPARQL group pattern over ?feature")] = None,
+    history: Annotated[bool, typer.Option("--history", help="list the recorded switches instead")] = False,
+    fmt: Annotated[str, typer.Option("--format", "-f", help="table | json")] = "table",
+) -> None:
+    """Features and their state for SENSOR (on / disabled / not perceivable), or the switches."""
+    from bimloc.query import toggle as T
+    from bimloc.query.results import compact
+
+    with opened(store, read_only=True) as s:
+        if history:
+            rows = T.history(s)
+            cols = ["act", "action", "sensor", "agentName", "time", "n", "undoes", "undoneBy"]
+        else:
+            rows = T.list_features(s, sensor, _selection(iris or [], ifc_class, where))
+            cols = ["feature", "kind", "ifcClass", "globalId", "state"]
+    if fmt == "json":
+        _echo(json.dumps([{c: r[c].value for c in cols if c in r} for r in rows], indent=1).encode())
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(*cols, caption=f"{len(rows)} row(s)")
+    for r in rows:
+        t.add_row(*(compact(r.get(c)) for c in cols))
+    Console().print(t)
+
+
+def serve_cmd(
+    store: Annotated[str, typer.Option("--store", help="store directory this process will own")],
+    host: Annotated[
+        str | None, typer.Option("--host", help="bind address (default 127.0.0.1, loopback only)")
+    ] = None,
+    port: Annotated[int | None, typer.Option("--port", help="port (default 7878)")] = None,
+    update_token: Annotated[
+        str | None,
+        typer.Option(
+            "--update-token",
+            help="enables updates for `Authorization: Bearer TOKEN` (or $BIMLOC_UPDATE_TOKEN)",
+        ),
+    ] = None,
+    timeout: Annotated[
+        float | None, typer.Option("--timeout", help="query time limit in seconds (default 10)")
+    ] = None,
+    max_results: Annotated[
+        int | None, typer.Option("--max-results", help="result rows or triples limit (default 100000)")
+    ] = None,
+    cors: Annotated[
+        list[str] | None,
+        typer.Option("--cors", help="allowed browser origin (repeatable); none by default"),
+    ] = None,
+    allow_load: Annotated[
+        bool, typer.Option("--allow-load", help="allow SPARQL LOAD (reads URLs/files)")
+    ] = False,
+    allow_service: Annotated[
+        bool, typer.Option("--allow-service", help="allow SERVICE (fetches URLs)")
+    ] = False,
+    allowed_host: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--allowed-host", help="Host header name to accept (repeatable); default: the bind address"
+        ),
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="TOML file with a serve table (ServerConfig fields)")
+    ] = None,
+) -> None:
+    """Serve the store over the SPARQL 1.1 Protocol (read-only unless an update token is set)."""
+    from bimloc.query.server import ServerConfig, serve
+
+    base = ServerConfig.from_toml(config) if config else ServerConfig()
+    given = {
+        "host": host,
+        "port": port,
+        "update_token": update_token or os.environ.get("BIMLOC_UPDATE_TOKEN"),
+        "timeout_s": timeout,
+        "max_results": max_results,
+        "cors_origins": tuple(cors or ()) or None,
+        "allowed_hosts": tuple(allowed_host or ()) or None,
+        "allow_load": allow_load or None,
+        "allow_service": allow_service or None,
+    }
+    cfg = dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
+    serve(open_store(store), cfg)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("query")(query_cmd)
+    app.command("update")(update_cmd)
+    app.command("load")(load_cmd)
+    app.command("near")(near_cmd)
+    app.add_typer(FEATURES, name="features")
+    app.command("serve")(serve_cmd)

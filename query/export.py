@@ -16,8 +16,9 @@ import pyoxigraph as ox
 import typer
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError, StoreBusyError
-from bimloc.query.store import GraphStore, open_store
+from bimloc.errors import BimlocError
+from bimloc.query.open import opened
+from bimloc.query.store import GraphStore
 
 FORMATS = ("jsonld", "ttl", "nq", "geojson", "nav2")
 
@@ -79,8 +80,7 @@ CONTEXT: dict[str, object] = {
 
 def map_graphs(store: GraphStore, model: str | None = None) -> list[str]:
     """The map graphs in the store (one model's, with ``model``)."""
-    rows = store.query(_MAP_GRAPHS)
-    assert isinstance(rows, list)
+    rows = store.select(_MAP_GRAPHS)
     graphs = [r["g"].value for r in rows]
     if model is None:
         if not graphs:
@@ -96,8 +96,7 @@ def map_graphs(store: GraphStore, model: str | None = None) -> list[str]:
 def quads(store: GraphStore, graphs: list[str]) -> list[ox.Quad]:
     out = []
     for g in graphs:
-        rows = store.query(_QUADS, {"g": ox.NamedNode(g)})
-        assert isinstance(rows, list)
+        rows = store.select(_QUADS, {"g": ox.NamedNode(g)})
         gn = ox.NamedNode(g)
         out.extend(ox.Quad(r["s"], r["p"], r["o"], gn) for r in rows)
     return out
@@ -168,8 +167,7 @@ def geojson(store: GraphStore, graphs: list[str]) -> dict[str, dict]:
 
     out: dict[str, dict] = {}
     for g in graphs:
-        rows = store.query(_STOREYS, {"g": ox.NamedNode(g)})
-        assert isinstance(rows, list)
+        rows = store.select(_STOREYS, {"g": ox.NamedNode(g)})
         for r in rows:
             storey = r["storey"].value
             label = r["label"].value if "label" in r else storey.rsplit("/", 1)[-1]
@@ -208,16 +206,14 @@ def nav2(
     from bimloc.query.map import resolve_storey, storey_features
     from bimloc.query.occupancy import rasterise, write_nav2
 
-    store = _open_existing(location)
-    try:
+    with opened(location, read_only=True) as store:
         if storey is not None:
             iri = resolve_storey(store, storey)
             storeys = [(storey, iri)]
         else:
             storeys = []
             for g in map_graphs(store, model):
-                rows = store.query(_STOREYS, {"g": ox.NamedNode(g)})
-                assert isinstance(rows, list)
+                rows = store.select(_STOREYS, {"g": ox.NamedNode(g)})
                 storeys += [
                     (r["label"].value if "label" in r else r["storey"].value, r["storey"].value) for r in rows
                 ]
@@ -232,21 +228,6 @@ def nav2(
             names.add(name)
             written.append(write_nav2(rasterise(feats, resolution), out, name))
         return written
-    finally:
-        store.close()
-
-
-def _open_existing(location: str) -> GraphStore:
-    if not Path(location).exists() and not location.startswith(("http://", "https://")):
-        raise BimlocError("no such store", location)
-    return _open(location)
-
-
-def _open(location: str) -> GraphStore:
-    try:
-        return open_store(location)
-    except StoreBusyError:
-        return open_store(location, read_only=True)
 
 
 def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[str, dict]:
@@ -255,8 +236,7 @@ def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[st
         raise BimlocError(
             f"unknown export format {fmt!r} (choose from {', '.join(FORMATS[:-1])}; nav2: see nav2())"
         )
-    store = _open_existing(location)
-    try:
+    with opened(location, read_only=True) as store:
         graphs = map_graphs(store, model)
         if fmt == "geojson":
             return geojson(store, graphs)
@@ -267,8 +247,6 @@ def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[st
             triples = sorted((ox.Triple(q.subject, q.predicate, q.object) for q in qs), key=str)  # by subject
             return ox.serialize(triples, format=ox.RdfFormat.TURTLE, prefixes=dict(O.PREFIXES)) or b""
         return json.dumps(jsonld(qs), indent=1, ensure_ascii=False).encode()
-    finally:
-        store.close()
 
 
 def _write_geojson(collections: dict[str, dict], out: Path | None) -> None:

@@ -99,7 +99,7 @@ def example_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, t
 def ingest_in_worker(path: str) -> str:
     """'model' | 'error' | 'OTHER <type>: <message>' (the fuzz test's worker process)."""
     from bimloc.errors import BimlocError
-    from bimloc.ingest.cli import run_ingest
+    from bimloc.ingest.pipeline import run_ingest
 
     try:
         with tempfile.TemporaryDirectory() as d:

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pyoxigraph as ox
 import pytest
+from conftest import copy_example
 
-from bimloc.query.cli import open_for
-from bimloc.query.store import EmbeddedStore
+from bimloc.query.open import open_store
+from bimloc.query.store import GraphStore
 from bimloc.query.toggle import Selection, switch
 
 REPO = Path(__file__).resolve().parents[1]
@@ -19,28 +20,21 @@ M = "https://w3id.org/bimloc/model/sample/"
 
 
 def run(store, name: str, bindings=None) -> list[dict[str, str]]:
-    rows = store.query((QUERIES / f"{name}.rq").read_text(), bindings)
-    assert isinstance(rows, list)
+    rows = store.select((QUERIES / f"{name}.rq").read_text(), bindings)
     return [{k: v.value for k, v in r.items()} for r in rows]
 
 
 @pytest.fixture(scope="module")
-def sample(tmp_path_factory: pytest.TempPathFactory) -> EmbeddedStore:
-    s = open_for(str(tmp_path_factory.mktemp("sample") / "store"))
-    assert isinstance(s, EmbeddedStore)
-    s.store.load(path=str(SAMPLE), format=ox.RdfFormat.TRIG)
+def sample(tmp_path_factory: pytest.TempPathFactory) -> GraphStore:
+    s = open_store(tmp_path_factory.mktemp("sample") / "store")
+    s.load(SAMPLE.read_bytes(), ox.RdfFormat.TRIG)
     switch(s, "disable", Selection(ifc_class="IfcColumn"), agent="erin")
     return s
 
 
 @pytest.fixture(scope="module")
-def building(tmp_path_factory: pytest.TempPathFactory) -> EmbeddedStore:
-    cli = pytest.importorskip("bimloc.ingest.cli", reason="ingest layer not installed")
-    d = tmp_path_factory.mktemp("building") / "store"
-    cli.run_ingest(REPO / "examples" / "building.ifc", d)
-    s = open_for(str(d))
-    assert isinstance(s, EmbeddedStore)
-    return s
+def building(example_store_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> GraphStore:
+    return open_store(copy_example(example_store_dir, tmp_path_factory))
 
 
 def test_there_are_at_least_ten_documented_queries() -> None:

@@ -28,11 +28,10 @@ RNG = random.Random(20261212)
 def _sizes(path: Path) -> tuple[dict[str, int], list]:
     st = EmbeddedStore(path)
     try:
-        sizes = {
-            g.value: sum(1 for _ in st.store.quads_for_pattern(None, None, None, g))
-            for g in st.store.named_graphs()
-        }
-        return {g: n for g, n in sizes.items() if n}, list_models(st)  # emptied graphs keep names
+        sizes: dict[str, int] = {}
+        for q in st.quads():
+            if isinstance(q.graph_name, ox.NamedNode):
+                sizes[q.graph_name.value] = sizes.get(q.graph_name.value, 0) + 1
         return sizes, list_models(st)
     finally:
         st.close()
@@ -124,15 +123,9 @@ def test_sigkill_mid_replay_leaves_runs_complete_or_marked(example_run, tmp_path
                 continue
             g = ox.NamedNode(O.run_graph(rid))
             # pose estimates share some properties (scanIndex, poseX, ...): count associations' own
-            assoc = {
-                q.subject for q in st.store.quads_for_pattern(None, None, ox.NamedNode(O.ASSOCIATION), g)
-            }
+            assoc = {q.subject for q in st.quads(None, None, ox.NamedNode(O.ASSOCIATION), g)}
             counts = {
-                p: sum(
-                    1
-                    for q in st.store.quads_for_pattern(None, ox.NamedNode(O.BLC + p), None, g)
-                    if q.subject in assoc
-                )
+                p: sum(1 for q in st.quads(None, ox.NamedNode(O.BLC + p), None, g) if q.subject in assoc)
                 for p in ASSOC_PROPS
             }
             nodes = len(assoc)

@@ -123,9 +123,7 @@ def test_malformed_step_is_one_line(tmp_path):
         p = run("ingest", str(tmp_path / name), "--store", str(tmp_path / "store"))
         line = one_line_error(p)
         assert name in line, line
-    assert not (tmp_path / "store").exists() or not EmbeddedStore(tmp_path / "store").query(
-        "ASK { ?s ?p ?o }"
-    )
+    assert not (tmp_path / "store").exists() or not EmbeddedStore(tmp_path / "store").ask("ASK { ?s ?p ?o }")
 
 
 def test_ifc_without_storeys_is_handled(tmp_path):
@@ -150,7 +148,7 @@ INJECT = [
 def _count(store: Path) -> int:
     st = EmbeddedStore(store)
     try:
-        return int(st.query("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value)
+        return int(st.select("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value)
     finally:
         st.close()
 
@@ -191,7 +189,7 @@ def test_sparql_injection_through_cli_values_is_inert(example_run, tmp_path):
     assert _count(store) == before  # nothing dropped, added or switched
     st = EmbeddedStore(store)
     try:
-        assert not st.query("ASK { ?f <https://w3id.org/bimloc#disabled_for> ?s }")
+        assert not st.ask("ASK { ?f <https://w3id.org/bimloc#disabled_for> ?s }")
     finally:
         st.close()
     print("injection outcomes:", outcomes)

@@ -13,9 +13,10 @@ from conftest import shared
 
 from bimloc import ontology as O
 from bimloc.errors import BimlocError
-from bimloc.ingest import catalog, cli
+from bimloc.ingest import catalog, pipeline
 from bimloc.ingest.reader import length_unit_scale, open_ifc
-from bimloc.query.store import open_store
+from bimloc.query import commit as store_commit
+from bimloc.query.open import open_store
 
 BIMLOC = Path(sys.executable).parent / "bimloc"
 
@@ -57,7 +58,7 @@ def fake_map(monkeypatch: pytest.MonkeyPatch) -> None:
         s = f"<{O.model_base(model_id)}storey>"
         return FakeMap(f"{s} <{O.RDF}type> <{O.BOT}Storey> .\n".encode(), {"elements": {}, "features": {}})
 
-    monkeypatch.setattr(cli, "_robot_map", build)
+    monkeypatch.setattr(pipeline, "robot_map", build)
 
 
 def _bad_inputs(tmp_path: Path) -> dict[str, tuple[Path, str]]:
@@ -114,11 +115,11 @@ def test_ingest_then_reingest_replaces(tmp_path: Path, fake_map: None) -> None:
     store = tmp_path / "store"
     src = tiny(tmp_path)
     calls: list[tuple[str, int, int]] = []
-    first = cli.run_ingest(src, store, progress=lambda *a: calls.append(a))
+    first = pipeline.run_ingest(src, store, progress=lambda *a: calls.append(a))
     assert first.path == "bulk"
     assert calls[-1] == ("ifcOWL", 6, 6)  # the progress bar's last word: all 6 entities done
     before = _dump(store)
-    second = cli.run_ingest(src, store)
+    second = pipeline.run_ingest(src, store)
     assert second.path == "diff"
     after = _dump(store)
     assert len(after) == len(before)  # no duplicates: same graphs, a new timestamp only
@@ -136,9 +137,9 @@ def test_ingest_then_reingest_replaces(tmp_path: Path, fake_map: None) -> None:
 def test_reingest_changed_model_replaces_content(tmp_path: Path, fake_map: None) -> None:
     store = tmp_path / "store"
     src = tiny(tmp_path)
-    cli.run_ingest(src, store)
+    pipeline.run_ingest(src, store)
     src.write_text(TINY.format(schema="IFC4").replace("'Tiny'", "'Renamed'"))
-    cli.run_ingest(src, store)
+    pipeline.run_ingest(src, store)
     dump = "\n".join(_dump(store))
     assert '"Renamed"' in dump and '"Tiny"' not in dump
 
@@ -148,7 +149,7 @@ def test_failed_ingest_leaves_store_unchanged(
     tmp_path: Path, fake_map: None, monkeypatch: pytest.MonkeyPatch, failure: str
 ) -> None:
     store = tmp_path / "store"
-    cli.run_ingest(tiny(tmp_path), store)
+    pipeline.run_ingest(tiny(tmp_path), store)
     before = _dump(store)
     other = tiny(tmp_path, "other")
     if failure == "bad_file":
@@ -158,9 +159,9 @@ def test_failed_ingest_leaves_store_unchanged(
         def boom(model, model_id, progress=None):
             raise RuntimeError("map builder failed mid-way")
 
-        monkeypatch.setattr(cli, "_robot_map", boom)
+        monkeypatch.setattr(pipeline, "robot_map", boom)
     else:
-        real = catalog.commit_model
+        real = store_commit.commit_embedded
 
         class FailingStore:
             """Delegates to the real store; its second bulk_load fails (a disk error, say)."""
@@ -177,13 +178,12 @@ def test_failed_ingest_leaves_store_unchanged(
             def __getattr__(self, name: str):
                 return getattr(self.st, name)
 
-        def commit(store, *a):
-            store.store = FailingStore(store.store)
-            return real(store, *a)
+        def commit(st, *a):
+            return real(FailingStore(st), *a)
 
-        monkeypatch.setattr(catalog, "commit_model", commit)
+        monkeypatch.setattr(store_commit, "commit_embedded", commit)
     with pytest.raises((BimlocError, RuntimeError, OSError)):
-        cli.run_ingest(other, store)
+        pipeline.run_ingest(other, store)
     assert _dump(store) == before
 
 
@@ -216,28 +216,3 @@ def test_ifcowl_command(tmp_path: Path) -> None:
     assert f"<http://example.org/i/IfcSIUnit_3> <{O.RDF}type> <{O.IFC4}IfcSIUnit> ." in text
     assert f"<http://example.org/i/IfcSIUnit_3> <{O.IFC4}prefix_IfcSIUnit> <{O.IFC4}MILLI> ." in text
     assert '"1.E-05"' in text  # the file's own spelling of the REAL
-
-
-def test_commit_through_the_protocol_only(tmp_path: Path) -> None:
-    """A store without a local pyoxigraph handle (a SPARQL endpoint) gets graphs + entry too."""
-    from bimloc.query.store import EmbeddedStore
-
-    class ProtocolOnly:
-        def __init__(self) -> None:
-            self.inner = EmbeddedStore(None)
-            self.location = "memory"
-
-        def __getattr__(self, name: str):
-            if name in ("query", "update", "replace_graphs", "close"):
-                return getattr(self.inner, name)
-            raise AttributeError(name)
-
-    st = ProtocolOnly()
-    g = O.ifcowl_graph("m")
-    for label in ("first", "second"):
-        data = f'<urn:x> <{O.RDFS}label> "{label}" .\n'.encode()
-        how = catalog.commit_model(st, "m", {g: data}, catalog.entry("m", tiny(tmp_path), "IFC4", {g: 1}))
-        assert how == "remote"
-    rows = st.query(f"SELECT ?l WHERE {{ GRAPH <{g}> {{ ?s ?p ?l }} }}")
-    assert [r["l"].value for r in rows] == ["second"]
-    assert [m.label for m in catalog.list_models(st)] == ["m"]

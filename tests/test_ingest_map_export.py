@@ -16,8 +16,8 @@ from typer.testing import CliRunner
 from bimloc import ontology as O
 from bimloc.cli import app
 from bimloc.errors import BimlocError
-from bimloc.ingest.export import export
 from bimloc.ingest.robotmap import build_map
+from bimloc.query.export import export
 from bimloc.query.map import resolve_storey, storey_features
 from bimloc.query.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, rasterise, read_nav2, write_nav2
 from bimloc.query.store import EmbeddedStore
@@ -92,7 +92,7 @@ def test_errors_are_one_line(stored, tmp_path):
         export(path, "xml")
     res = CliRunner().invoke(app, ["export", "--store", path, "--format", "geojson"])
     assert res.exit_code != 0 and "2 storeys" in str(res.exception)
-    with pytest.raises(BimlocError, match="no such store"):
+    with pytest.raises(BimlocError, match="no store here"):
         export(str(tmp_path / "missing"), "ttl")
 
 

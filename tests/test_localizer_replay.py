@@ -16,11 +16,10 @@ from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.replay import replay
 from bimloc.query.features import MapFeature
-
-sim = pytest.importorskip("bimloc.sim.scenario")
-from bimloc.sim.bag import write_bag  # noqa: E402
-from bimloc.sim.config import SimConfig, TrajectoryConfig  # noqa: E402
-from bimloc.sim.synthetic import ring_corridor  # noqa: E402
+from bimloc.sim import scenario as sim
+from bimloc.sim.bag import write_bag
+from bimloc.sim.config import SimConfig, TrajectoryConfig
+from bimloc.sim.synthetic import ring_corridor
 
 
 def _source(features: list[MapFeature]):

@@ -37,7 +37,7 @@ def test_run_is_written_with_prov_and_explained(tmp_path) -> None:
     assert {"Gs", "Gn", "Ge"} <= set(used)  # the three walls in view
     assert all(e["inliers"] <= e["associations"] for e in used.values())
     assert used["Ge"]["mean_residual"] < 3.0
-    n = store.query(
+    n = store.select(
         O.sparql_prefixes()
         + "SELECT (COUNT(?a) AS ?n) WHERE { GRAPH ?g { ?a a blc:Association ; prov:wasGeneratedBy ?r } }",
     )

@@ -95,13 +95,13 @@ def test_compare_writes_report_graph_and_applies(setup) -> None:
     store = EmbeddedStore(d / "store")
     try:
         q = O.sparql_prefixes() + "SELECT * WHERE { GRAPH ?g { ?d blc:globalId ?gid ; blc:status ?st } }"
-        got = {r["gid"].value: r["st"].value for r in store.query(q, {"g": N(O.comparison_graph("t1"))})}
+        got = {r["gid"].value: r["st"].value for r in store.select(q, {"g": N(O.comparison_graph("t1"))})}
         assert got["I-N"] == O.ABSENT and got["I-S"] == O.DISPLACED and len(got) == 10
         ask = (
             O.sparql_prefixes()
             + "SELECT * { GRAPH ?g { ?c a blc:Comparison ; prov:used ?bag } GRAPH ?cat { ?c blc:complete true } }"
         )
-        assert store.query(
+        assert store.select(
             ask,
             {"g": N(O.comparison_graph("t1")), "cat": N(O.CATALOG_GRAPH), "bag": N(bag.resolve().as_uri())},
         )

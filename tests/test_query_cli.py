@@ -38,7 +38,7 @@ def store(tmp_path: Path) -> Path:
 
 def count(store: Path) -> int:
     s = EmbeddedStore(store)
-    n = len(s.store)
+    n = sum(1 for _ in s.quads())
     s.close()
     return n
 

@@ -10,7 +10,7 @@ import shapely
 from conftest import shared
 
 from bimloc.ontology import GEO, GEOF, UOM, XSD
-from bimloc.query.geosparql import functions, install, parse_term, parse_wkt
+from bimloc.query.geosparql import GeoSparqlStore, functions, parse_term, parse_wkt
 from bimloc.query.geosparql.compare import same_solutions, same_term
 from bimloc.query.geosparql.units import geodesic_m
 from bimloc.query.geosparql.wkt import CRS84, GML_LITERAL, WKT_LITERAL
@@ -137,9 +137,8 @@ def test_crs_prefix_axis_order_and_gml() -> None:
 
 
 def test_functions_installed_in_store_sparql() -> None:
-    s = EmbeddedStore(None)
-    install(s)
-    rows = s.query(
+    s = GeoSparqlStore(EmbeddedStore(None))
+    rows = s.select(
         f"PREFIX geof: <{GEOF}> PREFIX uom: <{UOM}> SELECT ?a ?b ?d ?w WHERE {{ "
         f"BIND(geof:distance(?a, ?b, uom:metre) AS ?d) BIND(geof:sfWithin(?b, ?a) AS ?w) }}",
         {"a": lit(A), "b": lit("POINT (1 1)")},
@@ -167,10 +166,9 @@ def test_compliance_benchmark_queries_embedded(stem: str) -> None:
     bench = shared("geosparql-benchmark")
     from bimloc.query.geosparql.compare import read_srx
 
-    s = EmbeddedStore(None)
-    s.store.load(path=str(bench / "gsb_dataset" / "dataset.rdf"), format=ox.RdfFormat.RDF_XML)
-    install(s)
-    got = s.query((bench / "gsb_queries" / f"{stem}.rq").read_text())
+    s = GeoSparqlStore(EmbeddedStore(None))
+    s.load((bench / "gsb_dataset" / "dataset.rdf").read_bytes(), ox.RdfFormat.RDF_XML)
+    got = s.select((bench / "gsb_queries" / f"{stem}.rq").read_text())
     answers = sorted((bench / "gsb_answers").glob(f"{stem}*.srx"))
     ok = [same_solutions(got, read_srx(a)[1]) for a in answers]
     if stem == "query-r19-2-2":  # the expected buffer is 10 degrees wide for "10 metres": we differ

@@ -10,7 +10,7 @@ import pytest
 import shapely
 
 from bimloc.ontology import GEO, GEOF, UOM, XSD
-from bimloc.query.geosparql import install
+from bimloc.query.geosparql import GeoSparqlStore
 from bimloc.query.index import geometry_index
 from bimloc.query.rewrite import plan, rewrite
 from bimloc.query.store import EmbeddedStore
@@ -35,7 +35,7 @@ def random_geometry(rng: random.Random) -> shapely.Geometry:
     return shapely.box(x, y, x + rng.uniform(0.5, 10), y + rng.uniform(0.5, 10))
 
 
-def make_stores(seed: int, n: int = 300) -> tuple[EmbeddedStore, EmbeddedStore]:
+def make_stores(seed: int, n: int = 300) -> tuple[GeoSparqlStore, GeoSparqlStore]:
     """The same random data twice: with the index rewrite, and with plain functions only."""
     rng = random.Random(seed)
     quads = []
@@ -53,9 +53,7 @@ def make_stores(seed: int, n: int = 300) -> tuple[EmbeddedStore, EmbeddedStore]:
     indexed, plain = EmbeddedStore(None), EmbeddedStore(None)
     for s in (indexed, plain):
         s.add_quads(quads)
-    install(indexed)
-    install(plain, rewrite=False)
-    return indexed, plain
+    return GeoSparqlStore(indexed), GeoSparqlStore(plain, rewrite=False)
 
 
 def canon(rows: list[dict]) -> list[tuple]:
@@ -96,7 +94,7 @@ def test_index_path_equals_brute_force_on_random_queries(seed: int) -> None:
         q, b = random_query(rng)
         assert plan(q), q  # every shape above is one the index answers
         rewritten += "VALUES ?w" in rewrite(indexed, q, b)
-        assert canon(indexed.query(q, b)) == canon(plain.query(q, b)), q
+        assert canon(indexed.select(q, b)) == canon(plain.select(q, b)), q
     assert rewritten == 25
 
 
@@ -112,7 +110,7 @@ def test_queries_the_index_must_not_rewrite() -> None:
     ]:
         q = P + f"SELECT * WHERE {{ {body} }}"
         assert "VALUES ?w" not in rewrite(indexed, q), body
-        assert canon(indexed.query(q)) == canon(plain.query(q)), body
+        assert canon(indexed.select(q)) == canon(plain.select(q)), body
 
 
 def test_topology_property_rewrite_equals_filter_formulation() -> None:
@@ -123,8 +121,8 @@ def test_topology_property_rewrite_equals_filter_formulation() -> None:
             "SELECT ?o WHERE { ex:f5 geo:hasDefaultGeometry/geo:asWKT ?a . ?o geo:hasGeometry ?x . "
             f"?o geo:hasDefaultGeometry/geo:asWKT ?b FILTER(geof:{rel}(?a, ?b)) }}"
         )
-        assert canon(indexed.query(q)) == canon(plain.query(brute)), rel
-        assert plain.query(q) == []  # without the rewrite only asserted triples count
+        assert canon(indexed.select(q)) == canon(plain.select(brute)), rel
+        assert plain.select(q) == []  # without the rewrite only asserted triples count
 
 
 def test_index_refreshes_when_the_store_changes() -> None:
@@ -139,6 +137,6 @@ def test_index_refreshes_when_the_store_changes() -> None:
         P
         + f'SELECT ?g WHERE {{ ?g geo:asWKT ?w FILTER(geof:distance(?w, "<{CRS}> POINT (500 501)"^^geo:wktLiteral, uom:metre) < 2) }}'
     )
-    assert [r["g"].value for r in s.query(q)] == ["urn:ex:gnew"]
+    assert [r["g"].value for r in s.select(q)] == ["urn:ex:gnew"]
     s.update("DELETE WHERE { <urn:ex:gnew> ?p ?o }")
-    assert s.query(q) == []
+    assert s.select(q) == []

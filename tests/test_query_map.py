@@ -121,13 +121,15 @@ def test_storey_by_iri_and_unknown_storey(store: EmbeddedStore) -> None:
 
 
 class NoGeneration:
-    """A store seen as a remote endpoint is: queries only, no write counter."""
+    """A store seen as a remote endpoint is: SELECTs only, no write counter."""
+
+    generation = None
 
     def __init__(self, inner: EmbeddedStore) -> None:
         self.inner, self.location = inner, "http://example.invalid/sparql"
 
-    def query(self, sparql, bindings=None):  # type: ignore[no-untyped-def]
-        return self.inner.query(sparql, bindings)
+    def select(self, sparql, bindings=None):  # type: ignore[no-untyped-def]
+        return self.inner.select(sparql, bindings)
 
 
 def test_near_without_generation_uses_catalog_stamp(store: EmbeddedStore) -> None:
@@ -151,10 +153,10 @@ def test_near_without_generation_uses_catalog_stamp(store: EmbeddedStore) -> Non
 
 
 def test_fast_rows_equal_the_sparql_join(store: EmbeddedStore) -> None:
-    from bimloc.query.index import MAP_FEATURES, embedded_rows
+    from bimloc.query.index import MAP_FEATURES, scanned_rows
 
-    fast = embedded_rows(store.store)
-    slow = [{k: v.value for k, v in r.items()} for r in store.query(MAP_FEATURES)]
+    fast = scanned_rows(store)
+    slow = [{k: v.value for k, v in r.items()} for r in store.select(MAP_FEATURES)]
 
     def key(r: dict) -> tuple:
         return tuple(sorted(r.items()))

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pyoxigraph as ox
 import pytest
+from conftest import copy_example
 from typer.testing import CliRunner
 
 from bimloc import ontology as O
@@ -17,9 +18,10 @@ from bimloc.cli import app
 from bimloc.errors import BimlocError
 from bimloc.query import map as M
 from bimloc.query import toggle as T
+from bimloc.query.geosparql import GeoSparqlStore
 from bimloc.query.remote import Endpoints, RemoteStore
 from bimloc.query.sparqltext import bind_values
-from bimloc.query.store import EmbeddedStore
+from bimloc.query.store import EmbeddedStore, GraphStore
 
 REPO = Path(__file__).resolve().parents[1]
 QUERIES = REPO / "examples" / "queries"
@@ -51,11 +53,8 @@ def test_bindings_become_values_of_serialised_terms() -> None:
 
 
 @pytest.fixture(scope="module")
-def local(tmp_path_factory: pytest.TempPathFactory) -> EmbeddedStore:
-    cli = pytest.importorskip("bimloc.ingest.cli", reason="ingest layer not installed")
-    d = tmp_path_factory.mktemp("remote") / "store"
-    cli.run_ingest(REPO / "examples" / "building.ifc", d)
-    return EmbeddedStore(d)
+def local(example_store_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> EmbeddedStore:
+    return EmbeddedStore(copy_example(example_store_dir, tmp_path_factory))
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +70,8 @@ def remote(fuseki, local: EmbeddedStore) -> RemoteStore:
     r.close()
 
 
-def triples(store: EmbeddedStore, graph: str) -> bytes:
-    quads = store.store.quads_for_pattern(None, None, None, ox.NamedNode(graph))
+def triples(store: GraphStore, graph: str) -> bytes:
+    quads = store.quads(None, None, None, ox.NamedNode(graph))
     return ox.serialize([q.triple for q in quads], format=ox.RdfFormat.N_TRIPLES)
 
 
@@ -98,10 +97,10 @@ def ids(features) -> list[str]:
 def test_replace_graphs_copied_everything_and_left_no_staging(
     remote: RemoteStore, local: EmbeddedStore
 ) -> None:
-    graphs = {r["g"].value for r in remote.query("SELECT DISTINCT ?g WHERE { GRAPH ?g { ?s ?p ?o } }")}
+    graphs = {r["g"].value for r in remote.select("SELECT DISTINCT ?g WHERE { GRAPH ?g { ?s ?p ?o } }")}
     assert graphs == {O.map_graph("building"), O.CATALOG_GRAPH}
     g = O.map_graph("building")
-    there = remote.query("CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": ox.NamedNode(g)})
+    there = remote.construct("CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": ox.NamedNode(g)})
     data = ox.serialize(there, format=ox.RdfFormat.N_TRIPLES)
     assert canonical(data) == canonical(triples(local, g))
 
@@ -153,16 +152,16 @@ def test_cli_through_the_url(remote: RemoteStore, fuseki) -> None:
 
 def test_syntax_errors_from_fuseki_name_the_position(remote: RemoteStore) -> None:
     with pytest.raises(BimlocError, match=r"HTTP 400: .*line 2, column"):
-        remote.query("SELECT ?s\nWHERE { ?s ?p }")
+        remote.select("SELECT ?s\nWHERE { ?s ?p }")
 
 
 def test_hostile_binding_is_inert_remotely(remote: RemoteStore) -> None:
-    n = remote.query("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value
+    n = remote.select("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value
     with pytest.raises(BimlocError, match="no storey"):
         M.near(remote, 'Level 0" } } ; DROP ALL ; #', 1, 1)
-    rows = remote.query("SELECT ?s WHERE { ?s ?p ?label }", {"label": ox.Literal('x" } ; DROP ALL ; #')})
+    rows = remote.select("SELECT ?s WHERE { ?s ?p ?label }", {"label": ox.Literal('x" } ; DROP ALL ; #')})
     assert rows == []
-    assert remote.query("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value == n
+    assert remote.select("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value == n
 
 
 # --- What Fuseki's GeoSPARQL does with a local (non-EPSG) metric CRS --------------------------
@@ -182,25 +181,19 @@ SELECT ?metre ?degree WHERE {
 def test_fuseki_distance_in_a_local_crs(remote: RemoteStore, local: EmbeddedStore) -> None:
     """Measured: in metres Fuseki leaves the distance unbound; in degrees it returns the plain
     Cartesian value (5 for a 3-4-5 triangle). bimloc's own functions answer 5 m."""
-    from bimloc.query.geosparql import install
-
-    rows = remote.query(DISTANCE)
+    rows = remote.select(DISTANCE)
     assert len(rows) == 1 and "metre" not in rows[0]
     assert float(rows[0]["degree"].value) == pytest.approx(5.0)
-    install(local)
-    here = local.query(DISTANCE)
+    here = GeoSparqlStore(local).select(DISTANCE)
     assert float(here[0]["metre"].value) == pytest.approx(5.0)
 
 
 def test_example_spatial_query_finds_nothing_on_fuseki(remote: RemoteStore, local: EmbeddedStore) -> None:
     """Consequence: a metric FILTER on geof:distance silently matches nothing on Fuseki, which
     is why bimloc's near() takes geometry from the store and measures distance client-side."""
-    from bimloc.query.geosparql import install
-
     text = (QUERIES / "02-columns-near-a-point.rq").read_text()
-    assert remote.query(text) == []
-    install(local)
-    assert len(local.query(text)) == 1
+    assert remote.select(text) == []
+    assert len(GeoSparqlStore(local).select(text)) == 1
 
 
 def test_fuseki_mixes_storey_crss_without_complaint(remote: RemoteStore) -> None:
@@ -214,5 +207,5 @@ SELECT ?d WHERE {
                      STRDT(CONCAT("<", STR(?c1), "> POINT (3 4)"), geo:wktLiteral), uom:degree) AS ?d)
 }"""
     )
-    rows = remote.query(q)
+    rows = remote.select(q)
     assert float(rows[0]["d"].value) == pytest.approx(5.0)

@@ -52,7 +52,7 @@ def running(store: EmbeddedStore, cfg: ServerConfig) -> Iterator[tuple[str, obje
 def sample_store(root: Path) -> EmbeddedStore:
     """The sample map in an on-disk store under ``root`` (the endpoint's workers open it)."""
     s = EmbeddedStore(root / "sample")
-    s.store.load(path=str(SAMPLE), format=ox.RdfFormat.TRIG)
+    s.load(SAMPLE.read_bytes(), ox.RdfFormat.TRIG)
     return s
 
 
@@ -67,7 +67,7 @@ def sample(tmp_path_factory) -> Iterator[tuple[str, EmbeddedStore]]:
 def big(tmp_path_factory) -> EmbeddedStore:
     """2,000 triples: a join of the store with itself has 4 million rows."""
     s = EmbeddedStore(tmp_path_factory.mktemp("big") / "store")
-    s.store.extend(
+    s.add_quads(
         ox.Quad(ox.NamedNode(f"urn:s{i}"), ox.NamedNode("urn:p"), ox.Literal(i), ox.DefaultGraph())
         for i in range(2000)
     )
@@ -133,12 +133,12 @@ def test_update_needs_the_token(sample) -> None:
     assert (
         httpx.post(f"{url}/sparql", data={"update": upd}, headers={"Authorization": TOKEN}).status_code == 401
     )
-    assert not list(store.store.quads_for_pattern(None, None, None, ox.NamedNode("urn:t")))
+    assert not list(store.quads(None, None, None, ox.NamedNode("urn:t")))
     r = httpx.post(
         f"{url}/sparql", content=upd, headers={**AUTH, "Content-Type": "application/sparql-update"}
     )
     assert r.status_code == 204
-    assert len(list(store.store.quads_for_pattern(None, None, None, ox.NamedNode("urn:t")))) == 1
+    assert len(list(store.quads(None, None, None, ox.NamedNode("urn:t")))) == 1
     assert httpx.get(f"{url}/sparql", params={"update": upd}).status_code == 405
 
 
@@ -305,7 +305,7 @@ def test_api_near_storeys_and_toggle_seen_by_the_next_robot_query(sample) -> Non
 
 def test_api_values_are_inert(sample) -> None:
     url, store = sample
-    before = len(store.store)
+    before = sum(1 for _ in store.quads())
     r = httpx.get(f"{url}/api/near", params={"storey": 'Level 0" } ; DROP ALL ; #', "x": 0, "y": 0})
     assert r.status_code == 400 and "no storey" in r.text
     assert (
@@ -321,7 +321,7 @@ def test_api_values_are_inert(sample) -> None:
         f"{url}/api/features/disable", json={"features": ["urn:a> } ; DROP ALL ; #"]}, headers=AUTH
     )
     assert r.status_code == 400 and "not an IRI" in r.text
-    assert len(store.store) == before
+    assert sum(1 for _ in store.quads()) == before
 
 
 def test_cors_is_off_unless_asked(sample, tmp_path: Path) -> None:
@@ -363,7 +363,7 @@ def test_bimloc_serve_command_end_to_end(tmp_path: Path) -> None:
     """The real command: binds loopback by default, token from the environment."""
     d = tmp_path / "store"
     s = EmbeddedStore(d)
-    s.store.load(path=str(SAMPLE), format=ox.RdfFormat.TRIG)
+    s.load(SAMPLE.read_bytes(), ox.RdfFormat.TRIG)
     s.close()
     port = free_port()
     exe = str(Path(sys.executable).with_name("bimloc"))

@@ -20,7 +20,7 @@ F = "https://w3id.org/bimloc/model/sample/feature/"
 @pytest.fixture
 def store() -> EmbeddedStore:
     s = EmbeddedStore()
-    s.store.load(path=str(SAMPLE), format=ox.RdfFormat.TRIG)
+    s.load(SAMPLE.read_bytes(), ox.RdfFormat.TRIG)
     return s
 
 
@@ -31,7 +31,7 @@ def near_ids(store: EmbeddedStore, x: float = 1, y: float = 1, r: float = 3) -> 
 def quads(store: EmbeddedStore) -> set[ox.Quad]:
     return {
         q
-        for q in store.store
+        for q in store.quads()
         if not (isinstance(q.graph_name, ox.NamedNode) and q.graph_name.value == O.TOGGLE_GRAPH)
     }
 
@@ -52,8 +52,8 @@ def test_disable_moves_perceivable_by_to_disabled_for_in_the_map_graph(store: Em
     T.switch(store, "disable", T.Selection(iris=(F + "col20",)))
     g = ox.NamedNode(O.map_graph("sample"))
     f, lidar = ox.NamedNode(F + "col20"), ox.NamedNode(O.LIDAR2D)
-    assert not list(store.store.quads_for_pattern(f, ox.NamedNode(O.PERCEIVABLE_BY), lidar, g))
-    assert list(store.store.quads_for_pattern(f, ox.NamedNode(O.DISABLED_FOR), lidar, g))
+    assert not list(store.quads(f, ox.NamedNode(O.PERCEIVABLE_BY), lidar, g))
+    assert list(store.quads(f, ox.NamedNode(O.DISABLED_FOR), lidar, g))
 
 
 def test_switch_is_recorded_with_prov(store: EmbeddedStore) -> None:
@@ -65,7 +65,7 @@ def test_switch_is_recorded_with_prov(store: EmbeddedStore) -> None:
     assert r["action"].value == "disable" and r["agentName"].value == "bob"
     assert r["sensor"].value == O.LIDAR2D and int(r["n"].value) == 2
     assert r["time"].datatype.value == O.XSD + "dateTime"
-    ok = store.query(
+    ok = store.ask(
         O.sparql_prefixes()
         + "ASK { GRAPH ?g { ?act a prov:Activity ; prov:wasAssociatedWith ?a . ?a a prov:Agent } }",
     )

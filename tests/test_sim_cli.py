@@ -19,19 +19,6 @@ from bimloc.sim import config as C
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "examples" / "scenario.toml"
-BUILDING = REPO / "examples" / "building.ifc"
-
-
-@pytest.fixture(scope="module")
-def example_store(tmp_path_factory):
-    pytest.importorskip("bimloc.ingest.robotmap")
-    from bimloc.ingest.cli import run_ingest
-
-    if not BUILDING.exists():
-        pytest.skip(f"{BUILDING} not generated (python examples/building.py)")
-    store = tmp_path_factory.mktemp("store") / "db"
-    run_ingest(BUILDING, store)
-    return store
 
 
 def test_example_scenario_is_valid():
@@ -40,7 +27,7 @@ def test_example_scenario_is_valid():
     assert cfg.trajectory.length == tomllib.loads(SCENARIO.read_text())["trajectory"]["length"]
 
 
-def test_simulate_command_on_the_example_building(example_store, tmp_path):
+def test_simulate_command_on_the_example_building(example_store_dir, tmp_path):
     data = tomllib.loads(SCENARIO.read_text())
     data["trajectory"]["length"] = 12.0  # a short drive keeps the test quick
     cfg_path = tmp_path / "short.toml"
@@ -48,17 +35,17 @@ def test_simulate_command_on_the_example_building(example_store, tmp_path):
     out = tmp_path / "run.bag"
     res = CliRunner().invoke(
         app,
-        ["simulate", "--store", str(example_store), "--storey", "Level 0", "--out", str(out),
+        ["simulate", "--store", str(example_store_dir), "--storey", "Level 0", "--out", str(out),
          "--config", str(cfg_path), "--truth", str(tmp_path / "run.tum")],
     )  # fmt: skip
     assert res.exit_code == 0, res.output
     assert "scans" in res.output
     doc = json.loads((tmp_path / "run.bag.json").read_text())
     from bimloc.query.map import storey_features
-    from bimloc.query.store import open_store
+    from bimloc.query.open import opened
 
-    store = open_store(example_store, read_only=True)
-    feats = storey_features(store, "Level 0")
+    with opened(example_store_dir, read_only=True) as store:
+        feats = storey_features(store, "Level 0")
     gids = {f.global_id for f in feats}
     curtain = {f.global_id for f in feats if f.ifc_class == "IfcCurtainWall"}
     kinds = [p["kind"] for p in doc["perturbations"]]

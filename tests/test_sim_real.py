@@ -18,8 +18,8 @@ pytestmark = pytest.mark.slow
 def storey_maps(path) -> dict[str, list]:
     """Storey IRI -> map features of a real model, through ingest's map builder and the query
     layer (an in-memory store), as the CLI sees them."""
-    robotmap = pytest.importorskip("bimloc.ingest.robotmap")
     from bimloc import ontology as O
+    from bimloc.ingest import robotmap
     from bimloc.ingest.reader import open_ifc
     from bimloc.query.map import storey_features
     from bimloc.query.store import EmbeddedStore
@@ -28,8 +28,7 @@ def storey_maps(path) -> dict[str, list]:
     result = robotmap.build_map(open_ifc(path), mid)
     store = EmbeddedStore(None)
     store.replace_graphs({O.map_graph(mid): result.ntriples})
-    rows = store.query(O.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
-    assert isinstance(rows, list)
+    rows = store.select(O.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
     return {r["s"].value: storey_features(store, r["s"].value) for r in rows}
 
 

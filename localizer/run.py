@@ -1,0 +1,132 @@
+"""Localizing a bag against a stored map: the library entry point behind ``bimloc localize``.
+
+It opens the store, replays the bag (:mod:`bimloc.localizer.replay`), writes the associations
+back as the run's graph (:mod:`bimloc.localizer.writeback`) and the trajectory and plot beside
+it. It never prints: the CLI reports the :class:`LocalizeRun` it returns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from bimloc.errors import BimlocError
+from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.replay import ReplayResult
+
+
+@dataclass(frozen=True)
+class LocalizeRun:
+    run_id: str
+    result: ReplayResult
+    associations: int  # written to the run graph
+
+
+def summary(result: ReplayResult, associations: int) -> dict:
+    """The run's figures as recorded in its catalog entry."""
+    return {
+        "poses": len(result.poses),
+        "detections": len(result.detections),
+        "associations": associations,
+        "seconds": round(result.seconds, 3),
+        "realtime_factor": round(result.realtime_factor, 1),
+        "cpu_realtime_factor": round(result.cpu_realtime_factor, 1),
+        "events": [f"{e.kind}@{e.scan}" for e in result.events],
+    }
+
+
+def localize_bag(
+    bag: Path,
+    store: str,
+    storey: str,
+    initial_pose: tuple[float, float, float],
+    cfg: LocalizerConfig,
+    *,
+    scan_topic: str = "/scan",
+    odom_topic: str = "/odom",
+    mount: np.ndarray | None = None,
+    run_id: str | None = None,
+    trajectory: Path | None = None,
+    plot: Path | None = None,
+    out_bag: Path | None = None,
+    bag_format: str = "mcap",
+    progress: Callable[[int, int], None] | None = None,
+) -> LocalizeRun:
+    """Track the robot through ``bag`` from ``initial_pose`` (x, y in m, yaw in rad, storey
+    frame) against the storey's map in ``store``; ``progress(done, total)`` counts scans.
+    ``trajectory`` gets the pose of every scan (TUM) and its covariance beside it (``.cov``).
+    ``out_bag`` also writes the run as a bag (``bag_format``) for Foxglove / rviz."""
+    from bimloc.localizer.bag import BagReplay
+    from bimloc.localizer.replay import replay
+    from bimloc.localizer.writeback import RunWriter
+    from bimloc.query import map as qmap
+    from bimloc.query.open import opened
+    from bimloc.rosbag import FORMATS
+    from bimloc.tum import write_tum
+
+    if bag_format not in FORMATS:
+        raise BimlocError(f"unknown --format {bag_format!r} (use one of {', '.join(FORMATS)})")
+    kfs: list = []  # keyframes as they leave the horizon, for the flagged walls of out_bag
+
+    def keyframe_done(kf) -> None:
+        writer.keyframe(kf)
+        if out_bag is not None:
+            kfs.append(kf)
+
+    with BagReplay(bag, scan_topic, odom_topic, mount) as replayer, opened(store) as gs:
+        storey_iri = qmap.resolve_storey(gs, storey)
+        min_face = qmap.min_face_length(gs, storey_iri)
+        rid = run_id or f"{bag.stem}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')}"
+        writer = RunWriter(
+            gs, rid, bag, storey_iri, dataclasses.asdict(cfg), degenerate_sigma=cfg.horizon.degenerate_sigma
+        )
+
+        def source(x: float, y: float, r: float):
+            return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
+
+        if not source(*initial_pose[:2], cfg.query_radius):
+            raise BimlocError(
+                f"no perceivable map features within {cfg.query_radius} m of the initial pose {initial_pose[0]} {initial_pose[1]}"
+            )
+        total = replayer.count
+        result = replay(
+            replayer,
+            source,
+            np.array(initial_pose),
+            min_face,
+            cfg,
+            keyframe_done,
+            (lambda n: progress(n, total)) if progress else None,
+        )
+        writer.finish(summary(result, writer.count))
+        map_features = qmap.storey_features(gs, storey_iri) if plot or out_bag else []
+    if trajectory:
+        from bimloc.localizer.covariance import covariance_path, write_covariances
+
+        write_tum(trajectory, result.times, result.poses)
+        if result.covariances is not None:
+            write_covariances(covariance_path(trajectory), result.times, result.covariances)
+    if plot:
+        from bimloc.localizer.plot import plot_run
+
+        plot_run(plot, map_features, result)
+    if out_bag:
+        from bimloc.localizer.ros.outbag import write_run_bag
+
+        write_run_bag(
+            out_bag, bag_format, bag, result, map_features, kfs,
+            covariances=result.covariances,
+            offset_flag=cfg.noise.offset_flag, scan_topic=scan_topic, odom_topic=odom_topic,
+        )  # fmt: skip
+    return LocalizeRun(rid, result, writer.count)
+
+
+def lost_at_start(result: ReplayResult) -> bool:
+    """The initial pose did not match the map and the run never relocalised."""
+    kinds = {e.kind for e in result.events}
+    return "initial-pose" in kinds and "relocalised" not in kinds

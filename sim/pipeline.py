@@ -1,0 +1,41 @@
+"""Simulating a drive: the library entry point behind ``bimloc simulate`` (and the demo)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bimloc.errors import BimlocError
+
+
+def run_scenario(
+    store: str | Path,
+    storey: str,
+    out: Path,
+    fmt: str = "ros1",
+    seed: int | None = None,
+    truth: Path | None = None,
+    config: Path | None = None,
+    overwrite: bool = False,
+) -> dict:
+    """Read the storey's map, simulate, write bag + companion JSON (+ TUM). The demo calls this."""
+    from bimloc.query.map import storey_features
+    from bimloc.query.open import opened
+    from bimloc.sim import config as C
+    from bimloc.sim.bag import FORMATS, write_bag
+    from bimloc.sim.scenario import simulate
+    from bimloc.sim.truth import companion_path, write_companion, write_tum
+
+    if fmt not in FORMATS:
+        raise BimlocError(f"unknown --format {fmt!r} (use one of {', '.join(FORMATS)})")
+    cfg = C.load(config) if config else C.SimConfig()
+    with opened(store, read_only=True) as gs:
+        features = storey_features(gs, storey)
+    run = simulate(features, cfg, seed)
+    write_bag(run, out, fmt, overwrite=overwrite)
+    side = companion_path(out)
+    extra = {"store": str(store), "storey": storey, "bag": str(out), "bag_format": fmt}
+    if truth is not None:
+        write_tum(run, truth)
+        extra["truth_tum"] = str(truth)
+    write_companion(run, side, **extra)
+    return {"run": run, "bag": out, "companion": side, "truth": truth}
