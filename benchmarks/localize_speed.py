@@ -27,9 +27,10 @@ import numpy as np
 from bimloc.localizer.bag import BagReplay
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
-from bimloc.localizer.replay import ReplayResult, min_face_length, replay
+from bimloc.localizer.replay import ReplayResult, replay
 from bimloc.query import map as qmap
-from bimloc.query.store import open_store
+from bimloc.query.map import min_face_length
+from bimloc.query.open import open_store
 from bimloc.sim.bag import write_bag
 from bimloc.sim.config import OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate

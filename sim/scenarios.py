@@ -142,7 +142,7 @@ def storey_map(ifc: Path, storey: str) -> list[MapFeature]:
     mid = O.slug(ifc.stem)
     store = EmbeddedStore(None)
     store.replace_graphs({O.map_graph(mid): robotmap.build_map(open_ifc(ifc), mid).ntriples})
-    rows = store.query(
+    rows = store.select(
         O.sparql_prefixes() + "SELECT ?s ?n WHERE { ?s a bot:Storey OPTIONAL { ?s rdfs:label ?n } }"
     )
     names = {r["s"].value: (r["n"].value if r.get("n") is not None else "") for r in rows}
