@@ -68,10 +68,9 @@ class Stores:
         self.root, self.done = root, {}
 
     def features(self, model: str, storey: str):
-        from bimloc.ingest.cli import run_ingest
-        from bimloc.localizer.replay import min_face_length
-        from bimloc.query.map import resolve_storey, storey_features
-        from bimloc.query.store import open_store
+        from bimloc.ingest.pipeline import run_ingest
+        from bimloc.query.map import min_face_length, resolve_storey, storey_features
+        from bimloc.query.open import open_store
 
         path = self.root / Path(model).stem
         if model not in self.done:

@@ -142,7 +142,7 @@ def _graph_sizes(path: Path, *graphs: str) -> list[int]:
     store = EmbeddedStore(path)
     try:
         q = "SELECT ?g (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } } GROUP BY ?g"
-        rows = [store.query(q, {"g": N(g)}) for g in graphs]
+        rows = [store.select(q, {"g": N(g)}) for g in graphs]
         return [int(r[0]["n"].value) if r else 0 for r in rows]
     finally:
         store.close()
