@@ -132,7 +132,7 @@ def synthetic(root: Path, features: int, n: int) -> Dataset:
     d = root / "campus"
     s = EmbeddedStore(d)
     subject = f"{O.BASE}model/campus"
-    s.commit(subject, c.ntriples, f"<{subject}> <{O.COMPLETE}> true .\n".encode())
+    s.commit(subject, c.ntriples, f'<{subject}> <{O.COMPLETE}> "true"^^<{O.XSD}boolean> .\n'.encode())
     s.close()
     rng = random.Random(0)
     poses = [(rng.choice(c.storeys), rng.uniform(0, c.extent), rng.uniform(0, c.extent)) for _ in range(n)]
