@@ -250,9 +250,8 @@ def file_drives(drives: list[tuple[str, Path]], with_amcl: bool) -> list[dict]:
     ``initial_pose_guess`` as a user would, scored from 5 s on (the validation README)."""
     import json
 
-    from bimloc.localizer.replay import min_face_length
     from bimloc.query import map as qmap
-    from bimloc.query.store import open_store
+    from bimloc.query.open import open_store
     from bimloc.tum import read_tum
 
     out = []
@@ -270,7 +269,7 @@ def file_drives(drives: list[tuple[str, Path]], with_amcl: bool) -> list[dict]:
                 gs = open_store(st)
                 try:
                     storey = qmap.resolve_storey(gs, meta["storey"])
-                    maps[key] = (qmap.storey_features(gs, storey), min_face_length(gs, storey))
+                    maps[key] = (qmap.storey_features(gs, storey), qmap.min_face_length(gs, storey))
                 finally:
                     gs.close()
             feats, min_face = maps[key]

@@ -86,8 +86,7 @@ def explain(store: GraphStore, run_id: str, at: float | None = None, offset_flag
         for r in rows
     ]
     complete = "complete" in status[0] and status[0]["complete"].value == "true"
-    poses = store.query(_POSES % cutoff, b)
-    assert isinstance(poses, list)
+    poses = store.select(_POSES % cutoff, b)
     sigmas = [float(r["sigma"].value) for r in poses]
     return {
         "run": run_id,

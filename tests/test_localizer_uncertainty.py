@@ -63,7 +63,7 @@ def test_covariance_grows_along_a_featureless_corridor(tmp_path) -> None:
     assert abs(np.cos(stretch["direction"])) > 0.99  # uncertain along x
     assert report["uncertainty"]["keyframes"] > 100
     # the run graph's pose estimates conform to their shape
-    triples = store.query_raw(
+    triples = store.construct(
         "CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": ox.NamedNode(O.run_graph("corr"))}
     )
     data = ox.serialize(triples, format=ox.RdfFormat.N_TRIPLES)

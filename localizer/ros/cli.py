@@ -97,12 +97,11 @@ def live(
     from bimloc.errors import BimlocError
     from bimloc.localizer.bag import mount_from_pose
     from bimloc.localizer.config import load_config
-    from bimloc.localizer.replay import min_face_length
     from bimloc.localizer.ros.live import LiveConfig, LiveNode
     from bimloc.localizer.ros.outputs import Frames
     from bimloc.localizer.writeback import RunWriter
     from bimloc.query import map as qmap
-    from bimloc.query.store import open_store
+    from bimloc.query.open import open_store
     from bimloc.tum import write_tum
 
     try:
@@ -138,7 +137,7 @@ def live(
             return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
 
         node = LiveNode(
-            source, qmap.storey_features(gs, storey_iri), min_face_length(gs, storey_iri), cfg, lc,
+            source, qmap.storey_features(gs, storey_iri), qmap.min_face_length(gs, storey_iri), cfg, lc,
             initial_pose=np.array(initial_pose) if initial_pose else None, mount=mount,
             on_keyframe_done=writer.keyframe, warn=lambda s: typer.echo(f"bimloc: warning: {s}", err=True),
         )  # fmt: skip
