@@ -561,6 +561,8 @@ def serve(store: GraphStore, cfg: ServerConfig) -> None:
         print(f"bimloc serve: {store.location} on http://{cfg.host}:{cfg.port}/sparql ({mode})", flush=True)
         if open_net:
             print("bimloc serve: warning: SERVICE/LOAD allowed, so queries can reach the network", flush=True)
+        if cfg.host in ("0.0.0.0", "::") and not cfg.allowed_hosts:
+            print("bimloc serve: note: name the Host clients use with --allowed-host (else 400)", flush=True)
         httpedge.run(app, sock, cfg.header_timeout_s)
     finally:
         app.state.endpoint.close()
