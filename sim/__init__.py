@@ -4,6 +4,8 @@ in the building as built (glass, displaced or missing walls, clutter, people).
 Pure core: ``simulate(features, config, seed) -> SimRun`` (numpy arrays, no files). Writers:
 ``bimloc.sim.bag.write_bag(run, path, fmt)``, ``bimloc.sim.truth.write_tum`` and
 ``write_companion``. ``bimloc.sim.synthetic.ring_corridor()`` is a hand-built map for tests.
+Seeded drives for benchmarks and tests (a bag, its truth and the as-built truth by GlobalId,
+cached): ``bimloc.sim.scenarios.seeded_drive(model, storey, seed)``.
 """
 
 from bimloc.sim.config import SimConfig
