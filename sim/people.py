@@ -102,6 +102,33 @@ def own_routes(
     return routes, info
 
 
+def clear_of_robot(
+    routes: list[LineString],
+    people: list[dict[str, Any]],
+    times: np.ndarray,
+    robot_xy: np.ndarray,
+    min_gap: float,
+    rng: np.random.Generator,
+    tries: int = 40,
+) -> tuple[list[LineString], list[dict[str, Any]]]:
+    """Walkers whose legs never come within ``min_gap`` of the robot's centre (at ``robot_xy``
+    at ``times``): the robot does not dodge people and nobody walks through it, so a walker's
+    start along their route is drawn again until it clears the robot at every time; one that no
+    start clears is left out."""
+    keep_routes, keep_people = [], []
+    for path, p in zip(routes, people, strict=True):
+        for attempt in range(tries + 1):
+            feet = legs([path], [p], times)
+            gap = np.hypot(*(feet - robot_xy[:, None]).transpose(2, 0, 1)).min()
+            if gap >= min_gap:
+                keep_routes.append(path)
+                keep_people.append(p)
+                break
+            if attempt < tries:
+                p = {**p, "start_s": float(rng.uniform(0, 2 * path.length))}
+    return keep_routes, keep_people
+
+
 def _walked(p: dict[str, Any], L: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Arc length along the route and walking direction (+1 / -1) at ``times``."""
     u = p["start_s"] + p["direction"] * p["speed"] * times

@@ -176,6 +176,9 @@ def simulate(
 
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
+    if cfg.world.people_paths == "own" and people:  # nobody walks through the robot
+        gap = cfg.trajectory.robot_radius + cfg.world.leg_radius + 0.05
+        lanes, people = P.clear_of_robot(lanes, people, scan_rel, scan_truth[:, :2], gap, r_people)
     legs = P.legs(lanes, people, scan_rel)
     true_r, cosinc, hit, sweep = sensor.swept_ranges(
         motion.sample, scan_rel, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar

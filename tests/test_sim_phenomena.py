@@ -196,9 +196,15 @@ def test_people_walk_their_own_routes_in_free_space(rooms):
     assert len(people) == 3
     routes = {tuple(map(tuple, np.round(p["route"], 1))) for p in people}
     assert len(routes) == 3  # not one shared lane
-    times = run.scan_times[::20] - run.times[0]
-    feet = P.legs(run.walkers, people, times).reshape(-1, 2)
-    assert shapely.distance(shapely.points(feet), run.world.lines()).min() >= run.config.world.leg_radius
+    times = run.scan_times - run.times[0]
+    feet = P.legs(run.walkers, people, times)
+    assert (
+        shapely.distance(shapely.points(feet.reshape(-1, 2)), run.world.lines()).min()
+        >= run.config.world.leg_radius
+    )
+    # nor through the robot (it does not dodge them: they are timed to miss it)
+    gap = np.hypot(*(feet - run.scan_truth[:, None, :2]).transpose(2, 0, 1)).min()
+    assert gap >= cfg.trajectory.robot_radius + cfg.world.leg_radius
     assert all(w.length > 3.0 for w in run.walkers)
 
 
