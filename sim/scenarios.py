@@ -179,7 +179,7 @@ def cache_key(ifc: Path, storey: str, seed: int, spec: DriveSpec) -> str:
 
 
 def drive_summary(run, rng: np.random.Generator) -> dict[str, Any]:
-    """Duration, length, scans, final odometry drift, the turns on the spot, and an initial pose
+    """Duration, length, scans, final and worst odometry drift, and an initial pose
     guess a few decimetres and degrees off the truth (an operator's click on the map)."""
     start = run.truth[0]
     every = slice(None, None, max(1, len(run.odom) // 2000))
@@ -193,7 +193,6 @@ def drive_summary(run, rng: np.random.Generator) -> dict[str, Any]:
         "odometry_drift_final_m": float(np.hypot(*(odo_end[:2] - run.truth[-1, :2]))),
         "odometry_drift_max_m": float(np.hypot(*(odo[:, :2] - run.truth[every, :2]).T).max()),
         "initial_pose_guess": [float(v) for v in guess],
-        "turns_in_place": [{"start_s": a, "end_s": b, "angle_rad": float(c)} for a, b, c in run.motion.turns],
     }
 
 
@@ -227,14 +226,16 @@ def seeded_drive(
     try:
         write_bag(run, tmp / "run.bag", "ros1")
         write_tum(run, tmp / "truth.tum")
+        run_doc = describe(run)
         doc = {
             "format": FORMAT,
             "model": ifc.name,
             "storey": storey,
             **drive_summary(run, np.random.default_rng([seed, 0x6E55])),
             **as_built_truth(run),
+            "turns_in_place": run_doc["turns_in_place"],
             "spec": spec.__dict__,
-            "run": describe(run),
+            "run": run_doc,
         }
         (tmp / "truth.json").write_text(json.dumps(doc, indent=1) + "\n")
         try:

@@ -52,6 +52,9 @@ def describe(run: SimRun, **extra: Any) -> dict[str, Any]:
         },
         "perturbations": run.perturbations,
         **as_built_truth(run),
+        # a route's turns on the spot (run time, s from the first message) and its goals
+        "turns_in_place": [{"start_s": a, "end_s": b, "angle_rad": float(c)} for a, b, c in m.turns],
+        "goals": [list(g) for g in m.goals],
         "config": to_dict(run.config),
     }
 

@@ -119,3 +119,32 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path):
         assert res.returncode == 2, res.stderr
         assert match in res.stderr and "Traceback" not in res.stderr
         assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_simulate_command_drives_a_route_with_turns_on_the_spot(example_store_dir, tmp_path):
+    cfg_path = tmp_path / "route.toml"
+    cfg_path.write_text(
+        _toml(
+            {
+                "seed": 3,
+                "trajectory": {"mode": "route", "length": 40.0, "uturns": 1},
+                "lidar": {"rate": 10.0, "beams": 360, "time_increment": 1e-5},
+                "odometry": {"turn_slip": 0.02, "sigma_yaw_turn": 0.01, "drift": 0.1},
+                "world": {"displaced_corridor": 1, "people": 1, "people_paths": "own"},
+            }
+        )
+    )
+    out = tmp_path / "run.bag"
+    res = CliRunner().invoke(
+        app,
+        ["simulate", "--store", str(example_store_dir), "--storey", "Level 0", "--out", str(out),
+         "--config", str(cfg_path)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "run.bag.json").read_text())
+    assert any(abs(t["angle_rad"]) > 2.6 for t in doc["turns_in_place"]) and len(doc["goals"]) >= 2
+    (moved,) = [p for p in doc["perturbations"] if "corridor_opposite" in p]
+    assert 0.25 <= moved["offset"] <= 0.5 and doc["displaced_walls"] == {
+        moved["global_id"]: [moved["dx"], moved["dy"]]
+    }
+    assert moved["corridor_opposite"] in doc["unchanged_walls"]
