@@ -16,6 +16,7 @@ and the node keeps running.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import queue
 import threading
@@ -128,6 +129,7 @@ class LiveNode:
         self._stop = threading.Event()
         self._started = time.monotonic()
         self._pubs: dict[str, tuple] = {}
+        self._expected = {k: (rmw.dds_type(t), self.ts.hash_rihs01(t)) for k, (_, t) in INPUTS.items()}
 
     # -- Zenoh -------------------------------------------------------------------------------
     def open(self) -> None:
@@ -214,7 +216,7 @@ class LiveNode:
         topic = self.live.topic(stream)
         parts = key.split("/")
         got_type, got_hash = parts[-2], parts[-1]
-        if got_type != rmw.dds_type(want) or got_hash != self.ts.hash_rihs01(want):
+        if (got_type, got_hash) != self._expected[stream]:
             self._warn_once(
                 f"type:{topic}:{got_type}",
                 f"topic {topic} carries {got_type} ({got_hash[:14]}...), expected {want}: ignored",
@@ -309,7 +311,10 @@ class LiveNode:
 
     def _step(self, msg, t: float, arrival: float) -> None:
         start, start_cpu = time.perf_counter(), time.thread_time()
-        odom = odom_at(np.asarray(self._odom_t), np.asarray(self._odom_p), t)
+        # the samples around t are all np.interp uses: the same pose as from the whole track
+        j = bisect.bisect_left(self._odom_t, t)
+        lo, hi = max(j - 1, 0), j + 2
+        odom = odom_at(np.asarray(self._odom_t[lo:hi]), np.asarray(self._odom_p[lo:hi]), t)
         if self.loc is None:
             if self.initial_pose is None:
                 self._warn_once(
