@@ -185,7 +185,11 @@ def drive_summary(run, rng: np.random.Generator) -> dict[str, Any]:
     every = slice(None, None, max(1, len(run.odom) // 2000))
     odo = np.array([se2.compose(start, se2.between(run.odom[0], p)) for p in run.odom[every]])
     odo_end = se2.compose(start, se2.between(run.odom[0], run.odom[-1]))
-    guess = start + np.array([*rng.normal(0.0, 0.25, 2), rng.normal(0.0, np.deg2rad(3.0))])
+    # an operator's click on the map: 0.2-0.5 m off in any direction, up to 5 degrees
+    off, towards = rng.uniform(0.2, 0.5), rng.uniform(-np.pi, np.pi)
+    guess = start + np.array(
+        [off * np.cos(towards), off * np.sin(towards), np.deg2rad(rng.uniform(-5.0, 5.0))]
+    )
     return {
         "duration_s": float(run.times[-1] - run.times[0]),
         "path_length_m": float(run.motion.length),
