@@ -37,6 +37,7 @@ demo: $(STAMP)
 
 lint: $(LINT_VENV)/.installed
 	$(LINT_VENV)/bin/ruff check .
+	$(LINT_VENV)/bin/python tests/layers.py
 
 test: lint $(TEST_PYTHONS:%=.venv-%/.installed)
 	for v in $(TEST_PYTHONS); do echo "== pytest on Python $$v"; .venv-$$v/bin/pytest || exit 1; done

@@ -61,7 +61,7 @@ def load_embedded(bench: Path, entailment: bool = False, rewrite: bool = True):
 
 
 def run(store, query_file: Path) -> list[Solution] | bool | str:
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
     from bimloc.query.sparqltext import query_form
 
     try:

@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bimloc.core.tum import read_tum
 from bimloc.sim.scenarios import model_path, seeded_drive
-from bimloc.tum import read_tum
 
 ROOT = Path(__file__).resolve().parents[1]
 BIMLOC = [sys.executable, "-c", "from bimloc.cli import main; main()"]

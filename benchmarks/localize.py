@@ -49,8 +49,8 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from bimloc import se2
-from bimloc.localizer.bag import BagReplay
+from bimloc.core import se2
+from bimloc.core.bag import BagReplay
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.replay import replay
@@ -250,9 +250,9 @@ def file_drives(drives: list[tuple[str, Path]], with_amcl: bool) -> list[dict]:
     ``initial_pose_guess`` as a user would, scored from 5 s on (the validation README)."""
     import json
 
+    from bimloc.core.tum import read_tum
     from bimloc.query import map as qmap
     from bimloc.query.open import open_store
-    from bimloc.tum import read_tum
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -300,7 +300,7 @@ def file_drives(drives: list[tuple[str, Path]], with_amcl: bool) -> list[dict]:
 def real_model_runs(paths: list[Path], length: float, with_amcl: bool) -> list[dict]:
     """Ingest each model into a scratch store, take its storey with the most wall faces, and
     run the same scenario there (no glass/displacement by name: random clutter and walkers)."""
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
     from bimloc.query import map as qmap
     from bimloc.query.open import opened
 

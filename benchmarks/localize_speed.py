@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.localizer.bag import BagReplay
+from bimloc.core.bag import BagReplay
+from bimloc.core.tum import read_tum
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.replay import ReplayResult, replay
@@ -34,7 +35,6 @@ from bimloc.query.open import open_store
 from bimloc.sim.bag import write_bag
 from bimloc.sim.config import OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate
-from bimloc.tum import read_tum
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 OFFICE = SHARED / "ifc" / "Office_A_20110811.ifc"

@@ -112,7 +112,7 @@ def seeded(seed: int) -> None:
     import json
     import tempfile
 
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
     from bimloc.sim.scenarios import seeded_drive
 
     print(f"seeded drives (seed {seed}), generated uncached; cpu = this process's own time")

@@ -87,7 +87,7 @@ class Stores:
 def _localize(bag: Path, feats, start: np.ndarray, min_face: float) -> tuple[np.ndarray, np.ndarray]:
     import shapely
 
-    from bimloc.localizer.bag import BagReplay
+    from bimloc.core.bag import BagReplay
     from bimloc.localizer.config import LocalizerConfig
     from bimloc.localizer.replay import replay
 
@@ -154,7 +154,7 @@ def _evaluate(
 
 def file_drive(name: str, kind: str, d: Path, stores: Stores, localize: bool) -> Row:
     """A drive on disk in the validation schema: run.bag, truth.tum, truth.json."""
-    from bimloc.tum import read_tum
+    from bimloc.core.tum import read_tum
 
     truth = json.loads((d / "truth.json").read_text())
     feats, min_face = stores.features(truth["model"], truth["storey"])

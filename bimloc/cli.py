@@ -8,7 +8,7 @@ import sys
 
 import typer
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 app = typer.Typer(
     name="bimloc",

@@ -16,7 +16,7 @@ from typing import Annotated
 
 import typer
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 STOREY = "Level 0"
@@ -31,7 +31,7 @@ def _run(*args: str) -> None:
 
 def _first_pose(tum: Path) -> tuple[float, float, float]:
     """The start pose from the simulator's ground truth: the operator's initial pose estimate."""
-    from bimloc.tum import read_tum
+    from bimloc.core.tum import read_tum
 
     _, poses = read_tum(tum)
     return float(poses[0, 0]), float(poses[0, 1]), float(poses[0, 2])

@@ -11,7 +11,7 @@ import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 if TYPE_CHECKING:
     import ifcopenshell

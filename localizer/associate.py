@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.localizer.config import AssociateConfig
 from bimloc.localizer.extract import LShape, ScanFeatures, Segment
 from bimloc.localizer.predict import Prediction, VisiblePoint, VisibleWall

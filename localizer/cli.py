@@ -52,8 +52,8 @@ def localize(
     """Track the robot through a bag against the storey's map; associations go to the graph."""
     from rich.progress import Progress
 
-    from bimloc.errors import BimlocError
-    from bimloc.localizer.bag import mount_from_pose
+    from bimloc.core.bag import mount_from_pose
+    from bimloc.core.errors import BimlocError
     from bimloc.localizer.config import load_config
     from bimloc.localizer.run import localize_bag, lost_at_start
 
@@ -92,7 +92,7 @@ def explain_cmd(
     from rich.console import Console
     from rich.table import Table
 
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
     from bimloc.localizer.explain import explain
     from bimloc.query.open import opened
 
@@ -148,8 +148,8 @@ def evaluate_cmd(
     format: Annotated[str, typer.Option(help="text | json")] = "text",
 ) -> None:
     """ATE (RMSE, max, p95; no alignment: both are in the storey frame) and RPE per metre."""
+    from bimloc.core.tum import read_tum
     from bimloc.localizer.evaluate import accuracy
-    from bimloc.tum import read_tum
 
     tt, tp = read_tum(truth)
     et, ep = read_tum(estimate)

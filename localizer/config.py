@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 _UPPER = np.triu_indices(3)
 HEADER = "# t cxx cxy cxyaw cyy cyyaw cyawyaw  (storey frame; m^2, m rad, rad^2)\n"

@@ -1,5 +1,5 @@
 """Trajectory accuracy: ATE (no alignment: both trajectories are in the storey frame) and RPE.
-Trajectories come and go as TUM files (:mod:`bimloc.tum`), which also open in evo."""
+Trajectories come and go as TUM files (:mod:`bimloc.core.tum`), which also open in evo."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from bimloc import se2
-from bimloc.errors import BimlocError
+from bimloc.core import se2
+from bimloc.core.errors import BimlocError
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import numpy as np
 import pyoxigraph as ox
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.localizer.writeback import run_iri
 from bimloc.query.store import GraphStore
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.localizer.associate import Association
 from bimloc.localizer.config import HorizonConfig, NoiseConfig
 from bimloc.localizer.factors import WallRows, point_factor, point_residual, pose_array, wall_factor

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
+from bimloc.core.bag import Scan
 from bimloc.localizer.associate import Association, associate
-from bimloc.localizer.bag import Scan
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.covariance import propagate
 from bimloc.localizer.extract import ScanFeatures, extract, scan_points

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.query.features import MapFeature
 
 

@@ -12,32 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
+from bimloc.core.bag import Sensor
 from bimloc.localizer.geometry import MapGeometry, prepare
 from bimloc.localizer.rays import first_hits
 from bimloc.query.features import MapFeature
-
-
-@dataclass(frozen=True, slots=True)
-class Sensor:
-    """The laser in the base frame: a 2x3 affine mount (mirrored when upside down) and limits."""
-
-    mount: np.ndarray
-    angle_min: float
-    angle_max: float
-    range_min: float
-    range_max: float
-
-    @property
-    def origin(self) -> np.ndarray:
-        return self.mount[:, 2]
-
-    def sees(self, base_points: np.ndarray) -> np.ndarray:
-        """Points (base frame) within the sensor's field of view and range."""
-        local = np.linalg.solve(self.mount[:, :2], (base_points - self.origin).T).T
-        r = np.hypot(local[:, 0], local[:, 1])
-        a = np.arctan2(local[:, 1], local[:, 0])
-        return (r <= self.range_max) & (r >= self.range_min) & (a >= self.angle_min) & (a <= self.angle_max)
 
 
 @dataclass(frozen=True, slots=True)

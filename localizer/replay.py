@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc.localizer.bag import BagReplay
+from bimloc.core.bag import BagReplay
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.horizon import Keyframe
 from bimloc.localizer.lost import Event

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.replay import ReplayResult
 
@@ -61,13 +61,13 @@ def localize_bag(
     frame) against the storey's map in ``store``; ``progress(done, total)`` counts scans.
     ``trajectory`` gets the pose of every scan (TUM) and its covariance beside it (``.cov``).
     ``out_bag`` also writes the run as a bag (``bag_format``) for Foxglove / rviz."""
-    from bimloc.localizer.bag import BagReplay
+    from bimloc.core.bag import BagReplay
+    from bimloc.core.rosbag import FORMATS
+    from bimloc.core.tum import write_tum
     from bimloc.localizer.replay import replay
     from bimloc.localizer.writeback import RunWriter
     from bimloc.query import map as qmap
     from bimloc.query.open import opened
-    from bimloc.rosbag import FORMATS
-    from bimloc.tum import write_tum
 
     if bag_format not in FORMATS:
         raise BimlocError(f"unknown --format {bag_format!r} (use one of {', '.join(FORMATS)})")

@@ -15,7 +15,7 @@ import numpy as np
 import pyoxigraph as ox
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.localizer.covariance import principal
 from bimloc.localizer.horizon import Keyframe
 from bimloc.query.store import GraphStore

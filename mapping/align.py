@@ -12,7 +12,7 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.config import AlignConfig, MatchConfig
 from bimloc.mapping.scanmatch import Reference, icp, voxel_filter
 from bimloc.mapping.surfaces import surfaces

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.mapping.scans import ScanSequence
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.align import model_reference
 from bimloc.mapping.scans import ScanSequence
 from bimloc.query.features import MapFeature

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.config import GridConfig
 from bimloc.mapping.scans import ScanSequence
 

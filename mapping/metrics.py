@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.scans import ScanSequence
 
 

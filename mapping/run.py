@@ -57,7 +57,7 @@ def compare_recording(
     when the alignment is too weak to judge."""
     import datetime as dt
 
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
     from bimloc.mapping import writeback as W
     from bimloc.mapping.pipeline import map_and_compare
     from bimloc.mapping.report import report
@@ -67,7 +67,7 @@ def compare_recording(
 
     loc = None
     if localized is not None:
-        from bimloc.tum import read_tum
+        from bimloc.core.tum import read_tum
 
         loc = read_tum(localized)
     started = W.now()

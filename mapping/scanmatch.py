@@ -11,7 +11,7 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.config import MatchConfig
 
 

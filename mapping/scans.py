@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 
 
 @dataclass(frozen=True)

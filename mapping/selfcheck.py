@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.align import Alignment
 from bimloc.mapping.config import CheckConfig, MatchConfig
 from bimloc.mapping.scanmatch import Reference, icp, voxel_filter

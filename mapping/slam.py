@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.config import MatchConfig, SlamConfig
 from bimloc.mapping.scanmatch import Reference, match, voxel_filter
 from bimloc.mapping.scans import ScanSequence

@@ -1,6 +1,7 @@
-"""Recordings from the simulator and from ROS bags as :class:`ScanSequence` (the CARMEN reader
-is :mod:`bimloc.mapping.carmen`). Bags are replayed through the localizer's reader, so tf
-extrinsics, upside-down mounts and REP-117 ranges are handled once, for both layers."""
+"""Recordings from ROS bags as :class:`ScanSequence` (the CARMEN reader is
+:mod:`bimloc.mapping.carmen`). Bags are replayed through the shared reader
+(:mod:`bimloc.core.bag`), so tf extrinsics, upside-down mounts and REP-117 ranges are handled
+once, for the localizer and the mapping alike."""
 
 from __future__ import annotations
 
@@ -8,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.mapping.scans import ScanSequence
 
 
-def _interp_pose(t: np.ndarray, times: np.ndarray, poses: np.ndarray) -> np.ndarray:
+def interp_pose(t: np.ndarray, times: np.ndarray, poses: np.ndarray) -> np.ndarray:
     yaw = np.unwrap(poses[:, 2])
     out = np.stack(
         [np.interp(t, times, poses[:, 0]), np.interp(t, times, poses[:, 1]), np.interp(t, times, yaw)], 1
@@ -27,28 +28,9 @@ def _base_bearings(mount: np.ndarray, angles: np.ndarray) -> np.ndarray:
     return np.arctan2(v[1], v[0])
 
 
-def from_sim(run) -> ScanSequence:
-    """A :class:`bimloc.sim.scenario.SimRun` (ground truth kept as the reference)."""
-    from bimloc.sim import sensor
-
-    lid = run.config.lidar
-    r = run.ranges.astype(float)
-    r[(r < lid.range_min) | (r > lid.range_max)] = np.inf
-    return ScanSequence(
-        stamps=run.scan_times,
-        odom=_interp_pose(run.scan_times, run.times, run.odom),
-        ranges=np.where(np.isnan(r), np.nan, r),
-        angles=sensor.base_angles(lid),
-        laser=np.array([lid.mount_xyz[0], lid.mount_xyz[1], 0.0]),
-        max_range=float(lid.range_max),
-        reference=run.scan_truth.copy(),
-        source=f"sim:seed={run.seed}",
-    )
-
-
 def from_bag(path: str | Path, scan_topic: str = "/scan", odom_topic: str = "/odom") -> ScanSequence:
     """Scans and odometry of a ROS1/ROS2 bag (no reference trajectory)."""
-    from bimloc.localizer.bag import BagReplay
+    from bimloc.core.bag import BagReplay
 
     with BagReplay(path, scan_topic=scan_topic, odom_topic=odom_topic) as bag:
         stamps, odom, ranges = [], [], []

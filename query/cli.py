@@ -17,7 +17,7 @@ from typing import Annotated
 import pyoxigraph as ox
 import typer
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.open import open_store, opened
 from bimloc.query.store import Term
 

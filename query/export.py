@@ -16,7 +16,7 @@ import pyoxigraph as ox
 import typer
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.open import opened
 from bimloc.query.store import GraphStore
 

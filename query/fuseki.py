@@ -19,7 +19,7 @@ from pathlib import Path
 
 import httpx
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 ARTIFACT = "org.apache.jena:jena-fuseki-server"
 

@@ -23,7 +23,7 @@ from functools import lru_cache
 
 import pyoxigraph as ox
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.sparqltext import describe_syntax_error
 
 # Tokens that can hold brackets without nesting (strings, IRIs, comments) and the brackets.

@@ -130,7 +130,7 @@ def bind(host: str, port: int) -> socket.socket:
         sock.bind((host, port))
     except OSError as exc:
         sock.close()
-        from bimloc.errors import BimlocError
+        from bimloc.core.errors import BimlocError
 
         raise BimlocError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
     return sock

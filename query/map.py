@@ -18,7 +18,7 @@ from collections.abc import Hashable
 import pyoxigraph as ox
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.features import MapFeature
 from bimloc.query.index import MapIndex, StoreyMap, cached, last_marker, map_index, version
 from bimloc.query.store import GraphStore

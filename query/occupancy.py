@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.features import MapFeature
 
 OCCUPIED, FREE, UNKNOWN = 100, 0, -1

@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from bimloc.errors import BimlocError, StoreBusyError
+from bimloc.core.errors import BimlocError, StoreBusyError
 from bimloc.query.store import EmbeddedStore, GraphStore
 
 

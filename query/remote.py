@@ -20,7 +20,7 @@ import httpx
 import pyoxigraph as ox
 
 from bimloc import ontology
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.commit import lines, update_text
 from bimloc.query.sparqltext import bind_values, query_form
 from bimloc.query.store import Bindings, Row, Stream, Term, rows, staged_swap, wrong_form
@@ -188,7 +188,9 @@ class RemoteStore:
         # and the entry replaced after them, so a subject is listed only once its graphs are in.
         self.replace_graphs(graphs)
         # DELETE WHERE takes no VALUES block: the subject goes in as pyoxigraph writes the IRI
-        self.update(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ {ox.NamedNode(subject)} ?p ?o }} }}")
+        self.update(
+            f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ {ox.NamedNode(subject)} ?p ?o }} }}"
+        )
         self.update(update_text({}, {ontology.CATALOG_GRAPH: lines(entry)}))
         return "remote"
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import pyoxigraph as ox
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.store import GraphStore, Stream, Term
 
 SOLUTION_FORMATS = {

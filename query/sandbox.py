@@ -21,7 +21,7 @@ from __future__ import annotations
 import errno
 import socket
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 
 class SandboxError(BimlocError):

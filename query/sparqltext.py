@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import pyoxigraph as ox
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 _TOKEN = re.compile(
     r"""

@@ -19,7 +19,7 @@ from typing import Literal, Protocol, runtime_checkable
 
 import pyoxigraph as ox
 
-from bimloc.errors import BimlocError, StoreBusyError
+from bimloc.core.errors import BimlocError, StoreBusyError
 from bimloc.query import commit
 from bimloc.query.commit import STAGING
 from bimloc.query.sparqltext import describe_syntax_error, query_form

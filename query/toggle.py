@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import pyoxigraph as ox
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.sparqltext import refuse_remote_access
 from bimloc.query.store import GraphStore, Term
 
@@ -168,7 +168,9 @@ def _apply(
         "sensor": ox.NamedNode(sensor),
         "agent": ox.NamedNode(f"{O.BASE}agent/{O.slug(name)}"),
         "agentName": ox.Literal(name),
-        "time": ox.Literal(dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")),
+        "time": ox.Literal(
+            dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")
+        ),
         "toggles": ox.NamedNode(O.TOGGLE_GRAPH),
     }
     if undoes:

@@ -16,7 +16,7 @@ from typing import Any
 
 import pyoxigraph as ox
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query import guard
 from bimloc.query import results as R
 from bimloc.query.geosparql import GeoSparqlStore

@@ -34,7 +34,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 # Imported once by the fork server, so a replacement worker starts without importing them.
 _PRELOAD = ["bimloc.query.worker_preload"]

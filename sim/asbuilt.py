@@ -17,7 +17,7 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, MultiPoint
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 PARALLEL = np.cos(np.deg2rad(5.0))
 MIN_OVERLAP = 2.0  # m along the walls for two walls to face each other

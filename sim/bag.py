@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from bimloc.rosbag import FORMATS, Messages, typestore, yaw_quat
-from bimloc.rosbag import ns as _ns
-from bimloc.rosbag import write_bag as _write_bag
+from bimloc.core.rosbag import FORMATS, Messages, typestore, yaw_quat
+from bimloc.core.rosbag import ns as _ns
+from bimloc.core.rosbag import write_bag as _write_bag
 from bimloc.sim import sensor
 from bimloc.sim.scenario import SimRun
 

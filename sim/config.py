@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,7 +18,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import LineString, Polygon
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 KEEP_OFF = 0.3  # m: how strongly a path keeps away from walls (cost weight of 1/clearance)
 STEPS = ((0, 1), (1, 0), (1, 1), (1, -1))  # half of the 8-neighbourhood (the graph is undirected)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 
 def run_scenario(

@@ -15,7 +15,7 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.sim.config import TrajectoryConfig
 from bimloc.sim.freespace import FreeGrid, free_grid, resample, smooth_path, trace
 

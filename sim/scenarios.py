@@ -33,8 +33,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from bimloc import se2
-from bimloc.errors import BimlocError
+from bimloc.core import se2
+from bimloc.core.errors import BimlocError
 from bimloc.query.features import MapFeature
 from bimloc.sim.config import LidarConfig, OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 

@@ -21,7 +21,7 @@ import shapely
 from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.polygon import orient
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.sim.config import TrajectoryConfig
 
 DS = 0.05  # m, path resampling step

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from bimloc import tum
+from bimloc.core import tum
 from bimloc.sim import sensor
 from bimloc.sim.bag import FRAMES, TOPICS
 from bimloc.sim.config import to_dict

@@ -18,7 +18,7 @@ import shapely
 import shapely.ops
 from shapely.geometry import LineString, Polygon
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.features import MapFeature
 from bimloc.sim import asbuilt as A
 from bimloc.sim.config import WorldConfig

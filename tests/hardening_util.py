@@ -98,7 +98,7 @@ def example_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, t
 
 def ingest_in_worker(path: str) -> str:
     """'model' | 'error' | 'OTHER <type>: <message>' (the fuzz test's worker process)."""
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
     from bimloc.ingest.pipeline import run_ingest
 
     try:

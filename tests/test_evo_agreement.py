@@ -15,7 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from bimloc.cli import app
-from bimloc.tum import write_tum
+from bimloc.core.tum import write_tum
 
 BIN = Path(sys.executable).parent
 

@@ -16,7 +16,7 @@ import pyoxigraph as ox
 from hardening_util import BIMLOC, EXAMPLE_IFC, run
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.ingest.catalog import list_models
 from bimloc.localizer.explain import explain
 from bimloc.query.store import EmbeddedStore

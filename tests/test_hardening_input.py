@@ -158,7 +158,7 @@ def test_sparql_injection_through_cli_values_is_inert(example_run, tmp_path):
     from typer.testing import CliRunner
 
     from bimloc.cli import app
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
 
     store = tmp_path / "store"
     shutil.copytree(example_run[0], store)

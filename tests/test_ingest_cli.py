@@ -12,7 +12,7 @@ import pytest
 from conftest import shared
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.ingest import catalog, pipeline
 from bimloc.ingest.reader import length_unit_scale, open_ifc
 from bimloc.query import commit as store_commit

@@ -178,7 +178,7 @@ def test_rules_are_data(tmp_path, model):
 
 
 def test_bad_rules_file_is_a_user_error(tmp_path, model):
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
 
     bad = tmp_path / "bad.ttl"
     bad.write_text("this is not turtle")

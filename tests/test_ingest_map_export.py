@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from bimloc import ontology as O
 from bimloc.cli import app
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.ingest.robotmap import build_map
 from bimloc.query.export import export
 from bimloc.query.map import resolve_storey, storey_features

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
+from bimloc.core.rosbag import typestore
 from bimloc.localizer.ros import rmw
-from bimloc.rosbag import typestore
 
 # docs/design.md's examples (demo_nodes_cpp's talker on `chatter`, ROS_DOMAIN_ID=2 for the tokens)
 CHATTER_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"

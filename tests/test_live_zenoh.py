@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bimloc import se2
-from bimloc.localizer.bag import BagReplay
-from bimloc.rosbag import Messages
-from bimloc.tum import read_tum
+from bimloc.core import se2
+from bimloc.core.bag import BagReplay
+from bimloc.core.rosbag import Messages
+from bimloc.core.tum import read_tum
 
 pytest_plugins = ("hardening_util",)  # example_run: the example building's store + a 20 s bag
 MSGS = Path(__file__).parent / "ros2_msgs"
@@ -232,8 +232,8 @@ def test_wrong_type_garbage_silence_and_initialpose(example_run, tmp_path):
 
     import zenoh
 
+    from bimloc.core.rosbag import typestore
     from bimloc.localizer.ros import rmw
-    from bimloc.rosbag import typestore
 
     store = tmp_path / "store"
     shutil.copytree(example_run[0], store)

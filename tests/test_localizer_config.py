@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.localizer.config import load_config
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from test_localizer_synth import BEAMS, room, scan
 
-from bimloc.localizer.bag import mount_from_pose
+from bimloc.core.bag import mount_from_pose
 from bimloc.localizer.config import ExtractConfig, LocalizerConfig, LostConfig
 from bimloc.localizer.extract import extract, scan_points
 from bimloc.localizer.lost import LostMonitor, relocalise

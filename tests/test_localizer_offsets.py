@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from test_localizer_factors import _assoc
 
-from bimloc.localizer.bag import BagReplay
+from bimloc.core.bag import BagReplay
 from bimloc.localizer.config import HorizonConfig, LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.explain import explain
@@ -56,7 +56,7 @@ def test_offset_jacobian_matches_numerical_differences() -> None:
 
 
 def test_unknown_offset_mode_is_refused() -> None:
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
 
     with pytest.raises(BimlocError, match="wall_offsets"):
         HorizonConfig(wall_offsets="maybe")

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 import shapely
 
-from bimloc import se2
-from bimloc.localizer.bag import BagReplay
+from bimloc.core import se2
+from bimloc.core.bag import BagReplay
+from bimloc.core.rosbag import Messages, typestore
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.replay import replay
 from bimloc.localizer.ros.outbag import write_run_bag
 from bimloc.localizer.ros.outputs import RosOutputs, covariance6
 from bimloc.localizer.ros.view import read_outputs, render_bag
 from bimloc.query.features import MapFeature
-from bimloc.rosbag import Messages, typestore
 from bimloc.sim.bag import write_bag
 from bimloc.sim.config import SimConfig, TrajectoryConfig
 from bimloc.sim.scenario import simulate

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import shapely
 
-from bimloc.errors import BimlocError
-from bimloc.localizer.bag import BagReplay
+from bimloc.core.bag import BagReplay
+from bimloc.core.errors import BimlocError
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.replay import replay
@@ -142,7 +142,7 @@ def test_evaluate_reads_tum_and_reports_ate(run, tmp_path) -> None:
     from typer.testing import CliRunner
 
     from bimloc.cli import app
-    from bimloc.tum import write_tum
+    from bimloc.core.tum import write_tum
 
     est = run.scan_truth.copy()
     est[:, 1] += 0.02  # 2 cm sideways everywhere

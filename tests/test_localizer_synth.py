@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.localizer.rays import ray_hits
 from bimloc.query.features import MapFeature
 

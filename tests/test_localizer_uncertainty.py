@@ -12,7 +12,7 @@ import pytest
 from test_localizer_synth import BEAMS, column, scan, wall
 
 from bimloc import ontology as O
-from bimloc.localizer.bag import Scan, mount_from_pose
+from bimloc.core.bag import Scan, mount_from_pose
 from bimloc.localizer.config import HorizonConfig, LocalizerConfig
 from bimloc.localizer.covariance import principal, propagate, read_covariances, write_covariances
 from bimloc.localizer.explain import explain

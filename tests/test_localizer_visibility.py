@@ -9,7 +9,7 @@ import pytest
 import shapely
 from test_localizer_synth import column, corner, wall
 
-from bimloc.localizer.bag import BagReplay
+from bimloc.core.bag import BagReplay
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.geometry import GeometryCache, prepare
 from bimloc.localizer.predict import Prediction, Sensor, predict

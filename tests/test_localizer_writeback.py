@@ -8,8 +8,8 @@ import pytest
 from test_localizer_synth import BEAMS, room, scan
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
-from bimloc.localizer.bag import Scan, mount_from_pose
+from bimloc.core.bag import Scan, mount_from_pose
+from bimloc.core.errors import BimlocError
 from bimloc.localizer.explain import explain
 from bimloc.localizer.pipeline import Localizer
 from bimloc.localizer.predict import Sensor

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import shared
 
-from bimloc import se2
-from bimloc.errors import BimlocError
+from bimloc.core import se2
+from bimloc.core.errors import BimlocError
 from bimloc.mapping.carmen import bearings, read_carmen
 from bimloc.mapping.slam import run_slam
 

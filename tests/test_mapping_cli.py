@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from bimloc import ontology as O
 from bimloc.cli import app
+from bimloc.core.tum import write_tum
 from bimloc.query.features import MapFeature
 from bimloc.query.map import storey_features
 from bimloc.query.store import EmbeddedStore
@@ -22,7 +23,6 @@ from bimloc.sim.bag import write_bag
 from bimloc.sim.config import Displacement, LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate
 from bimloc.sim.synthetic import ring_corridor
-from bimloc.tum import write_tum
 
 STOREY, CRS = O.model_base("ring") + "IfcBuildingStorey_1", O.storey_crs("ring", 1)
 N = ox.NamedNode

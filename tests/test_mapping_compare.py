@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sim_scans import from_sim
 
 from bimloc.mapping.metrics import trajectory_error
 from bimloc.mapping.pipeline import MapComparison, map_and_compare
 from bimloc.mapping.score import score
-from bimloc.mapping.sources import from_sim
 from bimloc.sim.config import Displacement, LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import SimRun, simulate
 from bimloc.sim.synthetic import ring_corridor

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.mapping.config import MappingConfig
 
 

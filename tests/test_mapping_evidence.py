@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from shapely.geometry import LineString
+from sim_scans import from_sim
 
 from bimloc.mapping.compare import compare
 from bimloc.mapping.config import CompareConfig, GridConfig
 from bimloc.mapping.crossing import DROPOUT, GRAZING, SHORT, THROUGH, BeamIndex, crossings
 from bimloc.mapping.grid import Beams, beams, build_grid
-from bimloc.mapping.sources import from_sim
 from bimloc.query.features import MapFeature
 from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from shapely.geometry import Point
+from sim_scans import from_sim
 
 from bimloc.mapping.pipeline import map_and_compare
-from bimloc.mapping.sources import from_sim
 from bimloc.query.features import MapFeature
 from bimloc.sim.config import Displacement, LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate

@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping.config import GridConfig, MatchConfig
 from bimloc.mapping.grid import beams, build_grid
 from bimloc.mapping.scanmatch import Reference, correlative, icp, match

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sim_scans import from_sim
 
 from bimloc.mapping.align import Alignment
 from bimloc.mapping.compare import compare
 from bimloc.mapping.config import CheckConfig, CompareConfig, GridConfig
 from bimloc.mapping.grid import beams, build_grid
 from bimloc.mapping.selfcheck import alignment_weakness, check_map
-from bimloc.mapping.sources import from_sim
 from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate
 from bimloc.sim.synthetic import ring_corridor

@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from bimloc.cli import app
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.cli import parse_binding
 from bimloc.query.store import EmbeddedStore
 

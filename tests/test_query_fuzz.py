@@ -190,7 +190,7 @@ def test_the_generator_finds_what_the_old_lexer_guard_let_through() -> None:
     canary. So the fuzz test above would have caught finding 1."""
     import pyoxigraph as ox
 
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
     from bimloc.query.sparqltext import refuse_remote_access
 
     escaped: list[str] = []

@@ -8,7 +8,7 @@ import pyoxigraph as ox
 import pytest
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.map import near, resolve_storey, storey_features
 from bimloc.query.store import EmbeddedStore
 

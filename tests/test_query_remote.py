@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from bimloc import ontology as O
 from bimloc.cli import app
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query import map as M
 from bimloc.query import toggle as T
 from bimloc.query.geosparql import GeoSparqlStore

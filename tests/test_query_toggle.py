@@ -8,7 +8,7 @@ import pyoxigraph as ox
 import pytest
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query import map as M
 from bimloc.query import toggle as T
 from bimloc.query.store import EmbeddedStore

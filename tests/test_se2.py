@@ -1,8 +1,8 @@
-"""The single-pose fast path of bimloc.se2 must agree with the vectorised path it shortcuts."""
+"""The single-pose fast path of bimloc.core.se2 must agree with the vectorised path it shortcuts."""
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
 
 
 def test_single_pose_path_equals_vectorised() -> None:

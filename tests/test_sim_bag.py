@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
+from bimloc.core.tum import read_tum
 from bimloc.sim import SimConfig, simulate
 from bimloc.sim.bag import FORMATS, write_bag
 from bimloc.sim.config import Displacement, TrajectoryConfig, WorldConfig
 from bimloc.sim.synthetic import ring_corridor
 from bimloc.sim.truth import companion_path, write_companion, write_tum
-from bimloc.tum import read_tum
 
 # ROS1 md5sums of the message definitions, as rosbag/rosmsg compute them (from ROS Noetic).
 ROS1_MD5 = {

@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from bimloc.cli import app
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.sim import config as C
 
 REPO = Path(__file__).resolve().parents[1]

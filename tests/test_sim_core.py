@@ -103,7 +103,7 @@ def test_trajectory_stays_in_free_space_and_is_drivable(loop_run):
 
 
 def test_waypoint_loop_through_a_wall_is_refused(features):
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
 
     bad = TrajectoryConfig(waypoints=((1.5, 1.5), (28.5, 1.5), (15.0, 10.0)))
     with pytest.raises(BimlocError, match="waypoints"):

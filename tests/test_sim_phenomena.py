@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import shapely
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.sim import SimConfig, sensor, simulate
 from bimloc.sim import people as P
 from bimloc.sim.config import (

@@ -8,7 +8,7 @@ import pytest
 import shapely
 from conftest import real_model_params
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.sim import SimConfig, simulate
 from bimloc.sim.config import TrajectoryConfig, WorldConfig
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import shared
 
-from bimloc import tum
+from bimloc.core import tum
 from bimloc.sim.scenarios import DriveSpec, cache_key, model_path, seeded_drive, storey_map
 
 SHORT = DriveSpec(length=40.0, clutter=1, people=1)
@@ -80,7 +80,7 @@ def test_a_cached_drive_is_served_again_and_other_parameters_make_another(exampl
 
 
 def test_an_unknown_model_or_storey_is_refused_in_one_line(tmp_path):
-    from bimloc.errors import BimlocError
+    from bimloc.core.errors import BimlocError
 
     with pytest.raises(BimlocError, match="no IFC model here") as exc:
         seeded_drive(tmp_path / "nope.ifc", "Level 0", 0, cache=tmp_path)

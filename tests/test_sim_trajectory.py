@@ -8,7 +8,7 @@ import pytest
 import shapely
 from shapely.geometry import LineString, Point
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.sim.config import TrajectoryConfig, WorldConfig
 from bimloc.sim.freespace import free_grid, resample, smooth_path, trace
 from bimloc.sim.route import turn_table

@@ -7,7 +7,7 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.sim import asbuilt as A
 from bimloc.sim.config import Displacement, WorldConfig
 from bimloc.sim.synthetic import corridor_and_rooms, ring_corridor

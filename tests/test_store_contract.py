@@ -11,7 +11,7 @@ import pyoxigraph as ox
 import pytest
 
 from bimloc import ontology
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.query.geosparql import GeoSparqlStore
 from bimloc.query.results import evaluate
 from bimloc.query.store import EmbeddedStore, GraphStore
@@ -67,7 +67,9 @@ def test_a_bound_value_is_a_term_never_syntax(store: GraphStore) -> None:
     store.load(nt("a"), ox.RdfFormat.N_TRIPLES, G1)
     hostile = ox.Literal(f'x" }} }} ; DROP GRAPH <{G1}> ; #')
     assert store.select("SELECT ?s ?l WHERE { ?s ?p ?l }", {"l": hostile}) == []
-    store.update(f"INSERT {{ GRAPH <{G1}> {{ <urn:contract:x> <{LABEL.value}> ?l }} }} WHERE {{}}", {"l": hostile})
+    store.update(
+        f"INSERT {{ GRAPH <{G1}> {{ <urn:contract:x> <{LABEL.value}> ?l }} }} WHERE {{}}", {"l": hostile}
+    )
     assert labels(store, G1) == ["a", hostile.value]
 
 

@@ -10,7 +10,7 @@ except ModuleNotFoundError:  # Python 3.10
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 from bimloc.ingest.robotmap.walls import WallGeometry
 
 

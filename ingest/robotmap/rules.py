@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bimloc import ontology as O
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 
 @dataclass(frozen=True)

@@ -94,15 +94,15 @@ def live(
 
     import numpy as np
 
-    from bimloc.errors import BimlocError
-    from bimloc.localizer.bag import mount_from_pose
+    from bimloc.core.bag import mount_from_pose
+    from bimloc.core.errors import BimlocError
+    from bimloc.core.tum import write_tum
     from bimloc.localizer.config import load_config
     from bimloc.localizer.ros.live import LiveConfig, LiveNode
     from bimloc.localizer.ros.outputs import Frames
     from bimloc.localizer.writeback import RunWriter
     from bimloc.query import map as qmap
     from bimloc.query.open import open_store
-    from bimloc.tum import write_tum
 
     try:
         import zenoh  # noqa: F401

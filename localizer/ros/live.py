@@ -7,7 +7,7 @@ replay does (:class:`bimloc.localizer.writeback.RunWriter`), and publishes what 
 writes (:class:`bimloc.localizer.ros.outputs.RosOutputs`), stamped with the scan's time.
 
 A scan waits for the first odometry sample at or after its stamp, so its odometry is
-interpolated exactly as replay interpolates it (``bimloc.localizer.bag.odom_at``), and, before
+interpolated exactly as replay interpolates it (``bimloc.core.bag.odom_at``), and, before
 the first, for the laser mount on ``/tf_static``; after ``odom_wait`` seconds (once everything
 that arrived is handled) it goes on with the last odometry held. A topic that stays
 silent, carries another type, or does not deserialise is reported in one warning line, once,
@@ -26,15 +26,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc.errors import BimlocError
-from bimloc.localizer.bag import Scan, beam_angles, mount_from_transforms, odom_at, stamp, yaw
+from bimloc.core.bag import Scan, beam_angles, mount_from_transforms, odom_at, stamp, yaw
+from bimloc.core.errors import BimlocError
+from bimloc.core.rosbag import Messages, typestore
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.pipeline import Localizer, MapSource
 from bimloc.localizer.predict import Sensor
 from bimloc.localizer.ros import rmw
 from bimloc.localizer.ros.outputs import TOPICS, Frames, RosOutputs
 from bimloc.query.features import MapFeature
-from bimloc.rosbag import Messages, typestore
 
 INPUTS = {
     "scan": ("/scan", "sensor_msgs/msg/LaserScan"),

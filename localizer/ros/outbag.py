@@ -15,13 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from bimloc.errors import BimlocError
-from bimloc.localizer.bag import BagReplay
+from bimloc.core.bag import BagReplay
+from bimloc.core.errors import BimlocError
+from bimloc.core.rosbag import FORMATS, Messages, ns, typestore, write_bag
 from bimloc.localizer.horizon import Keyframe
 from bimloc.localizer.replay import ReplayResult
 from bimloc.localizer.ros.outputs import LATCHED, TOPICS, Frames, RosOutputs
 from bimloc.query.features import MapFeature
-from bimloc.rosbag import FORMATS, Messages, ns, typestore, write_bag
 
 _TF = "tf2_msgs/msg/TFMessage"
 

@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from bimloc import se2
+from bimloc.core import se2
+from bimloc.core.rosbag import Messages, ns, yaw_quat
 from bimloc.localizer.horizon import Keyframe
 from bimloc.localizer.pipeline import Detection
 from bimloc.query.features import MapFeature
-from bimloc.rosbag import Messages, ns, yaw_quat
 
 TOPICS: dict[str, tuple[str, str]] = {
     "pose": ("/bimloc/pose", "geometry_msgs/msg/PoseWithCovarianceStamped"),

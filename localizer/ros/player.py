@@ -13,9 +13,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
+from bimloc.core.rosbag import Messages, typestore
 from bimloc.localizer.ros import rmw
-from bimloc.rosbag import Messages, typestore
 
 LATCHED = ("/tf_static",)
 

@@ -24,7 +24,7 @@ import json
 import struct
 from dataclasses import dataclass
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 ADMIN = "@ros2_lv"
 GID_SIZE = 16

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.localizer.bag import BagReplay
+from bimloc.core.bag import BagReplay
 from bimloc.localizer.ros.outputs import TOPICS
 
 
@@ -74,7 +74,7 @@ def render_bag(bag: str | Path, png: str | Path, every: int = 25) -> Path:
 
 
 def _draw_last_scan(ax, bag: str | Path, msgs: dict[str, list]) -> None:
-    from bimloc import se2
+    from bimloc.core import se2
     from bimloc.localizer.extract import scan_points
 
     last, scan = msgs["pose"][-1].pose.pose, msgs["scan"][-1]

@@ -16,12 +16,33 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.errors import BimlocError
-from bimloc.localizer.predict import Sensor
+from bimloc.core.errors import BimlocError
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
 ODOM_TYPE = "nav_msgs/msg/Odometry"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
+
+
+@dataclass(frozen=True, slots=True)
+class Sensor:
+    """The laser in the base frame: a 2x3 affine mount (mirrored when upside down) and limits."""
+
+    mount: np.ndarray
+    angle_min: float
+    angle_max: float
+    range_min: float
+    range_max: float
+
+    @property
+    def origin(self) -> np.ndarray:
+        return self.mount[:, 2]
+
+    def sees(self, base_points: np.ndarray) -> np.ndarray:
+        """Points (base frame) within the sensor's field of view and range."""
+        local = np.linalg.solve(self.mount[:, :2], (base_points - self.origin).T).T
+        r = np.hypot(local[:, 0], local[:, 1])
+        a = np.arctan2(local[:, 1], local[:, 0])
+        return (r <= self.range_max) & (r >= self.range_min) & (a >= self.angle_min) & (a <= self.angle_max)
 
 
 @dataclass(frozen=True, slots=True)

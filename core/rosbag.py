@@ -31,7 +31,7 @@ from rosbags.interfaces import (
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 FORMATS = ("ros1", "ros2-sqlite3", "mcap")
 _ZERO = QosTime(0, 0)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.errors import BimlocError
+from bimloc.core.errors import BimlocError
 
 
 def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray, comment: str = "") -> Path:
