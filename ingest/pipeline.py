@@ -34,8 +34,9 @@ Progress = Callable[[str, int, int], None]  # (stage, done, total)
 def robot_map(model, model_id: str, progress: Callable[[int, int], None] | None = None):
     """The robot map of the model (a seam: tests put a fast stand-in here)."""
     from bimloc.ingest.robotmap import build_map
+    from bimloc.ingest.robotmap.config import load_config
 
-    return build_map(model, model_id, progress=progress)
+    return build_map(model, model_id, config=load_config(), progress=progress)
 
 
 def run_ingest(

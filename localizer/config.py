@@ -6,16 +6,10 @@ horizon) and the Hokuyo UTM-30LX datasheet for the sensor noise.
 
 from __future__ import annotations
 
-import dataclasses
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
 
+from bimloc.core import config
 from bimloc.core.errors import BimlocError
 
 
@@ -147,44 +141,7 @@ class LocalizerConfig:
     odometry_scale: OdometryScaleConfig = field(default_factory=OdometryScaleConfig)
 
 
-T = TypeVar("T")
-
-
-def from_dict(cls: type[T], data: dict[str, Any], source: str | Path | None = None, where: str = "") -> T:
-    """Build a (nested) config dataclass, refusing unknown keys and wrong types by name."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    kwargs: dict[str, Any] = {}
-    defaults = cls()
-    for key, value in data.items():
-        if key not in fields:
-            raise BimlocError(f"unknown setting {where}{key!r} (known: {', '.join(fields)})", source)
-        current = getattr(defaults, key)
-        if dataclasses.is_dataclass(current):
-            if not isinstance(value, dict):
-                raise BimlocError(f"setting {where}{key} must be a table", source)
-            kwargs[key] = from_dict(type(current), value, source, f"{where}{key}.")
-        elif isinstance(current, bool):
-            if not isinstance(value, bool):
-                raise BimlocError(f"setting {where}{key} must be true or false", source)
-            kwargs[key] = value
-        elif isinstance(current, int | float):
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise BimlocError(f"setting {where}{key} must be a number", source)
-            kwargs[key] = type(current)(value)
-        else:
-            kwargs[key] = value
-    return cls(**kwargs)
-
-
-def load_config(path: str | Path | None) -> LocalizerConfig:
-    """The defaults, overridden by a TOML file (its tables mirror the dataclasses)."""
-    if path is None:
-        return LocalizerConfig()
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise BimlocError("config file not found", p) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise BimlocError(f"not valid TOML: {exc}", p) from None
-    return from_dict(LocalizerConfig, data, p)
+def load_config(path: str | Path | None = None) -> LocalizerConfig:
+    """The defaults, overridden by ``[localizer]`` of ``bimloc.toml`` and by the file at
+    ``path`` (its tables mirror the dataclasses); see :mod:`bimloc.core.config`."""
+    return config.load(LocalizerConfig, "localizer", path)

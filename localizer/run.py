@@ -59,7 +59,8 @@ def localize_bag(
 ) -> LocalizeRun:
     """Track the robot through ``bag`` from ``initial_pose`` (x, y in m, yaw in rad, storey
     frame) against the storey's map in ``store``; ``progress(done, total)`` counts scans.
-    ``trajectory`` gets the pose of every scan (TUM) and its covariance beside it (``.cov``).
+    ``trajectory`` gets the pose of every scan (TUM), its covariance beside it (``.cov``) and
+    the settings used (``<stem>.config.toml``).
     ``out_bag`` also writes the run as a bag (``bag_format``) for Foxglove / rviz."""
     from bimloc.core.bag import BagReplay
     from bimloc.core.rosbag import FORMATS
@@ -106,9 +107,11 @@ def localize_bag(
         writer.finish(summary(result, writer.count))
         map_features = qmap.storey_features(gs, storey_iri) if plot or out_bag else []
     if trajectory:
+        from bimloc.core.config import used_path, write_used
         from bimloc.localizer.covariance import covariance_path, write_covariances
 
         write_tum(trajectory, result.times, result.poses)
+        write_used(cfg, used_path(trajectory))
         if result.covariances is not None:
             write_covariances(covariance_path(trajectory), result.times, result.covariances)
     if plot:

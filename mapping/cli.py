@@ -41,10 +41,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Map the bag by SLAM (scans + odometry only), align the map to the storey, and judge
         every wall face and column: confirmed, displaced, absent, unobserved; plus unmodelled."""
-        from bimloc.mapping.config import MappingConfig
+        from bimloc.mapping.config import load_config
         from bimloc.mapping.run import compare_recording
 
-        cfg = MappingConfig.from_toml(config) if config else MappingConfig()
+        cfg = load_config(config)
         run = compare_recording(
             bag, store, storey, initial_pose, report_path, cfg,
             plot_path=plot_path, apply=apply, comparison_id=comparison_id, localized=localized,

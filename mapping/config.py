@@ -3,14 +3,10 @@ tables are named like the fields of :class:`MappingConfig` (``[slam]``, ``[match
 
 from __future__ import annotations
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from bimloc.core.errors import BimlocError
+from bimloc.core import config
 
 
 @dataclass(frozen=True)
@@ -130,21 +126,8 @@ class MappingConfig:
     compare: CompareConfig = field(default_factory=CompareConfig)
     check: CheckConfig = field(default_factory=CheckConfig)
 
-    @classmethod
-    def from_toml(cls, path: str | Path) -> MappingConfig:
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise BimlocError(f"cannot read mapping config: {exc}", path) from None
-        cfg = cls()
-        for table, values in data.items():
-            sub = getattr(cfg, table, None)
-            if sub is None or not isinstance(values, dict):
-                raise BimlocError(f"unknown config table [{table}]", path)
-            names = {f.name: f for f in fields(sub)}
-            for k, v in values.items():
-                if k not in names:
-                    raise BimlocError(f"unknown setting {table}.{k}", path)
-                values[k] = tuple(v) if isinstance(v, list) else v
-            cfg = replace(cfg, **{table: replace(sub, **values)})
-        return cfg
+
+def load_config(path: str | Path | None = None) -> MappingConfig:
+    """The defaults, overridden by ``[mapping]`` of ``bimloc.toml`` and by the file at ``path``
+    (tables named like the fields: ``[slam]``, ``[match]``...); see :mod:`bimloc.core.config`."""
+    return config.load(MappingConfig, "mapping", path)

@@ -51,12 +51,14 @@ def compare_recording(
     agent: str | None = None,
 ) -> CompareRun:
     """Compare ``recording``, started at ``initial_pose`` (x, y in m, yaw in rad, storey frame),
-    with the storey in ``store``; the report is also written to ``report_path``. ``localized``
+    with the storey in ``store``; the report is also written to ``report_path`` and the settings
+    used beside it (``<stem>.config.toml``). ``localized``
     (a TUM trajectory of the same recording from ``bimloc localize``) cross-checks the SLAM.
     ``apply`` switches off the features of absent elements, and is refused (nothing written)
     when the alignment is too weak to judge."""
     import datetime as dt
 
+    from bimloc.core.config import used_path, write_used
     from bimloc.core.errors import BimlocError
     from bimloc.mapping import writeback as W
     from bimloc.mapping.pipeline import map_and_compare
@@ -90,6 +92,7 @@ def compare_recording(
             act, done = W.apply_disable(gs, mc.comparison, agent)
             rep["applied"] = {"toggle": act, "features": list(done)}
     report_path.write_text(json.dumps(rep, indent=2))
+    write_used(cfg, used_path(report_path))
     if plot_path:
         from bimloc.mapping.plot import plot
 

@@ -327,7 +327,7 @@ def serve_cmd(
     """Serve the store over the SPARQL 1.1 Protocol (read-only unless an update token is set)."""
     from bimloc.query.server import ServerConfig, serve
 
-    base = ServerConfig.from_toml(config) if config else ServerConfig()
+    base = ServerConfig.from_toml(config)
     given = {
         "host": host,
         "port": port,

@@ -22,15 +22,10 @@ import hmac
 import json
 import threading
 import time
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs
@@ -44,6 +39,7 @@ from starlette.responses import JSONResponse, PlainTextResponse, Response
 from starlette.routing import BaseRoute, Route
 
 from bimloc import ontology as O
+from bimloc.core import config
 from bimloc.core.errors import BimlocError
 from bimloc.query import results as R
 from bimloc.query import sandbox
@@ -102,19 +98,10 @@ class ServerConfig:
         return sorted(set(out))
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> ServerConfig:
-        """The ``[serve]`` table of a TOML file (unknown keys are an error, not ignored)."""
-        try:
-            table = tomllib.loads(Path(path).read_text(encoding="utf-8")).get("serve", {})
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise BimlocError(f"cannot read server config: {exc}", path) from None
-        known = {f.name for f in fields(cls)}
-        if bad := set(table) - known:
-            raise BimlocError(f"unknown [serve] keys: {', '.join(sorted(bad))}", path)
-        for key in ("cors_origins", "allowed_hosts"):
-            if key in table:
-                table[key] = tuple(table[key])
-        return cls(**table)
+    def from_toml(cls, path: str | Path | None = None) -> ServerConfig:
+        """The defaults, overridden by ``[serve]`` of ``bimloc.toml`` and by the file at
+        ``path`` (its ``[serve]`` table); unknown keys and wrong types are refused."""
+        return config.load(cls, "serve", path)
 
 
 class HttpError(Exception):

@@ -9,15 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar, get_args, get_origin, get_type_hints
+from typing import Any
 
+from bimloc.core import config
 from bimloc.core.errors import BimlocError
 
 
@@ -150,50 +146,6 @@ class SimConfig:
         return 1.0 / self.lidar.rate
 
 
-T = TypeVar("T")
-
-
-def _convert(tp: Any, value: Any, where: str) -> Any:
-    """Coerce a TOML value to a field type (tuples from lists, nested dataclasses from tables)."""
-    origin = get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise TypeError(f"{where}: expected a table")
-        return _build(tp, value, where)
-    if origin is tuple:
-        args = get_args(tp)
-        if not isinstance(value, list | tuple):
-            raise TypeError(f"{where}: expected a list")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise TypeError(f"{where}: expected {len(args)} values")
-        return tuple(
-            _convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
-        )
-    if tp is float or tp == (float | None):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise TypeError(f"{where}: expected a number")
-        return float(value)
-    if tp is int and (isinstance(value, bool) or not isinstance(value, int)):
-        raise TypeError(f"{where}: expected an integer")
-    if tp is bool and not isinstance(value, bool):
-        raise TypeError(f"{where}: expected true or false")
-    if tp is str and not isinstance(value, str):
-        raise TypeError(f"{where}: expected a string")
-    return value
-
-
-def _build(cls: type[T], data: dict[str, Any], where: str) -> T:
-    hints = get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise TypeError(f"{where}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})")
-    kwargs = {k: _convert(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
-    return cls(**kwargs)
-
-
 def validate(cfg: SimConfig) -> None:
     """Reject values that would give a meaningless run, naming the key."""
     t, lid = cfg.trajectory, cfg.lidar
@@ -236,29 +188,15 @@ def validate(cfg: SimConfig) -> None:
             raise BimlocError(msg)
 
 
-def from_dict(data: dict[str, Any], source: str | Path | None = None) -> SimConfig:
-    """A config from nested dicts (a parsed TOML file); unknown keys and wrong types are errors."""
-    try:
-        cfg = _build(SimConfig, data, "")
-    except (TypeError, ValueError) as exc:
-        raise BimlocError(f"bad simulator config: {exc}", source) from None
+def load_config(path: str | Path | None = None) -> SimConfig:
+    """The defaults, overridden by ``[sim]`` of ``bimloc.toml`` and by a scenario file at
+    ``path`` (see examples/scenario.toml and :mod:`bimloc.core.config`), then checked."""
+    cfg = config.load(SimConfig, "sim", path)
     try:
         validate(cfg)
     except BimlocError as exc:
-        raise BimlocError(f"bad simulator config: {exc}", source) from None
+        raise BimlocError(f"bad simulator config: {exc}", path or config.root_file()) from None
     return cfg
-
-
-def load(path: str | Path) -> SimConfig:
-    """Read a TOML scenario file (see examples/scenario.toml)."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BimlocError("config file not found", p) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise BimlocError(f"not valid TOML: {exc}", p) from None
-    return from_dict(data, p)
 
 
 def to_dict(cfg: SimConfig) -> dict[str, Any]:

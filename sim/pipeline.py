@@ -18,6 +18,7 @@ def run_scenario(
     overwrite: bool = False,
 ) -> dict:
     """Read the storey's map, simulate, write bag + companion JSON (+ TUM). The demo calls this."""
+    from bimloc.core.config import used_path, write_used
     from bimloc.query.map import storey_features
     from bimloc.query.open import opened
     from bimloc.sim import config as C
@@ -27,11 +28,12 @@ def run_scenario(
 
     if fmt not in FORMATS:
         raise BimlocError(f"unknown --format {fmt!r} (use one of {', '.join(FORMATS)})")
-    cfg = C.load(config) if config else C.SimConfig()
+    cfg = C.load_config(config)
     with opened(store, read_only=True) as gs:
         features = storey_features(gs, storey)
     run = simulate(features, cfg, seed)
     write_bag(run, out, fmt, overwrite=overwrite)
+    write_used(cfg, used_path(out))
     side = companion_path(out)
     extra = {"store": str(store), "storey": storey, "bag": str(out), "bag_format": fmt}
     if truth is not None:

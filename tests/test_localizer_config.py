@@ -19,9 +19,9 @@ def test_toml_overrides_nested_settings(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("[horizon]\nobjectz = 3\n", "unknown setting horizon.'objectz'"),
-        ("query_radius = 'far'\n", "query_radius must be a number"),
-        ("horizon = 3\n", "horizon must be a table"),
+        ("[horizon]\nobjectz = 3\n", "horizon.objectz: unknown setting"),
+        ("query_radius = 'far'\n", "query_radius: expected a number"),
+        ("horizon = 3\n", "horizon: expected a table"),
         ("query_radius = \n", "not valid TOML"),
     ],
 )

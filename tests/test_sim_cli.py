@@ -22,7 +22,7 @@ SCENARIO = REPO / "examples" / "scenario.toml"
 
 
 def test_example_scenario_is_valid():
-    cfg = C.load(SCENARIO)
+    cfg = C.load_config(SCENARIO)
     assert cfg.seed == 7 and cfg.lidar.upside_down and cfg.world.people == 2
     assert cfg.trajectory.length == tomllib.loads(SCENARIO.read_text())["trajectory"]["length"]
 
@@ -81,7 +81,7 @@ def _toml(data: dict) -> str:
     "text,match",
     [
         ("[lidar]\nbeams = 'many'\n", "lidar.beams: expected an integer"),
-        ("[lidar]\nbeam = 720\n", "unknown key"),
+        ("[lidar]\nbeam = 720\n", "lidar.beam: unknown setting"),
         ("[trajectory]\nspeed = -1\n", "trajectory.speed"),
         ("[world\n", "not valid TOML"),
         ("[world]\ndisplaced = [{ global_id = 'x', offset = 'far' }]\n", "offset: expected a number"),
@@ -91,7 +91,7 @@ def test_bad_config_is_one_clear_error(tmp_path, text, match):
     p = tmp_path / "bad.toml"
     p.write_text(text)
     with pytest.raises(BimlocError, match=match) as err:
-        C.load(p)
+        C.load_config(p)
     assert str(p) in str(err.value)
 
 
