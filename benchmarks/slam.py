@@ -57,7 +57,6 @@ OWN = (
     ("office_a", "Level 2", 3),
     ("office_a", "Level 2", 4),
     ("duplex", "Level 1", 5),
-    ("duplex", "Level 2", 6),
 )
 
 

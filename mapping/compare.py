@@ -123,6 +123,44 @@ def _passes_disagree(e: np.ndarray, scan: np.ndarray, cfg: CompareConfig) -> flo
     return float(max(med) - min(med)) if len(med) > 1 else 0.0
 
 
+def _moved(offset: float, angle: float, length: float, cfg: CompareConfig) -> bool:
+    """Displaced: moved beyond the tolerance, or an end moved that far by a rotation alone, or
+    turned beyond the angle tolerance."""
+    rot = abs(np.tan(angle)) * length / 2
+    return abs(offset) > cfg.tolerance or rot > cfg.tolerance or abs(angle) > cfg.angle_tolerance
+
+
+def local_shift(
+    per: dict[str, list[tuple[Surface, SurfaceResult]]], cfg: CompareConfig
+) -> dict[str, np.ndarray]:
+    """Per element, how far the map is off the model around it: the translation that the other
+    elements' confirmed faces within ``local_radius`` agree with (least squares over their
+    normals, directions they do not constrain left at 0). A SLAM map a few cm off locally would
+    otherwise push a wall just over the tolerance, or add its error to a displaced wall's offset."""
+    rows = [
+        (el, (s.a + s.b) / 2, r.normal, r.offset, r.hit_bins)
+        for el, items in per.items()
+        for s, r in items
+        if r.status == "confirmed" and s.normal is not None and r.hit_bins >= cfg.local_min_hits
+    ]
+    if len(rows) < 3:
+        return {}
+    owner = np.array([r[0] for r in rows])
+    c, n, o, w = (np.array([r[i] for r in rows], float) for i in (1, 2, 3, 4))
+    tree = cKDTree(c)
+    out = {}
+    for el, items in per.items():
+        mid = np.mean([(s.a + s.b) / 2 for s, _ in items], axis=0)
+        k = np.asarray(tree.query_ball_point(mid, cfg.local_radius), int)
+        k = k[owner[k] != el]
+        if len(k) < 3:
+            continue
+        sw = np.sqrt(w[k])[:, None]
+        v = np.linalg.lstsq(n[k] * sw, o[k] * sw[:, 0], rcond=0.2)[0]
+        out[el] = v if np.hypot(*v) <= cfg.tolerance else np.zeros(2)
+    return out
+
+
 def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
     d = s.b - s.a
     L = float(np.hypot(*d))
@@ -192,8 +230,7 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
         if span < cfg.min_angle_span:
             c0, c1 = float(np.median(med[keep])) if keep.any() else float(c0), 0.0
         r.offset, r.angle = float(c0), float(np.arctan(c1))
-        worst = abs(c0) + abs(c1) * L / 2
-        displaced = worst > cfg.tolerance or abs(r.angle) > cfg.angle_tolerance
+        displaced = _moved(r.offset, r.angle, L, cfg)
         r.status = "displaced" if displaced else "confirmed"
         on = np.abs(e - (c0 + c1 * af)) <= cfg.agree  # the returns on the fitted surface
         r.distrust = float(ev.distrusted[es[on]].mean()) if on.any() else 0.0
@@ -239,8 +276,7 @@ def _element(
         misfit = float(np.abs(N @ vec - o).max())
         distrust = float(np.average([r.distrust for _, r in disp], weights=[r.hit_bins for _, r in disp]))
         # as judged per face: the offset at the farther end of each displaced face
-        worst = max(abs(vec @ r.normal) + abs(ang) * _length(s) / 2 for s, r in disp)
-        if worst <= cfg.tolerance and abs(ang) <= cfg.angle_tolerance:
+        if not any(_moved(float(vec @ r.normal), ang, _length(s), cfg) for s, r in disp):
             return "confirmed", np.zeros(2), 0.0, cov, ""
         if misfit > cfg.element_agree:
             return none(f"its faces disagree with one offset by {misfit:.3f} m")
@@ -304,6 +340,11 @@ def compare(
             c = np.array(f.geometry.centroid.coords[0])
             r = judge_footprint(f.geometry, ev.tree, ev.pts, ev.dirs, beams, grid.resolution, cfg)
             per.setdefault(f.element, []).append((Surface(f, c, c, None), r))
+    for el, v in local_shift(per, cfg).items():  # offsets relative to the map around them
+        for s, r in per[el]:
+            if r.status in ("confirmed", "displaced") and s.normal is not None:
+                r.offset -= float(v @ r.normal)
+                r.status = "displaced" if _moved(r.offset, r.angle, _length(s), cfg) else "confirmed"
     elements, explained = [], []
     for el, items in per.items():
         f = items[0][0].feature

@@ -88,7 +88,9 @@ class CompareConfig:
     min_passes: int = 2  # beams through a bin, returning from beyond it, before it counts as crossed
     max_incidence: float = 1.31  # beams farther than this from a surface's normal graze it (rad, 75 deg)
     min_baseline: float = 1.0  # "absent" needs beams through it cast from points this far apart (m)
-    explained: float = 0.05  # a return this close to another element's surface is that element's (m)
+    explained: float = 0.1  # a return this close to another element's surface is that element's (m)
+    local_radius: float = 6.0  # the map's local offset is taken from confirmed faces this close (m)
+    local_min_hits: int = 5  # ...with at least this many hit bins
     min_angle_span: float = 1.0  # a face's angle is judged over at least this much seen length (m)
     element_agree: float = 0.06  # an element's seen faces fit one offset within this (m)
     visit_gap: int = 20  # keyframes without seeing a surface that end one visit of it
