@@ -51,7 +51,7 @@ import shapely
 
 from bimloc.core import se2
 from bimloc.core.bag import BagReplay
-from bimloc.localizer.config import LocalizerConfig
+from bimloc.localizer.config import LocalizerConfig, load_config
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.replay import replay
 from bimloc.query.features import MapFeature
@@ -62,6 +62,7 @@ from bimloc.sim.scenario import SimRun, simulate
 from bimloc.sim.synthetic import ring_corridor
 
 GRID = 0.05  # m, AMCL's map resolution
+CONFIG = LocalizerConfig()  # bimloc's settings: the defaults unless --config names a TOML file
 
 
 def map_source(features: list[MapFeature]):
@@ -169,7 +170,7 @@ def replay_both(
         keep = t >= t[0] + skip
         return accuracy(*truth, t[keep], p[keep])
 
-    lc = LocalizerConfig()
+    lc = CONFIG
     with BagReplay(bag_path) as bag:
         res = replay(bag, map_source(features), initial, min_face, lc, note)
     median = {g: float(np.median(v)) for g, v in offsets.items()}
@@ -422,7 +423,12 @@ def main() -> None:
         "--models", nargs="*", default=None, help="real IFC files (default: none; '' = all shared ones)"
     )
     ap.add_argument("--speed", action="store_true", help="also the Office_A speed benchmark")
+    ap.add_argument(
+        "--config", type=Path, default=None, help="localizer settings (TOML) instead of the defaults"
+    )
     args = ap.parse_args()
+    global CONFIG
+    CONFIG = load_config(args.config)
     if args.speed:
         sys.path.insert(0, str(Path(__file__).parent))
         import localize_speed

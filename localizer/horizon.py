@@ -31,7 +31,7 @@ from bimloc.core import se2
 from bimloc.localizer.associate import Association
 from bimloc.localizer.config import HorizonConfig, NoiseConfig
 from bimloc.localizer.factors import WallRows, point_factor, point_residual, pose_array, wall_factor
-from bimloc.localizer.redundancy import face_information, without_one
+from bimloc.localizer.redundancy import face_information, point_information, without_one
 
 
 def X(i: int) -> int:
@@ -109,6 +109,13 @@ class Horizon:
         self._offset_prior = gtsam.noiseModel.Robust.Create(
             kernel[noise.wall_offset_kernel].Create(noise.wall_offset_k),
             gtsam.noiseModel.Isotropic.Sigma(1, noise.wall_offset),
+        )
+        # a corner or column may stand elsewhere with its wall ("gaussian": the model is right)
+        point = gtsam.noiseModel.Isotropic.Sigma(2, noise.map_point)
+        self._point_prior = (
+            gtsam.noiseModel.Robust.Create(kernel[noise.map_point_kernel].Create(noise.wall_offset_k), point)
+            if noise.map_point_kernel in kernel
+            else point
         )
 
     # -- building -------------------------------------------------------------------------
@@ -224,7 +231,7 @@ class Horizon:
             faces.update(a.landmark for a in kf.assocs if a.landmark in self.walls)
         for f in self._measurement_factors(measured):
             g.add(f)
-        sigma = gtsam.noiseModel.Isotropic.Sigma(2, self.noise.map_point)
+        sigma = self._point_prior
         for lm in seen:
             key = L(self.landmarks[lm])
             g.add(gtsam.PriorFactorPoint2(key, self.points[lm], sigma))
@@ -266,24 +273,61 @@ class Horizon:
                 last.cov = self._without_one_element(last.cov)
         return last.estimate
 
+    def _robust_weight(self, kernel: str, e: float) -> float:
+        """The prior's IRLS weight at whitened error ``e`` (1 for a Gaussian)."""
+        k = self.noise.wall_offset_k
+        if kernel == "cauchy":
+            return 1.0 / (1.0 + (e / k) ** 2)
+        return min(1.0, k / max(abs(e), 1e-12)) if kernel == "huber" else 1.0
+
     def _prior_information(self, face: str) -> float:
         """The offset prior's information (1/m^2) at the face's estimate: its robust weight
         there over sigma^2 (a wall far in the tail hardly constrains anything)."""
         n = self.noise
         e = (self.offset_estimates.get(face, 0.0) - self.learnt.get(face, 0.0)) / n.wall_offset
-        k = n.wall_offset_k
-        w = (
-            1.0 / (1.0 + (e / k) ** 2)
-            if n.wall_offset_kernel == "cauchy"
-            else min(1.0, k / max(abs(e), 1e-12))
+        return self._robust_weight(n.wall_offset_kernel, e) / n.wall_offset**2
+
+    def _point_information(self) -> dict[str, np.ndarray]:
+        """Element -> the information its corners and column vertices give the position."""
+        rows = [(kf, a) for kf in self.frames for a in kf.assocs if a.kind != "wall"]
+        if not rows:
+            return {}
+        keys = sorted({a.landmark for _, a in rows})
+        index = {lm: i for i, lm in enumerate(keys)}
+        H, C = np.zeros((len(rows), 2, 2)), np.zeros((len(rows), 2, 2))
+        for i, (kf, a) in enumerate(rows):
+            d = self.estimates.get(a.landmark, self.points[a.landmark]) - kf.estimate[:2]
+            r = max(float(np.hypot(*d)), 1e-6)
+            H[i] = [[-d[0] / r, -d[1] / r], [d[1] / r**2, -d[0] / r**2]]
+            C[i] = a.cov + np.diag(self._point_extra[::-1])
+        n = self.noise
+        prior = np.array(
+            [
+                self._robust_weight(
+                    n.map_point_kernel,
+                    float(np.hypot(*(self.estimates.get(lm, self.points[lm]) - self.points[lm])))
+                    / n.map_point,
+                )
+                / n.map_point**2
+                for lm in keys
+            ]
         )
-        return w / n.wall_offset**2
+        infos = point_information(H, C, np.array([index[a.landmark] for _, a in rows]), len(keys), prior)
+        element = {a.landmark: a.feature.element for _, a in rows}
+        out: dict[str, np.ndarray] = {}
+        for lm, i in index.items():
+            out[element[lm]] = out.get(element[lm], 0.0) + infos[i]
+        return out
 
     def _without_one_element(self, cov: np.ndarray) -> np.ndarray:
         """``cov`` (storey frame) with its position block as uncertain as it would be if any one
         wall element stood elsewhere (see :mod:`bimloc.localizer.redundancy`)."""
         if not any(a.kind == "wall" for kf in self.frames for a in kf.assocs):
-            return cov
+            out = cov.copy()
+            out[:2, :2] = without_one(
+                cov[:2, :2], list(self._point_information().values()), self.cfg.redundancy_cap
+            )
+            return out
         rows, owners, faces, assocs = self._wall_rows(self.frames)
         poses = np.array([kf.estimate for kf in owners])
         offsets = np.array([self.offset_estimates.get(f, 0.0) for f in faces])
@@ -300,11 +344,12 @@ class Horizon:
         J_o = np.where((rows.wall >= 0)[:, None], Ho * sw, 0.0)
         prior = np.array([self._prior_information(f) if f in self.walls else np.inf for f in keys])
         infos = face_information(J_xy, J_o, face, len(keys), prior)
-        element_of = {a.landmark: a.feature.element for a in assocs}
-        elements = sorted(set(element_of.values()))
-        per_element = [sum(infos[face_of[f]] for f in keys if element_of[f] == e) for e in elements]
+        per_element = self._point_information()
+        for f in keys:
+            e = assocs[int(np.flatnonzero(face == face_of[f])[0])].feature.element
+            per_element[e] = per_element.get(e, 0.0) + infos[face_of[f]]
         out = cov.copy()
-        out[:2, :2] = without_one(cov[:2, :2], per_element, self.cfg.redundancy_cap)
+        out[:2, :2] = without_one(cov[:2, :2], list(per_element.values()), self.cfg.redundancy_cap)
         return out
 
     def offset(self, face: str) -> float | None:

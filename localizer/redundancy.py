@@ -40,10 +40,23 @@ def face_information(
     return A - np.nan_to_num(corr)
 
 
+def point_information(
+    H: np.ndarray, C: np.ndarray, point: np.ndarray, n_points: int, prior_info: np.ndarray
+) -> np.ndarray:
+    """(n_points, 2, 2) information of each map point (corner, column vertex) on the position:
+    its range-bearing rows ``H`` (m, 2, 2, with respect to the position, storey frame) with
+    covariances ``C`` (m, 2, 2), the point variable marginalised with its prior's information
+    ``prior_info`` (n_points,) at the estimate: A - A (A + P)^-1 A."""
+    A = np.zeros((n_points, 2, 2))
+    np.add.at(A, point, np.einsum("mri,mrs,msj->mij", H, np.linalg.inv(C), H))
+    P = prior_info[:, None, None] * np.eye(2)
+    return A - A @ np.linalg.solve(A + P, A)
+
+
 def without_one(cov_xy: np.ndarray, infos: Sequence[np.ndarray], cap_sigma: float) -> np.ndarray:
     """The position covariance if any one element may stand elsewhere: ``cov_xy`` plus, for each
-    element, how much less certain the position is without it (eigenvalues of each removal
-    capped at ``cap_sigma`` squared). A direction two elements fix stays as it was; one that a
+    element, how much less certain the position is without it (eigenvalues capped at
+    ``cap_sigma`` squared). A direction two elements fix stays as it was; one that a
     single element fixes grows to what the rest (odometry, the others) knows."""
     try:
         info = np.linalg.inv(cov_xy)
@@ -56,4 +69,5 @@ def without_one(cov_xy: np.ndarray, infos: Sequence[np.ndarray], cap_sigma: floa
         grow = (v * (1.0 / np.maximum(w, floor))) @ v.T - cov_xy
         wg, vg = np.linalg.eigh((grow + grow.T) / 2)
         out += (vg * np.maximum(wg, 0.0)) @ vg.T
-    return out
+    w, v = np.linalg.eigh(out)
+    return (v * np.minimum(w, cap_sigma**2)) @ v.T

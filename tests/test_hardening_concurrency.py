@@ -118,7 +118,10 @@ def test_replay_writes_through_the_endpoint_under_load(example_run, tmp_path):
         )
         # exactly once: one node per association, each with one feature and one scan index
         features = _count(url, f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {graph} {{ ?a blc:ofFeature ?f }} }}")
-        scans = _count(url, f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {graph} {{ ?a blc:scanIndex ?s }} }}")
+        scans = _count(
+            url,
+            f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {graph} {{ ?a a blc:Association ; blc:scanIndex ?s }} }}",
+        )
         assert nodes == features == scans == reported
         label = httpx.post(
             url,

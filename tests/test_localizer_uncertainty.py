@@ -24,8 +24,14 @@ from bimloc.query.store import EmbeddedStore
 
 
 def _corridor() -> list:
-    """A 2 m wide, 80 m long corridor; one pilaster at x = 4 is all that fixes x."""
-    return [wall("s", 0, 0, 80, 0), wall("n", 80, 2, 0, 2), column("p", 4.0, 0.15, 0.15)]
+    """A 2 m wide, 80 m long corridor; two pilasters near x = 4 are all that fixes x (two: had
+    one stood elsewhere, the other would still say where the robot is)."""
+    return [
+        wall("s", 0, 0, 80, 0),
+        wall("n", 80, 2, 0, 2),
+        column("p", 4.0, 0.15, 0.15),
+        column("q", 4.6, 1.85, 0.15),
+    ]
 
 
 @pytest.mark.filterwarnings("ignore:Parsing weird boolean")  # the broken copy, on purpose
@@ -49,15 +55,16 @@ def test_covariance_grows_along_a_featureless_corridor(tmp_path) -> None:
     writer.finish({})
     sig_along, sig_across = np.array(sig_along), np.array(sig_across)
     at = np.arange(1.0, 25.0, 0.15)
-    # the pilaster fixes x while it is in view; beyond it only odometry carries x
-    assert sig_along[(at > 3) & (at < 5)].max() < 0.05
-    assert sig_along[-1] > 0.1 and sig_along[-1] > 3 * sig_along[(at > 3) & (at < 5)].max()
+    # the pilasters fix x while they are in view; beyond them only odometry carries x
+    assert sig_along[(at > 2.5) & (at < 4)].max() < 0.05
+    assert sig_along[-1] > 0.1 and sig_along[-1] > 3 * sig_along[(at > 2.5) & (at < 4)].max()
     assert np.all(np.diff(sig_along[at > 12]) > -1e-4)  # it only grows along the corridor
     assert sig_across.max() < 0.03  # the two walls fix y throughout
     report = explain(store, "corr")
-    # degenerate: at the start (only the initial pose's 0.2 m until the pilaster is in view),
-    # then from some metres past the pilaster to the end
-    start, stretch = report["degenerate"]
+    # degenerate: at the start (only the initial pose's 0.2 m until the pilasters are in view),
+    # briefly between them (one alone fixes x),
+    # then from some metres past them to the end
+    start, *_, stretch = report["degenerate"]
     assert start["to"][0] < 3
     assert stretch["to"][0] > 24 and 6 < stretch["from"][0] < 15
     assert abs(np.cos(stretch["direction"])) > 0.99  # uncertain along x
