@@ -54,7 +54,7 @@ class NoiseConfig:
     point_range: float = 0.02  # m (corner / column vertex)
     point_bearing: float = 0.01  # rad
     map_point: float = 0.02  # prior sigma of a map point variable (m)
-    map_point_kernel: str = "gaussian"  # "gaussian" | "huber" | "cauchy": the map point prior's tail
+    map_point_kernel: str = "huber"  # "gaussian" | "huber" | "cauchy": the map point prior's tail
     # a wall face's offset prior: Huber, core sigma = the model's as-built tolerance (m), linear
     # beyond k sigmas, so a wall may stand 0.1-0.5 m elsewhere at a bounded cost
     wall_offset: float = 0.02
