@@ -55,8 +55,8 @@ class NoiseConfig:
     point_bearing: float = 0.01  # rad
     map_point: float = 0.02  # prior sigma of a map point variable (m)
     map_point_kernel: str = "huber"  # "gaussian" | "huber" | "cauchy": the map point prior's tail
-    # a wall face's offset prior: Huber, core sigma = the model's as-built tolerance (m), linear
-    # beyond k sigmas, so a wall may stand 0.1-0.5 m elsewhere at a bounded cost
+    # a wall face's offset prior: core sigma = the model's as-built tolerance (m); beyond k sigmas
+    # a robust tail, so a wall may stand 0.1-0.5 m elsewhere at a bounded cost
     wall_offset: float = 0.02
     wall_offset_k: float = 1.0
     wall_offset_kernel: str = "cauchy"  # "huber" (constant pull beyond k) | "cauchy" (fading pull)
@@ -68,6 +68,16 @@ class NoiseConfig:
     odom_floor: float = 0.002  # minimum odometry sigma (m and rad)
     huber_k: float = 1.5  # robust kernel threshold (whitened units)
     inlier_chi: float = 3.0  # a measurement whose whitened residual exceeds this is an outlier
+
+    def __post_init__(self) -> None:
+        if self.wall_offset_kernel not in ("cauchy", "huber"):
+            raise BimlocError(
+                f"noise.wall_offset_kernel must be cauchy or huber, not {self.wall_offset_kernel!r}"
+            )
+        if self.map_point_kernel not in ("gaussian", "huber", "cauchy"):
+            raise BimlocError(
+                f"noise.map_point_kernel must be gaussian, huber or cauchy, not {self.map_point_kernel!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)

@@ -139,3 +139,13 @@ def test_one_side_of_a_corridor_moved_beyond_the_gate(tmp_path) -> None:
     assert not report["I-S"]["fits"]
     assert abs(abs(report["I-S"]["offset"]) - 0.35) < 0.03, report["I-S"]
     assert all(e["fits"] for g, e in report.items() if g != "I-S"), report
+
+
+def test_unknown_kernels_are_refused() -> None:
+    from bimloc.core.errors import BimlocError
+    from bimloc.localizer.config import NoiseConfig
+
+    with pytest.raises(BimlocError, match="wall_offset_kernel"):
+        NoiseConfig(wall_offset_kernel="tukey")
+    with pytest.raises(BimlocError, match="map_point_kernel"):
+        NoiseConfig(map_point_kernel="l1")
