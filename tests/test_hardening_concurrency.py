@@ -116,8 +116,12 @@ def test_replay_writes_through_the_endpoint_under_load(example_run, tmp_path):
         nodes = _count(
             url, f"SELECT (COUNT(DISTINCT ?a) AS ?n) WHERE {{ GRAPH {graph} {{ ?a a blc:Association }} }}"
         )
-        # exactly once: one node per association, each with one feature and one scan index
-        features = _count(url, f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {graph} {{ ?a blc:ofFeature ?f }} }}")
+        # exactly once: one node per association, each with one feature and one scan index (pose
+        # estimates and wall offsets use these properties too, so count the associations' own)
+        features = _count(
+            url,
+            f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {graph} {{ ?a a blc:Association ; blc:ofFeature ?f }} }}",
+        )
         scans = _count(
             url,
             f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {graph} {{ ?a a blc:Association ; blc:scanIndex ?s }} }}",
