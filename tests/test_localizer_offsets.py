@@ -107,6 +107,10 @@ def test_displaced_wall_is_corrected_and_flagged(tmp_path) -> None:
     assert "DOES NOT FIT" in line
     assert abs(abs(float(re.search(r"(-?[\d.]+) cm", line).group(1))) - 12.0) < 3.0
     assert out.output.count("DOES NOT FIT") == 1
+    # along this corridor only W-E, which moved, fixes x: explain says the pose was degenerate
+    table = out.output.split("(DEGENERATE)", 1)[1]
+    (weak,) = [int(m.group(1)) for m in re.finditer(r"│ (\d+) deg ", table)]
+    assert weak in (0, 1, 179)  # uncertain along x
 
 
 def test_offsets_leave_an_undisturbed_run_alone(tmp_path) -> None:
