@@ -6,6 +6,7 @@ come towards it in corridors and step out of doors, as people in an office do.""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -63,70 +64,66 @@ def walkers(
 WALK = (8.0, 40.0)  # m: path cost range of a person's own route
 
 
+ROUTES = 20  # routes drawn per person before giving up on them
+STARTS = 20  # starts along a route tried before drawing another route
+
+
 def own_routes(
-    grid, n: int, speed: float, rng: np.random.Generator
+    grid,
+    n: int,
+    speed: float,
+    rng: np.random.Generator,
+    clears: Callable[[LineString, dict[str, Any]], bool] | None = None,
 ) -> tuple[list[LineString], list[dict[str, Any]]]:
     """Each person's own route on the free-space ``grid`` (a :class:`~bimloc.sim.freespace.FreeGrid`
-    for a person's width), walked back and forth from a random point of it."""
+    for a person's width), walked back and forth from a random point of it. ``clears(route,
+    person)`` may refuse a walker (e.g. one who would walk through the robot): their start and
+    then their route are drawn again; a person no draw clears is left out."""
     from bimloc.sim.freespace import resample, trace
 
-    if not n:
-        return [], []
-    cells = np.flatnonzero(grid.inside)
+    cells = np.flatnonzero(grid.inside) if n else np.zeros(0, np.int64)
     routes, info = [], []
     for i in range(n):
-        for _attempt in range(20):
+        for _route in range(ROUTES):
             a = int(cells[rng.integers(len(cells))])
             dist, pred = grid.distances(a)
             far = cells[(dist[cells] >= WALK[0]) & (dist[cells] <= WALK[1])]
-            if len(far):
-                break
-        else:
-            far = cells[np.isfinite(dist[cells]) & (dist[cells] > 1.0)]
-        if not len(far):
-            return routes, info
-        b = int(far[rng.integers(len(far))])
-        line = LineString(resample(grid.centre(trace(pred, a, b)), 0.1))
-        routes.append(line)
-        info.append(
-            {
+            if not len(far):
+                far = cells[np.isfinite(dist[cells]) & (dist[cells] > 1.0)]
+            if not len(far):
+                continue
+            b = int(far[rng.integers(len(far))])
+            line = LineString(resample(grid.centre(trace(pred, a, b)), 0.1))
+            person = {
                 "kind": "person",
                 "id": f"person:{i}",
-                "start_s": float(rng.uniform(0, 2 * line.length)),
+                "start_s": 0.0,
                 "direction": 1,
                 "speed": float(speed * rng.uniform(0.8, 1.2)),
                 "back_and_forth": True,
                 "route": [list(map(float, line.coords[0])), list(map(float, line.coords[-1]))],
             }
-        )
+            for _start in range(STARTS):
+                person = {**person, "start_s": float(rng.uniform(0, 2 * line.length))}
+                if clears is None or clears(line, person):
+                    break
+            else:
+                continue
+            routes.append(line)
+            info.append(person)
+            break
     return routes, info
 
 
-def clear_of_robot(
-    routes: list[LineString],
-    people: list[dict[str, Any]],
-    times: np.ndarray,
-    robot_xy: np.ndarray,
-    min_gap: float,
-    rng: np.random.Generator,
-    tries: int = 40,
-) -> tuple[list[LineString], list[dict[str, Any]]]:
-    """Walkers whose legs never come within ``min_gap`` of the robot's centre (at ``robot_xy``
-    at ``times``): the robot does not dodge people and nobody walks through it, so a walker's
-    start along their route is drawn again until it clears the robot at every time; one that no
-    start clears is left out."""
-    keep_routes, keep_people = [], []
-    for path, p in zip(routes, people, strict=True):
-        for attempt in range(tries + 1):
-            feet = legs([path], [p], times)
-            gap = np.hypot(*(feet - robot_xy[:, None]).transpose(2, 0, 1)).min()
-            if gap >= min_gap:
-                keep_routes.append(path)
-                keep_people.append(p)
-                break
-            if attempt < tries:
-                p = {**p, "start_s": float(rng.uniform(0, 2 * path.length))}
-    return keep_routes, keep_people
+def clear_of(times: np.ndarray, robot_xy: np.ndarray, min_gap: float) -> Callable[[LineString, dict], bool]:
+    """Whether a walker's legs stay ``min_gap`` from the robot's centre (at ``robot_xy`` at
+    ``times``) all along: the robot does not dodge people, so nobody may walk through it."""
+
+    def clears(route: LineString, person: dict[str, Any]) -> bool:
+        feet = legs([route], [person], times)
+        return bool(np.hypot(*(feet - robot_xy[:, None]).transpose(2, 0, 1)).min() >= min_gap)
+
+    return clears
 
 
 def _walked(p: dict[str, Any], L: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

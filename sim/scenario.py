@@ -131,7 +131,10 @@ def _people_and_clutter(
     if w.people_paths == "own":
         world = add_unmodelled(world, motion.path, clear, w, r_world)
         region = free_region(world.lines(), P.HIP + w.leg_radius + 0.05, Point(motion.xy[0]))
-        lanes, people = P.own_routes(free_grid(region, 0.1), w.people, w.people_speed, r_people)
+        scan_rel = np.arange(0.0, motion.duration + 1.0, cfg.scan_period)  # as simulate's
+        robot = motion.sample(scan_rel)[0][:, :2]
+        clears = P.clear_of(scan_rel, robot, cfg.trajectory.robot_radius + w.leg_radius + 0.05)
+        lanes, people = P.own_routes(free_grid(region, 0.1), w.people, w.people_speed, r_people, clears)
         return world, lanes, people
     lanes, people = P.walkers(motion.path, world.lines(), w.people, w.people_speed, r_people)
     avoid = shapely.union_all([lane.buffer(P.HIP + w.leg_radius + 0.15) for lane in lanes]) if lanes else None
@@ -176,9 +179,6 @@ def simulate(
 
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
-    if cfg.world.people_paths == "own" and people:  # nobody walks through the robot
-        gap = cfg.trajectory.robot_radius + cfg.world.leg_radius + 0.05
-        lanes, people = P.clear_of_robot(lanes, people, scan_rel, scan_truth[:, :2], gap, r_people)
     legs = P.legs(lanes, people, scan_rel)
     true_r, cosinc, hit, sweep = sensor.swept_ranges(
         motion.sample, scan_rel, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar
