@@ -31,7 +31,7 @@ from pathlib import Path
 import httpx
 import pyoxigraph as ox
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.query.geosparql import GeoSparqlStore
 from bimloc.query.index import map_index
 from bimloc.query.map import near
@@ -45,7 +45,7 @@ RADIUS = 6.0
 # The same question for engines without bimloc's index: perceivable features of a storey within
 # r of a point, with the attributes near() returns.
 FILTER_QUERY = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?f ?kind ?wkt ?el ?gid ?cls WHERE {
   ?f blc:inStorey ?storey ; blc:perceivable_by ?sensor ; a ?kind ; blc:represents ?el ;
@@ -131,8 +131,10 @@ def synthetic(root: Path, features: int, n: int) -> Dataset:
     c = campus(features)
     d = root / "campus"
     s = EmbeddedStore(d)
-    subject = f"{O.BASE}model/campus"
-    s.commit(subject, c.ntriples, f'<{subject}> <{O.COMPLETE}> "true"^^<{O.XSD}boolean> .\n'.encode())
+    subject = f"{ontology.BASE}model/campus"
+    s.commit(
+        subject, c.ntriples, f'<{subject}> <{ontology.COMPLETE}> "true"^^<{ontology.XSD}boolean> .\n'.encode()
+    )
     s.close()
     rng = random.Random(0)
     poses = [(rng.choice(c.storeys), rng.uniform(0, c.extent), rng.uniform(0, c.extent)) for _ in range(n)]
@@ -154,9 +156,9 @@ def embedded(ds: Dataset, reps_filter: int) -> dict[str, tuple[float, float]]:
     def plain(st: str, x: float, y: float) -> object:
         b = {
             "storey": ox.NamedNode(st),
-            "sensor": ox.NamedNode(O.LIDAR2D),
-            "pt": ox.Literal(f"<{_crs(s, st)}> POINT ({x} {y})", datatype=ox.NamedNode(O.WKT_LITERAL)),
-            "r": ox.Literal(str(RADIUS), datatype=ox.NamedNode(O.XSD + "double")),
+            "sensor": ox.NamedNode(ontology.LIDAR2D),
+            "pt": ox.Literal(f"<{_crs(s, st)}> POINT ({x} {y})", datatype=ox.NamedNode(ontology.WKT_LITERAL)),
+            "r": ox.Literal(str(RADIUS), datatype=ox.NamedNode(ontology.XSD + "double")),
         }
         text = q.replace("SELECT ?f", "SELECT ?storey ?sensor ?pt ?r ?f")
         return unindexed.select(text, b)
@@ -173,7 +175,7 @@ _CRS: dict[str, str] = {}
 def _crs(store, storey: str) -> str:
     if storey not in _CRS:
         rows = store.select(
-            O.sparql_prefixes() + "SELECT ?storey ?c WHERE { ?storey blc:crs ?c }",
+            ontology.sparql_prefixes() + "SELECT ?storey ?c WHERE { ?storey blc:crs ?c }",
             {"storey": ox.NamedNode(storey)},
         )
         _CRS[storey] = rows[0]["c"].value
@@ -220,11 +222,11 @@ def on_fuseki(ds: Dataset, reps: int) -> dict[str, tuple[float, float]]:
                 q,
                 {
                     "storey": ox.NamedNode(st),
-                    "sensor": ox.NamedNode(O.LIDAR2D),
+                    "sensor": ox.NamedNode(ontology.LIDAR2D),
                     "pt": ox.Literal(
-                        f"<{_crs(src, st)}> POINT ({x} {y})", datatype=ox.NamedNode(O.WKT_LITERAL)
+                        f"<{_crs(src, st)}> POINT ({x} {y})", datatype=ox.NamedNode(ontology.WKT_LITERAL)
                     ),
-                    "r": ox.Literal(str(RADIUS), datatype=ox.NamedNode(O.XSD + "double")),
+                    "r": ox.Literal(str(RADIUS), datatype=ox.NamedNode(ontology.XSD + "double")),
                 },
             )
 

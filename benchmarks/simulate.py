@@ -47,7 +47,7 @@ def brute_force(poses: np.ndarray, segs: np.ndarray, cfg) -> float:
 
 def example_building() -> list | None:
     try:
-        from bimloc import ontology as O
+        from bimloc import ontology
         from bimloc.ingest.reader import open_ifc
         from bimloc.ingest.robotmap import build_map
         from bimloc.query.map import storey_features
@@ -55,32 +55,38 @@ def example_building() -> list | None:
     except ImportError:
         return None
     return _features(
-        REPO / "examples" / "building.ifc", "Level 0", O, open_ifc, build_map, storey_features, EmbeddedStore
+        REPO / "examples" / "building.ifc",
+        "Level 0",
+        ontology,
+        open_ifc,
+        build_map,
+        storey_features,
+        EmbeddedStore,
     )
 
 
-def _features(path, storey, O, open_ifc, build_map, storey_features, EmbeddedStore) -> list | None:
+def _features(path, storey, ontology, open_ifc, build_map, storey_features, EmbeddedStore) -> list | None:
     if not path.exists():
         return None
-    mid = O.slug(path.stem)
+    mid = ontology.slug(path.stem)
     store = EmbeddedStore(None)
-    store.replace_graphs({O.map_graph(mid): build_map(open_ifc(path), mid).ntriples})
+    store.replace_graphs({ontology.map_graph(mid): build_map(open_ifc(path), mid).ntriples})
     if storey is None:  # the storey with the most wall faces
-        rows = store.select(O.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
+        rows = store.select(ontology.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
         maps = [storey_features(store, r["s"].value) for r in rows]
         return max(maps, key=lambda fs: sum(f.kind == "wall_face" for f in fs))
     return storey_features(store, storey)
 
 
 def office_a() -> list | None:
-    from bimloc import ontology as O
+    from bimloc import ontology
     from bimloc.ingest.reader import open_ifc
     from bimloc.ingest.robotmap import build_map
     from bimloc.query.map import storey_features
     from bimloc.query.store import EmbeddedStore
 
     path = REPO.parent / "shared" / "data" / "ifc" / "Office_A_20110811.ifc"
-    return _features(path, None, O, open_ifc, build_map, storey_features, EmbeddedStore)
+    return _features(path, None, ontology, open_ifc, build_map, storey_features, EmbeddedStore)
 
 
 def bench(name: str, features: list, cfg: SimConfig) -> None:

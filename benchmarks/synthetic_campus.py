@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bimloc import ontology as O
+from bimloc import ontology
 
 GRID = 27  # cells per side: 2,478 features per storey
 CELL = 5.0
@@ -22,15 +22,15 @@ class Campus:
 
 
 def _lines(model: str, storey_no: int) -> tuple[list[str], str, int]:
-    base = O.model_base(model)
+    base = ontology.model_base(model)
     storey = f"{base}IfcBuildingStorey_{storey_no}"
-    crs = O.storey_crs(model, storey_no)
-    a = f"<{O.RDF}type>"
+    crs = ontology.storey_crs(model, storey_no)
+    a = f"<{ontology.RDF}type>"
     out = [
-        f"<{storey}> {a} <{O.BOT}Storey> .",
-        f'<{storey}> <{O.RDFS}label> "Level {storey_no}" .',
-        f"<{storey}> <{O.STOREY_CRS}> <{crs}> .",
-        f'<{storey}> <{O.BLC}elevation> "{3.0 * storey_no}"^^<{O.XSD}double> .',
+        f"<{storey}> {a} <{ontology.BOT}Storey> .",
+        f'<{storey}> <{ontology.RDFS}label> "Level {storey_no}" .',
+        f"<{storey}> <{ontology.STOREY_CRS}> <{crs}> .",
+        f'<{storey}> <{ontology.BLC}elevation> "{3.0 * storey_no}"^^<{ontology.XSD}double> .',
     ]
     n = 0
 
@@ -43,22 +43,22 @@ def _lines(model: str, storey_no: int) -> tuple[list[str], str, int]:
         on = "perceivable_by" if n % 10 else "disabled_for"
         out.extend(
             [
-                f"<{el}> {a} <{O.BOT}Element> .",
-                f'<{el}> <{O.GLOBAL_ID}> "G{storey_no:03d}{n:06d}" .',
-                f'<{el}> <{O.IFC_CLASS}> "{cls}" .',
-                f'<{el}> <{O.IS_GLASS}> "false"^^<{O.XSD}boolean> .',
-                f"<{el}> <{O.REPRESENTED_BY}> <{f}> .",
-                f"<{storey}> <{O.BOT}containsElement> <{el}> .",
-                f"<{f}> {a} <{O.OBJECT_FEATURE_REPRESENTATION}> .",
-                f"<{f}> {a} <{O.FEATURE_KINDS[kind]}> .",
-                f"<{f}> {a} <{O.GEO}Feature> .",
-                f"<{f}> <{O.REPRESENTS}> <{el}> .",
-                f"<{f}> <{O.IN_STOREY}> <{storey}> .",
-                f"<{f}> <{O.BLC}{on}> <{O.LIDAR2D}> .",
-                f"<{f}> <{O.HAS_GEOMETRY}> <{g}> .",
-                f"<{f}> <{O.GEO}hasDefaultGeometry> <{g}> .",
-                f"<{g}> {a} <{O.GEO}Geometry> .",
-                f'<{g}> <{O.AS_WKT}> "<{crs}> {wkt}"^^<{O.WKT_LITERAL}> .',
+                f"<{el}> {a} <{ontology.BOT}Element> .",
+                f'<{el}> <{ontology.GLOBAL_ID}> "G{storey_no:03d}{n:06d}" .',
+                f'<{el}> <{ontology.IFC_CLASS}> "{cls}" .',
+                f'<{el}> <{ontology.IS_GLASS}> "false"^^<{ontology.XSD}boolean> .',
+                f"<{el}> <{ontology.REPRESENTED_BY}> <{f}> .",
+                f"<{storey}> <{ontology.BOT}containsElement> <{el}> .",
+                f"<{f}> {a} <{ontology.OBJECT_FEATURE_REPRESENTATION}> .",
+                f"<{f}> {a} <{ontology.FEATURE_KINDS[kind]}> .",
+                f"<{f}> {a} <{ontology.GEO}Feature> .",
+                f"<{f}> <{ontology.REPRESENTS}> <{el}> .",
+                f"<{f}> <{ontology.IN_STOREY}> <{storey}> .",
+                f"<{f}> <{ontology.BLC}{on}> <{ontology.LIDAR2D}> .",
+                f"<{f}> <{ontology.HAS_GEOMETRY}> <{g}> .",
+                f"<{f}> <{ontology.GEO}hasDefaultGeometry> <{g}> .",
+                f"<{g}> {a} <{ontology.GEO}Geometry> .",
+                f'<{g}> <{ontology.AS_WKT}> "<{crs}> {wkt}"^^<{ontology.WKT_LITERAL}> .',
             ]
         )
 
@@ -92,7 +92,7 @@ def campus(features: int = 100_000, storeys_per_building: int = 5) -> Campus:
     for k in range(n_storeys):
         model = f"campus-b{k // storeys_per_building:02d}"
         lines, storey, n = _lines(model, k)
-        graphs.setdefault(O.map_graph(model), []).extend(lines)
+        graphs.setdefault(ontology.map_graph(model), []).extend(lines)
         storeys.append(storey)
         total += n
     data = {g: ("\n".join(ls) + "\n").encode() for g, ls in graphs.items()}

@@ -31,13 +31,7 @@ _LAYERS = (
 )
 
 for _name in _LAYERS:
-    try:
-        _module = importlib.import_module(_name)
-    except ModuleNotFoundError as exc:  # a layer not written yet must not break the others
-        if exc.name != _name:
-            raise
-        continue
-    _module.register(app)
+    importlib.import_module(_name).register(app)
 
 
 def main() -> None:

@@ -13,20 +13,20 @@ from pathlib import Path
 
 import pyoxigraph as ox
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.query.store import GraphStore
 
-MODEL = O.BLC + "Model"
-COMPLETE = O.BLC + "complete"
-GRAPH = O.BLC + "graph"
-SOURCE_FILE = O.BLC + "sourceFile"
-SCHEMA = O.BLC + "ifcSchema"
-TRIPLES = O.BLC + "tripleCount"
-GENERATED = O.PROV + "generatedAtTime"
+MODEL = ontology.BLC + "Model"
+COMPLETE = ontology.BLC + "complete"
+GRAPH = ontology.BLC + "graph"
+SOURCE_FILE = ontology.BLC + "sourceFile"
+SCHEMA = ontology.BLC + "ifcSchema"
+TRIPLES = ontology.BLC + "tripleCount"
+GENERATED = ontology.PROV + "generatedAtTime"
 
 
 def model_iri(model_id: str) -> str:
-    return f"{O.BASE}model/{O.slug(model_id)}"
+    return f"{ontology.BASE}model/{ontology.slug(model_id)}"
 
 
 def entry(
@@ -36,13 +36,15 @@ def entry(
     m = ox.NamedNode(model_iri(model_id))
     when = when or datetime.now(timezone.utc)
     triples = [
-        ox.Triple(m, ox.NamedNode(O.RDF + "type"), ox.NamedNode(MODEL)),
-        ox.Triple(m, ox.NamedNode(O.RDFS + "label"), ox.Literal(model_id)),
-        ox.Triple(m, ox.NamedNode(COMPLETE), ox.Literal("true", datatype=ox.NamedNode(O.XSD + "boolean"))),
+        ox.Triple(m, ox.NamedNode(ontology.RDF + "type"), ox.NamedNode(MODEL)),
+        ox.Triple(m, ox.NamedNode(ontology.RDFS + "label"), ox.Literal(model_id)),
+        ox.Triple(
+            m, ox.NamedNode(COMPLETE), ox.Literal("true", datatype=ox.NamedNode(ontology.XSD + "boolean"))
+        ),
         ox.Triple(
             m,
             ox.NamedNode(GENERATED),
-            ox.Literal(when.isoformat(timespec="seconds"), datatype=ox.NamedNode(O.XSD + "dateTime")),
+            ox.Literal(when.isoformat(timespec="seconds"), datatype=ox.NamedNode(ontology.XSD + "dateTime")),
         ),
         ox.Triple(m, ox.NamedNode(SOURCE_FILE), ox.Literal(str(source.resolve()))),
         ox.Triple(m, ox.NamedNode(SCHEMA), ox.Literal(schema)),
@@ -52,7 +54,9 @@ def entry(
         triples.append(ox.Triple(m, ox.NamedNode(GRAPH), ox.NamedNode(g)))
         total += n
     triples.append(
-        ox.Triple(m, ox.NamedNode(TRIPLES), ox.Literal(str(total), datatype=ox.NamedNode(O.XSD + "integer")))
+        ox.Triple(
+            m, ox.NamedNode(TRIPLES), ox.Literal(str(total), datatype=ox.NamedNode(ontology.XSD + "integer"))
+        )
     )
     return ox.serialize(triples, format=ox.RdfFormat.N_TRIPLES)
 
@@ -69,9 +73,9 @@ class ModelRecord:
 
 
 _LIST = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + f"""SELECT ?m ?label ?src ?schema ?t ?n (GROUP_CONCAT(STR(?g); separator=" ") AS ?graphs) WHERE {{
-  GRAPH <{O.CATALOG_GRAPH}> {{
+  GRAPH <{ontology.CATALOG_GRAPH}> {{
     ?m a blc:Model ; blc:complete true ; blc:graph ?g .
     OPTIONAL {{ ?m rdfs:label ?label }} OPTIONAL {{ ?m blc:sourceFile ?src }}
     OPTIONAL {{ ?m blc:ifcSchema ?schema }} OPTIONAL {{ ?m prov:generatedAtTime ?t }}

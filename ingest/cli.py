@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from bimloc import ontology as O
+from bimloc import ontology
 
 
 @contextmanager
@@ -84,7 +84,7 @@ def register(app: typer.Typer) -> None:
 
         t0 = time.perf_counter()
         f = open_ifc(model)
-        n = convert_to_file(f, base or O.model_base(model.stem), out, source=model)
+        n = convert_to_file(f, base or ontology.model_base(model.stem), out, source=model)
         typer.echo(f"{out}: {n:,} bytes in {time.perf_counter() - t0:.2f} s")
 
     @app.command("models")

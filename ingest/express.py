@@ -108,9 +108,9 @@ def ifcowl_namespace(schema: str) -> str:
 
 
 def _wrapper_schema(schema: str):  # -> ifcopenshell_wrapper.schema_definition
-    import ifcopenshell.ifcopenshell_wrapper as W
+    import ifcopenshell.ifcopenshell_wrapper as ifcopenshell_wrapper
 
-    return W.schema_by_name(schema)
+    return ifcopenshell_wrapper.schema_by_name(schema)
 
 
 def _shape_of_type(t, schema: str, ns: str) -> Shape:

@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 
 
@@ -64,7 +64,7 @@ def run_ingest(
     store = open_store(store_dir)  # before the work: a busy store is refused at once
     try:
         t = lap("open", t0)
-        mid = O.slug(model_id or source.stem)
+        mid = ontology.slug(model_id or source.stem)
         stage = (
             (lambda name: lambda done, total: progress(name, done, total))
             if progress
@@ -72,14 +72,14 @@ def run_ingest(
         )
         with _wrong_entity_types(source):
             graphs = {
-                O.ifcowl_graph(mid): convert(
-                    model, O.model_base(mid), source=source, progress=stage("ifcOWL")
+                ontology.ifcowl_graph(mid): convert(
+                    model, ontology.model_base(mid), source=source, progress=stage("ifcOWL")
                 )
             }
             t = lap("ifcowl", t)
             result = robot_map(model, mid, stage("robot map"))
         t = lap("robot_map", t)
-        graphs[O.map_graph(mid)] = result.ntriples
+        graphs[ontology.map_graph(mid)] = result.ntriples
         counts = {g: data.count(b"\n") for g, data in graphs.items()}
         schema = model.schema_identifier if hasattr(model, "schema_identifier") else model.schema
         how = store.commit(model_iri(mid), graphs, entry(mid, source, schema, counts))

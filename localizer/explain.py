@@ -9,13 +9,13 @@ from datetime import datetime, timezone
 import numpy as np
 import pyoxigraph as ox
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.localizer.writeback import run_iri
 from bimloc.query.store import GraphStore
 
 _ELEMENTS = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?g ?run ?element ?gid ?cls ?kind (COUNT(?a) AS ?n) (SUM(IF(?in, 1, 0)) AS ?inliers)
        (AVG(?res) AS ?mean_residual) (MIN(?t) AS ?first) (MAX(?t) AS ?last)
@@ -31,7 +31,7 @@ SELECT ?g ?run ?element ?gid ?cls ?kind (COUNT(?a) AS ?n) (SUM(IF(?in, 1, 0)) AS
 )
 
 _POSES = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?g ?run ?scan ?t ?x ?y ?sigma ?dir ?deg WHERE {
   GRAPH ?g { ?p a blc:PoseEstimate ; prov:wasGeneratedBy ?run ; blc:scanIndex ?scan ; prov:atTime ?t ;
@@ -44,7 +44,7 @@ SELECT ?g ?run ?scan ?t ?x ?y ?sigma ?dir ?deg WHERE {
 
 # pyoxigraph binds only projected variables: ?g ?run are projected (and grouped) on purpose
 _STATUS = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + "SELECT * WHERE { GRAPH ?c { ?run blc:graph ?graph . OPTIONAL { ?run blc:complete ?complete } } }"
 )
 
@@ -56,7 +56,7 @@ def explain(store: GraphStore, run_id: str, at: float | None = None, offset_flag
     stretches of the run where the pose was degenerate (``degenerate``), and the keyframes'
     position sigmas (``uncertainty``)."""
     run = ox.NamedNode(run_iri(run_id))
-    status = store.select(_STATUS, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": run})
+    status = store.select(_STATUS, {"c": ox.NamedNode(ontology.CATALOG_GRAPH), "run": run})
     if not status:
         raise BimlocError(f"no localization run {run_id!r} in the store", store.location)
     b: dict = {"g": status[0]["graph"], "run": run}
@@ -66,7 +66,7 @@ def explain(store: GraphStore, run_id: str, at: float | None = None, offset_flag
         # formatted ourselves and serialised by pyoxigraph, so no user text enters the query
         lit = ox.Literal(
             datetime.fromtimestamp(float(at), timezone.utc).isoformat(),
-            datatype=ox.NamedNode(O.XSD + "dateTime"),
+            datatype=ox.NamedNode(ontology.XSD + "dateTime"),
         )
         cutoff = f"FILTER({lit} >= ?t)"
     rows = store.select(_ELEMENTS % cutoff, b)

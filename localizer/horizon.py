@@ -42,7 +42,8 @@ def L(i: int) -> int:
     return gtsam.symbol("l", i)
 
 
-def O(i: int) -> int:  # noqa: E743 - the gtsam symbol letter
+def offset_key(i: int) -> int:
+    """The gtsam key of wall face ``i``'s offset variable (symbol ``o``)."""
     return gtsam.symbol("o", i)
 
 
@@ -196,7 +197,7 @@ class Horizon:
         out: list[gtsam.NonlinearFactor] = []
         if any(a.kind == "wall" for kf in frames for a in kf.assocs):
             rows, owners, faces, _ = self._wall_rows(frames)
-            okeys = [O(self.walls[lm]) for lm in faces]
+            okeys = [offset_key(self.walls[lm]) for lm in faces]
             out.append(wall_factor([X(kf.index) for kf in owners], rows, okeys))
         for kf in frames:
             for a in kf.assocs:
@@ -237,7 +238,7 @@ class Horizon:
             g.add(gtsam.PriorFactorPoint2(key, self.points[lm], sigma))
             v.insert(key, self.estimates.get(lm, self.points[lm]))
         for lm in faces:
-            key = O(self.walls[lm])
+            key = offset_key(self.walls[lm])
             if priors is None or lm in priors:
                 g.add(gtsam.PriorFactorVector(key, np.array([self.learnt.get(lm, 0.0)]), self._offset_prior))
             v.insert(key, np.array([self.offset_estimates.get(lm, 0.0)]))
@@ -259,8 +260,8 @@ class Horizon:
             if result.exists(L(j)):
                 self.estimates[lm] = np.asarray(result.atPoint2(L(j)))
         for lm, j in self.walls.items():
-            if result.exists(O(j)):
-                self.offset_estimates[lm] = float(result.atVector(O(j))[0])
+            if result.exists(offset_key(j)):
+                self.offset_estimates[lm] = float(result.atVector(offset_key(j))[0])
         last = self.frames[-1]
         last.online = last.estimate.copy()
         if self.cfg.covariance:
@@ -417,7 +418,7 @@ class Horizon:
         held = self._carried | {a.landmark for kf in dropped for a in kf.assocs if a.landmark in self.walls}
         # the new first pose's own measurements stay in the horizon: do not count them twice
         g2, v, faces = self._graph([*dropped, first], dropped, priors=held - live)
-        keep = [X(first.index)] + [O(self.walls[f]) for f in sorted(faces & live)]
+        keep = [X(first.index)] + [offset_key(self.walls[f]) for f in sorted(faces & live)]
         try:
             lin = g2.linearize(v)
             marginal = lin.marginal(keep)

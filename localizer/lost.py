@@ -5,22 +5,27 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
+from bimloc.core.bag import Sensor
 from bimloc.localizer.associate import associate
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.extract import ScanFeatures
 from bimloc.localizer.geometry import MapGeometry, prepare
-from bimloc.localizer.predict import Prediction, Sensor, predict
+from bimloc.localizer.predict import Prediction, predict
 from bimloc.query.features import MapFeature
+
+# What an Event says happened to the track.
+EventKind = Literal["initial-pose", "no-associations", "residuals", "relocalised", "recovered"]
 
 
 @dataclass
 class Event:
     stamp: float
     scan: int
-    kind: str  # "initial-pose" | "no-associations" | "residuals" | "relocalised" | "recovered"
+    kind: EventKind
     message: str
 
 
@@ -77,7 +82,7 @@ class LostMonitor:
             )
         return None
 
-    def _report(self, stamp: float, scan: int, kind: str, message: str) -> str:
+    def _report(self, stamp: float, scan: int, kind: EventKind, message: str) -> EventKind:
         self.lost = True
         self.events.append(Event(stamp, scan, kind, message))
         return kind

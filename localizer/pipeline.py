@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bimloc.core import se2
-from bimloc.core.bag import Scan
+from bimloc.core.bag import Scan, Sensor
 from bimloc.localizer.associate import Association, associate
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.covariance import propagate
@@ -24,7 +24,7 @@ from bimloc.localizer.extract import ScanFeatures, extract, scan_points
 from bimloc.localizer.geometry import GeometryCache, MapGeometry, prepare
 from bimloc.localizer.horizon import Horizon, Keyframe, odometry_sigmas
 from bimloc.localizer.lost import Event, LostMonitor, relocalise
-from bimloc.localizer.predict import Prediction, Sensor, predict
+from bimloc.localizer.predict import Prediction, predict
 from bimloc.localizer.rays import first_hits, first_hits_brute
 from bimloc.query.features import MapFeature
 

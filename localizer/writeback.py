@@ -14,21 +14,21 @@ from pathlib import Path
 import numpy as np
 import pyoxigraph as ox
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.localizer.covariance import principal
 from bimloc.localizer.horizon import Keyframe
 from bimloc.query.store import GraphStore
 
-XSD_DOUBLE = ox.NamedNode(O.XSD + "double")
-XSD_INT = ox.NamedNode(O.XSD + "integer")
-XSD_BOOL = ox.NamedNode(O.XSD + "boolean")
-XSD_DT = ox.NamedNode(O.XSD + "dateTime")
-A = ox.NamedNode(O.RDF + "type")
+XSD_DOUBLE = ox.NamedNode(ontology.XSD + "double")
+XSD_INT = ox.NamedNode(ontology.XSD + "integer")
+XSD_BOOL = ox.NamedNode(ontology.XSD + "boolean")
+XSD_DT = ox.NamedNode(ontology.XSD + "dateTime")
+A = ox.NamedNode(ontology.RDF + "type")
 
 
 def run_iri(run_id: str) -> str:
-    return f"{O.BASE}run/{O.slug(run_id)}"
+    return f"{ontology.BASE}run/{ontology.slug(run_id)}"
 
 
 def _n(x: float) -> ox.Literal:
@@ -41,7 +41,7 @@ def _dt(stamp: float) -> ox.Literal:
 
 def run_exists(store: GraphStore, run_id: str) -> bool:
     q = "ASK { GRAPH ?c { ?run ?p ?o } }"
-    return store.ask(q, {"c": ox.NamedNode(O.CATALOG_GRAPH), "run": ox.NamedNode(run_iri(run_id))})
+    return store.ask(q, {"c": ox.NamedNode(ontology.CATALOG_GRAPH), "run": ox.NamedNode(run_iri(run_id))})
 
 
 class RunWriter:
@@ -61,69 +61,72 @@ class RunWriter:
             raise BimlocError(f"run {run_id!r} already exists; pass another --run-id", store.location)
         self.store, self.batch, self.degenerate_sigma = store, batch, degenerate_sigma
         self.run = ox.NamedNode(run_iri(run_id))
-        self.graph = ox.NamedNode(O.run_graph(run_id))
+        self.graph = ox.NamedNode(ontology.run_graph(run_id))
         self.count = 0
         self._buf: list[ox.Quad] = []
         g, r = self.graph, self.run
         bag_node = ox.NamedNode(bag if isinstance(bag, str) else Path(bag).resolve().as_uri())
         now = ox.Literal(datetime.now(timezone.utc).isoformat(), datatype=XSD_DT)
-        cat = ox.NamedNode(O.CATALOG_GRAPH)
+        cat = ox.NamedNode(ontology.CATALOG_GRAPH)
         self.store.add_quads(
             [
-                ox.Quad(r, A, ox.NamedNode(O.LOCALIZATION_RUN), g),
-                ox.Quad(r, A, ox.NamedNode(O.PROV + "Activity"), g),
-                ox.Quad(r, ox.NamedNode(O.PROV + "startedAtTime"), now, g),
-                ox.Quad(r, ox.NamedNode(O.PROV + "used"), bag_node, g),
-                ox.Quad(bag_node, A, ox.NamedNode(O.PROV + "Entity"), g),
-                ox.Quad(r, ox.NamedNode(O.PROV + "used"), ox.NamedNode(storey), g),
-                ox.Quad(r, ox.NamedNode(O.IN_STOREY), ox.NamedNode(storey), g),
+                ox.Quad(r, A, ox.NamedNode(ontology.LOCALIZATION_RUN), g),
+                ox.Quad(r, A, ox.NamedNode(ontology.PROV + "Activity"), g),
+                ox.Quad(r, ox.NamedNode(ontology.PROV + "startedAtTime"), now, g),
+                ox.Quad(r, ox.NamedNode(ontology.PROV + "used"), bag_node, g),
+                ox.Quad(bag_node, A, ox.NamedNode(ontology.PROV + "Entity"), g),
+                ox.Quad(r, ox.NamedNode(ontology.PROV + "used"), ox.NamedNode(storey), g),
+                ox.Quad(r, ox.NamedNode(ontology.IN_STOREY), ox.NamedNode(storey), g),
                 ox.Quad(
-                    r, ox.NamedNode(O.RDFS + "comment"), ox.Literal(json.dumps(config, sort_keys=True)), g
+                    r,
+                    ox.NamedNode(ontology.RDFS + "comment"),
+                    ox.Literal(json.dumps(config, sort_keys=True)),
+                    g,
                 ),
-                ox.Quad(r, A, ox.NamedNode(O.LOCALIZATION_RUN), cat),
-                ox.Quad(r, ox.NamedNode(O.GRAPH), g, cat),
+                ox.Quad(r, A, ox.NamedNode(ontology.LOCALIZATION_RUN), cat),
+                ox.Quad(r, ox.NamedNode(ontology.GRAPH), g, cat),
             ]
         )
 
     def keyframe(self, kf: Keyframe) -> None:
         """Every association of a keyframe that has left the horizon (final estimate), and the
         keyframe's online pose with its marginal covariance."""
-        g, P = self.graph, O.PROV
+        g, P = self.graph, ontology.PROV
         self._pose(kf)
         for i, a in enumerate(kf.assocs):
             node = ox.NamedNode(f"{self.run.value}/assoc/{kf.scan}-{i}")
             q = [
-                (A, ox.NamedNode(O.ASSOCIATION)),
+                (A, ox.NamedNode(ontology.ASSOCIATION)),
                 (A, ox.NamedNode(P + "Entity")),
                 (ox.NamedNode(P + "wasGeneratedBy"), self.run),
                 (ox.NamedNode(P + "atTime"), _dt(kf.stamp)),
-                (ox.NamedNode(O.SCAN_INDEX), ox.Literal(str(kf.scan), datatype=XSD_INT)),
-                (ox.NamedNode(O.POSE_X), _n(kf.estimate[0])),
-                (ox.NamedNode(O.POSE_Y), _n(kf.estimate[1])),
-                (ox.NamedNode(O.POSE_YAW), _n(kf.estimate[2])),
-                (ox.NamedNode(O.OF_FEATURE), ox.NamedNode(a.feature.iri)),
+                (ox.NamedNode(ontology.SCAN_INDEX), ox.Literal(str(kf.scan), datatype=XSD_INT)),
+                (ox.NamedNode(ontology.POSE_X), _n(kf.estimate[0])),
+                (ox.NamedNode(ontology.POSE_Y), _n(kf.estimate[1])),
+                (ox.NamedNode(ontology.POSE_YAW), _n(kf.estimate[2])),
+                (ox.NamedNode(ontology.OF_FEATURE), ox.NamedNode(a.feature.iri)),
                 (ox.NamedNode(P + "wasDerivedFrom"), ox.NamedNode(a.feature.iri)),
-                (ox.NamedNode(O.OF_ELEMENT), ox.NamedNode(a.feature.element)),
-                (ox.NamedNode(O.GLOBAL_ID), ox.Literal(a.feature.global_id)),
-                (ox.NamedNode(O.MEASUREMENT_KIND), ox.Literal(a.kind)),
-                (ox.NamedNode(O.RESIDUAL), _n(kf.residual[i] if kf.residual else float("nan"))),
+                (ox.NamedNode(ontology.OF_ELEMENT), ox.NamedNode(a.feature.element)),
+                (ox.NamedNode(ontology.GLOBAL_ID), ox.Literal(a.feature.global_id)),
+                (ox.NamedNode(ontology.MEASUREMENT_KIND), ox.Literal(a.kind)),
+                (ox.NamedNode(ontology.RESIDUAL), _n(kf.residual[i] if kf.residual else float("nan"))),
                 (
-                    ox.NamedNode(O.INLIER),
+                    ox.NamedNode(ontology.INLIER),
                     ox.Literal("true" if kf.inlier and kf.inlier[i] else "false", datatype=XSD_BOOL),
                 ),
             ]
             if a.kind == "wall":
                 q += [
-                    (ox.NamedNode(O.MEASURED_DISTANCE), _n(a.z[0])),
-                    (ox.NamedNode(O.MEASURED_ANGLE), _n(a.z[1])),
+                    (ox.NamedNode(ontology.MEASURED_DISTANCE), _n(a.z[0])),
+                    (ox.NamedNode(ontology.MEASURED_ANGLE), _n(a.z[1])),
                 ]
                 off = kf.offset[i] if kf.offset else None
                 if off is not None:
-                    q.append((ox.NamedNode(O.WALL_OFFSET), _n(off)))
+                    q.append((ox.NamedNode(ontology.WALL_OFFSET), _n(off)))
             else:
                 q += [
-                    (ox.NamedNode(O.MEASURED_RANGE), _n(a.z[0])),
-                    (ox.NamedNode(O.MEASURED_BEARING), _n(a.z[1])),
+                    (ox.NamedNode(ontology.MEASURED_RANGE), _n(a.z[0])),
+                    (ox.NamedNode(ontology.MEASURED_BEARING), _n(a.z[1])),
                 ]
             self._buf.extend(ox.Quad(node, p, o, g) for p, o in q)
             self._buf.append(ox.Quad(self.run, ox.NamedNode(P + "used"), ox.NamedNode(a.feature.iri), g))
@@ -139,24 +142,24 @@ class RunWriter:
         sigma, direction, _ = principal(kf.cov)
         c = kf.cov
         q = [
-            (A, ox.NamedNode(O.POSE_ESTIMATE)),
-            (A, ox.NamedNode(O.PROV + "Entity")),
-            (ox.NamedNode(O.PROV + "wasGeneratedBy"), self.run),
-            (ox.NamedNode(O.PROV + "atTime"), _dt(kf.stamp)),
-            (ox.NamedNode(O.SCAN_INDEX), ox.Literal(str(kf.scan), datatype=XSD_INT)),
-            (ox.NamedNode(O.POSE_X), _n(kf.online[0])),
-            (ox.NamedNode(O.POSE_Y), _n(kf.online[1])),
-            (ox.NamedNode(O.POSE_YAW), _n(kf.online[2])),
-            (ox.NamedNode(O.COV_XX), _n(c[0, 0])),
-            (ox.NamedNode(O.COV_XY), _n(c[0, 1])),
-            (ox.NamedNode(O.COV_XYAW), _n(c[0, 2])),
-            (ox.NamedNode(O.COV_YY), _n(c[1, 1])),
-            (ox.NamedNode(O.COV_YYAW), _n(c[1, 2])),
-            (ox.NamedNode(O.COV_YAWYAW), _n(c[2, 2])),
-            (ox.NamedNode(O.SIGMA_MAJOR), _n(sigma)),
-            (ox.NamedNode(O.WEAK_DIRECTION), _n(direction)),
+            (A, ox.NamedNode(ontology.POSE_ESTIMATE)),
+            (A, ox.NamedNode(ontology.PROV + "Entity")),
+            (ox.NamedNode(ontology.PROV + "wasGeneratedBy"), self.run),
+            (ox.NamedNode(ontology.PROV + "atTime"), _dt(kf.stamp)),
+            (ox.NamedNode(ontology.SCAN_INDEX), ox.Literal(str(kf.scan), datatype=XSD_INT)),
+            (ox.NamedNode(ontology.POSE_X), _n(kf.online[0])),
+            (ox.NamedNode(ontology.POSE_Y), _n(kf.online[1])),
+            (ox.NamedNode(ontology.POSE_YAW), _n(kf.online[2])),
+            (ox.NamedNode(ontology.COV_XX), _n(c[0, 0])),
+            (ox.NamedNode(ontology.COV_XY), _n(c[0, 1])),
+            (ox.NamedNode(ontology.COV_XYAW), _n(c[0, 2])),
+            (ox.NamedNode(ontology.COV_YY), _n(c[1, 1])),
+            (ox.NamedNode(ontology.COV_YYAW), _n(c[1, 2])),
+            (ox.NamedNode(ontology.COV_YAWYAW), _n(c[2, 2])),
+            (ox.NamedNode(ontology.SIGMA_MAJOR), _n(sigma)),
+            (ox.NamedNode(ontology.WEAK_DIRECTION), _n(direction)),
             (
-                ox.NamedNode(O.DEGENERATE),
+                ox.NamedNode(ontology.DEGENERATE),
                 ox.Literal("true" if sigma > self.degenerate_sigma else "false", datatype=XSD_BOOL),
             ),
         ]
@@ -174,10 +177,10 @@ class RunWriter:
         end = ox.Literal(datetime.now(timezone.utc).isoformat(), datatype=XSD_DT)
         self.store.add_quads(
             [
-                ox.Quad(self.run, ox.NamedNode(O.PROV + "endedAtTime"), end, g),
+                ox.Quad(self.run, ox.NamedNode(ontology.PROV + "endedAtTime"), end, g),
                 ox.Quad(
                     self.run,
-                    ox.NamedNode(O.RDFS + "label"),
+                    ox.NamedNode(ontology.RDFS + "label"),
                     ox.Literal(json.dumps(summary, sort_keys=True)),
                     g,
                 ),
@@ -187,9 +190,9 @@ class RunWriter:
             [
                 ox.Quad(
                     self.run,
-                    ox.NamedNode(O.COMPLETE),
+                    ox.NamedNode(ontology.COMPLETE),
                     ox.Literal("true", datatype=XSD_BOOL),
-                    ox.NamedNode(O.CATALOG_GRAPH),
+                    ox.NamedNode(ontology.CATALOG_GRAPH),
                 )
             ]
         )

@@ -60,7 +60,7 @@ def compare_recording(
 
     from bimloc.core.config import used_path, write_used
     from bimloc.core.errors import BimlocError
-    from bimloc.mapping import writeback as W
+    from bimloc.mapping import writeback
     from bimloc.mapping.pipeline import map_and_compare
     from bimloc.mapping.report import report
     from bimloc.ontology import comparison_graph
@@ -72,7 +72,7 @@ def compare_recording(
         from bimloc.core.tum import read_tum
 
         loc = read_tum(localized)
-    started = W.now()
+    started = writeback.now()
     seq = load_recording(recording, scan_topic, odom_topic)
     with opened(store) as gs:
         storey_iri = resolve_storey(gs, storey)
@@ -84,12 +84,12 @@ def compare_recording(
         cid = (
             comparison_id or f"{recording.name}-{dt.datetime.now(dt.timezone.utc).strftime('%Y%m%dT%H%M%S')}"
         )
-        rep["comparison"] = W.write_comparison(gs, mc.comparison, cid, recording, storey_iri, started)
+        rep["comparison"] = writeback.write_comparison(gs, mc.comparison, cid, recording, storey_iri, started)
         rep["graph"] = comparison_graph(cid)
         proposed = sorted({i for e in mc.comparison.elements if e.status == "absent" for i, _ in e.features})
         rep["proposed_disable"] = proposed
         if apply and proposed:
-            act, done = W.apply_disable(gs, mc.comparison, agent)
+            act, done = writeback.apply_disable(gs, mc.comparison, agent)
             rep["applied"] = {"toggle": act, "features": list(done)}
     report_path.write_text(json.dumps(rep, indent=2))
     write_used(cfg, used_path(report_path))

@@ -10,18 +10,20 @@ from pathlib import Path
 
 import pyoxigraph as ox
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.mapping.compare import Comparison
 from bimloc.query.map import storey_crs
 from bimloc.query.store import GraphStore
 
 
 def _d(v: float) -> ox.Literal:
-    return ox.Literal(repr(float(v)), datatype=ox.NamedNode(O.XSD + "double"))
+    return ox.Literal(repr(float(v)), datatype=ox.NamedNode(ontology.XSD + "double"))
 
 
 def now() -> ox.Literal:
-    return ox.Literal(dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime"))
+    return ox.Literal(
+        dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(ontology.XSD + "dateTime")
+    )
 
 
 def comparison_quads(
@@ -32,9 +34,9 @@ def comparison_quads(
     crs: str | None,
     started: ox.Literal,
 ) -> list[ox.Quad]:
-    g = ox.NamedNode(O.comparison_graph(comparison_id))
-    act = ox.NamedNode(f"{O.BASE}compare/{O.slug(comparison_id)}")
-    a = ox.NamedNode(O.RDF + "type")
+    g = ox.NamedNode(ontology.comparison_graph(comparison_id))
+    act = ox.NamedNode(f"{ontology.BASE}compare/{ontology.slug(comparison_id)}")
+    a = ox.NamedNode(ontology.RDF + "type")
     N = ox.NamedNode
     q: list[ox.Quad] = []
 
@@ -42,42 +44,42 @@ def comparison_quads(
         q.append(ox.Quad(s, N(p), o, g))
 
     bag_iri = N(Path(bag).resolve().as_uri())
-    for t in (O.COMPARISON, O.PROV + "Activity"):
-        add(act, O.RDF + "type", N(t))
-    add(act, O.PROV + "used", bag_iri)
-    add(act, O.PROV + "used", N(storey_iri))
-    add(act, O.PROV + "startedAtTime", started)
-    q.append(ox.Quad(bag_iri, a, N(O.PROV + "Entity"), g))
+    for t in (ontology.COMPARISON, ontology.PROV + "Activity"):
+        add(act, ontology.RDF + "type", N(t))
+    add(act, ontology.PROV + "used", bag_iri)
+    add(act, ontology.PROV + "used", N(storey_iri))
+    add(act, ontology.PROV + "startedAtTime", started)
+    q.append(ox.Quad(bag_iri, a, N(ontology.PROV + "Entity"), g))
     for e in cmp.elements:
-        dev = N(f"{act.value}/deviation/{O.slug(e.global_id)}")
-        add(dev, O.RDF + "type", N(O.ELEMENT_DEVIATION))
-        add(dev, O.RDF + "type", N(O.PROV + "Entity"))
-        add(dev, O.PROV + "wasGeneratedBy", act)
-        add(dev, O.DEVIATION_OF, N(e.element))
-        add(dev, O.GLOBAL_ID, ox.Literal(e.global_id))
-        add(dev, O.STATUS, N(O.STATUSES[e.status]))
-        add(dev, O.COVERAGE, _d(e.coverage))
+        dev = N(f"{act.value}/deviation/{ontology.slug(e.global_id)}")
+        add(dev, ontology.RDF + "type", N(ontology.ELEMENT_DEVIATION))
+        add(dev, ontology.RDF + "type", N(ontology.PROV + "Entity"))
+        add(dev, ontology.PROV + "wasGeneratedBy", act)
+        add(dev, ontology.DEVIATION_OF, N(e.element))
+        add(dev, ontology.GLOBAL_ID, ox.Literal(e.global_id))
+        add(dev, ontology.STATUS, N(ontology.STATUSES[e.status]))
+        add(dev, ontology.COVERAGE, _d(e.coverage))
         for iri, _ in e.features:
-            add(dev, O.ABOUT_FEATURE, N(iri))
+            add(dev, ontology.ABOUT_FEATURE, N(iri))
         if e.status == "displaced":
-            add(dev, O.OFFSET_X, _d(e.offset[0]))
-            add(dev, O.OFFSET_Y, _d(e.offset[1]))
-            add(dev, O.OFFSET, _d((e.offset[0] ** 2 + e.offset[1] ** 2) ** 0.5))
-            add(dev, O.ANGLE, _d(e.angle))
+            add(dev, ontology.OFFSET_X, _d(e.offset[0]))
+            add(dev, ontology.OFFSET_Y, _d(e.offset[1]))
+            add(dev, ontology.OFFSET, _d((e.offset[0] ** 2 + e.offset[1] ** 2) ** 0.5))
+            add(dev, ontology.ANGLE, _d(e.angle))
         if e.status == "absent":
             for iri, _ in e.features:
-                add(act, O.PROPOSED_DISABLE, N(iri))
+                add(act, ontology.PROPOSED_DISABLE, N(iri))
     for k, geom in enumerate(cmp.unmodelled):
         dev = N(f"{act.value}/unmodelled/{k}")
         geo = N(f"{dev.value}/geom")
-        for t in (O.ELEMENT_DEVIATION, O.PROV + "Entity", O.GEO + "Feature"):
-            add(dev, O.RDF + "type", N(t))
-        add(dev, O.PROV + "wasGeneratedBy", act)
-        add(dev, O.STATUS, N(O.UNMODELLED))
-        add(dev, O.HAS_GEOMETRY, geo)
-        add(geo, O.RDF + "type", N(O.GEO + "Geometry"))
-        text = O.wkt(crs, geom.wkt) if crs else geom.wkt
-        add(geo, O.AS_WKT, ox.Literal(text, datatype=N(O.WKT_LITERAL)))
+        for t in (ontology.ELEMENT_DEVIATION, ontology.PROV + "Entity", ontology.GEO + "Feature"):
+            add(dev, ontology.RDF + "type", N(t))
+        add(dev, ontology.PROV + "wasGeneratedBy", act)
+        add(dev, ontology.STATUS, N(ontology.UNMODELLED))
+        add(dev, ontology.HAS_GEOMETRY, geo)
+        add(geo, ontology.RDF + "type", N(ontology.GEO + "Geometry"))
+        text = ontology.wkt(crs, geom.wkt) if crs else geom.wkt
+        add(geo, ontology.AS_WKT, ox.Literal(text, datatype=N(ontology.WKT_LITERAL)))
     return q
 
 
@@ -92,18 +94,18 @@ def write_comparison(
     """Data first, then the catalog entry with ``blc:complete true``: a crash in between leaves
     a comparison that readers see as incomplete, never a half one marked complete."""
     crs = storey_crs(store, storey_iri)
-    graph = O.comparison_graph(comparison_id)
+    graph = ontology.comparison_graph(comparison_id)
     store.update(f"DROP SILENT GRAPH <{graph}>")
     store.add_quads(comparison_quads(cmp, comparison_id, bag, storey_iri, crs, started))
-    act = ox.NamedNode(f"{O.BASE}compare/{O.slug(comparison_id)}")
-    cat = ox.NamedNode(O.CATALOG_GRAPH)
+    act = ox.NamedNode(f"{ontology.BASE}compare/{ontology.slug(comparison_id)}")
+    cat = ox.NamedNode(ontology.CATALOG_GRAPH)
     N = ox.NamedNode
     store.add_quads(
         [
-            ox.Quad(act, N(O.RDF + "type"), N(O.COMPARISON), cat),
-            ox.Quad(act, N(O.GRAPH), N(graph), cat),
-            ox.Quad(act, N(O.PROV + "endedAtTime"), now(), cat),
-            ox.Quad(act, N(O.COMPLETE), ox.Literal(True), cat),
+            ox.Quad(act, N(ontology.RDF + "type"), N(ontology.COMPARISON), cat),
+            ox.Quad(act, N(ontology.GRAPH), N(graph), cat),
+            ox.Quad(act, N(ontology.PROV + "endedAtTime"), now(), cat),
+            ox.Quad(act, N(ontology.COMPLETE), ox.Literal(True), cat),
         ]
     )
     return act.value

@@ -97,18 +97,18 @@ def query_cmd(
     ] = None,
 ) -> None:
     """Run a SPARQL query (SELECT, ASK, CONSTRUCT, DESCRIBE)."""
-    from bimloc.query import results as R
+    from bimloc.query import results
     from bimloc.query.sparqltext import query_form
 
     sparql = read_sparql(expr, file, "query")
     bindings = dict(parse_binding(b) for b in bind or [])
     graph = query_form(sparql) in ("CONSTRUCT", "DESCRIBE")
     with opened(store, read_only=True) as s:
-        ser = R.evaluate(s, sparql, ("nt" if graph else "tsv") if fmt == "table" else fmt, bindings)
+        ser = results.evaluate(s, sparql, ("nt" if graph else "tsv") if fmt == "table" else fmt, bindings)
     if fmt == "table":
         from rich.console import Console
 
-        Console().print(R.table(ser))
+        Console().print(results.table(ser))
         return
     _echo(ser.data)
 
@@ -170,12 +170,12 @@ def near_cmd(
     fmt: Annotated[str, typer.Option("--format", "-f", help="table | json")] = "table",
 ) -> None:
     """The robot's query: features perceivable by SENSOR within RADIUS of the pose."""
-    from bimloc.query import map as M
+    from bimloc.query import map as query_map
     from bimloc.query.results import feature_rows
 
     x, y, _yaw = pose
     with opened(store, read_only=True) as s:
-        rows = feature_rows(M.near(s, storey, x, y, radius, sensor), x, y)
+        rows = feature_rows(query_map.near(s, storey, x, y, radius, sensor), x, y)
     if fmt == "json":
         _echo(json.dumps(rows, indent=1).encode())
         return
@@ -263,15 +263,15 @@ def list_cmd(
     fmt: Annotated[str, typer.Option("--format", "-f", help="table | json")] = "table",
 ) -> None:
     """Features and their state for SENSOR (on / disabled / not perceivable), or the switches."""
-    from bimloc.query import toggle as T
+    from bimloc.query import toggle
     from bimloc.query.results import compact
 
     with opened(store, read_only=True) as s:
         if history:
-            rows = T.history(s)
+            rows = toggle.history(s)
             cols = ["act", "action", "sensor", "agentName", "time", "n", "undoes", "undoneBy"]
         else:
-            rows = T.list_features(s, sensor, _selection(iris or [], ifc_class, where))
+            rows = toggle.list_features(s, sensor, _selection(iris or [], ifc_class, where))
             cols = ["feature", "kind", "ifcClass", "globalId", "state"]
     if fmt == "json":
         _echo(json.dumps([{c: r[c].value for c in cols if c in r} for r in rows], indent=1).encode())

@@ -15,7 +15,7 @@ from typing import Annotated
 import pyoxigraph as ox
 import typer
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.open import opened
 from bimloc.query.store import GraphStore
@@ -23,12 +23,12 @@ from bimloc.query.store import GraphStore
 FORMATS = ("jsonld", "ttl", "nq", "geojson", "nav2")
 
 _MAP_GRAPHS = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + "SELECT DISTINCT ?g WHERE { GRAPH ?g { ?storey a bot:Storey ; blc:crs ?crs } } ORDER BY ?g"
 )
 _QUADS = "SELECT ?s ?p ?o ?g WHERE { GRAPH ?g { ?s ?p ?o } }"  # ?g projected: pyoxigraph binds only those
 _STOREYS = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + "SELECT ?storey ?label ?crs ?g WHERE { GRAPH ?g { ?storey a bot:Storey ; blc:crs ?crs . "
     "OPTIONAL { ?storey rdfs:label ?label } } } ORDER BY ?storey"
 )
@@ -36,7 +36,7 @@ _STOREYS = (
 # Terms of the property graph: the paper's names, typed so values read as plain JSON.
 _ID = {"@type": "@id"}
 CONTEXT: dict[str, object] = {
-    **{p: ns for p, ns in O.PREFIXES.items() if p not in ("express", "list", "sh", "owl")},
+    **{p: ns for p, ns in ontology.PREFIXES.items() if p not in ("express", "list", "sh", "owl")},
     "ObjectFeatureRepresentation": "blc:ObjectFeatureRepresentation",
     "WallFaceFeature": "blc:WallFaceFeature",
     "CornerFeature": "blc:CornerFeature",
@@ -86,7 +86,7 @@ def map_graphs(store: GraphStore, model: str | None = None) -> list[str]:
         if not graphs:
             raise BimlocError("the store holds no robot map (run `bimloc ingest` first)", store.location)
         return graphs
-    wanted = O.map_graph(model)
+    wanted = ontology.map_graph(model)
     if wanted not in graphs:
         models = ", ".join(g.split("/graph/")[1].rsplit("/", 1)[0] for g in graphs) or "none"
         raise BimlocError(f"no map for model {model!r} in the store (models: {models})", store.location)
@@ -112,13 +112,13 @@ def _term_iri(value: object) -> str:
     return _expand(value["@id"] if isinstance(value, dict) else str(value))
 
 
-_TERMS = {_term_iri(v): k for k, v in CONTEXT.items() if k not in O.PREFIXES}
+_TERMS = {_term_iri(v): k for k, v in CONTEXT.items() if k not in ontology.PREFIXES}
 
 
 def _compact(iri: str) -> str:
     if iri in _TERMS:
         return _TERMS[iri]
-    for prefix, ns in O.PREFIXES.items():
+    for prefix, ns in ontology.PREFIXES.items():
         if iri.startswith(ns) and prefix in CONTEXT:
             return f"{prefix}:{iri[len(ns) :]}"
     return iri
@@ -137,7 +137,7 @@ def jsonld(triples: list[ox.Quad]) -> dict:
     nodes: dict[str, dict] = {}
     for q in triples:
         node = nodes.setdefault(q.subject.value, {"@id": q.subject.value})
-        if q.predicate.value == O.RDF + "type":
+        if q.predicate.value == ontology.RDF + "type":
             node.setdefault("@type", []).append(_compact(q.object.value))
             continue
         key = _compact(q.predicate.value)
@@ -145,7 +145,7 @@ def jsonld(triples: list[ox.Quad]) -> dict:
         o = q.object
         if isinstance(o, ox.NamedNode):
             value: object = o.value if coerce == "@id" else {"@id": o.value}
-        elif o.datatype.value in (coerce, O.XSD + "string"):
+        elif o.datatype.value in (coerce, ontology.XSD + "string"):
             value = o.value
         elif o.language:
             value = {"@value": o.value, "@language": o.language}
@@ -224,7 +224,7 @@ def nav2(
                 f.perceivable and f.kind != "corner" and not f.glass for f in feats
             ):
                 continue  # a storey without walls (a roof level, a site) has no map to navigate
-            name = O.slug(label) if O.slug(label) not in names else O.slug(iri)
+            name = ontology.slug(label) if ontology.slug(label) not in names else ontology.slug(iri)
             names.add(name)
             written.append(write_nav2(rasterise(feats, resolution), out, name))
         return written
@@ -245,7 +245,7 @@ def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[st
             return ox.serialize(qs, format=ox.RdfFormat.N_QUADS) or b""
         if fmt == "ttl":
             triples = sorted((ox.Triple(q.subject, q.predicate, q.object) for q in qs), key=str)  # by subject
-            return ox.serialize(triples, format=ox.RdfFormat.TURTLE, prefixes=dict(O.PREFIXES)) or b""
+            return ox.serialize(triples, format=ox.RdfFormat.TURTLE, prefixes=dict(ontology.PREFIXES)) or b""
         return json.dumps(jsonld(qs), indent=1, ensure_ascii=False).encode()
 
 
@@ -264,7 +264,7 @@ def _write_geojson(collections: dict[str, dict], out: Path | None) -> None:
         return
     out.mkdir(parents=True, exist_ok=True)
     for label, fc in collections.items():
-        (out / f"{O.slug(label)}.geojson").write_text(json.dumps(fc, indent=1, ensure_ascii=False))
+        (out / f"{ontology.slug(label)}.geojson").write_text(json.dumps(fc, indent=1, ensure_ascii=False))
     typer.echo(f"{out}: {len(collections)} storeys ({', '.join(sorted(collections))})", err=True)
 
 

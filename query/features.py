@@ -8,8 +8,11 @@ this layer (``near``, ``storey_features``) and hand RDF back through the store.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from shapely.geometry.base import BaseGeometry
+
+FeatureKind = Literal["wall_face", "corner", "column"]  # the keys of ontology.FEATURE_KINDS
 
 
 @dataclass(frozen=True, slots=True)
@@ -17,7 +20,7 @@ class MapFeature:
     """One ObjectFeatureRepresentation of the robot map, in its storey's frame (metres)."""
 
     iri: str  # the ObjectFeatureRepresentation
-    kind: str  # "wall_face" | "corner" | "column"  (bimloc.ontology.FEATURE_KINDS)
+    kind: FeatureKind
     geometry: BaseGeometry  # LineString (wall face), Point (corner), Polygon (column)
     element: str  # ifcOWL instance IRI of the IFC element (first one for a corner)
     global_id: str

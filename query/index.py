@@ -24,15 +24,15 @@ import pyoxigraph as ox
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.query.features import MapFeature
 from bimloc.query.geosparql.wkt import Geo, parse_term
 from bimloc.query.store import GraphStore
 
-_GEOMETRIES = O.sparql_prefixes() + "SELECT DISTINCT ?g ?lit WHERE { ?g geo:asWKT|geo:asGML ?lit }"
-_DEFAULTS = O.sparql_prefixes() + "SELECT DISTINCT ?f ?g WHERE { ?f geo:hasDefaultGeometry ?g }"
+_GEOMETRIES = ontology.sparql_prefixes() + "SELECT DISTINCT ?g ?lit WHERE { ?g geo:asWKT|geo:asGML ?lit }"
+_DEFAULTS = ontology.sparql_prefixes() + "SELECT DISTINCT ?f ?g WHERE { ?f geo:hasDefaultGeometry ?g }"
 MAP_FEATURES = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?f ?kind ?wkt ?el ?gid ?cls ?glass ?storey WHERE {
   ?f blc:inStorey ?storey ; a ?kind ; blc:represents ?el ; geo:hasGeometry/geo:asWKT ?wkt .
@@ -141,7 +141,7 @@ def group_features(rows: list[dict[str, str]]) -> dict[str, list[MapFeature]]:
         by_iri.setdefault(r["f"], []).append(r)
     firsts = [rs[0] for rs in by_iri.values()]
     geoms = shapely.from_wkt(
-        np.array([O.split_wkt(r["wkt"])[1] for r in firsts], dtype=object), on_invalid="ignore"
+        np.array([ontology.split_wkt(r["wkt"])[1] for r in firsts], dtype=object), on_invalid="ignore"
     )
     out: dict[str, list[MapFeature]] = {}
     for (iri, rs), g in zip(by_iri.items(), geoms, strict=True):
@@ -152,7 +152,7 @@ def group_features(rows: list[dict[str, str]]) -> dict[str, list[MapFeature]]:
         out.setdefault(rs[0]["storey"], []).append(
             MapFeature(
                 iri=iri,
-                kind=O.KIND_OF[rs[0]["kind"]],
+                kind=ontology.KIND_OF[rs[0]["kind"]],
                 geometry=g,
                 element=els[0],
                 global_id=first["gid"],
@@ -177,16 +177,20 @@ def scanned_rows(store: GraphStore) -> list[dict[str, str]]:
     result."""
     kinds = {
         q.subject.value: k
-        for k in O.FEATURE_KINDS.values()
-        for q in store.quads(None, ox.NamedNode(O.RDF + "type"), ox.NamedNode(k))
+        for k in ontology.FEATURE_KINDS.values()
+        for q in store.quads(None, ox.NamedNode(ontology.RDF + "type"), ox.NamedNode(k))
     }
     storey, geom, wkt = (
-        _objects(store, O.IN_STOREY),
-        _objects(store, O.HAS_GEOMETRY),
-        _objects(store, O.AS_WKT),
+        _objects(store, ontology.IN_STOREY),
+        _objects(store, ontology.HAS_GEOMETRY),
+        _objects(store, ontology.AS_WKT),
     )
-    reps, gid, cls = _objects(store, O.REPRESENTS), _objects(store, O.GLOBAL_ID), _objects(store, O.IFC_CLASS)
-    glass = _objects(store, O.IS_GLASS)
+    reps, gid, cls = (
+        _objects(store, ontology.REPRESENTS),
+        _objects(store, ontology.GLOBAL_ID),
+        _objects(store, ontology.IFC_CLASS),
+    )
+    glass = _objects(store, ontology.IS_GLASS)
     rows = []
     for f, kind in kinds.items():
         for st in storey.get(f, ()):
@@ -219,13 +223,13 @@ def map_fingerprint(store: GraphStore) -> str:
         return ""
     h = 0
     n = 0
-    for p in (O.AS_WKT, O.IN_STOREY, O.REPRESENTS):
+    for p in (ontology.AS_WKT, ontology.IN_STOREY, ontology.REPRESENTS):
         for q in store.quads(None, ox.NamedNode(p)):
             h ^= hash((q.subject.value, p, q.object.value))
             n += 1
     catalog = [
         (q.subject.value, q.object.value)
-        for q in store.quads(None, None, None, ox.NamedNode(O.CATALOG_GRAPH))
+        for q in store.quads(None, None, None, ox.NamedNode(ontology.CATALOG_GRAPH))
     ]
     return f"{n}:{h}:{hash(tuple(sorted(catalog)))}"
 

@@ -17,36 +17,36 @@ from collections.abc import Hashable
 
 import pyoxigraph as ox
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.features import MapFeature
 from bimloc.query.index import MapIndex, StoreyMap, cached, last_marker, map_index, version
 from bimloc.query.store import GraphStore
 
 _STOREYS = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?storey ?label ?crs WHERE { ?storey a bot:Storey ; blc:crs ?crs . OPTIONAL { ?storey rdfs:label ?label } }
 """
 )
-_MIN_FACE = O.sparql_prefixes() + "SELECT * WHERE { ?storey blc:minFaceLength ?len }"
-_CRS = O.sparql_prefixes() + "SELECT ?storey ?crs WHERE { ?storey blc:crs ?crs }"
+_MIN_FACE = ontology.sparql_prefixes() + "SELECT * WHERE { ?storey blc:minFaceLength ?len }"
+_CRS = ontology.sparql_prefixes() + "SELECT ?storey ?crs WHERE { ?storey blc:crs ?crs }"
 _STOREY_PERCEIVABLE = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + "SELECT ?f ?storey ?sensor WHERE { ?f blc:inStorey ?storey ; blc:perceivable_by ?sensor }"
 )
 # A remote store has no write counter: the catalog's commit markers say when models changed.
 _STAMP = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + f"""SELECT (CONCAT(STR(MAX(?t)), "/", STR(COUNT(?m))) AS ?stamp) WHERE {{
-  GRAPH <{O.CATALOG_GRAPH}> {{ ?m blc:complete true . OPTIONAL {{ ?m prov:generatedAtTime ?t }} }} }}"""
+  GRAPH <{ontology.CATALOG_GRAPH}> {{ ?m blc:complete true . OPTIONAL {{ ?m prov:generatedAtTime ?t }} }} }}"""
 )
 # The remote robot question: which candidates are perceivable now, and the catalog stamp, in
 # one round trip (no GeoSPARQL namespace in the text: nothing for a rewrite to look at).
 _PERCEIVABLE_STAMPED = (
-    f"PREFIX blc: <{O.BLC}> PREFIX prov: <{O.PROV}>\n"
+    f"PREFIX blc: <{ontology.BLC}> PREFIX prov: <{ontology.PROV}>\n"
     + "SELECT ?f ?stamp ?sensor WHERE { { VALUES ?f { %s } ?f blc:perceivable_by ?sensor } UNION { "
-    + _STAMP.split("\n", len(O.PREFIXES))[-1]
+    + _STAMP.split("\n", len(ontology.PREFIXES))[-1]
     + " } }"
 )
 
@@ -159,7 +159,7 @@ def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[st
     if version(store) is not None:
 
         def scan(s: GraphStore) -> frozenset[str]:
-            quads = s.quads(None, ox.NamedNode(O.PERCEIVABLE_BY), _sensor(sensor))
+            quads = s.quads(None, ox.NamedNode(ontology.PERCEIVABLE_BY), _sensor(sensor))
             return frozenset(q.subject.value for q in quads)
 
         return cached(store, ("perceivable", sensor), version(store), scan)

@@ -121,7 +121,7 @@ def graph_from_ntriples(nt: bytes, fmt: str, count: int) -> Serialized:
 
 
 def _prefixes_for(triples: list) -> dict[str, str]:
-    from bimloc import ontology as O
+    from bimloc import ontology
 
     used = {
         t.value
@@ -129,7 +129,7 @@ def _prefixes_for(triples: list) -> dict[str, str]:
         for t in (tr.subject, tr.predicate, tr.object)
         if isinstance(t, ox.NamedNode)
     }
-    return {p: ns for p, ns in O.PREFIXES.items() if any(u.startswith(ns) for u in used)}
+    return {p: ns for p, ns in ontology.PREFIXES.items() if any(u.startswith(ns) for u in used)}
 
 
 def evaluate(
@@ -170,9 +170,9 @@ def compact(term: Term | None) -> str:
     if term is None:
         return ""
     if isinstance(term, ox.NamedNode):
-        from bimloc import ontology as O
+        from bimloc import ontology
 
-        for p, ns in O.PREFIXES.items():
+        for p, ns in ontology.PREFIXES.items():
             if term.value.startswith(ns) and len(term.value) > len(ns):
                 return f"{p}:{term.value[len(ns) :]}"
         return term.value

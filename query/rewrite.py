@@ -31,7 +31,7 @@ from rdflib.plugins.sparql.parser import parseQuery
 from rdflib.plugins.sparql.parserutils import CompValue
 
 from bimloc.ontology import GEOF
-from bimloc.query.geosparql import units as U
+from bimloc.query.geosparql import units
 from bimloc.query.geosparql.functions import RELATIONS
 from bimloc.query.geosparql.wkt import Geo, parse_term
 from bimloc.query.index import GeometryIndex, geometry_index
@@ -187,10 +187,10 @@ def _radius(c: Constraint, g: Geo, bindings: Mapping[str, object]) -> float | No
             r = None
     if r is None or not math.isfinite(r):
         return None
-    if not g.geographic and c.unit in U.LINEAR:
-        return r * U.LINEAR[c.unit]
-    if g.geographic and c.unit in U.ANGULAR:
-        return r * U.ANGULAR[c.unit]
+    if not g.geographic and c.unit in units.LINEAR:
+        return r * units.LINEAR[c.unit]
+    if g.geographic and c.unit in units.ANGULAR:
+        return r * units.ANGULAR[c.unit]
     return None  # metres on a geographic CRS: no planar bound in degrees without a projection
 
 

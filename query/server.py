@@ -38,11 +38,10 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse, PlainTextResponse, Response
 from starlette.routing import BaseRoute, Route
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core import config
 from bimloc.core.errors import BimlocError
-from bimloc.query import results as R
-from bimloc.query import sandbox
+from bimloc.query import results, sandbox
 from bimloc.query.httpedge import SameOrigin, SecurityHeaders
 from bimloc.query.index import map_index
 from bimloc.query.store import GraphStore
@@ -194,7 +193,7 @@ class Endpoint:
             ) from None
 
     # -- bimloc's own queries: in-process threads --------------------------------------------
-    async def run_local(self, fn: Callable[[R.Limits], Any]) -> Any:
+    async def run_local(self, fn: Callable[[results.Limits], Any]) -> Any:
         """Run ``fn(limits)`` on a thread; answer 503 at the deadline whatever it does. Only for
         queries bimloc wrote (they cannot be cancelled, but they are bounded by the data)."""
         with self.busy_lock:
@@ -205,7 +204,7 @@ class Endpoint:
                     {"Retry-After": str(max(int(self.cfg.timeout_s), 1))},
                 )
             self.busy += 1
-        limits = R.Limits.of(self.cfg.timeout_s, self.cfg.max_results)
+        limits = results.Limits.of(self.cfg.timeout_s, self.cfg.max_results)
         job = id(limits)
         fut = asyncio.get_running_loop().run_in_executor(self.local, self._counted, fn, limits, job)
         try:
@@ -217,7 +216,7 @@ class Endpoint:
                     self.overdue.add(job)
             raise HttpError(503, f"query exceeded its time limit of {self.cfg.timeout_s:g} s") from None
 
-    def _counted(self, fn: Callable[[R.Limits], Any], limits: R.Limits, job: int) -> Any:
+    def _counted(self, fn: Callable[[results.Limits], Any], limits: results.Limits, job: int) -> Any:
         failure: BaseException | None = None
         try:
             limits.check_time()  # waited in the queue past its deadline: do not start
@@ -286,7 +285,7 @@ class Endpoint:
 def _error(exc: Exception) -> tuple[int, str, dict[str, str]]:
     if isinstance(exc, HttpError):
         return exc.status, str(exc), exc.headers
-    if isinstance(exc, R.QueryLimitError):
+    if isinstance(exc, results.QueryLimitError):
         return (503 if exc.kind == "timeout" else 422), str(exc), {}
     return 400, str(exc), {}
 
@@ -391,10 +390,10 @@ def _float(request: Request, name: str, default: float | None = None) -> float:
 
 
 def api_routes(ep: Endpoint) -> list[BaseRoute]:
-    from bimloc.query import toggle as T
+    from bimloc.query import toggle
 
     async def near(request: Request) -> Response:
-        from bimloc.query import map as M
+        from bimloc.query import map as query_map
 
         storey = request.query_params.get("storey")
         if not storey:
@@ -405,13 +404,13 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             raise HttpError(400, "radius must be within 0..10000 m")
         sensor = request.query_params.get("sensor", "lidar2d")
         t0 = time.perf_counter()
-        found = await ep.run_local(lambda _l: M.near(ep.store, storey, x, y, radius, sensor))
-        rows = R.feature_rows(found, x, y)
+        found = await ep.run_local(lambda _l: query_map.near(ep.store, storey, x, y, radius, sensor))
+        rows = results.feature_rows(found, x, y)
         return JSONResponse({"features": rows, "count": len(rows), "ms": (time.perf_counter() - t0) * 1e3})
 
     async def storeys(_request: Request) -> Response:
         q = (
-            O.sparql_prefixes()
+            ontology.sparql_prefixes()
             + """SELECT ?storey ?label ?crs ?elevation (COUNT(DISTINCT ?f) AS ?features) WHERE {
   ?storey a bot:Storey ; blc:crs ?crs .
   OPTIONAL { ?storey rdfs:label ?label } OPTIONAL { ?storey blc:elevation ?elevation }
@@ -429,11 +428,11 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
         return JSONResponse(out)
 
     async def features(request: Request) -> Response:
-        sel = T.parse_selection(
+        sel = toggle.parse_selection(
             request.query_params.getlist("feature"), request.query_params.get("class"), None
         )
         sensor = request.query_params.get("sensor", "lidar2d")
-        rows = await ep.run_local(lambda _l: T.list_features(ep.store, sensor, sel))
+        rows = await ep.run_local(lambda _l: toggle.list_features(ep.store, sensor, sel))
         return JSONResponse([{k: v.value for k, v in r.items()} for r in rows])
 
     async def payload(request: Request) -> dict[str, Any]:
@@ -462,10 +461,10 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             cls = data.get("class")
             if cls is not None and not isinstance(cls, str):
                 raise HttpError(400, "class must be a string")
-            sel = T.parse_selection(_strings(data, "features"), cls, None)
+            sel = toggle.parse_selection(_strings(data, "features"), cls, None)
             sensor = str(data.get("sensor", "lidar2d"))
             agent = str(data.get("agent") or "http")
-            t = await ep.run_write(lambda: T.switch(ep.store, action, sel, sensor=sensor, agent=agent))
+            t = await ep.run_write(lambda: toggle.switch(ep.store, action, sel, sensor=sensor, agent=agent))
             return JSONResponse(
                 {"activity": t.activity, "action": t.action, "sensor": t.sensor, "features": list(t.features)}
             )
@@ -476,7 +475,7 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
         data = await payload(request)
         act = data.get("activity")
         t = await ep.run_write(
-            lambda: T.undo(ep.store, str(act) if act else None, agent=str(data.get("agent") or "http"))
+            lambda: toggle.undo(ep.store, str(act) if act else None, agent=str(data.get("agent") or "http"))
         )
         return JSONResponse(
             {"activity": t.activity, "action": t.action, "sensor": t.sensor, "features": list(t.features)}

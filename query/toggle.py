@@ -24,16 +24,16 @@ from dataclasses import dataclass
 
 import pyoxigraph as ox
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.sparqltext import refuse_remote_access
 from bimloc.query.store import GraphStore, Term
 
-FEATURE_TOGGLE = O.BLC + "FeatureToggle"
-ACTION = O.BLC + "action"
-SENSOR = O.BLC + "sensor"
-AFFECTED = O.BLC + "affected"
-UNDOES = O.BLC + "undoes"
+FEATURE_TOGGLE = ontology.BLC + "FeatureToggle"
+ACTION = ontology.BLC + "action"
+SENSOR = ontology.BLC + "sensor"
+AFFECTED = ontology.BLC + "affected"
+UNDOES = ontology.BLC + "undoes"
 ACTIONS = ("disable", "enable")
 
 
@@ -86,12 +86,12 @@ def agent_name(agent: str | None = None) -> str:
 
 
 def sensor_iri(sensor: str) -> str:
-    iri = O.SENSORS.get(sensor, sensor)
+    iri = ontology.SENSORS.get(sensor, sensor)
     try:
         ox.NamedNode(iri)
     except ValueError:
         raise BimlocError(
-            f"unknown sensor {sensor!r} (a name such as {', '.join(O.SENSORS)}, or an IRI)"
+            f"unknown sensor {sensor!r} (a name such as {', '.join(ontology.SENSORS)}, or an IRI)"
         ) from None
     return iri
 
@@ -109,11 +109,13 @@ def values_of(iris: Sequence[str]) -> str:
 
 def _switch_update(action: str, pattern: str, undoes: bool) -> str:
     src, dst = (
-        (O.PERCEIVABLE_BY, O.DISABLED_FOR) if action == "disable" else (O.DISABLED_FOR, O.PERCEIVABLE_BY)
+        (ontology.PERCEIVABLE_BY, ontology.DISABLED_FOR)
+        if action == "disable"
+        else (ontology.DISABLED_FOR, ontology.PERCEIVABLE_BY)
     )
     undo = "blc:undoes ?undone ;" if undoes else ""
     return (
-        O.sparql_prefixes()
+        ontology.sparql_prefixes()
         + f"""
 DELETE {{ GRAPH ?g {{ ?feature <{src}> ?sensor }} }}
 INSERT {{
@@ -150,7 +152,7 @@ def switch(
 
 def select(store: GraphStore, selection: Selection) -> list[str]:
     """Feature IRIs matching a selection."""
-    text = f"{O.sparql_prefixes()}SELECT DISTINCT ?feature ?ifcClass WHERE {{\n  ?feature a blc:ObjectFeatureRepresentation .\n  {selection.pattern()}\n}}"
+    text = f"{ontology.sparql_prefixes()}SELECT DISTINCT ?feature ?ifcClass WHERE {{\n  ?feature a blc:ObjectFeatureRepresentation .\n  {selection.pattern()}\n}}"
     rows = store.select(text, selection.bindings())
     return sorted({r["feature"].value for r in rows})
 
@@ -159,19 +161,19 @@ def _apply(
     store: GraphStore, action: str, iris: Sequence[str], sensor: str, agent: str | None, undoes: str | None
 ) -> Toggle:
     name = agent_name(agent)
-    act = f"{O.BASE}toggle/{uuid.uuid4().hex}"
+    act = f"{ontology.BASE}toggle/{uuid.uuid4().hex}"
     if not iris:
         return Toggle(act, action, sensor, ())
     bindings: dict[str, Term] = {
         "act": ox.NamedNode(act),
         "action": ox.Literal(action),
         "sensor": ox.NamedNode(sensor),
-        "agent": ox.NamedNode(f"{O.BASE}agent/{O.slug(name)}"),
+        "agent": ox.NamedNode(f"{ontology.BASE}agent/{ontology.slug(name)}"),
         "agentName": ox.Literal(name),
         "time": ox.Literal(
-            dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(O.XSD + "dateTime")
+            dt.datetime.now(dt.timezone.utc).isoformat(), datatype=ox.NamedNode(ontology.XSD + "dateTime")
         ),
-        "toggles": ox.NamedNode(O.TOGGLE_GRAPH),
+        "toggles": ox.NamedNode(ontology.TOGGLE_GRAPH),
     }
     if undoes:
         bindings["undone"] = ox.NamedNode(undoes)
@@ -182,14 +184,14 @@ def _apply(
 def affected(store: GraphStore, activity: str) -> tuple[str, ...]:
     # pyoxigraph substitutes only projected variables: ?act is projected on purpose.
     rows = store.select(
-        f"SELECT ?act ?f WHERE {{ GRAPH <{O.TOGGLE_GRAPH}> {{ ?act <{AFFECTED}> ?f }} }} ORDER BY ?f",
+        f"SELECT ?act ?f WHERE {{ GRAPH <{ontology.TOGGLE_GRAPH}> {{ ?act <{AFFECTED}> ?f }} }} ORDER BY ?f",
         {"act": ox.NamedNode(activity)},
     )
     return tuple(r["f"].value for r in rows)
 
 
 _HISTORY = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?act ?action ?sensor ?agentName ?time (COUNT(?f) AS ?n) ?undoes ?undoneBy WHERE {
   GRAPH <TOGGLES> {
@@ -201,7 +203,7 @@ SELECT ?act ?action ?sensor ?agentName ?time (COUNT(?f) AS ?n) ?undoes ?undoneBy
     OPTIONAL { ?undoneBy blc:undoes ?act }
   }
 } GROUP BY ?act ?action ?sensor ?agentName ?time ?undoes ?undoneBy ORDER BY DESC(?time)
-""".replace("TOGGLES", O.TOGGLE_GRAPH)
+""".replace("TOGGLES", ontology.TOGGLE_GRAPH)
 )
 
 
@@ -232,7 +234,7 @@ def undo(store: GraphStore, activity: str | None = None, agent: str | None = Non
 
 
 _LIST = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?feature ?kind ?element ?globalId ?ifcClass ?state ?sensor WHERE {
   ?feature a blc:ObjectFeatureRepresentation ; a ?kind ; blc:represents ?element .

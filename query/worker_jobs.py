@@ -17,8 +17,7 @@ from typing import Any
 import pyoxigraph as ox
 
 from bimloc.core.errors import BimlocError
-from bimloc.query import guard
-from bimloc.query import results as R
+from bimloc.query import guard, results
 from bimloc.query.geosparql import GeoSparqlStore
 from bimloc.query.store import Bindings, EmbeddedStore, GraphStore, Row, Stream
 from bimloc.query.workers import encode
@@ -84,13 +83,13 @@ def _query(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]
     text = job["text"]
     guard.check_depth(text, snap.policy["max_depth"])  # before the rewrite's own parsing
     store = snap.at(int(job["generation"]))
-    limits = R.Limits.of(job["timeout_s"], job["max_results"])
+    limits = results.Limits.of(job["timeout_s"], job["max_results"])
     result = store.stream(text)
     kind = "graph" if result.kind == "graph" else "solutions"
     fmt = job["formats"].get(kind)
     if fmt is None:
         return {"status": 406, "message": job["refusals"][kind]}, b""
-    ser = R.serialize(result, fmt, limits)
+    ser = results.serialize(result, fmt, limits)
     return {"status": 200, "media_type": ser.media_type, "kind": ser.kind, "count": ser.count}, ser.data
 
 
@@ -112,7 +111,7 @@ def answer(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]
     """The reply to one job; failures become an error status, never an exception."""
     try:
         return _JOBS[job["op"]](snap, job)
-    except R.QueryLimitError as exc:
+    except results.QueryLimitError as exc:
         return {"status": 503 if exc.kind == "timeout" else 422, "message": str(exc)}, b""
     except BimlocError as exc:
         return {"status": 400, "message": str(exc)}, b""

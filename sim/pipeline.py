@@ -21,14 +21,14 @@ def run_scenario(
     from bimloc.core.config import used_path, write_used
     from bimloc.query.map import storey_features
     from bimloc.query.open import opened
-    from bimloc.sim import config as C
+    from bimloc.sim import config as sim_config
     from bimloc.sim.bag import FORMATS, write_bag
     from bimloc.sim.scenario import simulate
     from bimloc.sim.truth import companion_path, write_companion, write_tum
 
     if fmt not in FORMATS:
         raise BimlocError(f"unknown --format {fmt!r} (use one of {', '.join(FORMATS)})")
-    cfg = C.load_config(config)
+    cfg = sim_config.load_config(config)
     with opened(store, read_only=True) as gs:
         features = storey_features(gs, storey)
     run = simulate(features, cfg, seed)

@@ -15,7 +15,7 @@ import shapely
 from shapely.geometry import Point
 
 from bimloc.query.features import MapFeature
-from bimloc.sim import people as P
+from bimloc.sim import people as pedestrians
 from bimloc.sim import sensor
 from bimloc.sim.config import SimConfig, validate
 from bimloc.sim.freespace import free_grid
@@ -130,14 +130,20 @@ def _people_and_clutter(
     w, clear = cfg.world, cfg.trajectory.robot_radius + 0.25
     if w.people_paths == "own":
         world = add_unmodelled(world, motion.path, clear, w, r_world)
-        region = free_region(world.lines(), P.HIP + w.leg_radius + 0.05, Point(motion.xy[0]))
+        region = free_region(world.lines(), pedestrians.HIP + w.leg_radius + 0.05, Point(motion.xy[0]))
         scan_rel = np.arange(0.0, motion.duration + 1.0, cfg.scan_period)  # as simulate's
         robot = motion.sample(scan_rel)[0][:, :2]
-        clears = P.clear_of(scan_rel, robot, cfg.trajectory.robot_radius + w.leg_radius + 0.05)
-        lanes, people = P.own_routes(free_grid(region, 0.1), w.people, w.people_speed, r_people, clears)
+        clears = pedestrians.clear_of(scan_rel, robot, cfg.trajectory.robot_radius + w.leg_radius + 0.05)
+        lanes, people = pedestrians.own_routes(
+            free_grid(region, 0.1), w.people, w.people_speed, r_people, clears
+        )
         return world, lanes, people
-    lanes, people = P.walkers(motion.path, world.lines(), w.people, w.people_speed, r_people)
-    avoid = shapely.union_all([lane.buffer(P.HIP + w.leg_radius + 0.15) for lane in lanes]) if lanes else None
+    lanes, people = pedestrians.walkers(motion.path, world.lines(), w.people, w.people_speed, r_people)
+    avoid = (
+        shapely.union_all([lane.buffer(pedestrians.HIP + w.leg_radius + 0.15) for lane in lanes])
+        if lanes
+        else None
+    )
     return add_unmodelled(world, motion.path, clear, w, r_world, avoid), lanes, people
 
 
@@ -179,7 +185,7 @@ def simulate(
 
     scan_rel = np.arange(0.0, duration, cfg.scan_period)
     scan_truth, _, _ = motion.sample(scan_rel)
-    legs = P.legs(lanes, people, scan_rel)
+    legs = pedestrians.legs(lanes, people, scan_rel)
     true_r, cosinc, hit, sweep = sensor.swept_ranges(
         motion.sample, scan_rel, world.lidar_segments, legs, cfg.world.leg_radius, cfg.lidar
     )

@@ -133,17 +133,17 @@ def model_path(model: str | Path) -> Path:
 def storey_map(ifc: Path, storey: str) -> list[MapFeature]:
     """The storey's map features (name or IRI) through the map builder and the map query, in
     memory: what ``bimloc ingest`` + ``bimloc.query.map.storey_features`` give."""
-    from bimloc import ontology as O
+    from bimloc import ontology
     from bimloc.ingest import robotmap
     from bimloc.ingest.reader import open_ifc
     from bimloc.query.map import storey_features
     from bimloc.query.store import EmbeddedStore
 
-    mid = O.slug(ifc.stem)
+    mid = ontology.slug(ifc.stem)
     store = EmbeddedStore(None)
-    store.replace_graphs({O.map_graph(mid): robotmap.build_map(open_ifc(ifc), mid).ntriples})
+    store.replace_graphs({ontology.map_graph(mid): robotmap.build_map(open_ifc(ifc), mid).ntriples})
     rows = store.select(
-        O.sparql_prefixes() + "SELECT ?s ?n WHERE { ?s a bot:Storey OPTIONAL { ?s rdfs:label ?n } }"
+        ontology.sparql_prefixes() + "SELECT ?s ?n WHERE { ?s a bot:Storey OPTIONAL { ?s rdfs:label ?n } }"
     )
     names = {r["s"].value: (r["n"].value if r.get("n") is not None else "") for r in rows}
     hit = [s for s, n in names.items() if storey in (s, n)]

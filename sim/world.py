@@ -20,7 +20,7 @@ from shapely.geometry import LineString, Polygon
 
 from bimloc.core.errors import BimlocError
 from bimloc.query.features import MapFeature
-from bimloc.sim import asbuilt as A
+from bimloc.sim import asbuilt
 from bimloc.sim.config import WorldConfig
 
 CORRIDOR = (1.2, 4.0)  # m: clear width of a two-walled corridor
@@ -119,13 +119,13 @@ def _pick(ids: Sequence[str], n: int, rng: np.random.Generator, what: str) -> li
 
 
 def _possible_shift(
-    g: str, offset: float, by_el: dict[str, list[np.ndarray]], els: A.Elements
+    g: str, offset: float, by_el: dict[str, list[np.ndarray]], els: asbuilt.Elements
 ) -> np.ndarray | None:
     """``offset`` along the wall's normal, or the other way if that way is blocked; None if both
     would pass through another element."""
     n = _normal(np.vstack(by_el[g]))
     for vec in (offset * n, -offset * n):
-        if not A.blockers(g, vec, els):
+        if not asbuilt.blockers(g, vec, els):
             return vec
     return None
 
@@ -137,7 +137,7 @@ def _facing_pair(
     gap: tuple[float, float],
     offsets: tuple[float, float],
     by_el: dict[str, list[np.ndarray]],
-    els: A.Elements,
+    els: asbuilt.Elements,
     rng: np.random.Generator,
 ) -> tuple[str, str, np.ndarray]:
     """A random wall ``g`` with a wall ``h`` facing it across ``gap`` metres of free space, and
@@ -146,14 +146,14 @@ def _facing_pair(
     free = [g for g in movable if g not in taken]
     for i in rng.permutation(len(free)):
         g = free[i]
-        for h, width, side in A.facing(g, els, gap, [x for x in free if x != g]):
+        for h, width, side in asbuilt.facing(g, els, gap, [x for x in free if x != g]):
             room = width - MIN_PASSAGE
             if room < offsets[0]:
                 continue
             off = rng.uniform(offsets[0], min(offsets[1], room))
             sign = side if kind == "corridor" else side * rng.choice([-1.0, 1.0])
-            vec = sign * off * A.frame(els.by_el[g]).n
-            if not A.blockers(g, vec, els):
+            vec = sign * off * asbuilt.frame(els.by_el[g]).n
+            if not asbuilt.blockers(g, vec, els):
                 return g, h, vec
     what = "one side of a two-walled corridor" if kind == "corridor" else "a wall with a wall facing it"
     raise BimlocError(f"world: found no {what} seen from the path that can be displaced")
@@ -165,7 +165,7 @@ def _shifts(
     missing: list[str],
     glass: dict[str, bool],
     by_el: dict[str, list[np.ndarray]],
-    els: A.Elements,
+    els: asbuilt.Elements,
     rng: np.random.Generator,
 ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]], dict[str, str]]:
     """Every wall displacement (GlobalId -> (dx, dy)), notes on the paired ones, and the walls
@@ -177,7 +177,7 @@ def _shifts(
     for d in cfg.displaced:
         n = _normal(np.vstack(by_el[d.global_id]))
         vec = np.array([d.dx or 0.0, d.dy or 0.0]) if d.dx is not None or d.dy is not None else d.offset * n
-        A.refuse_impossible(d.global_id, vec, els)
+        asbuilt.refuse_impossible(d.global_id, vec, els)
         shifts[d.global_id] = vec
     lo, hi = cfg.displaced_range
     keep = set(missing) | {g for g, v in glass.items() if v}
@@ -261,7 +261,7 @@ def build_world(
     perturbations += [{"kind": "missing", "global_id": g} for g in missing]
 
     full = {g: np.vstack([*faces, _caps(faces, cfg.max_cap)]) for g, faces in by_el.items()}
-    shifts, notes, new_glass = _shifts(cfg, movable, missing, glass, by_el, A.Elements(full), rng)
+    shifts, notes, new_glass = _shifts(cfg, movable, missing, glass, by_el, asbuilt.Elements(full), rng)
     for g, h in new_glass.items():
         glass[h] = True
         perturbations.append({"kind": "glass", "global_id": h, "modelled_as_glass": False, "opposite_of": g})

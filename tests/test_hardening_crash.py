@@ -15,7 +15,7 @@ from pathlib import Path
 import pyoxigraph as ox
 from hardening_util import BIMLOC, EXAMPLE_IFC, run
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.ingest.catalog import list_models
 from bimloc.localizer.explain import explain
@@ -121,11 +121,13 @@ def test_sigkill_mid_replay_leaves_runs_complete_or_marked(example_run, tmp_path
                 assert "no localization run" in str(exc)
                 seen.append("absent")
                 continue
-            g = ox.NamedNode(O.run_graph(rid))
+            g = ox.NamedNode(ontology.run_graph(rid))
             # pose estimates share some properties (scanIndex, poseX, ...): count associations' own
-            assoc = {q.subject for q in st.quads(None, None, ox.NamedNode(O.ASSOCIATION), g)}
+            assoc = {q.subject for q in st.quads(None, None, ox.NamedNode(ontology.ASSOCIATION), g)}
             counts = {
-                p: sum(1 for q in st.quads(None, ox.NamedNode(O.BLC + p), None, g) if q.subject in assoc)
+                p: sum(
+                    1 for q in st.quads(None, ox.NamedNode(ontology.BLC + p), None, g) if q.subject in assoc
+                )
                 for p in ASSOC_PROPS
             }
             nodes = len(assoc)

@@ -11,7 +11,7 @@ import pyoxigraph as ox
 import pytest
 from conftest import shared
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.ingest import catalog, pipeline
 from bimloc.ingest.reader import length_unit_scale, open_ifc
@@ -55,8 +55,10 @@ def fake_map(monkeypatch: pytest.MonkeyPatch) -> None:
     """A stand-in robot map (the real builder meshes geometry: seconds per model)."""
 
     def build(model, model_id: str, progress=None) -> FakeMap:
-        s = f"<{O.model_base(model_id)}storey>"
-        return FakeMap(f"{s} <{O.RDF}type> <{O.BOT}Storey> .\n".encode(), {"elements": {}, "features": {}})
+        s = f"<{ontology.model_base(model_id)}storey>"
+        return FakeMap(
+            f"{s} <{ontology.RDF}type> <{ontology.BOT}Storey> .\n".encode(), {"elements": {}, "features": {}}
+        )
 
     monkeypatch.setattr(pipeline, "robot_map", build)
 
@@ -128,7 +130,7 @@ def test_ingest_then_reingest_replaces(tmp_path: Path, fake_map: None) -> None:
     try:
         models = catalog.list_models(st)
         assert [m.label for m in models] == ["tiny"]
-        assert set(models[0].graphs) == {O.ifcowl_graph("tiny"), O.map_graph("tiny")}
+        assert set(models[0].graphs) == {ontology.ifcowl_graph("tiny"), ontology.map_graph("tiny")}
         assert models[0].triples == sum(first.triples.values())
     finally:
         st.close()
@@ -213,6 +215,9 @@ def test_ifcowl_command(tmp_path: Path) -> None:
     )
     assert r.returncode == 0, r.stderr
     text = out.read_text()
-    assert f"<http://example.org/i/IfcSIUnit_3> <{O.RDF}type> <{O.IFC4}IfcSIUnit> ." in text
-    assert f"<http://example.org/i/IfcSIUnit_3> <{O.IFC4}prefix_IfcSIUnit> <{O.IFC4}MILLI> ." in text
+    assert f"<http://example.org/i/IfcSIUnit_3> <{ontology.RDF}type> <{ontology.IFC4}IfcSIUnit> ." in text
+    assert (
+        f"<http://example.org/i/IfcSIUnit_3> <{ontology.IFC4}prefix_IfcSIUnit> <{ontology.IFC4}MILLI> ."
+        in text
+    )
     assert '"1.E-05"' in text  # the file's own spelling of the REAL

@@ -132,7 +132,7 @@ def test_real_spellings_follow_the_file() -> None:
 @pytest.mark.parametrize("schema,onto", [("IFC2X3", "IFC2X3_TC1.ttl"), ("IFC4", "IFC4_ADD2_TC1.ttl")])
 def test_schema_derived_properties_exist_in_ifcowl(schema: str, onto: str) -> None:
     """Every property and list/value class we derive from EXPRESS is one the ontology defines."""
-    import ifcopenshell.ifcopenshell_wrapper as W
+    import ifcopenshell.ifcopenshell_wrapper as ifcopenshell_wrapper
 
     path = shared(f"ifcowl/ontology/{onto}")
     ranges: dict[str, str] = {}
@@ -140,7 +140,7 @@ def test_schema_derived_properties_exist_in_ifcowl(schema: str, onto: str) -> No
         if t.predicate.value.endswith("#range"):
             ranges[t.subject.value] = t.object.value
     checked = 0
-    for decl in W.schema_by_name(schema).declarations():
+    for decl in ifcopenshell_wrapper.schema_by_name(schema).declarations():
         if decl.as_entity() is None:
             continue
         for a in express.entity_plan(decl.name(), schema).attributes:

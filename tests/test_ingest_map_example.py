@@ -22,13 +22,13 @@ from test_ingest_map_checks import (
     two_sided_report,
 )
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.ingest.robotmap import build_map
 from bimloc.ontology.shacl import validate
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "building.ifc"
-RDF_TYPE = URIRef(O.RDF + "type")
+RDF_TYPE = URIRef(ontology.RDF + "type")
 
 
 @pytest.fixture(scope="module")
@@ -130,37 +130,41 @@ def test_columns_closed_polygons_from_profiles(model):
 
 
 def test_min_face_length_from_widest_door(graph):
-    values = [float(o) for o in graph.objects(None, URIRef(O.MIN_FACE_LENGTH))]
+    values = [float(o) for o in graph.objects(None, URIRef(ontology.MIN_FACE_LENGTH))]
     assert values == [pytest.approx(1.2)] * 2  # widest door 1.0 m + 0.2 m margin
 
 
 def test_curtain_wall_is_glass_and_not_perceivable(graph):
-    glass = set(graph.subjects(URIRef(O.IS_GLASS), Literal(True)))
+    glass = set(graph.subjects(URIRef(ontology.IS_GLASS), Literal(True)))
     assert len(glass) == 2 and all("IfcCurtainWall_" in str(g) for g in glass)
     for wall in glass:
-        feats = list(graph.objects(wall, URIRef(O.REPRESENTED_BY)))
+        feats = list(graph.objects(wall, URIRef(ontology.REPRESENTED_BY)))
         assert feats
         for feat in feats:
-            assert (feat, URIRef(O.PERCEIVABLE_BY), URIRef(O.LIDAR2D)) not in graph
-    walls = set(graph.subjects(RDF_TYPE, URIRef(O.BOT + "Element"))) - glass
-    faces = [x for w in walls for x in graph.objects(w, URIRef(O.REPRESENTED_BY))]
-    assert all((x, URIRef(O.PERCEIVABLE_BY), URIRef(O.LIDAR2D)) in graph for x in faces if "/face/" in str(x))
+            assert (feat, URIRef(ontology.PERCEIVABLE_BY), URIRef(ontology.LIDAR2D)) not in graph
+    walls = set(graph.subjects(RDF_TYPE, URIRef(ontology.BOT + "Element"))) - glass
+    faces = [x for w in walls for x in graph.objects(w, URIRef(ontology.REPRESENTED_BY))]
+    assert all(
+        (x, URIRef(ontology.PERCEIVABLE_BY), URIRef(ontology.LIDAR2D)) in graph
+        for x in faces
+        if "/face/" in str(x)
+    )
 
 
 def test_map_links_into_ifcowl_iris_and_spaces(model, graph):
     f, _ = model
     wall = f.by_type("IfcWall")[0]
-    iri = URIRef(f"{O.model_base('building')}IfcWall_{wall.id()}")
-    assert (iri, URIRef(O.GLOBAL_ID), Literal(wall.GlobalId)) in graph
+    iri = URIRef(f"{ontology.model_base('building')}IfcWall_{wall.id()}")
+    assert (iri, URIRef(ontology.GLOBAL_ID), Literal(wall.GlobalId)) in graph
     corridor = next(s for s in f.by_type("IfcSpace") if s.LongName == "Corridor")
-    space = URIRef(f"{O.model_base('building')}IfcSpace_{corridor.id()}")
-    adjacent = set(graph.objects(space, URIRef(O.BOT + "adjacentElement")))
+    space = URIRef(f"{ontology.model_base('building')}IfcSpace_{corridor.id()}")
+    adjacent = set(graph.objects(space, URIRef(ontology.BOT + "adjacentElement")))
     assert len(adjacent) == 10  # the outer walls, the curtain wall and the inner block
 
 
 def test_rules_are_data(tmp_path, model):
     f, _ = model
-    rules = (O.data_file("rules.ttl")).read_text()
+    rules = (ontology.data_file("rules.ttl")).read_text()
     rules = rules.replace(
         "blc:featureKind blc:ColumnFeature ;\n    blc:perceivedBy blc:lidar2d .",
         "blc:featureKind blc:ColumnFeature .",
@@ -170,8 +174,8 @@ def test_rules_are_data(tmp_path, model):
     path.write_text(rules)
     result = build_map(f, "building", rules_path=str(path))
     g = Graph().parse(data=result.ntriples, format="nt")
-    cols = list(g.subjects(RDF_TYPE, URIRef(O.COLUMN)))
-    assert len(cols) == 8 and not any((c, URIRef(O.PERCEIVABLE_BY), None) in g for c in cols)
+    cols = list(g.subjects(RDF_TYPE, URIRef(ontology.COLUMN)))
+    assert len(cols) == 8 and not any((c, URIRef(ontology.PERCEIVABLE_BY), None) in g for c in cols)
     # at 2.5 m the doors (2.1 m high) no longer cut the walls: fewer, longer faces
     assert result.summary["features"]["wall_face"] < 132
     assert {sm.cut_height for sm in result.storeys} == {2.5}

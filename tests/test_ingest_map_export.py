@@ -13,7 +13,7 @@ from rdflib import Dataset, Graph, URIRef
 from rdflib.compare import isomorphic
 from typer.testing import CliRunner
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.cli import app
 from bimloc.core.errors import BimlocError
 from bimloc.ingest.robotmap import build_map
@@ -32,7 +32,7 @@ def stored(tmp_path_factory):
     result = build_map(ifcopenshell.open(str(EXAMPLE)), "building")
     path = tmp_path_factory.mktemp("store") / "db"
     store = EmbeddedStore(path)
-    store.replace_graphs({O.map_graph("building"): result.ntriples})
+    store.replace_graphs({ontology.map_graph("building"): result.ntriples})
     store.close()
     return str(path), Graph().parse(data=result.ntriples, format="nt"), result
 
@@ -51,7 +51,7 @@ def test_jsonld_reads_as_a_property_graph(stored):
     path, _, _ = stored
     nodes = {n["@id"]: n for n in json.loads(export(path, "jsonld"))["@graph"]}
     face = next(n for n in nodes.values() if "WallFaceFeature" in n.get("@type", []))
-    assert face["represents"] in nodes and face["perceivable_by"] == O.LIDAR2D
+    assert face["represents"] in nodes and face["perceivable_by"] == ontology.LIDAR2D
     assert face["hasGeometry"] in nodes and nodes[face["hasGeometry"]]["asWKT"].startswith("<")
     storey = next(n for n in nodes.values() if n.get("@type") == "Storey")
     assert storey["minFaceLength"] == "1.2"
@@ -61,7 +61,7 @@ def test_nquads_keep_the_map_graph(stored):
     path, expected, _ = stored
     ds = Dataset()
     ds.parse(data=export(path, "nq", model="building"), format="nquads")
-    g = ds.graph(URIRef(O.map_graph("building")))
+    g = ds.graph(URIRef(ontology.map_graph("building")))
     assert isomorphic(Graph() + g, expected)
 
 

@@ -20,7 +20,7 @@ from test_ingest_map_checks import (
     two_sided_report,
 )
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.ingest.robotmap import build_map
 from bimloc.ontology.shacl import validate
 
@@ -107,7 +107,7 @@ def test_shared_corners(model):
         for rel in f.by_type("IfcRelConnectsPathElements"):
             if {rel.RelatingElement.id(), rel.RelatedElement.id()} <= with_faces:
                 wanted += 1
-                realised += f"{O.model_base(name)}IfcRelConnectsPathElements_{rel.id()}" in got
+                realised += f"{ontology.model_base(name)}IfcRelConnectsPathElements_{rel.id()}" in got
     assert realised >= 0.6 * wanted, f"{realised}/{wanted} IFC wall connections realised as corners"
 
 
@@ -145,7 +145,7 @@ def test_models_without_storeys_get_a_synthetic_one(model):
         assert all(sm.elements for sm in synthetic)  # only for elements outside any storey
         return
     assert synthetic and "(no storey)" in synthetic[0].storey.label
-    assert O.SYNTHETIC_FOR.encode() in result.ntriples
+    assert ontology.SYNTHETIC_FOR.encode() in result.ntriples
     assert sum(len(sm.columns) for sm in synthetic) >= 20  # structural_basic: its columns
 
 

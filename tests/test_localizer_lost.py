@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 from test_localizer_synth import BEAMS, room, scan
 
-from bimloc.core.bag import mount_from_pose
+from bimloc.core.bag import Sensor, mount_from_pose
 from bimloc.localizer.config import ExtractConfig, LocalizerConfig, LostConfig
 from bimloc.localizer.extract import extract, scan_points
 from bimloc.localizer.lost import LostMonitor, relocalise
-from bimloc.localizer.predict import Sensor
 
 
 def test_relocalise_finds_the_pose_a_metre_off() -> None:

@@ -11,13 +11,12 @@ import pyoxigraph as ox
 import pytest
 from test_localizer_synth import BEAMS, column, scan, wall
 
-from bimloc import ontology as O
-from bimloc.core.bag import Scan, mount_from_pose
+from bimloc import ontology
+from bimloc.core.bag import Scan, Sensor, mount_from_pose
 from bimloc.localizer.config import HorizonConfig, LocalizerConfig
 from bimloc.localizer.covariance import principal, propagate, read_covariances, write_covariances
 from bimloc.localizer.explain import explain
 from bimloc.localizer.pipeline import Localizer
-from bimloc.localizer.predict import Sensor
 from bimloc.localizer.writeback import RunWriter
 from bimloc.ontology.shacl import validate
 from bimloc.query.store import EmbeddedStore
@@ -71,10 +70,11 @@ def test_covariance_grows_along_a_featureless_corridor(tmp_path) -> None:
     assert report["uncertainty"]["keyframes"] > 100
     # the run graph's pose estimates conform to their shape
     triples = store.construct(
-        "CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": ox.NamedNode(O.run_graph("corr"))}
+        "CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }",
+        {"g": ox.NamedNode(ontology.run_graph("corr"))},
     )
     data = ox.serialize(triples, format=ox.RdfFormat.N_TRIPLES)
-    assert data.count(O.POSE_ESTIMATE.encode()) > 100
+    assert data.count(ontology.POSE_ESTIMATE.encode()) > 100
     conforms, text = validate(data.decode())
     assert conforms, text
     broken = data.replace(b'#degenerate> "true"', b'#degenerate> "yes"', 1)

@@ -7,12 +7,11 @@ import pyoxigraph as ox
 import pytest
 from test_localizer_synth import BEAMS, room, scan
 
-from bimloc import ontology as O
-from bimloc.core.bag import Scan, mount_from_pose
+from bimloc import ontology
+from bimloc.core.bag import Scan, Sensor, mount_from_pose
 from bimloc.core.errors import BimlocError
 from bimloc.localizer.explain import explain
 from bimloc.localizer.pipeline import Localizer
-from bimloc.localizer.predict import Sensor
 from bimloc.localizer.writeback import RunWriter
 from bimloc.query.store import EmbeddedStore
 
@@ -38,7 +37,7 @@ def test_run_is_written_with_prov_and_explained(tmp_path) -> None:
     assert all(e["inliers"] <= e["associations"] for e in used.values())
     assert used["Ge"]["mean_residual"] < 3.0
     n = store.select(
-        O.sparql_prefixes()
+        ontology.sparql_prefixes()
         + "SELECT (COUNT(?a) AS ?n) WHERE { GRAPH ?g { ?a a blc:Association ; prov:wasGeneratedBy ?r } }",
     )
     assert int(n[0]["n"].value) == writer.count > 0
@@ -46,7 +45,7 @@ def test_run_is_written_with_prov_and_explained(tmp_path) -> None:
     assert sum(e["associations"] for e in early["elements"]) < writer.count
     with pytest.raises(BimlocError, match="already exists"):
         RunWriter(store, "t1", tmp_path / "x.bag", "urn:storey", {})
-    assert isinstance(ox.NamedNode(O.run_graph("t1")), ox.NamedNode)
+    assert isinstance(ox.NamedNode(ontology.run_graph("t1")), ox.NamedNode)
 
     from types import SimpleNamespace
 

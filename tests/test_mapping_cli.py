@@ -13,7 +13,7 @@ import pyoxigraph as ox
 import pytest
 from typer.testing import CliRunner
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.cli import app
 from bimloc.core.tum import write_tum
 from bimloc.query.features import MapFeature
@@ -24,33 +24,37 @@ from bimloc.sim.config import Displacement, LidarConfig, SimConfig, TrajectoryCo
 from bimloc.sim.scenario import simulate
 from bimloc.sim.synthetic import ring_corridor
 
-STOREY, CRS = O.model_base("ring") + "IfcBuildingStorey_1", O.storey_crs("ring", 1)
+STOREY, CRS = ontology.model_base("ring") + "IfcBuildingStorey_1", ontology.storey_crs("ring", 1)
 N = ox.NamedNode
 
 
 def map_quads(features: list[MapFeature]) -> list[ox.Quad]:
     """The storey's robot map as ARCHITECTURE.md's schema has it (what ingest would write)."""
-    g, a = N(O.map_graph("ring")), N(O.RDF + "type")
+    g, a = N(ontology.map_graph("ring")), N(ontology.RDF + "type")
     t = [
-        (N(STOREY), a, N(O.BOT + "Storey")),
-        (N(STOREY), N(O.RDFS + "label"), ox.Literal("Ring")),
-        (N(STOREY), N(O.STOREY_CRS), N(CRS)),
+        (N(STOREY), a, N(ontology.BOT + "Storey")),
+        (N(STOREY), N(ontology.RDFS + "label"), ox.Literal("Ring")),
+        (N(STOREY), N(ontology.STOREY_CRS), N(CRS)),
     ]
     for f in features:
         el, fe, geom = N(f.element), N(f.iri), N(f.iri + "/geom")
         t += [
-            (el, a, N(O.BOT + "Element")),
-            (el, N(O.GLOBAL_ID), ox.Literal(f.global_id)),
-            (el, N(O.IFC_CLASS), ox.Literal(f.ifc_class)),
-            (el, N(O.IS_GLASS), ox.Literal(f.glass)),
-            (el, N(O.REPRESENTED_BY), fe),
-            (fe, a, N(O.OBJECT_FEATURE_REPRESENTATION)),
-            (fe, a, N(O.FEATURE_KINDS[f.kind])),
-            (fe, N(O.REPRESENTS), el),
-            (fe, N(O.IN_STOREY), N(STOREY)),
-            (fe, N(O.PERCEIVABLE_BY), N(O.LIDAR2D)),
-            (fe, N(O.HAS_GEOMETRY), geom),
-            (geom, N(O.AS_WKT), ox.Literal(O.wkt(CRS, f.geometry.wkt), datatype=N(O.WKT_LITERAL))),
+            (el, a, N(ontology.BOT + "Element")),
+            (el, N(ontology.GLOBAL_ID), ox.Literal(f.global_id)),
+            (el, N(ontology.IFC_CLASS), ox.Literal(f.ifc_class)),
+            (el, N(ontology.IS_GLASS), ox.Literal(f.glass)),
+            (el, N(ontology.REPRESENTED_BY), fe),
+            (fe, a, N(ontology.OBJECT_FEATURE_REPRESENTATION)),
+            (fe, a, N(ontology.FEATURE_KINDS[f.kind])),
+            (fe, N(ontology.REPRESENTS), el),
+            (fe, N(ontology.IN_STOREY), N(STOREY)),
+            (fe, N(ontology.PERCEIVABLE_BY), N(ontology.LIDAR2D)),
+            (fe, N(ontology.HAS_GEOMETRY), geom),
+            (
+                geom,
+                N(ontology.AS_WKT),
+                ox.Literal(ontology.wkt(CRS, f.geometry.wkt), datatype=N(ontology.WKT_LITERAL)),
+            ),
         ]
     return [ox.Quad(s, p, o, g) for s, p, o in t]
 
@@ -94,16 +98,25 @@ def test_compare_writes_report_graph_and_applies(setup) -> None:
     assert (d / "p.png").stat().st_size > 10_000
     store = EmbeddedStore(d / "store")
     try:
-        q = O.sparql_prefixes() + "SELECT * WHERE { GRAPH ?g { ?d blc:globalId ?gid ; blc:status ?st } }"
-        got = {r["gid"].value: r["st"].value for r in store.select(q, {"g": N(O.comparison_graph("t1"))})}
-        assert got["I-N"] == O.ABSENT and got["I-S"] == O.DISPLACED and len(got) == 10
+        q = (
+            ontology.sparql_prefixes()
+            + "SELECT * WHERE { GRAPH ?g { ?d blc:globalId ?gid ; blc:status ?st } }"
+        )
+        got = {
+            r["gid"].value: r["st"].value for r in store.select(q, {"g": N(ontology.comparison_graph("t1"))})
+        }
+        assert got["I-N"] == ontology.ABSENT and got["I-S"] == ontology.DISPLACED and len(got) == 10
         ask = (
-            O.sparql_prefixes()
+            ontology.sparql_prefixes()
             + "SELECT * { GRAPH ?g { ?c a blc:Comparison ; prov:used ?bag } GRAPH ?cat { ?c blc:complete true } }"
         )
         assert store.select(
             ask,
-            {"g": N(O.comparison_graph("t1")), "cat": N(O.CATALOG_GRAPH), "bag": N(bag.resolve().as_uri())},
+            {
+                "g": N(ontology.comparison_graph("t1")),
+                "cat": N(ontology.CATALOG_GRAPH),
+                "bag": N(bag.resolve().as_uri()),
+            },
         )
         off = {f.iri for f in storey_features(store, "Ring") if not f.perceivable}
         assert off == {f"{'urn:bimloc:synthetic:'}face/I-N/L", "urn:bimloc:synthetic:face/I-N/R"}
@@ -156,7 +169,12 @@ def test_apply_refuses_a_weak_alignment(setup) -> None:
     bimloc = str(Path(sys.executable).parent / "bimloc")
     args = [bimloc, "compare", str(bag), "--store", str(d / "store"), "--storey", "Ring", "--id", "weak"]
     args += ["--initial-pose", *map(str, off), "--report", str(d / "weak.json"), "--apply"]
-    graphs = (O.comparison_graph("weak"), O.TOGGLE_GRAPH, O.CATALOG_GRAPH, O.map_graph("ring"))
+    graphs = (
+        ontology.comparison_graph("weak"),
+        ontology.TOGGLE_GRAPH,
+        ontology.CATALOG_GRAPH,
+        ontology.map_graph("ring"),
+    )
     before = _graph_sizes(d / "store", *graphs)
     r = subprocess.run(args, capture_output=True, text=True, check=False)
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr

@@ -10,21 +10,21 @@ from pathlib import Path
 import pytest
 from rdflib import OWL, RDF, RDFS, Graph, Literal, URIRef
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.ingest.robotmap import build_map
 from bimloc.ontology.shacl import validate
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "building.ifc"
 TERMS = {
     k: v
-    for k, v in vars(O).items()
-    if k.isupper() and isinstance(v, str) and v.startswith(O.BLC) and v != O.BLC
+    for k, v in vars(ontology).items()
+    if k.isupper() and isinstance(v, str) and v.startswith(ontology.BLC) and v != ontology.BLC
 }
 
 
 @pytest.fixture(scope="module")
 def onto() -> Graph:
-    return Graph().parse(O.data_file("bimloc.ttl"), format="turtle")
+    return Graph().parse(ontology.data_file("bimloc.ttl"), format="turtle")
 
 
 @pytest.fixture(scope="module")
@@ -43,25 +43,25 @@ def test_every_term_in_the_code_is_declared(onto):
 def test_every_blc_term_in_rules_and_shapes_is_declared(onto):
     declared = {str(s) for s in onto.subjects(RDF.type, None)}
     for name in ("rules.ttl", "shapes.ttl"):
-        text = O.data_file(name).read_text()
-        used = {O.BLC + t for t in re.findall(r"blc:([A-Za-z_0-9]+)", text)}
-        shapes = {O.BLC + t for t in re.findall(r"blc:([A-Za-z]+Shape)\b", text)}
-        rules = {str(s) for s in Graph().parse(O.data_file(name)).subjects(RDF.type, None)}
+        text = ontology.data_file(name).read_text()
+        used = {ontology.BLC + t for t in re.findall(r"blc:([A-Za-z_0-9]+)", text)}
+        shapes = {ontology.BLC + t for t in re.findall(r"blc:([A-Za-z]+Shape)\b", text)}
+        rules = {str(s) for s in Graph().parse(ontology.data_file(name)).subjects(RDF.type, None)}
         assert not (used - declared - shapes - rules), (name, sorted(used - declared - shapes - rules))
 
 
 @pytest.mark.parametrize(
     ("sub", "sup"),
     [
-        (O.OBJECT_FEATURE_REPRESENTATION, O.GEO + "Feature"),
-        (O.WALL_FACE, O.OBJECT_FEATURE_REPRESENTATION),
-        (O.CORNER, O.OBJECT_FEATURE_REPRESENTATION),
-        (O.COLUMN, O.OBJECT_FEATURE_REPRESENTATION),
-        (O.LIDAR2D_CLASS, O.SOSA + "Sensor"),
-        (O.LOCALIZATION_RUN, O.PROV + "Activity"),
-        (O.COMPARISON, O.PROV + "Activity"),
-        (O.ASSOCIATION, O.PROV + "Entity"),
-        (O.ELEMENT_DEVIATION, O.PROV + "Entity"),
+        (ontology.OBJECT_FEATURE_REPRESENTATION, ontology.GEO + "Feature"),
+        (ontology.WALL_FACE, ontology.OBJECT_FEATURE_REPRESENTATION),
+        (ontology.CORNER, ontology.OBJECT_FEATURE_REPRESENTATION),
+        (ontology.COLUMN, ontology.OBJECT_FEATURE_REPRESENTATION),
+        (ontology.LIDAR2D_CLASS, ontology.SOSA + "Sensor"),
+        (ontology.LOCALIZATION_RUN, ontology.PROV + "Activity"),
+        (ontology.COMPARISON, ontology.PROV + "Activity"),
+        (ontology.ASSOCIATION, ontology.PROV + "Entity"),
+        (ontology.ELEMENT_DEVIATION, ontology.PROV + "Entity"),
     ],
 )
 def test_alignments(onto, sub, sup):
@@ -69,11 +69,11 @@ def test_alignments(onto, sub, sup):
 
 
 def test_paper_names_and_inverse(onto):
-    assert (URIRef(O.REPRESENTED_BY), OWL.inverseOf, URIRef(O.REPRESENTS)) in onto
-    assert (URIRef(O.PERCEIVABLE_BY), RDFS.range, URIRef(O.SENSOR_TYPE)) in onto
-    assert (URIRef(O.LIDAR2D), URIRef(O.MOUNTING_HEIGHT), None) in onto
-    statuses = {str(s) for s in onto.subjects(RDF.type, URIRef(O.DEVIATION_STATUS))}
-    assert statuses == set(O.STATUSES.values())
+    assert (URIRef(ontology.REPRESENTED_BY), OWL.inverseOf, URIRef(ontology.REPRESENTS)) in onto
+    assert (URIRef(ontology.PERCEIVABLE_BY), RDFS.range, URIRef(ontology.SENSOR_TYPE)) in onto
+    assert (URIRef(ontology.LIDAR2D), URIRef(ontology.MOUNTING_HEIGHT), None) in onto
+    statuses = {str(s) for s in onto.subjects(RDF.type, URIRef(ontology.DEVIATION_STATUS))}
+    assert statuses == set(ontology.STATUSES.values())
 
 
 def test_rules_file_says_glass_is_not_lidar_perceivable():
@@ -81,8 +81,8 @@ def test_rules_file_says_glass_is_not_lidar_perceivable():
 
     rules = load_rules()
     assert rules.rules["IfcCurtainWall"].glass and not rules.rules["IfcCurtainWall"].perceived_by
-    assert rules.rules["IfcWall"].perceived_by == (O.LIDAR2D,)
-    assert rules.rules["IfcColumn"].kinds == {O.COLUMN}
+    assert rules.rules["IfcWall"].perceived_by == (ontology.LIDAR2D,)
+    assert rules.rules["IfcColumn"].kinds == {ontology.COLUMN}
     assert rules.mounting_height == 0.3 and rules.default_min_face_length == 1.2
 
 
@@ -102,59 +102,61 @@ def _broken(data: bytes, edit) -> tuple[bool, str]:
 
 
 def _geometry(g: Graph, f: URIRef) -> URIRef:
-    return next(g.objects(f, URIRef(O.HAS_GEOMETRY)))
+    return next(g.objects(f, URIRef(ontology.HAS_GEOMETRY)))
 
 
 def _drop_geometry(g: Graph) -> None:
-    f = _first(g, O.WALL_FACE)
-    g.remove((f, URIRef(O.HAS_GEOMETRY), None))
+    f = _first(g, ontology.WALL_FACE)
+    g.remove((f, URIRef(ontology.HAS_GEOMETRY), None))
 
 
 def _foreign_crs(g: Graph) -> None:
-    geom = _geometry(g, _first(g, O.WALL_FACE))
-    (wkt,) = g.objects(geom, URIRef(O.AS_WKT))
+    geom = _geometry(g, _first(g, ontology.WALL_FACE))
+    (wkt,) = g.objects(geom, URIRef(ontology.AS_WKT))
     g.set(
         (
             geom,
-            URIRef(O.AS_WKT),
-            Literal(str(wkt).replace("/storey/", "/storey/9"), datatype=URIRef(O.WKT_LITERAL)),
+            URIRef(ontology.AS_WKT),
+            Literal(str(wkt).replace("/storey/", "/storey/9"), datatype=URIRef(ontology.WKT_LITERAL)),
         )
     )
 
 
 def _face_as_point(g: Graph) -> None:
-    geom = _geometry(g, _first(g, O.WALL_FACE))
-    (wkt,) = g.objects(geom, URIRef(O.AS_WKT))
+    geom = _geometry(g, _first(g, ontology.WALL_FACE))
+    (wkt,) = g.objects(geom, URIRef(ontology.AS_WKT))
     crs = str(wkt).split(">")[0] + ">"
-    g.set((geom, URIRef(O.AS_WKT), Literal(f"{crs} POINT (0 0)", datatype=URIRef(O.WKT_LITERAL))))
+    g.set(
+        (geom, URIRef(ontology.AS_WKT), Literal(f"{crs} POINT (0 0)", datatype=URIRef(ontology.WKT_LITERAL)))
+    )
 
 
 def _lonely_corner(g: Graph) -> None:
-    c = _first(g, O.CORNER)
-    el = sorted(g.objects(c, URIRef(O.REPRESENTS)))[0]
-    g.remove((c, URIRef(O.REPRESENTS), el))
-    g.remove((el, URIRef(O.REPRESENTED_BY), c))
+    c = _first(g, ontology.CORNER)
+    el = sorted(g.objects(c, URIRef(ontology.REPRESENTS)))[0]
+    g.remove((c, URIRef(ontology.REPRESENTS), el))
+    g.remove((el, URIRef(ontology.REPRESENTED_BY), c))
 
 
 def _no_global_id(g: Graph) -> None:
-    el = next(g.objects(_first(g, O.COLUMN), URIRef(O.REPRESENTS)))
-    g.remove((el, URIRef(O.GLOBAL_ID), None))
+    el = next(g.objects(_first(g, ontology.COLUMN), URIRef(ontology.REPRESENTS)))
+    g.remove((el, URIRef(ontology.GLOBAL_ID), None))
 
 
 def _one_way_link(g: Graph) -> None:
-    f = _first(g, O.COLUMN)
-    el = next(g.objects(f, URIRef(O.REPRESENTS)))
-    g.remove((el, URIRef(O.REPRESENTED_BY), f))
+    f = _first(g, ontology.COLUMN)
+    el = next(g.objects(f, URIRef(ontology.REPRESENTS)))
+    g.remove((el, URIRef(ontology.REPRESENTED_BY), f))
 
 
 def _storey_without_crs(g: Graph) -> None:
-    s = _first(g, O.BOT + "Storey")
-    g.remove((s, URIRef(O.STOREY_CRS), None))
+    s = _first(g, ontology.BOT + "Storey")
+    g.remove((s, URIRef(ontology.STOREY_CRS), None))
 
 
 def _bad_min_face_length(g: Graph) -> None:
-    s = _first(g, O.BOT + "Storey")
-    g.set((s, URIRef(O.MIN_FACE_LENGTH), Literal(0.0)))
+    s = _first(g, ontology.BOT + "Storey")
+    g.set((s, URIRef(ontology.MIN_FACE_LENGTH), Literal(0.0)))
 
 
 @pytest.mark.parametrize(

@@ -7,14 +7,14 @@ import math
 import pyoxigraph as ox
 import pytest
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.map import near, resolve_storey, storey_features
 from bimloc.query.store import EmbeddedStore
 
-M = O.model_base("unit")
-STOREY, CRS = M + "IfcBuildingStorey_1", O.storey_crs("unit", 1)
-LIDAR = ox.NamedNode(O.LIDAR2D)
+M = ontology.model_base("unit")
+STOREY, CRS = M + "IfcBuildingStorey_1", ontology.storey_crs("unit", 1)
+LIDAR = ox.NamedNode(ontology.LIDAR2D)
 
 
 def _n(iri: str) -> ox.NamedNode:
@@ -25,38 +25,38 @@ def feature(
     kind: str, name: str, element: str, wkt: str, on: bool = True, cls: str = "IfcWall"
 ) -> list[ox.Quad]:
     """One ObjectFeatureRepresentation with its element and geometry, in the map graph."""
-    g = _n(O.map_graph("unit"))
+    g = _n(ontology.map_graph("unit"))
     f, geom, el = _n(M + f"feature/{name}"), _n(M + f"feature/{name}/geom"), _n(M + element)
-    a = _n(O.RDF + "type")
+    a = _n(ontology.RDF + "type")
     t = [
-        (el, a, _n(O.BOT + "Element")),
-        (el, _n(O.GLOBAL_ID), ox.Literal(f"gid-{element}")),
-        (el, _n(O.IFC_CLASS), ox.Literal(cls)),
-        (el, _n(O.IS_GLASS), ox.Literal("false", datatype=_n(O.XSD + "boolean"))),
-        (el, _n(O.REPRESENTED_BY), f),
-        (f, a, _n(O.OBJECT_FEATURE_REPRESENTATION)),
-        (f, a, _n(O.FEATURE_KINDS[kind])),
-        (f, a, _n(O.GEO + "Feature")),
-        (f, _n(O.REPRESENTS), el),
-        (f, _n(O.IN_STOREY), _n(STOREY)),
-        (f, _n(O.HAS_GEOMETRY), geom),
-        (f, _n(O.GEO + "hasDefaultGeometry"), geom),
-        (geom, a, _n(O.GEO + "Geometry")),
-        (geom, _n(O.AS_WKT), ox.Literal(O.wkt(CRS, wkt), datatype=_n(O.WKT_LITERAL))),
+        (el, a, _n(ontology.BOT + "Element")),
+        (el, _n(ontology.GLOBAL_ID), ox.Literal(f"gid-{element}")),
+        (el, _n(ontology.IFC_CLASS), ox.Literal(cls)),
+        (el, _n(ontology.IS_GLASS), ox.Literal("false", datatype=_n(ontology.XSD + "boolean"))),
+        (el, _n(ontology.REPRESENTED_BY), f),
+        (f, a, _n(ontology.OBJECT_FEATURE_REPRESENTATION)),
+        (f, a, _n(ontology.FEATURE_KINDS[kind])),
+        (f, a, _n(ontology.GEO + "Feature")),
+        (f, _n(ontology.REPRESENTS), el),
+        (f, _n(ontology.IN_STOREY), _n(STOREY)),
+        (f, _n(ontology.HAS_GEOMETRY), geom),
+        (f, _n(ontology.GEO + "hasDefaultGeometry"), geom),
+        (geom, a, _n(ontology.GEO + "Geometry")),
+        (geom, _n(ontology.AS_WKT), ox.Literal(ontology.wkt(CRS, wkt), datatype=_n(ontology.WKT_LITERAL))),
     ]
-    t.append((f, _n(O.PERCEIVABLE_BY if on else O.DISABLED_FOR), LIDAR))
+    t.append((f, _n(ontology.PERCEIVABLE_BY if on else ontology.DISABLED_FOR), LIDAR))
     return [ox.Quad(s, p, o, g) for s, p, o in t]
 
 
 @pytest.fixture
 def store() -> EmbeddedStore:
     s = EmbeddedStore(None)
-    g = _n(O.map_graph("unit"))
-    a = _n(O.RDF + "type")
+    g = _n(ontology.map_graph("unit"))
+    a = _n(ontology.RDF + "type")
     quads = [
-        ox.Quad(_n(STOREY), a, _n(O.BOT + "Storey"), g),
-        ox.Quad(_n(STOREY), _n(O.RDFS + "label"), ox.Literal("Level 1"), g),
-        ox.Quad(_n(STOREY), _n(O.STOREY_CRS), _n(CRS), g),
+        ox.Quad(_n(STOREY), a, _n(ontology.BOT + "Storey"), g),
+        ox.Quad(_n(STOREY), _n(ontology.RDFS + "label"), ox.Literal("Level 1"), g),
+        ox.Quad(_n(STOREY), _n(ontology.STOREY_CRS), _n(CRS), g),
     ]
     quads += feature("wall_face", "w1", "IfcWall_10", "LINESTRING (0 0, 5 0)")
     quads += feature("wall_face", "w2", "IfcWall_11", "LINESTRING (0 10, 5 10)")
@@ -91,11 +91,11 @@ def test_disabled_feature_never_returned_and_toggle_is_immediate(store: Embedded
     assert "glass" not in names(near(store, "Level 1", 2.5, 1.0, radius=0.5))
     f = f"<{M}feature/glass>"
     store.update(
-        f"DELETE DATA {{ GRAPH <{O.map_graph('unit')}> {{ {f} <{O.DISABLED_FOR}> <{O.LIDAR2D}> }} }};"
-        f"INSERT DATA {{ GRAPH <{O.map_graph('unit')}> {{ {f} <{O.PERCEIVABLE_BY}> <{O.LIDAR2D}> }} }}"
+        f"DELETE DATA {{ GRAPH <{ontology.map_graph('unit')}> {{ {f} <{ontology.DISABLED_FOR}> <{ontology.LIDAR2D}> }} }};"
+        f"INSERT DATA {{ GRAPH <{ontology.map_graph('unit')}> {{ {f} <{ontology.PERCEIVABLE_BY}> <{ontology.LIDAR2D}> }} }}"
     )
     assert "glass" in names(near(store, "Level 1", 2.5, 1.0, radius=0.5))
-    store.update(f"DELETE WHERE {{ GRAPH ?g {{ {f} <{O.PERCEIVABLE_BY}> ?s }} }}")
+    store.update(f"DELETE WHERE {{ GRAPH ?g {{ {f} <{ontology.PERCEIVABLE_BY}> ?s }} }}")
     assert "glass" not in names(near(store, "Level 1", 2.5, 1.0, radius=0.5))
 
 
@@ -136,16 +136,21 @@ def test_near_without_generation_uses_catalog_stamp(store: EmbeddedStore) -> Non
     remote = NoGeneration(store)
     assert names(near(remote, "Level 1", 0.0, -1.0)) == names(near(store, "Level 1", 0.0, -1.0))
     f = f"<{M}feature/w1>"
-    store.update(f"DELETE WHERE {{ GRAPH ?g {{ {f} <{O.PERCEIVABLE_BY}> ?s }} }}")
+    store.update(f"DELETE WHERE {{ GRAPH ?g {{ {f} <{ontology.PERCEIVABLE_BY}> ?s }} }}")
     assert "w1" not in names(near(remote, "Level 1", 0.0, -1.0))  # switches: immediate
     # a new model commit (catalog marker) makes the client-side index rebuild
     store.add_quads(feature("corner", "c7", "IfcWall_17", "POINT (0 -1)"))
     assert "c7" not in names(near(remote, "Level 1", 0.0, -1.0))  # no commit marker yet
-    cat = _n(O.CATALOG_GRAPH)
+    cat = _n(ontology.CATALOG_GRAPH)
     store.add_quads(
         [
-            ox.Quad(_n(M), _n(O.BLC + "complete"), ox.Literal("true", datatype=_n(O.XSD + "boolean")), cat),
-            ox.Quad(_n(M), _n(O.PROV + "generatedAtTime"), ox.Literal("2026-12-12T10:00:00Z"), cat),
+            ox.Quad(
+                _n(M),
+                _n(ontology.BLC + "complete"),
+                ox.Literal("true", datatype=_n(ontology.XSD + "boolean")),
+                cat,
+            ),
+            ox.Quad(_n(M), _n(ontology.PROV + "generatedAtTime"), ox.Literal("2026-12-12T10:00:00Z"), cat),
         ]
     )
     assert "c7" in names(near(remote, "Level 1", 0.0, -1.0))
@@ -169,13 +174,13 @@ def test_switch_keeps_the_map_index_geometry_change_rebuilds_it(store: EmbeddedS
 
     near(store, "Level 1", 0, 0)
     before = map_index(store)
-    store.update(f"DELETE WHERE {{ GRAPH ?g {{ <{M}feature/w1> <{O.PERCEIVABLE_BY}> ?s }} }}")
+    store.update(f"DELETE WHERE {{ GRAPH ?g {{ <{M}feature/w1> <{ontology.PERCEIVABLE_BY}> ?s }} }}")
     assert map_index(store) is before  # a switch: same geometry, index kept
     assert "w1" not in names(near(store, "Level 1", 0, 0))
-    g = O.map_graph("unit")
+    g = ontology.map_graph("unit")
     store.update(
-        f"DELETE WHERE {{ GRAPH <{g}> {{ <{M}feature/w2/geom> <{O.AS_WKT}> ?w }} }};"
-        f'INSERT DATA {{ GRAPH <{g}> {{ <{M}feature/w2/geom> <{O.AS_WKT}> "<{CRS}> LINESTRING (0 0.5, 5 0.5)"^^<{O.WKT_LITERAL}> }} }}'
+        f"DELETE WHERE {{ GRAPH <{g}> {{ <{M}feature/w2/geom> <{ontology.AS_WKT}> ?w }} }};"
+        f'INSERT DATA {{ GRAPH <{g}> {{ <{M}feature/w2/geom> <{ontology.AS_WKT}> "<{CRS}> LINESTRING (0 0.5, 5 0.5)"^^<{ontology.WKT_LITERAL}> }} }}'
     )
     assert map_index(store) is not before
     assert "w2" in names(near(store, "Level 1", 0, 0, radius=1.0))

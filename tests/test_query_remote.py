@@ -13,11 +13,11 @@ import pytest
 from conftest import copy_example
 from typer.testing import CliRunner
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.cli import app
 from bimloc.core.errors import BimlocError
-from bimloc.query import map as M
-from bimloc.query import toggle as T
+from bimloc.query import map as query_map
+from bimloc.query import toggle
 from bimloc.query.geosparql import GeoSparqlStore
 from bimloc.query.remote import Endpoints, RemoteStore
 from bimloc.query.sparqltext import bind_values
@@ -65,7 +65,7 @@ def remote(fuseki, local: EmbeddedStore) -> RemoteStore:
     os.environ.setdefault("BIMLOC_HTTP_TIMEOUT", "600")  # a loaded 2-core machine makes Fuseki slow
     r = RemoteStore(fuseki.url)
     r.update("DROP ALL")
-    r.replace_graphs({g: triples(local, g) for g in (O.map_graph("building"), O.CATALOG_GRAPH)})
+    r.replace_graphs({g: triples(local, g) for g in (ontology.map_graph("building"), ontology.CATALOG_GRAPH)})
     yield r
     r.close()
 
@@ -98,8 +98,8 @@ def test_replace_graphs_copied_everything_and_left_no_staging(
     remote: RemoteStore, local: EmbeddedStore
 ) -> None:
     graphs = {r["g"].value for r in remote.select("SELECT DISTINCT ?g WHERE { GRAPH ?g { ?s ?p ?o } }")}
-    assert graphs == {O.map_graph("building"), O.CATALOG_GRAPH}
-    g = O.map_graph("building")
+    assert graphs == {ontology.map_graph("building"), ontology.CATALOG_GRAPH}
+    g = ontology.map_graph("building")
     there = remote.construct("CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": ox.NamedNode(g)})
     data = ox.serialize(there, format=ox.RdfFormat.N_TRIPLES)
     assert canonical(data) == canonical(triples(local, g))
@@ -107,21 +107,24 @@ def test_replace_graphs_copied_everything_and_left_no_staging(
 
 def test_robot_query_is_the_same_as_embedded(remote: RemoteStore, local: EmbeddedStore) -> None:
     for x, y in POSES:
-        here, there = M.near(local, "Level 0", x, y, 6.0), M.near(remote, "Level 0", x, y, 6.0)
+        here, there = (
+            query_map.near(local, "Level 0", x, y, 6.0),
+            query_map.near(remote, "Level 0", x, y, 6.0),
+        )
         assert ids(there) == ids(here) and there
         assert {f.iri: f.geometry.wkt for f in there} == {f.iri: f.geometry.wkt for f in here}
 
 
 def test_toggling_through_fuseki(remote: RemoteStore) -> None:
-    before = ids(M.near(remote, "Level 0", 15.0, 1.4, 6.0))
-    t = T.switch(remote, "disable", T.Selection(ifc_class="IfcColumn"), agent="frank")
+    before = ids(query_map.near(remote, "Level 0", 15.0, 1.4, 6.0))
+    t = toggle.switch(remote, "disable", toggle.Selection(ifc_class="IfcColumn"), agent="frank")
     assert len(t.features) == 8
-    after = ids(M.near(remote, "Level 0", 15.0, 1.4, 6.0))
+    after = ids(query_map.near(remote, "Level 0", 15.0, 1.4, 6.0))
     assert set(before) - set(after) == {f for f in t.features if f in before} != set()
-    assert T.history(remote)[0]["agentName"].value == "frank"
-    u = T.undo(remote)
+    assert toggle.history(remote)[0]["agentName"].value == "frank"
+    u = toggle.undo(remote)
     assert set(u.features) == set(t.features)
-    assert ids(M.near(remote, "Level 0", 15.0, 1.4, 6.0)) == before
+    assert ids(query_map.near(remote, "Level 0", 15.0, 1.4, 6.0)) == before
 
 
 def test_cli_through_the_url(remote: RemoteStore, fuseki) -> None:
@@ -158,7 +161,7 @@ def test_syntax_errors_from_fuseki_name_the_position(remote: RemoteStore) -> Non
 def test_hostile_binding_is_inert_remotely(remote: RemoteStore) -> None:
     n = remote.select("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value
     with pytest.raises(BimlocError, match="no storey"):
-        M.near(remote, 'Level 0" } } ; DROP ALL ; #', 1, 1)
+        query_map.near(remote, 'Level 0" } } ; DROP ALL ; #', 1, 1)
     rows = remote.select("SELECT ?s WHERE { ?s ?p ?label }", {"label": ox.Literal('x" } ; DROP ALL ; #')})
     assert rows == []
     assert remote.select("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }")[0]["n"].value == n
@@ -166,7 +169,7 @@ def test_hostile_binding_is_inert_remotely(remote: RemoteStore) -> None:
 
 # --- What Fuseki's GeoSPARQL does with a local (non-EPSG) metric CRS --------------------------
 DISTANCE = (
-    O.sparql_prefixes()
+    ontology.sparql_prefixes()
     + """
 SELECT ?metre ?degree WHERE {
   ?storey a bot:Storey ; rdfs:label "Level 0" ; blc:crs ?crs .
@@ -199,7 +202,7 @@ def test_example_spatial_query_finds_nothing_on_fuseki(remote: RemoteStore, loca
 def test_fuseki_mixes_storey_crss_without_complaint(remote: RemoteStore) -> None:
     """Two different local CRS IRIs (two storeys) are compared as if they were one frame."""
     q = (
-        O.sparql_prefixes()
+        ontology.sparql_prefixes()
         + """
 SELECT ?d WHERE {
   ?s0 a bot:Storey ; rdfs:label "Level 0" ; blc:crs ?c0 . ?s1 a bot:Storey ; rdfs:label "Level 1" ; blc:crs ?c1 .

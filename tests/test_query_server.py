@@ -409,20 +409,20 @@ def test_slow_client_is_cut_off(tmp_path: Path) -> None:
 
 def test_cli_commands_through_a_running_server(sample) -> None:
     """`--store http://.../sparql` reaches the process that owns the store; writes carry the token."""
-    from bimloc.query import map as M
-    from bimloc.query import toggle as T
+    from bimloc.query import map as query_map
+    from bimloc.query import toggle
     from bimloc.query.remote import RemoteStore
 
     url, store = sample
     anonymous = RemoteStore(f"{url}/sparql", update_token="")
     with pytest.raises(Exception, match="HTTP 401"):
-        T.switch(anonymous, "disable", T.Selection(ifc_class="IfcColumn"))
+        toggle.switch(anonymous, "disable", toggle.Selection(ifc_class="IfcColumn"))
     remote = RemoteStore(f"{url}/sparql", update_token=TOKEN)
-    t = T.switch(remote, "disable", T.Selection(ifc_class="IfcColumn"), agent="hal")
+    t = toggle.switch(remote, "disable", toggle.Selection(ifc_class="IfcColumn"), agent="hal")
     assert len(t.features) == 1
-    assert M.near(store, "Level 0", 5, 3, 0.5) == []  # the owner's own object sees it at once
-    T.undo(remote)
-    assert len(M.near(remote, "Level 0", 5, 3, 0.5)) == 1
+    assert query_map.near(store, "Level 0", 5, 3, 0.5) == []  # the owner's own object sees it at once
+    toggle.undo(remote)
+    assert len(query_map.near(remote, "Level 0", 5, 3, 0.5)) == 1
 
 
 def test_a_query_past_the_memory_cap_costs_its_worker_only(tmp_path: Path) -> None:

@@ -15,14 +15,14 @@ from typer.testing import CliRunner
 
 from bimloc.cli import app
 from bimloc.core.errors import BimlocError
-from bimloc.sim import config as C
+from bimloc.sim import config as sim_config
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "examples" / "scenario.toml"
 
 
 def test_example_scenario_is_valid():
-    cfg = C.load_config(SCENARIO)
+    cfg = sim_config.load_config(SCENARIO)
     assert cfg.seed == 7 and cfg.lidar.upside_down and cfg.world.people == 2
     assert cfg.trajectory.length == tomllib.loads(SCENARIO.read_text())["trajectory"]["length"]
 
@@ -91,7 +91,7 @@ def test_bad_config_is_one_clear_error(tmp_path, text, match):
     p = tmp_path / "bad.toml"
     p.write_text(text)
     with pytest.raises(BimlocError, match=match) as err:
-        C.load_config(p)
+        sim_config.load_config(p)
     assert str(p) in str(err.value)
 
 

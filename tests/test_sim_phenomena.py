@@ -13,7 +13,7 @@ import shapely
 
 from bimloc.core.errors import BimlocError
 from bimloc.sim import SimConfig, sensor, simulate
-from bimloc.sim import people as P
+from bimloc.sim import people as sim_people
 from bimloc.sim.config import (
     Displacement,
     LidarConfig,
@@ -197,7 +197,7 @@ def test_people_walk_their_own_routes_in_free_space(rooms):
     routes = {tuple(map(tuple, np.round(p["route"], 1))) for p in people}
     assert len(routes) == 3  # not one shared lane
     times = run.scan_times - run.times[0]
-    feet = P.legs(run.walkers, people, times)
+    feet = sim_people.legs(run.walkers, people, times)
     assert (
         shapely.distance(shapely.points(feet.reshape(-1, 2)), run.world.lines()).min()
         >= run.config.world.leg_radius

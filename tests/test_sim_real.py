@@ -18,17 +18,17 @@ pytestmark = pytest.mark.slow
 def storey_maps(path) -> dict[str, list]:
     """Storey IRI -> map features of a real model, through ingest's map builder and the query
     layer (an in-memory store), as the CLI sees them."""
-    from bimloc import ontology as O
+    from bimloc import ontology
     from bimloc.ingest import robotmap
     from bimloc.ingest.reader import open_ifc
     from bimloc.query.map import storey_features
     from bimloc.query.store import EmbeddedStore
 
-    mid = O.slug(path.stem)
+    mid = ontology.slug(path.stem)
     result = robotmap.build_map(open_ifc(path), mid)
     store = EmbeddedStore(None)
-    store.replace_graphs({O.map_graph(mid): result.ntriples})
-    rows = store.select(O.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
+    store.replace_graphs({ontology.map_graph(mid): result.ntriples})
+    rows = store.select(ontology.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")
     return {r["s"].value: storey_features(store, r["s"].value) for r in rows}
 
 

@@ -8,7 +8,7 @@ import shapely
 from shapely.geometry import LineString
 
 from bimloc.core.errors import BimlocError
-from bimloc.sim import asbuilt as A
+from bimloc.sim import asbuilt
 from bimloc.sim.config import Displacement, WorldConfig
 from bimloc.sim.synthetic import corridor_and_rooms, ring_corridor
 from bimloc.sim.world import _caps, add_unmodelled, box_segments, build_world, geometry_segments
@@ -83,14 +83,14 @@ def test_facing_finds_the_wall_across_a_corridor_and_not_through_a_wall():
     by_el = {}
     for f in feats:
         by_el.setdefault(f.global_id, []).append(geometry_segments(f.geometry))
-    els = A.Elements({g: np.vstack(v) for g, v in by_el.items()})
+    els = asbuilt.Elements({g: np.vstack(v) for g, v in by_el.items()})
     walls = list(by_el)
-    across = A.facing("K-2", els, (1.2, 4.0), walls)
+    across = asbuilt.facing("K-2", els, (1.2, 4.0), walls)
     assert [(h, round(w, 2)) for h, w, _ in across] == [("W-S", 2.0)]
     # W-N is behind K-2, beyond the rooms, and R-1 stands between parts of them: not "facing"
     # across the corridor width range
     assert "W-N" not in {h for h, _, _ in across}
-    assert A.facing("K-2", els, (0.1, 1.0), walls) == []
+    assert asbuilt.facing("K-2", els, (0.1, 1.0), walls) == []
 
 
 def test_clutter_stays_off_the_path_and_out_of_the_walls():

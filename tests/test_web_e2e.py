@@ -12,10 +12,10 @@ from collections.abc import Iterator
 import httpx
 import pyoxigraph as ox
 import pytest
-from web_e2e import browser as B
+from web_e2e import browser
 from web_e2e.store import Prepared, prepare_store
 
-from bimloc import ontology as O
+from bimloc import ontology
 
 pytestmark = pytest.mark.usefixtures("_browser_available")
 TOKEN = "web-e2e-token-4711"
@@ -23,25 +23,25 @@ TOKEN = "web-e2e-token-4711"
 
 @pytest.fixture(scope="module")
 def _browser_available() -> None:
-    B.require_browser()
+    browser.require_browser()
 
 
 @pytest.fixture(scope="module")
 def prepared(tmp_path_factory: pytest.TempPathFactory) -> Prepared:
-    B.require_browser()
+    browser.require_browser()
     return prepare_store(tmp_path_factory.mktemp("web-e2e"))
 
 
 @pytest.fixture(scope="module")
 def server(prepared: Prepared) -> Iterator[str]:
-    with B.serving(prepared.store, TOKEN, prepared.store.parent / "serve.log") as base:
+    with browser.serving(prepared.store, TOKEN, prepared.store.parent / "serve.log") as base:
         yield base
 
 
 @pytest.fixture(scope="module")
 def driver():
-    B.require_browser()
-    d = B.chrome()
+    browser.require_browser()
+    d = browser.chrome()
     try:
         yield d
     finally:
@@ -51,7 +51,7 @@ def driver():
 def sparql(base: str, text: str) -> list[dict[str, str]]:
     r = httpx.post(
         base + "/sparql",
-        data={"query": O.sparql_prefixes() + text},
+        data={"query": ontology.sparql_prefixes() + text},
         headers={"Accept": "application/sparql-results+json"},
         timeout=30,
     )
@@ -73,7 +73,7 @@ def near_ids(base: str, storey: str, x: float, y: float, radius: float) -> set[s
 
 def cli_near_ids(base: str, storey: str, x: float, y: float, radius: float) -> set[str]:
     """The same question through `bimloc near`, with the running server as its store."""
-    out = B.bimloc(
+    out = browser.bimloc(
         "near",
         "--store",
         base + "/sparql",
@@ -95,12 +95,12 @@ def pick_storey(driver, base: str) -> tuple[str, str]:
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import Select
 
-    B.open_page(driver, base)
+    browser.open_page(driver, base)
     sel = Select(driver.find_element(By.ID, "storey"))
     assert sel.options, "no storey in the picker"
     label = sel.options[0].text
     sel.select_by_visible_text(label)
-    B.wait(
+    browser.wait(
         driver,
         lambda d: int(d.find_element(By.ID, "plan").get_attribute("data-features") or 0) > 0,
         what="plan drawn",
@@ -129,9 +129,11 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     face, element = a_wall_face(driver)
     [expected] = sparql(server, f"SELECT ?gid WHERE {{ {term(element)} blc:globalId ?gid }}")
 
-    B.click_feature(driver, face)
-    B.wait(
-        driver, lambda d: B.text_of(d, "el-gid") == expected["gid"], what="the wall's GlobalId in the panel"
+    browser.click_feature(driver, face)
+    browser.wait(
+        driver,
+        lambda d: browser.text_of(d, "el-gid") == expected["gid"],
+        what="the wall's GlobalId in the panel",
     )
     assert "Wall" in driver.find_element(By.ID, "element").text  # its IFC class
     assert driver.find_element(By.ID, "mode").text == "Read-only"
@@ -139,7 +141,7 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
 
     # The robot sees the face before the switch...
     [mid] = sparql(server, f"SELECT ?wkt WHERE {{ {term(face)} geo:hasGeometry/geo:asWKT ?wkt }}")
-    xs = [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?(?:[eE]-?\d+)?", O.split_wkt(mid["wkt"])[1])]
+    xs = [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?(?:[eE]-?\d+)?", ontology.split_wkt(mid["wkt"])[1])]
     x, y = (xs[0] + xs[-2]) / 2, (xs[1] + xs[-1]) / 2
     assert face in near_ids(server, storey, x, y, 0.5)
     assert face in cli_near_ids(server, storey, x, y, 0.5)
@@ -147,13 +149,15 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
     # ...then the token goes in (memory only: not in the URL), the wall is switched off.
     driver.find_element(By.ID, "token").send_keys(TOKEN)
     driver.find_element(By.ID, "token-use").click()
-    B.wait(driver, lambda d: d.find_element(By.ID, "mode").text == "Updates enabled", what="token accepted")
+    browser.wait(
+        driver, lambda d: d.find_element(By.ID, "mode").text == "Updates enabled", what="token accepted"
+    )
     assert TOKEN not in driver.current_url
     assert TOKEN not in json.dumps(
         driver.execute_script("return [localStorage, sessionStorage, document.cookie]")
     )
-    B.click_enabled(driver, "el-disable")
-    B.wait(
+    browser.click_enabled(driver, "el-disable")
+    browser.wait(
         driver,
         lambda d: (
             "off" in d.find_element(By.CSS_SELECTOR, f'path.feat[data-iri="{face}"]').get_attribute("class")
@@ -165,15 +169,15 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
         face,
     )
     assert colour not in ("", "none")  # drawn dashed: disabled
-    B.shot(driver, "wall-disabled")
+    browser.shot(driver, "wall-disabled")
     assert face not in near_ids(server, storey, x, y, 0.5)
     assert face not in cli_near_ids(server, storey, x, y, 0.5)
     [state] = sparql(server, f"SELECT ?s WHERE {{ {term(face)} blc:disabled_for ?s }}")
-    assert state["s"] == O.LIDAR2D
+    assert state["s"] == ontology.LIDAR2D
 
     # Enabling from the page gives it back (and leaves the store as the next test expects).
-    B.click_enabled(driver, "el-enable")
-    B.wait(
+    browser.click_enabled(driver, "el-enable")
+    browser.wait(
         driver,
         lambda d: (
             "off"
@@ -185,8 +189,8 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
 
     # SPARQL box: an example query (or a count when there are none) gives rows in a table.
     run_sparql_box(driver)
-    B.shot(driver, "sparql")
-    print("browser console:\n" + "\n".join(B.console(driver)))
+    browser.shot(driver, "sparql")
+    print("browser console:\n" + "\n".join(browser.console(driver)))
 
 
 def run_in_box(driver, text: str | None = None):
@@ -205,7 +209,7 @@ def run_in_box(driver, text: str | None = None):
         area.send_keys(text)
     driver.find_element(By.ID, "sparql-run").click()
     box = driver.find_element(By.ID, "sparql-results")
-    B.wait(driver, lambda _d: box.get_attribute("data-state") in ("done", "error"), what="query result")
+    browser.wait(driver, lambda _d: box.get_attribute("data-state") in ("done", "error"), what="query result")
     return box
 
 
@@ -224,8 +228,8 @@ def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:
     pick_storey(driver, server)  # a fresh load: the token typed before is gone
     assert driver.find_element(By.ID, "mode").text == "Read-only"
     face, _ = a_wall_face(driver)
-    B.click_feature(driver, face)
-    B.wait(driver, lambda d: d.find_elements(By.ID, "el-gid"), what="element panel")
+    browser.click_feature(driver, face)
+    browser.wait(driver, lambda d: d.find_elements(By.ID, "el-gid"), what="element panel")
     buttons = driver.find_elements(By.CSS_SELECTOR, "button.toggle")
     assert buttons and all(b.get_attribute("disabled") is not None for b in buttons)
     assert "read-only" in driver.find_element(By.ID, "element").text.lower()
@@ -251,11 +255,11 @@ def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:
     # A wrong token is refused by the server and the page stays read-only.
     driver.find_element(By.ID, "token").send_keys("not-" + TOKEN)
     driver.find_element(By.ID, "token-use").click()
-    B.wait(driver, lambda d: "refused" in d.find_element(By.ID, "status").text, what="token refused")
+    browser.wait(driver, lambda d: "refused" in d.find_element(By.ID, "status").text, what="token refused")
     assert driver.find_element(By.ID, "mode").text == "Read-only"
     toggles = driver.find_elements(By.CSS_SELECTOR, "button.toggle")
     assert all(b.get_attribute("disabled") is not None for b in toggles)
-    B.shot(driver, "read-only")
+    browser.shot(driver, "read-only")
 
 
 WKT_CASES = {
@@ -287,7 +291,7 @@ WKT_CASES = {
 
 
 def test_the_page_parses_every_wkt_type_the_map_uses(server: str, driver) -> None:
-    B.open_page(driver, server)
+    browser.open_page(driver, server)
     got = driver.execute_async_script(
         """const [cases, done] = arguments;
         import('/web/wkt.js').then(m => done(Object.fromEntries(cases.map(c => {
@@ -317,11 +321,11 @@ def select_activity(driver, picker: str, iri: str) -> None:
 def test_run_overlay_time_slider_and_element_associations(server: str, prepared: Prepared, driver) -> None:
     from selenium.webdriver.common.by import By
 
-    run = f"{O.BASE}run/{O.slug(prepared.run)}"
+    run = f"{ontology.BASE}run/{ontology.slug(prepared.run)}"
     pick_storey(driver, server)
     select_activity(driver, "run", run)
     plan = driver.find_element(By.ID, "plan")
-    B.wait(driver, lambda _d: plan.get_attribute("data-run-poses"), what="run drawn")
+    browser.wait(driver, lambda _d: plan.get_attribute("data-run-poses"), what="run drawn")
     [k] = sparql(
         server,
         f"SELECT (COUNT(DISTINCT ?i) AS ?n) WHERE {{ ?a prov:wasGeneratedBy {term(run)} ; blc:scanIndex ?i }}",
@@ -358,23 +362,23 @@ def test_run_overlay_time_slider_and_element_associations(server: str, prepared:
     face = driver.find_element(By.CSS_SELECTOR, f'path.k-wall_face[data-el="{top["el"]}"]').get_attribute(
         "data-iri"
     )
-    B.click_feature(driver, face)
-    B.wait(
+    browser.click_feature(driver, face)
+    browser.wait(
         driver,
-        lambda d: f"associated {total['n']} times" in B.text_of(d, "run-summary"),
+        lambda d: f"associated {total['n']} times" in browser.text_of(d, "run-summary"),
         what=f"run summary saying {total['n']} associations",
     )
-    B.shot(driver, "run")
+    browser.shot(driver, "run")
 
 
 def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepared, driver) -> None:
     from selenium.webdriver.common.by import By
 
-    cmp = f"{O.BASE}compare/{O.slug(prepared.comparison)}"
+    cmp = f"{ontology.BASE}compare/{ontology.slug(prepared.comparison)}"
     pick_storey(driver, server)
     select_activity(driver, "comparison", cmp)
     plan = driver.find_element(By.ID, "plan")
-    B.wait(
+    browser.wait(
         driver,
         lambda _d: plan.get_attribute("data-comparison") not in (None, "", "{}"),
         what="comparison drawn",
@@ -384,7 +388,7 @@ def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepare
         f"""SELECT ?status (COUNT(?d) AS ?n) WHERE {{ ?d a blc:ElementDeviation ; prov:wasGeneratedBy {term(cmp)} ;
         blc:status ?status }} GROUP BY ?status""",
     )
-    expected = {r["status"].removeprefix(O.BLC): int(r["n"]) for r in rows}
+    expected = {r["status"].removeprefix(ontology.BLC): int(r["n"]) for r in rows}
     assert json.loads(plan.get_attribute("data-comparison")) == expected
     for status in ("confirmed", "absent", "unobserved", "displaced"):
         drawn = driver.find_elements(By.CSS_SELECTOR, f"#plan-map path.st-{status}")
@@ -397,11 +401,13 @@ def test_comparison_colours_arrows_and_unmodelled(server: str, prepared: Prepare
         displaced = driver.find_element(By.CSS_SELECTOR, "#plan-map path.st-displaced").get_attribute(
             "data-iri"
         )
-        B.click_feature(driver, displaced)
-        B.wait(
-            driver, lambda d: B.text_of(d, "el-status") == "displaced", what="comparison verdict in the panel"
+        browser.click_feature(driver, displaced)
+        browser.wait(
+            driver,
+            lambda d: browser.text_of(d, "el-status") == "displaced",
+            what="comparison verdict in the panel",
         )
-    B.shot(driver, "comparison")
+    browser.shot(driver, "comparison")
 
 
 def test_pan_zoom_and_a_graph_query(server: str, driver) -> None:
@@ -416,7 +422,9 @@ def test_pan_zoom_and_a_graph_query(server: str, driver) -> None:
     driver.find_element(By.ID, "zoom-in").click()
     assert float(plan.get_attribute("data-scale")) == pytest.approx(scale * 1.25, rel=1e-3)
     ActionChains(driver).scroll_from_origin(ScrollOrigin.from_element(plan), 0, 300).perform()
-    B.wait(driver, lambda _d: float(plan.get_attribute("data-scale")) < scale * 1.25, what="wheel zoom out")
+    browser.wait(
+        driver, lambda _d: float(plan.get_attribute("data-scale")) < scale * 1.25, what="wheel zoom out"
+    )
     before = root.get_attribute("transform")
     ActionChains(driver).move_to_element(plan).click_and_hold().move_by_offset(80, 40).release().perform()
     after = root.get_attribute("transform")

@@ -6,29 +6,29 @@ from __future__ import annotations
 
 import pytest
 from conftest import shared
-from web_e2e import browser as B
+from web_e2e import browser
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def office(tmp_path_factory: pytest.TempPathFactory):
-    B.require_browser()
+    browser.require_browser()
     ifc = shared("ifc/Office_A_20110811.ifc")
     tmp = tmp_path_factory.mktemp("web-office")
-    B.bimloc("ingest", str(ifc), "--store", str(tmp / "store"), timeout=600)
-    with B.serving(tmp / "store", None, tmp / "serve.log") as base:
+    browser.bimloc("ingest", str(ifc), "--store", str(tmp / "store"), timeout=600)
+    with browser.serving(tmp / "store", None, tmp / "serve.log") as base:
         yield base
 
 
 def test_office_first_draw_and_property_sets(office: str) -> None:
     from selenium.webdriver.common.by import By
 
-    d = B.chrome()
+    d = browser.chrome()
     try:
-        B.open_page(d, office)
+        browser.open_page(d, office)
         plan = d.find_element(By.ID, "plan")
-        B.wait(d, lambda _d: int(plan.get_attribute("data-features") or 0) > 0, what="plan drawn")
+        browser.wait(d, lambda _d: int(plan.get_attribute("data-features") or 0) > 0, what="plan drawn")
         n = int(plan.get_attribute("data-features"))
         print(
             f"Office_A first draw: {n} features in {plan.get_attribute('data-first-draw-ms')} ms "
@@ -36,11 +36,11 @@ def test_office_first_draw_and_property_sets(office: str) -> None:
         )
         assert n > 1000  # the storey's map really was drawn, not a sample of it
         face = d.find_elements(By.CSS_SELECTOR, "path.k-wall_face:not(.off)")[0].get_attribute("data-iri")
-        B.click_feature(d, face)
-        B.wait(d, lambda _d: _d.find_elements(By.CSS_SELECTOR, "#psets tr td"), what="property sets")
+        browser.click_feature(d, face)
+        browser.wait(d, lambda _d: _d.find_elements(By.CSS_SELECTOR, "#psets tr td"), what="property sets")
         text = d.find_element(By.ID, "psets").text
         assert "Pset_WallCommon" in text and "IsExternal" in text
-        B.shot(d, "office-a")
-        print("\n".join(m for m in B.console(d) if "first draw" in m))
+        browser.shot(d, "office-a")
+        print("\n".join(m for m in browser.console(d) if "first draw" in m))
     finally:
         d.quit()

@@ -7,16 +7,16 @@ from dataclasses import dataclass, field
 import pyoxigraph as ox
 import shapely
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.ingest.robotmap.frames import element_iri, spatial_parent
 from bimloc.ingest.robotmap.storeymap import StoreyMap
 
-_TYPE = ox.NamedNode(O.RDF + "type")
-_LABEL = ox.NamedNode(O.RDFS + "label")
-_COMMENT = ox.NamedNode(O.RDFS + "comment")
-_DOUBLE = ox.NamedNode(O.XSD + "double")
-_BOOLEAN = ox.NamedNode(O.XSD + "boolean")
-_WKT = ox.NamedNode(O.WKT_LITERAL)
+_TYPE = ox.NamedNode(ontology.RDF + "type")
+_LABEL = ox.NamedNode(ontology.RDFS + "label")
+_COMMENT = ox.NamedNode(ontology.RDFS + "comment")
+_DOUBLE = ox.NamedNode(ontology.XSD + "double")
+_BOOLEAN = ox.NamedNode(ontology.XSD + "boolean")
+_WKT = ox.NamedNode(ontology.WKT_LITERAL)
 
 
 def nn(iri: str) -> ox.NamedNode:
@@ -69,18 +69,20 @@ class Triples:
         sensors: tuple[str, ...],
     ) -> None:
         """One ObjectFeatureRepresentation with its geometry, linked both ways to its elements."""
-        self.a(iri, O.OBJECT_FEATURE_REPRESENTATION, kind, O.GEO + "Feature")
+        self.a(iri, ontology.OBJECT_FEATURE_REPRESENTATION, kind, ontology.GEO + "Feature")
         for el in elements:
-            self.add(iri, O.REPRESENTS, el)
-            self.add(el, O.REPRESENTED_BY, iri)
-        self.add(iri, O.IN_STOREY, storey)
+            self.add(iri, ontology.REPRESENTS, el)
+            self.add(el, ontology.REPRESENTED_BY, iri)
+        self.add(iri, ontology.IN_STOREY, storey)
         for s in sensors:
-            self.add(iri, O.PERCEIVABLE_BY, s)
+            self.add(iri, ontology.PERCEIVABLE_BY, s)
         g = f"{iri}/geom"
-        self.add(iri, O.HAS_GEOMETRY, g)
-        self.add(iri, O.GEO + "hasDefaultGeometry", g)
-        self.a(g, O.GEO + "Geometry")
-        self.items.append(ox.Triple(nn(g), nn(O.AS_WKT), ox.Literal(O.wkt(crs, wkt_of(geom)), datatype=_WKT)))
+        self.add(iri, ontology.HAS_GEOMETRY, g)
+        self.add(iri, ontology.GEO + "hasDefaultGeometry", g)
+        self.a(g, ontology.GEO + "Geometry")
+        self.items.append(
+            ox.Triple(nn(g), nn(ontology.AS_WKT), ox.Literal(ontology.wkt(crs, wkt_of(geom)), datatype=_WKT))
+        )
 
     def ntriples(self) -> bytes:
         return ox.serialize(self.items, format=ox.RdfFormat.N_TRIPLES) or b""
@@ -88,51 +90,51 @@ class Triples:
 
 def emit_storey(t: Triples, sm: StoreyMap) -> None:
     st = sm.storey
-    t.a(st.iri, O.BOT + "Storey")
+    t.a(st.iri, ontology.BOT + "Storey")
     t.label(st.iri, st.label)
-    t.add(st.iri, O.STOREY_CRS, st.crs)
-    t.double(st.iri, O.ELEVATION, st.elevation)
-    t.double(st.iri, O.CUT_HEIGHT, sm.cut_height)
-    t.double(st.iri, O.MIN_FACE_LENGTH, sm.min_face_length)
+    t.add(st.iri, ontology.STOREY_CRS, st.crs)
+    t.double(st.iri, ontology.ELEVATION, st.elevation)
+    t.double(st.iri, ontology.CUT_HEIGHT, sm.cut_height)
+    t.double(st.iri, ontology.MIN_FACE_LENGTH, sm.min_face_length)
     if st.synthetic_for is not None:
-        t.add(st.iri, O.SYNTHETIC_FOR, st.synthetic_for)
+        t.add(st.iri, ontology.SYNTHETIC_FOR, st.synthetic_for)
         t.comment(
             st.iri,
             "Synthetic storey: the model has elements outside any IfcBuildingStorey; "
             "this is their container's frame.",
         )
     if st.parent is not None:
-        t.add(st.parent, O.BOT + "hasStorey", st.iri)
+        t.add(st.parent, ontology.BOT + "hasStorey", st.iri)
     for iri, el in zip(sm.iris, sm.elements, strict=True):
         e = el.entity
-        t.a(iri, O.BOT + "Element")
-        t.text(iri, O.GLOBAL_ID, e.GlobalId)
-        t.text(iri, O.IFC_CLASS, e.is_a())
+        t.a(iri, ontology.BOT + "Element")
+        t.text(iri, ontology.GLOBAL_ID, e.GlobalId)
+        t.text(iri, ontology.IFC_CLASS, e.is_a())
         if getattr(e, "Name", None):
             t.label(iri, e.Name)
-        t.boolean(iri, O.IS_GLASS, el.rule.glass)
-        t.add(st.iri, O.BOT + "containsElement", iri)
+        t.boolean(iri, ontology.IS_GLASS, el.rule.glass)
+        t.add(st.iri, ontology.BOT + "containsElement", iri)
     sensors = [el.rule.perceived_by for el in sm.elements]
     for k, c in enumerate(sm.corners):
         iri = sm.corner_iri(k)
         common = set.intersection(*(set(sensors[o]) for o in c.owners)) if not c.collinear else set()
         t.feature(
             iri,
-            O.CORNER,
+            ontology.CORNER,
             [sm.iris[o] for o in c.owners],
             st.iri,
             st.crs,
             shapely.Point(c.point),
             tuple(sorted(common)),
         )
-        t.boolean(iri, O.COLLINEAR, c.collinear)
+        t.boolean(iri, ontology.COLLINEAR, c.collinear)
         for rel in c.connections:
-            t.add(iri, O.CONNECTED_BY, rel)
+            t.add(iri, ontology.CONNECTED_BY, rel)
     for i, f in enumerate(sm.faces):
         iri = sm.face_iri(i)
         t.feature(
             iri,
-            O.WALL_FACE,
+            ontology.WALL_FACE,
             [sm.iris[f.owner]],
             st.iri,
             st.crs,
@@ -140,13 +142,15 @@ def emit_storey(t: Triples, sm: StoreyMap) -> None:
             sensors[f.owner],
         )
         if f.start is not None:
-            t.add(iri, O.START_CORNER, sm.corner_iri(f.start))
+            t.add(iri, ontology.START_CORNER, sm.corner_iri(f.start))
         if f.end is not None:
-            t.add(iri, O.END_CORNER, sm.corner_iri(f.end))
+            t.add(iri, ontology.END_CORNER, sm.corner_iri(f.end))
     for col in sm.columns:
         iri = f"{sm.iris[col.element]}/footprint"
-        t.feature(iri, O.COLUMN, [sm.iris[col.element]], st.iri, st.crs, col.polygon, sensors[col.element])
-        t.text(iri, O.FOOTPRINT_SOURCE, col.source)
+        t.feature(
+            iri, ontology.COLUMN, [sm.iris[col.element]], st.iri, st.crs, col.polygon, sensors[col.element]
+        )
+        t.text(iri, ontology.FOOTPRINT_SOURCE, col.source)
 
 
 def emit_spaces(
@@ -168,15 +172,15 @@ def emit_spaces(
     for sid in sorted(spaces):
         space = ifc_file.by_id(sid)
         iri = element_iri(model_id, space)
-        t.a(iri, O.BOT + "Space")
+        t.a(iri, ontology.BOT + "Space")
         if space.Name:
             t.label(iri, space.Name)
         parent = spatial_parent(space)
         if parent is not None and parent.id() in storeys:
-            t.add(storeys[parent.id()], O.BOT + "hasSpace", iri)
+            t.add(storeys[parent.id()], ontology.BOT + "hasSpace", iri)
     for sid, how, eid in sorted(links):
         space_iri = element_iri(model_id, ifc_file.by_id(sid))
-        t.add(space_iri, O.BOT + how, mapped[eid])
+        t.add(space_iri, ontology.BOT + how, mapped[eid])
         if how == "containsElement":
-            t.add(mapped[eid], O.IN_SPACE, space_iri)
+            t.add(mapped[eid], ontology.IN_SPACE, space_iri)
     return len(spaces)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bimloc import ontology as O
+from bimloc import ontology
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class Storey:
 
 def element_iri(model_id: str, entity: object) -> str:
     """The ifcOWL instance IRI (IFCtoRDF's naming), so the map links into the ifcOWL graph."""
-    return f"{O.model_base(model_id)}{entity.is_a()}_{entity.id()}"
+    return f"{ontology.model_base(model_id)}{entity.is_a()}_{entity.id()}"
 
 
 def placement_matrix(entity: object, unit_scale: float) -> np.ndarray:
@@ -100,15 +100,15 @@ def make_storey(model_id: str, container: object, unit_scale: float) -> Storey:
             iri=element_iri(model_id, container),
             step_id=container.id(),
             label=name or f"storey #{container.id()}",
-            crs=O.storey_crs(model_id, container.id()),
+            crs=ontology.storey_crs(model_id, container.id()),
             matrix=matrix,
             parent=element_iri(model_id, building) if building is not None else None,
         )
     return Storey(
-        iri=f"{O.model_base(model_id)}SyntheticStorey_{container.id()}",
+        iri=f"{ontology.model_base(model_id)}SyntheticStorey_{container.id()}",
         step_id=container.id(),
         label=f"{container.is_a()} {name}".strip() + " (no storey)",
-        crs=O.storey_crs(model_id, container.id()),
+        crs=ontology.storey_crs(model_id, container.id()),
         matrix=matrix,
         parent=element_iri(model_id, container),
         synthetic_for=element_iri(model_id, container),

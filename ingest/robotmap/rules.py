@@ -8,14 +8,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.core.errors import BimlocError
 
 
 @dataclass(frozen=True)
 class Rule:
     ifc_class: str
-    kinds: frozenset[str]  # feature class IRIs (O.WALL_FACE, O.CORNER, O.COLUMN)
+    kinds: frozenset[str]  # feature class IRIs (ontology.WALL_FACE, ontology.CORNER, ontology.COLUMN)
     perceived_by: tuple[str, ...]  # sensor type IRIs
     glass: bool = False
 
@@ -23,7 +23,7 @@ class Rule:
 @dataclass(frozen=True)
 class Rules:
     rules: dict[str, Rule]  # by IFC class name
-    sensor: str = O.LIDAR2D
+    sensor: str = ontology.LIDAR2D
     mounting_height: float = 0.3
     door_margin: float = 0.2
     default_min_face_length: float = 1.2
@@ -62,7 +62,7 @@ def load_rules(path: str | Path | None = None) -> Rules:
     """Rules from ``path`` (Turtle), or the shipped ``rules.ttl``."""
     from rdflib import RDF, Graph, URIRef
 
-    p = Path(path) if path is not None else O.data_file("rules.ttl")
+    p = Path(path) if path is not None else ontology.data_file("rules.ttl")
     g = Graph()
     try:
         g.parse(p, format="turtle")
@@ -71,32 +71,32 @@ def load_rules(path: str | Path | None = None) -> Rules:
     except Exception as exc:  # rdflib raises assorted parser errors
         raise BimlocError(f"rules file is not valid Turtle: {exc}", p) from None
     rules: dict[str, Rule] = {}
-    for node in g.subjects(RDF.type, URIRef(O.PERCEPTION_RULE)):
-        cls = g.value(node, URIRef(O.APPLIES_TO_CLASS))
+    for node in g.subjects(RDF.type, URIRef(ontology.PERCEPTION_RULE)):
+        cls = g.value(node, URIRef(ontology.APPLIES_TO_CLASS))
         if cls is None:
             raise BimlocError(f"perception rule {node} has no blc:appliesToClass", p)
-        kinds = frozenset(str(k) for k in g.objects(node, URIRef(O.FEATURE_KIND)))
-        unknown = kinds - set(O.FEATURE_KINDS.values())
+        kinds = frozenset(str(k) for k in g.objects(node, URIRef(ontology.FEATURE_KIND)))
+        unknown = kinds - set(ontology.FEATURE_KINDS.values())
         if unknown:
             raise BimlocError(f"rule for {cls}: unknown feature kind(s) {', '.join(sorted(unknown))}", p)
-        glass = g.value(node, URIRef(O.GLASS_RULE))
+        glass = g.value(node, URIRef(ontology.GLASS_RULE))
         rules[str(cls)] = Rule(
             ifc_class=str(cls),
             kinds=kinds,
-            perceived_by=tuple(sorted(str(s) for s in g.objects(node, URIRef(O.PERCEIVED_BY)))),
+            perceived_by=tuple(sorted(str(s) for s in g.objects(node, URIRef(ontology.PERCEIVED_BY)))),
             glass=bool(glass.toPython()) if glass is not None else False,
         )
     if not rules:
         raise BimlocError("no blc:PerceptionRule in the rules file", p)
-    settings = next(iter(g.subjects(RDF.type, URIRef(O.BLC + "MapSettings"))), None)
+    settings = next(iter(g.subjects(RDF.type, URIRef(ontology.BLC + "MapSettings"))), None)
     if settings is None:
         return Rules(rules=rules, source=str(p))
-    sensor = g.value(settings, URIRef(O.BLC + "sensor"))
+    sensor = g.value(settings, URIRef(ontology.BLC + "sensor"))
     return Rules(
         rules=rules,
-        sensor=str(sensor) if sensor is not None else O.LIDAR2D,
-        mounting_height=_float(g, settings, O.MOUNTING_HEIGHT, 0.3, p),
-        door_margin=_float(g, settings, O.DOOR_MARGIN, 0.2, p),
-        default_min_face_length=_float(g, settings, O.DEFAULT_MIN_FACE_LENGTH, 1.2, p),
+        sensor=str(sensor) if sensor is not None else ontology.LIDAR2D,
+        mounting_height=_float(g, settings, ontology.MOUNTING_HEIGHT, 0.3, p),
+        door_margin=_float(g, settings, ontology.DOOR_MARGIN, 0.2, p),
+        default_min_face_length=_float(g, settings, ontology.DEFAULT_MIN_FACE_LENGTH, 1.2, p),
         source=str(p),
     )

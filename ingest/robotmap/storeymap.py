@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-from bimloc import ontology as O
+from bimloc import ontology
 from bimloc.ingest.robotmap.columns import footprint, profile_footprint
 from bimloc.ingest.robotmap.config import MapConfig
 from bimloc.ingest.robotmap.corners import Corner, Face, faces_and_corners, link_connections
@@ -113,24 +113,24 @@ def storey_map(
         if cut.is_empty:
             sm.uncut.append(i)
             continue
-        if O.WALL_FACE in el.rule.kinds:
+        if ontology.WALL_FACE in el.rule.kinds:
             axis = axis_line(el, w2f, unit_scale) or wall_axis(cut)
             sm.outlines.append(Outline(i, sm.iris[i], True, cut, axis))
-        if O.COLUMN in el.rule.kinds:
+        if ontology.COLUMN in el.rule.kinds:
             prof = profile_footprint(el.entity, el.matrix, w2f, unit_scale)
             poly, source = footprint(prof, cut)
             if poly is not None:
                 sm.columns.append(Column(i, poly, source))
                 sm.outlines.append(Outline(i, sm.iris[i], False, shapely.MultiPolygon([poly])))
     rings = visible_rings(sm.outlines, cfg.walls)
-    corner_walls = {i for i, el in enumerate(elements) if O.CORNER in el.rule.kinds}
+    corner_walls = {i for i, el in enumerate(elements) if ontology.CORNER in el.rule.kinds}
     sm.faces, sm.corners = faces_and_corners(rings, corner_walls, cfg.walls)
     index = {e.entity.id(): i for i, e in enumerate(elements)}
     by_pair: dict[frozenset[int], list[str]] = defaultdict(list)
     for a, b, rel in conns:
         if a in index and b in index:
             by_pair[frozenset((index[a], index[b]))].append(
-                f"{O.model_base(model_id)}IfcRelConnectsPathElements_{rel}"
+                f"{ontology.model_base(model_id)}IfcRelConnectsPathElements_{rel}"
             )
     link_connections(sm.corners, by_pair)
     sm.rank_faces()

@@ -26,12 +26,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bimloc.core.bag import Scan, beam_angles, mount_from_transforms, odom_at, stamp, yaw
+from bimloc.core.bag import Scan, Sensor, beam_angles, mount_from_transforms, odom_at, stamp, yaw
 from bimloc.core.errors import BimlocError
 from bimloc.core.rosbag import Messages, typestore
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.pipeline import Localizer, MapSource
-from bimloc.localizer.predict import Sensor
 from bimloc.localizer.ros import rmw
 from bimloc.localizer.ros.outputs import TOPICS, Frames, RosOutputs
 from bimloc.query.features import MapFeature

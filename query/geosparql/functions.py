@@ -14,7 +14,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from bimloc.ontology import GEOF, XSD
-from bimloc.query.geosparql import units as U
+from bimloc.query.geosparql import units
 from bimloc.query.geosparql.wkt import GML_LITERAL, WKT_LITERAL, Geo, parse_term, to_term
 
 Fn = Callable[..., ox.Literal | ox.NamedNode | None]
@@ -111,27 +111,27 @@ def distance(a: object, b: object, unit: object = None) -> ox.Literal | None:
     if p is None or p[0].geom.is_empty or p[1].geom.is_empty:
         return None
     ga, gb = p
-    u = unit.value if isinstance(unit, ox.NamedNode) else U.METRE
+    u = unit.value if isinstance(unit, ox.NamedNode) else units.METRE
     if ga.geographic:
-        if u in U.LINEAR:
-            return double(U.geographic_distance_m(ga.geom, gb.geom) / U.LINEAR[u])
-        if u in U.ANGULAR:
-            return double(ga.geom.distance(gb.geom) / U.ANGULAR[u])
+        if u in units.LINEAR:
+            return double(units.geographic_distance_m(ga.geom, gb.geom) / units.LINEAR[u])
+        if u in units.ANGULAR:
+            return double(ga.geom.distance(gb.geom) / units.ANGULAR[u])
         return None
     # a projected or local engineering CRS: coordinates are metres (bimloc's storey frames)
-    return double(ga.geom.distance(gb.geom) / U.LINEAR[u]) if u in U.LINEAR else None
+    return double(ga.geom.distance(gb.geom) / units.LINEAR[u]) if u in units.LINEAR else None
 
 
 def buffer(a: object, radius: object, unit: object = None) -> ox.Literal | None:
     g, r = parse_term(a), _number(radius)
     if g is None or r is None:
         return None
-    u = unit.value if isinstance(unit, ox.NamedNode) else U.METRE
-    if u in U.LINEAR:
-        m = r * U.LINEAR[u]
-        out = U.metric_buffer_geographic(g.geom, m) if g.geographic else g.geom.buffer(m)
-    elif u in U.ANGULAR and g.geographic:
-        out = g.geom.buffer(r * U.ANGULAR[u])
+    u = unit.value if isinstance(unit, ox.NamedNode) else units.METRE
+    if u in units.LINEAR:
+        m = r * units.LINEAR[u]
+        out = units.metric_buffer_geographic(g.geom, m) if g.geographic else g.geom.buffer(m)
+    elif u in units.ANGULAR and g.geographic:
+        out = g.geom.buffer(r * units.ANGULAR[u])
     else:
         return None
     return to_term(out, g.crs, g.datatype)
@@ -220,8 +220,8 @@ def functions() -> dict[ox.NamedNode, Fn]:
         "asWKT": _serialise(WKT_LITERAL),
         "asGML": _serialise(GML_LITERAL),
     }
-    table["metricDistance"] = lambda a, b: distance(a, b, ox.NamedNode(U.METRE))
-    table["metricBuffer"] = lambda a, r: buffer(a, r, ox.NamedNode(U.METRE))
+    table["metricDistance"] = lambda a, b: distance(a, b, ox.NamedNode(units.METRE))
+    table["metricBuffer"] = lambda a, r: buffer(a, r, ox.NamedNode(units.METRE))
     return {ox.NamedNode(GEOF + k): _safe(v) for k, v in table.items()}
 
 

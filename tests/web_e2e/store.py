@@ -9,7 +9,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from web_e2e import browser as B
+from web_e2e import browser
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "building.ifc"
@@ -42,16 +42,18 @@ class Prepared:
 
 def prepare_store(tmp: Path) -> Prepared:
     store = tmp / "store"
-    B.bimloc("ingest", str(EXAMPLE), "--store", str(store))
+    browser.bimloc("ingest", str(EXAMPLE), "--store", str(store))
     scenario = tmp / "scenario.toml"
     scenario.write_text(SCENARIO)
     bag = tmp / "drive.bag"
-    B.bimloc(
+    browser.bimloc(
         "simulate", "--store", str(store), "--storey", STOREY, "--out", str(bag), "--config", str(scenario)
     )
     start = json.loads(Path(f"{bag}.json").read_text())["start_pose"]
     pose = [f"{v:.6f}" for v in start]
     on_storey = ("--store", str(store), "--storey", STOREY, "--initial-pose", *pose)
-    B.bimloc("localize", str(bag), *on_storey, "--run-id", RUN_ID)
-    B.bimloc("compare", str(bag), *on_storey, "--report", str(tmp / "compare.json"), "--id", COMPARISON_ID)
+    browser.bimloc("localize", str(bag), *on_storey, "--run-id", RUN_ID)
+    browser.bimloc(
+        "compare", str(bag), *on_storey, "--report", str(tmp / "compare.json"), "--id", COMPARISON_ID
+    )
     return Prepared(store, STOREY, RUN_ID, COMPARISON_ID)
