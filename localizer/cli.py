@@ -7,11 +7,30 @@ import math
 from pathlib import Path
 from typing import Annotated
 
+import click
 import typer
+from typer.core import TyperCommand
+
+
+class _PoseOrAuto(TyperCommand):
+    """``--initial-pose auto`` (one word) beside ``--initial-pose X Y YAW`` (three numbers):
+    the word becomes the hidden flag ``--initial-pose-auto`` before click parses the rest."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        out: list[str] = []
+        i = 0
+        while i < len(args):
+            if args[i] == "--initial-pose" and i + 1 < len(args) and args[i + 1] == "auto":
+                out.append("--initial-pose-auto")
+                i += 2
+                continue
+            out.append(args[i])
+            i += 1
+        return super().parse_args(ctx, out)
 
 
 def register(app: typer.Typer) -> None:
-    app.command("localize")(localize)
+    app.command("localize", cls=_PoseOrAuto)(localize)
     app.command("explain")(explain_cmd)
     app.command("evaluate")(evaluate_cmd)
 
@@ -23,8 +42,12 @@ def localize(
     ],
     storey: Annotated[str, typer.Option(help="storey name or IRI")],
     initial_pose: Annotated[
-        tuple[float, float, float], typer.Option(help="X Y YAW in the storey frame (m, rad)")
-    ],
+        tuple[float, float, float] | None,
+        typer.Option(
+            help="X Y YAW in the storey frame (m, rad), or 'auto': a global search over the storey's free space"
+        ),
+    ] = None,
+    initial_pose_auto: Annotated[bool, typer.Option(hidden=True)] = False,
     scan_topic: str = "/scan",
     odom_topic: str = "/odom",
     trajectory: Annotated[
@@ -61,8 +84,10 @@ def localize(
     mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
     with Progress(transient=True) as bar:
         task = bar.add_task("localizing", total=None)
+        if not initial_pose_auto and initial_pose is None:
+            raise BimlocError("give --initial-pose X Y YAW, or --initial-pose auto to search the storey")
         run = localize_bag(
-            bag, store, storey, initial_pose, cfg,
+            bag, store, storey, None if initial_pose_auto else initial_pose, cfg,
             scan_topic=scan_topic, odom_topic=odom_topic, mount=mount, run_id=run_id,
             trajectory=trajectory, plot=plot, out_bag=out_bag, bag_format=bag_format,
             progress=lambda n, total: bar.update(task, completed=n, total=total),
@@ -70,6 +95,8 @@ def localize(
     result = run.result
     for e in result.events:
         typer.echo(f"bimloc: warning: scan {e.scan}: {e.kind}: {e.message}", err=True)
+    if run.initial:
+        typer.echo(f"bimloc: {run.initial}", err=True)
     typer.echo(
         f"run {run.run_id}: {len(result.poses)} poses, {len(result.detections)} detections, {run.associations} associations, "
         f"{result.seconds:.1f} s for {result.duration:.1f} s of data ({result.realtime_factor:.0f}x real time, "

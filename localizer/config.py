@@ -123,6 +123,34 @@ class LostConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class GlobalConfig:
+    """``--initial-pose auto``: the global search for the first pose (bimloc.localizer.globalloc)."""
+
+    resolution: float = 0.2  # m: likelihood field cells (and the search's position step)
+    sigma: float = 0.2  # m: spread of the likelihood around a face (covers the rounding)
+    max_range: float = 15.0  # m: beams beyond are not matched (the heading step shrinks with it)
+    max_points: int = 300  # scan points matched, thinned evenly
+    through_fraction: float = 0.6  # a point this far along each beam longer than 1 m ...
+    through_weight: float = 1.0  # ... costs this much likelihood: beams do not pass walls
+    min_points: int = 30  # fewer usable points: refuse
+    clearance: float = 0.25  # m: positions at least this far from any face are searched
+    levels: int = 5  # branch and bound: the coarsest block is 2^levels cells wide
+    max_yaw_step: float = 0.02  # rad: heading step at most this (else resolution / range)
+    search_points: int = 80  # points the branch and bound scores (thinned evenly) ...
+    rescore: int = 500  # ... its best leaves are then scored on all points
+    greedy_starts: int = 16  # greedy descents that seed the pruning threshold
+    max_nodes: int = 200_000  # nodes kept per level at most (the best ones)
+    margin: float = 0.93  # a pose scoring this fraction of the best is a rival ...
+    separation: float = 1.0  # m ... if it lies this far from the best
+    separation_yaw: float = 0.5  # rad ... or is turned this much
+    min_score: float = 0.35  # mean likelihood per point below this: the map is not here
+    window_distance: float = 3.0  # m of odometry: the first scans matched together ...
+    window_angle: float = 1.5  # rad ...
+    window_scans: int = 240  # ... at most
+    window_stride: int = 12  # every n-th of them
+
+
+@dataclass(frozen=True, slots=True)
 class OdometryScaleConfig:
     """Online calibration of the wheels' distance scale from the localizer's own estimates."""
 
@@ -150,6 +178,7 @@ class LocalizerConfig:
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     lost: LostConfig = field(default_factory=LostConfig)
     odometry_scale: OdometryScaleConfig = field(default_factory=OdometryScaleConfig)
+    global_search: GlobalConfig = field(default_factory=GlobalConfig)
 
 
 def load_config(path: str | Path | None = None) -> LocalizerConfig:

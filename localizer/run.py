@@ -25,6 +25,7 @@ class LocalizeRun:
     run_id: str
     result: ReplayResult
     associations: int  # written to the run graph
+    initial: str = ""  # what the global search found, for an automatic initial pose
 
 
 def summary(result: ReplayResult, associations: int) -> dict:
@@ -44,7 +45,7 @@ def localize_bag(
     bag: Path,
     store: str,
     storey: str,
-    initial_pose: tuple[float, float, float],
+    initial_pose: tuple[float, float, float] | None,
     cfg: LocalizerConfig,
     *,
     scan_topic: str = "/scan",
@@ -58,7 +59,7 @@ def localize_bag(
     progress: Callable[[int, int], None] | None = None,
 ) -> LocalizeRun:
     """Track the robot through ``bag`` from ``initial_pose`` (x, y in m, yaw in rad, storey
-    frame) against the storey's map in ``store``; ``progress(done, total)`` counts scans.
+    frame; None: found by :mod:`bimloc.localizer.globalloc`) against the storey's map in ``store``; ``progress(done, total)`` counts scans.
     ``trajectory`` gets the pose of every scan (TUM), its covariance beside it (``.cov``) and
     the settings used (``<stem>.config.toml``).
     ``out_bag`` also writes the run as a bag (``bag_format``) for Foxglove / rviz."""
@@ -90,6 +91,12 @@ def localize_bag(
         def source(x: float, y: float, r: float):
             return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
 
+        found = ""
+        if initial_pose is None:  # --initial-pose auto: a global search over the storey
+            from bimloc.localizer.globalloc import auto_initial_pose
+
+            pose, found = auto_initial_pose(replayer, qmap.storey_features(gs, storey_iri), cfg.global_search)
+            initial_pose = (float(pose[0]), float(pose[1]), float(pose[2]))
         if not source(*initial_pose[:2], cfg.query_radius):
             raise BimlocError(
                 f"no perceivable map features within {cfg.query_radius} m of the initial pose {initial_pose[0]} {initial_pose[1]}"
@@ -126,7 +133,7 @@ def localize_bag(
             covariances=result.covariances,
             offset_flag=cfg.noise.offset_flag, scan_topic=scan_topic, odom_topic=odom_topic,
         )  # fmt: skip
-    return LocalizeRun(rid, result, writer.count)
+    return LocalizeRun(rid, result, writer.count, found)
 
 
 def lost_at_start(result: ReplayResult) -> bool:
