@@ -5,7 +5,7 @@ too far off for ICP (loop closures, bad odometry). Everything is vectorised over
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt
@@ -39,6 +39,9 @@ class Match:
     inlier_ratio: float  # share of source points within the final gate
     rmse: float  # point-to-line RMS of the inliers (m)
     iterations: int
+    # (2, 2) sum of n n^T over the inliers' reference normals: its eigenvalue along a direction
+    # is how many points pin the translation there (a corridor's axis: a handful, door jambs)
+    support: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
 
     def good(self, cfg: MatchConfig) -> bool:
         return self.inlier_ratio >= cfg.min_inlier_ratio and self.rmse <= cfg.max_rmse
@@ -82,9 +85,25 @@ def normals(points: np.ndarray, tree: cKDTree, k: int) -> np.ndarray:
     return out
 
 
-def icp(src: np.ndarray, ref: Reference, init: np.ndarray, cfg: MatchConfig) -> Match:
-    """Point-to-line ICP of ``src`` (source frame) onto ``ref``, starting at ``init``."""
+def icp(
+    src: np.ndarray,
+    ref: Reference,
+    init: np.ndarray,
+    cfg: MatchConfig,
+    prior: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Match:
+    """Point-to-line ICP of ``src`` (source frame) onto ``ref``, starting at ``init``.
+
+    ``prior = (pose, information)`` adds a translation prior ((2, 2) information in 1/m²,
+    reference frame) towards ``pose`` to the normal equations, as Cartographer's scan matcher weighs the predicted pose: along a
+    direction the scans barely fix (a corridor's axis) the prior holds the estimate, elsewhere
+    the scans win. The returned information is the scans' alone (the prior is odometry, which
+    the pose graph already has as its own edge)."""
     pose = np.asarray(init, float).copy()
+    P = np.zeros((3, 3))
+    if prior is not None:
+        # in the units of H (residuals in m, per-point variance min_sigma² x correlation)
+        P[:2, :2] = cfg.min_sigma**2 * cfg.correlation * np.asarray(prior[1], float)
     gates = np.geomspace(cfg.gate_start, cfg.gate_end, cfg.gate_steps)
     valid = np.isfinite(ref.normals[:, 0])
     H = np.zeros((3, 3))
@@ -114,9 +133,18 @@ def icp(src: np.ndarray, ref: Reference, init: np.ndarray, cfg: MatchConfig) -> 
             H = (J * w[:, None]).T @ J
             g = (J * w[:, None]).T @ r
             try:
-                delta = -np.linalg.solve(H + 1e-9 * np.eye(3), g)
+                pull = P @ (pose - prior[0]) if prior is not None else 0.0
+                delta = -np.linalg.solve(H + P + 1e-9 * np.eye(3), g + pull)
             except np.linalg.LinAlgError:
                 break
+            # Trust region: a Gauss-Newton step in a weakly constrained direction (a corridor's
+            # axis) can leap past the true minimum onto repeating structure (door jambs) and
+            # converge there; bounded steps walk, so the nearest minimum wins.
+            delta *= min(
+                1.0,
+                cfg.max_step * gate / max(np.hypot(delta[0], delta[1]), 1e-12),
+                cfg.max_step_yaw / max(abs(delta[2]), 1e-12),
+            )
             pose = pose + delta
             pose[2] = se2.wrap(pose[2])
             if np.abs(delta[:2]).max() < 1e-4 and abs(delta[2]) < 1e-4:
@@ -125,7 +153,8 @@ def icp(src: np.ndarray, ref: Reference, init: np.ndarray, cfg: MatchConfig) -> 
     sigma = max(rmse, cfg.min_sigma)
     # Neighbouring beams are not independent: discount the point count before trusting H.
     info = H / (sigma**2 * cfg.correlation)
-    return Match(pose, info, float(inl.mean()), rmse, it)
+    nrm = ref.normals[j[inl]] if inl.any() else np.zeros((0, 2))
+    return Match(pose, info, float(inl.mean()), rmse, it, nrm.T @ nrm)
 
 
 def likelihood_field(points: np.ndarray, res: float, pad: float, sigma: float):
