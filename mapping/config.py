@@ -20,6 +20,8 @@ class MatchConfig:
     max_rmse: float = 0.05  # ...and below this point-to-line RMS (m)
     min_sigma: float = 0.01  # floor of the per-point noise used for the edge information (m)
     correlation: float = 8.0  # discount of the point count (neighbouring beams are correlated)
+    max_step: float = 0.25  # ICP trust region: one step moves at most this share of the gate...
+    max_step_yaw: float = 0.05  # ...and turns at most this much (rad)
     search_res: float = 0.05  # correlative search grid (m, rad)
     search_ang_res: float = 0.0175
     search_sigma: float = 0.05
@@ -32,12 +34,22 @@ class SlamConfig:
     min_turn: float = 0.15
     max_range: float = 30.0  # returns beyond this are not matched (m)
     voxel: float = 0.05  # reference clouds thinned to one point per voxel (m)
-    submap: int = 8  # local matching against this many previous keyframes
+    submap: int = 8  # local matching against at least this many previous keyframes...
+    submap_length: float = 2.0  # ...covering at least this much path (m)...
+    submap_max: int = 40  # ...but never more keyframes than this
     local_search: tuple[float, float] = (0.8, 0.6)  # correlative box when ICP fails (m, rad)
+    # a local match may differ from odometry by at most t0 + a*distance (m) and r0 + b*|turn|
+    # (rad): (t0, r0, a, b); b also widens the correlative window in turns
+    local_gate: tuple[float, float, float, float] = (0.25, 0.4, 0.5, 0.5)
+    local_prior: tuple[float, float] = (0.03, 0.2)  # ICP's prior at odometry: sigma = a + b*distance (m)
+    degenerate_sigma: float = 0.05  # a match direction less certain than this (m) is left to odometry...
+    degenerate_support: float = 25.0  # ...and so is one that fewer matched points than this face
+    pin_sigma: float = 0.005  # m: how hard ICP holds a weak direction where it was told to
     odom_sigma: tuple[float, float, float] = (0.05, 0.05, 0.03)  # floor per step (m, m, rad)
     odom_rate: tuple[float, float] = (0.1, 0.1)  # sigma grows with distance (m/m) and turn (rad/rad)
     loop_radius: float = 4.0  # candidates within this distance of the current estimate (m)
-    loop_gap: int = 30  # ...and at least this many keyframes back
+    loop_gap: int = 30  # ...and at least this many keyframes back...
+    loop_min_path: float = 5.0  # ...and this much path (m) back
     loop_every: int = 3  # try loop closure every n-th keyframe
     loop_search: tuple[float, float] = (1.0, 0.5)  # correlative box for loop closure (m, rad)
     loop_min_inlier_ratio: float = 0.35  # revisits from elsewhere overlap partly...

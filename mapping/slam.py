@@ -9,8 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bimloc.core import se2
+from bimloc.mapping import degeneracy
 from bimloc.mapping.config import MatchConfig, SlamConfig
-from bimloc.mapping.scanmatch import Reference, match, voxel_filter
+from bimloc.mapping.scanmatch import Match, Reference, correlative, icp, match, voxel_filter
 from bimloc.mapping.scans import ScanSequence
 
 
@@ -22,6 +23,7 @@ class SlamResult:
     loops: list[tuple[int, int]] = field(default_factory=list)  # accepted loop edges (j, k)
     loop_attempts: int = 0
     local_failures: int = 0  # keyframes where scan matching failed and odometry alone was used
+    degenerate: int = 0  # local matches that left a translation direction to odometry
 
     def world_points(self) -> tuple[np.ndarray, np.ndarray]:
         """All returns in the map frame and the keyframe index of each."""
@@ -84,22 +86,77 @@ class _Builder:
         self.graph.add(self.gtsam.BetweenFactorPose2(a, b, self.gtsam.Pose2(*rel), noise))
 
     def local(self, k: int) -> None:
+        """Odometry edge k-1 -> k, and a scan-to-submap edge where matching is trustworthy:
+        good fit, consistent with odometry's motion to within a gate that leaves rotation to the
+        scans, and no confident information along directions the scans do not fix."""
         cfg = self.cfg
         odo = se2.between(self.seq.odom[k - 1], self.seq.odom[k])
         self.between_factor(k - 1, k, odo, _odom_noise(odo, cfg))
-        ref_pts = self.cloud(range(max(0, k - cfg.submap), k), self.poses[k - 1])
+        ref_pts = self.cloud(self._submap(k), self.poses[k - 1])
         rel = odo
-        if len(ref_pts) >= 10 and len(self.pts[k]) >= 10:
+        m = None
+        src = self.pts[k]
+        if len(ref_pts) >= 10 and len(src) >= 10:
             ref = Reference.build(ref_pts, voxel=cfg.voxel)
-            m = match(self.pts[k], ref, odo, self.mcfg, *cfg.local_search)
-            if m.good(self.mcfg):
-                rel = m.pose
-                self.between_factor(k - 1, k, rel, _noise_from_information(m.information, rel, 1.0))
-            else:
-                self.result.local_failures += 1
-        else:
+            m = self._local_match(ref, src, odo)
+        weak = np.zeros((0, 2)) if m is None else self._weak(m)
+        if m is not None:  # a big correction along a weak direction is a slide: odometry there
+            weak = weak[np.abs(weak @ (odo[:2] - m.pose[:2])) > self._prior_sigma(odo)]
+        if m is not None and len(weak):
+            self.result.degenerate += 1
+            m = icp(src, ref, odo, self.mcfg, (odo, degeneracy.pin(weak, cfg.pin_sigma)))
+            m = m if m.good(self.mcfg) else None
+        if m is None:
             self.result.local_failures += 1
+        else:
+            rel = m.pose
+            info = degeneracy.without(m.information, weak)
+            self.between_factor(k - 1, k, rel, _noise_from_information(info, rel, 1.0))
         self.poses[k] = se2.compose(self.poses[k - 1], rel)
+
+    def _submap(self, k: int) -> range:
+        """The keyframes before k that cover at least ``submap`` keyframes and ``submap_length``
+        metres of path: turning on the spot, the last few keyframes all stand at one point and
+        see little (a dead end's walls at arm's length), so the approach is kept in view."""
+        cfg = self.cfg
+        start, path = k - 1, 0.0
+        while (
+            start > 0 and k - start < cfg.submap_max and (k - start < cfg.submap or path < cfg.submap_length)
+        ):
+            path += float(np.hypot(*(self.poses[start, :2] - self.poses[start - 1, :2])))
+            start -= 1
+        return range(start, k)
+
+    def _weak(self, m: Match) -> np.ndarray:
+        return degeneracy.weak_directions(
+            m.information, m.support, self.cfg.degenerate_sigma, self.cfg.degenerate_support
+        )
+
+    def _prior_sigma(self, odo: np.ndarray) -> float:
+        a, b = self.cfg.local_prior
+        return a + b * float(np.hypot(odo[0], odo[1]))
+
+    def _local_match(self, ref: Reference, src: np.ndarray, odo: np.ndarray) -> Match | None:
+        """ICP from odometry; if that is off, a correlative search whose angular window grows
+        with the turn (odometry's rotation is at its worst on the spot), then ICP again."""
+        cfg, mcfg = self.cfg, self.mcfg
+        prior = (odo, np.eye(2) / self._prior_sigma(odo) ** 2)
+        m = icp(src, ref, odo, mcfg, prior)
+        if m.good(mcfg) and self._plausible(m.pose, odo):
+            return m
+        lin, ang = cfg.local_search
+        ang = ang + cfg.local_gate[3] * abs(odo[2])
+        start, _ = correlative(src, ref.points, odo, lin, ang, mcfg)
+        m2 = icp(src, ref, start, mcfg, prior)
+        return m2 if m2.good(mcfg) and self._plausible(m2.pose, odo) else None
+
+    def _plausible(self, pose: np.ndarray, odo: np.ndarray) -> bool:
+        """A local match may correct odometry by a share of the motion plus a floor, never
+        more: a 15 cm step does not become a metre along a corridor, nor a quarter turn."""
+        t0, r0, t_rate, r_rate = self.cfg.local_gate
+        d = float(np.hypot(odo[0], odo[1]))
+        e = se2.between(odo, pose)
+        return bool(np.hypot(e[0], e[1]) <= t0 + t_rate * d and abs(e[2]) <= r0 + r_rate * abs(odo[2]))
 
     def loop(self, k: int) -> bool:
         """Try to close a loop at keyframe k. A verified match waits until a second one agrees
@@ -110,6 +167,10 @@ class _Builder:
         steps = np.hypot(*np.diff(self.poses[self.last_loop : k + 1, :2], axis=0).T).sum()
         radius = cfg.loop_radius + cfg.loop_drift * steps
         d = np.hypot(*(self.poses[: k - cfg.loop_gap, :2] - self.poses[k, :2]).T)
+        # turning on the spot makes keyframes without path: a "loop" across a U-turn matches
+        # two scans looking opposite ways, which the local chain already joins far better
+        path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(self.poses[: k + 1, :2], axis=0).T))])
+        d[path[k] - path[: len(d)] < cfg.loop_min_path] = np.inf
         if not len(d) or d.min() > radius:
             return False
         j = int(np.argmin(d))
@@ -130,7 +191,18 @@ class _Builder:
             or eig.min() <= cfg.loop_min_information
         ):
             return False
-        cand = (j, k, m.pose, m.information)
+        # along a direction few points pin (a corridor's axis) the match slides to whatever
+        # lines up, and two such matches agree with each other: that direction stays the graph's
+        weak = self._weak(m)
+        if len(weak) > 1:
+            return False
+        pose, info = m.pose, m.information
+        if len(weak):
+            m = icp(src, ref, init, self.mcfg, (init, degeneracy.pin(weak, cfg.pin_sigma)))
+            if m.inlier_ratio < cfg.loop_min_inlier_ratio or m.rmse > cfg.loop_max_rmse:
+                return False
+            pose, info = m.pose, degeneracy.without(m.information, weak)
+        cand = (j, k, pose, info)
         self.pending = [c for c in self.pending if k - c[1] <= cfg.loop_pending]
         agree = [c for c in self.pending if self._agree(c, cand)]
         self.pending.append(cand)
