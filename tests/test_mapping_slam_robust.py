@@ -1,0 +1,105 @@
+"""SLAM where drives break it: a U-turn on the spot at a dead end with 2 % rotation-scale
+odometry error, a corridor whose axis a handful of points pin, and small_gicp as an
+independent registration oracle for our matcher."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scripted_drive import dead_end_corridor, scripted_drive
+
+from bimloc import se2
+from bimloc.mapping import degeneracy
+from bimloc.mapping.config import GridConfig, MatchConfig, SlamConfig
+from bimloc.mapping.grid import beams, build_grid
+from bimloc.mapping.lines import line_map
+from bimloc.mapping.metrics import trajectory_error
+from bimloc.mapping.scanmatch import Reference, icp, voxel_filter
+from bimloc.mapping.slam import run_slam
+from bimloc.sim.config import LidarConfig, OdometryConfig
+
+
+def _u_turn(seed: int):
+    return scripted_drive(
+        dead_end_corridor(),
+        (1.5, 0.7, 0.0),
+        [("go", 13.7), ("turn", np.pi), ("go", 12.0)],
+        OdometryConfig(yaw_scale_error=0.02),
+        seed=seed,
+        lidar=LidarConfig(dropout_prob=0.01, rate=25.0),
+        yaw_rate=0.8,
+    )
+
+
+def axis_share(lines: np.ndarray, tol_deg: float) -> float:
+    """Share of the line map's length within ``tol_deg`` of the 0/90 degree axes."""
+    length = np.hypot(lines[:, 2] - lines[:, 0], lines[:, 3] - lines[:, 1])
+    ang = np.degrees(np.arctan2(lines[:, 3] - lines[:, 1], lines[:, 2] - lines[:, 0])) % 90
+    dev = np.minimum(ang, 90 - ang)
+    return float(length[dev <= tol_deg].sum() / length.sum())
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_u_turn_on_the_spot_keeps_the_map_straight(seed: int) -> None:
+    d = _u_turn(seed)
+    # the scanner sees through the exterior door at the dead end: during the turn little is left
+    r = run_slam(d.seq, origin=d.truth[0])
+    truth = d.truth[r.keyframes]
+    yaw = np.degrees(np.abs(np.angle(np.exp(1j * (r.poses[:, 2] - truth[:, 2])))))
+    assert yaw.max() < 1.5, f"heading off by {yaw.max():.2f} deg"
+    odo_yaw = np.degrees(np.abs(np.angle(np.exp(1j * (d.seq.odom[-1, 2] - d.truth[-1, 2] + d.truth[0, 2])))))
+    assert odo_yaw > 3.0  # the odometry alone would bend the map (2 % of the half turn and more)
+    L = line_map(build_grid(beams(r.scans, r.poses, 12.0), GridConfig()))
+    assert axis_share(L, 3.0) > 0.95
+    assert trajectory_error(r.poses, truth)["ate_rmse_m"] < 0.05
+
+
+def test_a_corridor_axis_pinned_by_a_few_points_is_weak() -> None:
+    x = np.arange(0.0, 20.0, 0.05)
+    walls = np.concatenate([np.stack([x, np.zeros_like(x)], 1), np.stack([x, np.full_like(x, 1.4)], 1)])
+    jamb = np.stack([np.full(4, 10.0), np.linspace(1.25, 1.4, 4)], 1)  # 15 cm of door jamb
+    ref = Reference.build(np.concatenate([walls, jamb]))
+    src = np.concatenate([walls[(walls[:, 0] > 6) & (walls[:, 0] < 14)], jamb])
+    m = icp(src, ref, np.array([0.0, 0.03, 0.01]), MatchConfig())
+    cfg = SlamConfig()
+    weak = degeneracy.weak_directions(m.information, m.support, cfg.degenerate_sigma, cfg.degenerate_support)
+    assert len(weak) == 1 and abs(weak[0, 0]) > 0.99  # the axis, although the jamb gives it information
+    info = degeneracy.without(m.information, weak)
+    assert np.abs(info @ np.array([1.0, 0.0, 0.0])).max() < 1e-6 * np.abs(m.information).max()
+    assert info[1, 1] > 0.5 * m.information[1, 1]  # across the corridor it stays as certain
+
+
+def test_our_matcher_agrees_with_small_gicp_on_a_pair_of_scans() -> None:
+    small_gicp = pytest.importorskip("small_gicp")
+    d = _u_turn(3)
+    seq = d.seq
+    a, b = 40, 52  # two scans 0.45 m apart on the way down the corridor, doors on both sides
+    pa, pb = (voxel_filter(seq.points(i), 0.05) for i in (a, b))
+    truth = se2.between(d.truth[a], d.truth[b])
+    odo = se2.between(seq.odom[a], seq.odom[b])
+    ours = icp(pb, Reference.build(pa), odo, MatchConfig())
+
+    def lift(p: np.ndarray) -> np.ndarray:  # 2D scans as walls 0.6 m high, so GICP sees planes
+        return np.concatenate(
+            [np.column_stack([p, np.full(len(p), z)]) for z in (-0.3, -0.15, 0.0, 0.15, 0.3)]
+        )
+
+    T0 = np.eye(4)
+    T0[:2, :2] = [[np.cos(odo[2]), -np.sin(odo[2])], [np.sin(odo[2]), np.cos(odo[2])]]
+    T0[:2, 3] = odo[:2]
+    res = small_gicp.align(
+        lift(pa),
+        lift(pb),
+        T0,
+        registration_type="GICP",
+        downsampling_resolution=0.05,
+        max_correspondence_distance=0.5,
+    )
+    T = res.T_target_source
+    theirs = np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])])
+    assert res.converged
+    for est in (ours.pose, theirs):
+        e = se2.between(truth, est)
+        assert np.hypot(e[0], e[1]) < 0.02 and abs(e[2]) < np.radians(0.3)
+    e = se2.between(theirs, ours.pose)
+    assert np.hypot(e[0], e[1]) < 0.015 and abs(e[2]) < np.radians(0.2)
