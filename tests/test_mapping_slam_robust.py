@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scripted_drive import dead_end_corridor, scripted_drive
 
-from bimloc import se2
+from bimloc.core import se2
 from bimloc.mapping import degeneracy
 from bimloc.mapping.config import GridConfig, MatchConfig, SlamConfig
 from bimloc.mapping.grid import beams, build_grid
