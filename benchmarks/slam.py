@@ -16,7 +16,7 @@
    reference, not accuracy. Map crispness: occupied 5 cm cells of the same returns placed by our
    poses vs the reference poses (ratio 1.0 = as crisp).
 
-Run: .venv/bin/python benchmarks/slam.py [--quick] [--drives | --real] [--only=NAME,..] [--no-localizer]
+Run: .venv/bin/python benchmarks/slam.py [--quick] [--slam | --drives | --real] [--only=NAME,..] [--no-localizer]
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from bimloc.mapping.metrics import (
     occupied_cells,
     random_pairs,
     relation_error,
+    trajectory_error,
 )
 from bimloc.mapping.pipeline import MapComparison, map_and_compare
 from bimloc.mapping.score import StatusScore, expected_from_truth, status_score
@@ -274,11 +275,52 @@ def real(names: tuple[str, ...], limit: int | None) -> None:
         print(f"  occupied cells vs reference poses: SLAM {crisp:.3f}, raw odometry {crisp_odo:.3f}")
 
 
+def slam_ate(name: str, bag: Path, truth_tum: Path) -> dict[str, float]:
+    """SLAM alone (scans + odometry, no BIM, no alignment) on one drive: ATE of the keyframe
+    poses against the truth, the map frame put on the truth by the first pose only, with raw
+    odometry as the baseline measured in the same run. Prints one line; returns the figures."""
+    from bimloc.core.tum import read_tum
+
+    seq = from_bag(bag)
+    t, p = read_tum(truth_tum)
+    truth = interpolate(seq.stamps, t, p)
+    c0 = time.process_time()
+    r = run_slam(seq, origin=truth[0])
+    cpu = time.process_time() - c0
+    ref = truth[r.keyframes]
+    ok = np.isfinite(ref).all(1)
+    e, o = trajectory_error(r.poses[ok], ref[ok]), trajectory_error(seq.odom[r.keyframes][ok], ref[ok])
+    yaw = np.degrees(np.abs(np.angle(np.exp(1j * (r.poses[ok, 2] - ref[ok, 2])))))
+    print(
+        f"{name}: SLAM ATE {e['ate_rmse_m'] * 100:.1f} cm rmse / {e['ate_max_m'] * 100:.1f} max, heading max "
+        f"{yaw.max():.2f} deg (raw odometry {o['ate_rmse_m'] * 100:.0f} cm, ratio {e['ate_rmse_m'] / o['ate_rmse_m']:.4f}); "
+        f"{len(r.keyframes)} keyframes, {len(r.loops)} loops, {r.local_failures} match failures, "
+        f"{r.degenerate} degenerate, {cpu:.0f} CPU s"
+    )
+    return {"ate_rmse_m": e["ate_rmse_m"], "ate_max_m": e["ate_max_m"], "heading_max_deg": float(yaw.max())}
+
+
+def slam_ates(quick: bool, only: set[str]) -> None:
+    """:func:`slam_ate` on the own seeded drives and every validation drive."""
+    from bimloc.sim.scenarios import seeded_drive
+
+    print("== SLAM alone (no BIM): ATE against the truth, own seeded drives then validation drives")
+    own = [(f"{m}-{st.replace(' ', '')}-s{seed}", m, st, seed) for m, st, seed in OWN]
+    for name, m, st, seed in [x for x in own if not only or x[0] in only][: 2 if quick else None]:
+        bag, truth, _ = seeded_drive(m, st, seed)
+        slam_ate(f"{name} (own)", bag, truth)
+    for d in sorted(VALIDATION.glob("*/truth.tum")) if VALIDATION.exists() else []:
+        if not only or d.parent.name in only:
+            slam_ate(f"{d.parent.name} (validation)", d.parent / "run.bag", d)
+
+
 if __name__ == "__main__":
     args = sys.argv[1:]
     quick = "--quick" in args
-    picked = {a for a in args if a in ("--drives", "--real")}
+    picked = {a for a in args if a in ("--drives", "--real", "--slam")}
     only = set(next((a.split("=", 1)[1].split(",") for a in args if a.startswith("--only=")), []))
+    if not picked or "--slam" in picked:
+        slam_ates(quick, only)
     if not picked or "--drives" in picked:
         drives(quick, only, "--no-localizer" not in args)
     logs = next((a.split("=", 1)[1].split(",") for a in args if a.startswith("--logs=")), None)
