@@ -11,6 +11,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+from importlib import resources
 from pathlib import Path
 from typing import Annotated
 
@@ -18,7 +19,9 @@ import typer
 
 from bimloc.core.errors import BimlocError
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+# The example building and scenario ship as package data (``examples/`` is ``bimloc.examples``),
+# so the demo runs from any install, a wheel included.
+EXAMPLES = resources.files("bimloc.examples")
 STOREY = "Level 0"
 
 
@@ -44,9 +47,9 @@ def demo(
     fresh: Annotated[bool, typer.Option(help="start from an empty folder")] = True,
 ) -> None:
     """Ingest the example building, simulate a bag, localize, and show what the robot used."""
-    ifc = EXAMPLES / "building.ifc"
-    if not ifc.exists():
-        subprocess.run([sys.executable, str(EXAMPLES / "building.py"), "-o", str(ifc)], check=True)
+    ifc = Path(str(EXAMPLES / "building.ifc"))
+    if not ifc.is_file():
+        raise BimlocError("the example building is missing from the installation", ifc)
     if fresh and out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
