@@ -26,7 +26,7 @@ import httpx
 
 REPO = Path(__file__).resolve().parents[1]
 # pyproject's package-dir: the bimloc.X packages live in top-level folders.
-SUBPACKAGES = ("ontology", "ingest", "query", "localizer", "sim", "mapping")
+SUBPACKAGES = ("core", "ontology", "ingest", "query", "localizer", "sim", "mapping")
 SMALL_SELECT = "PREFIX bot: <https://w3id.org/bot#> SELECT ?s WHERE { ?s a bot:Storey } ORDER BY ?s"
 
 
