@@ -328,7 +328,7 @@ def test_run_overlay_time_slider_and_element_associations(server: str, prepared:
     browser.wait(driver, lambda _d: plan.get_attribute("data-run-poses"), what="run drawn")
     [k] = sparql(
         server,
-        f"SELECT (COUNT(DISTINCT ?i) AS ?n) WHERE {{ ?a prov:wasGeneratedBy {term(run)} ; blc:scanIndex ?i }}",
+        f"SELECT (COUNT(DISTINCT ?i) AS ?n) WHERE {{ ?a a blc:Association ; prov:wasGeneratedBy {term(run)} ; blc:scanIndex ?i }}",
     )
     assert int(plan.get_attribute("data-run-poses")) == int(k["n"]) > 10
 
