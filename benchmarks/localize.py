@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 import shapely
+from _ingest import ingest
 
 from bimloc.core import se2
 from bimloc.core.bag import BagReplay
@@ -206,26 +207,6 @@ def bench(
     }
 
 
-def _ingest(ifc: Path, store_dir: Path) -> str | None:
-    """``bimloc ingest`` in a fresh process (as a user runs it); the error line if it failed."""
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            "from bimloc.cli import main; main()",
-            "ingest",
-            str(ifc),
-            "--store",
-            str(store_dir),
-        ],
-        capture_output=True,
-        text=True,
-    )
-    if p.returncode:
-        return p.stderr.strip().splitlines()[-1] if p.stderr.strip() else str(p.returncode)
-    return None
-
-
 # own seeded drives (bimloc.sim.scenarios: random routes with U-turns on the spot, ~10 % odometry
 # drift, 1 % dropouts, walls displaced up to 0.5 m, one side of a corridor beyond the 0.25 m gate,
 # a glass wall facing a displaced one, dark walls, clutter, people), fixed seeds
@@ -263,7 +244,7 @@ def file_drives(drives: list[tuple[str, Path]], with_amcl: bool) -> list[dict]:
             key = (meta["model"], meta["storey"])
             if key not in maps:
                 st = Path(tmp) / meta["model"]
-                err = None if st.exists() else _ingest(_model_file(meta["model"]), st)
+                err = None if st.exists() else ingest(_model_file(meta["model"]), st)
                 if err:
                     print(f"{name}: skipped, ingest failed: {err}")
                     continue
@@ -309,7 +290,7 @@ def real_model_runs(paths: list[Path], length: float, with_amcl: bool) -> list[d
     for ifc in paths:
         with tempfile.TemporaryDirectory() as tmp:
             st = Path(tmp) / "st"
-            err = _ingest(ifc, st)
+            err = ingest(ifc, st)
             if err:
                 print(f"{ifc.name}: skipped, ingest failed: {err}")
                 continue

@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
+from _ingest import ingest
 
 from bimloc.core.bag import BagReplay
 from bimloc.core.tum import read_tum
@@ -40,24 +39,6 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 OFFICE = SHARED / "ifc" / "Office_A_20110811.ifc"
 VALIDATION = SHARED / "validation"
 SKIP_START = 5.0  # s: the validation README's ATE skips the first 5 s
-
-
-def ingest(ifc: Path, store: Path) -> None:
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            "from bimloc.cli import main; main()",
-            "ingest",
-            str(ifc),
-            "--store",
-            str(store),
-        ],
-        capture_output=True,
-        text=True,
-    )
-    if p.returncode:
-        raise SystemExit(f"ingest of {ifc} failed: {p.stderr.strip()[-300:]}")
 
 
 def run(bag: Path, source, initial: np.ndarray, min_face: float, reference: bool) -> ReplayResult:
@@ -100,7 +81,9 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         store = Path(tmp) / "store"
-        ingest(OFFICE, store)
+        err = ingest(OFFICE, store)
+        if err:
+            raise SystemExit(f"ingest of {OFFICE} failed: {err}")
         gs = open_store(store, read_only=True)
         try:
             drives: list[tuple[str, str, Path, np.ndarray, tuple[np.ndarray, np.ndarray]]] = []
