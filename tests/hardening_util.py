@@ -10,7 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -57,24 +57,34 @@ def served(store: Path, token: str) -> Iterator[str]:
     )
     url = f"http://127.0.0.1:{port}/sparql"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            assert proc.poll() is None, proc.stdout.read() if proc.stdout else "serve exited"
-            try:
-                if httpx.get(url, params={"query": "ASK {}"}, timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < deadline, "bimloc serve did not answer within 60 s"
-            time.sleep(0.3)
+        wait_for_serve(proc, url, 60, lambda: proc.stdout.read() if proc.stdout else "serve exited")
         yield url
     finally:
-        proc.send_signal(signal.SIGINT)
+        stop_serve(proc)
+
+
+def wait_for_serve(proc: subprocess.Popen, sparql_url: str, seconds: float, log: Callable[[], str]) -> None:
+    """Wait until ``bimloc serve`` answers ``ASK {}``; fail with its log if it exits first."""
+    deadline = time.monotonic() + seconds
+    while True:
+        assert proc.poll() is None, log()
         try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            if httpx.get(sparql_url, params={"query": "ASK {}"}, timeout=5).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        assert time.monotonic() < deadline, f"bimloc serve did not answer within {seconds:g} s"
+        time.sleep(0.2)
+
+
+def stop_serve(proc: subprocess.Popen) -> None:
+    """Stop ``bimloc serve`` as Ctrl-C does; kill it if it has not stopped within 20 s."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,6 @@ that records every connection made to it, and the CPU time of a process tree."""
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -15,8 +14,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import httpx
 import pyoxigraph as ox
+from hardening_util import free_port, stop_serve, wait_for_serve
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "examples" / "queries" / "sample-map.trig"
@@ -37,12 +36,6 @@ def make_store(d: Path) -> Path:
     s.flush()
     del s
     return d
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -73,24 +66,10 @@ def serving(store: Path, config: str = "") -> Iterator[Live]:
         )
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            assert proc.poll() is None, log.read_text()
-            try:
-                if httpx.get(f"{base}/sparql", params={"query": "ASK {}"}, timeout=5).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < deadline, "bimloc serve did not answer within 90 s"
-            time.sleep(0.2)
+        wait_for_serve(proc, f"{base}/sparql", 90, log.read_text)
         yield Live(base, proc, store, log)
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_serve(proc)
 
 
 @dataclass
