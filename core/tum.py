@@ -8,12 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import write_atomic
 
 
 def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray, comment: str = "") -> Path:
     """Write (n,) times and (n, 3) poses; written beside and renamed, so never half a file."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     poses = np.asarray(poses, float)
     half = poses[:, 2] / 2
     head = f"# t x y z qx qy qz qw{f'  ({comment})' if comment else ''}\n"
@@ -21,10 +20,7 @@ def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray, comment: s
         f"{t:.9f} {x:.6f} {y:.6f} 0 0 0 {np.sin(h):.9f} {np.cos(h):.9f}\n"
         for t, (x, y, _), h in zip(np.asarray(times, float), poses, half, strict=True)
     )
-    tmp = p.with_name(f".{p.name}.partial")
-    tmp.write_text(head + body)
-    tmp.replace(p)
-    return p
+    return write_atomic(path, head + body)
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import write_atomic
 
 _UPPER = np.triu_indices(3)
 HEADER = "# t cxx cxy cxyaw cyy cyyaw cyawyaw  (storey frame; m^2, m rad, rad^2)\n"
@@ -53,17 +54,12 @@ def covariance_path(trajectory: str | Path) -> Path:
 
 def write_covariances(path: str | Path, times: np.ndarray, covs: np.ndarray) -> Path:
     """(n,) times and (n, 3, 3) covariances; written beside and renamed, never half a file."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     rows = np.asarray(covs, float)[:, _UPPER[0], _UPPER[1]]
     body = "".join(
         f"{t:.9f} " + " ".join(f"{c:.6e}" for c in row) + "\n"
         for t, row in zip(np.asarray(times, float), rows, strict=True)
     )
-    tmp = p.with_name(f".{p.name}.partial")
-    tmp.write_text(HEADER + body)
-    tmp.replace(p)
-    return p
+    return write_atomic(path, HEADER + body)
 
 
 def read_covariances(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import write_atomic
 from bimloc.query.features import MapFeature
 
 OCCUPIED, FREE, UNKNOWN = 100, 0, -1
@@ -86,7 +87,7 @@ def write_nav2(grid: OccupancyGrid, directory: str | Path, name: str) -> Path:
     img = np.vectorize(_PGM.__getitem__, otypes=[np.uint8])(grid.cells)[::-1]  # first PGM row = top
     rows, cols = img.shape
     pgm = d / f"{name}.pgm"
-    _replace(pgm, f"P5\n# bimloc: perceivable geometry\n{cols} {rows}\n255\n".encode() + img.tobytes())
+    write_atomic(pgm, f"P5\n# bimloc: perceivable geometry\n{cols} {rows}\n255\n".encode() + img.tobytes())
     x0, y0 = grid.origin
     yaml = (
         f"image: {pgm.name}\nmode: trinary\nresolution: {grid.resolution!r}\n"
@@ -94,14 +95,8 @@ def write_nav2(grid: OccupancyGrid, directory: str | Path, name: str) -> Path:
         f"occupied_thresh: {OCCUPIED_THRESH}\nfree_thresh: {FREE_THRESH}\n"
     )
     out = d / f"{name}.yaml"
-    _replace(out, yaml.encode())
+    write_atomic(out, yaml.encode())
     return out
-
-
-def _replace(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_bytes(data)
-    tmp.replace(path)
 
 
 def read_nav2(yaml_path: str | Path) -> OccupancyGrid:

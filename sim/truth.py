@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from bimloc.core import tum
+from bimloc.core.files import write_atomic
 from bimloc.sim import sensor
 from bimloc.sim.bag import FRAMES, TOPICS
 from bimloc.sim.config import to_dict
@@ -85,8 +86,4 @@ def as_built_truth(run: SimRun) -> dict[str, Any]:
 
 
 def write_companion(run: SimRun, path: str | Path, **extra: Any) -> Path:
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.partial")
-    tmp.write_text(json.dumps(describe(run, **extra), indent=2) + "\n")
-    tmp.replace(p)
-    return p
+    return write_atomic(path, json.dumps(describe(run, **extra), indent=2) + "\n")
