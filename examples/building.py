@@ -35,6 +35,11 @@ import numpy as np
 
 SEED = 20260101
 UNIT = 0.001  # file length unit: millimetres
+# Georeferencing (IfcMapConversion): the site origin on the TU/e campus, Eindhoven, in UTM 31N
+# (metres), and the model's x axis 15 degrees anticlockwise from grid east.
+MAP_CRS = "EPSG:32631"
+MAP_ORIGIN = (673022.224, 5702587.141, 17.0)  # Eastings, Northings, OrthogonalHeight (m)
+MAP_X_AXIS_DEG = 15.0
 BUILDING_ORIGIN = (120.0, 45.0, 0.0)  # metres, in the site frame
 BUILDING_ROTATION_DEG = 30.0  # about z, relative to the site
 STOREYS = (("Level 0", 0.0), ("Level 1", 3.5))
@@ -148,7 +153,7 @@ class Builder:
         volume = ifcopenshell.api.unit.add_si_unit(self.f, unit_type="VOLUMEUNIT")
         angle = ifcopenshell.api.unit.add_si_unit(self.f, unit_type="PLANEANGLEUNIT")
         ifcopenshell.api.unit.assign_unit(self.f, units=[length, area, volume, angle])
-        model = ifcopenshell.api.context.add_context(self.f, context_type="Model")
+        self.model = model = ifcopenshell.api.context.add_context(self.f, context_type="Model")
         self.body = ifcopenshell.api.context.add_context(
             self.f, context_type="Model", context_identifier="Body", target_view="MODEL_VIEW", parent=model
         )
@@ -352,10 +357,36 @@ def deterministic_ids(f: ifcopenshell.file, seed: int = SEED) -> None:
         entity.GlobalId = ifcopenshell.guid.compress(uuid.UUID(int=rng.getrandbits(128), version=4).hex)
 
 
+def georeference(b: Builder) -> None:
+    """An IfcMapConversion from the model context to WGS 84 / UTM zone 31N (added last, so the
+    STEP ids of everything else stay as they were)."""
+    metre = b.f.create_entity("IfcSIUnit", UnitType="LENGTHUNIT", Name="METRE")
+    crs = b.f.create_entity(
+        "IfcProjectedCRS",
+        Name=MAP_CRS,
+        Description="WGS 84 / UTM zone 31N",
+        GeodeticDatum="WGS84",
+        MapUnit=metre,
+    )
+    a = math.radians(MAP_X_AXIS_DEG)
+    b.f.create_entity(
+        "IfcMapConversion",
+        SourceCRS=b.model,
+        TargetCRS=crs,
+        Eastings=MAP_ORIGIN[0],
+        Northings=MAP_ORIGIN[1],
+        OrthogonalHeight=MAP_ORIGIN[2],
+        XAxisAbscissa=math.cos(a),
+        XAxisOrdinate=math.sin(a),
+        Scale=UNIT,  # model millimetres -> map metres
+    )
+
+
 def build() -> ifcopenshell.file:
     b = Builder()
     for name, elevation in STOREYS:
         b.storey(name, elevation)
+    georeference(b)
     deterministic_ids(b.f)
     b.f.header.file_name.time_stamp = "2026-01-01T00:00:00"
     b.f.header.file_name.name = "building.ifc"

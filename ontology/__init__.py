@@ -77,6 +77,20 @@ IS_GLASS = BLC + "isGlass"
 IN_STOREY = BLC + "inStorey"  # feature -> storey (bot:Storey, the ifcOWL storey instance)
 IN_SPACE = BLC + "inSpace"
 STOREY_CRS = BLC + "crs"  # storey -> its local CRS IRI
+# Georeferencing (from IfcMapConversion / IFC2X3 ePSet_MapConversion): on a storey's CRS IRI,
+# E = easting + scale (a x - b y), N = northing + scale (b x + a y), H = height + scale z, for
+# (x, y, z) in the storey frame (metres) and (a, b) = (xAxisAbscissa, xAxisOrdinate), a unit vector.
+MAP_TRANSFORM = BLC + "mapTransform"  # storey CRS -> blc:MapTransform
+MAP_TRANSFORM_CLASS = BLC + "MapTransform"  # prov:Entity, prov:wasDerivedFrom the IFC entity
+TARGET_CRS = BLC + "targetCrs"  # MapTransform -> OGC CRS IRI (http://www.opengis.net/def/crs/EPSG/0/N)
+TARGET_CRS_NAME = BLC + "targetCrsName"  # MapTransform -> the IFC's CRS name, e.g. "EPSG:32631"
+MAP_EASTING = BLC + "originEasting"  # xsd:double, map units: the storey origin's easting
+MAP_NORTHING = BLC + "originNorthing"  # xsd:double, map units
+MAP_HEIGHT = BLC + "originHeight"  # xsd:double, map units: the storey origin's orthogonal height
+MAP_X_ABSCISSA = BLC + "xAxisAbscissa"  # xsd:double: the storey x axis in the map (unit vector)
+MAP_X_ORDINATE = BLC + "xAxisOrdinate"  # xsd:double
+MAP_SCALE = BLC + "mapScale"  # xsd:double: map units per storey-frame metre
+MAP_SOURCE = BLC + "mapConversionSource"  # "IfcMapConversion" | "ePSet_MapConversion"
 MIN_FACE_LENGTH = BLC + "minFaceLength"  # storey/model -> xsd:double metres (from door widths)
 SENSOR_TYPE = BLC + "SensorType"
 LIDAR2D = BLC + "lidar2d"  # the 2D LiDAR sensor type (individual of blc:Lidar2D)
@@ -188,6 +202,16 @@ CATALOG_GRAPH = f"{BASE}graph/catalog"  # which models, runs, comparisons exist 
 def storey_crs(model_id: str, storey_step_id: int) -> str:
     """The local engineering CRS of a storey (its ObjectPlacement frame, metres)."""
     return f"{BASE}crs/{slug(model_id)}/storey/{storey_step_id}"
+
+
+def epsg_crs(code: int) -> str:
+    """The OGC IRI of an EPSG CRS, the form GeoSPARQL uses in ``wktLiteral`` prefixes."""
+    return f"http://www.opengis.net/def/crs/EPSG/0/{int(code)}"
+
+
+def map_transform_iri(crs: str) -> str:
+    """The node holding a storey CRS's map transform."""
+    return f"{crs}/map"
 
 
 def wkt(crs: str, geometry_wkt: str) -> str:

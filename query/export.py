@@ -12,11 +12,13 @@ import json
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import pyoxigraph as ox
 import typer
 
 from bimloc import ontology
 from bimloc.core.errors import BimlocError
+from bimloc.query.georef import MapTransform, epsg_code, map_transform
 from bimloc.query.open import opened
 from bimloc.query.store import GraphStore
 
@@ -158,9 +160,49 @@ def jsonld(triples: list[ox.Quad]) -> dict:
     return {"@context": CONTEXT, "@graph": graph}
 
 
-def geojson(store: GraphStore, graphs: list[str]) -> dict[str, dict]:
-    """One GeoJSON FeatureCollection per storey, by storey label (coordinates: the storey's local
-    frame in metres, not WGS84; the CRS IRI is in the ``crs`` member)."""
+WGS84 = "http://www.opengis.net/def/crs/OGC/1.3/CRS84"  # RFC 7946's only CRS (lon, lat)
+
+
+def _projector(mt: MapTransform | None, target: int | None, storey: str):
+    """(storey xy (N, 2) -> output xy (N, 2), the coordinateFrame member) for one storey: WGS84
+    when it is georeferenced, EPSG:``target`` when asked, else the storey frame itself."""
+    if mt is None or mt.epsg is None:
+        if target is not None:
+            why = "has no map conversion" if mt is None else f"names a non-EPSG CRS ({mt.crs_name!r})"
+            raise BimlocError(f"--crs EPSG:{target}: the model of storey {storey} {why}")
+        note = (
+            "the model is not georeferenced (no IfcMapConversion or ePSet_MapConversion)"
+            if mt is None
+            else f"the model's CRS {mt.crs_name!r} is not an EPSG code, so it cannot be projected"
+        )
+        return None, {"kind": "local", "units": "m", "note": f"storey frame coordinates: {note}"}
+    from pyproj import CRS, Transformer
+    from pyproj.exceptions import CRSError
+
+    try:
+        dest = CRS.from_epsg(target) if target is not None else CRS.from_user_input("OGC:CRS84")
+        tr = Transformer.from_crs(CRS.from_epsg(mt.epsg), dest, always_xy=True)
+    except CRSError as exc:
+        raise BimlocError(f"cannot project EPSG:{mt.epsg} to EPSG:{target}: {exc}") from None
+
+    def project(xy: np.ndarray) -> np.ndarray:
+        x, y = tr.transform(*mt.apply(xy).T)
+        return np.column_stack([x, y])
+
+    frame = {
+        "kind": "wgs84" if target is None else "projected",
+        "crs": WGS84 if target is None else ontology.epsg_crs(target),
+        "units": "degree" if target is None else "CRS units",
+        "mapCrs": mt.target_crs,
+    }
+    return project, frame
+
+
+def geojson(store: GraphStore, graphs: list[str], crs: int | None = None) -> dict[str, dict]:
+    """One GeoJSON FeatureCollection per storey, by storey label. Coordinates are WGS84 longitude,
+    latitude (RFC 7946, so no ``crs`` member) when the model is georeferenced, EPSG:``crs`` when
+    given, else the storey's local frame in metres; the ``coordinateFrame`` foreign member says
+    which, and names the storey CRS they came from."""
     import shapely
 
     from bimloc.query.map import storey_features
@@ -171,17 +213,27 @@ def geojson(store: GraphStore, graphs: list[str]) -> dict[str, dict]:
         for r in rows:
             storey = r["storey"].value
             label = r["label"].value if "label" in r else storey.rsplit("/", 1)[-1]
+            storey_crs = r["crs"].value
+            mt = map_transform(store, storey_crs)
+            project, frame = _projector(mt, crs, label)
+            frame["storeyCrs"] = storey_crs
+            if mt is not None:
+                frame["mapTransform"] = ontology.map_transform_iri(storey_crs)
             feats = storey_features(store, storey)
             out[label if label not in out else storey] = {
                 "type": "FeatureCollection",
                 "name": label,
-                "crs": {"type": "name", "properties": {"name": r["crs"].value}},
+                "coordinateFrame": frame,
                 "storey": storey,
                 "features": [
                     {
                         "type": "Feature",
                         "id": f.iri,
-                        "geometry": json.loads(shapely.to_geojson(f.geometry)),
+                        "geometry": json.loads(
+                            shapely.to_geojson(
+                                f.geometry if project is None else shapely.transform(f.geometry, project)
+                            )
+                        ),
                         "properties": {
                             "kind": f.kind,
                             "globalId": f.global_id,
@@ -230,8 +282,23 @@ def nav2(
         return written
 
 
-def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[str, dict]:
-    """The map serialised as ``fmt``; for geojson, FeatureCollections by storey."""
+def parse_crs(text: str | None) -> int | None:
+    """The EPSG code of a ``--crs`` value (``EPSG:25832``), or None."""
+    if text is None:
+        return None
+    code = epsg_code(text)
+    if code is None:
+        raise BimlocError(f"--crs {text!r}: give an EPSG code, e.g. EPSG:25832")
+    return code
+
+
+def export(
+    location: str, fmt: str, model: str | None = None, crs: int | None = None
+) -> bytes | dict[str, dict]:
+    """The map serialised as ``fmt``; for geojson, FeatureCollections by storey (``crs``: an
+    EPSG code to project to instead of WGS84)."""
+    if crs is not None and fmt != "geojson":
+        raise BimlocError(f"--crs applies to --format geojson, not {fmt}")
     if fmt not in FORMATS or fmt == "nav2":
         raise BimlocError(
             f"unknown export format {fmt!r} (choose from {', '.join(FORMATS[:-1])}; nav2: see nav2())"
@@ -239,7 +306,7 @@ def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[st
     with opened(location, read_only=True) as store:
         graphs = map_graphs(store, model)
         if fmt == "geojson":
-            return geojson(store, graphs)
+            return geojson(store, graphs, crs)
         qs = quads(store, graphs)
         if fmt == "nq":
             return ox.serialize(qs, format=ox.RdfFormat.N_QUADS) or b""
@@ -249,7 +316,19 @@ def export(location: str, fmt: str, model: str | None = None) -> bytes | dict[st
         return json.dumps(jsonld(qs), indent=1, ensure_ascii=False).encode()
 
 
+def _frames_note(collections: dict[str, dict]) -> str:
+    kinds = {fc["coordinateFrame"]["kind"] for fc in collections.values()}
+    if kinds == {"wgs84"}:
+        return "WGS84 longitude/latitude (RFC 7946), from the model's map conversion"
+    if kinds == {"projected"}:
+        return f"projected to {next(iter(collections.values()))['coordinateFrame']['crs']}"
+    if kinds == {"local"}:
+        return "local storey-frame metres: the model is not georeferenced (not WGS84)"
+    return "mixed: see each collection's coordinateFrame"
+
+
 def _write_geojson(collections: dict[str, dict], out: Path | None) -> None:
+    typer.echo(f"geojson coordinates: {_frames_note(collections)}", err=True)
     if out is None or out.suffix.lower() in (".geojson", ".json"):
         if len(collections) != 1:
             raise BimlocError(
@@ -284,6 +363,10 @@ def register(app: typer.Typer) -> None:
         ] = None,
         storey: Annotated[str | None, typer.Option(help="nav2: only this storey (name or IRI)")] = None,
         resolution: Annotated[float, typer.Option(help="nav2: cell size, m")] = 0.05,
+        crs: Annotated[
+            str | None,
+            typer.Option("--crs", help="geojson: project to EPSG:N instead of WGS84 (georeferenced models)"),
+        ] = None,
     ) -> None:
         """Write the robot map as JSON-LD (the paper's property graph), Turtle, N-Quads, GeoJSON,
         or Nav2 map_server maps (YAML + PGM per storey, perceivable geometry)."""
@@ -295,7 +378,7 @@ def register(app: typer.Typer) -> None:
                 raise BimlocError("no storey has perceivable walls or columns to rasterise", store)
             typer.echo(f"{output}: {len(maps)} Nav2 maps ({', '.join(m.stem for m in maps)})", err=True)
             return
-        result = export(store, fmt, model)
+        result = export(store, fmt, model, parse_crs(crs))
         if isinstance(result, dict):
             _write_geojson(result, output)
         elif output is None:

@@ -74,7 +74,8 @@ def test_geojson_one_collection_per_storey(stored, tmp_path):
     assert files == ["Level-0.geojson", "Level-1.geojson"]
     fc = json.loads((out / "Level-0.geojson").read_text())
     level0 = result.storeys[0]
-    assert fc["type"] == "FeatureCollection" and fc["crs"]["properties"]["name"] == level0.storey.crs
+    assert fc["type"] == "FeatureCollection" and "crs" not in fc  # RFC 7946 removed it
+    assert fc["coordinateFrame"]["storeyCrs"] == level0.storey.crs
     kinds = [f["properties"]["kind"] for f in fc["features"]]
     assert kinds.count("wall_face") == len(level0.faces)
     assert kinds.count("corner") == len(level0.corners) and kinds.count("column") == len(level0.columns)

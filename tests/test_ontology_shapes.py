@@ -159,9 +159,20 @@ def _bad_min_face_length(g: Graph) -> None:
     g.set((s, URIRef(ontology.MIN_FACE_LENGTH), Literal(0.0)))
 
 
+def _sheared_map_transform(g: Graph) -> None:
+    t = _first(g, ontology.MAP_TRANSFORM_CLASS)
+    g.set((t, URIRef(ontology.MAP_X_ABSCISSA), Literal(2.0)))
+
+
+def _map_transform_of_nothing(g: Graph) -> None:
+    g.remove((None, URIRef(ontology.MAP_TRANSFORM), _first(g, ontology.MAP_TRANSFORM_CLASS)))
+
+
 @pytest.mark.parametrize(
     ("edit", "says"),
     [
+        (_sheared_map_transform, "not a unit vector"),
+        (_map_transform_of_nothing, "blc:mapTransform"),
         (_drop_geometry, "Less than 1 values on"),
         (_foreign_crs, "without the storey's CRS"),
         (_face_as_point, "does not match pattern '^<[^>]+> LINESTRING"),

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 from bimloc.ingest.robotmap.config import MapConfig
 from bimloc.ingest.robotmap.elements import Element, connections, select
-from bimloc.ingest.robotmap.emit import Triples, emit_spaces, emit_storey
+from bimloc.ingest.robotmap.emit import Triples, emit_map_transform, emit_spaces, emit_storey
 from bimloc.ingest.robotmap.frames import make_storey
+from bimloc.ingest.robotmap.georef import map_conversion
 from bimloc.ingest.robotmap.mesh import mesh_products
 from bimloc.ingest.robotmap.openings import door_widths, min_face_lengths
 from bimloc.ingest.robotmap.rules import load_rules
@@ -73,16 +74,19 @@ def build_map(
             )
         )
     t = Triples()
+    georef = map_conversion(ifc_file, model_id, scale)
     for sm in storeys:
         emit_storey(t, sm)
+        if georef is not None:
+            emit_map_transform(t, sm.storey.crs, georef.for_storey(sm.storey))
     mapped = {e.entity.id(): iri for sm in storeys for e, iri in zip(sm.elements, sm.iris, strict=True)}
     n_spaces = emit_spaces(
         t, ifc_file, model_id, mapped, {sm.storey.step_id: sm.storey.iri for sm in storeys}
     )
     data = t.ntriples()
-    return MapResult(
-        data, _summary(storeys, conns, len(t.items), n_spaces, t_mesh, time.perf_counter() - t0), storeys
-    )
+    summary = _summary(storeys, conns, len(t.items), n_spaces, t_mesh, time.perf_counter() - t0)
+    summary["georeferenced"] = None if georef is None else {"crs": georef.crs_name, "source": georef.source}
+    return MapResult(data, summary, storeys)
 
 
 def _summary(

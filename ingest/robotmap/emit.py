@@ -10,6 +10,7 @@ import shapely
 from bimloc import ontology
 from bimloc.ingest.robotmap.frames import element_iri, spatial_parent
 from bimloc.ingest.robotmap.storeymap import StoreyMap
+from bimloc.query.georef import MapTransform
 
 _TYPE = ox.NamedNode(ontology.RDF + "type")
 _LABEL = ox.NamedNode(ontology.RDFS + "label")
@@ -86,6 +87,27 @@ class Triples:
 
     def ntriples(self) -> bytes:
         return ox.serialize(self.items, format=ox.RdfFormat.N_TRIPLES) or b""
+
+
+def emit_map_transform(t: Triples, crs: str, mt: MapTransform) -> None:
+    """The storey CRS's ``blc:MapTransform`` (ARCHITECTURE.md, "Georeferencing")."""
+    node = ontology.map_transform_iri(crs)
+    t.add(crs, ontology.MAP_TRANSFORM, node)
+    t.a(node, ontology.MAP_TRANSFORM_CLASS, ontology.PROV + "Entity")
+    for p, v in (
+        (ontology.MAP_EASTING, mt.origin[0]),
+        (ontology.MAP_NORTHING, mt.origin[1]),
+        (ontology.MAP_HEIGHT, mt.origin[2]),
+        (ontology.MAP_X_ABSCISSA, mt.x_axis[0]),
+        (ontology.MAP_X_ORDINATE, mt.x_axis[1]),
+        (ontology.MAP_SCALE, mt.scale),
+    ):
+        t.double(node, p, v)
+    t.text(node, ontology.TARGET_CRS_NAME, mt.crs_name)
+    if mt.target_crs is not None:
+        t.add(node, ontology.TARGET_CRS, mt.target_crs)
+    t.text(node, ontology.MAP_SOURCE, mt.source)
+    t.add(node, ontology.PROV + "wasDerivedFrom", mt.derived_from)
 
 
 def emit_storey(t: Triples, sm: StoreyMap) -> None:
