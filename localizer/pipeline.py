@@ -17,6 +17,7 @@ import numpy as np
 
 from bimloc.core import se2
 from bimloc.core.bag import Scan, Sensor
+from bimloc.core.raycast import first_hits, first_hits_brute
 from bimloc.localizer.associate import Association, associate
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.covariance import propagate
@@ -25,7 +26,6 @@ from bimloc.localizer.geometry import GeometryCache, MapGeometry, prepare
 from bimloc.localizer.horizon import Horizon, Keyframe, odometry_sigmas
 from bimloc.localizer.lost import Event, LostMonitor, relocalise
 from bimloc.localizer.predict import Prediction, predict
-from bimloc.localizer.rays import first_hits, first_hits_brute
 from bimloc.query.features import MapFeature
 
 MapSource = Callable[[float, float, float], list[MapFeature]]

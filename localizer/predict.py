@@ -14,8 +14,8 @@ import numpy as np
 
 from bimloc.core import se2
 from bimloc.core.bag import Sensor
+from bimloc.core.raycast import first_hits
 from bimloc.localizer.geometry import MapGeometry, prepare
-from bimloc.localizer.rays import first_hits
 from bimloc.query.features import MapFeature
 
 
@@ -55,7 +55,7 @@ def predict(
     wall face is visible where rays hit it first (that gives its visible interval), a corner or
     column vertex where rays hit both faces that meet there close to it (so the scan can show an
     L-shape). Glass neither shows nor hides anything. ``caster`` is the ray caster
-    (:func:`~bimloc.localizer.rays.first_hits`, or the brute-force oracle)."""
+    (:func:`~bimloc.core.raycast.first_hits`, or the brute-force oracle)."""
     geo = features if isinstance(features, MapGeometry) else prepare(features)
     lines, A, B = geo.lines, geo.A, geo.B
     if not lines:

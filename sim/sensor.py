@@ -22,8 +22,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from bimloc.core.raycast import cast_circles, cast_segments
 from bimloc.sim.config import LidarConfig
-from bimloc.sim.raycast import cast_circles, cast_segments
 
 
 def increment(cfg: LidarConfig) -> float:
@@ -104,7 +104,7 @@ def true_ranges(
     # cast an ascending fan, then put it back in laser order (mirrored when upside down)
     order = np.argsort(base)
     a0, step, n = float(base[order[0]]), increment(cfg), len(base)
-    r, cosinc, hit = cast_segments(xy, yaw, segments, a0, step, n, cfg.range_max)
+    r, cosinc, hit = cast_segments(xy, yaw, segments[:, :2], segments[:, 2:], a0, step, n, cfg.range_max)
     if legs.size:
         r_legs = cast_circles(xy, yaw, legs, leg_radius, a0, step, n)
         people = r_legs < r

@@ -7,7 +7,7 @@ import numpy as np
 import shapely
 
 from bimloc.core import se2
-from bimloc.localizer.rays import ray_hits
+from bimloc.core.raycast import ray_hits
 from bimloc.query.features import MapFeature
 
 BEAMS = np.linspace(-np.pi / 2, np.pi / 2, 720)  # the paper's sensor: 180 deg, 720 beams

@@ -10,10 +10,10 @@ import shapely
 from test_localizer_synth import column, corner, wall
 
 from bimloc.core.bag import BagReplay, Sensor
+from bimloc.core.raycast import first_hits, first_hits_brute
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.geometry import GeometryCache, prepare
 from bimloc.localizer.predict import Prediction, predict
-from bimloc.localizer.rays import first_hits, first_hits_brute
 from bimloc.localizer.replay import replay
 from bimloc.query.features import MapFeature
 
