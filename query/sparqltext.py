@@ -1,10 +1,11 @@
-"""Just enough SPARQL lexing to guard and bind queries without a parser.
+"""Just enough SPARQL lexing to report and bind queries without a parser.
 
-pyoxigraph exposes no query algebra to Python, so three jobs are done on tokens (comments,
-strings and IRIs skipped as the SPARQL grammar defines them): refusing ``SERVICE``/``LOAD``,
-turning pyoxigraph's ``error at L:C`` into a message that names line and column, and binding
-terms for a remote endpoint (a ``VALUES`` block at the start of each ``WHERE`` group, with the
-terms serialised by pyoxigraph: never user text).
+pyoxigraph exposes no query algebra to Python, so two jobs are done on tokens (comments,
+strings and IRIs skipped as the SPARQL grammar defines them): turning pyoxigraph's
+``error at L:C`` into a message that names line and column, and binding terms for a remote
+endpoint (a ``VALUES`` block at the start of each ``WHERE`` group, with the terms serialised by
+pyoxigraph: never user text). Refusing ``SERVICE``/``LOAD`` is not a lexer's job: that is
+:mod:`bimloc.query.guard`, on a parse of the text.
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ _TOKEN = re.compile(
     """,
     re.VERBOSE | re.DOTALL,
 )
-_UNICODE_ESCAPE = re.compile(r"\\u([0-9A-Fa-f]{4})|\\U([0-9A-Fa-f]{8})")
 _POSITION = re.compile(r"error at (\d+):(\d+)")
 
 
@@ -47,26 +47,6 @@ def tokens(text: str) -> Iterator[Token]:
         kind = m.lastgroup or "other"
         if kind not in ("ws", "comment"):
             yield Token(kind, m.group(), m.start())
-
-
-def _keywords(text: str) -> set[str]:
-    return {t.text.upper() for t in tokens(text) if t.kind == "word"}
-
-
-def _decoded(text: str) -> str:
-    return _UNICODE_ESCAPE.sub(lambda m: chr(int(m.group(1) or m.group(2), 16)), text)
-
-
-def refuse_remote_access(text: str, allow_load: bool = False, allow_service: bool = False) -> None:
-    """Refuse ``SERVICE`` (the store would fetch any URL: SSRF) and ``LOAD`` (reads URLs and files).
-
-    Checked on the text as written and with ``\\u`` escapes decoded, so either reading of an
-    escape finds the keyword: a false alarm only refuses a query, it never lets one through."""
-    words = _keywords(text) | _keywords(_decoded(text))
-    if "SERVICE" in words and not allow_service:
-        raise BimlocError("SERVICE (federated query) is disabled on this endpoint")
-    if "LOAD" in words and not allow_load:
-        raise BimlocError("LOAD is disabled on this endpoint")
 
 
 def describe_syntax_error(exc: BaseException, text: str) -> str:

@@ -26,7 +26,7 @@ import pyoxigraph as ox
 
 from bimloc import ontology
 from bimloc.core.errors import BimlocError
-from bimloc.query.sparqltext import refuse_remote_access
+from bimloc.query.guard import refuse_remote_access
 from bimloc.query.store import GraphStore, Term
 
 FEATURE_TOGGLE = ontology.BLC + "FeatureToggle"
@@ -52,7 +52,6 @@ class Selection:
         if self.ifc_class:
             parts.append("?feature blc:represents/blc:ifcClass ?ifcClass .")
         if self.where:
-            refuse_remote_access(self.where)
             parts.append(f"{{ {self.where} }}")
         if not parts:
             raise BimlocError("say which features: IRIs, --class or --where")
@@ -153,8 +152,16 @@ def switch(
 def select(store: GraphStore, selection: Selection) -> list[str]:
     """Feature IRIs matching a selection."""
     text = f"{ontology.sparql_prefixes()}SELECT DISTINCT ?feature ?ifcClass WHERE {{\n  ?feature a blc:ObjectFeatureRepresentation .\n  {selection.pattern()}\n}}"
-    rows = store.select(text, selection.bindings())
+    rows = store.select(_checked(text, selection), selection.bindings())
     return sorted({r["feature"].value for r in rows})
+
+
+def _checked(text: str, selection: Selection | None) -> str:
+    """``text`` once the endpoint's guard (on rdflib's parse of this exact text) finds no
+    ``SERVICE`` or ``LOAD`` in it: an operator's ``--where`` pattern is spliced into it."""
+    if selection is not None and selection.where:
+        refuse_remote_access(text, update=False)
+    return text
 
 
 def _apply(
@@ -256,7 +263,7 @@ def list_features(
     perceivable at all (the ontology's rules never made them so)."""
     sel = selection if selection and (selection.iris or selection.ifc_class or selection.where) else None
     text = _LIST.replace("SELECTION", sel.pattern() if sel else "")
-    rows = store.select(text, {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))})
+    rows = store.select(_checked(text, sel), {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))})
     first: dict[str, dict[str, Term]] = {}
     for r in rows:  # a corner represents several elements: one row per feature
         first.setdefault(r["feature"].value, r)

@@ -13,6 +13,7 @@ worker (500). ``BIMLOC_FUZZ_EXAMPLES`` sets the number of texts (default 150).
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterator
 
 import httpx
@@ -184,6 +185,20 @@ def test_no_generated_text_reaches_the_canary(target: tuple[Live, Canary]) -> No
     assert httpx.get(live.sparql, params={"query": "ASK {}"}, timeout=30).status_code == 200
 
 
+def _lexer_guard(text: str) -> None:
+    """The hand-written guard the endpoint once used (the control's subject): refuse a text
+    with the word SERVICE or LOAD among its tokens, as written or with ``\\u`` escapes decoded."""
+    from bimloc.core.errors import BimlocError
+    from bimloc.query.sparqltext import tokens
+
+    def words(t: str) -> set[str]:
+        return {tok.text.upper() for tok in tokens(t) if tok.kind == "word"}
+
+    decoded = re.sub(r"\\u([0-9A-Fa-f]{4})|\\U([0-9A-Fa-f]{8})", lambda m: chr(int(m[1] or m[2], 16)), text)
+    if {"SERVICE", "LOAD"} & (words(text) | words(decoded)):
+        raise BimlocError("refused by the lexer guard")
+
+
 def test_the_generator_finds_what_the_old_lexer_guard_let_through() -> None:
     """Control: the same generator, run against a bare pyoxigraph behind the hand-written
     lexer guard the endpoint used before, produces texts that pass that guard and reach the
@@ -191,7 +206,6 @@ def test_the_generator_finds_what_the_old_lexer_guard_let_through() -> None:
     import pyoxigraph as ox
 
     from bimloc.core.errors import BimlocError
-    from bimloc.query.sparqltext import refuse_remote_access
 
     escaped: list[str] = []
     with canary() as c:
@@ -202,7 +216,7 @@ def test_the_generator_finds_what_the_old_lexer_guard_let_through() -> None:
         def probe(op_text: tuple[str, str]) -> None:
             op, text = op_text
             try:
-                refuse_remote_access(text)
+                _lexer_guard(text)
             except BimlocError:
                 return
             before = len(c.hits)

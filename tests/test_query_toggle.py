@@ -126,3 +126,20 @@ def test_agent_from_environment(monkeypatch: pytest.MonkeyPatch, store: Embedded
     monkeypatch.setenv("BIMLOC_AGENT", "operator-7")
     toggle.switch(store, "disable", toggle.Selection(iris=(F + "w10",)))
     assert toggle.history(store)[0]["agentName"].value == "operator-7"
+
+
+@pytest.mark.parametrize(
+    "where",
+    [
+        "?feature ?p ?o } SERVICE <http://127.0.0.1:9/> { ?x ?y ?z",  # out of its braces
+        "?feature ?p ?o . SERVICE <http://127.0.0.1:9/> { ?feature ?p ?o }",
+        "?feature ?p ?o FILTER(",  # nothing the guard can parse: refused, not run
+    ],
+)
+def test_where_is_guarded_on_the_query_it_becomes(store: EmbeddedStore, where: str) -> None:
+    before = quads(store)
+    with pytest.raises(BimlocError):
+        toggle.switch(store, "disable", toggle.Selection(where=where))
+    with pytest.raises(BimlocError):
+        toggle.list_features(store, selection=toggle.Selection(where=where))
+    assert quads(store) == before
