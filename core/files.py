@@ -1,8 +1,12 @@
-"""Writing a file so that a reader never sees half of it."""
+"""Text files of records: writing one so that a reader never sees half of it, and reading
+its data lines."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
+
+from bimloc.core.errors import BimlocError
 
 
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
@@ -17,3 +21,14 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
         tmp.write_text(data)
     tmp.replace(p)
     return p
+
+
+def data_lines(path: Path, what: str) -> Iterator[tuple[int, str]]:
+    """Each data line of the text file ``path`` (stripped) with its number from 1: blank lines
+    and ``#`` comments are skipped. A missing file is ``BimlocError("<what> not found")``."""
+    if not path.exists():
+        raise BimlocError(f"{what} not found", path)
+    for k, line in enumerate(path.read_text().splitlines(), 1):
+        s = line.strip()
+        if s and not s.startswith("#"):
+            yield k, s

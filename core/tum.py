@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
-from bimloc.core.files import write_atomic
+from bimloc.core.files import data_lines, write_atomic
 
 
 def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray, comment: str = "") -> Path:
@@ -26,13 +26,8 @@ def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray, comment: s
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(times, poses (n, 3)) from a TUM file; comments and blank lines are skipped."""
     p = Path(path)
-    if not p.exists():
-        raise BimlocError("trajectory file not found", p)
     rows = []
-    for k, line in enumerate(p.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for k, s in data_lines(p, "trajectory file"):
         parts = s.replace(",", " ").split()
         try:
             t, x, y, _z, qx, qy, qz, qw = map(float, parts[:8])

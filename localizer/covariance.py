@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
-from bimloc.core.files import write_atomic
+from bimloc.core.files import data_lines, write_atomic
 
 _UPPER = np.triu_indices(3)
 HEADER = "# t cxx cxy cxyaw cyy cyyaw cyawyaw  (storey frame; m^2, m rad, rad^2)\n"
@@ -65,13 +65,8 @@ def write_covariances(path: str | Path, times: np.ndarray, covs: np.ndarray) -> 
 def read_covariances(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(times, covariances (n, 3, 3)) from a file ``write_covariances`` wrote."""
     p = Path(path)
-    if not p.exists():
-        raise BimlocError("covariance file not found", p)
     rows = []
-    for k, line in enumerate(p.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for k, s in data_lines(p, "covariance file"):
         try:
             vals = [float(x) for x in s.split()]
         except ValueError:
