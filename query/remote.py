@@ -23,7 +23,7 @@ from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.commit import lines, update_text
 from bimloc.query.sparqltext import bind_values, query_form
-from bimloc.query.store import Bindings, Row, Stream, Term, rows, staged_swap, wrong_form
+from bimloc.query.store import Bindings, Row, Stream, Term, rows, wrong_form
 
 JSON_RESULTS = "application/sparql-results+json"
 TSV_RESULTS = "text/tab-separated-values"
@@ -47,13 +47,25 @@ class Endpoints:
         return cls(f"{base}/query", f"{base}/update", f"{base}/data")
 
 
-def _copy(staging: str, graph: str) -> str:
-    # Not MOVE or ADD: Fuseki 5.6's GeoSPARQL dataset keeps only some triples when either
-    # lands on a graph that held data before (tests/test_store_contract.py shows it).
-    return (
-        f"DROP SILENT GRAPH <{graph}> ; INSERT {{ GRAPH <{graph}> {{ ?s ?p ?o }} }} "
-        f"WHERE {{ GRAPH <{staging}> {{ ?s ?p ?o }} }} ; DROP SILENT GRAPH <{staging}>"
-    )
+def _as_nt(data: bytes, fmt: ox.RdfFormat) -> str:
+    """A graph's triples as N-Triples in pyoxigraph's spelling (every line is valid inside
+    ``INSERT DATA``, blank nodes included)."""
+    try:
+        triples = ox.parse(data, format=fmt)
+        return (ox.serialize(triples, format=ox.RdfFormat.N_TRIPLES) or b"").decode("utf-8")
+    except SyntaxError as exc:
+        raise BimlocError(f"not valid {fmt.name}: {exc}") from None
+
+
+def replace_text(graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> list[str]:
+    """The update operations that make each graph hold exactly its new triples."""
+    ops = []
+    for g, data in graphs.items():
+        ops.append(f"DROP SILENT GRAPH {ox.NamedNode(g)}")
+        nt = _as_nt(data, fmt)
+        if nt:
+            ops.append(f"INSERT DATA {{ GRAPH {ox.NamedNode(g)} {{\n{nt}}} }}")
+    return ops
 
 
 class RemoteStore:
@@ -159,8 +171,15 @@ class RemoteStore:
             )  # type: ignore[arg-type]
 
     def update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None:
+        """One request (the protocol's "update via POST directly", which has no form-size cap),
+        so one transaction on Fuseki: all its operations are applied or none."""
         text = bind_values(sparql, bindings)
-        self._send("POST", self.endpoints.update, data={"update": text}, headers=self.write_headers)
+        self._send(
+            "POST",
+            self.endpoints.update,
+            content=text.encode("utf-8"),
+            headers={"Content-Type": "application/sparql-update; charset=utf-8", **self.write_headers},
+        )
 
     def _gsp(self, method: str, data: bytes, fmt: ox.RdfFormat, graph: str | None) -> None:
         if self.endpoints.data is None:
@@ -179,19 +198,19 @@ class RemoteStore:
         self._gsp("POST", data, fmt, graph)
 
     def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
-        # As in the embedded store: PUT each graph under a staging name, then swap all of them
-        # in with ONE update request, so readers see the old graphs or the new ones, never a mix.
-        self.update(staged_swap(graphs, lambda s, data: self._gsp("PUT", data, fmt, s), _copy))
+        # ONE update request carrying all the data (not staging graphs: on a dataset with a
+        # union default graph, staged triples would be visible beside the live ones).
+        self.update(" ;\n".join(replace_text(graphs, fmt)))
 
     def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
-        # The endpoint has no bulk path and no recovery hook: the graphs are swapped in at once
-        # and the entry replaced after them, so a subject is listed only once its graphs are in.
-        self.replace_graphs(graphs)
-        # DELETE WHERE takes no VALUES block: the subject goes in as pyoxigraph writes the IRI
-        self.update(
-            f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ {ox.NamedNode(subject)} ?p ?o }} }}"
-        )
-        self.update(update_text({}, {ontology.CATALOG_GRAPH: lines(entry)}))
+        # The endpoint has no recovery hook, so the graphs and the catalog entry go in ONE
+        # update request: Fuseki applies it in one transaction, and a failure anywhere in it
+        # leaves the old model and entry as they were. DELETE WHERE takes no VALUES block: the
+        # subject goes in as pyoxigraph writes the IRI.
+        ops = replace_text(graphs)
+        ops.append(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ {ox.NamedNode(subject)} ?p ?o }} }}")
+        ops.append(update_text({}, {ontology.CATALOG_GRAPH: lines(entry)}))
+        self.update(" ;\n".join(op for op in ops if op))
         return "remote"
 
     def add_quads(self, quads: Iterable[ox.Quad]) -> None:

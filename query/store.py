@@ -145,18 +145,16 @@ def move(staging: str, graph: str) -> str:
     return f"DROP SILENT GRAPH <{graph}> ; MOVE SILENT GRAPH <{staging}> TO GRAPH <{graph}>"
 
 
-def staged_swap(
-    graphs: Mapping[str, bytes], put: Callable[[str, bytes], None], swap: Callable[[str, str], str] = move
-) -> str:
+def staged_swap(graphs: Mapping[str, bytes], put: Callable[[str, bytes], None]) -> str:
     """Put each graph under a fresh staging name (``put(name, data)``) and return the ONE
-    update that swaps them all in (``swap(staging, graph)`` each); a crash before the swap
-    leaves only staging graphs, which a reopened store drops."""
+    update that moves them all in; a crash before the swap leaves only staging graphs, which a
+    reopened store drops."""
     staged = {}
     for g, data in graphs.items():
         s = f"{STAGING}{uuid.uuid4().hex}"
         put(s, data)
         staged[g] = s
-    return " ;\n".join(swap(s, g) for g, s in staged.items())
+    return " ;\n".join(move(s, g) for g, s in staged.items())
 
 
 class EmbeddedStore:

@@ -59,8 +59,8 @@ def local(example_store_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> 
 
 @pytest.fixture(scope="module")
 def remote(fuseki, local: EmbeddedStore) -> RemoteStore:
-    """The ingested building's map and catalog copied into Fuseki with replace_graphs (GSP PUT to
-    staging graphs, then one MOVE update). The 34k-triple ifcOWL graph is left out to keep the
+    """The ingested building's map and catalog copied into Fuseki with replace_graphs (one update
+    request carrying all of them). The 34k-triple ifcOWL graph is left out to keep the
     suite fast: the robot query and toggling read only the map."""
     os.environ.setdefault("BIMLOC_HTTP_TIMEOUT", "600")  # a loaded 2-core machine makes Fuseki slow
     r = RemoteStore(fuseki.url)

@@ -124,3 +124,32 @@ def test_streamed_results_serialise_alike(store: GraphStore, query: str, fmt: st
         assert b"<boolean>true</boolean>" in ser.data
     else:
         assert ser.count == 2 and len(list(ox.parse(ser.data, ox.RdfFormat.N_TRIPLES))) == 2
+
+
+def test_a_remote_commit_is_one_transaction(fuseki, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Graphs and catalog entry go in one update request; when the endpoint fails it anywhere
+    (here: one more operation, run once the new data is in, that fails: ADD from a graph that
+    does not exist), nothing of it stays."""
+    from bimloc.query.remote import RemoteStore
+
+    s = RemoteStore(fuseki.url)
+    label = f"<{SUBJECT}> <{LABEL.value}>"
+    s.commit(SUBJECT, {G1: nt("old1"), G2: nt("old2")}, f'{label} "old" .\n'.encode())
+    sent: list[str] = []
+    send = s.update
+
+    def failing_at_the_end(text: str, bindings=None) -> None:
+        sent.append(text)
+        send(f"{text} ;\nADD <urn:contract:absent> TO <{G1}>", bindings)
+
+    monkeypatch.setattr(s, "update", failing_at_the_end)
+    try:
+        with pytest.raises(BimlocError, match="HTTP"):
+            s.commit(SUBJECT, {G1: nt("new1"), G2: nt("new2")}, f'{label} "new" .\n'.encode())
+        assert len(sent) == 1
+        assert labels(s, G1) == ["old1"] and labels(s, G2) == ["old2"]
+        assert labels(s, ontology.CATALOG_GRAPH) == ["old"]
+    finally:
+        send(f"DROP SILENT GRAPH <{G1}> ; DROP SILENT GRAPH <{G2}>")
+        send(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ <{SUBJECT}> ?p ?o }} }}")
+        s.close()
