@@ -1,9 +1,8 @@
-"""``bimloc live``: a thin wrapper over :class:`bimloc.localizer.ros.live.LiveNode`."""
+"""``bimloc live`` and ``bimloc play``: options parsed here, the work in
+:func:`bimloc.localizer.ros.session.run_live` and :func:`bimloc.localizer.ros.player.play`."""
 
 from __future__ import annotations
 
-import json
-import os
 import signal
 from pathlib import Path
 from typing import Annotated
@@ -29,10 +28,10 @@ def play(
 ) -> None:
     """Play a bag onto ROS 2 over Zenoh in real time (rmw_zenoh's format), e.g. for bimloc live."""
     from bimloc.localizer.ros.player import play as play_bag
+    from bimloc.localizer.ros.session import domain_id as ros_domain
 
-    domain = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     topics = tuple(topic or ("/scan", "/odom", "/tf_static"))
-    seconds = play_bag(bag, list(connect), topics, domain=domain, rate=rate)
+    seconds = play_bag(bag, list(connect), topics, domain=ros_domain(domain_id), rate=rate)
     typer.echo(f"played {', '.join(topics)} of {bag} in {seconds:.1f} s", err=True)
 
 
@@ -90,84 +89,48 @@ def live(
     ] = None,
 ) -> None:
     """Localize live: ROS 2 over Zenoh (rmw_zenoh's format), no ROS installation needed."""
-    from datetime import datetime, timezone
-
-    import numpy as np
-
     from bimloc.core.bag import mount_from_pose
-    from bimloc.core.errors import BimlocError
-    from bimloc.core.tum import write_tum
     from bimloc.localizer.config import load_config
     from bimloc.localizer.ros.live import LiveConfig, LiveNode
     from bimloc.localizer.ros.outputs import Frames
-    from bimloc.localizer.writeback import RunWriter
-    from bimloc.query import map as qmap
-    from bimloc.query.open import open_store
+    from bimloc.localizer.ros.session import domain_id as ros_domain
+    from bimloc.localizer.ros.session import run_live
 
-    try:
-        import zenoh  # noqa: F401
-    except ModuleNotFoundError:
-        raise BimlocError("bimloc live needs eclipse-zenoh: pip install 'bimloc[live]'") from None
-    cfg = load_config(config)
-    domain = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     topics = {
         "scan": scan_topic, "odom": odom_topic, "tf_static": tf_static_topic, "initialpose": initialpose_topic,
         "pose": pose_topic, "path": path_topic, "tf": tf_topic, "map": map_topic,
         "associations": associations_topic, "flagged": flagged_topic,
     }  # fmt: skip
     lc = LiveConfig(
-        domain=domain,
+        domain=ros_domain(domain_id),
         listen=tuple(listen or ("tcp/127.0.0.1:0",)),
         connect=tuple(e for e in (connect if connect is not None else ["tcp/127.0.0.1:7447"]) if e),
         topics=topics,
         frames=Frames(map_frame, odom_frame, base_frame),
         warn_after=warn_after,
     )
-    mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
-    gs = open_store(store)
-    try:
-        storey_iri = qmap.resolve_storey(gs, storey)
-        rid = run_id or f"live-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')}"
-        import dataclasses
 
-        source_iri = f"urn:bimloc:zenoh:{domain}:{scan_topic.strip('/')}"
-        writer = RunWriter(gs, rid, source_iri, storey_iri, dataclasses.asdict(cfg))
-
-        def source(x: float, y: float, r: float):
-            return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
-
-        node = LiveNode(
-            source, qmap.storey_features(gs, storey_iri), qmap.min_face_length(gs, storey_iri), cfg, lc,
-            initial_pose=np.array(initial_pose) if initial_pose else None, mount=mount,
-            on_keyframe_done=writer.keyframe, warn=lambda s: typer.echo(f"bimloc: warning: {s}", err=True),
-        )  # fmt: skip
+    def ready(node: LiveNode) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: node.stop())
-        node.open()
         typer.echo(
-            f"bimloc live: node /{lc.node_name} on domain {domain}, listening on {', '.join(lc.listen)}, "
+            f"bimloc live: node /{lc.node_name} on domain {lc.domain}, listening on {', '.join(lc.listen)}, "
             f"connecting to {', '.join(lc.connect) or 'nothing'}; ready",
             err=True,
         )
-        try:
-            node.spin(idle_exit)
-        finally:
-            node.close()
-        summary = node.stats.summary()
-        writer.finish({**summary, "poses": len(node.poses), "associations": writer.count})
-    finally:
-        gs.close()
-    if trajectory and node.poses:
-        from bimloc.localizer.covariance import covariance_path, write_covariances
 
-        write_tum(trajectory, np.array(node.times), np.array(node.poses))
-        write_covariances(covariance_path(trajectory), np.array(node.times), np.array(node.covariances))
-    if stats:
-        stats.write_text(json.dumps(summary, indent=1))
+    run = run_live(
+        store, storey, load_config(config), lc,
+        initial_pose=initial_pose,
+        mount=mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None,
+        run_id=run_id, trajectory=trajectory, stats=stats, idle_exit=idle_exit, ready=ready,
+        warn=lambda s: typer.echo(f"bimloc: warning: {s}", err=True),
+    )  # fmt: skip
+    summary = run.summary
     latency = (
         f"; scan arrival -> pose published p50 {summary['latency_ms_p50']:.1f} ms, "
         f"p99 {summary['latency_ms_p99']:.1f} ms"
         if summary["scans"]
         else ""
     )
-    typer.echo(f"run {rid}: {summary['scans']} scans, {writer.count} associations{latency}")
+    typer.echo(f"run {run.run_id}: {summary['scans']} scans, {run.associations} associations{latency}")
