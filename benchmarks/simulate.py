@@ -65,11 +65,11 @@ def example_building() -> list | None:
     )
 
 
-def _features(path, storey, ontology, open_ifc, build_map, storey_features, EmbeddedStore) -> list | None:
+def _features(path, storey, ontology, open_ifc, build_map, storey_features, embedded_store) -> list | None:
     if not path.exists():
         return None
     mid = ontology.slug(path.stem)
-    store = EmbeddedStore(None)
+    store = embedded_store(None)
     store.replace_graphs({ontology.map_graph(mid): build_map(open_ifc(path), mid).ntriples})
     if storey is None:  # the storey with the most wall faces
         rows = store.select(ontology.sparql_prefixes() + "SELECT ?s WHERE { ?s a bot:Storey }")

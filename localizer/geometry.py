@@ -60,11 +60,11 @@ def _feature_vertices(f: MapFeature) -> list[Vertex]:
     return []
 
 
-def _legs(A: np.ndarray, B: np.ndarray, j_a: np.ndarray, j_b: np.ndarray) -> list[Leg]:
+def _legs(starts: np.ndarray, ends: np.ndarray, j_a: np.ndarray, j_b: np.ndarray) -> list[Leg]:
     """Lines starting (``j_a``) or ending (``j_b``) at a point; collinear duplicates dropped."""
     out: list[Leg] = []
     for j, start in [*((j, True) for j in j_a), *((j, False) for j in j_b)]:
-        d = (B[j] - A[j]) if start else (A[j] - B[j])
+        d = (ends[j] - starts[j]) if start else (starts[j] - ends[j])
         n = float(np.hypot(*d))
         if all(abs(d @ o[1]) / n < 0.95 for o in out):
             out.append((int(j), d / n, n, start))
@@ -72,7 +72,7 @@ def _legs(A: np.ndarray, B: np.ndarray, j_a: np.ndarray, j_b: np.ndarray) -> lis
 
 
 def _candidates(
-    lines: list[Line], A: np.ndarray, B: np.ndarray, pts: list[Vertex]
+    lines: list[Line], starts: np.ndarray, ends: np.ndarray, pts: list[Vertex]
 ) -> list[tuple[int, list[Leg]]]:
     """(index into ``pts``, its two legs) of the vertices where exactly two non-collinear lines
     of the allowed kind start or end within 2 cm."""
@@ -80,22 +80,23 @@ def _candidates(
         return []
     walls = np.array([f.kind == "wall_face" for f, _, _ in lines], dtype=bool)
     owner = np.array([f.iri for f, _, _ in lines], dtype=object)
-    P = np.array([p for _, p, _, _ in pts])
+    points = np.array([p for _, p, _, _ in pts])
     allowed = np.array([walls if o is None else owner == o for _, _, _, o in pts])  # (m, k)
-    near_a = allowed & (np.hypot(P[:, None, 0] - A[None, :, 0], P[:, None, 1] - A[None, :, 1]) < 0.02)
-    near_b = allowed & (np.hypot(P[:, None, 0] - B[None, :, 0], P[:, None, 1] - B[None, :, 1]) < 0.02)
+    px, py = points[:, None, 0], points[:, None, 1]
+    near_a = allowed & (np.hypot(px - starts[None, :, 0], py - starts[None, :, 1]) < 0.02)
+    near_b = allowed & (np.hypot(px - ends[None, :, 0], py - ends[None, :, 1]) < 0.02)
     out = []
     for i in np.flatnonzero(near_a.any(axis=1) | near_b.any(axis=1)):
-        legs = _legs(A, B, np.flatnonzero(near_a[i]), np.flatnonzero(near_b[i]))
+        legs = _legs(starts, ends, np.flatnonzero(near_a[i]), np.flatnonzero(near_b[i]))
         if len(legs) == 2:
             out.append((int(i), legs))
     return out
 
 
 def _arrays(lines: list[Line]) -> tuple[np.ndarray, np.ndarray]:
-    A = np.array([a for _, a, _ in lines]).reshape(-1, 2)
-    B = np.array([b for _, _, b in lines]).reshape(-1, 2)
-    return A, B
+    starts = np.array([a for _, a, _ in lines]).reshape(-1, 2)
+    ends = np.array([b for _, _, b in lines]).reshape(-1, 2)
+    return starts, ends
 
 
 @dataclass(frozen=True)
@@ -145,16 +146,17 @@ class _Vertices:
         return self.points, self.lines, self.start, self.dirs, self.lengths
 
 
-def _geometry(lines: list[Line], A: np.ndarray, B: np.ndarray, v: _Vertices) -> MapGeometry:
-    return MapGeometry(lines, A, B, v.features, v.keys, v.points, v.lines, v.start, v.dirs, v.lengths)
+def _geometry(lines: list[Line], starts: np.ndarray, ends: np.ndarray, v: _Vertices) -> MapGeometry:
+    return MapGeometry(lines, starts, ends, v.features, v.keys, v.points, v.lines, v.start, v.dirs, v.lengths)
 
 
 def prepare(features: list[MapFeature]) -> MapGeometry:
     """Lines and vertex candidates of one map answer, from scratch."""
     lines = [line for f in features for line in _feature_lines(f)]
-    A, B = _arrays(lines)
+    starts, ends = _arrays(lines)
     pts = [v for f in features for v in _feature_vertices(f)]
-    return _geometry(lines, A, B, _Vertices.of([(pts[i], legs) for i, legs in _candidates(lines, A, B, pts)]))
+    found = [(pts[i], legs) for i, legs in _candidates(lines, starts, ends, pts)]
+    return _geometry(lines, starts, ends, _Vertices.of(found))
 
 
 @dataclass
@@ -197,14 +199,14 @@ class GeometryCache:
         self._add(features)
         sel = np.concatenate([self._line_ids[f.iri] for f in features] + [np.zeros(0, dtype=int)])
         lines = [self._lines[i] for i in sel]
-        A, B = self._A[sel], self._B[sel]
+        starts, ends = self._A[sel], self._B[sel]
         local = np.full(len(self._lines), -1)
         local[sel] = np.arange(len(sel))
         todo = [v for f in features for v in self._vertices[f.iri] if v[2] not in self._examined]
         inner = [bool(np.hypot(*(v[1] - centre)) < radius - 0.05) for v in todo]
         extra: list[tuple[Vertex, list[Leg]]] = []  # near the answer's edge: for this answer only
         grown = False
-        for i, legs in _candidates(lines, A, B, todo):
+        for i, legs in _candidates(lines, starts, ends, todo):
             if inner[i]:
                 self._found.append((todo[i], [(int(sel[j]), d, n, s) for j, d, n, s in legs]))
                 grown = True
@@ -218,4 +220,4 @@ class GeometryCache:
         here[[self._slot[f.iri] for f in features]] = True
         found = self._found_arrays
         take = np.flatnonzero(here[self._found_slot] & (local[found.lines] >= 0).all(axis=1))
-        return _geometry(lines, A, B, found.take(take, local) + _Vertices.of(extra))
+        return _geometry(lines, starts, ends, found.take(take, local) + _Vertices.of(extra))

@@ -88,14 +88,14 @@ class ScanPoints:
         return ScanPoints(_thin(self.hits, n), _thin(self.through, n))
 
 
-def _thin(P: np.ndarray, n: int) -> np.ndarray:
-    return P if len(P) <= n else P[np.linspace(0, len(P) - 1, n).astype(int)]
+def _thin(points: np.ndarray, n: int) -> np.ndarray:
+    return points if len(points) <= n else points[np.linspace(0, len(points) - 1, n).astype(int)]
 
 
-def _one_per_cell(P: np.ndarray, res: float) -> np.ndarray:
-    key = np.floor(P / res).astype(np.int64)
+def _one_per_cell(points: np.ndarray, res: float) -> np.ndarray:
+    key = np.floor(points / res).astype(np.int64)
     _, first = np.unique(key[:, 0] * 1_000_003 + key[:, 1], return_index=True)
-    return P[np.sort(first)]
+    return points[np.sort(first)]
 
 
 def first_points(scans: list[Scan], sensor: Sensor, cfg: GlobalConfig) -> ScanPoints:
@@ -135,13 +135,14 @@ def _pyramid(lik: np.ndarray, levels: int, op=np.maximum) -> list[np.ndarray]:
     return out
 
 
-def _gather(grid: np.ndarray, ix: np.ndarray, iy: np.ndarray, it: np.ndarray, PX, PY) -> np.ndarray:
-    """Summed field at each node's (position + rotated points); points off the grid score 0."""
-    X = ix[:, None] + PX[it]
-    Y = iy[:, None] + PY[it]
-    H, W = grid.shape
-    ok = (X >= 0) & (Y >= 0) & (W > X) & (H > Y)
-    return np.where(ok, grid[np.clip(Y, 0, H - 1), np.clip(X, 0, W - 1)], 0.0).sum(axis=1)
+def _gather(grid: np.ndarray, ix: np.ndarray, iy: np.ndarray, it: np.ndarray, off_x, off_y) -> np.ndarray:
+    """Summed field at each node's position plus its rotated points' cell offsets (``off_x``,
+    ``off_y``, per heading); points off the grid score 0."""
+    cx = ix[:, None] + off_x[it]
+    cy = iy[:, None] + off_y[it]
+    rows, cols = grid.shape
+    ok = (cx >= 0) & (cy >= 0) & (cols > cx) & (rows > cy)
+    return np.where(ok, grid[np.clip(cy, 0, rows - 1), np.clip(cx, 0, cols - 1)], 0.0).sum(axis=1)
 
 
 @dataclass(frozen=True)
@@ -158,20 +159,20 @@ class _Rotated:
         return cls(*_rotated(pts.hits, yaws, res), *_rotated(pts.through, yaws, res))
 
 
-def _score(hi: np.ndarray, lo: np.ndarray, ix, iy, it, R: _Rotated, weight: float) -> np.ndarray:
+def _score(hi: np.ndarray, lo: np.ndarray, ix, iy, it, rot: _Rotated, weight: float) -> np.ndarray:
     """Hits on ``hi`` minus ``weight`` x the points passed through on ``lo``: at one level of the
     pyramids (max for hits, min for the penalty) this bounds every position of the block."""
-    return _gather(hi, ix, iy, it, R.hx, R.hy) - weight * _gather(lo, ix, iy, it, R.tx, R.ty)
+    return _gather(hi, ix, iy, it, rot.hx, rot.hy) - weight * _gather(lo, ix, iy, it, rot.tx, rot.ty)
 
 
 def _bilinear(lik: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
     x0, y0 = np.floor(fx).astype(int), np.floor(fy).astype(int)
     ax, ay = fx - x0, fy - y0
-    H, W = lik.shape
+    rows, cols = lik.shape
 
     def at(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-        ok = (x >= 0) & (y >= 0) & (x < W) & (y < H)
-        return np.where(ok, lik[np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)], 0.0)
+        ok = (x >= 0) & (y >= 0) & (x < cols) & (y < rows)
+        return np.where(ok, lik[np.clip(y, 0, rows - 1), np.clip(x, 0, cols - 1)], 0.0)
 
     return (
         at(y0, x0) * (1 - ax) * (1 - ay)
@@ -181,11 +182,11 @@ def _bilinear(lik: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
     )
 
 
-def _field_at(f: Field, P: np.ndarray, cand: np.ndarray) -> np.ndarray:
-    """Summed bilinear field at the points ``P`` (base frame) seen from each pose of ``cand``."""
+def _field_at(f: Field, points: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """Summed bilinear field at ``points`` (base frame) seen from each pose of ``cand``."""
     c, s = np.cos(cand[:, 2])[:, None], np.sin(cand[:, 2])[:, None]
-    wx = cand[:, 0:1] + c * P[:, 0] - s * P[:, 1]
-    wy = cand[:, 1:2] + s * P[:, 0] + c * P[:, 1]
+    wx = cand[:, 0:1] + c * points[:, 0] - s * points[:, 1]
+    wy = cand[:, 1:2] + s * points[:, 0] + c * points[:, 1]
     return _bilinear(f.likelihood, (wx - f.x0) / f.res, (wy - f.y0) / f.res).sum(axis=1)
 
 
@@ -206,46 +207,46 @@ def _refine(
     return best, best_s / len(pts.hits)
 
 
-def _rotated(P: np.ndarray, yaws: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
+def _rotated(points: np.ndarray, yaws: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
     """Points rotated to every heading, in whole cells: (yaws, points) x and y offsets."""
     c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
     return (
-        np.rint((c * P[:, 0] - s * P[:, 1]) / res).astype(np.int32),
-        np.rint((s * P[:, 0] + c * P[:, 1]) / res).astype(np.int32),
+        np.rint((c * points[:, 0] - s * points[:, 1]) / res).astype(np.int32),
+        np.rint((s * points[:, 0] + c * points[:, 1]) / res).astype(np.int32),
     )
 
 
 def _branch_and_bound(f: Field, pts: ScanPoints, yaws: np.ndarray, cfg: GlobalConfig):
     """Every leaf (cell position, heading index) whose score may reach ``margin`` of the best
     (at most ``max_nodes`` per level: the best ones), with those scores."""
-    R = _Rotated.of(pts, yaws, f.res)
-    H, w = cfg.levels, cfg.through_weight
-    hi, lo = _pyramid(f.likelihood, H), _pyramid(f.likelihood, H, np.minimum)
-    frees = _pyramid(f.free.astype(np.float32), H)
-    B = 2**H
-    ry, rx = np.nonzero(frees[H][::B, ::B] > 0)
-    ix, iy = np.repeat(rx * B, len(yaws)), np.repeat(ry * B, len(yaws))
+    rot = _Rotated.of(pts, yaws, f.res)
+    top, w = cfg.levels, cfg.through_weight
+    hi, lo = _pyramid(f.likelihood, top), _pyramid(f.likelihood, top, np.minimum)
+    frees = _pyramid(f.free.astype(np.float32), top)
+    block = 2**top
+    ry, rx = np.nonzero(frees[top][::block, ::block] > 0)
+    ix, iy = np.repeat(rx * block, len(yaws)), np.repeat(ry * block, len(yaws))
     it = np.tile(np.arange(len(yaws)), len(ry))
-    bound = _score(hi[H], lo[H], ix, iy, it, R, w)
+    bound = _score(hi[top], lo[top], ix, iy, it, rot, w)
     # greedy descents from the best roots give real scores: the threshold that prunes the rest
     threshold = -np.inf
     for j in np.argsort(bound)[::-1][: cfg.greedy_starts]:
         bx, by, bt = ix[j : j + 1], iy[j : j + 1], it[j : j + 1]
-        for h in range(H - 1, -1, -1):
+        for h in range(top - 1, -1, -1):
             bx, by, bt = _children(bx, by, bt, 2**h, frees[h])
             if not len(bx):
                 break
-            sc = _score(hi[h], lo[h], bx, by, bt, R, w)
+            sc = _score(hi[h], lo[h], bx, by, bt, rot, w)
             k = int(np.argmax(sc))
             bx, by, bt = bx[k : k + 1], by[k : k + 1], bt[k : k + 1]
         else:
             threshold = max(threshold, float(sc[k]) * cfg.margin)
-    for h in range(H - 1, -1, -1):
+    for h in range(top - 1, -1, -1):
         keep = bound >= threshold
         if keep.sum() > cfg.max_nodes:  # too many near-equal blocks: keep the best
             keep &= bound >= np.partition(bound, -cfg.max_nodes)[-cfg.max_nodes]
         ix, iy, it = _children(ix[keep], iy[keep], it[keep], 2**h, frees[h])
-        bound = _score(hi[h], lo[h], ix, iy, it, R, w)
+        bound = _score(hi[h], lo[h], ix, iy, it, rot, w)
     if len(bound):
         threshold = max(threshold, float(bound.max()) * cfg.margin)
     keep = bound >= threshold

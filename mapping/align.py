@@ -46,15 +46,15 @@ def model_segments(features: list[MapFeature]) -> np.ndarray:
 def sample_segments(segs: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points every ``step`` along segments, with the unit normal and the segment index of each."""
     d = segs[:, 2:] - segs[:, :2]
-    L = np.hypot(d[:, 0], d[:, 1])
-    ok = L > 1e-9
-    segs, d, L = segs[ok], d[ok], L[ok]
-    n = np.maximum(np.ceil(L / step).astype(int), 1) + 1
+    lengths = np.hypot(d[:, 0], d[:, 1])
+    ok = lengths > 1e-9
+    segs, d, lengths = segs[ok], d[ok], lengths[ok]
+    n = np.maximum(np.ceil(lengths / step).astype(int), 1) + 1
     idx = np.repeat(np.arange(len(segs)), n)
     first = np.repeat(np.cumsum(n) - n, n)
     t = (np.arange(len(idx)) - first) / (n[idx] - 1)
     pts = segs[idx, :2] + d[idx] * t[:, None]
-    u = d / L[:, None]
+    u = d / lengths[:, None]
     nrm = np.stack([-u[:, 1], u[:, 0]], 1)[idx]
     return pts, nrm, np.flatnonzero(ok)[idx]
 

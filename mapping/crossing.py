@@ -81,9 +81,9 @@ def crossings(a: np.ndarray, b: np.ndarray, index: BeamIndex, band: float, max_i
     kind. ``band``: a return closer than this behind the surface is the surface (m);
     ``max_incidence``: beams farther than this from the surface normal are grazing (rad)."""
     d = b - a
-    L = float(np.hypot(*d))
-    u = d / max(L, 1e-12)
-    idx = index.near((a + b) / 2, L / 2 + index.reach)
+    seg_len = float(np.hypot(*d))
+    u = d / max(seg_len, 1e-12)
+    idx = index.near((a + b) / 2, seg_len / 2 + index.reach)
     bm = index.beams
     o, v, length = bm.origin[idx], bm.direction[idx], bm.length[idx]
     w = a - o
@@ -91,7 +91,7 @@ def crossings(a: np.ndarray, b: np.ndarray, index: BeamIndex, band: float, max_i
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (w[:, 0] * u[1] - w[:, 1] * u[0]) / den  # along the beam
         s = (w[:, 0] * v[:, 1] - w[:, 1] * v[:, 0]) / den  # along the surface
-    ok = (np.abs(den) > 1e-9) & (t > 0) & (t < length) & (s >= 0) & (s <= L)
+    ok = (np.abs(den) > 1e-9) & (t > 0) & (t < length) & (s >= 0) & (s <= seg_len)
     idx, t, s, cosinc = idx[ok], t[ok], s[ok], np.abs(den[ok])  # |v x u| = |v . n|
     behind = (bm.length[idx] - t) * cosinc
     kind = np.full(len(idx), THROUGH)

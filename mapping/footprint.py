@@ -20,22 +20,22 @@ def _outline(poly: shapely.Geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray
     """Edge starts, unit directions, lengths and outward normals of a CCW outline."""
     ring = shapely.get_coordinates(shapely.geometry.polygon.orient(poly, 1.0).exterior)
     d = np.diff(ring, axis=0)
-    L = np.hypot(d[:, 0], d[:, 1])
-    ok = L > 1e-9
-    a, d, L = ring[:-1][ok], d[ok], L[ok]
-    u = d / L[:, None]
-    return a, u, L, np.stack([u[:, 1], -u[:, 0]], 1)
+    lengths = np.hypot(d[:, 0], d[:, 1])
+    ok = lengths > 1e-9
+    a, d, lengths = ring[:-1][ok], d[ok], lengths[ok]
+    u = d / lengths[:, None]
+    return a, u, lengths, np.stack([u[:, 1], -u[:, 0]], 1)
 
 
 def _nearest(
-    q: np.ndarray, a: np.ndarray, u: np.ndarray, L: np.ndarray
+    q: np.ndarray, a: np.ndarray, u: np.ndarray, lengths: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per point: arc-length position of its nearest outline point, that point, its edge."""
-    t = np.clip(((q[:, None, :] - a[None]) * u[None]).sum(-1), 0.0, L[None])
+    t = np.clip(((q[:, None, :] - a[None]) * u[None]).sum(-1), 0.0, lengths[None])
     foot = a[None] + u[None] * t[..., None]
     k = np.argmin(np.hypot(*(q[:, None, :] - foot).transpose(2, 0, 1)), 1)
     r = np.arange(len(q))
-    return np.concatenate([[0.0], np.cumsum(L)])[k] + t[r, k], foot[r, k], k
+    return np.concatenate([[0.0], np.cumsum(lengths)])[k] + t[r, k], foot[r, k], k
 
 
 def _crossing(poly: shapely.Geometry, b: Beams, res: float) -> np.ndarray:
@@ -45,17 +45,17 @@ def _crossing(poly: shapely.Geometry, b: Beams, res: float) -> np.ndarray:
     if inner.is_empty:
         inner = poly.centroid.buffer(res / 2)
     c = np.array(inner.centroid.coords[0])
-    R = float(np.hypot(*(shapely.get_coordinates(inner) - c).T).max())
+    radius = float(np.hypot(*(shapely.get_coordinates(inner) - c).T).max())
     tc = ((c - b.origin) * b.direction).sum(1)
     perp = np.hypot(*(b.origin + b.direction * tc[:, None] - c).T)
-    cand = np.flatnonzero((perp < R) & (tc > 0) & (tc - R < b.length) & b.returned)  # no return: no evidence
+    cand = np.flatnonzero((perp < radius) & (tc > 0) & (tc - radius < b.length) & b.returned)  # no return: no evidence
     if not len(cand):
         return np.zeros((0, 2))
     o, e = b.origin[cand], b.endpoints[cand]
     through = shapely.intersects(shapely.linestrings(np.stack([o, e], 1)), inner)
     through &= ~shapely.contains_xy(poly, e[:, 0], e[:, 1]) & ~shapely.contains_xy(poly, o[:, 0], o[:, 1])
     cand = cand[through]
-    back = np.sqrt(np.maximum(R**2 - perp[cand] ** 2, 0.0))
+    back = np.sqrt(np.maximum(radius**2 - perp[cand] ** 2, 0.0))
     return b.origin[cand] + b.direction[cand] * (tc[cand] - back)[:, None]
 
 
@@ -64,14 +64,14 @@ def _evidence(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hit bins, per-bin median signed distance and per-bin outward normal of the returns that
     came from outside the footprint moved by ``v``; bins are placed round the moved outline."""
-    a, u, L, out = _outline(poly)
-    s, foot, k = _nearest(q, a + v, u, L)
+    a, u, lengths, out = _outline(poly)
+    s, foot, k = _nearest(q, a + v, u, lengths)
     gap = np.hypot(*(q - foot).T)
     sign = np.where(shapely.contains_xy(poly, *(q - v).T), -1.0, 1.0)
     nrm = np.where(gap[:, None] > 1e-6, sign[:, None] * (q - foot) / np.maximum(gap, 1e-12)[:, None], out[k])
     near = (gap <= cfg.band) & ((qd * nrm).sum(1) < 0)  # came from the side it faces
     e, k = sign[near] * gap[near], k[near]
-    bins = np.minimum((s[near] / L.sum() * nb).astype(int), nb - 1)
+    bins = np.minimum((s[near] / lengths.sum() * nb).astype(int), nb - 1)
     count = np.bincount(bins, minlength=nb)
     groups = np.split(np.argsort(bins, kind="stable"), np.cumsum(count)[:-1])
     med = np.array([np.median(e[g]) for g in groups if len(g)])
@@ -87,9 +87,9 @@ def _translation(
     round column is not linear in the first residuals); and the share of bins agreeing."""
     _, med, bn = _evidence(q, qd, poly, np.zeros(2), nb, cfg)
     g = np.arange(-cfg.band, cfg.band + 1e-9, cfg.agree)
-    V = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
-    votes = (np.abs(med[None] - V @ bn.T) <= cfg.agree).sum(1)
-    top = V[votes == votes.max()]
+    shifts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    votes = (np.abs(med[None] - shifts @ bn.T) <= cfg.agree).sum(1)
+    top = shifts[votes == votes.max()]
     v = top[np.argmin(np.hypot(*top.T))]
     for gate in (0.15, 0.08, cfg.agree, cfg.agree, cfg.agree):
         _, med, bn = _evidence(q, qd, poly, v, nb, cfg)
@@ -112,17 +112,17 @@ def judge_footprint(
 ) -> SurfaceResult:
     """One :class:`SurfaceResult` for the whole footprint; ``offset`` along ``normal`` is its
     translation (so the element's least-squares over ``normal`` gives the translation back)."""
-    a, u, L, _ = _outline(poly)
-    per = float(L.sum())
+    a, u, lengths, _ = _outline(poly)
+    per = float(lengths.sum())
     nb = max(int(per / cfg.step), 1)
     c = np.array(poly.centroid.coords[0])
-    R = float(np.hypot(*(a - c).T).max())
-    idx = tree.query_ball_point(c, r=R + cfg.band) if len(pts) else []
+    radius = float(np.hypot(*(a - c).T).max())
+    idx = tree.query_ball_point(c, r=radius + cfg.band) if len(pts) else []
     q = pts[idx] if len(idx) else np.zeros((0, 2))
     qd = dirs[idx] if len(idx) else np.zeros((0, 2))
     hit, _, _ = _evidence(q, qd, poly, np.zeros(2), nb, cfg)
     entry = _crossing(poly, beams, res)
-    cbins = np.minimum((_nearest(entry, a, u, L)[0] / per * nb).astype(int), nb - 1)
+    cbins = np.minimum((_nearest(entry, a, u, lengths)[0] / per * nb).astype(int), nb - 1)
     crossed = (np.bincount(cbins, minlength=nb) >= cfg.min_passes) & ~hit
     observed = hit | crossed
     r = SurfaceResult(

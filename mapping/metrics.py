@@ -13,8 +13,8 @@ from bimloc.mapping.scans import ScanSequence
 def trajectory_error(est: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     """ATE with the estimate put into truth's frame by the first pose (no fit that could hide
     drift), plus the mean error of consecutive relative motions (m, deg)."""
-    T = se2.compose(truth[0], se2.inverse(est[0]))
-    e = se2.compose(np.broadcast_to(T, est.shape), est)
+    align = se2.compose(truth[0], se2.inverse(est[0]))
+    e = se2.compose(np.broadcast_to(align, est.shape), est)
     d = np.hypot(*(e[:, :2] - truth[:, :2]).T)
     rel = relation_error(est, truth, consecutive_pairs(len(est)))
     return {"ate_rmse_m": float(np.sqrt(np.mean(d**2))), "ate_max_m": float(d.max()), **rel}

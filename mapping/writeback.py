@@ -37,30 +37,30 @@ def comparison_quads(
     g = ox.NamedNode(ontology.comparison_graph(comparison_id))
     act = ox.NamedNode(f"{ontology.BASE}compare/{ontology.slug(comparison_id)}")
     a = ox.NamedNode(ontology.RDF + "type")
-    N = ox.NamedNode
+    node = ox.NamedNode
     q: list[ox.Quad] = []
 
     def add(s: ox.NamedNode, p: str, o) -> None:
-        q.append(ox.Quad(s, N(p), o, g))
+        q.append(ox.Quad(s, node(p), o, g))
 
-    bag_iri = N(Path(bag).resolve().as_uri())
+    bag_iri = node(Path(bag).resolve().as_uri())
     for t in (ontology.COMPARISON, ontology.PROV + "Activity"):
-        add(act, ontology.RDF + "type", N(t))
+        add(act, ontology.RDF + "type", node(t))
     add(act, ontology.PROV + "used", bag_iri)
-    add(act, ontology.PROV + "used", N(storey_iri))
+    add(act, ontology.PROV + "used", node(storey_iri))
     add(act, ontology.PROV + "startedAtTime", started)
-    q.append(ox.Quad(bag_iri, a, N(ontology.PROV + "Entity"), g))
+    q.append(ox.Quad(bag_iri, a, node(ontology.PROV + "Entity"), g))
     for e in cmp.elements:
-        dev = N(f"{act.value}/deviation/{ontology.slug(e.global_id)}")
-        add(dev, ontology.RDF + "type", N(ontology.ELEMENT_DEVIATION))
-        add(dev, ontology.RDF + "type", N(ontology.PROV + "Entity"))
+        dev = node(f"{act.value}/deviation/{ontology.slug(e.global_id)}")
+        add(dev, ontology.RDF + "type", node(ontology.ELEMENT_DEVIATION))
+        add(dev, ontology.RDF + "type", node(ontology.PROV + "Entity"))
         add(dev, ontology.PROV + "wasGeneratedBy", act)
-        add(dev, ontology.DEVIATION_OF, N(e.element))
+        add(dev, ontology.DEVIATION_OF, node(e.element))
         add(dev, ontology.GLOBAL_ID, ox.Literal(e.global_id))
-        add(dev, ontology.STATUS, N(ontology.STATUSES[e.status]))
+        add(dev, ontology.STATUS, node(ontology.STATUSES[e.status]))
         add(dev, ontology.COVERAGE, _d(e.coverage))
         for iri, _ in e.features:
-            add(dev, ontology.ABOUT_FEATURE, N(iri))
+            add(dev, ontology.ABOUT_FEATURE, node(iri))
         if e.status == "displaced":
             add(dev, ontology.OFFSET_X, _d(e.offset[0]))
             add(dev, ontology.OFFSET_Y, _d(e.offset[1]))
@@ -68,18 +68,18 @@ def comparison_quads(
             add(dev, ontology.ANGLE, _d(e.angle))
         if e.status == "absent":
             for iri, _ in e.features:
-                add(act, ontology.PROPOSED_DISABLE, N(iri))
+                add(act, ontology.PROPOSED_DISABLE, node(iri))
     for k, geom in enumerate(cmp.unmodelled):
-        dev = N(f"{act.value}/unmodelled/{k}")
-        geo = N(f"{dev.value}/geom")
+        dev = node(f"{act.value}/unmodelled/{k}")
+        geo = node(f"{dev.value}/geom")
         for t in (ontology.ELEMENT_DEVIATION, ontology.PROV + "Entity", ontology.GEO + "Feature"):
-            add(dev, ontology.RDF + "type", N(t))
+            add(dev, ontology.RDF + "type", node(t))
         add(dev, ontology.PROV + "wasGeneratedBy", act)
-        add(dev, ontology.STATUS, N(ontology.UNMODELLED))
+        add(dev, ontology.STATUS, node(ontology.UNMODELLED))
         add(dev, ontology.HAS_GEOMETRY, geo)
-        add(geo, ontology.RDF + "type", N(ontology.GEO + "Geometry"))
+        add(geo, ontology.RDF + "type", node(ontology.GEO + "Geometry"))
         text = ontology.wkt(crs, geom.wkt) if crs else geom.wkt
-        add(geo, ontology.AS_WKT, ox.Literal(text, datatype=N(ontology.WKT_LITERAL)))
+        add(geo, ontology.AS_WKT, ox.Literal(text, datatype=node(ontology.WKT_LITERAL)))
     return q
 
 
@@ -99,13 +99,13 @@ def write_comparison(
     store.add_quads(comparison_quads(cmp, comparison_id, bag, storey_iri, crs, started))
     act = ox.NamedNode(f"{ontology.BASE}compare/{ontology.slug(comparison_id)}")
     cat = ox.NamedNode(ontology.CATALOG_GRAPH)
-    N = ox.NamedNode
+    node = ox.NamedNode
     store.add_quads(
         [
-            ox.Quad(act, N(ontology.RDF + "type"), N(ontology.COMPARISON), cat),
-            ox.Quad(act, N(ontology.GRAPH), N(graph), cat),
-            ox.Quad(act, N(ontology.PROV + "endedAtTime"), now(), cat),
-            ox.Quad(act, N(ontology.COMPLETE), ox.Literal(True), cat),
+            ox.Quad(act, node(ontology.RDF + "type"), node(ontology.COMPARISON), cat),
+            ox.Quad(act, node(ontology.GRAPH), node(graph), cat),
+            ox.Quad(act, node(ontology.PROV + "endedAtTime"), now(), cat),
+            ox.Quad(act, node(ontology.COMPLETE), ox.Literal(True), cat),
         ]
     )
     return act.value

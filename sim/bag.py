@@ -39,16 +39,16 @@ class _Msgs(Messages):
     def odometry(
         self, t_ns: int, frame: str, pose: np.ndarray, twist: np.ndarray, cov: np.ndarray, stream: str
     ) -> Any:
-        T = self.T
-        vec = T["geometry_msgs/msg/Vector3"]
-        return T["nav_msgs/msg/Odometry"](
+        types = self.T
+        vec = types["geometry_msgs/msg/Vector3"]
+        return types["nav_msgs/msg/Odometry"](
             header=self.header(t_ns, frame, stream),
             child_frame_id=FRAMES["base"],
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](
+            pose=types["geometry_msgs/msg/PoseWithCovariance"](
                 pose=self.pose(float(pose[0]), float(pose[1]), 0.0, yaw_quat(float(pose[2]))), covariance=cov
             ),
-            twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=T["geometry_msgs/msg/Twist"](
+            twist=types["geometry_msgs/msg/TwistWithCovariance"](
+                twist=types["geometry_msgs/msg/Twist"](
                     linear=vec(x=float(twist[0]), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=float(twist[1]))
                 ),
                 covariance=cov,

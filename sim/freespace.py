@@ -59,9 +59,9 @@ def free_grid(region: Polygon, res: float) -> FreeGrid:
     w, h = int(np.ceil((x1 - x0) / res)) + 1, int(np.ceil((y1 - y0) / res)) + 1
     xs = x0 + (np.arange(w) + 0.5) * res
     ys = y0 + (np.arange(h) + 0.5) * res
-    X, Y = np.meshgrid(xs, ys)
+    gx, gy = np.meshgrid(xs, ys)
     shapely.prepare(region)
-    inside = shapely.contains_xy(region, X, Y)
+    inside = shapely.contains_xy(region, gx, gy)
     if not inside.any():
         raise BimlocError(f"trajectory: the free space has no {res} m cell to plan a route on")
     # padded: the bounding box's edge is the region's edge too

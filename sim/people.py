@@ -126,26 +126,26 @@ def clear_of(times: np.ndarray, robot_xy: np.ndarray, min_gap: float) -> Callabl
     return clears
 
 
-def _walked(p: dict[str, Any], L: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _walked(p: dict[str, Any], length: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Arc length along the route and walking direction (+1 / -1) at ``times``."""
     u = p["start_s"] + p["direction"] * p["speed"] * times
     if not p.get("back_and_forth"):
-        return np.mod(u, L), np.full(len(times), float(p["direction"]))
-    u = np.mod(u, 2 * L)
-    return np.where(u < L, u, 2 * L - u), np.where(u < L, 1.0, -1.0)
+        return np.mod(u, length), np.full(len(times), float(p["direction"]))
+    u = np.mod(u, 2 * length)
+    return np.where(u < length, u, 2 * length - u), np.where(u < length, 1.0, -1.0)
 
 
 def legs(lanes: list[LineString], people: list[dict[str, Any]], times: np.ndarray) -> np.ndarray:
     """Leg centres ``(len(times), 2 * len(people), 2)`` at each time."""
     out = np.zeros((len(times), 2 * len(people), 2))
     for j, (path, p) in enumerate(zip(lanes, people, strict=True)):
-        L = path.length
-        s, way = _walked(p, L, times)
+        length = path.length
+        s, way = _walked(p, length, times)
         here = shapely.get_coordinates(shapely.line_interpolate_point(path, s))
         if path.is_ring:
-            back, ahead = s, np.mod(s + 0.1, L)
+            back, ahead = s, np.mod(s + 0.1, length)
         else:
-            back, ahead = np.clip(s - 0.1, 0.0, L), np.clip(s + 0.1, 0.0, L)
+            back, ahead = np.clip(s - 0.1, 0.0, length), np.clip(s + 0.1, 0.0, length)
         t = shapely.get_coordinates(shapely.line_interpolate_point(path, ahead)) - shapely.get_coordinates(
             shapely.line_interpolate_point(path, back)
         )

@@ -113,8 +113,8 @@ def turn_table(dyaw: float, cfg: TrajectoryConfig) -> tuple[np.ndarray, np.ndarr
     t_acc = min(w / a, np.sqrt(ang / a))
     w_top = a * t_acc
     t_cruise = max(0.0, (ang - a * t_acc**2) / w_top) if w_top > 0 else 0.0
-    T = 2 * t_acc + t_cruise
-    t = np.linspace(0.0, T, max(3, int(np.ceil(T / TURN_DT)) + 1))
+    duration = 2 * t_acc + t_cruise
+    t = np.linspace(0.0, duration, max(3, int(np.ceil(duration / TURN_DT)) + 1))
     up = 0.5 * a * np.minimum(t, t_acc) ** 2
     mid = w_top * np.clip(t - t_acc, 0.0, t_cruise)
     td = np.clip(t - t_acc - t_cruise, 0.0, t_acc)

@@ -15,9 +15,9 @@ def _wall(
 ) -> list[MapFeature]:
     """The two long faces of a straight wall from ``a`` to ``b`` (centre line), ``t`` thick."""
     (x0, y0), (x1, y1) = a, b
-    L = ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5
-    nx, ny = -(y1 - y0) / L * t / 2, (x1 - x0) / L * t / 2
-    ex, ey = (x1 - x0) / L * t / 2, (y1 - y0) / L * t / 2  # faces reach the outer corners
+    length = ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5
+    nx, ny = -(y1 - y0) / length * t / 2, (x1 - x0) / length * t / 2
+    ex, ey = (x1 - x0) / length * t / 2, (y1 - y0) / length * t / 2  # faces reach the outer corners
     cls = "IfcCurtainWall" if glass else "IfcWallStandardCase"
     faces = []
     for side, sgn in (("L", 1), ("R", -1)):
@@ -82,17 +82,17 @@ def corridor_and_rooms(
     ends (two dead ends), and two rooms north of it, each entered by a ``door`` from the
     corridor: walls ``W-S, W-E, W-N, W-W`` (outer), ``K-1, K-2, K-3`` (the corridor's north side,
     cut by the doors at 1/4 and 3/4 of the length) and ``R-1`` (between the rooms)."""
-    t, L, y = thickness, length, corridor + thickness
+    t, y = thickness, corridor + thickness
     feats: list[MapFeature] = []
-    corners = [(0.0, 0.0), (L, 0.0), (L, depth), (0.0, depth)]
+    corners = [(0.0, 0.0), (length, 0.0), (length, depth), (0.0, depth)]
     for k, name in enumerate("SENW"):
         feats += _wall(f"W-{name}", corners[k], corners[(k + 1) % 4], t, False)
-    d1, d2 = L / 4, 3 * L / 4
+    d1, d2 = length / 4, 3 * length / 4
     for gid, (x0, x1) in (
         ("K-1", (0.0, d1 - door / 2)),
         ("K-2", (d1 + door / 2, d2 - door / 2)),
-        ("K-3", (d2 + door / 2, L)),
+        ("K-3", (d2 + door / 2, length)),
     ):
         feats += _wall(gid, (x0, y), (x1, y), t, False)
-    feats += _wall("R-1", (L / 2, y), (L / 2, depth), t, False)
+    feats += _wall("R-1", (length / 2, y), (length / 2, depth), t, False)
     return feats

@@ -41,11 +41,11 @@ def _by_hand(ifc_file, storey_name: str, xy: tuple[float, float]) -> tuple[float
     (mc,) = ifc_file.by_type("IfcMapConversion")
     storey = next(s for s in ifc_file.by_type("IfcBuildingStorey") if s.Name == storey_name)
     world = placement_by_hand(storey.ObjectPlacement, unit) @ np.array([xy[0], xy[1], 0.0, 1.0])
-    X, Y = world[0] / unit, world[1] / unit
+    x, y = world[0] / unit, world[1] / unit  # in the model's unit, as IfcMapConversion takes them
     t = math.atan2(mc.XAxisOrdinate, mc.XAxisAbscissa)
     return (
-        mc.Eastings + mc.Scale * (math.cos(t) * X - math.sin(t) * Y),
-        mc.Northings + mc.Scale * (math.sin(t) * X + math.cos(t) * Y),
+        mc.Eastings + mc.Scale * (math.cos(t) * x - math.sin(t) * y),
+        mc.Northings + mc.Scale * (math.sin(t) * x + math.cos(t) * y),
     )
 
 

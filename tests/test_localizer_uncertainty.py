@@ -83,8 +83,8 @@ def test_covariance_grows_along_a_featureless_corridor(tmp_path) -> None:
 
 def test_covariance_file_round_trip_and_propagation(tmp_path) -> None:
     rng = np.random.default_rng(0)
-    A = rng.normal(size=(5, 3, 3))
-    covs = A @ A.transpose(0, 2, 1)
+    m = rng.normal(size=(5, 3, 3))
+    covs = m @ m.transpose(0, 2, 1)
     t = 1.7e9 + np.arange(5) * 0.025
     write_covariances(tmp_path / "est.cov", t, covs)
     t2, c2 = read_covariances(tmp_path / "est.cov")

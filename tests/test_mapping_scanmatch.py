@@ -91,8 +91,8 @@ def test_line_map_finds_the_walls_of_a_room() -> None:
         r = np.minimum(np.where(c != 0, 3.0 / np.abs(c), np.inf), np.where(s != 0, 2.0 / np.abs(s), np.inf))
     seq = _seq(np.tile(r, (40, 1)), ang)
     g = build_grid(beams(seq, np.zeros((40, 3)), 12.0), GridConfig())
-    L = line_map(g)
-    length = np.hypot(L[:, 2] - L[:, 0], L[:, 3] - L[:, 1])
-    long = L[length > 3.0]
+    lines = line_map(g)
+    length = np.hypot(lines[:, 2] - lines[:, 0], lines[:, 3] - lines[:, 1])
+    long = lines[length > 3.0]
     assert len(long) == 4  # the four walls, each nearly whole
     assert np.all(length[length > 3.0] > 3.5)

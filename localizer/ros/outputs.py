@@ -126,24 +126,24 @@ class RosOutputs:
 
     # -- messages ---------------------------------------------------------------------------
     def pose(self, t_ns: int, pose: np.ndarray, cov: np.ndarray | None) -> Any:
-        T = self.m.T
-        return T["geometry_msgs/msg/PoseWithCovarianceStamped"](
+        types = self.m.T
+        return types["geometry_msgs/msg/PoseWithCovarianceStamped"](
             header=self.m.header(t_ns, self.frames.map, "pose"),
-            pose=T["geometry_msgs/msg/PoseWithCovariance"](
+            pose=types["geometry_msgs/msg/PoseWithCovariance"](
                 pose=self.m.pose2d(pose), covariance=covariance6(cov)
             ),
         )
 
     def path(self, t_ns: int, pose: np.ndarray) -> Any:
-        T, m = self.m.T, self.m
+        types, m = self.m.T, self.m
         items = [*self._path, (t_ns, np.asarray(pose, float))]
         poses = [
-            T["geometry_msgs/msg/PoseStamped"](
+            types["geometry_msgs/msg/PoseStamped"](
                 header=m.header(s, self.frames.map, "path-pose"), pose=m.pose2d(p)
             )
             for s, p in items
         ]
-        return T["nav_msgs/msg/Path"](header=m.header(t_ns, self.frames.map, "path"), poses=poses)
+        return types["nav_msgs/msg/Path"](header=m.header(t_ns, self.frames.map, "path"), poses=poses)
 
     def map_markers(self, t_ns: int) -> Any:
         groups: dict[str, list[np.ndarray]] = {"walls": [], "glass": [], "off": [], "columns": []}
