@@ -27,3 +27,21 @@ def from_sim(run) -> ScanSequence:
         reference=run.scan_truth.copy(),
         source=f"sim:seed={run.seed}",
     )
+
+
+def keyframed_drive(features, length: float, dropout: float, seed: int, beams: int = 360, rate: float = 10):
+    """A simulated drive of ``length`` m through ``features`` (``dropout``: share of beams lost),
+    as the keyframes (every 0.15 m or 0.15 rad) of its :class:`ScanSequence` and their true
+    poses."""
+    from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
+    from bimloc.sim.scenario import simulate
+
+    cfg = SimConfig(
+        trajectory=TrajectoryConfig(length=length),
+        lidar=LidarConfig(beams=beams, rate=rate, dropout_prob=dropout),
+        world=WorldConfig(),
+    )
+    run = simulate(features, cfg, seed=seed)
+    seq = from_sim(run)
+    k = seq.keyframes(0.15, 0.15)
+    return seq.subset(k), run.scan_truth[k]

@@ -7,15 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from shapely.geometry import LineString
-from sim_scans import from_sim
+from sim_scans import keyframed_drive
 
 from bimloc.mapping.compare import compare
 from bimloc.mapping.config import CompareConfig, GridConfig
 from bimloc.mapping.crossing import DROPOUT, GRAZING, SHORT, THROUGH, BeamIndex, crossings
 from bimloc.mapping.grid import Beams, beams, build_grid
 from bimloc.query.features import MapFeature
-from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
-from bimloc.sim.scenario import simulate
 from bimloc.sim.synthetic import ring_corridor
 
 
@@ -43,15 +41,7 @@ FEATS = ring_corridor(width=14, depth=10, glass=("I-N",)) + hidden_wall()
 @pytest.fixture(scope="module")
 def drive():
     """A lap of the ring with 5 % dropouts (real scanners give 1 %; more makes the case plain)."""
-    cfg = SimConfig(
-        trajectory=TrajectoryConfig(length=40),
-        lidar=LidarConfig(beams=360, rate=10, dropout_prob=0.05),
-        world=WorldConfig(),
-    )
-    run = simulate(FEATS, cfg, seed=11)
-    seq = from_sim(run)
-    k = seq.keyframes(0.15, 0.15)
-    return seq.subset(k), run.scan_truth[k]
+    return keyframed_drive(FEATS, 40, 0.05, seed=11)
 
 
 def judged(seq, poses):

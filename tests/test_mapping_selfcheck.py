@@ -6,15 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sim_scans import from_sim
+from sim_scans import keyframed_drive
 
 from bimloc.mapping.align import Alignment
 from bimloc.mapping.compare import compare
 from bimloc.mapping.config import CheckConfig, CompareConfig, GridConfig
 from bimloc.mapping.grid import beams, build_grid
 from bimloc.mapping.selfcheck import alignment_weakness, check_map
-from bimloc.sim.config import LidarConfig, SimConfig, TrajectoryConfig, WorldConfig
-from bimloc.sim.scenario import simulate
 from bimloc.sim.synthetic import ring_corridor
 
 FEATS = ring_corridor(width=14, depth=10)
@@ -23,20 +21,12 @@ STRONG = Alignment(np.zeros(3), 0.9, 0.01, 1000, True, 5.0)
 
 @pytest.fixture(scope="module")
 def laps():
-    cfg = SimConfig(
-        trajectory=TrajectoryConfig(length=75),
-        lidar=LidarConfig(beams=360, rate=10, dropout_prob=0.01),
-        world=WorldConfig(),
-    )
-    run = simulate(FEATS, cfg, seed=4)
-    seq = from_sim(run)
-    k = seq.keyframes(0.15, 0.15)
-    truth = run.scan_truth[k]
+    seq, truth = keyframed_drive(FEATS, 75, 0.01, seed=4)
     s = np.cumsum(np.r_[0, np.hypot(*np.diff(truth[:, :2], axis=0).T)])
     second = s > s[-1] / 2
     bad = truth.copy()
     bad[second, 0] += 0.15  # the second lap 15 cm east of the first
-    return seq.subset(k), truth, bad, second
+    return seq, truth, bad, second
 
 
 def test_a_consistent_map_is_trusted(laps) -> None:
