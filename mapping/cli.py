@@ -38,12 +38,21 @@ def register(app: typer.Typer) -> None:
         scan_topic: Annotated[str, typer.Option("--scan-topic")] = "/scan",
         odom_topic: Annotated[str, typer.Option("--odom-topic")] = "/odom",
         agent: Annotated[str | None, typer.Option("--agent", help="who applies the switch (PROV)")] = None,
+        bcf: Annotated[
+            Path | None,
+            typer.Option("--bcf", help="BCF file of the findings (updated in place if it exists)"),
+        ] = None,
+        bcf_version: Annotated[str, typer.Option("--bcf-version", help="3.0 | 2.1")] = "3.0",
     ) -> None:
         """Map the bag by SLAM (scans + odometry only), align the map to the storey, and judge
         every wall face and column: confirmed, displaced, absent, unobserved; plus unmodelled."""
         from bimloc.mapping.config import load_config
         from bimloc.mapping.run import compare_recording
 
+        if bcf is not None:
+            from bimloc.mapping.bcf import check_file
+
+            check_file(bcf, bcf_version)  # before the comparison, which takes a while
         cfg = load_config(config)
         run = compare_recording(
             bag, store, storey, initial_pose, report_path, cfg,
@@ -61,6 +70,10 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"no verdicts: {mc.check.weak_alignment}")
         if mc.cross is not None:
             typer.echo(mc.cross.summary())
+        if bcf is not None:
+            from bimloc.mapping.bcf import export_bcf
+
+            typer.echo(export_bcf(run, store, bcf, bcf_version, agent).line())
         if proposed and not apply:
             typer.echo(
                 f"proposed: disable perceivable_by for {len(proposed)} features of absent elements (--apply)"

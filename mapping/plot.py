@@ -19,8 +19,18 @@ def plot(mc: MapComparison, features: list[MapFeature], out: str | Path) -> None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    g = mc.grid
     fig, ax = plt.subplots(figsize=(10, 8))
+    draw(ax, mc, features)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def draw(ax, mc: MapComparison, features: list[MapFeature]) -> None:
+    """The comparison on ``ax`` (storey frame, metres): the SLAM grid, each element in its
+    status colour (displaced ones also where they were found), unmodelled areas, the SLAM line
+    map and the trajectory. Shared by the overview plot and the BCF snapshots."""
+    g = mc.grid
     occ = np.clip(g.log_odds, -4, 4).T
     ext = (
         g.origin[0],
@@ -53,6 +63,3 @@ def plot(mc: MapComparison, features: list[MapFeature], out: str | Path) -> None
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, storey frame)")
     ax.set_ylabel("y (m)")
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)

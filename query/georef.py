@@ -18,6 +18,7 @@ import numpy as np
 import pyoxigraph as ox
 
 from bimloc import ontology
+from bimloc.core.errors import BimlocError
 from bimloc.query.store import GraphStore
 
 _EPSG_IRI = re.compile(r"^https?://www\.opengis\.net/def/crs/EPSG/0/(\d+)$")
@@ -119,3 +120,44 @@ def map_transform(store: GraphStore, crs: str) -> MapTransform | None:
         source=r["src"].value,
         derived_from=r["from"].value,
     )
+
+
+@dataclass(frozen=True)
+class StoreyWorld:
+    """Where a storey frame sits in the model's world (engineering) coordinates, metres."""
+
+    origin: tuple[float, float, float]  # the frame origin; z is the storey elevation
+    yaw: float  # rad: the frame's x axis from the world x axis, about z
+    cut_height: float  # m above the frame: where the map was cut
+
+    def to_world(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) storey-frame metres -> (N, 2) world x, y metres."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        p = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return np.column_stack(
+            [self.origin[0] + c * p[:, 0] - s * p[:, 1], self.origin[1] + s * p[:, 0] + c * p[:, 1]]
+        )
+
+
+_WORLD = (
+    ontology.sparql_prefixes()
+    + """SELECT * WHERE {
+  ?storey a bot:Storey .
+  OPTIONAL { ?storey blc:elevation ?z } OPTIONAL { ?storey blc:cutHeight ?cut }
+  OPTIONAL { ?storey blc:worldX ?x ; blc:worldY ?y ; blc:worldYaw ?yaw }
+}"""
+)
+
+
+def storey_world(store: GraphStore, storey: str) -> tuple[StoreyWorld, bool]:
+    """The storey frame in the world, and whether the map recorded it (a map ingested before
+    ``blc:worldX`` existed has only the elevation: the frame is then taken as the world's)."""
+    rows = store.select(_WORLD, {"storey": ox.NamedNode(storey)})
+    if not rows:
+        raise BimlocError(f"no storey {storey} in the store", store.location)
+    r = rows[0]
+    placed = "x" in r
+    x, y, yaw = (float(r[k].value) for k in ("x", "y", "yaw")) if placed else (0.0, 0.0, 0.0)
+    z = float(r["z"].value) if "z" in r else 0.0
+    cut = float(r["cut"].value) if "cut" in r else 0.3  # the 2D LiDAR's default mounting height
+    return StoreyWorld((x, y, z), yaw, cut), placed

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import pyoxigraph as ox
@@ -116,6 +117,9 @@ def emit_storey(t: Triples, sm: StoreyMap) -> None:
     t.label(st.iri, st.label)
     t.add(st.iri, ontology.STOREY_CRS, st.crs)
     t.double(st.iri, ontology.ELEVATION, st.elevation)
+    t.double(st.iri, ontology.WORLD_X, float(st.matrix[0, 3]))
+    t.double(st.iri, ontology.WORLD_Y, float(st.matrix[1, 3]))
+    t.double(st.iri, ontology.WORLD_YAW, math.atan2(st.matrix[1, 0], st.matrix[0, 0]))
     t.double(st.iri, ontology.CUT_HEIGHT, sm.cut_height)
     t.double(st.iri, ontology.MIN_FACE_LENGTH, sm.min_face_length)
     if st.synthetic_for is not None:
