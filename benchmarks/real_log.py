@@ -8,7 +8,8 @@ modelled from that log's corrected map.
    ``robot_frontlaser_offset 0.0`` says), the input ``bimloc localize`` takes.
 3. bimloc (its defaults, a pose per scan) and AMCL (``benchmarks/localize.py``'s baseline, on
    the grid rasterised from the same map) replay that bag from the first corrected pose.
-4. Both are scored against the corrected poses. Those are another SLAM result (a
+4. Both are scored against the corrected poses, beside the raw odometry alone (started at the
+   first corrected pose). Those are another SLAM result (a
    Rao-Blackwellised particle filter's, by the log's NEFF lines), and the model was traced from
    them, so the figure is **agreement** with that SLAM, not accuracy: a localizer can agree to
    within the noise of the tracing and still both be wrong.
@@ -33,8 +34,10 @@ import carmen_ifc
 from _ingest import ingest
 from localize import _line, replay_both
 
+from bimloc.core import se2
 from bimloc.core.rosbag import Messages, typestore, write_bag, yaw_quat
 from bimloc.core.rosbag import ns as to_ns
+from bimloc.localizer.evaluate import accuracy
 from bimloc.mapping.scans import ScanSequence
 
 TOPICS = {
@@ -128,6 +131,8 @@ def main(argv: list[str] | None = None) -> None:
         r = replay_both(bag, feats, seq.reference[0], min_face, (seq.stamps, seq.reference), not args.no_amcl)
     print("agreement with the log's corrected poses (another SLAM result, NOT ground truth):")
     print(_line("bimloc", *r["bimloc"]))
+    odo = se2.compose(seq.reference[0], se2.between(seq.odom[0], seq.odom))
+    print(_line("odom", accuracy(seq.stamps, seq.reference, seq.stamps, odo), np.inf, len(odo), np.inf))
     if "amcl" in r:
         print(_line("AMCL", *r["amcl"]))
     if r["events"]:
