@@ -5,39 +5,12 @@ from __future__ import annotations
 
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from bimloc import ontology
-
-
-@contextmanager
-def _progress():
-    """Rich progress bars (one per stage) that appear only once the job has run a second."""
-    from rich.progress import Progress as Bars
-
-    start = time.perf_counter()
-    bars: list = []
-    tasks: dict[str, object] = {}
-
-    def update(stage: str, done: int, total: int) -> None:
-        if not bars:
-            if time.perf_counter() - start < 1.0:
-                return
-            bars.append(Bars(transient=True))
-            bars[0].start()
-        if stage not in tasks:
-            tasks[stage] = bars[0].add_task(stage, total=total)
-        bars[0].update(tasks[stage], completed=done, total=total)
-
-    try:
-        yield update
-    finally:
-        if bars:
-            bars[0].stop()
 
 
 def _brief(v: object) -> str:
@@ -60,9 +33,10 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
+        from bimloc.core.progress import bars
         from bimloc.ingest.pipeline import run_ingest
 
-        with _progress() as bar:
+        with bars() as bar:
             res = run_ingest(model, store, model_id, progress=bar)
         t = Table(title=f"ingested {res.model_id} ({res.schema}) in {res.seconds:.2f} s", show_header=False)
         for g, n in res.triples.items():
@@ -79,12 +53,17 @@ def register(app: typer.Typer) -> None:
         base: Annotated[str | None, typer.Option("--base", help="instance base IRI")] = None,
     ) -> None:
         """Convert IFC to ifcOWL N-Triples (the job IFCtoRDF does)."""
+        from bimloc.core.progress import bars
         from bimloc.ingest.ifcowl import convert_to_file
         from bimloc.ingest.reader import open_ifc
 
         t0 = time.perf_counter()
         f = open_ifc(model)
-        n = convert_to_file(f, base or ontology.model_base(model.stem), out, source=model)
+        with bars() as bar:
+            n = convert_to_file(
+                f, base or ontology.model_base(model.stem), out, source=model,
+                progress=lambda done, total: bar("ifcOWL", done, total),
+            )  # fmt: skip
         typer.echo(f"{out}: {n:,} bytes in {time.perf_counter() - t0:.2f} s")
 
     @app.command("models")

@@ -73,8 +73,6 @@ def localize(
     ] = "mcap",
 ) -> None:
     """Track the robot through a bag against the storey's map; associations go to the graph."""
-    from rich.progress import Progress
-
     from bimloc.core.bag import mount_from_pose
     from bimloc.core.errors import BimlocError
     from bimloc.localizer.config import load_config
@@ -82,15 +80,16 @@ def localize(
 
     cfg = load_config(config)
     mount = mount_from_pose(*laser_pose, upside_down=laser_upside_down) if laser_pose else None
-    with Progress(transient=True) as bar:
-        task = bar.add_task("localizing", total=None)
+    from bimloc.core.progress import bars
+
+    with bars() as bar:
         if not initial_pose_auto and initial_pose is None:
             raise BimlocError("give --initial-pose X Y YAW, or --initial-pose auto to search the storey")
         run = localize_bag(
             bag, store, storey, None if initial_pose_auto else initial_pose, cfg,
             scan_topic=scan_topic, odom_topic=odom_topic, mount=mount, run_id=run_id,
             trajectory=trajectory, plot=plot, out_bag=out_bag, bag_format=bag_format,
-            progress=lambda n, total: bar.update(task, completed=n, total=total),
+            progress=lambda n, total: bar("localizing", n, total),
         )  # fmt: skip
     result = run.result
     for e in result.events:

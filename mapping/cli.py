@@ -53,12 +53,20 @@ def register(app: typer.Typer) -> None:
             from bimloc.mapping.bcf import check_file
 
             check_file(bcf, bcf_version)  # before the comparison, which takes a while
+        from bimloc.core.progress import bars
+
         cfg = load_config(config)
-        run = compare_recording(
-            bag, store, storey, initial_pose, report_path, cfg,
-            plot_path=plot_path, apply=apply, comparison_id=comparison_id, localized=localized,
-            scan_topic=scan_topic, odom_topic=odom_topic, agent=agent,
-        )  # fmt: skip
+        with bars() as progress:
+            run = compare_recording(
+                bag, store, storey, initial_pose, report_path, cfg,
+                plot_path=plot_path, apply=apply, comparison_id=comparison_id, localized=localized,
+                scan_topic=scan_topic, odom_topic=odom_topic, agent=agent, progress=progress,
+            )  # fmt: skip
+            if bcf is not None:
+                from bimloc.mapping.bcf import export_bcf
+
+                progress("writing the BCF topics")
+                bcf_summary = export_bcf(run, store, bcf, bcf_version, agent)
         rep, mc = run.report, run.result
         proposed = rep["proposed_disable"]
         c = rep["counts"]
@@ -71,9 +79,7 @@ def register(app: typer.Typer) -> None:
         if mc.cross is not None:
             typer.echo(mc.cross.summary())
         if bcf is not None:
-            from bimloc.mapping.bcf import export_bcf
-
-            typer.echo(export_bcf(run, store, bcf, bcf_version, agent).line())
+            typer.echo(bcf_summary.line())
         if proposed and not apply:
             typer.echo(
                 f"proposed: disable perceivable_by for {len(proposed)} features of absent elements (--apply)"

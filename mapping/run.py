@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bimloc.core.progress import Progress
 from bimloc.mapping.config import MappingConfig
 from bimloc.mapping.pipeline import MapComparison
 
@@ -49,13 +50,14 @@ def compare_recording(
     scan_topic: str = "/scan",
     odom_topic: str = "/odom",
     agent: str | None = None,
+    progress: Progress | None = None,
 ) -> CompareRun:
     """Compare ``recording``, started at ``initial_pose`` (x, y in m, yaw in rad, storey frame),
     with the storey in ``store``; the report is also written to ``report_path`` and the settings
     used beside it (``<stem>.config.toml``). ``localized``
     (a TUM trajectory of the same recording from ``bimloc localize``) cross-checks the SLAM.
     ``apply`` switches off the features of absent elements, and is refused (nothing written)
-    when the alignment is too weak to judge."""
+    when the alignment is too weak to judge. ``progress(stage)`` hears when each stage begins."""
     import datetime as dt
 
     from bimloc.core.config import used_path, write_used
@@ -72,12 +74,16 @@ def compare_recording(
         from bimloc.core.tum import read_tum
 
         loc = read_tum(localized)
+    note = progress or (lambda *_: None)
     started = writeback.now()
+    note("reading the recording")
     seq = load_recording(recording, scan_topic, odom_topic)
     with opened(store) as gs:
         storey_iri = resolve_storey(gs, storey)
         feats = storey_features(gs, storey_iri)
+        note(f"SLAM and comparison ({len(seq)} scans)")
         mc = map_and_compare(seq, feats, np.array(initial_pose, float), cfg, loc)
+        note("writing the comparison graph")
         if apply and mc.check.weak_alignment:
             raise BimlocError(f"--apply refused, nothing written: {mc.check.weak_alignment}", recording)
         rep = report(mc, str(recording), storey_iri)
@@ -96,5 +102,6 @@ def compare_recording(
     if plot_path:
         from bimloc.mapping.plot import plot
 
+        note("plotting")
         plot(mc, feats, plot_path)
     return CompareRun(rep, mc)

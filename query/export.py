@@ -18,6 +18,7 @@ import typer
 
 from bimloc import ontology
 from bimloc.core.errors import BimlocError
+from bimloc.core.progress import Progress, bars
 from bimloc.query.georef import MapTransform, epsg_code, map_transform
 from bimloc.query.open import opened
 from bimloc.query.store import GraphStore
@@ -198,7 +199,9 @@ def _projector(mt: MapTransform | None, target: int | None, storey: str):
     return project, frame
 
 
-def geojson(store: GraphStore, graphs: list[str], crs: int | None = None) -> dict[str, dict]:
+def geojson(
+    store: GraphStore, graphs: list[str], crs: int | None = None, progress: Progress | None = None
+) -> dict[str, dict]:
     """One GeoJSON FeatureCollection per storey, by storey label. Coordinates are WGS84 longitude,
     latitude (RFC 7946, so no ``crs`` member) when the model is georeferenced, EPSG:``crs`` when
     given, else the storey's local frame in metres; the ``coordinateFrame`` foreign member says
@@ -208,50 +211,56 @@ def geojson(store: GraphStore, graphs: list[str], crs: int | None = None) -> dic
     from bimloc.query.map import storey_features
 
     out: dict[str, dict] = {}
-    for g in graphs:
-        rows = store.select(_STOREYS, {"g": ox.NamedNode(g)})
-        for r in rows:
-            storey = r["storey"].value
-            label = r["label"].value if "label" in r else storey.rsplit("/", 1)[-1]
-            storey_crs = r["crs"].value
-            mt = map_transform(store, storey_crs)
-            project, frame = _projector(mt, crs, label)
-            frame["storeyCrs"] = storey_crs
-            if mt is not None:
-                frame["mapTransform"] = ontology.map_transform_iri(storey_crs)
-            feats = storey_features(store, storey)
-            out[label if label not in out else storey] = {
-                "type": "FeatureCollection",
-                "name": label,
-                "coordinateFrame": frame,
-                "storey": storey,
-                "features": [
-                    {
-                        "type": "Feature",
-                        "id": f.iri,
-                        "geometry": json.loads(
-                            shapely.to_geojson(
-                                f.geometry if project is None else shapely.transform(f.geometry, project)
-                            )
-                        ),
-                        "properties": {
-                            "kind": f.kind,
-                            "globalId": f.global_id,
-                            "ifcClass": f.ifc_class,
-                            "element": f.element,
-                            "elements": list(f.elements),
-                            "perceivable": f.perceivable,
-                            "glass": f.glass,
-                        },
-                    }
-                    for f in sorted(feats, key=lambda f: f.iri)
-                ],
-            }
+    rows = [r for g in graphs for r in store.select(_STOREYS, {"g": ox.NamedNode(g)})]
+    for i, r in enumerate(rows):
+        if progress is not None:
+            progress("geojson storeys", i, len(rows))
+        storey = r["storey"].value
+        label = r["label"].value if "label" in r else storey.rsplit("/", 1)[-1]
+        storey_crs = r["crs"].value
+        mt = map_transform(store, storey_crs)
+        project, frame = _projector(mt, crs, label)
+        frame["storeyCrs"] = storey_crs
+        if mt is not None:
+            frame["mapTransform"] = ontology.map_transform_iri(storey_crs)
+        feats = storey_features(store, storey)
+        out[label if label not in out else storey] = {
+            "type": "FeatureCollection",
+            "name": label,
+            "coordinateFrame": frame,
+            "storey": storey,
+            "features": [
+                {
+                    "type": "Feature",
+                    "id": f.iri,
+                    "geometry": json.loads(
+                        shapely.to_geojson(
+                            f.geometry if project is None else shapely.transform(f.geometry, project)
+                        )
+                    ),
+                    "properties": {
+                        "kind": f.kind,
+                        "globalId": f.global_id,
+                        "ifcClass": f.ifc_class,
+                        "element": f.element,
+                        "elements": list(f.elements),
+                        "perceivable": f.perceivable,
+                        "glass": f.glass,
+                    },
+                }
+                for f in sorted(feats, key=lambda f: f.iri)
+            ],
+        }
     return out
 
 
 def nav2(
-    location: str, out: Path, model: str | None = None, storey: str | None = None, resolution: float = 0.05
+    location: str,
+    out: Path,
+    model: str | None = None,
+    storey: str | None = None,
+    resolution: float = 0.05,
+    progress: Progress | None = None,
 ) -> list[Path]:
     """One Nav2 map_server YAML + PGM per storey (or only ``storey``) in ``out``: the perceivable
     geometry rasterised by :func:`bimloc.query.occupancy.rasterise`, in the storey frame."""
@@ -270,7 +279,9 @@ def nav2(
                     (r["label"].value if "label" in r else r["storey"].value, r["storey"].value) for r in rows
                 ]
         written, names = [], set()
-        for label, iri in storeys:
+        for i, (label, iri) in enumerate(storeys):
+            if progress is not None:
+                progress("nav2 storeys", i, len(storeys))
             feats = storey_features(store, iri)
             if storey is None and not any(
                 f.perceivable and f.kind != "corner" and not f.glass for f in feats
@@ -293,7 +304,11 @@ def parse_crs(text: str | None) -> int | None:
 
 
 def export(
-    location: str, fmt: str, model: str | None = None, crs: int | None = None
+    location: str,
+    fmt: str,
+    model: str | None = None,
+    crs: int | None = None,
+    progress: Progress | None = None,
 ) -> bytes | dict[str, dict]:
     """The map serialised as ``fmt``; for geojson, FeatureCollections by storey (``crs``: an
     EPSG code to project to instead of WGS84)."""
@@ -306,7 +321,7 @@ def export(
     with opened(location, read_only=True) as store:
         graphs = map_graphs(store, model)
         if fmt == "geojson":
-            return geojson(store, graphs, crs)
+            return geojson(store, graphs, crs, progress)
         qs = quads(store, graphs)
         if fmt == "nq":
             return ox.serialize(qs, format=ox.RdfFormat.N_QUADS) or b""
@@ -373,12 +388,14 @@ def register(app: typer.Typer) -> None:
         if fmt == "nav2":
             if output is None:
                 raise BimlocError("--format nav2 writes a YAML + PGM per storey: pass -o DIRECTORY")
-            maps = nav2(store, output, model, storey, resolution)
+            with bars() as progress:
+                maps = nav2(store, output, model, storey, resolution, progress)
             if not maps:
                 raise BimlocError("no storey has perceivable walls or columns to rasterise", store)
             typer.echo(f"{output}: {len(maps)} Nav2 maps ({', '.join(m.stem for m in maps)})", err=True)
             return
-        result = export(store, fmt, model, parse_crs(crs))
+        with bars() as progress:
+            result = export(store, fmt, model, parse_crs(crs), progress)
         if isinstance(result, dict):
             _write_geojson(result, output)
         elif output is None:

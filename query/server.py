@@ -534,6 +534,7 @@ def serve(store: GraphStore, cfg: ServerConfig) -> None:
     (inherited by every process it starts: the workers' fork server, the workers), then the
     app starts. Refuses to start (``SandboxError``) when the block cannot be installed, unless
     ``SERVICE``/``LOAD`` were allowed, which need the network by definition."""
+    from bimloc.core.progress import bars
     from bimloc.query import httpedge
 
     open_net = cfg.allow_service or cfg.allow_load
@@ -542,7 +543,10 @@ def serve(store: GraphStore, cfg: ServerConfig) -> None:
         sandbox.block_network()
     app = create_app(store, cfg)
     try:
-        map_index(store)  # build the spatial index before the first robot query waits for it
+        # the index before the first robot query waits for it (a minute on a large store)
+        with bars() as progress:
+            progress("building the spatial index")
+            map_index(store)
         mode = "read-write (token)" if cfg.update_token else "read-only"
         print(f"bimloc serve: {store.location} on http://{cfg.host}:{cfg.port}/sparql ({mode})", flush=True)
         if open_net:

@@ -25,9 +25,11 @@ def register(app: typer.Typer) -> None:
         force: Annotated[bool, typer.Option("--force", help="replace an existing bag")] = False,
     ) -> None:
         """Simulate a robot with a 2D LiDAR driving a loop through a storey, as built."""
+        from bimloc.core.progress import bars
         from bimloc.sim.pipeline import run_scenario
 
-        res = run_scenario(store, storey, out, fmt, seed, truth, config, force)
+        with bars() as progress:
+            res = run_scenario(store, storey, out, fmt, seed, truth, config, force, progress)
         run = res["run"]
         typer.echo(
             f"{res['bag']}: {len(run.scan_times)} scans, {run.motion.length:.1f} m in "

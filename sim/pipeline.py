@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.progress import Progress
 
 
 def run_scenario(
@@ -16,8 +17,11 @@ def run_scenario(
     truth: Path | None = None,
     config: Path | None = None,
     overwrite: bool = False,
+    progress: Progress | None = None,
 ) -> dict:
-    """Read the storey's map, simulate, write bag + companion JSON (+ TUM). The demo calls this."""
+    """Read the storey's map, simulate, write bag + companion JSON (+ TUM). The demo calls this.
+    ``progress(stage)`` hears when each stage begins."""
+    note = progress or (lambda *_: None)
     from bimloc.core.config import used_path, write_used
     from bimloc.query.map import storey_features
     from bimloc.query.open import opened
@@ -31,7 +35,9 @@ def run_scenario(
     cfg = sim_config.load_config(config)
     with opened(store, read_only=True) as gs:
         features = storey_features(gs, storey)
+    note("simulating the drive")
     run = simulate(features, cfg, seed)
+    note("writing the bag")
     write_bag(run, out, fmt, overwrite=overwrite)
     write_used(cfg, used_path(out))
     side = companion_path(out)
