@@ -26,7 +26,9 @@ def register(app: typer.Typer) -> None:
     @app.command("ingest")
     def ingest_cmd(
         model: Annotated[Path, typer.Argument(help="IFC file (IFC2X3, IFC4, IFC4X3_ADD2)")],
-        store: Annotated[Path, typer.Option("--store", help="on-disk store directory")],
+        store: Annotated[
+            str, typer.Option("--store", help="store directory, or http(s):// URL of a running endpoint")
+        ],
         model_id: Annotated[str | None, typer.Option("--model-id", help="defaults to the file name")] = None,
     ) -> None:
         """Ingest an IFC model: ifcOWL graph + robot map graph + catalog entry, atomically."""

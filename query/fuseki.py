@@ -29,10 +29,10 @@ PREFIX rdf:       <http://www.w3.org/1999/02/22-rdf-syntax-ns#>
 PREFIX tdb2:      <http://jena.apache.org/2016/tdb#>
 PREFIX geosparql: <http://jena.apache.org/geosparql#>
 
-[] rdf:type fuseki:Server .
+[] rdf:type fuseki:Server {server_auth}.
 
 <#service> rdf:type fuseki:Service ;
-    fuseki:name "{name}" ;
+    fuseki:name "{name}" ;{service_auth}
     fuseki:endpoint [ fuseki:operation fuseki:query ; fuseki:name "query" ] ;
     fuseki:endpoint [ fuseki:operation fuseki:query ; fuseki:name "sparql" ] ;
     fuseki:endpoint [ fuseki:operation fuseki:update ; fuseki:name "update" ] ;
@@ -61,6 +61,9 @@ class FusekiConfig:
     # TDB2 in memory ("--mem--") by default: the same engine and union default graph as on
     # disk, without the fsyncs that made a 34k-triple PUT take 9 s on a busy 2-core machine.
     on_disk: bool = False
+    # HTTP Basic authentication for every request when a user is named (Jetty's password file)
+    basic_user: str = ""
+    basic_password: str = ""
 
 
 def missing_tools() -> list[str]:
@@ -103,12 +106,27 @@ class Fuseki:
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}/{self.cfg.dataset}"
 
+    @property
+    def auth(self) -> httpx.BasicAuth | None:
+        return httpx.BasicAuth(self.cfg.basic_user, self.cfg.basic_password) if self.cfg.basic_user else None
+
     def start(self) -> Fuseki:
         jar = fuseki_jar(self.cfg.version)
         self.dir = Path(tempfile.mkdtemp(prefix="bimloc-fuseki-"))
         config = self.dir / "config.ttl"
         location = f"{self.dir.as_posix()}/tdb2" if self.cfg.on_disk else "--mem--"
-        text = CONFIG.format(name=self.cfg.dataset, dir=self.dir.as_posix(), location=location)
+        server_auth = service_auth = ""
+        if self.cfg.basic_user:
+            (self.dir / "passwd").write_text(f"{self.cfg.basic_user}: {self.cfg.basic_password}\n")
+            server_auth = '; fuseki:passwd "passwd" ; fuseki:auth "basic" '
+            service_auth = f'\n    fuseki:allowedUsers "{self.cfg.basic_user}" ;'
+        text = CONFIG.format(
+            name=self.cfg.dataset,
+            dir=self.dir.as_posix(),
+            location=location,
+            server_auth=server_auth,
+            service_auth=service_auth,
+        )
         config.write_text(text, encoding="utf-8")
         self.port = free_port()
         log = (self.dir / "fuseki.log").open("wb")
@@ -133,7 +151,7 @@ class Fuseki:
                 log = (self.dir / "fuseki.log").read_text(errors="replace").strip().splitlines()[-5:]
                 raise BimlocError(f"Fuseki exited with {self.proc.returncode}: {' | '.join(log)}")
             try:
-                r = httpx.get(f"{self.url}/query", params={"query": "ASK {}"}, timeout=2.0)
+                r = httpx.get(f"{self.url}/query", params={"query": "ASK {}"}, timeout=2.0, auth=self.auth)
                 if r.status_code == 200:
                     return
             except httpx.HTTPError:

@@ -1,7 +1,8 @@
 """The one way a store is opened, for every command and library entry point.
 
 - ``http(s)://...`` is a remote SPARQL 1.1 endpoint (:class:`RemoteStore`; it has its own
-  GeoSPARQL engine);
+  GeoSPARQL engine), reached as the ``[remote]`` table of ``bimloc.toml`` says (explicit
+  query/update/Graph Store URLs, Bearer or Basic authentication);
 - anything else is an on-disk store directory, opened read-write (which also recovers from a
   crashed commit) and wrapped in :class:`GeoSparqlStore`. A reader (``read_only``) needs the
   directory to exist, and when another process owns the store (``bimloc serve``) it falls back
@@ -34,9 +35,9 @@ def open_store(
 ) -> GraphStore:
     """The store at ``location`` (see the module doc); ``note`` hears about a snapshot."""
     if is_remote(location):
-        from bimloc.query.remote import RemoteStore
+        from bimloc.query.remote import RemoteConfig, RemoteStore
 
-        return RemoteStore(str(location))
+        return RemoteStore(str(location), cfg=RemoteConfig.from_toml())
     from bimloc.query.geosparql import GeoSparqlStore
 
     if read_only and not Path(location).is_dir():

@@ -7,7 +7,11 @@ text as a one-row ``VALUES`` at the start of the WHERE group, written by pyoxigr
 N-Triples token (``sparqltext.bind_values``): a value can never become query syntax.
 
 URLs: a Fuseki dataset ``http://host:3030/ds`` means ``/ds/query``, ``/ds/update`` and ``/ds/data``;
-a URL ending in ``/sparql``, ``/query`` or ``/update`` is taken as the endpoint itself.
+a URL ending in ``/sparql`` (``bimloc serve``) is the query and update endpoint, with the Graph
+Store beside it at ``/data``. Servers laid out otherwise (GraphDB's ``/repositories/R`` and
+``/statements``, Oxigraph server's ``/query``, ``/update``, ``/store``) are given their URLs
+explicitly in the ``[remote]`` table of ``bimloc.toml`` (:class:`RemoteConfig`), which also
+chooses Bearer (a token with writes) or Basic authentication (with every request).
 """
 
 from __future__ import annotations
@@ -15,19 +19,39 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
 
 import httpx
 import pyoxigraph as ox
 
 from bimloc import ontology
+from bimloc.core import config
 from bimloc.core.errors import BimlocError
 from bimloc.query.commit import lines, update_text
 from bimloc.query.sparqltext import bind_values, query_form
-from bimloc.query.store import Bindings, Row, Stream, Term, rows, wrong_form
+from bimloc.query.store import Bindings, Dataset, Row, Stream, Term, rows, wrong_form
 
 JSON_RESULTS = "application/sparql-results+json"
 TSV_RESULTS = "text/tab-separated-values"
 N_TRIPLES = "application/n-triples"
+
+
+@dataclass(frozen=True, slots=True)
+class RemoteConfig:
+    """How a remote store is reached (``[remote]`` in ``bimloc.toml``). Credentials never go in
+    the file: the Bearer token is ``BIMLOC_UPDATE_TOKEN``, the Basic password
+    ``BIMLOC_HTTP_PASSWORD``."""
+
+    query_url: str = ""  # SPARQL query endpoint; "" = derived from the store URL
+    update_url: str = ""  # SPARQL update endpoint; "" = derived
+    graph_store_url: str = ""  # Graph Store Protocol endpoint; "" = derived, "none" = the server has none
+    auth: Literal["bearer", "basic", "none"] = "bearer"  # bearer: token with writes; basic: every request
+    username: str = ""  # for Basic authentication
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None) -> RemoteConfig:
+        return config.load(cls, "remote", path)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,10 +65,17 @@ class Endpoints:
         base = url.rstrip("/")
         head, _, last = base.rpartition("/")
         if last == "sparql":
-            return cls(base, base, None)
+            return cls(base, base, f"{head}/data")
         if last in ("query", "update", "data", "get"):
             return cls(f"{head}/query", f"{head}/update", f"{head}/data")
         return cls(f"{base}/query", f"{base}/update", f"{base}/data")
+
+    @classmethod
+    def of(cls, url: str, cfg: RemoteConfig) -> Endpoints:
+        """The configured URLs, each one not given derived from ``url``."""
+        d = cls.derive(url)
+        data = {"": d.data, "none": None}.get(cfg.graph_store_url, cfg.graph_store_url)
+        return cls(cfg.query_url or d.query, cfg.update_url or d.update, data)
 
 
 def _as_nt(data: bytes, fmt: ox.RdfFormat) -> str:
@@ -70,8 +101,10 @@ def replace_text(graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N
 
 class RemoteStore:
     """A remote SPARQL 1.1 dataset. ``timeout_s`` bounds every HTTP exchange (default 60 s,
-    or ``BIMLOC_HTTP_TIMEOUT``); ``update_token`` (default ``BIMLOC_UPDATE_TOKEN``) is sent as a
-    Bearer token with writes."""
+    or ``BIMLOC_HTTP_TIMEOUT``). With ``cfg.auth`` "bearer", ``update_token`` (default
+    ``BIMLOC_UPDATE_TOKEN``) is sent as a Bearer token with writes; with "basic",
+    ``cfg.username`` and ``password`` (default ``BIMLOC_HTTP_PASSWORD``) go with every request
+    (Fuseki and GraphDB protect reads too)."""
 
     def __init__(
         self,
@@ -80,17 +113,24 @@ class RemoteStore:
         timeout_s: float | None = None,
         headers: Mapping[str, str] | None = None,
         update_token: str | None = None,
+        cfg: RemoteConfig = RemoteConfig(),
+        password: str | None = None,
     ) -> None:
         self.location = url
         self.read_only = False  # the endpoint decides (an update without its token gets 401/403)
-        self.endpoints = endpoints or Endpoints.derive(url)
+        self.endpoints = endpoints or Endpoints.of(url, cfg)
         if timeout_s is None:  # slow endpoints (or busy machines): BIMLOC_HTTP_TIMEOUT seconds
             timeout_s = float(os.environ.get("BIMLOC_HTTP_TIMEOUT") or 60.0)
-        self.client = httpx.Client(timeout=timeout_s, headers=dict(headers or {}))
+        auth = None
+        if cfg.auth == "basic":
+            secret = os.environ.get("BIMLOC_HTTP_PASSWORD", "") if password is None else password
+            auth = httpx.BasicAuth(cfg.username, secret)
+        self.client = httpx.Client(timeout=timeout_s, headers=dict(headers or {}), auth=auth)
         # Writes to a token-protected endpoint (another `bimloc serve`): the token goes with
         # updates and Graph Store writes only, never with queries.
         token = os.environ.get("BIMLOC_UPDATE_TOKEN") if update_token is None else update_token
-        self.write_headers = {"Authorization": f"Bearer {token}"} if token else {}
+        bearer = cfg.auth == "bearer" and token
+        self.write_headers = {"Authorization": f"Bearer {token}"} if bearer else {}
 
     # -- HTTP -------------------------------------------------------------------------------
     def _send(self, method: str, url: str, timeout_s: float | None = None, **kw) -> httpx.Response:
@@ -106,10 +146,14 @@ class RemoteStore:
             raise BimlocError(f"HTTP {r.status_code}: {detail}", url)
         return r
 
-    def _post_query(self, sparql: str, accept: str, timeout_s: float | None = None) -> bytes:
-        r = self._send(
-            "POST", self.endpoints.query, timeout_s, data={"query": sparql}, headers={"Accept": accept}
-        )
+    def _post_query(
+        self, sparql: str, accept: str, timeout_s: float | None = None, dataset: Dataset | None = None
+    ) -> bytes:
+        form: dict[str, str | list[str]] = {"query": sparql}
+        if dataset:
+            form["default-graph-uri"] = list(dataset.default or ())
+            form["named-graph-uri"] = list(dataset.named or ())
+        r = self._send("POST", self.endpoints.query, timeout_s, data=form, headers={"Accept": accept})
         return r.content
 
     # -- GraphStore -------------------------------------------------------------------------
@@ -141,7 +185,13 @@ class RemoteStore:
         text = self._form(sparql, bindings, "CONSTRUCT", "DESCRIBE")
         return [q.triple for q in ox.parse(self._post_query(text, N_TRIPLES), ox.RdfFormat.N_TRIPLES)]
 
-    def stream(self, sparql: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
+    def stream(
+        self,
+        sparql: str,
+        bindings: Bindings = None,
+        timeout_s: float | None = None,
+        dataset: Dataset | None = None,
+    ) -> Stream:
         text = bind_values(sparql, bindings)
         form = query_form(text)
         if form in ("CONSTRUCT", "DESCRIBE"):
@@ -150,7 +200,7 @@ class RemoteStore:
             kind, accept = "boolean", JSON_RESULTS
         else:
             kind, accept = "solutions", TSV_RESULTS
-        data = self._post_query(text, accept, timeout_s)
+        data = self._post_query(text, accept, timeout_s, dataset)
         return Stream(kind, lambda out: out.write(data))
 
     def quads(

@@ -115,12 +115,12 @@ def graph_from_ntriples(nt: bytes, fmt: str, count: int) -> Serialized:
     if gf == ox.RdfFormat.N_TRIPLES:
         return Serialized(nt, gf.media_type, "graph", count)
     triples = list(ox.parse(nt, ox.RdfFormat.N_TRIPLES))
-    prefixes = _prefixes_for(triples) if gf == ox.RdfFormat.TURTLE else None
+    prefixes = prefixes_for(triples) if gf == ox.RdfFormat.TURTLE else None
     data = ox.serialize(triples, format=gf, prefixes=prefixes)
     return Serialized(data or b"", gf.media_type, "graph", count)
 
 
-def _prefixes_for(triples: list) -> dict[str, str]:
+def prefixes_for(triples: list) -> dict[str, str]:
     from bimloc import ontology
 
     used = {

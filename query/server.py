@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs
 
+import pyoxigraph as ox
 from starlette.applications import Starlette
 from starlette.middleware import Middleware
 from starlette.middleware.cors import CORSMiddleware
@@ -41,7 +42,7 @@ from starlette.routing import BaseRoute, Route
 from bimloc import ontology
 from bimloc.core import config
 from bimloc.core.errors import BimlocError
-from bimloc.query import results, sandbox
+from bimloc.query import results, sandbox, sparqltext
 from bimloc.query.httpedge import SameOrigin, SecurityHeaders
 from bimloc.query.index import map_index
 from bimloc.query.store import GraphStore
@@ -75,7 +76,8 @@ class ServerConfig:
     timeout_s: float = 10.0
     max_results: int = 100_000
     cors_origins: tuple[str, ...] = ()
-    max_body_bytes: int = 1_000_000
+    max_body_bytes: int = 1_000_000  # SPARQL requests
+    max_data_bytes: int = 512_000_000  # a Graph Store Protocol upload (a model's graphs)
     body_timeout_s: float = 10.0  # a client slower than this sending its body is cut off
     header_timeout_s: float = 10.0  # ... or sending its request line and headers
     workers: int = 2  # query worker processes (users' SPARQL)
@@ -261,8 +263,8 @@ class Endpoint:
             message = message.replace(f"{path}: ", "").replace(path, "the store")
         return message
 
-    async def body(self, request: Request) -> bytes:
-        limit = self.cfg.max_body_bytes
+    async def body(self, request: Request, limit: int | None = None) -> bytes:
+        limit = limit or self.cfg.max_body_bytes
         declared = request.headers.get("content-length")
         if declared is not None and declared.isdigit() and int(declared) > limit:
             raise HttpError(413, f"request body over the limit of {limit} bytes")
@@ -303,15 +305,19 @@ def _guard(ep: Endpoint, handler: Callable) -> Callable:
     return wrapped
 
 
-async def _operation(ep: Endpoint, request: Request) -> tuple[str, str]:
-    """("query"|"update", text) from a SPARQL 1.1 Protocol request."""
+Params = dict[str, list[str]]
+
+
+async def _operation(ep: Endpoint, request: Request) -> tuple[str, str, Params]:
+    """("query"|"update"|"describe", text, protocol parameters) from a SPARQL 1.1 Protocol
+    request; a GET without a query asks for the service description."""
+    url_params: Params = {k: request.query_params.getlist(k) for k in request.query_params}
     if request.method == "GET":
-        params = request.query_params
-        if "update" in params:
+        if "update" in url_params:
             raise HttpError(405, "updates must be POSTed")
-        if "query" not in params:
-            raise HttpError(400, "missing query parameter")
-        return "query", params["query"]
+        if "query" not in url_params:
+            return "describe", "", url_params
+        return "query", url_params["query"][-1], url_params
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     raw = await ep.body(request)
     try:
@@ -319,9 +325,9 @@ async def _operation(ep: Endpoint, request: Request) -> tuple[str, str]:
     except UnicodeDecodeError:
         raise HttpError(400, "request body is not UTF-8") from None
     if ctype == "application/sparql-query":
-        return "query", text
+        return "query", text, url_params
     if ctype == "application/sparql-update":
-        return "update", text
+        return "update", text, url_params
     if ctype == "application/x-www-form-urlencoded":
         try:
             form = parse_qs(text, keep_blank_values=True, max_num_fields=_MAX_FORM_FIELDS)
@@ -331,9 +337,35 @@ async def _operation(ep: Endpoint, request: Request) -> tuple[str, str]:
             if key in form:
                 if len(form[key]) != 1:
                     raise HttpError(400, f"exactly one {key} parameter is allowed")
-                return key, form[key][0]
+                return key, form[key][0], form
         raise HttpError(400, "missing query or update parameter")
     raise HttpError(415, f"unsupported content type {ctype!r}")
+
+
+def _graphs(params: Params, name: str) -> tuple[str, ...] | None:
+    """The IRIs of a repeated dataset parameter (``None`` when absent), checked as IRIs."""
+    if name not in params:
+        return None
+    for iri in params[name]:
+        try:
+            ox.NamedNode(iri)
+        except ValueError:
+            raise HttpError(400, f"{name} is not an IRI: {iri[:80]!r}") from None
+    return tuple(params[name])
+
+
+def _describe(ep: Endpoint, request: Request) -> Response:
+    from bimloc.query import service
+
+    base = str(request.url.replace(query="", fragment="")).rstrip("/")
+    data_url = base.rsplit("/", 1)[0] + "/data"
+    fmt = negotiate(request.headers.get("accept", "*/*"), GRAPH_TYPES, "ttl")
+    triples = service.description(base, data_url, bool(ep.cfg.update_token))
+    rdf = results.GRAPH_FORMATS[fmt]
+    data = ox.serialize(
+        triples, format=rdf, prefixes={"sd": service.SD} if rdf == ox.RdfFormat.TURTLE else None
+    )
+    return Response(data, media_type=rdf.media_type, headers={"Vary": "Accept"})
 
 
 def _formats(request: Request) -> tuple[dict[str, str | None], dict[str, str]]:
@@ -353,9 +385,13 @@ def _formats(request: Request) -> tuple[dict[str, str | None], dict[str, str]]:
 
 def sparql_route(ep: Endpoint) -> Callable:
     async def sparql(request: Request) -> Response:
-        op, text = await _operation(ep, request)
+        op, text, params = await _operation(ep, request)
+        if op == "describe":
+            return _describe(ep, request)
         if op == "update":
             ep.authorize(request)
+            using = _graphs(params, "using-graph-uri"), _graphs(params, "using-named-graph-uri")
+            text = sparqltext.with_using(text, *using)
             await ep.in_worker({"op": "check_update", "text": text, "parse": ep.parse_update(text)})
             await ep.run_write(lambda: ep.update(text))
             return Response(status_code=204)
@@ -367,6 +403,10 @@ def sparql_route(ep: Endpoint) -> Callable:
             "formats": formats,
             "refusals": refusals,
             "max_results": ep.cfg.max_results,
+            "dataset": {
+                "default": _graphs(params, "default-graph-uri"),
+                "named": _graphs(params, "named-graph-uri"),
+            },
         }
         header, data = await ep.in_worker(job)
         return Response(data, media_type=header["media_type"], headers={"Vary": "Accept"})
@@ -494,10 +534,13 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
 def create_app(store: GraphStore, cfg: ServerConfig = ServerConfig()) -> Starlette:
     """The ASGI app over ``store`` (the same object all requests share). Starts the query
     workers now; they stop with the app (its lifespan) or :meth:`Endpoint.close`."""
+    from bimloc.query.graphstore import gsp_routes
+
     ep = Endpoint(store, cfg)
     routes: list[BaseRoute] = [
         Route("/sparql", _guard(ep, sparql_route(ep)), methods=["GET", "POST"]),
         *api_routes(ep),
+        *gsp_routes(ep, _guard),
     ]
     routes.extend(web_routes())
     middleware = [
@@ -510,7 +553,7 @@ def create_app(store: GraphStore, cfg: ServerConfig = ServerConfig()) -> Starlet
             Middleware(
                 CORSMiddleware,
                 allow_origins=list(cfg.cors_origins),
-                allow_methods=["GET", "POST"],
+                allow_methods=["GET", "HEAD", "POST", "PUT", "DELETE"],
                 allow_headers=["Authorization", "Content-Type", "Accept"],
             )
         )

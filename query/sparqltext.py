@@ -73,6 +73,39 @@ def query_form(text: str) -> str:
     return "UPDATE"
 
 
+def has_from(text: str) -> bool:
+    """Whether a query names its own dataset (``FROM``/``FROM NAMED``; a reserved word that
+    appears nowhere else in SPARQL)."""
+    return any(t.kind == "word" and t.text.upper() == "FROM" for t in tokens(text))
+
+
+def with_using(text: str, default: tuple[str, ...] | None, named: tuple[str, ...] | None) -> str:
+    """The update with the protocol's ``using-graph-uri``/``using-named-graph-uri`` as ``USING``
+    / ``USING NAMED`` clauses before the ``WHERE`` of each ``DELETE``/``INSERT ... WHERE``
+    operation (what the protocol says they mean). An update that names its own dataset
+    (``USING``, ``WITH``) is refused, as the protocol requires."""
+    if default is None and named is None:
+        return text
+    toks = list(tokens(text))
+    spots: list[int] = []
+    depth = 0
+    for i, t in enumerate(toks):
+        word = t.text.upper() if t.kind == "word" else ""
+        if t.text == "{":
+            depth += 1
+        elif t.text == "}":
+            depth -= 1
+        elif depth == 0 and word in ("USING", "WITH"):
+            raise BimlocError(f"the update has its own {word} clause and using-graph-uri parameters")
+        elif depth == 0 and word == "WHERE" and not (i and toks[i - 1].text.upper() == "DELETE"):
+            spots.append(t.start)
+    clause = "".join(f"USING {ox.NamedNode(g)} " for g in default or ())
+    clause += "".join(f"USING NAMED {ox.NamedNode(g)} " for g in named or ())
+    for at in reversed(spots):
+        text = text[:at] + clause + text[at:]
+    return text
+
+
 def _term_text(name: str, term: ox.NamedNode | ox.Literal | ox.BlankNode) -> str:
     if isinstance(term, ox.BlankNode) or not isinstance(term, ox.NamedNode | ox.Literal):
         raise BimlocError(f"binding ?{name}: only IRIs and literals can be sent to a remote endpoint")

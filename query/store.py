@@ -22,12 +22,33 @@ import pyoxigraph as ox
 from bimloc.core.errors import BimlocError, StoreBusyError
 from bimloc.query import commit
 from bimloc.query.commit import STAGING
-from bimloc.query.sparqltext import describe_syntax_error, query_form
+from bimloc.query.sparqltext import describe_syntax_error, has_from, query_form
 
 Term = ox.NamedNode | ox.Literal | ox.BlankNode
 Row = dict[str, Term]
 Bindings = Mapping[str, Term] | None
 ResultKind = Literal["solutions", "boolean", "graph"]
+DEFAULT_GRAPH = ""  # the store's own default graph, where a graph IRI is expected
+
+
+@dataclass(frozen=True, slots=True)
+class Dataset:
+    """The RDF dataset of one query (the protocol's ``default-graph-uri``/``named-graph-uri``,
+    like ``FROM``/``FROM NAMED``). ``None`` for a part not given; as in SPARQL, naming only one
+    part leaves the other empty."""
+
+    default: tuple[str, ...] | None = None
+    named: tuple[str, ...] | None = None
+
+    def __bool__(self) -> bool:
+        return self.default is not None or self.named is not None
+
+    def arguments(self) -> dict[str, list[ox.NamedNode]]:
+        """pyoxigraph's ``default_graph``/``named_graphs`` query arguments."""
+        return {
+            "default_graph": [ox.NamedNode(g) for g in self.default or ()],
+            "named_graphs": [ox.NamedNode(g) for g in self.named or ()],
+        }
 
 
 class Writable(Protocol):
@@ -74,8 +95,15 @@ class GraphStore(Protocol):
         """Triples of a CONSTRUCT or DESCRIBE."""
         ...
 
-    def stream(self, sparql: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
-        """Any query form, for serialising with limits (:mod:`bimloc.query.results`)."""
+    def stream(
+        self,
+        sparql: str,
+        bindings: Bindings = None,
+        timeout_s: float | None = None,
+        dataset: Dataset | None = None,
+    ) -> Stream:
+        """Any query form, for serialising with limits (:mod:`bimloc.query.results`), over
+        ``dataset`` if given (else the union default graph, or the query's ``FROM``)."""
         ...
 
     def quads(
@@ -141,7 +169,10 @@ def wrong_form(expected: str, sparql: str) -> BimlocError:
 
 
 def move(staging: str, graph: str) -> str:
-    """The update that makes ``staging`` the content of ``graph``."""
+    """The update that makes ``staging`` the content of ``graph`` (:data:`DEFAULT_GRAPH`: the
+    store's default graph)."""
+    if graph == DEFAULT_GRAPH:
+        return f"DROP SILENT DEFAULT ; MOVE SILENT GRAPH <{staging}> TO DEFAULT"
     return f"DROP SILENT GRAPH <{graph}> ; MOVE SILENT GRAPH <{staging}> TO GRAPH <{graph}>"
 
 
@@ -205,14 +236,13 @@ class EmbeddedStore:
 
     # -- reading ---------------------------------------------------------------------------
     def _query(
-        self, sparql: str, bindings: Bindings
+        self, sparql: str, bindings: Bindings, dataset: Dataset | None = None
     ) -> ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples:
+        # pyoxigraph's union flag overrides a query's own FROM clauses: set it only without them
+        scope = dataset.arguments() if dataset else {"use_default_graph_as_union": not has_from(sparql)}
         try:
             return self._store.query(
-                sparql,
-                substitutions=bind(bindings),
-                custom_functions=self._functions or None,
-                use_default_graph_as_union=True,
+                sparql, substitutions=bind(bindings), custom_functions=self._functions or None, **scope
             )
         except SyntaxError as exc:
             raise BimlocError(describe_syntax_error(exc, sparql)) from None
@@ -237,8 +267,14 @@ class EmbeddedStore:
             raise wrong_form("CONSTRUCT or DESCRIBE", sparql)
         return list(res)
 
-    def stream(self, sparql: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
-        res = self._query(sparql, bindings)
+    def stream(
+        self,
+        sparql: str,
+        bindings: Bindings = None,
+        timeout_s: float | None = None,
+        dataset: Dataset | None = None,
+    ) -> Stream:
+        res = self._query(sparql, bindings, dataset)
         if isinstance(res, ox.QuerySolutions):
             return Stream("solutions", lambda out: res.serialize(out, ox.QueryResultsFormat.TSV))
         if isinstance(res, ox.QueryBoolean):

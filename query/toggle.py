@@ -263,7 +263,9 @@ def list_features(
     perceivable at all (the ontology's rules never made them so)."""
     sel = selection if selection and (selection.iris or selection.ifc_class or selection.where) else None
     text = _LIST.replace("SELECTION", sel.pattern() if sel else "")
-    rows = store.select(_checked(text, sel), {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))})
+    rows = store.select(
+        _checked(text, sel), {**(sel.bindings() if sel else {}), "sensor": ox.NamedNode(sensor_iri(sensor))}
+    )
     first: dict[str, dict[str, Term]] = {}
     for r in rows:  # a corner represents several elements: one row per feature
         first.setdefault(r["feature"].value, r)

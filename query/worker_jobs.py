@@ -10,6 +10,7 @@ status with a ``message``.
 
 from __future__ import annotations
 
+import itertools
 import resource
 from multiprocessing.connection import Connection
 from typing import Any
@@ -19,7 +20,7 @@ import pyoxigraph as ox
 from bimloc.core.errors import BimlocError
 from bimloc.query import guard, results
 from bimloc.query.geosparql import GeoSparqlStore
-from bimloc.query.store import Bindings, EmbeddedStore, GraphStore, Row, Stream
+from bimloc.query.store import Bindings, Dataset, EmbeddedStore, GraphStore, Row, Stream
 from bimloc.query.workers import encode
 
 
@@ -50,8 +51,14 @@ class _Checked:
     def construct(self, text: str, bindings: Bindings = None) -> list[ox.Triple]:
         return self._inner.construct(self._check(text), bindings)
 
-    def stream(self, text: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
-        return self._inner.stream(self._check(text), bindings, timeout_s)
+    def stream(
+        self,
+        text: str,
+        bindings: Bindings = None,
+        timeout_s: float | None = None,
+        dataset: Dataset | None = None,
+    ) -> Stream:
+        return self._inner.stream(self._check(text), bindings, timeout_s, dataset)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
@@ -84,7 +91,9 @@ def _query(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]
     guard.check_depth(text, snap.policy["max_depth"])  # before the rewrite's own parsing
     store = snap.at(int(job["generation"]))
     limits = results.Limits.of(job["timeout_s"], job["max_results"])
-    result = store.stream(text)
+    ds = job.get("dataset") or {}
+    dataset = Dataset(*(None if ds.get(k) is None else tuple(ds[k]) for k in ("default", "named")))
+    result = store.stream(text, dataset=dataset or None)
     kind = "graph" if result.kind == "graph" else "solutions"
     fmt = job["formats"].get(kind)
     if fmt is None:
@@ -104,27 +113,61 @@ def _check_update(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any],
     return {"status": 200}, b""
 
 
-_JOBS = {"query": _query, "check_update": _check_update}
+def _graph(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
+    """A Graph Store Protocol GET: one graph's triples (``graph`` an IRI, or "" for the
+    default graph) or, with ``graph`` None, the whole dataset's quads, in ``format`` (a media
+    type pyoxigraph writes); 404 for a named graph that holds nothing."""
+    store = snap.at(int(job["generation"]))
+    name = job["graph"]
+    target = None if name is None else ox.DefaultGraph() if name == "" else ox.NamedNode(name)
+    fmt = ox.RdfFormat.from_media_type(job["format"])
+    limit = int(job["max_results"])
+    found = list(itertools.islice(store.quads(graph=target), limit + 1))  # type: ignore[arg-type]
+    if len(found) > limit:
+        return {"status": 422, "message": f"result has more than {limit} rows/triples (the limit)"}, b""
+    if not found and name:
+        return {"status": 404, "message": f"no graph {name}"}, b""
+    items = found if name is None and fmt.supports_datasets else [q.triple for q in found]
+    pretty = fmt in (ox.RdfFormat.TURTLE, ox.RdfFormat.TRIG)
+    data = ox.serialize(items, format=fmt, prefixes=results.prefixes_for(items) if pretty else None)
+    return {"status": 200, "media_type": fmt.media_type, "kind": "graph", "count": len(found)}, data or b""
+
+
+_JOBS = {"query": _query, "check_update": _check_update, "graph": _graph}
+
+
+def _stale(exc: BaseException) -> bool:
+    """Whether a failure is the snapshot's files having been compacted away by the writer
+    (RocksDB says "No such file" as an OSError or as a "Corruption" RuntimeError)."""
+    return isinstance(exc, OSError) or (isinstance(exc, RuntimeError) and "No such file" in str(exc))
+
+
+def _run(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
+    """The job, once more on a freshly opened snapshot if the first went stale under a write."""
+    try:
+        return _JOBS[job["op"]](snap, job)
+    except Exception as exc:
+        if not _stale(exc):
+            raise
+        snap.drop()
+    return _JOBS[job["op"]](snap, job)
 
 
 def answer(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
     """The reply to one job; failures become an error status, never an exception."""
     try:
-        return _JOBS[job["op"]](snap, job)
+        return _run(snap, job)
     except results.QueryLimitError as exc:
         return {"status": 503 if exc.kind == "timeout" else 422, "message": str(exc)}, b""
     except BimlocError as exc:
         return {"status": 400, "message": str(exc)}, b""
     except MemoryError:
         return {"status": 503, "message": "query ran out of the worker's memory limit", "exit": True}, b""
-    except OSError as exc:  # the snapshot went stale (e.g. files compacted away): reopen next time
-        snap.drop()
-        return {
-            "status": 503,
-            "message": f"store read failed, try again ({exc.strerror or type(exc).__name__})",
-        }, b""
     except Exception as exc:
-        return {"status": 500, "message": f"query failed in the engine ({type(exc).__name__})"}, b""
+        if not _stale(exc):
+            return {"status": 500, "message": f"query failed in the engine ({type(exc).__name__})"}, b""
+        snap.drop()  # stale twice in a row (a busy writer): reopen next time
+        return {"status": 503, "message": f"store read failed, try again ({type(exc).__name__})"}, b""
     except BaseException as exc:  # pyo3's PanicException: the engine's state is unknown, so stop
         if isinstance(exc, KeyboardInterrupt | SystemExit):
             raise

@@ -37,7 +37,9 @@ def test_endpoints_derived_from_a_dataset_url() -> None:
     )
     assert Endpoints.derive("http://h:3030/ds/query/") == e
     s = Endpoints.derive("http://127.0.0.1:7878/sparql")
-    assert (s.query, s.update, s.data) == ("http://127.0.0.1:7878/sparql",) * 2 + (None,)
+    assert (s.query, s.update, s.data) == ("http://127.0.0.1:7878/sparql",) * 2 + (
+        "http://127.0.0.1:7878/data",
+    )
 
 
 def test_bindings_become_values_of_serialised_terms() -> None:

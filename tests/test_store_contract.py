@@ -1,6 +1,8 @@
-"""One contract for every store: embedded, embedded with GeoSPARQL, and a real Fuseki (remote).
+"""One contract for every store: embedded, embedded with GeoSPARQL, a real Fuseki (remote:
+URLs derived from the dataset URL; and given explicitly, with HTTP Basic authentication), and
+``bimloc serve`` (remote, through its SPARQL and Graph Store endpoints).
 
-Each test runs on all three and checks what layers above rely on: typed results per query form,
+Each test runs on all of them and checks what layers above rely on: typed results per query form,
 bindings as terms, pattern scans, the write paths, the generation and the commit marker."""
 
 from __future__ import annotations
@@ -21,12 +23,47 @@ SUBJECT = "urn:contract:model"
 LABEL = ox.NamedNode(ontology.RDFS + "label")
 
 
-@pytest.fixture(params=["embedded", "geosparql", "remote"])
-def store(request: pytest.FixtureRequest, tmp_path) -> Iterator[GraphStore]:
-    if request.param == "remote":
-        from bimloc.query.remote import RemoteStore
+@pytest.fixture(scope="module")
+def fuseki_basic() -> Iterator[object]:
+    """A second Fuseki that wants HTTP Basic credentials on every request."""
+    from bimloc.query.fuseki import Fuseki, FusekiConfig, missing_tools
 
+    if missing_tools():
+        pytest.skip(f"Fuseki needs {' and '.join(missing_tools())} on PATH")
+    with Fuseki(FusekiConfig(basic_user="alice", basic_password="wonder land")) as server:
+        yield server
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    from test_query_server import running
+
+    from bimloc.query.server import ServerConfig
+
+    store = EmbeddedStore(tmp_path_factory.mktemp("served") / "store")
+    with running(store, ServerConfig(update_token="contract-token")) as (url, _ep):
+        yield f"{url}/sparql"
+
+
+@pytest.fixture(params=["embedded", "geosparql", "remote", "remote-explicit-basic", "served"])
+def store(request: pytest.FixtureRequest, tmp_path) -> Iterator[GraphStore]:
+    from bimloc.query.remote import RemoteConfig, RemoteStore
+
+    if request.param == "remote":
         s: GraphStore = RemoteStore(request.getfixturevalue("fuseki").url)
+    elif request.param == "remote-explicit-basic":
+        base = request.getfixturevalue("fuseki_basic").url
+        # URLs no derivation gives (Fuseki's /sparql alias), under a location that names none of them
+        cfg = RemoteConfig(
+            query_url=f"{base}/sparql",
+            update_url=f"{base}/update",
+            graph_store_url=f"{base}/data",
+            auth="basic",
+            username="alice",
+        )
+        s = RemoteStore("http://unused.invalid/ds", cfg=cfg, password="wonder land")
+    elif request.param == "served":
+        s = RemoteStore(request.getfixturevalue("served"), update_token="contract-token")
     elif request.param == "geosparql":
         s = GeoSparqlStore(EmbeddedStore(None))
     else:
@@ -153,3 +190,12 @@ def test_a_remote_commit_is_one_transaction(fuseki, monkeypatch: pytest.MonkeyPa
         send(f"DROP SILENT GRAPH <{G1}> ; DROP SILENT GRAPH <{G2}>")
         send(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ <{SUBJECT}> ?p ?o }} }}")
         s.close()
+
+
+def test_basic_credentials_go_with_every_request(fuseki_basic) -> None:
+    from bimloc.query.remote import RemoteConfig, RemoteStore
+
+    cfg = RemoteConfig(auth="basic", username="alice")
+    with pytest.raises(BimlocError, match="HTTP 401"):
+        RemoteStore(fuseki_basic.url, cfg=cfg, password="wrong").ask("ASK {}")
+    assert RemoteStore(fuseki_basic.url, cfg=cfg, password="wonder land").ask("ASK {}") is True

@@ -14,7 +14,7 @@ from typing import Protocol
 import pyoxigraph as ox
 
 from bimloc.query.geosparql.functions import functions
-from bimloc.query.store import Bindings, GraphStore, Row, Stream, Term
+from bimloc.query.store import Bindings, Dataset, GraphStore, Row, Stream, Term
 
 
 class Extensible(GraphStore, Protocol):
@@ -55,8 +55,14 @@ class GeoSparqlStore:
     def construct(self, sparql: str, bindings: Bindings = None) -> list[ox.Triple]:
         return self.inner.construct(self._text(sparql, bindings), bindings)
 
-    def stream(self, sparql: str, bindings: Bindings = None, timeout_s: float | None = None) -> Stream:
-        return self.inner.stream(self._text(sparql, bindings), bindings, timeout_s)
+    def stream(
+        self,
+        sparql: str,
+        bindings: Bindings = None,
+        timeout_s: float | None = None,
+        dataset: Dataset | None = None,
+    ) -> Stream:
+        return self.inner.stream(self._text(sparql, bindings), bindings, timeout_s, dataset)
 
     def quads(
         self,

@@ -1,0 +1,212 @@
+"""The rest of SPARQL 1.1 on ``bimloc serve``: the Graph Store HTTP Protocol at ``/data``, the
+dataset parameters of queries and updates, the service description.
+
+Spoken to by independent clients while the server runs: SPARQLWrapper for queries, rdflib's
+parsers for what comes back, plain HTTP (httpx) for the Graph Store Protocol.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import httpx
+import pyoxigraph as ox
+import pytest
+import rdflib
+from SPARQLWrapper import JSON, POST, SPARQLWrapper
+from test_query_server import AUTH, TOKEN, running, sample_store
+
+from bimloc.query.server import ServerConfig
+from bimloc.query.store import EmbeddedStore
+
+G1, G2 = "http://example.org/g/one", "http://example.org/g/two"
+TTL = b"@prefix ex: <http://example.org/> . ex:a ex:p 1 . ex:b ex:p 2 ."
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory) -> Iterator[tuple[str, EmbeddedStore]]:
+    store = sample_store(tmp_path_factory.mktemp("protocol"))
+    with running(store, ServerConfig(update_token=TOKEN)) as (url, _ep):
+        yield url, store
+
+
+def _values(url: str, query: str, **params: str | list[str]) -> list[str]:
+    """The ``?o`` values of a SELECT sent by SPARQLWrapper, with protocol parameters."""
+    sw = SPARQLWrapper(f"{url}/sparql")
+    sw.setQuery(query)
+    sw.setReturnFormat(JSON)
+    for k, v in params.items():
+        for one in [v] if isinstance(v, str) else v:
+            sw.addParameter(k, one)
+    out = sw.queryAndConvert()
+    return sorted(b["o"]["value"] for b in out["results"]["bindings"])  # type: ignore[index]
+
+
+def test_put_get_delete_a_graph_while_the_server_runs(served) -> None:
+    url, _ = served
+    data = f"{url}/data"
+    assert (
+        httpx.put(
+            data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle"}
+        ).status_code
+        == 401
+    )
+    r = httpx.put(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    assert r.status_code == 201
+    # the workers' snapshot sees the write at once, over the query protocol too
+    assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G1}> {{ ?s ?p ?o }} }}") == ["1", "2"]
+    for accept, fmt in (
+        ("text/turtle", "turtle"),
+        ("application/n-triples", "nt"),
+        ("application/rdf+xml", "xml"),
+        ("application/ld+json", "json-ld"),
+    ):
+        got = httpx.get(data, params={"graph": G1}, headers={"Accept": accept})
+        assert got.status_code == 200 and got.headers["content-type"].startswith(accept), accept
+        g = rdflib.Graph().parse(data=got.content, format=fmt)
+        assert len(g) == 2, accept
+    head = httpx.head(data, params={"graph": G1})
+    assert head.status_code == 200 and int(head.headers["content-length"]) > 0 and not head.content
+    # PUT replaces; POST adds
+    nt = b'<http://example.org/c> <http://example.org/p> "3" .\n'
+    r = httpx.put(
+        data, params={"graph": G1}, content=nt, headers={"Content-Type": "application/n-triples", **AUTH}
+    )
+    assert r.status_code == 204
+    r = httpx.post(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    assert r.status_code == 204
+    assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G1}> {{ ?s ?p ?o }} }}") == ["1", "2", "3"]
+    assert httpx.delete(data, params={"graph": G1}, headers=AUTH).status_code == 204
+    assert httpx.get(data, params={"graph": G1}).status_code == 404
+    assert httpx.delete(data, params={"graph": G1}, headers=AUTH).status_code == 404
+
+
+def test_a_bad_put_changes_nothing(served) -> None:
+    url, _ = served
+    data = f"{url}/data"
+    httpx.put(data, params={"graph": G2}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    broken = TTL + b" ex:c ex:p ."
+    r = httpx.put(data, params={"graph": G2}, content=broken, headers={"Content-Type": "text/turtle", **AUTH})
+    assert r.status_code == 400
+    assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G2}> {{ ?s ?p ?o }} }}") == ["1", "2"]
+    assert (
+        httpx.put(
+            data, params={"graph": G2}, content=TTL, headers={"Content-Type": "image/png", **AUTH}
+        ).status_code
+        == 415
+    )
+    assert httpx.put(data, content=TTL, headers={"Content-Type": "text/turtle", **AUTH}).status_code == 405
+    assert httpx.get(data, params={"graph": "not an iri"}).status_code == 400
+
+
+def test_default_graph_and_dataset(served) -> None:
+    url, _ = served
+    data = f"{url}/data"
+    r = httpx.put(data, params={"default": ""}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    assert r.status_code == 204
+    g = rdflib.Graph().parse(data=httpx.get(data, params={"default": ""}).content, format="turtle")
+    assert len(g) == 2
+    quads = b'<http://example.org/q> <http://example.org/p> "9" <http://example.org/g/q> .\n'
+    r = httpx.post(data, content=quads, headers={"Content-Type": "application/n-quads", **AUTH})
+    assert r.status_code == 204
+    whole = httpx.get(data, headers={"Accept": "application/n-quads"})
+    ds = ox.Dataset(ox.parse(whole.content, ox.RdfFormat.N_QUADS))
+    assert any(q.graph_name == ox.NamedNode("http://example.org/g/q") for q in ds)
+    assert httpx.delete(data, params={"default": ""}, headers=AUTH).status_code == 204
+    assert (
+        rdflib.Graph().parse(data=httpx.get(data, params={"default": ""}).content, format="turtle").__len__()
+        == 0
+    )
+
+
+def test_dataset_parameters_of_queries(served) -> None:
+    url, _ = served
+    data = f"{url}/data"
+    for g, body in ((G1, b"<http://e/s> <http://e/p> 'one' ."), (G2, b"<http://e/s> <http://e/p> 'two' .")):
+        r = httpx.put(
+            data, params={"graph": g}, content=body, headers={"Content-Type": "text/turtle", **AUTH}
+        )
+        assert r.status_code in (201, 204)
+    q = "SELECT ?o WHERE { <http://e/s> <http://e/p> ?o }"
+    assert _values(url, q) == ["one", "two"]  # the union default graph
+    assert _values(url, q, **{"default-graph-uri": G1}) == ["one"]
+    assert _values(url, q, **{"default-graph-uri": [G1, G2]}) == ["one", "two"]
+    # the protocol's dataset overrides the query's FROM, and FROM alone is honoured
+    assert _values(url, f"SELECT ?o FROM <{G2}> WHERE {{ <http://e/s> <http://e/p> ?o }}") == ["two"]
+    from_g2 = f"SELECT ?o FROM <{G2}> WHERE {{ <http://e/s> <http://e/p> ?o }}"
+    assert _values(url, from_g2, **{"default-graph-uri": G1}) == ["one"]
+    named = "SELECT ?o WHERE { GRAPH ?g { <http://e/s> <http://e/p> ?o } }"
+    assert _values(url, named, **{"named-graph-uri": G2}) == ["two"]
+    assert _values(url, q, **{"named-graph-uri": G2}) == []  # named only: an empty default graph
+
+
+def test_using_graph_uri_of_updates(served) -> None:
+    url, _ = served
+    data = f"{url}/data"
+    httpx.put(
+        data,
+        params={"graph": G1},
+        content=b"<http://e/s> <http://e/p> 'one' .",
+        headers={"Content-Type": "text/turtle", **AUTH},
+    )
+    httpx.put(
+        data,
+        params={"graph": G2},
+        content=b"<http://e/s> <http://e/p> 'two' .",
+        headers={"Content-Type": "text/turtle", **AUTH},
+    )
+    sw = SPARQLWrapper(f"{url}/sparql")
+    sw.setMethod(POST)
+    sw.addCustomHttpHeader("Authorization", f"Bearer {TOKEN}")
+    sw.setQuery("INSERT { GRAPH <http://e/out> { ?s <http://e/copy> ?o } } WHERE { ?s <http://e/p> ?o }")
+    sw.addParameter("using-graph-uri", G2)
+    sw.query()
+    assert _values(url, "SELECT ?o WHERE { GRAPH <http://e/out> { ?s ?p ?o } }") == ["two"]
+    refused = httpx.post(
+        f"{url}/sparql",
+        params={"using-graph-uri": G1},
+        content=f"WITH <{G1}> DELETE {{ ?s ?p ?o }} WHERE {{ ?s ?p ?o }}",
+        headers={"Content-Type": "application/sparql-update", **AUTH},
+    )
+    assert refused.status_code == 400 and "WITH" in refused.text
+
+
+def test_service_description_on_a_get_without_query(served) -> None:
+    url, _ = served
+    r = httpx.get(f"{url}/sparql", headers={"Accept": "text/turtle"})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/turtle")
+    g = rdflib.Graph().parse(data=r.content, format="turtle")
+    sd = rdflib.Namespace("http://www.w3.org/ns/sparql-service-description#")
+    svc = rdflib.URIRef(f"{url}/sparql")
+    assert (svc, rdflib.RDF.type, sd.Service) in g
+    assert (svc, sd.supportedLanguage, sd.SPARQL11Update) in g  # a token is set
+    geof = "http://www.opengis.net/def/function/geosparql/"
+    assert (svc, sd.extensionFunction, rdflib.URIRef(geof + "distance")) in g
+    assert httpx.get(f"{url}/sparql", headers={"Accept": "application/rdf+xml"}).status_code == 200
+
+
+def test_ingest_and_load_through_a_running_server(tmp_path, monkeypatch) -> None:
+    """While the server owns the store, `bimloc ingest` and `bimloc load` reach it over the
+    Graph Store Protocol (with the token), and what they wrote is queryable at once."""
+    from conftest import EXAMPLE_IFC
+    from typer.testing import CliRunner
+
+    from bimloc.cli import app
+
+    store = EmbeddedStore(tmp_path / "owned")
+    with running(store, ServerConfig(update_token=TOKEN)) as (url, _ep):
+        monkeypatch.setenv("BIMLOC_UPDATE_TOKEN", TOKEN)
+        runner = CliRunner()
+        done = runner.invoke(app, ["ingest", str(EXAMPLE_IFC), "--store", f"{url}/sparql"])
+        assert done.exit_code == 0, done.output
+        ingested = done.output
+        ttl = tmp_path / "extra.ttl"
+        ttl.write_bytes(TTL)
+        done = runner.invoke(app, ["load", str(ttl), "--store", f"{url}/sparql", "--graph", G1])
+        assert done.exit_code == 0, done.output
+        storeys = _values(url, "PREFIX bot: <https://w3id.org/bot#> SELECT ?o WHERE { ?o a bot:Storey }")
+        assert storeys, ingested
+        assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G1}> {{ ?s ?p ?o }} }}") == ["1", "2"]
+        monkeypatch.setenv("BIMLOC_UPDATE_TOKEN", "wrong")
+        refused = runner.invoke(app, ["load", str(ttl), "--store", f"{url}/sparql", "--graph", G2])
+        assert refused.exit_code != 0 and "HTTP 401" in str(refused.exception)
