@@ -77,7 +77,7 @@ class ServerConfig:
     max_results: int = 100_000
     cors_origins: tuple[str, ...] = ()
     max_body_bytes: int = 1_000_000  # SPARQL requests
-    max_data_bytes: int = 512_000_000  # a Graph Store Protocol upload (a model's graphs)
+    max_data_bytes: int = 512_000_000  # a token holder's request: a Graph Store upload, an update
     body_timeout_s: float = 10.0  # a client slower than this sending its body is cut off
     header_timeout_s: float = 10.0  # ... or sending its request line and headers
     workers: int = 2  # query worker processes (users' SPARQL)
@@ -319,7 +319,8 @@ async def _operation(ep: Endpoint, request: Request) -> tuple[str, str, Params]:
             return "describe", "", url_params
         return "query", url_params["query"][-1], url_params
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
-    raw = await ep.body(request)
+    # a token holder's update may carry a whole model (a remote commit is one update request)
+    raw = await ep.body(request, ep.cfg.max_data_bytes if ep.has_token(request) else None)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:

@@ -186,27 +186,27 @@ def test_service_description_on_a_get_without_query(served) -> None:
 
 
 def test_ingest_and_load_through_a_running_server(tmp_path, monkeypatch) -> None:
-    """While the server owns the store, `bimloc ingest` and `bimloc load` reach it over the
-    Graph Store Protocol (with the token), and what they wrote is queryable at once."""
+    """While `bimloc serve` owns the store, `bimloc ingest` (one update carrying the model) and
+    `bimloc load` (a Graph Store POST) reach it with the token, and what they wrote is
+    queryable at once; a wrong token is refused."""
     from conftest import EXAMPLE_IFC
-    from typer.testing import CliRunner
+    from hardening_util import run, served
 
-    from bimloc.cli import app
-
-    store = EmbeddedStore(tmp_path / "owned")
-    with running(store, ServerConfig(update_token=TOKEN)) as (url, _ep):
-        monkeypatch.setenv("BIMLOC_UPDATE_TOKEN", TOKEN)
-        runner = CliRunner()
-        done = runner.invoke(app, ["ingest", str(EXAMPLE_IFC), "--store", f"{url}/sparql"])
-        assert done.exit_code == 0, done.output
-        ingested = done.output
-        ttl = tmp_path / "extra.ttl"
-        ttl.write_bytes(TTL)
-        done = runner.invoke(app, ["load", str(ttl), "--store", f"{url}/sparql", "--graph", G1])
-        assert done.exit_code == 0, done.output
+    store = tmp_path / "owned"
+    EmbeddedStore(store).close()
+    ttl = tmp_path / "extra.ttl"
+    ttl.write_bytes(TTL)
+    with served(store, TOKEN) as sparql:
+        url = sparql.rsplit("/", 1)[0]
+        env = {"BIMLOC_UPDATE_TOKEN": TOKEN}
+        done = run("ingest", str(EXAMPLE_IFC), "--store", sparql, env=env)
+        assert done.returncode == 0, done.stderr
+        done = run("load", str(ttl), "--store", sparql, "--graph", G1, env=env)
+        assert done.returncode == 0, done.stderr
         storeys = _values(url, "PREFIX bot: <https://w3id.org/bot#> SELECT ?o WHERE { ?o a bot:Storey }")
-        assert storeys, ingested
+        assert len(storeys) == 2
         assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G1}> {{ ?s ?p ?o }} }}") == ["1", "2"]
-        monkeypatch.setenv("BIMLOC_UPDATE_TOKEN", "wrong")
-        refused = runner.invoke(app, ["load", str(ttl), "--store", f"{url}/sparql", "--graph", G2])
-        assert refused.exit_code != 0 and "HTTP 401" in str(refused.exception)
+        refused = run(
+            "load", str(ttl), "--store", sparql, "--graph", G2, env={"BIMLOC_UPDATE_TOKEN": "wrong"}
+        )
+        assert refused.returncode != 0 and "HTTP 401" in refused.stderr
