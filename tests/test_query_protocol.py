@@ -20,6 +20,7 @@ from bimloc.query.server import ServerConfig
 from bimloc.query.store import EmbeddedStore
 
 G1, G2 = "http://example.org/g/one", "http://example.org/g/two"
+HTTP = httpx.Client(timeout=60)  # generous: the tests share a loaded machine
 TTL = b"@prefix ex: <http://example.org/> . ex:a ex:p 1 . ex:b ex:p 2 ."
 
 
@@ -46,12 +47,12 @@ def test_put_get_delete_a_graph_while_the_server_runs(served) -> None:
     url, _ = served
     data = f"{url}/data"
     assert (
-        httpx.put(
+        HTTP.put(
             data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle"}
         ).status_code
         == 401
     )
-    r = httpx.put(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    r = HTTP.put(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
     assert r.status_code == 201
     # the workers' snapshot sees the write at once, over the query protocol too
     assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G1}> {{ ?s ?p ?o }} }}") == ["1", "2"]
@@ -61,60 +62,60 @@ def test_put_get_delete_a_graph_while_the_server_runs(served) -> None:
         ("application/rdf+xml", "xml"),
         ("application/ld+json", "json-ld"),
     ):
-        got = httpx.get(data, params={"graph": G1}, headers={"Accept": accept})
+        got = HTTP.get(data, params={"graph": G1}, headers={"Accept": accept})
         assert got.status_code == 200 and got.headers["content-type"].startswith(accept), accept
         g = rdflib.Graph().parse(data=got.content, format=fmt)
         assert len(g) == 2, accept
-    head = httpx.head(data, params={"graph": G1})
+    head = HTTP.head(data, params={"graph": G1})
     assert head.status_code == 200 and int(head.headers["content-length"]) > 0 and not head.content
     # PUT replaces; POST adds
     nt = b'<http://example.org/c> <http://example.org/p> "3" .\n'
-    r = httpx.put(
+    r = HTTP.put(
         data, params={"graph": G1}, content=nt, headers={"Content-Type": "application/n-triples", **AUTH}
     )
     assert r.status_code == 204
-    r = httpx.post(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    r = HTTP.post(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
     assert r.status_code == 204
     assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G1}> {{ ?s ?p ?o }} }}") == ["1", "2", "3"]
-    assert httpx.delete(data, params={"graph": G1}, headers=AUTH).status_code == 204
-    assert httpx.get(data, params={"graph": G1}).status_code == 404
-    assert httpx.delete(data, params={"graph": G1}, headers=AUTH).status_code == 404
+    assert HTTP.delete(data, params={"graph": G1}, headers=AUTH).status_code == 204
+    assert HTTP.get(data, params={"graph": G1}).status_code == 404
+    assert HTTP.delete(data, params={"graph": G1}, headers=AUTH).status_code == 404
 
 
 def test_a_bad_put_changes_nothing(served) -> None:
     url, _ = served
     data = f"{url}/data"
-    httpx.put(data, params={"graph": G2}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    HTTP.put(data, params={"graph": G2}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
     broken = TTL + b" ex:c ex:p ."
-    r = httpx.put(data, params={"graph": G2}, content=broken, headers={"Content-Type": "text/turtle", **AUTH})
+    r = HTTP.put(data, params={"graph": G2}, content=broken, headers={"Content-Type": "text/turtle", **AUTH})
     assert r.status_code == 400
     assert _values(url, f"SELECT ?o WHERE {{ GRAPH <{G2}> {{ ?s ?p ?o }} }}") == ["1", "2"]
     assert (
-        httpx.put(
+        HTTP.put(
             data, params={"graph": G2}, content=TTL, headers={"Content-Type": "image/png", **AUTH}
         ).status_code
         == 415
     )
-    assert httpx.put(data, content=TTL, headers={"Content-Type": "text/turtle", **AUTH}).status_code == 405
-    assert httpx.get(data, params={"graph": "not an iri"}).status_code == 400
+    assert HTTP.put(data, content=TTL, headers={"Content-Type": "text/turtle", **AUTH}).status_code == 405
+    assert HTTP.get(data, params={"graph": "not an iri"}).status_code == 400
 
 
 def test_default_graph_and_dataset(served) -> None:
     url, _ = served
     data = f"{url}/data"
-    r = httpx.put(data, params={"default": ""}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
+    r = HTTP.put(data, params={"default": ""}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
     assert r.status_code == 204
-    g = rdflib.Graph().parse(data=httpx.get(data, params={"default": ""}).content, format="turtle")
+    g = rdflib.Graph().parse(data=HTTP.get(data, params={"default": ""}).content, format="turtle")
     assert len(g) == 2
     quads = b'<http://example.org/q> <http://example.org/p> "9" <http://example.org/g/q> .\n'
-    r = httpx.post(data, content=quads, headers={"Content-Type": "application/n-quads", **AUTH})
+    r = HTTP.post(data, content=quads, headers={"Content-Type": "application/n-quads", **AUTH})
     assert r.status_code == 204
-    whole = httpx.get(data, headers={"Accept": "application/n-quads"})
+    whole = HTTP.get(data, headers={"Accept": "application/n-quads"})
     ds = ox.Dataset(ox.parse(whole.content, ox.RdfFormat.N_QUADS))
     assert any(q.graph_name == ox.NamedNode("http://example.org/g/q") for q in ds)
-    assert httpx.delete(data, params={"default": ""}, headers=AUTH).status_code == 204
+    assert HTTP.delete(data, params={"default": ""}, headers=AUTH).status_code == 204
     assert (
-        rdflib.Graph().parse(data=httpx.get(data, params={"default": ""}).content, format="turtle").__len__()
+        rdflib.Graph().parse(data=HTTP.get(data, params={"default": ""}).content, format="turtle").__len__()
         == 0
     )
 
@@ -123,7 +124,7 @@ def test_dataset_parameters_of_queries(served) -> None:
     url, _ = served
     data = f"{url}/data"
     for g, body in ((G1, b"<http://e/s> <http://e/p> 'one' ."), (G2, b"<http://e/s> <http://e/p> 'two' .")):
-        r = httpx.put(
+        r = HTTP.put(
             data, params={"graph": g}, content=body, headers={"Content-Type": "text/turtle", **AUTH}
         )
         assert r.status_code in (201, 204)
@@ -143,13 +144,13 @@ def test_dataset_parameters_of_queries(served) -> None:
 def test_using_graph_uri_of_updates(served) -> None:
     url, _ = served
     data = f"{url}/data"
-    httpx.put(
+    HTTP.put(
         data,
         params={"graph": G1},
         content=b"<http://e/s> <http://e/p> 'one' .",
         headers={"Content-Type": "text/turtle", **AUTH},
     )
-    httpx.put(
+    HTTP.put(
         data,
         params={"graph": G2},
         content=b"<http://e/s> <http://e/p> 'two' .",
@@ -162,7 +163,7 @@ def test_using_graph_uri_of_updates(served) -> None:
     sw.addParameter("using-graph-uri", G2)
     sw.query()
     assert _values(url, "SELECT ?o WHERE { GRAPH <http://e/out> { ?s ?p ?o } }") == ["two"]
-    refused = httpx.post(
+    refused = HTTP.post(
         f"{url}/sparql",
         params={"using-graph-uri": G1},
         content=f"WITH <{G1}> DELETE {{ ?s ?p ?o }} WHERE {{ ?s ?p ?o }}",
@@ -173,7 +174,7 @@ def test_using_graph_uri_of_updates(served) -> None:
 
 def test_service_description_on_a_get_without_query(served) -> None:
     url, _ = served
-    r = httpx.get(f"{url}/sparql", headers={"Accept": "text/turtle"})
+    r = HTTP.get(f"{url}/sparql", headers={"Accept": "text/turtle"})
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/turtle")
     g = rdflib.Graph().parse(data=r.content, format="turtle")
     sd = rdflib.Namespace("http://www.w3.org/ns/sparql-service-description#")
@@ -182,7 +183,7 @@ def test_service_description_on_a_get_without_query(served) -> None:
     assert (svc, sd.supportedLanguage, sd.SPARQL11Update) in g  # a token is set
     geof = "http://www.opengis.net/def/function/geosparql/"
     assert (svc, sd.extensionFunction, rdflib.URIRef(geof + "distance")) in g
-    assert httpx.get(f"{url}/sparql", headers={"Accept": "application/rdf+xml"}).status_code == 200
+    assert HTTP.get(f"{url}/sparql", headers={"Accept": "application/rdf+xml"}).status_code == 200
 
 
 def test_ingest_and_load_through_a_running_server(tmp_path, monkeypatch) -> None:
