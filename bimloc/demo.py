@@ -71,15 +71,17 @@ def demo(
 
     render_bag(out / "run.mcap", out / "run-mcap.png")  # the output bag read back, as rviz draws it
     _run("export", "--store", str(store), "--format", "nav2", "-o", str(out / "nav2"))
+    _run("export", "--store", str(store), "--format", "geojson", "-o", str(out / "geojson"))  # WGS84
     _run("explain", "--store", str(store), "--run", "demo")
     _run("evaluate", str(truth), str(est))
     _run(
         "compare", str(bag), "--store", str(store), "--storey", STOREY, "--initial-pose", *pose,
         "--report", str(out / "compare.json"), "--plot", str(out / "compare.png"),
+        "--bcf", str(out / "compare.bcf"),
     )  # fmt: skip
     typer.secho(
         f"\nall outputs in {out}/ (plots: localize.png, compare.png; Foxglove / rviz: run.mcap, drawn in "
-        "run-mcap.png; Nav2 maps: nav2/)",
+        "run-mcap.png; Nav2 maps: nav2/; GeoJSON in WGS84: geojson/; BCF topics for BIM tools: compare.bcf)",
         fg="green",
     )
 
