@@ -91,21 +91,21 @@ class RunWriter:
     def keyframe(self, kf: Keyframe) -> None:
         """Every association of a keyframe that has left the horizon (final estimate), and the
         keyframe's online pose with its marginal covariance."""
-        g, P = self.graph, ontology.PROV
+        g, prov = self.graph, ontology.PROV
         self._pose(kf)
         for i, a in enumerate(kf.assocs):
             node = ox.NamedNode(f"{self.run.value}/assoc/{kf.scan}-{i}")
             q = [
                 (A, ox.NamedNode(ontology.ASSOCIATION)),
-                (A, ox.NamedNode(P + "Entity")),
-                (ox.NamedNode(P + "wasGeneratedBy"), self.run),
-                (ox.NamedNode(P + "atTime"), _dt(kf.stamp)),
+                (A, ox.NamedNode(prov + "Entity")),
+                (ox.NamedNode(prov + "wasGeneratedBy"), self.run),
+                (ox.NamedNode(prov + "atTime"), _dt(kf.stamp)),
                 (ox.NamedNode(ontology.SCAN_INDEX), ox.Literal(str(kf.scan), datatype=XSD_INT)),
                 (ox.NamedNode(ontology.POSE_X), _n(kf.estimate[0])),
                 (ox.NamedNode(ontology.POSE_Y), _n(kf.estimate[1])),
                 (ox.NamedNode(ontology.POSE_YAW), _n(kf.estimate[2])),
                 (ox.NamedNode(ontology.OF_FEATURE), ox.NamedNode(a.feature.iri)),
-                (ox.NamedNode(P + "wasDerivedFrom"), ox.NamedNode(a.feature.iri)),
+                (ox.NamedNode(prov + "wasDerivedFrom"), ox.NamedNode(a.feature.iri)),
                 (ox.NamedNode(ontology.OF_ELEMENT), ox.NamedNode(a.feature.element)),
                 (ox.NamedNode(ontology.GLOBAL_ID), ox.Literal(a.feature.global_id)),
                 (ox.NamedNode(ontology.MEASUREMENT_KIND), ox.Literal(a.kind)),
@@ -129,7 +129,7 @@ class RunWriter:
                     (ox.NamedNode(ontology.MEASURED_BEARING), _n(a.z[1])),
                 ]
             self._buf.extend(ox.Quad(node, p, o, g) for p, o in q)
-            self._buf.append(ox.Quad(self.run, ox.NamedNode(P + "used"), ox.NamedNode(a.feature.iri), g))
+            self._buf.append(ox.Quad(self.run, ox.NamedNode(prov + "used"), ox.NamedNode(a.feature.iri), g))
             self.count += 1
         if len(self._buf) >= self.batch:
             self.flush()

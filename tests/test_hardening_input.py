@@ -56,7 +56,7 @@ def _rewrite(
 
 
 def _stamp(msg, t: float):
-    Time = type(msg.header.stamp)
+    Time = type(msg.header.stamp)  # noqa: N806 (a message class)
     sec = int(np.floor(t))
     header = dataclasses.replace(msg.header, stamp=Time(sec=sec, nanosec=round((t - sec) * 1e9) % 10**9))
     return dataclasses.replace(msg, header=header)

@@ -49,8 +49,8 @@ def test_u_turn_on_the_spot_keeps_the_map_straight(seed: int) -> None:
     assert yaw.max() < 1.5, f"heading off by {yaw.max():.2f} deg"
     odo_yaw = np.degrees(np.abs(np.angle(np.exp(1j * (d.seq.odom[-1, 2] - d.truth[-1, 2] + d.truth[0, 2])))))
     assert odo_yaw > 3.0  # the odometry alone would bend the map (2 % of the half turn and more)
-    L = line_map(build_grid(beams(r.scans, r.poses, 12.0), GridConfig()))
-    assert axis_share(L, 3.0) > 0.95
+    lines = line_map(build_grid(beams(r.scans, r.poses, 12.0), GridConfig()))
+    assert axis_share(lines, 3.0) > 0.95
     assert trajectory_error(r.poses, truth)["ate_rmse_m"] < 0.05
 
 
@@ -84,19 +84,19 @@ def test_our_matcher_agrees_with_small_gicp_on_a_pair_of_scans() -> None:
             [np.column_stack([p, np.full(len(p), z)]) for z in (-0.3, -0.15, 0.0, 0.15, 0.3)]
         )
 
-    T0 = np.eye(4)
-    T0[:2, :2] = [[np.cos(odo[2]), -np.sin(odo[2])], [np.sin(odo[2]), np.cos(odo[2])]]
-    T0[:2, 3] = odo[:2]
+    guess = np.eye(4)
+    guess[:2, :2] = [[np.cos(odo[2]), -np.sin(odo[2])], [np.sin(odo[2]), np.cos(odo[2])]]
+    guess[:2, 3] = odo[:2]
     res = small_gicp.align(
         lift(pa),
         lift(pb),
-        T0,
+        guess,
         registration_type="GICP",
         downsampling_resolution=0.05,
         max_correspondence_distance=0.5,
     )
-    T = res.T_target_source
-    theirs = np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])])
+    found = res.T_target_source
+    theirs = np.array([found[0, 3], found[1, 3], np.arctan2(found[1, 0], found[0, 0])])
     assert res.converged
     for est in (ours.pose, theirs):
         e = se2.between(truth, est)
