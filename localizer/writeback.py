@@ -1,13 +1,15 @@
 """Associations back into the graph, one named graph per run, with PROV-O.
 
-Written in batches (one ``add_quads`` transaction each) as keyframes leave the horizon, so a
-long replay never holds them all. Crash-safe by the catalog marker: ``blc:complete true`` is
+Written in batches as keyframes leave the horizon, so a long replay never holds them all. Each
+batch is one ``add_quads`` transaction with an id of its own (``<run>.<writer>.<n>``): through an
+endpoint it is one atomic request, and a retry after a timeout cannot store it twice. Crash-safe by the catalog marker: ``blc:complete true`` is
 written last; a run without it is incomplete (``bimloc explain`` says so).
 """
 
 from __future__ import annotations
 
 import json
+import uuid
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -64,11 +66,14 @@ class RunWriter:
         self.graph = ox.NamedNode(ontology.run_graph(run_id))
         self.count = 0
         self._buf: list[ox.Quad] = []
+        # unique per writer: a run deleted and made again under its id must not be skipped
+        self._batch_prefix = f"{ontology.slug(run_id)[:90]}.{uuid.uuid4().hex[:12]}"
+        self.batches = 0  # batches written (the next one's number)
         g, r = self.graph, self.run
         bag_node = ox.NamedNode(bag if isinstance(bag, str) else Path(bag).resolve().as_uri())
         now = ox.Literal(datetime.now(timezone.utc).isoformat(), datatype=XSD_DT)
         cat = ox.NamedNode(ontology.CATALOG_GRAPH)
-        self.store.add_quads(
+        self._write(
             [
                 ox.Quad(r, A, ox.NamedNode(ontology.LOCALIZATION_RUN), g),
                 ox.Quad(r, A, ox.NamedNode(ontology.PROV + "Activity"), g),
@@ -165,9 +170,13 @@ class RunWriter:
         ]
         self._buf.extend(ox.Quad(node, p, o, self.graph) for p, o in q)
 
+    def _write(self, quads: list[ox.Quad]) -> None:
+        self.store.add_quads(quads, f"{self._batch_prefix}.{self.batches}")
+        self.batches += 1
+
     def flush(self) -> None:
         if self._buf:
-            self.store.add_quads(self._buf)
+            self._write(self._buf)
             self._buf = []
 
     def finish(self, summary: dict) -> None:
@@ -175,7 +184,7 @@ class RunWriter:
         self.flush()
         g = self.graph
         end = ox.Literal(datetime.now(timezone.utc).isoformat(), datatype=XSD_DT)
-        self.store.add_quads(
+        self._write(
             [
                 ox.Quad(self.run, ox.NamedNode(ontology.PROV + "endedAtTime"), end, g),
                 ox.Quad(
@@ -186,7 +195,7 @@ class RunWriter:
                 ),
             ]
         )
-        self.store.add_quads(
+        self._write(
             [
                 ox.Quad(
                     self.run,

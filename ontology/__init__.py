@@ -162,6 +162,8 @@ PROPOSED_DISABLE = BLC + "proposesDisabling"  # Comparison -> feature it propose
 COMPLETE = BLC + "complete"  # catalog marker: xsd:boolean, written last
 PENDING_GRAPH = BLC + "pendingGraph"  # model -> graph being loaded (crash recovery drops it)
 GRAPH = BLC + "graph"  # catalog entry -> its named graph
+WRITE_BATCH = BLC + "WriteBatch"  # one idempotent write (its id names it), in BATCH_GRAPH
+QUAD_COUNT = BLC + "quadCount"  # xsd:integer, quads a write batch added
 
 AS_WKT = GEO + "asWKT"
 HAS_GEOMETRY = GEO + "hasGeometry"
@@ -200,6 +202,11 @@ def comparison_graph(comparison_id: str) -> str:
 
 TOGGLE_GRAPH = f"{BASE}graph/toggles"  # PROV record of perceivable_by switches
 CATALOG_GRAPH = f"{BASE}graph/catalog"  # which models, runs, comparisons exist (commit markers)
+BATCH_GRAPH = f"{BASE}graph/batches"  # the ids of write batches already applied (idempotent retries)
+
+
+def batch_iri(batch_id: str) -> str:
+    return f"{BASE}batch/{batch_id}"
 
 
 def storey_crs(model_id: str, storey_step_id: int) -> str:

@@ -16,7 +16,10 @@ chooses Bearer (a token with writes) or Basic authentication (with every request
 
 from __future__ import annotations
 
+import dataclasses
+import gzip
 import os
+import time
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +31,7 @@ import pyoxigraph as ox
 from bimloc import ontology
 from bimloc.core import config
 from bimloc.core.errors import BimlocError
+from bimloc.query import batch
 from bimloc.query.commit import lines, update_text
 from bimloc.query.sparqltext import bind_values, query_form
 from bimloc.query.store import Bindings, Dataset, Row, Stream, Term, rows, wrong_form
@@ -35,6 +39,11 @@ from bimloc.query.store import Bindings, Dataset, Row, Stream, Term, rows, wrong
 JSON_RESULTS = "application/sparql-results+json"
 TSV_RESULTS = "text/tab-separated-values"
 N_TRIPLES = "application/n-triples"
+N_QUADS = "application/n-quads"
+
+
+class _RetryError(Exception):
+    """A batch attempt whose outcome is unknown (timeout, lost connection, 5xx gateway)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,13 +68,17 @@ class Endpoints:
     query: str
     update: str
     data: str | None  # Graph Store Protocol; None if the server has none
+    batch: str | None = None  # bimloc serve's idempotent batch route (/api/batch)
+    changes: str | None = None  # bimloc serve's change feed (/api/changes, Server-Sent Events)
+    storey_map: str | None = None  # bimloc serve's whole-storey map (/api/map)
 
     @classmethod
     def derive(cls, url: str) -> Endpoints:
         base = url.rstrip("/")
         head, _, last = base.rpartition("/")
-        if last == "sparql":
-            return cls(base, base, f"{head}/data")
+        if last == "sparql":  # bimloc serve's layout (other /sparql servers answer 404 on /api)
+            api = f"{head}/api"
+            return cls(base, base, f"{head}/data", f"{api}/batch", f"{api}/changes", f"{api}/map")
         if last in ("query", "update", "data", "get"):
             return cls(f"{head}/query", f"{head}/update", f"{head}/data")
         return cls(f"{base}/query", f"{base}/update", f"{base}/data")
@@ -75,7 +88,9 @@ class Endpoints:
         """The configured URLs, each one not given derived from ``url``."""
         d = cls.derive(url)
         data = {"": d.data, "none": None}.get(cfg.graph_store_url, cfg.graph_store_url)
-        return cls(cfg.query_url or d.query, cfg.update_url or d.update, data)
+        return cls(
+            cfg.query_url or d.query, cfg.update_url or d.update, data, d.batch, d.changes, d.storey_map
+        )
 
 
 def _as_nt(data: bytes, fmt: ox.RdfFormat) -> str:
@@ -115,8 +130,11 @@ class RemoteStore:
         update_token: str | None = None,
         cfg: RemoteConfig = RemoteConfig(),
         password: str | None = None,
+        retries: int = 3,
     ) -> None:
         self.location = url
+        self.retries = retries
+        self.retried = 0  # batch attempts sent again after a timeout (for benchmarks, logs)
         self.read_only = False  # the endpoint decides (an update without its token gets 401/403)
         self.endpoints = endpoints or Endpoints.of(url, cfg)
         if timeout_s is None:  # slow endpoints (or busy machines): BIMLOC_HTTP_TIMEOUT seconds
@@ -140,6 +158,10 @@ class RemoteStore:
             raise BimlocError(f"no answer within {timeout_s or self.client.timeout.read} s", url) from None
         except httpx.HTTPError as exc:
             raise BimlocError(f"cannot reach the endpoint: {exc}", url) from None
+        return self._check(r, url)
+
+    @staticmethod
+    def _check(r: httpx.Response, url: str) -> httpx.Response:
         if r.status_code >= 400:
             text = r.text.strip().splitlines()
             detail = " ".join(text[:3])[:400] if text else r.reason_phrase
@@ -263,30 +285,56 @@ class RemoteStore:
         self.update(" ;\n".join(op for op in ops if op))
         return "remote"
 
-    def add_quads(self, quads: Iterable[ox.Quad]) -> None:
+    def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
+        """One atomic, idempotent request (:mod:`bimloc.query.batch`): ``bimloc serve``'s batch
+        route, else one conditional SPARQL update. A timeout or a lost connection is retried
+        with the same id (``retries`` times), so the batch is stored once whatever happened to
+        the answer. Returns False when the endpoint says the batch was already there."""
         quads = list(quads)
-        if self.endpoints.data is None:  # e.g. `bimloc serve`: SPARQL only, so INSERT DATA
-            self._insert_data(quads)
-            return
-        data = ox.serialize(quads, format=ox.RdfFormat.N_QUADS)
-        if data:
-            self._gsp("POST", data, ox.RdfFormat.N_QUADS, None)
+        batch_id = batch_id or batch.new_id()
+        batch.batch_node(batch_id)  # refuse a bad id before sending anything
+        for attempt in range(self.retries + 1):
+            try:
+                return self._send_batch(quads, batch_id)
+            except _RetryError:
+                if attempt == self.retries:
+                    raise BimlocError(
+                        f"batch {batch_id} not acknowledged after {self.retries + 1} attempts", self.location
+                    ) from None
+                self.retried += 1
+                time.sleep(min(0.2 * 2**attempt, 2.0))
+        raise AssertionError("unreachable")
 
-    def _insert_data(self, quads: list[ox.Quad], max_bytes: int = 256_000) -> None:
-        """INSERT DATA requests of at most ``max_bytes`` (endpoints cap request bodies), each
-        its own transaction: callers that need all-or-nothing mark completion last (runs do)."""
-        parts: list[str] = []
-        size = 0
-        for q in quads:
-            graph = "" if isinstance(q.graph_name, ox.DefaultGraph) else str(q.graph_name)
-            line = f"GRAPH {graph} {{ {q.triple} . }}" if graph else f"{q.triple} ."
-            if parts and size + len(line) > max_bytes:
-                self.update("INSERT DATA { " + "\n".join(parts) + " }")
-                parts, size = [], 0
-            parts.append(line)
-            size += len(line) + 1
-        if parts:
-            self.update("INSERT DATA { " + "\n".join(parts) + " }")
+    def _send_batch(self, quads: list[ox.Quad], batch_id: str) -> bool:
+        try:
+            if self.endpoints.batch is not None:
+                body = gzip.compress(ox.serialize(quads, format=ox.RdfFormat.N_QUADS) or b"", 1)
+                r = self.client.post(
+                    self.endpoints.batch,
+                    params={"id": batch_id},
+                    content=body,
+                    headers={"Content-Type": N_QUADS, "Content-Encoding": "gzip", **self.write_headers},
+                )
+                if r.status_code in (404, 405):  # a /sparql endpoint that is not bimloc serve
+                    self.endpoints = dataclasses.replace(
+                        self.endpoints, batch=None, changes=None, storey_map=None
+                    )
+                    return self._send_batch(quads, batch_id)
+                if r.status_code in (502, 503, 504):
+                    raise _RetryError
+                self._check(r, self.endpoints.batch)
+                return bool(r.json().get("applied", True))
+            r = self.client.post(
+                self.endpoints.update,
+                content=batch.conditional_update(quads, batch_id).encode("utf-8"),
+                headers={"Content-Type": "application/sparql-update; charset=utf-8", **self.write_headers},
+            )
+            if r.status_code in (502, 503, 504):
+                raise _RetryError
+            self._check(r, self.endpoints.update)
+            return True
+        except (httpx.TimeoutException, httpx.TransportError):
+            raise _RetryError from None
 
     def close(self) -> None:
         self.client.close()

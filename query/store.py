@@ -11,6 +11,7 @@ writes the catalog entry as the commit marker and undoes a half-done commit when
 from __future__ import annotations
 
 import re
+import threading
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from typing import Literal, Protocol, runtime_checkable
 import pyoxigraph as ox
 
 from bimloc.core.errors import BimlocError, StoreBusyError
-from bimloc.query import commit
+from bimloc.query import batch, commit
 from bimloc.query.commit import STAGING
 from bimloc.query.sparqltext import describe_syntax_error, has_from, query_form
 
@@ -125,8 +126,10 @@ class GraphStore(Protocol):
         """Add a serialised RDF file in one transaction (to ``graph`` if it holds triples)."""
         ...
 
-    def add_quads(self, quads: Iterable[ox.Quad]) -> None:
-        """Add quads (one transaction on an embedded store)."""
+    def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
+        """Add quads in one transaction. With ``batch_id`` (:mod:`bimloc.query.batch`) the
+        batch is recorded in that transaction and a batch already recorded is skipped, so a
+        retry cannot store it twice. Returns whether the quads were added now."""
         ...
 
     def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
@@ -206,6 +209,7 @@ class EmbeddedStore:
         self.read_only = read_only and path is not None
         self._functions = dict(functions or {})
         self._generation = 0
+        self._writing = threading.Lock()
         try:
             if path is None:
                 self._store = ox.Store()
@@ -319,9 +323,17 @@ class EmbeddedStore:
         finally:
             self._generation += 1  # caches (spatial index) key on it
 
-    def add_quads(self, quads: Iterable[ox.Quad]) -> None:
-        self._store.extend(quads)
-        self._generation += 1
+    def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
+        quads = list(quads)
+        with self._writing:  # the check and the write as one step for this process's threads
+            if batch_id is not None:
+                node = batch.batch_node(batch_id)
+                if next(iter(self._store.quads_for_pattern(node, batch.RDF_TYPE, batch.WRITE_BATCH, batch.BATCH_GRAPH)), None):
+                    return False
+                quads += batch.record(batch_id, len(quads))
+            self._store.extend(quads)  # one transaction: the quads and their record, or nothing
+            self._generation += 1
+        return True
 
     def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
         try:

@@ -122,6 +122,22 @@ def test_pattern_scans_and_writes(store: GraphStore) -> None:
         assert store.generation > before
 
 
+def test_a_retried_batch_is_stored_once(store: GraphStore) -> None:
+    # a blank node is a new node at every parse: set semantics alone would store it twice
+    from bimloc.query import batch
+
+    bid = batch.new_id()
+
+    def sent() -> list[ox.Quad]:  # what the receiving end parses from each attempt
+        return [ox.Quad(ox.BlankNode(), LABEL, ox.Literal("once"), ox.NamedNode(G2))]
+
+    assert store.add_quads(sent(), bid) is True
+    store.add_quads(sent(), bid)  # the client never saw the first answer and sends it again
+    assert labels(store, G2) == ["once"]
+    recorded = list(store.quads(batch.batch_node(bid), None, None, batch.BATCH_GRAPH))
+    assert len([q for q in recorded if q.object == batch.WRITE_BATCH]) == 1
+
+
 def test_replace_graphs_swaps_all_and_leaves_no_staging(store: GraphStore) -> None:
     store.load(nt("old"), ox.RdfFormat.N_TRIPLES, G1)
     store.replace_graphs({G1: nt("new1"), G2: nt("new2")})

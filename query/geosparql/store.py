@@ -79,8 +79,8 @@ class GeoSparqlStore:
     def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
         self.inner.load(data, fmt, graph)
 
-    def add_quads(self, quads: Iterable[ox.Quad]) -> None:
-        self.inner.add_quads(quads)
+    def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
+        return self.inner.add_quads(quads, batch_id)
 
     def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
         self.inner.replace_graphs(graphs, fmt)

@@ -1,0 +1,95 @@
+"""Write batches that are applied whole or not at all, and at most once.
+
+A client names each batch (``batch_id``). The store records ``<batch/ID> a blc:WriteBatch`` in
+``BATCH_GRAPH`` in the same transaction that adds the batch's quads, and skips a batch whose
+record is already there. So a client that timed out and sends the batch again cannot store
+it twice, even when the batch holds blank nodes or values that differ between attempts
+(set semantics alone would hide only exact repeats).
+
+- embedded store: one ``Store.extend`` (a transaction), the check and the write under the
+  store's write lock;
+- ``bimloc serve``: ``POST /api/batch?id=ID`` with the quads as (gzip) N-Quads; the server
+  does the embedded write;
+- any other SPARQL 1.1 endpoint (Fuseki): ONE update, ``INSERT { quads + record } WHERE {
+  FILTER NOT EXISTS { record } }``, which the endpoint runs as one transaction.
+"""
+
+from __future__ import annotations
+
+import re
+import uuid
+from collections.abc import Iterable, Sequence
+from datetime import datetime, timezone
+
+import pyoxigraph as ox
+
+from bimloc import ontology
+from bimloc.core.errors import BimlocError
+
+BATCH_GRAPH = ox.NamedNode(ontology.BATCH_GRAPH)
+WRITE_BATCH = ox.NamedNode(ontology.WRITE_BATCH)
+RDF_TYPE = ox.NamedNode(ontology.RDF + "type")
+_ID = re.compile(r"[A-Za-z0-9._~:-]{1,128}")
+
+
+def new_id() -> str:
+    """A fresh batch id (random: two clients never pick the same one)."""
+    return uuid.uuid4().hex
+
+
+def batch_node(batch_id: str) -> ox.NamedNode:
+    """The IRI recording ``batch_id``; ids are 1-128 characters of ``[A-Za-z0-9._~:-]``."""
+    if not isinstance(batch_id, str) or not _ID.fullmatch(batch_id):
+        raise BimlocError(f"batch id must be 1-128 characters of A-Z a-z 0-9 . _ ~ : -, got {batch_id!r}")
+    return ox.NamedNode(ontology.batch_iri(batch_id))
+
+
+def record(batch_id: str, count: int) -> list[ox.Quad]:
+    """The quads that say the batch was applied (written with it)."""
+    b = batch_node(batch_id)
+    xsd = ontology.XSD
+    now = datetime.now(timezone.utc).isoformat()
+    return [
+        ox.Quad(b, RDF_TYPE, WRITE_BATCH, BATCH_GRAPH),
+        ox.Quad(
+            b,
+            ox.NamedNode(ontology.QUAD_COUNT),
+            ox.Literal(str(count), datatype=ox.NamedNode(xsd + "integer")),
+            BATCH_GRAPH,
+        ),
+        ox.Quad(
+            b,
+            ox.NamedNode(ontology.PROV + "generatedAtTime"),
+            ox.Literal(now, datatype=ox.NamedNode(xsd + "dateTime")),
+            BATCH_GRAPH,
+        ),
+    ]
+
+
+def conditional_update(quads: Sequence[ox.Quad], batch_id: str) -> str:
+    """The ONE SPARQL update adding ``quads`` and the batch record unless the record exists.
+    Terms are written by pyoxigraph (escaped N-Triples tokens), never from user text."""
+    b = batch_node(batch_id)
+    groups: dict[str, list[str]] = {}
+    for q in [*quads, *record(batch_id, len(quads))]:
+        g = "" if isinstance(q.graph_name, ox.DefaultGraph) else str(q.graph_name)
+        groups.setdefault(g, []).append(f"{q.triple} .")
+    body = "\n".join(
+        (f"GRAPH {g} {{ " + "\n".join(ts) + " }") if g else "\n".join(ts) for g, ts in groups.items()
+    )
+    return f"INSERT {{ {body} }}\nWHERE {{ FILTER NOT EXISTS {{ GRAPH {BATCH_GRAPH} {{ {b} a {WRITE_BATCH} }} }} }}"
+
+
+def map_graphs(quads: Iterable[ox.Quad]) -> list[str]:
+    """The named graphs a batch writes that robots care about: anything but runs, the
+    catalog and the batch records (a localizer's associations are not a map change)."""
+    skip = (ontology.CATALOG_GRAPH, ontology.BATCH_GRAPH)
+    run_prefix = ontology.run_graph("x")[:-1]
+    out = set()
+    for q in quads:
+        g = q.graph_name
+        name = g.value if isinstance(g, ox.NamedNode) else ""
+        if name in skip or name.startswith(run_prefix):
+            continue
+        out.add(name)
+    return sorted(out)
