@@ -62,6 +62,7 @@ class Localizer:
         h = self.cfg.horizon
         self._anchor_cov = np.diag([h.initial_sigma_xy, h.initial_sigma_xy, h.initial_sigma_yaw]) ** 2
         self._cache: tuple[np.ndarray, list[MapFeature], MapGeometry] | None = None
+        self._map_version: object = None
         self._geometry_cache = GeometryCache()
         self._caster = first_hits_brute if self.reference else first_hits
         self.odom_scale = 1.0
@@ -119,8 +120,16 @@ class Localizer:
         ``query_radius`` around the sensor (the mount's offset included) from anywhere in that
         margin, so reusing it changes no prediction, only how often the map is asked."""
         c = self.cfg
-        if self._cache is not None and np.hypot(*(pose[:2] - self._cache[0])) < c.requery_distance:
+        # a map source that follows the graph's changes (bimloc.query.follow.LocalMap) counts
+        # them in ``version``: a switch seen since the last answer means asking again
+        version = getattr(self.map_source, "version", None)
+        if (
+            self._cache is not None
+            and version == self._map_version
+            and np.hypot(*(pose[:2] - self._cache[0])) < c.requery_distance
+        ):
             return self._cache[1]
+        self._map_version = version
         radius = c.query_radius + c.requery_distance + float(np.hypot(*self.sensor.origin))
         feats = self.map_source(float(pose[0]), float(pose[1]), radius)
         geo = prepare(feats) if self.reference else self._geometry_cache.prepare(feats, pose[:2], radius)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -69,6 +70,7 @@ def localize_bag(
     from bimloc.localizer.replay import replay
     from bimloc.localizer.writeback import RunWriter
     from bimloc.query import map as qmap
+    from bimloc.query.follow import follow
     from bimloc.query.open import opened
 
     if bag_format not in FORMATS:
@@ -80,7 +82,7 @@ def localize_bag(
         if out_bag is not None:
             kfs.append(kf)
 
-    with BagReplay(bag, scan_topic, odom_topic, mount) as replayer, opened(store) as gs:
+    with BagReplay(bag, scan_topic, odom_topic, mount) as replayer, opened(store) as gs, ExitStack() as stack:
         storey_iri = qmap.resolve_storey(gs, storey)
         min_face = qmap.min_face_length(gs, storey_iri)
         rid = run_id or f"{bag.stem}-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')}"
@@ -88,9 +90,10 @@ def localize_bag(
             gs, rid, bag, storey_iri, dataclasses.asdict(cfg), degenerate_sigma=cfg.horizon.degenerate_sigma
         )
 
-        def source(x: float, y: float, r: float):
-            return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
-
+        # the storey's map read once and held here, following the graph's changes (a switch
+        # made during the run is respected from the next detection on)
+        source, follower = follow(gs, storey_iri, "lidar2d")
+        stack.callback(lambda: follower and follower.stop())
         found = ""
         if initial_pose is None:  # --initial-pose auto: a global search over the storey
             from bimloc.localizer.globalloc import auto_initial_pose

@@ -136,15 +136,17 @@ def data_route(ep: Endpoint) -> Callable:
             raise HttpError(
                 405, f"{request.method} needs ?graph=IRI or ?default", {"Allow": "GET, HEAD, POST"}
             )
+        # each write is one event on the change feed (robots reload their map)
+        changed = lambda _status: {"kind": "data", "method": request.method, "graph": graph or ""}  # noqa: E731
         if request.method == "DELETE":
-            status = await ep.run_write(lambda: _delete(ep, graph))  # type: ignore[arg-type]
+            status = await ep.run_write(lambda: _delete(ep, graph), changed)  # type: ignore[arg-type]
             return Response(status_code=status)
         fmt = body_format(request, graph)
         raw = await ep.body(request, ep.cfg.max_data_bytes)
         if request.method == "PUT":
-            status = await ep.run_write(lambda: _put(ep, graph, raw, fmt))  # type: ignore[arg-type]
+            status = await ep.run_write(lambda: _put(ep, graph, raw, fmt), changed)  # type: ignore[arg-type]
         else:
-            status = await ep.run_write(lambda: _post(ep, graph, raw, fmt))
+            status = await ep.run_write(lambda: _post(ep, graph, raw, fmt), changed)
         return Response(status_code=status)
 
     return data

@@ -136,8 +136,10 @@ def bind(host: str, port: int) -> socket.socket:
     return sock
 
 
-def run(app: Any, sock: socket.socket, header_timeout_s: float) -> None:
-    """Serve ``app`` on the bound ``sock`` with uvicorn until interrupted."""
+def run(app: Any, sock: socket.socket, header_timeout_s: float, extra_connections: int = 0) -> None:
+    """Serve ``app`` on the bound ``sock`` with uvicorn until interrupted: at most 200
+    connections at once, plus ``extra_connections`` for long-lived change feeds (which the
+    app bounds itself); on shutdown, open feeds get 2 s before they are cut."""
     import uvicorn
 
     config = uvicorn.Config(
@@ -145,6 +147,7 @@ def run(app: Any, sock: socket.socket, header_timeout_s: float) -> None:
         log_level="warning",
         timeout_keep_alive=5,
         http=header_timeout_protocol(header_timeout_s),
-        limit_concurrency=200,
+        limit_concurrency=200 + extra_connections,
+        timeout_graceful_shutdown=2,
     )
     uvicorn.Server(config).run(sockets=[sock])

@@ -126,6 +126,12 @@ class StoreyMap:
     iris: list[str]
     tree: shapely.STRtree
 
+    @classmethod
+    def of(cls, features: list[MapFeature]) -> StoreyMap:
+        """The index of ``features`` (sorted by IRI, as the store's index keeps them)."""
+        feats = sorted(features, key=lambda f: f.iri)
+        return cls(feats, [f.iri for f in feats], _tree([f.geometry for f in feats]))
+
     def within(self, x: float, y: float, radius: float) -> np.ndarray:
         """Indices of features whose geometry lies within ``radius`` of (x, y) (exact)."""
         if not self.features:
@@ -247,8 +253,7 @@ class MapIndex:
             rows = [{k: v.value for k, v in r.items()} for r in store.select(MAP_FEATURES)]
         storeys = {}
         for storey, feats in group_features(rows).items():
-            feats.sort(key=lambda f: f.iri)
-            storeys[storey] = StoreyMap(feats, [f.iri for f in feats], _tree([f.geometry for f in feats]))
+            storeys[storey] = StoreyMap.of(feats)
         return cls(storeys, fingerprint)
 
     def storey(self, iri: str) -> StoreyMap:

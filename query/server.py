@@ -43,6 +43,8 @@ from bimloc import ontology
 from bimloc.core import config
 from bimloc.core.errors import BimlocError
 from bimloc.query import results, sandbox, sparqltext
+from bimloc.query.changes import ChangeLog, FeedConfig
+from bimloc.query.fleet import fleet_routes
 from bimloc.query.httpedge import SameOrigin, SecurityHeaders
 from bimloc.query.index import map_index
 from bimloc.query.store import GraphStore
@@ -87,6 +89,10 @@ class ServerConfig:
     allowed_hosts: tuple[str, ...] = ()  # Host header names; default: the bound address
     allow_load: bool = False
     allow_service: bool = False
+    max_batch_bytes: int = 16_000_000  # an association batch once decompressed (/api/batch)
+    feed_clients: int = 256  # change feeds (/api/changes) open at once, beside the 200 requests
+    feed_heartbeat_s: float = 15.0  # a feed's keep-alive comment when nothing changed
+    feed_max_s: float = 3600.0  # a feed ends after this long (clients resume with Last-Event-ID)
 
     def hosts(self) -> list[str]:
         """The Host names accepted: the configured ones, else the bound address (and
@@ -155,6 +161,8 @@ class Endpoint:
         self.overdue: set[int] = set()  # local jobs whose client already got its 503, still running
         self.busy_lock = threading.Lock()
         self.write_lock = threading.Lock()
+        self.changes = ChangeLog()
+        self.feed = FeedConfig(cfg.feed_clients, cfg.feed_heartbeat_s, cfg.feed_max_s)
         self.network_blocked = False  # this process's own block (set once seen; it cannot be lifted)
 
     def close(self) -> None:
@@ -234,10 +242,20 @@ class Endpoint:
                 self.overdue.discard(job)
         raise failure
 
-    async def run_write(self, fn: Callable[[], Any]) -> Any:
+    async def run_write(
+        self, fn: Callable[[], Any], change: Callable[[Any], dict[str, Any] | None] | None = None
+    ) -> Any:
+        """Run the write ``fn`` alone (one writer at a time); ``change(result)`` describes it for
+        the change feed (``{"kind": ..., ...}``, or None: nothing robots care about), published
+        after the commit and before the next write, so the feed's order is the commit order."""
+
         def locked() -> Any:
             with self.write_lock:
-                return fn()
+                out = fn()
+                event = change(out) if change is not None else None
+                if event is not None:
+                    self.changes.publish(self.generation(), **event)
+                return out
 
         return await asyncio.get_running_loop().run_in_executor(None, locked)
 
@@ -394,7 +412,7 @@ def sparql_route(ep: Endpoint) -> Callable:
             using = _graphs(params, "using-graph-uri"), _graphs(params, "using-named-graph-uri")
             text = sparqltext.with_using(text, *using)
             await ep.in_worker({"op": "check_update", "text": text, "parse": ep.parse_update(text)})
-            await ep.run_write(lambda: ep.update(text))
+            await ep.run_write(lambda: ep.update(text), lambda _: {"kind": "update"})
             return Response(status_code=204)
         formats, refusals = _formats(request)
         job = {
@@ -428,6 +446,14 @@ def _float(request: Request, name: str, default: float | None = None) -> float:
     if value != value or value in (float("inf"), float("-inf")):
         raise HttpError(400, f"parameter {name} must be finite")
     return value
+
+
+def _toggle_json(t: Any) -> dict[str, Any]:
+    return {"activity": t.activity, "action": t.action, "sensor": t.sensor, "features": list(t.features)}
+
+
+def _toggled(t: Any) -> dict[str, Any] | None:
+    return {"kind": "toggle", **_toggle_json(t)} if t.features else None
 
 
 def api_routes(ep: Endpoint) -> list[BaseRoute]:
@@ -505,10 +531,10 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             sel = toggle.parse_selection(_strings(data, "features"), cls, None)
             sensor = str(data.get("sensor", "lidar2d"))
             agent = str(data.get("agent") or "http")
-            t = await ep.run_write(lambda: toggle.switch(ep.store, action, sel, sensor=sensor, agent=agent))
-            return JSONResponse(
-                {"activity": t.activity, "action": t.action, "sensor": t.sensor, "features": list(t.features)}
+            t = await ep.run_write(
+                lambda: toggle.switch(ep.store, action, sel, sensor=sensor, agent=agent), _toggled
             )
+            return JSONResponse(_toggle_json(t))
 
         return handler
 
@@ -516,11 +542,10 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
         data = await payload(request)
         act = data.get("activity")
         t = await ep.run_write(
-            lambda: toggle.undo(ep.store, str(act) if act else None, agent=str(data.get("agent") or "http"))
+            lambda: toggle.undo(ep.store, str(act) if act else None, agent=str(data.get("agent") or "http")),
+            _toggled,
         )
-        return JSONResponse(
-            {"activity": t.activity, "action": t.action, "sensor": t.sensor, "features": list(t.features)}
-        )
+        return JSONResponse(_toggle_json(t))
 
     return [
         Route("/api/near", _guard(ep, near), methods=["GET"]),
@@ -529,6 +554,7 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
         Route("/api/features/disable", _guard(ep, toggle_route("disable")), methods=["POST"]),
         Route("/api/features/enable", _guard(ep, toggle_route("enable")), methods=["POST"]),
         Route("/api/features/undo", _guard(ep, undo), methods=["POST"]),
+        *fleet_routes(ep),
     ]
 
 
@@ -597,7 +623,7 @@ def serve(store: GraphStore, cfg: ServerConfig) -> None:
             print("bimloc serve: warning: SERVICE/LOAD allowed, so queries can reach the network", flush=True)
         if cfg.host in ("0.0.0.0", "::") and not cfg.allowed_hosts:
             print("bimloc serve: note: name the Host clients use with --allowed-host (else 400)", flush=True)
-        httpedge.run(app, sock, cfg.header_timeout_s)
+        httpedge.run(app, sock, cfg.header_timeout_s, extra_connections=cfg.feed_clients)
     finally:
         app.state.endpoint.close()
         store.close()

@@ -72,8 +72,10 @@ def run_live(
         source_iri = f"urn:bimloc:zenoh:{lc.domain}:{lc.topic('scan').strip('/')}"
         writer = RunWriter(gs, rid, source_iri, storey_iri, dataclasses.asdict(cfg))
 
-        def source(x: float, y: float, r: float):
-            return qmap.near(gs, storey_iri, x, y, r, "lidar2d")
+        from bimloc.query.follow import follow
+
+        # the storey's map held here, following the graph's changes (switches, re-ingests)
+        source, follower = follow(gs, storey_iri, "lidar2d")
 
         node = LiveNode(
             source, qmap.storey_features(gs, storey_iri), qmap.min_face_length(gs, storey_iri), cfg, lc,
@@ -87,6 +89,8 @@ def run_live(
             node.spin(idle_exit)
         finally:
             node.close()
+            if follower is not None:
+                follower.stop()
         summary = {**node.stats.summary(), "poses": len(node.poses), "associations": writer.count}
         writer.finish(summary)
     finally:

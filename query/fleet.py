@@ -1,0 +1,115 @@
+"""The endpoint's routes for a fleet of robots on one graph.
+
+- ``GET /api/changes``: the change feed (:mod:`bimloc.query.changes`) as Server-Sent Events;
+  ``?since=GENERATION`` or ``Last-Event-ID`` resumes. Public like the map routes (it says
+  which features changed, not more than ``/api/features`` does); bounded in number.
+- ``POST /api/batch?id=ID``: an association batch (N-Quads, ``Content-Encoding: gzip``
+  allowed) added in one transaction with its id recorded (:mod:`bimloc.query.batch`), so a
+  retried batch is stored once. Token holders only. The body is capped before (``1 MB``) and
+  after decompression (``max_batch_bytes``), decompressed and parsed off the event loop; an
+  N-Quads document holds no SPARQL, so no worker has to look at it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import zlib
+from typing import TYPE_CHECKING, Any
+
+import pyoxigraph as ox
+from starlette.requests import Request
+from starlette.responses import JSONResponse, Response, StreamingResponse
+from starlette.routing import BaseRoute, Route
+
+from bimloc.query import batch
+
+if TYPE_CHECKING:
+    from bimloc.query.server import Endpoint
+
+
+def decompress(body: bytes, encoding: str, limit: int) -> bytes:
+    """The body as sent before ``Content-Encoding`` (identity or gzip), at most ``limit`` bytes."""
+    from bimloc.query.server import HttpError
+
+    encoding = encoding.strip().lower()
+    if encoding in ("", "identity"):
+        data = body
+    elif encoding == "gzip":
+        d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+        try:
+            data = d.decompress(body, limit + 1)
+        except zlib.error as exc:
+            raise HttpError(400, f"body is not valid gzip: {exc}") from None
+        if not d.eof and len(data) <= limit:
+            raise HttpError(400, "body is truncated gzip")
+    else:
+        raise HttpError(415, f"unsupported Content-Encoding {encoding!r} (gzip or identity)")
+    if len(data) > limit:
+        raise HttpError(413, f"batch over the limit of {limit} bytes once decompressed")
+    return data
+
+
+def parse_quads(data: bytes) -> list[ox.Quad]:
+    from bimloc.query.server import HttpError
+
+    try:
+        return list(ox.parse(data, format=ox.RdfFormat.N_QUADS))
+    except SyntaxError as exc:
+        raise HttpError(400, f"body is not valid N-Quads: {exc}") from None
+
+
+def fleet_routes(ep: Endpoint) -> list[BaseRoute]:
+    from bimloc.query.server import HttpError, _guard
+
+    async def changes(request: Request) -> Response:
+        log = ep.changes
+        if log.clients >= ep.feed.max_clients:
+            raise HttpError(
+                503, f"{ep.feed.max_clients} change feeds are open; try again later", {"Retry-After": "5"}
+            )
+        since = request.query_params.get("since")
+        if since is not None and not since.isdigit():
+            raise HttpError(400, "since must be a generation (a non-negative integer)")
+        start = log.resume_point(since, request.headers.get("last-event-id"))
+
+        async def stream() -> Any:
+            log.clients += 1
+            try:
+                async for chunk in log.follow(start, ep.feed):
+                    yield chunk
+            finally:
+                log.clients -= 1
+
+        return StreamingResponse(
+            stream(),
+            media_type="text/event-stream",
+            headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+        )
+
+    async def add_batch(request: Request) -> Response:
+        ep.authorize(request)
+        batch_id = request.query_params.get("id", "")
+        batch.batch_node(batch_id)  # a bad id is a BimlocError: 400
+        ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if ctype not in ("application/n-quads", "text/x-nquads"):
+            raise HttpError(415, f"a batch is application/n-quads, not {ctype!r}")
+        body = await ep.body(request)
+        encoding = request.headers.get("content-encoding", "")
+
+        quads = await asyncio.get_running_loop().run_in_executor(
+            None, lambda: parse_quads(decompress(body, encoding, ep.cfg.max_batch_bytes))
+        )
+        graphs = batch.map_graphs(quads)
+
+        def described(done: bool) -> dict[str, Any] | None:
+            return {"kind": "batch", "batch": batch_id, "graphs": graphs} if done and graphs else None
+
+        done = await ep.run_write(lambda: ep.store.add_quads(quads, batch_id), described)
+        return JSONResponse(
+            {"batch": batch_id, "applied": done, "quads": len(quads), "generation": ep.generation()}
+        )
+
+    return [
+        Route("/api/changes", _guard(ep, changes), methods=["GET"]),
+        Route("/api/batch", _guard(ep, add_batch), methods=["POST"]),
+    ]

@@ -1,0 +1,189 @@
+"""A fleet on one graph: robots follow the change feed, association batches are atomic and
+stored once, against a live ``bimloc serve`` (issue 17)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import threading
+import time
+
+import httpx
+import pyoxigraph as ox
+import pytest
+from conftest import copy_example
+from hardening_util import BIMLOC, free_port, served, stop_serve, wait_for_serve
+
+from bimloc import ontology
+from bimloc.query import batch
+from bimloc.query import map as qmap
+from bimloc.query.follow import follow, wait_until
+from bimloc.query.remote import RemoteStore
+from bimloc.query.store import EmbeddedStore
+
+TOKEN = "fleet-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+G = "urn:test:fleet:g"
+LABEL = ox.NamedNode(ontology.RDFS + "label")
+
+
+@pytest.fixture
+def store_dir(example_store_dir, tmp_path_factory):
+    return copy_example(example_store_dir, tmp_path_factory)
+
+
+def _base(url: str) -> str:
+    return url.rsplit("/", 1)[0]
+
+
+def test_a_toggle_reaches_a_following_robot_within_a_second(store_dir) -> None:
+    from bimloc.localizer.config import LocalizerConfig
+    from bimloc.localizer.pipeline import Localizer
+
+    with served(store_dir, TOKEN) as url:
+        rs = RemoteStore(url, update_token=TOKEN)
+        storey = qmap.resolve_storey(rs, "Level 0")
+        local, follower = follow(rs, storey)
+        assert follower is not None and follower.connected.is_set()
+        feats = qmap.storey_features(rs, storey)
+        f = next(x for x in feats if x.perceivable and x.kind == "wall_face")
+        c = f.geometry.centroid
+        here = lambda: {x.iri for x in local(c.x, c.y, 1.0)}  # noqa: E731
+        assert f.iri in here()
+        robot = Localizer(local, _sensor(), ox_pose(c.x, c.y), 1.2, LocalizerConfig())
+        assert f.iri in {x.iri for x in robot.query_perceivable_features_nearby(ox_pose(c.x, c.y))}
+
+        r = httpx.post(f"{_base(url)}/api/features/disable", json={"features": [f.iri]}, headers=AUTH)
+        assert r.status_code == 200, r.text
+        t0 = time.monotonic()
+        assert wait_until(lambda: f.iri not in here(), 1.0), "the switch did not reach the robot within 1 s"
+        print(f"toggle reached the robot after {1e3 * (time.monotonic() - t0):.1f} ms")
+        # the localizer's next question respects it, though the robot has not moved
+        assert f.iri not in {x.iri for x in robot.query_perceivable_features_nearby(ox_pose(c.x, c.y))}
+
+        r = httpx.post(f"{_base(url)}/api/features/undo", json={}, headers=AUTH)
+        assert r.status_code == 200, r.text
+        assert wait_until(lambda: f.iri in here(), 1.0)
+
+        # a client resuming from generation 0 gets both switches again, in commit order
+        with httpx.stream("GET", f"{_base(url)}/api/changes", params={"since": "0"}, timeout=5) as s:
+            kinds = []
+            for line in s.iter_lines():
+                if line.startswith("event: "):
+                    kinds.append(line[7:])
+                if len(kinds) == 3:
+                    break
+        assert kinds == ["hello", "toggle", "toggle"]
+        follower.stop()
+        rs.close()
+
+
+def ox_pose(x: float, y: float):
+    import numpy as np
+
+    return np.array([x, y, 0.0])
+
+
+def _sensor():
+    import numpy as np
+
+    from bimloc.core.bag import Sensor, mount_from_pose
+
+    return Sensor(mount_from_pose(0, 0, 0), -np.pi, np.pi, 0.1, 20.0)
+
+
+def _blank_batch() -> bytes:
+    # a blank node is a new node at every parse: only the batch id keeps a retry from doubling it
+    return b"_:b <" + LABEL.value.encode() + b'> "once" <' + G.encode() + b"> .\n"
+
+
+class _AnswerLost(httpx.BaseTransport):
+    """Delivers the first request, then throws its answer away as a timeout would."""
+
+    def __init__(self) -> None:
+        self.inner, self.lost = httpx.HTTPTransport(), 0
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        response = self.inner.handle_request(request)
+        if self.lost == 0 and request.url.path.endswith("/api/batch"):
+            response.read()
+            self.lost += 1
+            raise httpx.ReadTimeout("answer lost", request=request)
+        return response
+
+
+def test_a_retried_association_batch_is_stored_once(store_dir) -> None:
+    with served(store_dir, TOKEN) as url:
+        bid = batch.new_id()
+        for expected in (True, False):
+            r = httpx.post(
+                f"{_base(url)}/api/batch",
+                params={"id": bid},
+                content=_blank_batch(),
+                headers={**AUTH, "Content-Type": "application/n-quads"},
+            )
+            assert r.status_code == 200, r.text
+            assert r.json()["applied"] is expected
+        rs = RemoteStore(url, update_token=TOKEN)
+        rs.client = httpx.Client(transport=_AnswerLost())
+        quads = [ox.Quad(ox.BlankNode(), LABEL, ox.Literal("twice?"), ox.NamedNode(G))]
+        assert rs.add_quads(quads, "retried-1") is False  # the retry found the first attempt's record
+        rows = rs.select(f"SELECT ?l WHERE {{ GRAPH <{G}> {{ ?s ?p ?l }} }} ORDER BY ?l")
+        assert [r["l"].value for r in rows] == ["once", "twice?"]
+        # without a token, or with a bad id, nothing is written
+        r = httpx.post(f"{_base(url)}/api/batch", params={"id": "x"}, content=_blank_batch(),
+                       headers={"Content-Type": "application/n-quads"})  # fmt: skip
+        assert r.status_code == 401
+        r = httpx.post(f"{_base(url)}/api/batch", params={"id": "a b"}, content=_blank_batch(),
+                       headers={**AUTH, "Content-Type": "application/n-quads"})  # fmt: skip
+        assert r.status_code == 400
+        rs.close()
+
+
+def test_killing_the_server_mid_batch_leaves_it_whole_or_absent(store_dir) -> None:
+    n = 60_000
+    quads = [
+        ox.Quad(ox.NamedNode(f"urn:test:fleet:s{i}"), LABEL, ox.Literal(f"v{i}"), ox.NamedNode(G))
+        for i in range(n)
+    ]
+    outcomes = []
+    for delay in (0.8, 2.5):  # while the batch is parsed or applied; after
+        port = free_port()
+        proc = subprocess.Popen(
+            [*BIMLOC, "serve", "--store", str(store_dir), "--port", str(port)],
+            env={**os.environ, "BIMLOC_UPDATE_TOKEN": TOKEN},
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        url = f"http://127.0.0.1:{port}/sparql"
+        try:
+            wait_for_serve(proc, url, 60, lambda: "serve exited")
+            rs = RemoteStore(url, update_token=TOKEN, retries=0)
+            bid = f"kill-{delay}"
+            sender = threading.Thread(target=_try, args=(rs.add_quads, quads, bid), daemon=True)
+            sender.start()
+            time.sleep(delay)
+            proc.kill()  # SIGKILL: no cleanup, whatever the server was doing
+            proc.wait()
+            sender.join(30)
+        finally:
+            if proc.poll() is None:
+                stop_serve(proc)
+        time.sleep(0.3)  # the workers notice their parent is gone
+        st = EmbeddedStore(store_dir)
+        try:
+            stored = sum(1 for _ in st.quads(None, LABEL, None, ox.NamedNode(G)))
+            recorded = next(iter(st.quads(batch.batch_node(bid), None, None, batch.BATCH_GRAPH)), None)
+            st.update(f"DROP SILENT GRAPH <{G}>")
+        finally:
+            st.close()
+        assert stored in (0, n), f"killed after {delay} s: {stored} of {n} quads stored"
+        assert (recorded is not None) == (stored == n)
+        outcomes.append("whole" if stored else "absent")
+    print("outcomes:", outcomes)
+
+
+def _try(fn, *args) -> None:
+    with contextlib.suppress(Exception):  # the server was killed under it
+        fn(*args)
