@@ -4,13 +4,20 @@ Odometry is read first (it is small) so each scan gets the odometry pose interpo
 own stamp; scans are then streamed. The laser mount comes from ``/tf_static`` (composed up to
 the odometry's child frame) or from the caller; an upside-down mount (roll = pi) becomes a
 mirroring 2x3 affine map, so beams land on the correct side of the robot.
+
+Bags from real robots are read as they come, with a one-line warning each (``warn``, by default
+the ``bimloc.bag`` logger, which prints to stderr): a topic with several publishers of
+different types is read from those of the expected type; scan stamps that go backwards or
+repeat, gaps, time jumps and scans outside the odometry's time span are reported and the run
+goes on (odometry is held at the ends of its track).
 """
 
 from __future__ import annotations
 
+import logging
 import sqlite3
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +28,9 @@ from bimloc.core.errors import BimlocError
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
 ODOM_TYPE = "nav_msgs/msg/Odometry"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
+GAP_FACTOR = 5.0  # a scan later than this many typical scan periods is a gap
+JUMP_S = 60.0  # ... later than this many seconds is a time jump
+_LOG = logging.getLogger("bimloc.bag")
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,10 +167,13 @@ class BagReplay:
         scan_topic: str = "/scan",
         odom_topic: str = "/odom",
         mount: np.ndarray | None = None,
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         from rosbags.highlevel import AnyReader
 
         self.path = Path(path)
+        self.warnings: list[str] = []
+        self._warn_to = warn
         if not self.path.exists():
             raise BimlocError("bag not found", self.path)
         self.scan_topic, self.odom_topic = scan_topic, odom_topic
@@ -170,14 +183,8 @@ class BagReplay:
         except _errors() as exc:
             raise BimlocError(f"cannot read bag (truncated or not a ROS bag?): {exc}", self.path) from None
         topics = {c.topic: c.msgtype for c in self.reader.connections}
-        for topic, want in ((scan_topic, SCAN_TYPE), (odom_topic, ODOM_TYPE)):
-            if topic not in topics:
-                raise BimlocError(
-                    f"no topic {topic} in the bag (topics: {', '.join(sorted(topics)) or 'none'})", self.path
-                )
-            if topics[topic] != want:
-                raise BimlocError(f"topic {topic} has type {topics[topic]}, expected {want}", self.path)
-        self._scan_conns = [c for c in self.reader.connections if c.topic == scan_topic]
+        self._scan_conns = self._connections(scan_topic, SCAN_TYPE, topics)
+        self._odom_conns = self._connections(odom_topic, ODOM_TYPE, topics)
         self.count = sum(c.msgcount for c in self._scan_conns)
         self.odom_times, self.odom_poses, base = self._odometry()
         self.base_frame = base
@@ -192,6 +199,33 @@ class BagReplay:
             float(self._first.range_max),
         )
         self.duration = float(self.reader.duration) * 1e-9
+
+    def warn(self, message: str) -> None:
+        """One warning line about this bag (kept in ``warnings`` too)."""
+        self.warnings.append(message)
+        if self._warn_to is not None:
+            self._warn_to(message)
+        else:
+            _LOG.warning("bimloc: warning: %s: %s", self.path, message)
+
+    def _connections(self, topic: str, want: str, topics: dict[str, str]) -> list:
+        """The topic's connections of type ``want``; publishers of other types are skipped with
+        a warning, and only a topic with none of that type is refused."""
+        conns = [c for c in self.reader.connections if c.topic == topic]
+        if not conns:
+            raise BimlocError(
+                f"no topic {topic} in the bag (topics: {', '.join(sorted(topics)) or 'none'})", self.path
+            )
+        match = [c for c in conns if c.msgtype == want]
+        if not match:
+            raise BimlocError(f"topic {topic} has type {conns[0].msgtype}, expected {want}", self.path)
+        if len(match) < len(conns):
+            others = sorted({c.msgtype for c in conns if c.msgtype != want})
+            self.warn(
+                f"topic {topic} has {len(conns)} publishers; reading the {len(match)} of type {want}, "
+                f"skipping {', '.join(others)}"
+            )
+        return match
 
     def close(self) -> None:
         self.reader.close()
@@ -212,9 +246,8 @@ class BagReplay:
             ) from None
 
     def _odometry(self) -> tuple[np.ndarray, np.ndarray, str]:
-        conns = [c for c in self.reader.connections if c.topic == self.odom_topic]
         times, poses, base = [], [], "base_link"
-        for msg in self._messages(conns):
+        for msg in self._messages(self._odom_conns):
             p = msg.pose.pose
             times.append(stamp(msg.header))
             poses.append((p.position.x, p.position.y, yaw(p.orientation)))
@@ -252,7 +285,53 @@ class BagReplay:
         return odom_at(self.odom_times, self.odom_poses, t)
 
     def scans(self) -> Iterator[Scan]:
+        """The scans in bag order, each with its odometry; stamp trouble is warned (:class:`StampCheck`)."""
         cache: dict[tuple[float, float, int], np.ndarray] = {}
+        check = StampCheck(self.warn, (float(self.odom_times[0]), float(self.odom_times[-1])))
         for i, msg in enumerate(self._messages(self._scan_conns)):
             t = stamp(msg.header)
+            check.see(i, t)
             yield Scan(i, t, np.asarray(msg.ranges, dtype=float), beam_angles(msg, cache), self.odom_at(t))
+        check.finish()
+
+
+class StampCheck:
+    """Watches a stream of scan stamps for what real recordings contain: stamps that go back
+    or repeat, gaps (``GAP_FACTOR`` typical periods), time jumps (``JUMP_S``) and stamps outside
+    the odometry's span. The first of each kind is warned with where it is, the count at the end."""
+
+    def __init__(self, warn: Callable[[str], None], odom_span: tuple[float, float]) -> None:
+        self.warn, self.span = warn, odom_span
+        self.last: float | None = None
+        self.periods: list[float] = []
+        self.counts: dict[str, int] = {}
+
+    def _note(self, kind: str, message: str) -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        if self.counts[kind] == 1:
+            self.warn(message)
+
+    def see(self, index: int, t: float) -> None:
+        if not self.span[0] - 1.0 <= t <= self.span[1] + 1.0:
+            self._note(
+                "outside", f"scan {index} at {t:.3f} s is outside the odometry's span; odometry held there"
+            )
+        if self.last is not None:
+            dt = t - self.last
+            typical = float(np.median(self.periods)) if self.periods else None
+            if dt <= 0:
+                self._note("order", f"scan {index}: stamp goes back or repeats ({dt * 1e3:+.1f} ms)")
+            elif dt > JUMP_S:
+                self._note("jump", f"scan {index}: time jumps by {dt:.1f} s")
+            elif typical is not None and dt > GAP_FACTOR * typical:
+                self._note("gap", f"scan {index}: no scan for {dt:.2f} s (typically {typical:.3f} s)")
+            elif len(self.periods) < 50:
+                self.periods.append(dt)
+        self.last = t if self.last is None else max(self.last, t)
+
+    def finish(self) -> None:
+        names = {"order": "stamps going back or repeating", "gap": "gaps", "jump": "time jumps",
+                 "outside": "scans outside the odometry's span"}  # fmt: skip
+        for kind, n in self.counts.items():
+            if n > 1:
+                self.warn(f"{n} {names[kind]} in all")

@@ -193,3 +193,27 @@ def test_sparql_injection_through_cli_values_is_inert(example_run, tmp_path):
     finally:
         st.close()
     print("injection outcomes:", outcomes)
+
+
+def test_a_bag_with_two_scan_types_replays_with_a_warning(example_run, tmp_path):
+    bag = _rewrite(example_run[1], tmp_path / "two-types.bag", lambda i, m: m, extra_scan_type=True)
+    p = _localize(example_run, tmp_path, bag)
+    assert p.returncode == 0, p.stderr[-2000:]
+    warned = [line for line in p.stderr.splitlines() if "publishers" in line]
+    assert len(warned) == 1, p.stderr
+    assert warned[0].startswith(f"bimloc: warning: {bag}: topic /scan has 2 publishers")
+    assert "std_msgs/msg/String" in warned[0]
+
+
+def test_time_jumps_and_stamps_going_back_are_warned_and_the_run_goes_on(example_run, tmp_path):
+    def odd(i: int, m):
+        t = _t(m) + (3600.0 if i >= SCANS // 2 else 0.0)  # an hour's jump half-way
+        return _stamp(m, t - (0.05 if i % 7 == 3 else 0.0))  # and some stamps going back
+
+    p = _localize(example_run, tmp_path, _rewrite(example_run[1], tmp_path / "odd.bag", odd))
+    assert p.returncode == 0, p.stderr[-2000:]
+    warnings = [line for line in p.stderr.splitlines() if line.startswith("bimloc: warning:")]
+    assert any("time jumps by 3600" in w for w in warnings), p.stderr
+    assert any("stamp goes back or repeats" in w for w in warnings), p.stderr
+    assert any("outside the odometry's span" in w for w in warnings), p.stderr
+    assert "run " in p.stdout
