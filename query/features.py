@@ -28,3 +28,34 @@ class MapFeature:
     perceivable: bool = True  # perceivable_by the requested sensor right now
     glass: bool = False
     elements: tuple[str, ...] = field(default=())  # all elements a corner joins
+
+
+def to_json(f: MapFeature) -> dict:
+    """A feature as a JSON object (geometry as WKT), the inverse of :func:`from_json`."""
+    return {
+        "feature": f.iri,
+        "kind": f.kind,
+        "wkt": f.geometry.wkt,
+        "element": f.element,
+        "elements": list(f.elements),
+        "globalId": f.global_id,
+        "ifcClass": f.ifc_class,
+        "perceivable": f.perceivable,
+        "glass": f.glass,
+    }
+
+
+def from_json(d: dict) -> MapFeature:
+    import shapely
+
+    return MapFeature(
+        iri=str(d["feature"]),
+        kind=d["kind"],
+        geometry=shapely.from_wkt(str(d["wkt"])),
+        element=str(d["element"]),
+        global_id=str(d["globalId"]),
+        ifc_class=str(d["ifcClass"]),
+        perceivable=bool(d["perceivable"]),
+        glass=bool(d["glass"]),
+        elements=tuple(str(e) for e in d.get("elements") or ()),
+    )

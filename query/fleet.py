@@ -1,5 +1,8 @@
 """The endpoint's routes for a fleet of robots on one graph.
 
+- ``GET /api/map?storey=IRI``: the storey's whole map (every feature, its WKT and whether
+  it is perceivable) from the server's index, with the generation and epoch it was read at,
+  so a robot reads it once and resumes the feed from there. In-process, like ``/api/near``.
 - ``GET /api/changes``: the change feed (:mod:`bimloc.query.changes`) as Server-Sent Events;
   ``?since=GENERATION`` or ``Last-Event-ID`` resumes. Public like the map routes (it says
   which features changed, not more than ``/api/features`` does); bounded in number.
@@ -109,7 +112,28 @@ def fleet_routes(ep: Endpoint) -> list[BaseRoute]:
             {"batch": batch_id, "applied": done, "quads": len(quads), "generation": ep.generation()}
         )
 
+    async def storey_map(request: Request) -> Response:
+        from bimloc.query import map as query_map
+        from bimloc.query.features import to_json
+
+        storey = request.query_params.get("storey")
+        if not storey:
+            raise HttpError(400, "missing parameter storey")
+        sensor = request.query_params.get("sensor", "lidar2d")
+        # the generation before the read: a feed resumed from it replays every change the
+        # read may have missed (applying a switch twice changes nothing)
+        generation = ep.generation()
+        feats = await ep.run_local(lambda _l: query_map.storey_features(ep.store, storey, sensor))
+        return JSONResponse(
+            {
+                "epoch": ep.changes.epoch,
+                "generation": generation,
+                "features": [to_json(f) for f in feats],
+            }
+        )
+
     return [
+        Route("/api/map", _guard(ep, storey_map), methods=["GET"]),
         Route("/api/changes", _guard(ep, changes), methods=["GET"]),
         Route("/api/batch", _guard(ep, add_batch), methods=["POST"]),
     ]

@@ -30,7 +30,7 @@ import pyoxigraph as ox
 
 from bimloc import ontology
 from bimloc.query import map as qmap
-from bimloc.query.features import MapFeature
+from bimloc.query.features import MapFeature, from_json
 from bimloc.query.index import StoreyMap
 from bimloc.query.store import GraphStore
 from bimloc.query.toggle import sensor_iri
@@ -46,12 +46,24 @@ class LocalMap:
         self._sensor_name = sensor
         self._lock = threading.Lock()
         self.version = 0
+        self.resume_id: str | None = None  # feed position the map was read at (bimloc serve)
         self.applied: list[dict[str, Any]] = []  # the changes applied, in order (for tests, logs)
         self.reload()
 
     def reload(self) -> None:
-        """Read the storey's map again (one query, plus the perceivable set)."""
-        feats = qmap.storey_features(self.store, self.storey, self._sensor_name)
+        """Read the storey's map again: from ``bimloc serve``'s ``/api/map`` (its in-process
+        index, with the feed position it was read at), else by the map queries."""
+        url = getattr(getattr(self.store, "endpoints", None), "storey_map", None)
+        if url:
+            got = self.store.client.get(url, params={"storey": self.storey, "sensor": self._sensor_name})  # type: ignore[attr-defined]
+            if got.status_code == 200:
+                body = got.json()
+                self.resume_id = f"{body['epoch']}:{body['generation']}"
+                self._install([from_json(d) for d in body["features"]])
+                return
+        self._install(qmap.storey_features(self.store, self.storey, self._sensor_name))
+
+    def _install(self, feats: list[MapFeature]) -> None:
         base = [dataclasses.replace(f, perceivable=True) for f in feats]
         sm = StoreyMap.of(base)
         on = {f.iri for f in feats if f.perceivable}
@@ -108,7 +120,7 @@ class Follower:
         self._stop = threading.Event()
         self.connected = threading.Event()  # the feed answered (or the first poll is done)
         self.errors = 0
-        self.last_id: str | None = None
+        self.last_id: str | None = local.resume_id  # resume from where the map was read
         target = self._feed if feed_url else self._poll
         self.thread = threading.Thread(target=target, name="bimloc-follow", daemon=True)
 
@@ -151,8 +163,9 @@ class Follower:
             if line == "":
                 if data:
                     change = {"kind": kind, **json.loads(data)}
-                    if kind == "hello" and not self.connected.is_set():
-                        # what changed between reading the map and this first connection
+                    if kind == "hello" and not self.connected.is_set() and self.last_id is None:
+                        # the map was not read from the feed's server: what changed between
+                        # reading it and this first connection
                         self.local.reload()
                     if kind in ("hello", "reset"):
                         self.connected.set()

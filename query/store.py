@@ -328,7 +328,14 @@ class EmbeddedStore:
         with self._writing:  # the check and the write as one step for this process's threads
             if batch_id is not None:
                 node = batch.batch_node(batch_id)
-                if next(iter(self._store.quads_for_pattern(node, batch.RDF_TYPE, batch.WRITE_BATCH, batch.BATCH_GRAPH)), None):
+                if next(
+                    iter(
+                        self._store.quads_for_pattern(
+                            node, batch.RDF_TYPE, batch.WRITE_BATCH, batch.BATCH_GRAPH
+                        )
+                    ),
+                    None,
+                ):
                     return False
                 quads += batch.record(batch_id, len(quads))
             self._store.extend(quads)  # one transaction: the quads and their record, or nothing
