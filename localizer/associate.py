@@ -32,6 +32,7 @@ class Association:
     target: np.ndarray  # map geometry in the world: wall (2, 2) endpoints, point (2,)
     landmark: str  # id of the map object's variable / face
     detected: np.ndarray  # what the scan showed, base frame: segment (2, 2) or point (1, 2)
+    faces: tuple[tuple[str, np.ndarray, str], ...] = ()  # a corner's wall faces (VisiblePoint.faces)
 
 
 def wall_prediction(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, float, np.ndarray]:
@@ -188,7 +189,9 @@ def associate_points(
         z = np.array([r, np.arctan2(y, x)])
         kind = "corner" if vp.feature.kind == "corner" else "column"
         out.append(
-            Association(vp.feature, kind, z, J @ ls.cov @ J.T, vp.point, vp.landmark, ls.point[None, :])
+            Association(
+                vp.feature, kind, z, J @ ls.cov @ J.T, vp.point, vp.landmark, ls.point[None, :], vp.faces
+            )
         )
     return out
 

@@ -91,6 +91,7 @@ class HorizonConfig:
     # wall faces' normal-offset variables: "all" (every face from its first sight), "misfit"
     # (only faces that misfitted offset_after times), "off" (the model is the building)
     wall_offsets: str = "all"
+    face_memory: float = 10.0  # m: a face out of sight keeps its offset variable this long
     offset_after: int = 2  # misfits (residual > inlier_chi) before a face gets its offset variable
     iterations: int = 6  # Levenberg-Marquardt iterations per optimisation
     initial_sigma_xy: float = 0.2  # m: trust in the initial pose (gates allow ~0.25 m)
@@ -101,6 +102,8 @@ class HorizonConfig:
     # (where a single element fixes a direction, pose and wall cannot be told apart)
     redundancy: bool = True
     redundancy_cap: float = 0.6  # m: largest sigma that removal can give (the map-error gate)
+    redundancy_forget: float = 0.002  # m: an element whose removal adds less is no longer carried
+    redundancy_elements: int = 24  # elements carried at most (beyond, those out of recent view go)
 
     def __post_init__(self) -> None:
         if self.wall_offsets not in ("misfit", "all", "off"):

@@ -164,6 +164,29 @@ def point_factor(pose_key: int, point_key: int, assoc: Association, extra: np.nd
     return gtsam.BearingRangeFactor2D(pose_key, point_key, gtsam.Rot2(bearing), r, robust(cov, k))
 
 
+def corner_prior(
+    point_key: int, offset_keys: Sequence[int], corner: np.ndarray, normals: np.ndarray, noise
+) -> gtsam.CustomFactor:
+    """The prior of a corner whose wall faces carry offsets: the corner stands where its faces
+    stand, ``corner + N^-1 o`` (``normals`` N: one unit normal per face, rows; ``o`` their
+    offsets), so a wall that stands elsewhere takes its corners with it instead of the corners
+    pinning the pose to the model. One face: the corner moves along its normal."""
+    N = np.atleast_2d(np.asarray(normals, float))
+    M = np.linalg.inv(N) if len(N) == 2 else N.T  # (2, k): corner shift per metre of offset
+    keys = [point_key, *offset_keys]
+    corner = np.asarray(corner, float)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+        o = np.array([values.atVector(k)[0] for k in offset_keys])
+        if H is not None:
+            H[0] = np.eye(2)
+            for j in range(len(offset_keys)):
+                H[1 + j] = -M[:, j : j + 1]
+        return np.asarray(values.atPoint2(point_key)) - corner - M @ o
+
+    return gtsam.CustomFactor(noise, keys, error)
+
+
 def point_residual(pose: np.ndarray, point: np.ndarray, assoc: Association) -> np.ndarray:
     """(range, bearing) predicted - measured, for reporting."""
     d = point - pose[:2]

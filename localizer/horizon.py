@@ -30,8 +30,15 @@ import numpy as np
 from bimloc.core import se2
 from bimloc.localizer.associate import Association
 from bimloc.localizer.config import HorizonConfig, NoiseConfig
-from bimloc.localizer.factors import WallRows, point_factor, point_residual, pose_array, wall_factor
-from bimloc.localizer.redundancy import face_information, point_information, without_one
+from bimloc.localizer.factors import (
+    WallRows,
+    corner_prior,
+    point_factor,
+    point_residual,
+    pose_array,
+    wall_factor,
+)
+from bimloc.localizer.redundancy import block_covariance, embed, information, layout, schur, without_one
 
 
 def X(i: int) -> int:
@@ -101,6 +108,14 @@ class Horizon:
         self.learnt: dict[str, float] = {}  # face that left the horizon -> its last estimate (m)
         self.misfits: dict[str, int] = {}  # wall face -> keyframes where it did not fit
         self.qualified: set[str] = set()  # faces that get an offset when seen ("misfit" mode)
+        self.elements_of: dict[str, tuple[str, ...]] = {}  # face / map point -> its elements
+        self.point_faces: dict[str, tuple[tuple[str, np.ndarray, str], ...]] = {}  # corner -> faces
+        # element -> the carried marginal's information (over `_carried_keys`) had that
+        # element's priors never been in the graph (see bimloc.localizer.redundancy)
+        self.alternatives: dict[str, np.ndarray] = {}
+        self._carried_keys: list[int] = []
+        self._travel = 0.0  # m of odometry since the horizon began
+        self._seen_at: dict[str, float] = {}  # wall face -> travel when last seen
         self._next = 0
         self._next_offset = 0
         self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
@@ -134,11 +149,23 @@ class Horizon:
                 )
             ]
             self._carried = set()
+            self._carried_keys, self.alternatives = [X(kf.index)], {}
+        if self.frames:
+            self._travel += float(np.hypot(*se2.between(self.frames[-1].odom, odom)[:2]))
         self.frames.append(kf)
         for a in assocs:
+            if a.kind == "wall":
+                self._seen_at[a.landmark] = self._travel
+            self.elements_of[a.landmark] = a.feature.elements or (a.feature.element,)
+            for face, _, element in a.faces:  # a corner's faces: the corner stands where they do
+                self.elements_of.setdefault(face, (element,))
+                self._seen_at[face] = self._travel
+                if self.cfg.wall_offsets == "all" or face in self.qualified:
+                    self._open(face)
             if a.kind != "wall" and a.landmark not in self.landmarks:
                 self.landmarks[a.landmark] = len(self.landmarks)
                 self.points[a.landmark] = np.asarray(a.target, dtype=float)
+                self.point_faces[a.landmark] = a.faces
             elif a.kind == "wall" and (self.cfg.wall_offsets == "all" or a.landmark in self.qualified):
                 self._open(a.landmark)
         return kf
@@ -163,6 +190,25 @@ class Horizon:
             if n >= self.cfg.offset_after:
                 self.qualified.add(a.landmark)
                 self._open(a.landmark)
+
+    def _faces_in(self, kf: Keyframe) -> set[str]:
+        """The faces with offsets a keyframe measured, directly or through their corners."""
+        out = {a.landmark for a in kf.assocs if a.landmark in self.walls}
+        return out | {f for a in kf.assocs for f, _, _ in a.faces if f in self.walls}
+
+    def _point_prior_factor(self, lm: str) -> gtsam.NonlinearFactor:
+        """A map point's prior; a corner's moves with the offsets of its faces."""
+        key = L(self.landmarks[lm])
+        linked = [(f, n) for f, n, _ in self.point_faces.get(lm, ()) if f in self.walls]
+        if not linked or (len(linked) == 2 and abs(float(np.cross(linked[0][1], linked[1][1]))) < 0.3):
+            return gtsam.PriorFactorPoint2(key, self.points[lm], self._point_prior)
+        return corner_prior(
+            key,
+            [offset_key(self.walls[f]) for f, _ in linked],
+            self.points[lm],
+            np.array([n for _, n in linked]),
+            self._point_prior,
+        )
 
     def keep_walls(self, other: Horizon) -> None:
         """What another horizon learnt about the walls (after a re-localisation)."""
@@ -208,10 +254,11 @@ class Horizon:
 
     def _graph(
         self, frames: list[Keyframe], measured: list[Keyframe], priors: set[str] | None = None
-    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, set[str]]:
+    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, set[str], dict[str, gtsam.NonlinearFactor]]:
         """The carried marginal, odometry along ``frames``, the measurements of ``measured``,
         map point priors, and the robust prior of each face in ``priors`` (default: every face
-        in the graph). Returns the graph, its starting values and the faces it holds."""
+        in the graph). Returns the graph, its starting values, the faces it holds and its map
+        priors (face / map point -> its prior factor)."""
         g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
         for f in self.marginal:
             g.add(f)
@@ -229,26 +276,29 @@ class Horizon:
                 )
         for kf in measured:
             seen.update(a.landmark for a in kf.assocs if a.kind != "wall")
-            faces.update(a.landmark for a in kf.assocs if a.landmark in self.walls)
+            faces.update(self._faces_in(kf))
         for f in self._measurement_factors(measured):
             g.add(f)
-        sigma = self._point_prior
+        held: dict[str, gtsam.NonlinearFactor] = {}
         for lm in seen:
-            key = L(self.landmarks[lm])
-            g.add(gtsam.PriorFactorPoint2(key, self.points[lm], sigma))
-            v.insert(key, self.estimates.get(lm, self.points[lm]))
+            held[lm] = self._point_prior_factor(lm)
+            v.insert(L(self.landmarks[lm]), self.estimates.get(lm, self.points[lm]))
         for lm in faces:
             key = offset_key(self.walls[lm])
             if priors is None or lm in priors:
-                g.add(gtsam.PriorFactorVector(key, np.array([self.learnt.get(lm, 0.0)]), self._offset_prior))
+                held[lm] = gtsam.PriorFactorVector(
+                    key, np.array([self.learnt.get(lm, 0.0)]), self._offset_prior
+                )
             v.insert(key, np.array([self.offset_estimates.get(lm, 0.0)]))
-        return g, v, faces
+        for f in held.values():
+            g.add(f)
+        return g, v, faces, held
 
     # -- solving --------------------------------------------------------------------------
     def optimise(self) -> np.ndarray:
         """MAP estimate of the whole horizon (warm-started); returns the newest pose and sets
         its marginal covariance (``Keyframe.cov``, storey frame)."""
-        g, v, _ = self._graph(self.frames, self.frames)
+        g, v, _, priors = self._graph(self.frames, self.frames)
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.cfg.iterations)
         params.setRelativeErrorTol(1e-4)
@@ -265,14 +315,69 @@ class Horizon:
         last = self.frames[-1]
         last.online = last.estimate.copy()
         if self.cfg.covariance:
-            try:
-                cov = gtsam.Marginals(g, result).marginalCovariance(X(last.index))
-                last.cov = world_covariance(last.estimate, cov)
-            except RuntimeError:  # indeterminate: nothing fixes some direction at all
-                last.cov = None
-            if last.cov is not None and self.cfg.redundancy:
-                last.cov = self._without_one_element(last.cov)
+            last.cov = self._covariance(g, result, priors)
         return last.estimate
+
+    def _dense(self, g: gtsam.NonlinearFactorGraph, values: gtsam.Values):
+        """The graph's information at ``values`` as a dense matrix, its layout and size."""
+        keys = list(values.keys())
+        index, n = layout(keys)
+        order = gtsam.Ordering()
+        for k in keys:
+            order.push_back(k)
+        H, _ = g.linearize(values).hessian(order)
+        return H, index, n
+
+    def _by_element(
+        self, priors: dict[str, gtsam.NonlinearFactor], values, index, n
+    ) -> dict[str, np.ndarray]:
+        """Element -> the information its map priors hold (a corner counts for each wall it joins)."""
+        out: dict[str, np.ndarray] = {}
+        for lm, f in priors.items():
+            P = information([f], values, index, n)
+            for e in self.elements_of.get(lm, (lm,)):
+                out[e] = out[e] + P if e in out else P
+        return out
+
+    def _covariance(
+        self, g: gtsam.NonlinearFactorGraph, values: gtsam.Values, priors: dict[str, gtsam.NonlinearFactor]
+    ) -> np.ndarray | None:
+        """The newest pose's marginal covariance (storey frame) and, with ``redundancy``, as
+        uncertain as it would be if any one element, in view or carried, stood elsewhere."""
+        last = self.frames[-1]
+        H, index, n = self._dense(g, values)
+        cols = index[X(last.index)]
+        cov = block_covariance(H, cols)
+        if cov is None:  # indeterminate: nothing fixes some direction at all
+            return None
+        out = world_covariance(last.estimate, cov)
+        if not self.cfg.redundancy:
+            return out
+        cap = self.cfg.redundancy_cap
+        by_element = self._by_element(priors, values, index, n)
+        carried = information(self.marginal, values, index, n) if self.alternatives else None
+        floor = np.zeros(n)  # a wall farther off than the gate would not have matched
+        for kf in self.frames:
+            s = index[X(kf.index)]
+            floor[s] = [1 / cap**2, 1 / cap**2, 1 / np.pi**2]
+        names = sorted(set(by_element) | set(self.alternatives))
+        others = []
+        for e in names:
+            He = H + np.diag(floor)
+            if e in by_element:
+                He = He - by_element[e]
+            if e in self.alternatives:
+                He = He - carried + embed(self.alternatives[e], self._carried_keys, index, n)
+            ce = block_covariance(He, cols)
+            others.append(
+                world_covariance(last.estimate, ce)[:2, :2] if ce is not None else np.eye(2) * cap**2
+            )
+        out[:2, :2], grows = without_one(out[:2, :2], others, cap)
+        # an alternative no longer differing from what the horizon knows is forgotten
+        for e, grow in zip(names, grows, strict=True):
+            if e in self.alternatives and e not in by_element and grow < self.cfg.redundancy_forget**2:
+                del self.alternatives[e]
+        return out
 
     def _robust_weight(self, kernel: str, e: float) -> float:
         """The prior's IRLS weight at whitened error ``e`` (1 for a Gaussian)."""
@@ -287,71 +392,6 @@ class Horizon:
         n = self.noise
         e = (self.offset_estimates.get(face, 0.0) - self.learnt.get(face, 0.0)) / n.wall_offset
         return self._robust_weight(n.wall_offset_kernel, e) / n.wall_offset**2
-
-    def _point_information(self) -> dict[str, np.ndarray]:
-        """Element -> the information its corners and column vertices give the position."""
-        rows = [(kf, a) for kf in self.frames for a in kf.assocs if a.kind != "wall"]
-        if not rows:
-            return {}
-        keys = sorted({a.landmark for _, a in rows})
-        index = {lm: i for i, lm in enumerate(keys)}
-        H, C = np.zeros((len(rows), 2, 2)), np.zeros((len(rows), 2, 2))
-        for i, (kf, a) in enumerate(rows):
-            d = self.estimates.get(a.landmark, self.points[a.landmark]) - kf.estimate[:2]
-            r = max(float(np.hypot(*d)), 1e-6)
-            H[i] = [[-d[0] / r, -d[1] / r], [d[1] / r**2, -d[0] / r**2]]
-            C[i] = a.cov + np.diag(self._point_extra[::-1])
-        n = self.noise
-        prior = np.array(
-            [
-                self._robust_weight(
-                    n.map_point_kernel,
-                    float(np.hypot(*(self.estimates.get(lm, self.points[lm]) - self.points[lm])))
-                    / n.map_point,
-                )
-                / n.map_point**2
-                for lm in keys
-            ]
-        )
-        infos = point_information(H, C, np.array([index[a.landmark] for _, a in rows]), len(keys), prior)
-        element = {a.landmark: a.feature.element for _, a in rows}
-        out: dict[str, np.ndarray] = {}
-        for lm, i in index.items():
-            out[element[lm]] = out.get(element[lm], 0.0) + infos[i]
-        return out
-
-    def _without_one_element(self, cov: np.ndarray) -> np.ndarray:
-        """``cov`` (storey frame) with its position block as uncertain as it would be if any one
-        wall element stood elsewhere (see :mod:`bimloc.localizer.redundancy`)."""
-        if not any(a.kind == "wall" for kf in self.frames for a in kf.assocs):
-            out = cov.copy()
-            out[:2, :2] = without_one(
-                cov[:2, :2], list(self._point_information().values()), self.cfg.redundancy_cap
-            )
-            return out
-        rows, owners, faces, assocs = self._wall_rows(self.frames)
-        poses = np.array([kf.estimate for kf in owners])
-        offsets = np.array([self.offset_estimates.get(f, 0.0) for f in faces])
-        _, Hw, Ho, w = rows.whitened_with_offsets(poses, offsets)
-        sw = np.sqrt(w)[:, None]
-        th = poses[rows.owner, 2]
-        c, s = np.cos(th), np.sin(th)
-        R_T = np.stack([np.stack([c, s], axis=1), np.stack([-s, c], axis=1)], axis=1)  # R(theta)^T
-        J_xy = np.einsum("mrk,mkj->mrj", Hw[:, :, :2] * sw[:, :, None], R_T)
-        # faces without an offset variable are rows of their own, with no offset to absorb them
-        keys = sorted({a.landmark for a in assocs})
-        face_of = {f: i for i, f in enumerate(keys)}
-        face = np.array([face_of[a.landmark] for a in assocs])
-        J_o = np.where((rows.wall >= 0)[:, None], Ho * sw, 0.0)
-        prior = np.array([self._prior_information(f) if f in self.walls else np.inf for f in keys])
-        infos = face_information(J_xy, J_o, face, len(keys), prior)
-        per_element = self._point_information()
-        for f in keys:
-            e = assocs[int(np.flatnonzero(face == face_of[f])[0])].feature.element
-            per_element[e] = per_element.get(e, 0.0) + infos[face_of[f]]
-        out = cov.copy()
-        out[:2, :2] = without_one(cov[:2, :2], list(per_element.values()), self.cfg.redundancy_cap)
-        return out
 
     def offset(self, face: str) -> float | None:
         """The wall face's estimated offset (m, along its normal), if it has had a variable."""
@@ -414,21 +454,60 @@ class Horizon:
         offsets of the faces still in view (one joint Gaussian). Faces no kept keyframe sees
         are eliminated with their prior; the priors of faces still in view stay outside, robust."""
         first = kept[0]
-        live = {a.landmark for kf in kept for a in kf.assocs if a.landmark in self.walls}
-        held = self._carried | {a.landmark for kf in dropped for a in kf.assocs if a.landmark in self.walls}
+        # a face seen lately keeps its one variable and its one prior while out of sight: a
+        # face that flickers in and out of view must not bring its model prior in again and
+        # again (each would pull the pose to the model once more)
+        recent = self._travel - self.cfg.face_memory
+        live = {f for kf in kept for f in self._faces_in(kf)} | {
+            f for f in self.walls if self._seen_at.get(f, -np.inf) >= recent
+        }
+        held = self._carried | {f for kf in dropped for f in self._faces_in(kf)}
         # the new first pose's own measurements stay in the horizon: do not count them twice
-        g2, v, faces = self._graph([*dropped, first], dropped, priors=held - live)
+        g2, v, faces, priors = self._graph([*dropped, first], dropped, priors=held - live)
         keep = [X(first.index)] + [offset_key(self.walls[f]) for f in sorted(faces & live)]
         try:
             lin = g2.linearize(v)
             marginal = lin.marginal(keep)
+            if self.cfg.covariance and self.cfg.redundancy:
+                self.alternatives = self._carry_alternatives(g2, v, priors, keep)
             self.marginal = [gtsam.LinearContainerFactor(marginal.at(i), v) for i in range(marginal.size())]
             self._carried = faces & live
+            self._carried_keys = keep
         except RuntimeError:
             cov = np.diag([0.05, 0.05, 0.02]) ** 2
             noise = gtsam.noiseModel.Gaussian.Covariance(cov)
             self.marginal = [gtsam.PriorFactorPose2(X(first.index), gtsam.Pose2(*first.estimate), noise)]
             self._carried = set()
+            self._carried_keys, self.alternatives = [X(first.index)], {}
         for face in [f for f in self.walls if f not in live]:
             self.learnt[face] = self.offset_estimates.pop(face)
             del self.walls[face]
+
+    def _carry_alternatives(
+        self,
+        g2: gtsam.NonlinearFactorGraph,
+        v: gtsam.Values,
+        priors: dict[str, gtsam.NonlinearFactor],
+        keep: list[int],
+    ) -> dict[str, np.ndarray]:
+        """What the marginal onto ``keep`` would be without each element's priors, for every
+        element with priors among the dropped part or an alternative already."""
+        H, index, n = self._dense(g2, v)
+        by_element = self._by_element(priors, v, index, n)
+        carried = information(self.marginal, v, index, n) if self.alternatives else None
+        cols = np.concatenate([np.arange(n)[index[k]] for k in keep])
+        out = {}
+        for e in set(by_element) | set(self.alternatives):
+            He = H - by_element[e] if e in by_element else H.copy()
+            if e in self.alternatives:
+                He = He - carried + embed(self.alternatives[e], self._carried_keys, index, n)
+            out[e] = schur(He, cols)
+        if len(out) > self.cfg.redundancy_elements:  # the most recently seen ones stay
+            recent = {
+                e
+                for kf in self.frames[-self.cfg.max_poses :]
+                for a in kf.assocs
+                for e in self.elements_of[a.landmark]
+            }
+            out = {e: A for e, A in out.items() if e in recent or e in by_element} or out
+        return out

@@ -35,6 +35,9 @@ class VisiblePoint:
     legs: np.ndarray  # (2, 2) unit directions of the faces meeting there, world frame
     leg_lengths: np.ndarray  # (2,) length of those faces (m)
     landmark: str  # a stable id for the point variable: feature IRI + vertex
+    # a corner's wall faces: (face IRI, its unit normal perp(b - a) / |b - a|, its element); a
+    # wall that stands elsewhere takes its corners with it
+    faces: tuple[tuple[str, np.ndarray, str], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,8 +92,23 @@ def predict(
     seen = (np.where(geo.leg_start, near_start[j], near_end[j]) <= 0.1).all(axis=1)
     points = [
         VisiblePoint(
-            geo.vertex_features[i], geo.vertices[i], geo.leg_dirs[i], geo.leg_lengths[i], geo.vertex_keys[i]
+            geo.vertex_features[i],
+            geo.vertices[i],
+            geo.leg_dirs[i],
+            geo.leg_lengths[i],
+            geo.vertex_keys[i],
+            _corner_faces(lines, geo.leg_lines[i]) if geo.vertex_features[i].kind == "corner" else (),
         )
         for i in np.flatnonzero(seen)
     ]
     return Prediction(walls, points, (A, B))
+
+
+def _corner_faces(lines, legs: np.ndarray) -> tuple[tuple[str, np.ndarray, str], ...]:
+    """The wall faces meeting at a corner, with their normals (the offset's direction)."""
+    out = []
+    for j in legs:
+        f, a, b = lines[int(j)]
+        d = b - a
+        out.append((f.iri, np.array([-d[1], d[0]]) / np.hypot(*d), f.element))
+    return tuple(out)

@@ -1,73 +1,107 @@
 """Would the pose be known if one element stood elsewhere? The marginal covariance trusts every
-face's offset prior (the model's as-built tolerance); where a single element is all that fixes
-a direction, "the pose moved" and "that wall moved" cannot be told apart, and the honest
-covariance is the one without that element. This module computes it.
+face's offset prior and every map point's prior (the model's as-built tolerance); where a single
+element is all that fixes a direction, "the pose moved" and "that wall moved" cannot be told
+apart, and the honest covariance is the one without that element's priors.
 
-Each face's information on the position (its wall rows at the current estimate, its offset
-variable marginalised out with its robust prior's weight there) is summed per element; each
-element is taken out of the marginal's information in turn, and what each removal adds to the
-covariance (capped at the association's map-error gate: a wall that stood farther off would not
-have been matched) is added to it. The rows of earlier
-keyframes that the horizon has marginalised stay in; so this is a lower bound of the
-dependence on one element, not an upper one.
+A face with an offset variable, or a corner or column vertex with its point variable, ties the
+pose to the map only through its prior: its measurements alone say where the robot is relative
+to the face, not where the face is. So taking an element out means taking out its priors, and
+what it told the robot before is taken out too: the horizon's carried marginal is kept once per
+element as it would be had that element's priors never been there (its *alternative*), so a
+wall that fixed the pose 30 m ago, then left the view, still counts as the one the pose rests on
+(the estimate may have followed it all the way). This module does the dense linear algebra:
+each graph is small (a dozen poses, a few dozen offsets and points).
+
+Every element is taken out in turn; what each removal adds to the position covariance (capped
+at the association's map-error gate: a wall that stood farther off would not have been matched)
+is added to it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
+import gtsam
 import numpy as np
 
+DIMS = {"x": 3, "o": 1, "l": 2}  # pose, wall offset, map point (gtsam symbol characters)
 
-def face_information(
-    J_xy: np.ndarray, J_o: np.ndarray, face: np.ndarray, n_faces: int, prior_info: np.ndarray
+
+def layout(keys: Iterable[int]) -> tuple[dict[int, slice], int]:
+    """Each key's columns in a dense information matrix, and the matrix's size."""
+    out: dict[int, slice] = {}
+    n = 0
+    for k in keys:
+        d = DIMS[chr(gtsam.Symbol(k).chr())]
+        out[k] = slice(n, n + d)
+        n += d
+    return out, n
+
+
+def information(
+    factors: Iterable[gtsam.NonlinearFactor], values: gtsam.Values, index: Mapping[int, slice], n: int
 ) -> np.ndarray:
-    """(n_faces, 2, 2) information of each face on the position (storey frame).
-
-    ``J_xy`` (m, 2, 2): whitened, robust-weighted wall rows' Jacobians with respect to the
-    position of the row's pose, storey frame; ``J_o`` (m, 2): the same rows with respect to
-    their face's offset; ``face`` (m,): each row's face; ``prior_info`` (n_faces,): the offset
-    prior's information at the estimate (0 for a face without an offset: ``inf``)."""
-    A = np.zeros((n_faces, 2, 2))
-    B = np.zeros((n_faces, 2))
-    c = np.zeros(n_faces)
-    np.add.at(A, face, np.einsum("mri,mrj->mij", J_xy, J_xy))
-    np.add.at(B, face, np.einsum("mri,mr->mi", J_xy, J_o))
-    np.add.at(c, face, np.einsum("mr,mr->m", J_o, J_o))
-    c = c + prior_info
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = np.where(np.isfinite(c)[:, None, None], B[:, :, None] * B[:, None, :] / c[:, None, None], 0.0)
-    return A - np.nan_to_num(corr)
+    """The dense information (J^T J, whitened and robust-weighted) of ``factors`` at ``values``."""
+    H = np.zeros((n, n))
+    for f in factors:
+        lf = f.linearize(values)
+        info = lf.information()
+        keys = list(lf.keys())
+        cols = [index[k] for k in keys]
+        starts = np.cumsum([0] + [c.stop - c.start for c in cols])
+        for i, ci in enumerate(cols):
+            for j, cj in enumerate(cols):
+                H[ci, cj] += info[starts[i] : starts[i + 1], starts[j] : starts[j + 1]]
+    return H
 
 
-def point_information(
-    H: np.ndarray, C: np.ndarray, point: np.ndarray, n_points: int, prior_info: np.ndarray
-) -> np.ndarray:
-    """(n_points, 2, 2) information of each map point (corner, column vertex) on the position:
-    its range-bearing rows ``H`` (m, 2, 2, with respect to the position, storey frame) with
-    covariances ``C`` (m, 2, 2), the point variable marginalised with its prior's information
-    ``prior_info`` (n_points,) at the estimate: A - A (A + P)^-1 A."""
-    A = np.zeros((n_points, 2, 2))
-    np.add.at(A, point, np.einsum("mri,mrs,msj->mij", H, np.linalg.inv(C), H))
-    P = prior_info[:, None, None] * np.eye(2)
-    return A - A @ np.linalg.solve(A + P, A)
+def embed(H_small: np.ndarray, keys: Sequence[int], index: Mapping[int, slice], n: int) -> np.ndarray:
+    """An information matrix over ``keys`` (in that order) placed in a larger layout."""
+    small, _ = layout(keys)
+    H = np.zeros((n, n))
+    for a in keys:
+        for b in keys:
+            H[index[a], index[b]] = H_small[small[a], small[b]]
+    return H
 
 
-def without_one(cov_xy: np.ndarray, infos: Sequence[np.ndarray], cap_sigma: float) -> np.ndarray:
-    """The position covariance if any one element may stand elsewhere: ``cov_xy`` plus, for each
-    element, how much less certain the position is without it (eigenvalues capped at
-    ``cap_sigma`` squared). A direction two elements fix stays as it was; one that a
-    single element fixes grows to what the rest (odometry, the others) knows."""
+def schur(H: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """The information left on the columns ``keep`` once the others are eliminated."""
+    drop = np.setdiff1d(np.arange(len(H)), keep)
+    Hkk, Hkd, Hdd = H[np.ix_(keep, keep)], H[np.ix_(keep, drop)], H[np.ix_(drop, drop)]
+    if not len(drop):
+        return Hkk
+    reg = 1e-9 * np.eye(len(drop))
+    return Hkk - Hkd @ np.linalg.solve(Hdd + reg, Hkd.T)
+
+
+def block_covariance(H: np.ndarray, cols: slice) -> np.ndarray | None:
+    """The covariance of the columns ``cols`` (None where ``H`` is singular)."""
+    E = np.zeros((len(H), cols.stop - cols.start))
+    E[cols, :] = np.eye(cols.stop - cols.start)
     try:
-        info = np.linalg.inv(cov_xy)
+        X = np.linalg.solve(H, E)
     except np.linalg.LinAlgError:
-        return cov_xy
-    floor = 1.0 / cap_sigma**2
+        return None
+    C = X[cols, :]
+    return (C + C.T) / 2 if np.all(np.isfinite(C)) else None
+
+
+def without_one(
+    cov_xy: np.ndarray, others: Sequence[np.ndarray], cap_sigma: float
+) -> tuple[np.ndarray, list[float]]:
+    """The position covariance if any one element may stand elsewhere: ``cov_xy`` plus, for each
+    element, how much less certain the position is without it (``others``: the position
+    covariance without that element, eigenvalues capped at ``cap_sigma`` squared). Returns it
+    and each element's growth (the largest eigenvalue added, m^2)."""
     out = cov_xy.copy()
-    for I_e in infos:
-        w, v = np.linalg.eigh(info - I_e)
-        grow = (v * (1.0 / np.maximum(w, floor))) @ v.T - cov_xy
-        wg, vg = np.linalg.eigh((grow + grow.T) / 2)
-        out += (vg * np.maximum(wg, 0.0)) @ vg.T
+    grows = []
+    for C in others:
+        w, v = np.linalg.eigh(C)
+        capped = (v * np.minimum(np.maximum(w, 0.0), cap_sigma**2)) @ v.T
+        wg, vg = np.linalg.eigh(capped - cov_xy)
+        wg = np.maximum(wg, 0.0)
+        out += (vg * wg) @ vg.T
+        grows.append(float(wg.max()))
     w, v = np.linalg.eigh(out)
-    return (v * np.minimum(w, cap_sigma**2)) @ v.T
+    return (v * np.minimum(w, cap_sigma**2)) @ v.T, grows

@@ -110,7 +110,7 @@ def test_displaced_wall_is_corrected_and_flagged(tmp_path) -> None:
     # along this corridor only W-E, which moved, fixes x: explain says the pose was degenerate
     table = out.output.split("(DEGENERATE)", 1)[1]
     (weak,) = [int(m.group(1)) for m in re.finditer(r"│ (\d+) deg ", table)]
-    assert weak in (0, 1, 179)  # uncertain along x
+    assert weak % 180 in (0, 1, 179)  # uncertain along x (an axis: 180 deg is 0 deg)
 
 
 def test_offsets_leave_an_undisturbed_run_alone(tmp_path) -> None:
