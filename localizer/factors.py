@@ -87,6 +87,7 @@ class WallRows:
         huber_k: float,
         owner: Sequence[int] | None = None,
         wall: Sequence[int] | None = None,
+        sign: Sequence[float] | None = None,
     ) -> None:
         self.a = np.array([x.target[0] for x in assocs])
         self.b = np.array([x.target[1] for x in assocs])
@@ -97,6 +98,9 @@ class WallRows:
         self.owner = np.zeros(len(assocs), dtype=int) if owner is None else np.asarray(owner, dtype=int)
         # row -> its wall's offset variable (position in the factor's offset keys), -1: none
         self.wall = np.full(len(assocs), -1) if wall is None else np.asarray(wall, dtype=int)
+        # row -> +-1: the row's face moves by sign * offset along its own normal (two faces of
+        # one wall share its offset; the far side's normal points the other way)
+        self.sign = np.ones(len(assocs)) if sign is None else np.asarray(sign, dtype=float)
 
     def whitened(
         self, poses: np.ndarray, offsets: np.ndarray | None = None
@@ -114,11 +118,11 @@ class WallRows:
         P = np.atleast_2d(poses)[self.owner]
         o = None
         if offsets is not None and len(offsets):
-            o = np.where(self.wall >= 0, np.asarray(offsets)[np.maximum(self.wall, 0)], 0.0)
+            o = np.where(self.wall >= 0, np.asarray(offsets)[np.maximum(self.wall, 0)], 0.0) * self.sign
         e, H, flip = wall_terms(P, self.a, self.b, self.z, o)
         ew = np.einsum("mij,mj->mi", self.W, e)
         Hw = np.einsum("mij,mjk->mik", self.W, H)
-        Ho = self.W[:, :, 0] * flip[:, None]
+        Ho = self.W[:, :, 0] * (flip * self.sign)[:, None]
         return ew, Hw, Ho, huber_weight(np.hypot(ew[:, 0], ew[:, 1]), self.k)
 
 

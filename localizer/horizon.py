@@ -106,6 +106,10 @@ class Horizon:
         self.walls: dict[str, int] = {}  # wall face in the horizon -> offset variable number
         self.offset_estimates: dict[str, float] = {}  # wall face in the horizon -> estimate (m)
         self.learnt: dict[str, float] = {}  # face that left the horizon -> its last estimate (m)
+        # the parallel faces of one element share its offset variable (a wall moves as a whole:
+        # one element, one vote); face -> +-1 (its normal against the variable's), its normal
+        self.sign: dict[str, float] = {}
+        self.normals: dict[str, tuple[np.ndarray, str]] = {}  # face -> (unit normal, element)
         self.misfits: dict[str, int] = {}  # wall face -> keyframes where it did not fit
         self.qualified: set[str] = set()  # faces that get an offset when seen ("misfit" mode)
         self.elements_of: dict[str, tuple[str, ...]] = {}  # face / map point -> its elements
@@ -157,11 +161,17 @@ class Horizon:
             if a.kind == "wall":
                 self._seen_at[a.landmark] = self._travel
             self.elements_of[a.landmark] = a.feature.elements or (a.feature.element,)
-            for face, _, element in a.faces:  # a corner's faces: the corner stands where they do
+            for face, n, element in a.faces:  # a corner's faces: the corner stands where they do
                 self.elements_of.setdefault(face, (element,))
+                self.normals.setdefault(face, (n, element))
                 self._seen_at[face] = self._travel
                 if self.cfg.wall_offsets == "all" or face in self.qualified:
                     self._open(face)
+            if a.kind == "wall":
+                d = a.target[1] - a.target[0]
+                self.normals.setdefault(
+                    a.landmark, (np.array([-d[1], d[0]]) / np.hypot(*d), a.feature.element)
+                )
             if a.kind != "wall" and a.landmark not in self.landmarks:
                 self.landmarks[a.landmark] = len(self.landmarks)
                 self.points[a.landmark] = np.asarray(a.target, dtype=float)
@@ -172,10 +182,22 @@ class Horizon:
 
     def _open(self, face: str) -> None:
         """A face comes into the horizon: a fresh offset variable, centred where it was last."""
-        if face not in self.walls:
-            self.walls[face] = self._next_offset
-            self._next_offset += 1
-            self.offset_estimates[face] = self.learnt.get(face, 0.0)
+        if face in self.walls:
+            return
+        n, element = self.normals[face]
+        for other, var in self.walls.items():
+            m, e = self.normals[other]
+            if e == element and abs(float(n @ m)) > 0.999:  # the same wall: one offset
+                self.walls[face] = var
+                self.sign[face] = self.sign[other] * float(np.sign(n @ m))
+                self.offset_estimates[face] = (
+                    self.sign[face] * self.sign[other] * self.offset_estimates[other]
+                )
+                return
+        self.walls[face] = self._next_offset
+        self.sign[face] = 1.0
+        self._next_offset += 1
+        self.offset_estimates[face] = self.learnt.get(face, 0.0)
 
     def suspect(self, kf: Keyframe) -> None:
         """``"misfit"`` mode: count each wall face's misfits (scored keyframe); a face that
@@ -199,7 +221,9 @@ class Horizon:
     def _point_prior_factor(self, lm: str) -> gtsam.NonlinearFactor:
         """A map point's prior; a corner's moves with the offsets of its faces."""
         key = L(self.landmarks[lm])
-        linked = [(f, n) for f, n, _ in self.point_faces.get(lm, ()) if f in self.walls]
+        linked = [(f, self.sign[f] * n) for f, n, _ in self.point_faces.get(lm, ()) if f in self.walls]
+        if len({self.walls[f] for f, _ in linked}) < len(linked):
+            linked = linked[:1]
         if not linked or (len(linked) == 2 and abs(float(np.cross(linked[0][1], linked[1][1]))) < 0.3):
             return gtsam.PriorFactorPoint2(key, self.points[lm], self._point_prior)
         return corner_prior(
@@ -227,14 +251,15 @@ class Horizon:
         walls = [(j, a) for j, kf in enumerate(frames) for a in kf.assocs if a.kind == "wall"]
         used = sorted({j for j, _ in walls})
         pos = {j: i for i, j in enumerate(used)}
-        faces = sorted({a.landmark for _, a in walls if a.landmark in self.walls})
-        col = {lm: i for i, lm in enumerate(faces)}
+        faces = sorted({self.walls[a.landmark] for _, a in walls if a.landmark in self.walls})
+        col = {var: i for i, var in enumerate(faces)}
         rows = WallRows(
             [a for _, a in walls],
             self._wall_extra,
             self.noise.huber_k,
             [pos[j] for j, _ in walls],
-            [col.get(a.landmark, -1) for _, a in walls],
+            [col.get(self.walls.get(a.landmark, -1), -1) for _, a in walls],
+            [self.sign.get(a.landmark, 1.0) for _, a in walls],
         )
         return rows, [frames[j] for j in used], faces, [a for _, a in walls]
 
@@ -243,7 +268,7 @@ class Horizon:
         out: list[gtsam.NonlinearFactor] = []
         if any(a.kind == "wall" for kf in frames for a in kf.assocs):
             rows, owners, faces, _ = self._wall_rows(frames)
-            okeys = [offset_key(self.walls[lm]) for lm in faces]
+            okeys = [offset_key(var) for var in faces]
             out.append(wall_factor([X(kf.index) for kf in owners], rows, okeys))
         for kf in frames:
             for a in kf.assocs:
@@ -283,13 +308,18 @@ class Horizon:
         for lm in seen:
             held[lm] = self._point_prior_factor(lm)
             v.insert(L(self.landmarks[lm]), self.estimates.get(lm, self.points[lm]))
-        for lm in faces:
-            key = offset_key(self.walls[lm])
+        done: set[int] = set()
+        for lm in sorted(faces):  # one prior and one value per variable (a wall's faces share it)
+            var = self.walls[lm]
+            if var in done:
+                continue
+            done.add(var)
+            key, s = offset_key(var), self.sign[lm]
             if priors is None or lm in priors:
                 held[lm] = gtsam.PriorFactorVector(
-                    key, np.array([self.learnt.get(lm, 0.0)]), self._offset_prior
+                    key, np.array([s * self.learnt.get(lm, 0.0)]), self._offset_prior
                 )
-            v.insert(key, np.array([self.offset_estimates.get(lm, 0.0)]))
+            v.insert(key, np.array([s * self.offset_estimates.get(lm, 0.0)]))
         for f in held.values():
             g.add(f)
         return g, v, faces, held
@@ -311,7 +341,7 @@ class Horizon:
                 self.estimates[lm] = np.asarray(result.atPoint2(L(j)))
         for lm, j in self.walls.items():
             if result.exists(offset_key(j)):
-                self.offset_estimates[lm] = float(result.atVector(offset_key(j))[0])
+                self.offset_estimates[lm] = self.sign[lm] * float(result.atVector(offset_key(j))[0])
         last = self.frames[-1]
         last.online = last.estimate.copy()
         if self.cfg.covariance:
@@ -378,20 +408,6 @@ class Horizon:
             if e in self.alternatives and e not in by_element and grow < self.cfg.redundancy_forget**2:
                 del self.alternatives[e]
         return out
-
-    def _robust_weight(self, kernel: str, e: float) -> float:
-        """The prior's IRLS weight at whitened error ``e`` (1 for a Gaussian)."""
-        k = self.noise.wall_offset_k
-        if kernel == "cauchy":
-            return 1.0 / (1.0 + (e / k) ** 2)
-        return min(1.0, k / max(abs(e), 1e-12)) if kernel == "huber" else 1.0
-
-    def _prior_information(self, face: str) -> float:
-        """The offset prior's information (1/m^2) at the face's estimate: its robust weight
-        there over sigma^2 (a wall far in the tail hardly constrains anything)."""
-        n = self.noise
-        e = (self.offset_estimates.get(face, 0.0) - self.learnt.get(face, 0.0)) / n.wall_offset
-        return self._robust_weight(n.wall_offset_kernel, e) / n.wall_offset**2
 
     def offset(self, face: str) -> float | None:
         """The wall face's estimated offset (m, along its normal), if it has had a variable."""
@@ -461,10 +477,11 @@ class Horizon:
         live = {f for kf in kept for f in self._faces_in(kf)} | {
             f for f in self.walls if self._seen_at.get(f, -np.inf) >= recent
         }
+        live |= {f for f in self.walls if self.walls[f] in {self.walls[g] for g in live}}
         held = self._carried | {f for kf in dropped for f in self._faces_in(kf)}
         # the new first pose's own measurements stay in the horizon: do not count them twice
         g2, v, faces, priors = self._graph([*dropped, first], dropped, priors=held - live)
-        keep = [X(first.index)] + [offset_key(self.walls[f]) for f in sorted(faces & live)]
+        keep = [X(first.index)] + [offset_key(v) for v in sorted({self.walls[f] for f in faces & live})]
         try:
             lin = g2.linearize(v)
             marginal = lin.marginal(keep)
@@ -481,7 +498,7 @@ class Horizon:
             self._carried_keys, self.alternatives = [X(first.index)], {}
         for face in [f for f in self.walls if f not in live]:
             self.learnt[face] = self.offset_estimates.pop(face)
-            del self.walls[face]
+            del self.walls[face], self.sign[face]
 
     def _carry_alternatives(
         self,
