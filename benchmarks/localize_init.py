@@ -1,5 +1,7 @@
-"""``--initial-pose auto``: how often the global search finds the first pose, how often it
-refuses, how often it is wrong, and how long it takes.
+"""``--initial-pose auto``: how often it finds the first pose, how often it refuses, how often it
+is wrong, and how long it takes: the global search alone (its best pose, refused where a rival
+scores within ``margin``) beside the full path (every candidate tracked over the first
+``verify_distance`` metres, ``bimloc.localizer.autoinit``), on the same drives.
 
 - Own drives: short seeded drives of bimloc's simulator (clutter, people, drifting odometry)
   from random free-space starts (random heading) on the example building and Office_A's two
@@ -8,7 +10,7 @@ refuses, how often it is wrong, and how long it takes.
   their ``initial_pose_guess``.
 
 CPU seconds of this process are printed beside wall clock (the machine may be shared).
-Usage: ``.venv/bin/python benchmarks/localize_init.py [--trials 8]``
+Usage: ``.venv/bin/python benchmarks/localize_init.py [--trials 6] [--length 14]``
 """
 
 from __future__ import annotations
@@ -20,38 +22,50 @@ import time
 from pathlib import Path
 
 import numpy as np
+from localize import map_source  # the in-memory map query the benchmarks share
 
 from bimloc.core import se2
 from bimloc.core.bag import BagReplay
 from bimloc.core.tum import read_tum
-from bimloc.localizer.config import GlobalConfig
+from bimloc.localizer.autoinit import drive_window, find_initial_pose
+from bimloc.localizer.config import GlobalConfig, LocalizerConfig
 from bimloc.localizer.globalloc import first_scans, global_localise, likelihood_field
 from bimloc.sim.bag import write_bag
 from bimloc.sim.config import OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate
 from bimloc.sim.scenarios import model_path, storey_map
 
+MIN_FACE = 1.2  # m: shortest segment trusted as a wall (the benchmarks' in-memory maps)
 VALIDATION = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "validation"
 STOREYS = [("example", "Level 0"), ("office_a", "Level 1"), ("office_a", "Level 2")]
 
 
-def trial(
-    bag: Path, feats, truth0: np.ndarray, cfg: GlobalConfig, tol: float
-) -> tuple[str, float, float, str]:
-    """(outcome, CPU s, wall s, reason) of one search; outcome found | refused | wrong."""
+Row = tuple[str, float, float, str]  # outcome (found | refused | wrong), CPU s, wall s, why
+
+
+def _outcome(pose, reason: str, truth0: np.ndarray, tol: float, cpu: float, wall: float) -> Row:
+    at = f"(truth x={truth0[0]:.2f} y={truth0[1]:.2f} yaw={truth0[2]:.2f})"
+    if pose is None:
+        return "refused", cpu, wall, f"{reason} {at}"
+    err = float(np.hypot(*(pose[:2] - truth0[:2])))
+    ok = err <= tol and abs(float(se2.wrap(pose[2] - truth0[2]))) <= 0.1
+    return ("found" if ok else "wrong"), cpu, wall, f"{err:.2f} m off; {reason} {at}"
+
+
+def trial(bag: Path, feats, truth0: np.ndarray, cfg: LocalizerConfig, tol: float) -> tuple[Row, Row]:
+    """The search alone, and the search verified by tracking, on one drive."""
+    g = cfg.global_search
     w0 = time.perf_counter()
     with BagReplay(bag) as b:
-        r = global_localise(feats, first_scans(b.scans(), cfg), b.sensor, cfg)
-    wall = time.perf_counter() - w0
-    at = f"(truth x={truth0[0]:.2f} y={truth0[1]:.2f} yaw={truth0[2]:.2f})"
-    if r.pose is None:
-        return "refused", r.seconds, wall, f"{r.reason} {at}"
-    err = float(np.hypot(*(r.pose[:2] - truth0[:2])))
-    ok = err <= tol and abs(float(se2.wrap(r.pose[2] - truth0[2]))) <= 0.1
-    return ("found" if ok else "wrong"), r.seconds, wall, f"{err:.2f} m off; {r.reason} {at}"
+        r = global_localise(feats, first_scans(b.scans(), g), b.sensor, g)
+        alone = _outcome(r.pose, r.reason, truth0, tol, r.seconds, time.perf_counter() - w0)
+        w0, c0 = time.perf_counter(), time.process_time()
+        scans = drive_window(b.scans(), g.verify_distance)
+        pose, why = find_initial_pose(scans, feats, map_source(feats), b.sensor, MIN_FACE, cfg)
+    return alone, _outcome(pose, why, truth0, tol, time.process_time() - c0, time.perf_counter() - w0)
 
 
-def summary(title: str, rows: list[tuple[str, float, float, str]]) -> None:
+def summary(title: str, rows: list[Row]) -> None:
     n = len(rows)
     count = {k: sum(r[0] == k for r in rows) for k in ("found", "refused", "wrong")}
     cpu = np.array([r[1] for r in rows])
@@ -65,14 +79,14 @@ def summary(title: str, rows: list[tuple[str, float, float, str]]) -> None:
             print(f"  {r[0]}: {r[3]}")
 
 
-def own_drives(trials: int, cfg: GlobalConfig, tol: float) -> None:
+def own_drives(trials: int, cfg: LocalizerConfig, tol: float, length: float) -> None:
     for model, storey in STOREYS:
         try:
             feats = storey_map(model_path(model), storey)
         except Exception as exc:  # the shared models may be absent
             print(f"{model} {storey}: skipped ({exc})")
             continue
-        field = likelihood_field([f for f in feats if f.perceivable], cfg)
+        field = likelihood_field([f for f in feats if f.perceivable], cfg.global_search)
         fy, fx = np.nonzero(field.free)
         rng = np.random.default_rng(7)
         rows = []
@@ -85,7 +99,7 @@ def own_drives(trials: int, cfg: GlobalConfig, tol: float) -> None:
                     float(rng.uniform(-np.pi, np.pi)),
                 )
                 sim_cfg = SimConfig(
-                    trajectory=TrajectoryConfig(length=8.0, start=start),
+                    trajectory=TrajectoryConfig(length=length, start=start),
                     odometry=OdometryConfig(scale_error=0.03, yaw_scale_error=0.015, heading_bias=0.003),
                     world=WorldConfig(clutter=4, people=2),
                 )
@@ -97,10 +111,12 @@ def own_drives(trials: int, cfg: GlobalConfig, tol: float) -> None:
                 bag = write_bag(run, Path(tmp) / f"r{seed}.bag", "ros1")
                 rows.append(trial(bag, feats, run.scan_truth[0], cfg, tol))
         if rows:
-            summary(f"{model} {storey} ({len(feats)} features), own drives from random starts", rows)
+            title = f"{model} {storey} ({len(feats)} features), own drives from random starts"
+            summary(f"{title}, search alone", [r[0] for r in rows])
+            summary(f"{title}, verified by tracking", [r[1] for r in rows])
 
 
-def validation(cfg: GlobalConfig, tol: float) -> None:
+def validation(cfg: LocalizerConfig, tol: float) -> None:
     drives = sorted(VALIDATION.glob("*/truth.json"))
     if not drives:
         print(f"validation drives: skipped ({VALIDATION} not found)")
@@ -112,18 +128,23 @@ def validation(cfg: GlobalConfig, tol: float) -> None:
         with BagReplay(d.parent / "run.bag") as b:
             t0 = next(iter(b.scans())).stamp
         rows.append(trial(d.parent / "run.bag", feats, p[int(np.argmin(np.abs(t - t0)))], cfg, tol))
-        print(f"  {d.parent.name}: {rows[-1][0]}, {rows[-1][1]:.1f} s CPU: {rows[-1][3]}")
-    summary("validation drives (Office_A Level 2, initial_pose_guess not used)", rows)
+        for kind, row in zip(("search alone", "verified"), rows[-1], strict=True):
+            print(f"  {d.parent.name} {kind}: {row[0]}, {row[1]:.1f} s CPU: {row[3]}")
+    title = "validation drives (Office_A Level 2, initial_pose_guess not used)"
+    summary(f"{title}, search alone", [r[0] for r in rows])
+    summary(f"{title}, verified by tracking", [r[1] for r in rows])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--trials", type=int, default=6)
+    ap.add_argument("--length", type=float, default=14.0, help="m driven from each random start")
     ap.add_argument("--tolerance", type=float, default=0.3, help="m")
     ap.add_argument("--set", nargs="*", default=[], help="GlobalConfig overrides, e.g. window_distance=3")
     args = ap.parse_args()
-    cfg = GlobalConfig(**dict((k, float(v)) for k, v in (kv.split("=") for kv in args.set)))
-    own_drives(args.trials, cfg, args.tolerance)
+    g = GlobalConfig(**dict((k, float(v)) for k, v in (kv.split("=") for kv in args.set)))
+    cfg = LocalizerConfig(global_search=g)
+    own_drives(args.trials, cfg, args.tolerance, args.length)
     validation(cfg, args.tolerance)
 
 

@@ -147,6 +147,15 @@ class GlobalConfig:
     separation: float = 1.0  # m ... if it lies this far from the best
     separation_yaw: float = 0.5  # rad ... or is turned this much
     min_score: float = 0.35  # mean likelihood per point below this: the map is not here
+    # verification: the search's best and every other place scoring candidate_margin of it
+    # (at most `candidates`) are each tracked by the localizer over verify_distance metres of
+    # the drive; the best track must fit the map at least min_score per point and beat every
+    # track starting `separation` away by verify_margin, or the search refuses
+    candidate_margin: float = 0.7
+    candidates: int = 6
+    verify_distance: float = 10.0  # m of odometry
+    verify_stride: int = 10  # every n-th scan of the track is scored
+    verify_margin: float = 0.9
     window_distance: float = 3.0  # m of odometry: the first scans matched together ...
     window_angle: float = 1.5  # rad ...
     window_scans: int = 240  # ... at most

@@ -30,8 +30,7 @@ import shapely
 from scipy import ndimage
 
 from bimloc.core import se2
-from bimloc.core.bag import BagReplay, Scan, Sensor
-from bimloc.core.errors import BimlocError
+from bimloc.core.bag import Scan, Sensor
 from bimloc.localizer.config import GlobalConfig
 from bimloc.localizer.extract import scan_points
 from bimloc.query.features import MapFeature
@@ -47,6 +46,9 @@ class GlobalResult:
     rival_pose: np.ndarray | None
     seconds: float  # CPU seconds of the search
     points: int  # scan points matched
+    # the best pose and every other place scoring at least ``candidate_margin`` of it, each
+    # ``separation`` apart (best first): what a verification by tracking chooses from
+    candidates: tuple[np.ndarray, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -259,8 +261,10 @@ def search(f: Field, pts: ScanPoints, cfg: GlobalConfig) -> GlobalResult:
     c0 = time.process_time()
     n = len(pts.hits)
 
+    cands: list[np.ndarray] = []
+
     def refuse(reason: str, score: float = 0.0, rival: float = 0.0, rp=None) -> GlobalResult:
-        return GlobalResult(None, reason, score, rival, rp, time.process_time() - c0, n)
+        return GlobalResult(None, reason, score, rival, rp, time.process_time() - c0, n, tuple(cands))
 
     if n < cfg.min_points:
         return refuse(f"the first scans have {n} usable points (need {cfg.min_points})")
@@ -299,6 +303,8 @@ def search(f: Field, pts: ScanPoints, cfg: GlobalConfig) -> GlobalResult:
     if len(cand):
         j = cand[int(np.argmax(full[cand]))]
         rival_pose, rival = _refine(f, pts, np.array([*xy[j], yaws[it[j]]]), step_yaw, cfg.through_weight)
+    if score >= cfg.min_score:
+        cands[:] = _distinct(f, pts, xy, yaws[it], full, pose, step_yaw, cfg)
     if score < cfg.min_score:
         return refuse(
             f"the first scans fit the map nowhere (best mean likelihood {score:.2f} < {cfg.min_score}; "
@@ -322,7 +328,33 @@ def search(f: Field, pts: ScanPoints, cfg: GlobalConfig) -> GlobalResult:
         rival_pose,
         time.process_time() - c0,
         n,
+        tuple(cands),
     )
+
+
+def _distinct(f: Field, pts: ScanPoints, xy, yaw, full, best: np.ndarray, step_yaw: float, cfg: GlobalConfig):
+    """The refined best pose and, best first, the other leaves scoring ``candidate_margin`` of
+    the best that lie ``separation`` (or ``separation_yaw``) from every one taken before."""
+    out = [best]
+    for j in np.argsort(full)[::-1]:
+        if full[j] < cfg.candidate_margin * full.max() or len(out) >= cfg.candidates:
+            break
+        apart = all(
+            np.hypot(*(xy[j] - p[:2])) > cfg.separation or abs(se2.wrap(yaw[j] - p[2])) > cfg.separation_yaw
+            for p in out
+        )
+        if apart:
+            out.append(_refine(f, pts, np.array([*xy[j], yaw[j]]), step_yaw, cfg.through_weight)[0])
+    return out
+
+
+def fit_score(f: Field, pts: ScanPoints, pose: np.ndarray, weight: float) -> float:
+    """Mean likelihood per hit of ``pts`` (base frame) seen from ``pose``, less ``weight`` x
+    that of the points the beams passed through: the search's own score at one pose."""
+    if not len(pts.hits):
+        return 0.0
+    p = np.asarray(pose, float)[None, :]
+    return float((_field_at(f, pts.hits, p) - weight * _field_at(f, pts.through, p))[0] / len(pts.hits))
 
 
 def _children(ix, iy, it, half: int, free: np.ndarray):
@@ -364,14 +396,3 @@ def global_localise(
     f = likelihood_field([x for x in features if x.perceivable], cfg)
     r = search(f, first_points(scans, sensor, cfg), cfg)
     return GlobalResult(r.pose, r.reason, r.score, r.rival, r.rival_pose, time.process_time() - c0, r.points)
-
-
-def auto_initial_pose(
-    bag: BagReplay, features: list[MapFeature], cfg: GlobalConfig
-) -> tuple[np.ndarray, str]:
-    """``--initial-pose auto``: the first scan's pose from the storey's map and the bag's
-    first scans, with a line saying what was found; ``BimlocError`` naming why if refused."""
-    r = global_localise(features, first_scans(bag.scans(), cfg), bag.sensor, cfg)
-    if r.pose is None:
-        raise BimlocError(f"--initial-pose auto: {r.reason}", bag.path)
-    return r.pose, f"initial pose {r.reason} in {r.seconds:.1f} s CPU"

@@ -96,9 +96,10 @@ def localize_bag(
         stack.callback(lambda: follower and follower.stop())
         found = ""
         if initial_pose is None:  # --initial-pose auto: a global search over the storey
-            from bimloc.localizer.globalloc import auto_initial_pose
+            from bimloc.localizer.autoinit import auto_initial_pose
 
-            pose, found = auto_initial_pose(replayer, qmap.storey_features(gs, storey_iri), cfg.global_search)
+            feats = qmap.storey_features(gs, storey_iri)
+            pose, found = auto_initial_pose(replayer, feats, source, min_face, cfg)
             initial_pose = (float(pose[0]), float(pose[1]), float(pose[2]))
         if not source(*initial_pose[:2], cfg.query_radius):
             raise BimlocError(

@@ -123,3 +123,40 @@ def test_a_direction_fixed_by_one_wall_alone_is_degenerate() -> None:
     assert two[late, 1].max() < 0.05  # two walls fix y: either alone would
     assert naive[late, 1].max() < 0.05  # the plain marginal trusts the wall's tolerance
     assert one[late, 0].max() > 0.05  # and x on the end wall alone, in every case
+
+
+def _drive_asbuilt(map_feats: list, world: list, xs: np.ndarray, redundancy: bool = True):
+    """Position errors and sigmas (x, y) along a drive localized against ``map_feats`` while the
+    scans come from ``world`` (the building as built), a pose per detection (an 8 m sensor)."""
+    sensor = Sensor(mount_from_pose(0, 0, 0), BEAMS[0], BEAMS[-1], 0.05, 8.0)
+    cfg = LocalizerConfig(max_range=8.0, horizon=replace(HorizonConfig(), redundancy=redundancy))
+    loc = Localizer(lambda x, y, r: map_feats, sensor, np.array([xs[0], 1.0, 0.0]), 1.2, cfg)
+    err, sig = [], []
+    for i, x in enumerate(xs):
+        pose = np.array([x, 1.0, 0.0])
+        ranges = scan(world, pose, sigma=0.005, seed=i, max_range=8.0)
+        est = loc.step(Scan(i, 100.0 + i * 0.2, ranges, BEAMS, pose))
+        err.append(np.abs(est[:2] - pose[:2]))
+        sig.append(np.sqrt(np.diag(loc.covariance(pose))[:2]))
+    return np.array(err), np.array(sig)
+
+
+def test_covariance_is_not_confident_where_a_wall_that_left_the_view_moved() -> None:
+    # a corridor whose north side is glass: across it, only the south wall's first 9 m fix y,
+    # and that wall stands 0.15 m south of the model. The estimate follows it (nothing tells
+    # "the pose moved" from "the wall moved"), and still has its y once the wall is behind and
+    # only odometry carries y: the covariance must say so there too, not only while the wall is
+    # in view (what the wall told the pose is still what the pose rests on)
+    # the end wall fixes x and the heading beyond the south wall, not y
+    others = [wall("n", 30, 2, 0, 2, glass=True), wall("e", 16, -1, 16, 3)]
+    model = [wall("s", 0, 0, 9, 0), *others]
+    built = [wall("s", 0, -0.15, 9, -0.15), *others]
+    xs = np.arange(4.0, 15.0, 0.15)
+    err, sig = _drive_asbuilt(model, built, xs)
+    _, naive = _drive_asbuilt(model, built, xs, redundancy=False)
+    beyond = xs > 10  # the south wall behind the forward-looking sensor: odometry carries y
+    assert err[beyond, 1].min() > 0.08  # the pose followed the moved wall
+    assert naive[beyond, 1].max() < 0.05  # the plain marginal is sure of it
+    assert sig[beyond, 1].min() > 0.05  # the honest one is degenerate across the corridor
+    big = err[:, 1] > 0.05
+    assert big.sum() > 30 and np.all(sig[big, 1] > err[big, 1] / 3)  # wherever the error is large
