@@ -38,7 +38,17 @@ from bimloc.localizer.factors import (
     pose_array,
     wall_factor,
 )
-from bimloc.localizer.redundancy import block_covariance, embed, information, layout, schur, without_one
+from bimloc.localizer.redundancy import (
+    block_covariance,
+    embed,
+    information,
+    layout,
+    merge,
+    schur,
+    small_information,
+    updated_block,
+    without_one,
+)
 
 
 def X(i: int) -> int:
@@ -384,28 +394,42 @@ class Horizon:
         if not self.cfg.redundancy:
             return out
         cap = self.cfg.redundancy_cap
-        by_element = self._by_element(priors, values, index, n)
-        carried = information(self.marginal, values, index, n) if self.alternatives else None
         floor = np.zeros(n)  # a wall farther off than the gate would not have matched
         for kf in self.frames:
             s = index[X(kf.index)]
             floor[s] = [1 / cap**2, 1 / cap**2, 1 / np.pi**2]
-        names = sorted(set(by_element) | set(self.alternatives))
+        try:
+            S = np.linalg.inv(H + np.diag(floor))
+        except np.linalg.LinAlgError:
+            return out
+        # each element's change to the information, on the few columns it touches: its priors
+        # out and, if it has an alternative, the carried marginal swapped for that
+        changes: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        for lm, f in priors.items():
+            c, M = small_information([f], values, index)
+            for e in self.elements_of.get(lm, (lm,)):
+                changes.setdefault(e, []).append((c, -M))
+        if self.alternatives:
+            idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+            c, M = small_information(self.marginal, values, index)
+            carried = np.zeros((len(idx), len(idx)))
+            where = {int(j): i for i, j in enumerate(idx)}
+            pos = [where[int(j)] for j in c]
+            carried[np.ix_(pos, pos)] = M
+            for e, A in self.alternatives.items():
+                changes.setdefault(e, []).append((idx, A - carried))
+        in_view = {e for lm in priors for e in self.elements_of.get(lm, (lm,))}
+        names = sorted(changes)
         others = []
         for e in names:
-            He = H + np.diag(floor)
-            if e in by_element:
-                He = He - by_element[e]
-            if e in self.alternatives:
-                He = He - carried + embed(self.alternatives[e], self._carried_keys, index, n)
-            ce = block_covariance(He, cols)
+            ce = updated_block(S, cols, *merge(changes[e]))
             others.append(
                 world_covariance(last.estimate, ce)[:2, :2] if ce is not None else np.eye(2) * cap**2
             )
         out[:2, :2], grows = without_one(out[:2, :2], others, cap)
         # an alternative no longer differing from what the horizon knows is forgotten
         for e, grow in zip(names, grows, strict=True):
-            if e in self.alternatives and e not in by_element and grow < self.cfg.redundancy_forget**2:
+            if e in self.alternatives and e not in in_view and grow < self.cfg.redundancy_forget**2:
                 del self.alternatives[e]
         return out
 

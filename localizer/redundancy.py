@@ -55,6 +55,48 @@ def information(
     return H
 
 
+def small_information(
+    factors: Iterable[gtsam.NonlinearFactor], values: gtsam.Values, index: Mapping[int, slice]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``information`` on just the columns the factors touch: (those columns, sorted; the
+    matrix on them)."""
+    parts = []
+    for f in factors:
+        lf = f.linearize(values)
+        keys = lf.keys()  # a gtsam KeyVector
+        cols = np.concatenate([np.arange(index[k].start, index[k].stop) for k in keys])
+        parts.append((cols, lf.information()))
+    return merge(parts)
+
+
+def merge(parts: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of small matrices, each on its own columns: (the union of columns, the sum there)."""
+    if not parts:
+        return np.zeros(0, dtype=int), np.zeros((0, 0))
+    J = np.unique(np.concatenate([c for c, _ in parts]))
+    D = np.zeros((len(J), len(J)))
+    for c, M in parts:
+        pos = np.searchsorted(J, c)
+        D[np.ix_(pos, pos)] += M
+    return J, D
+
+
+def updated_block(S: np.ndarray, cols: slice, J: np.ndarray, D: np.ndarray) -> np.ndarray | None:
+    """The ``cols`` block of (H + E_J D E_J^T)^-1 from S = H^-1 (Woodbury: only |J| x |J|
+    work per element instead of inverting the whole horizon again); None where singular."""
+    c = np.arange(cols.start, cols.stop)
+    if not len(J):
+        return S[np.ix_(c, c)]
+    S_cJ = S[np.ix_(c, J)]
+    try:
+        T = np.linalg.solve(np.eye(len(J)) + S[np.ix_(J, J)] @ D, S_cJ.T)
+    except np.linalg.LinAlgError:
+        return None
+    C = S[np.ix_(c, c)] - S_cJ @ D @ T
+    C = (C + C.T) / 2
+    return C if np.all(np.isfinite(C)) and np.all(np.linalg.eigvalsh(C) > 0) else None
+
+
 def embed(H_small: np.ndarray, keys: Sequence[int], index: Mapping[int, slice], n: int) -> np.ndarray:
     """An information matrix over ``keys`` (in that order) placed in a larger layout."""
     small, _ = layout(keys)
