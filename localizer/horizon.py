@@ -234,7 +234,7 @@ class Horizon:
         linked = [(f, self.sign[f] * n) for f, n, _ in self.point_faces.get(lm, ()) if f in self.walls]
         if len({self.walls[f] for f, _ in linked}) < len(linked):
             linked = linked[:1]
-        if not linked or (len(linked) == 2 and abs(float(np.cross(linked[0][1], linked[1][1]))) < 0.3):
+        if not linked or (len(linked) == 2 and abs(float(linked[0][1] @ linked[1][1])) > 0.95):
             return gtsam.PriorFactorPoint2(key, self.points[lm], self._point_prior)
         return corner_prior(
             key,
