@@ -16,7 +16,9 @@ modelled from that log's corrected map.
 
 Skips, saying why, where ``../shared/data/slam-benchmark`` is absent. Usage::
 
-    .venv/bin/python benchmarks/real_log.py [--no-amcl] [--log LOG] [--keep DIR]
+    .venv/bin/python benchmarks/real_log.py [--no-amcl] [--log LOG ...] [--keep DIR]
+
+(default: fr079, which traces cleanly, and Intel, whose odometry is raw; see the README).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from bimloc.core.rosbag import ns as to_ns
 from bimloc.localizer.evaluate import accuracy
 from bimloc.mapping.scans import ScanSequence
 
+INTEL_LOG = carmen_ifc.DEFAULT_LOG.with_name("intel-corrected.log.gz")
 TOPICS = {
     "scan": ("/scan", "sensor_msgs/msg/LaserScan"),
     "odom": ("/odom", "nav_msgs/msg/Odometry"),
@@ -98,38 +101,26 @@ def storey_map(store: Path) -> tuple[list, float]:
         return qmap.storey_features(gs, storey), qmap.min_face_length(gs, storey)
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--log", type=Path, default=carmen_ifc.DEFAULT_LOG)
-    ap.add_argument("--no-amcl", action="store_true")
-    ap.add_argument("--keep", type=Path, default=None, help="keep the IFC, store and bag in this folder")
-    args = ap.parse_args(argv)
-    if not args.log.exists():
-        print(
-            f"real log: skipped, {args.log} is absent (the CARMEN logs live in ../shared/data/slam-benchmark)"
-        )
+def one_log(log: Path, work: Path, with_amcl: bool) -> None:
+    """Trace, ingest, convert and localize one log in ``work``; print its agreement lines."""
+    ifc = work / f"{log.name.split('.')[0]}.ifc"
+    seq, faces, walls = carmen_ifc.build(log, ifc)
+    print(f"{ifc.name}: {len(walls)} IfcWall traced from {len(faces)} faces of the corrected map")
+    store = work / "store"
+    err = ingest(ifc, store)
+    if err:
+        print(f"{log.name}: ingest of the traced IFC failed: {err}")
         return
-    with tempfile.TemporaryDirectory() as tmp:
-        work = args.keep or Path(tmp)
-        work.mkdir(parents=True, exist_ok=True)
-        ifc = work / f"{args.log.name.split('.')[0]}.ifc"
-        seq, faces, walls = carmen_ifc.build(args.log, ifc)
-        print(f"{ifc.name}: {len(walls)} IfcWall traced from {len(faces)} faces of the corrected map")
-        store = work / "store"
-        err = ingest(ifc, store)
-        if err:
-            print(f"real log: ingest of the traced IFC failed: {err}")
-            return
-        feats, min_face = storey_map(store)
-        bag = log_bag(seq, work / "raw.bag")
-        span = float(seq.stamps[-1] - seq.stamps[0])
-        metres = float(np.sum(np.hypot(*np.diff(seq.reference[:, :2], axis=0).T)))
-        print(
-            f"{args.log.name}: {len(seq.stamps)} scans over {span:.0f} s, {metres:.0f} m by the corrected poses; "
-            f"{sum(f.kind == 'wall_face' for f in feats)} wall faces in the map"
-        )
-        r = replay_both(bag, feats, seq.reference[0], min_face, (seq.stamps, seq.reference), not args.no_amcl)
-    print("agreement with the log's corrected poses (another SLAM result, NOT ground truth):")
+    feats, min_face = storey_map(store)
+    bag = log_bag(seq, work / "raw.bag")
+    span = float(seq.stamps[-1] - seq.stamps[0])
+    metres = float(np.sum(np.hypot(*np.diff(seq.reference[:, :2], axis=0).T)))
+    print(
+        f"{log.name}: {len(seq.stamps)} scans over {span:.0f} s, {metres:.0f} m by the corrected poses; "
+        f"{sum(f.kind == 'wall_face' for f in feats)} wall faces in the map"
+    )
+    r = replay_both(bag, feats, seq.reference[0], min_face, (seq.stamps, seq.reference), with_amcl)
+    print("  agreement with the log's corrected poses (another SLAM result, NOT ground truth):")
     print(_line("bimloc", *r["bimloc"]))
     odo = se2.compose(seq.reference[0], se2.between(seq.odom[0], seq.odom))
     print(_line("odom", accuracy(seq.stamps, seq.reference, seq.stamps, odo), np.inf, len(odo), np.inf))
@@ -138,6 +129,24 @@ def main(argv: list[str] | None = None) -> None:
     if r["events"]:
         print(f"  events: {', '.join(r['events'])}")
     print(f"  walls bimloc found not to fit: {len(r['misfits'])}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--log", type=Path, nargs="+", default=[carmen_ifc.DEFAULT_LOG, INTEL_LOG])
+    ap.add_argument("--no-amcl", action="store_true")
+    ap.add_argument("--keep", type=Path, default=None, help="keep the IFCs, stores and bags in this folder")
+    args = ap.parse_args(argv)
+    for log in args.log:
+        if not log.exists():
+            print(
+                f"{log.name}: skipped, {log} is absent (the CARMEN logs live in ../shared/data/slam-benchmark)"
+            )
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            work = (args.keep / log.name.split(".")[0]) if args.keep else Path(tmp)
+            work.mkdir(parents=True, exist_ok=True)
+            one_log(log, work, not args.no_amcl)
 
 
 if __name__ == "__main__":
