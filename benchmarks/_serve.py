@@ -49,6 +49,9 @@ class HttpStore:
             _, sols = read_srx(f.name)
         return sols
 
+    # the compliance runner calls the typed GraphStore methods; the answer's form decides here
+    select = ask = query
+
     def close(self) -> None:
         self.client.close()
 

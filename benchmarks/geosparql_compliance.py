@@ -1,12 +1,15 @@
 """GeoSPARQL 1.0 compliance: run the GeoSPARQL Compliance Benchmark (Jovanovik et al. 2021) and
-print passed/total per requirement and overall.
+print passed/total per requirement and overall, scored strictly first, then leniently.
 
     .venv/bin/python benchmarks/geosparql_compliance.py [--embedded | --endpoint URL] [-v]
 
 Default is HTTP: the dataset is loaded into a temporary store served by ``bimloc serve``
 (falls back to the embedded store, saying so, where the server is not available). A query
 passes when its result equals the expected ``.srx`` answer or one of its alternatives as a set
-of solutions (:mod:`bimloc.query.geosparql.compare`). Baseline measured on this machine: Jena
+of solutions (:mod:`bimloc.query.geosparql.compare`). *Strict* (the figure to quote): numbers
+to 1e-3 relative, other literals by lexical form with whitespace ignored (a geometry must be
+written as the benchmark writes it), duplicates count. *Lenient*: numbers to 1e-4, geometries
+equal as geometries in any serialisation, ``1``/``true`` alike, duplicates folded. Baseline measured on this machine: Jena
 Fuseki 5.6.0 (GeoSPARQL module) 63/206.
 """
 
@@ -23,7 +26,7 @@ from pathlib import Path
 
 import pyoxigraph as ox
 
-from bimloc.query.geosparql.compare import Solution, read_srx, same_solutions
+from bimloc.query.geosparql.compare import Solution, read_srx, same_solutions, strict_solutions
 
 BENCH = Path(__file__).resolve().parents[2] / "shared" / "data" / "geosparql-benchmark"
 FUSEKI_BASELINE = 63
@@ -76,25 +79,33 @@ def run(store, query_file: Path) -> list[Solution] | bool | str:
     return "error: not a SELECT/ASK result"
 
 
-def score(store, entailed, bench: Path, verbose: bool = False) -> dict[str, list[bool]]:
-    """Queries marked ``# INFERENCE`` by the benchmark run on ``entailed``, the rest on ``store``."""
-    per_req: dict[str, list[bool]] = defaultdict(list)
+def passes(got: list[Solution] | bool | str, bench: Path, stem: str, strict: bool) -> bool:
+    """Whether ``got`` equals the expected answer or any listed alternative."""
+    for a in answers(bench, stem):
+        if not a.exists():
+            continue
+        _, want = read_srx(a)
+        if isinstance(got, bool) or isinstance(want, bool):
+            ok = got == want
+        elif isinstance(got, list):
+            ok = (strict_solutions if strict else same_solutions)(got, want)
+        else:
+            ok = False
+        if ok:
+            return True
+    return False
+
+
+def score(store, entailed, bench: Path, verbose: bool = False) -> dict[str, list[tuple[bool, bool]]]:
+    """(strict, lenient) per query, by requirement. Queries marked ``# INFERENCE`` by the
+    benchmark run on ``entailed``, the rest on ``store``."""
+    per_req: dict[str, list[tuple[bool, bool]]] = defaultdict(list)
     for q in sorted((bench / "gsb_queries").glob("*.rq")):
         got = run(entailed if "# INFERENCE" in q.read_text() else store, q)
-        ok = False
-        for a in answers(bench, q.stem):
-            if not a.exists():
-                continue
-            _, want = read_srx(a)
-            if isinstance(got, bool) or isinstance(want, bool):
-                ok = got == want
-            elif isinstance(got, list):
-                ok = same_solutions(got, want)
-            if ok:
-                break
-        per_req[requirement(q)].append(ok)
-        if verbose and not ok:
-            print(f"  FAIL {q.stem}: {str(got)[:300]}")
+        strict, lenient = passes(got, bench, q.stem, True), passes(got, bench, q.stem, False)
+        per_req[requirement(q)].append((strict, lenient))
+        if verbose and not strict:
+            print(f"  FAIL{'' if lenient else ' (lenient too)'} {q.stem}: {str(got)[:300]}")
     return per_req
 
 
@@ -135,17 +146,21 @@ def main() -> int:
         t0 = time.perf_counter()
         per_req = score(store, entailed, args.bench, args.verbose)
         dt = time.perf_counter() - t0
-    print(f"GeoSPARQL compliance benchmark, {label}")
+    print(f"GeoSPARQL compliance benchmark, {label}: strict / lenient")
     for req in sorted(per_req):
         r = per_req[req]
-        print(f"  {req:6s} {sum(r):3d}/{len(r):<3d}")
+        print(f"  {req:6s} {sum(s for s, _ in r):3d} / {sum(w for _, w in r):3d} of {len(r)}")
     core = [ok for req, rs in per_req.items() if req != "extra" for ok in rs]
-    passed = sum(core)
+    strict, lenient = sum(s for s, _ in core), sum(w for _, w in core)
+    extra = per_req["extra"]
     print(
-        f"overall: {passed}/{len(core)} requirement queries passed in {dt:.1f} s "
-        f"(extra examples {sum(per_req['extra'])}/{len(per_req['extra'])})"
+        f"overall strict: {strict}/{len(core)} requirement queries passed "
+        f"(lenient: {lenient}/{len(core)}) in {dt:.1f} s; "
+        f"extra examples {sum(s for s, _ in extra)}/{len(extra)} strict"
     )
-    print(f"baseline Jena Fuseki 5.6.0: {FUSEKI_BASELINE}/206 -> ratio {passed / FUSEKI_BASELINE:.2f}x")
+    print(
+        f"baseline Jena Fuseki 5.6.0 (lenient runner): {FUSEKI_BASELINE}/206 -> lenient ratio {lenient / FUSEKI_BASELINE:.2f}x"
+    )
     return 0
 
 

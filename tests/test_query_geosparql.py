@@ -176,3 +176,54 @@ def test_compliance_benchmark_queries_embedded(stem: str) -> None:
         assert GEO in got[0]["buffer"].datatype.value
     else:
         assert any(ok), got
+
+
+def test_strict_comparison_is_lexical_except_for_numbers() -> None:
+    from bimloc.query.geosparql.compare import strict_solutions, strict_term
+
+    dbl = ox.NamedNode(XSD + "double")
+    assert strict_term(ox.Literal("9387.01", datatype=dbl), ox.Literal("9390", datatype=dbl))  # 1e-3
+    assert not strict_term(ox.Literal("9387.01", datatype=dbl), ox.Literal("9400", datatype=dbl))
+    assert strict_term(lit("POLYGON((0 0,1 0,1 1,0 0))", None), lit("POLYGON ((0 0, 1 0, 1 1, 0 0))", None))
+    # the same geometry from another start vertex is equal leniently, not strictly
+    assert not strict_term(lit("POLYGON((1 0,1 1,0 0,1 0))", None), lit("POLYGON((0 0,1 0,1 1,0 0))", None))
+    boolean = ox.NamedNode(XSD + "boolean")
+    assert not strict_term(ox.Literal("1", datatype=boolean), ox.Literal("true", datatype=boolean))
+    x = {"f": ox.NamedNode("urn:x")}
+    assert not strict_solutions([x, x], [x]) and strict_solutions([x, x], [x, x])
+
+
+def test_geosparql_11_measures_checked_by_hand() -> None:
+    sq = "POLYGON ((0 0, 0.01 0, 0.01 0.01, 0 0.01, 0 0))"  # CRS84, at the equator
+    # a 0.01 degree square: 1113.2 m (equator, WGS84 a * pi/180 * 0.01) by 1105.7 m (meridian arc)
+    a_m2 = float(FN["area"](lit(sq, None), ox.NamedNode(UOM + "squareMetre")).value)
+    assert a_m2 == pytest.approx(1113.19 * 1105.74, rel=2e-3)
+    per = float(FN["length"](lit(sq, None)).value)
+    assert per == pytest.approx(2 * (1113.19 + 1105.74), rel=2e-3)
+    # a storey frame is Cartesian metres
+    assert float(FN["length"](lit("LINESTRING (0 0, 3 4)")).value) == 5.0
+    assert float(FN["area"](lit(A)).value) == 16.0
+    assert float(FN["area"](lit(A), ox.NamedNode(UOM + "hectare")).value) == pytest.approx(16e-4)
+    assert FN["area"](lit(A), ox.NamedNode(UOM + "degree")) is None
+    assert parse_wkt(FN["centroid"](lit(A)).value).geom.equals(shapely.Point(2, 2))
+    t = FN["geometryType"](lit("LINESTRING (0 0, 3 4)"))
+    assert t.value == "http://www.opengis.net/ont/sf#LineString" and t.datatype.value == XSD + "anyURI"
+
+
+def test_transform_and_geojson() -> None:
+    epsg = "http://www.opengis.net/def/crs/EPSG/0/"
+    # UTM zone 32N's central meridian (9 E) at the equator is its false origin: E 500000, N 0
+    utm = FN["transform"](lit("POINT (9 0)", None), ox.NamedNode(epsg + "32632"))
+    g = parse_wkt(utm.value)
+    assert g.crs == epsg + "32632"
+    assert g.geom.x == pytest.approx(500_000, abs=1e-3) and g.geom.y == pytest.approx(0, abs=1e-3)
+    back = parse_wkt(FN["transform"](utm, ox.NamedNode(CRS84)).value)
+    assert back.geom.x == pytest.approx(9) and back.geom.y == pytest.approx(0, abs=1e-9)
+    # EPSG:4326 literals are latitude first; GeoJSON is longitude first (RFC 7946)
+    gj = FN["asGeoJSON"](lit("POINT (48.137 11.575)", epsg + "4326"))
+    assert gj.datatype.value == GEO + "geoJSONLiteral"
+    import json
+
+    assert json.loads(gj.value) == {"type": "Point", "coordinates": [11.575, 48.137]}
+    assert FN["asGeoJSON"](lit(A)) is None  # a storey's local frame is not on the earth
+    assert FN["transform"](lit(A), ox.NamedNode(CRS84)) is None

@@ -94,8 +94,40 @@ def same_term(a: object, b: object, rel_tol: float = 1e-4) -> bool:
     return a == b
 
 
-def _match(got: Solution, want: Solution) -> bool:
-    return got.keys() == want.keys() and all(same_term(got[k], want[k]) for k in want)
+def strict_term(a: object, b: object, rel_tol: float = 1e-3) -> bool:
+    """Equality as an independent scorer sees it: numbers to ``rel_tol`` relative, every other
+    literal by its lexical form with whitespace ignored and the same datatype and language
+    (so a geometry must be written as the benchmark writes it, not merely equal to it)."""
+    if isinstance(a, ox.BlankNode) and isinstance(b, ox.BlankNode):
+        return True
+    if isinstance(a, ox.Literal) and isinstance(b, ox.Literal):
+        na, nb = _number(a), _number(b)
+        if na is not None and nb is not None:
+            return math.isclose(na, nb, rel_tol=rel_tol, abs_tol=1e-12)
+        squeeze = "".join
+        return (
+            squeeze(a.value.split()) == squeeze(b.value.split())
+            and a.datatype == b.datatype
+            and a.language == b.language
+        )
+    return a == b
+
+
+def _match(got: Solution, want: Solution, term=same_term) -> bool:
+    return got.keys() == want.keys() and all(term(got[k], want[k]) for k in want)
+
+
+def strict_solutions(got: Iterable[Solution], want: Iterable[Solution]) -> bool:
+    """Multiset equality of solutions under :func:`strict_term` (no duplicates folded)."""
+    left, want_l = list(got), list(want)
+    if len(left) != len(want_l):
+        return False
+    for w in want_l:
+        hit = next((i for i, g in enumerate(left) if _match(g, w, strict_term)), None)
+        if hit is None:
+            return False
+        left.pop(hit)
+    return True
 
 
 def same_solutions(got: Iterable[Solution], want: Iterable[Solution]) -> bool:

@@ -14,7 +14,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from bimloc.ontology import GEOF, XSD
-from bimloc.query.geosparql import units
+from bimloc.query.geosparql import measures, units
 from bimloc.query.geosparql.wkt import GML_LITERAL, WKT_LITERAL, Geo, parse_term, to_term
 
 Fn = Callable[..., ox.Literal | ox.NamedNode | None]
@@ -220,6 +220,7 @@ def functions() -> dict[ox.NamedNode, Fn]:
         "asWKT": _serialise(WKT_LITERAL),
         "asGML": _serialise(GML_LITERAL),
     }
+    table |= measures.TABLE
     table["metricDistance"] = lambda a, b: distance(a, b, ox.NamedNode(units.METRE))
     table["metricBuffer"] = lambda a, r: buffer(a, r, ox.NamedNode(units.METRE))
     return {ox.NamedNode(GEOF + k): _safe(v) for k, v in table.items()}
