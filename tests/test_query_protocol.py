@@ -47,9 +47,7 @@ def test_put_get_delete_a_graph_while_the_server_runs(served) -> None:
     url, _ = served
     data = f"{url}/data"
     assert (
-        HTTP.put(
-            data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle"}
-        ).status_code
+        HTTP.put(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle"}).status_code
         == 401
     )
     r = HTTP.put(data, params={"graph": G1}, content=TTL, headers={"Content-Type": "text/turtle", **AUTH})
@@ -124,9 +122,7 @@ def test_dataset_parameters_of_queries(served) -> None:
     url, _ = served
     data = f"{url}/data"
     for g, body in ((G1, b"<http://e/s> <http://e/p> 'one' ."), (G2, b"<http://e/s> <http://e/p> 'two' .")):
-        r = HTTP.put(
-            data, params={"graph": g}, content=body, headers={"Content-Type": "text/turtle", **AUTH}
-        )
+        r = HTTP.put(data, params={"graph": g}, content=body, headers={"Content-Type": "text/turtle", **AUTH})
         assert r.status_code in (201, 204)
     q = "SELECT ?o WHERE { <http://e/s> <http://e/p> ?o }"
     assert _values(url, q) == ["one", "two"]  # the union default graph

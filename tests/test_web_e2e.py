@@ -1,6 +1,6 @@
 """The browser view end to end: `bimloc serve` as a real process, Debian's headless chromium as
 the user. Pick the storey, click a wall, read its GlobalId, switch it off with the token, see it
-greyed and gone from the robot's `near`, run a SPARQL query from the box; and without the token
+greyed and gone from the robot's `near`, run a SPARQL query in YASGUI; and without the token
 the page cannot change anything. Screenshots are kept under out/test-artefacts/web/."""
 
 from __future__ import annotations
@@ -189,28 +189,42 @@ def test_pick_click_switch_off_and_query(server: str, driver) -> None:
 
     # SPARQL box: an example query (or a count when there are none) gives rows in a table.
     run_sparql_box(driver)
+    driver.execute_script("document.getElementById('sparql').scrollIntoView()")
     browser.shot(driver, "sparql")
     print("browser console:\n" + "\n".join(browser.console(driver)))
 
 
 def run_in_box(driver, text: str | None = None):
-    """Run `text` (or, with None, the first example query) from the SPARQL box; the result box."""
+    """Run `text` (typed into YASGUI's editor) or, with None, the first example query, with
+    YASGUI's run button; the YASGUI box (its data-state/data-rows say how it went)."""
     from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
     from selenium.webdriver.support.ui import Select
 
-    area = driver.find_element(By.ID, "sparql-text")
+    root = driver.find_element(By.ID, "yasgui")
+    browser.wait(
+        driver, lambda d: d.find_elements(By.CSS_SELECTOR, "#yasgui .CodeMirror"), what="YASGUI editor"
+    )
     if text is None:
         examples = Select(driver.find_element(By.ID, "examples"))
         assert len(examples.options) > 1, "no example queries offered"
         examples.select_by_index(1)
-        assert area.get_attribute("value").strip(), "example query text not loaded"
     else:
-        area.clear()
-        area.send_keys(text)
-    driver.find_element(By.ID, "sparql-run").click()
-    box = driver.find_element(By.ID, "sparql-results")
-    browser.wait(driver, lambda _d: box.get_attribute("data-state") in ("done", "error"), what="query result")
-    return box
+        driver.find_element(By.CSS_SELECTOR, "#yasgui .CodeMirror").click()
+        editor = driver.find_element(By.CSS_SELECTOR, "#yasgui .CodeMirror textarea")
+        editor.send_keys(Keys.CONTROL, "a")
+        editor.send_keys(Keys.DELETE)
+        editor.send_keys(text)
+    typed = driver.execute_script("return window.bimlocYasgui.getTab().getYasqe().getValue()")
+    assert typed.strip(), "no query text in the editor"
+    if text is not None:  # the editor may close brackets itself: what it holds must still be the query
+        assert " ".join(typed.split()).startswith(" ".join(text.split())[:20]), typed
+    driver.execute_script("document.getElementById('yasgui').dataset.state = 'idle'")
+    driver.find_element(By.CSS_SELECTOR, "#yasgui .yasqe_queryButton").click()
+    browser.wait(
+        driver, lambda _d: root.get_attribute("data-state") in ("done", "error"), what="query result"
+    )
+    return root
 
 
 def run_sparql_box(driver) -> None:
@@ -219,7 +233,18 @@ def run_sparql_box(driver) -> None:
     box = run_in_box(driver)
     assert box.get_attribute("data-state") == "done", box.text
     assert int(box.get_attribute("data-rows")) > 0
-    assert box.find_elements(By.CSS_SELECTOR, "tbody tr")
+    assert box.find_elements(By.CSS_SELECTOR, ".yasr table tbody tr"), "no result table"
+    # a query typed into the editor, run, shown as a table
+    box = run_in_box(driver, "SELECT ?storey WHERE { ?storey a <https://w3id.org/bot#Storey> }")
+    assert box.get_attribute("data-state") == "done", box.text
+    browser.wait(
+        driver, lambda d: d.find_elements(By.CSS_SELECTOR, "#yasgui .yasr table tbody tr"), what="result rows"
+    )
+    # YASGUI stores no tabs or queries (its persistence is off; its public prefix list and the
+    # table's page size may stay), and the token is nowhere in the browser's storage
+    stored = driver.execute_script("return Object.assign({}, localStorage, sessionStorage)")
+    assert not [k for k in stored if k.startswith(("yagui", "yasqe", "yasr"))], sorted(stored)
+    assert TOKEN not in json.dumps(stored) and "Storey" not in json.dumps(stored)
 
 
 def test_without_the_token_the_page_is_read_only(server: str, driver) -> None:

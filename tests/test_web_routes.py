@@ -19,7 +19,7 @@ def test_index_is_served_with_a_same_origin_policy() -> None:
     r = client().get("/")
     assert r.status_code == 200
     assert r.headers["content-type"].startswith("text/html")
-    assert 'id="plan"' in r.text and 'id="sparql-text"' in r.text
+    assert 'id="plan"' in r.text and 'id="yasgui"' in r.text and "/web/vendor/yasgui/yasgui.min.js" in r.text
     csp = r.headers["content-security-policy"]
     assert "script-src 'self'" in csp and "connect-src 'self'" in csp
 

@@ -253,7 +253,7 @@ async function main() {
   $("zoom-in").addEventListener("click", () => center(1.25));
   $("zoom-out").addEventListener("click", () => center(0.8));
   $("storey").addEventListener("change", (ev) => showStorey(ev.target.value).catch((e) => status(e.message, true)));
-  initSparqlBox();
+  initSparqlBox(() => state.token);
   try {
     if (await loadStoreys()) await showStorey($("storey").value);
   } catch (err) {

@@ -1,57 +1,60 @@
-// The SPARQL box: example queries served by /api/queries, results as a table. It only ever
-// sends queries (the /sparql query form); updates are not possible from here.
+// The SPARQL box: YASGUI (vendored under /web/vendor/yasgui, loaded as the global `Yasgui`)
+// on this server's /sparql, with the example queries served by /api/queries. Queries go with
+// the update token when the user has typed one (held by app.js in memory only), so a token
+// holder can run updates here too; without it the server refuses them. YASGUI's own storage
+// of tabs and queries is off: nothing of a session, token included, outlives the page.
 
-import { getJson, query } from "./sparql.js";
+import { getJson } from "./sparql.js";
 
-function cell(term) {
-  const td = document.createElement("td");
-  if (!term) return td;
-  if (term.type === "uri") {
-    const code = document.createElement("code");
-    code.textContent = term.value;
-    td.appendChild(code);
-  } else {
-    td.textContent = term.value;
-    if (term.datatype) td.title = term.datatype;
-  }
-  return td;
+const SELF = `${location.origin}/sparql`;
+
+function resultState(root, tab) {
+  // Selenium and people both read the outcome from the box's data attributes.
+  const yasr = tab.getYasr();
+  const res = yasr && yasr.results;
+  const failed = !res || res.hasError();
+  root.dataset.state = failed ? "error" : "done";
+  const bindings = res && typeof res.getBindings === "function" ? res.getBindings() : null;
+  root.dataset.rows = String(bindings ? bindings.length : 0);
 }
 
-export function renderTable(box, res) {
-  box.replaceChildren();
-  if (res.text !== undefined) {
-    const pre = document.createElement("pre");
-    pre.textContent = res.text;
-    box.appendChild(pre);
-    return;
-  }
-  if (res.boolean !== undefined) {
-    const p = document.createElement("p");
-    p.textContent = `ASK: ${res.boolean}`;
-    box.appendChild(p);
-    return;
-  }
-  const table = document.createElement("table");
-  const head = table.createTHead().insertRow();
-  for (const v of res.vars) {
-    const th = document.createElement("th");
-    th.textContent = v;
-    head.appendChild(th);
-  }
-  const body = table.createTBody();
-  for (const r of res.rows) {
-    const tr = body.insertRow();
-    for (const v of res.vars) tr.appendChild(cell(r[v]));
-  }
-  box.appendChild(table);
-}
-
-export async function initSparqlBox() {
+export async function initSparqlBox(getToken) {
+  const root = document.getElementById("yasgui");
   const select = document.getElementById("examples");
-  const text = document.getElementById("sparql-text");
-  const box = document.getElementById("sparql-results");
   const info = document.getElementById("sparql-info");
-  const run = document.getElementById("sparql-run");
+  const yasgui = new window.Yasgui(root, {
+    persistenceId: null,
+    populateFromUrl: false,
+    copyEndpointOnNewTab: true,
+    autofocus: false,
+    requestConfig: {
+      endpoint: SELF,
+      method: "POST",
+      headers: () => {
+        const t = getToken();
+        return t ? { Authorization: `Bearer ${t}` } : {};
+      },
+    },
+    endpointCatalogueOptions: { getData: () => [{ endpoint: SELF }], keys: [] },
+    yasqe: {
+      persistenceId: null,
+      value: "SELECT ?s ?p ?o WHERE { ?s ?p ?o } LIMIT 20",
+      resizeable: true,
+      editorHeight: "220px",
+    },
+    yasr: { persistenceId: null },
+  });
+  yasgui.on("query", () => {
+    root.dataset.state = "running";
+    info.textContent = "running…";
+  });
+  yasgui.on("queryResponse", (_y, tab) => {
+    // YASGUI announces the response before it hands it to the result view: read it after
+    setTimeout(() => {
+      resultState(root, tab);
+      info.textContent = root.dataset.state === "done" ? `${root.dataset.rows} row(s)` : "error";
+    }, 0);
+  });
   let examples = [];
   try {
     examples = await getJson("/api/queries");
@@ -66,27 +69,8 @@ export async function initSparqlBox() {
   }
   select.addEventListener("change", () => {
     const q = examples[Number(select.value)];
-    if (q) text.value = q.text;
+    if (q) yasgui.getTab().getYasqe().setValue(q.text);
   });
-  run.addEventListener("click", async () => {
-    info.textContent = "running…";
-    box.dataset.state = "running";
-    const t0 = performance.now();
-    try {
-      const res = await query(text.value);
-      renderTable(box, res);
-      const n = res.text !== undefined ? res.text.split("\n").filter((l) => l.trim()).length : res.boolean !== undefined ? 1 : res.rows.length;
-      info.textContent = `${n} ${res.text !== undefined ? "line" : "row"}(s) in ${Math.round(performance.now() - t0)} ms`;
-      box.dataset.rows = String(n);
-      box.dataset.state = "done";
-    } catch (err) {
-      box.replaceChildren();
-      const pre = document.createElement("p");
-      pre.className = "error";
-      pre.textContent = err.message;
-      box.appendChild(pre);
-      info.textContent = "error";
-      box.dataset.state = "error";
-    }
-  });
+  window.bimlocYasgui = yasgui; // for the browser tests and the console
+  return yasgui;
 }
