@@ -79,8 +79,8 @@ def summary(title: str, rows: list[Row]) -> None:
             print(f"  {r[0]}: {r[3]}")
 
 
-def own_drives(trials: int, cfg: LocalizerConfig, tol: float, length: float) -> None:
-    for model, storey in STOREYS:
+def own_drives(trials: int, cfg: LocalizerConfig, tol: float, length: float, models: list[str]) -> None:
+    for model, storey in [m for m in STOREYS if m[0] in models]:
         try:
             feats = storey_map(model_path(model), storey)
         except Exception as exc:  # the shared models may be absent
@@ -139,13 +139,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=6)
     ap.add_argument("--length", type=float, default=14.0, help="m driven from each random start")
+    ap.add_argument("--models", nargs="*", default=["example", "office_a"], help="own buildings to drive")
+    ap.add_argument("--no-validation", action="store_true")
     ap.add_argument("--tolerance", type=float, default=0.3, help="m")
     ap.add_argument("--set", nargs="*", default=[], help="GlobalConfig overrides, e.g. window_distance=3")
     args = ap.parse_args()
     g = GlobalConfig(**dict((k, float(v)) for k, v in (kv.split("=") for kv in args.set)))
     cfg = LocalizerConfig(global_search=g)
-    own_drives(args.trials, cfg, args.tolerance, args.length)
-    validation(cfg, args.tolerance)
+    own_drives(args.trials, cfg, args.tolerance, args.length, args.models)
+    if not args.no_validation:
+        validation(cfg, args.tolerance)
 
 
 if __name__ == "__main__":

@@ -9,8 +9,12 @@ localizer itself over ``verify_distance`` metres of the drive, and each track is
 well its scans fit the map at the tracked poses (the search's likelihood with its through-beam
 penalty). A wrong start soon sees walls where the map has none, or loses its associations; the
 true one keeps fitting. The answer is the best track's start, if that track fits the map, was
-never lost, and beats every track ending ``separation`` away by ``verify_margin``; otherwise
-one line says why, and the user gives ``--initial-pose X Y YAW``.
+never lost, and beats every track ending ``separation`` away by ``verify_margin``. The true
+place may not be among the candidates at all (the first metres fit it worse than 0.7 of a bay
+elsewhere), so the track is then checked against a second, independent search: the last
+``window_distance`` metres of the verified stretch, searched over the whole storey again, must
+have the tracked pose among the places they fit. Otherwise one line says why, and the user
+gives ``--initial-pose X Y YAW``.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ class Track:
     end: np.ndarray  # where the localizer had it at the end of the window
     fit: float  # mean fit per point of the scored scans at the tracked poses
     lost: bool  # the localizer reported a lost track on the way
+    poses: np.ndarray  # (n, 3) the tracked pose of every scan
 
 
 def drive_window(scans: Iterable[Scan], distance: float) -> list[Scan]:
@@ -64,13 +69,42 @@ def track(
     """The localizer from ``start`` over ``scans``; every ``verify_stride``-th scan scored."""
     g = cfg.global_search
     loc = Localizer(source, sensor, np.asarray(start, float), min_face, cfg)
-    fits, pose = [], np.asarray(start, float)
+    fits, poses = [], []
     for i, s in enumerate(scans):
-        pose = loc.step(s)
+        poses.append(loc.step(s))
         if i % g.verify_stride == 0:
-            fits.append(fit_score(field, first_points([s], sensor, g), pose, g.through_weight))
+            fits.append(fit_score(field, first_points([s], sensor, g), poses[-1], g.through_weight))
     lost = any(e.kind in LOST for e in loc.lost.events)
-    return Track(np.asarray(start, float), pose, float(np.mean(fits)) if fits else 0.0, lost)
+    tracked = np.array(poses).reshape(-1, 3)
+    end = tracked[-1] if len(tracked) else np.asarray(start, float)
+    return Track(np.asarray(start, float), end, float(np.mean(fits)) if fits else 0.0, lost, tracked)
+
+
+def confirm(scans: list[Scan], t: Track, sensor: Sensor, cfg: LocalizerConfig, field: Field) -> str | None:
+    """None if the stretch's last ``window_distance`` metres, searched over the whole storey,
+    fit the tracked pose among their places; else why not."""
+    g = cfg.global_search
+    travelled, i = 0.0, len(scans) - 1
+    while i > 0 and travelled < g.window_distance:
+        travelled += float(np.hypot(*se2.between(scans[i - 1].odom, scans[i].odom)[:2]))
+        i -= 1
+    if i == 0:
+        return None  # the stretch is the first window itself: nothing independent to search
+    r = search(field, first_points(first_scans(scans[i:], g), sensor, g), g)
+    at = t.poses[i]
+    near = [
+        c
+        for c in r.candidates
+        if np.hypot(*(c[:2] - at[:2])) <= g.separation and abs(se2.wrap(c[2] - at[2])) <= g.separation_yaw
+    ]
+    if near:
+        return None
+    if not r.candidates:
+        return f"the track from {_at(t.start)} could not be confirmed: its last metres {r.reason}"
+    return (
+        f"the first metres fit {_at(t.start)}, but the drive's metres {g.verify_distance - travelled:.0f}-"
+        f"{g.verify_distance:g} fit {_at(r.candidates[0])}, not where that track had them ({_at(at)})"
+    )
 
 
 def _at(p: np.ndarray) -> str:
@@ -118,7 +152,10 @@ def find_initial_pose(
     if not r.candidates:
         return None, r.reason
     best, why = choose([track(scans, c, source, sensor, min_face, cfg, field) for c in r.candidates], cfg)
-    return (None if best is None else best.start), why
+    if best is None:
+        return None, why
+    doubt = confirm(scans, best, sensor, cfg, field)
+    return (None, doubt) if doubt else (best.start, why)
 
 
 def auto_initial_pose(

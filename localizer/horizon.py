@@ -15,9 +15,17 @@ as-built tolerance and whose linear tail lets a wall stand 0.1-0.5 m elsewhere a
 cost. Where references disagree, the estimate settles where most of them fit (the robust
 priors add up like a median), and the face that stands elsewhere takes the difference as its
 offset. The prior of a face still in view is never linearised (it stays robust for the rest of
-its sight); only a face that leaves the horizon is eliminated, and its estimate is remembered
-as the centre of its prior should it come into view again. ``"misfit"`` gives a face its offset
-only after it misfitted ``offset_after`` times; ``"off"`` trusts the model.
+its sight); only a face out of sight for ``face_memory`` metres is eliminated (one that
+flickers in and out of view keeps its one variable and its one prior: brought in again at each
+sight, the model's prior would pull the pose to the model once more each time), and its
+estimate is remembered as the centre of its prior should it come into view again.
+``"misfit"`` gives a face its offset only after it misfitted ``offset_after`` times; ``"off"``
+trusts the model.
+
+One element, one vote: the parallel faces of one wall element share its offset (a wall moves
+as a whole, both sides and both parts of a door-split face), and a corner stands where its two
+faces stand (its prior moves with their offsets), so a displaced wall's corners do not pin the
+pose to the model beside it as two more references.
 """
 
 from __future__ import annotations
