@@ -151,7 +151,17 @@ def robot(
             with lock:
                 out.seen.setdefault(change["activity"], []).append(time.monotonic())
 
-    local, follower = follow(store, storey, on_change=on_change)
+    time.sleep(0.05 * k)  # a fleet switched on over a few seconds, not at one instant
+    for attempt in range(5):  # a robot that cannot read its map yet tries again
+        try:
+            local, follower = follow(store, storey, on_change=on_change)
+            break
+        except Exception as exc:
+            with lock:
+                out.errors.append(f"map read, attempt {attempt + 1}: {type(exc).__name__}")
+            time.sleep(1.0)
+    else:
+        return
     rng = random.Random(k)
     offset = rng.uniform(0, float(t[-1]))
     phase = rng.uniform(0, 1.0)
@@ -318,7 +328,7 @@ def fleet(
 ) -> dict:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    t0 = time.monotonic() + 8.0 + 0.1 * n  # the clients start, read the map, connect their feeds
+    t0 = time.monotonic() + 10.0 + 0.15 * n  # the clients start, read the map, connect their feeds
     groups = [list(range(i, n, processes)) for i in range(min(processes, n))]
     procs = [
         ctx.Process(target=robot_process, args=(g, url, backend, storey, t0, seconds, poses, q))

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import zlib
 from typing import TYPE_CHECKING, Any
 
@@ -112,6 +113,8 @@ def fleet_routes(ep: Endpoint) -> list[BaseRoute]:
             {"batch": batch_id, "applied": done, "quads": len(quads), "generation": ep.generation()}
         )
 
+    maps: dict[tuple[str, str], tuple[int, bytes]] = {}
+
     async def storey_map(request: Request) -> Response:
         from bimloc.query import map as query_map
         from bimloc.query.features import to_json
@@ -121,16 +124,18 @@ def fleet_routes(ep: Endpoint) -> list[BaseRoute]:
             raise HttpError(400, "missing parameter storey")
         sensor = request.query_params.get("sensor", "lidar2d")
         # the generation before the read: a feed resumed from it replays every change the
-        # read may have missed (applying a switch twice changes nothing)
+        # read may have missed (applying a switch twice changes nothing). One answer per
+        # storey, sensor and generation is kept, so a fleet starting at once costs one read.
         generation = ep.generation()
-        feats = await ep.run_local(lambda _l: query_map.storey_features(ep.store, storey, sensor))
-        return JSONResponse(
-            {
-                "epoch": ep.changes.epoch,
-                "generation": generation,
-                "features": [to_json(f) for f in feats],
-            }
-        )
+        key = (storey, sensor)
+        hit = maps.get(key)
+        if hit is None or hit[0] != generation:
+            feats = await ep.run_local(lambda _l: query_map.storey_features(ep.store, storey, sensor))
+            body = json.dumps(
+                {"epoch": ep.changes.epoch, "generation": generation, "features": [to_json(f) for f in feats]}
+            ).encode()
+            maps[key] = hit = (generation, body)
+        return Response(hit[1], media_type="application/json")
 
     return [
         Route("/api/map", _guard(ep, storey_map), methods=["GET"]),
