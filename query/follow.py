@@ -187,11 +187,14 @@ class Follower:
                     ident = value
 
     # -- other endpoints: poll the toggle graph ------------------------------------------------
+    # the FILTER stays in the outer group: a remote store binds ?since by a VALUES row there,
+    # which a group nested inside (GRAPH) would not see
     _TOGGLES = (
         ontology.sparql_prefixes()
         + f"""SELECT ?act ?action ?sensor ?time ?f WHERE {{ GRAPH <{ontology.TOGGLE_GRAPH}> {{
   ?act a blc:FeatureToggle ; blc:action ?action ; blc:sensor ?sensor ; prov:startedAtTime ?time ;
-       blc:affected ?f . FILTER (?time >= ?since) }} }} ORDER BY ?time ?act"""
+       blc:affected ?f . }}
+  FILTER (?time >= ?since) }} ORDER BY ?time ?act"""
     )
 
     def _poll(self) -> None:

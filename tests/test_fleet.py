@@ -187,3 +187,30 @@ def test_killing_the_server_mid_batch_leaves_it_whole_or_absent(store_dir) -> No
 def _try(fn, *args) -> None:
     with contextlib.suppress(Exception):  # the server was killed under it
         fn(*args)
+
+
+def test_a_toggle_reaches_a_robot_polling_fuseki(fuseki, example_store_dir, tmp_path_factory) -> None:
+    # Fuseki has no push: the robot polls the toggle graph (every 0.5 s)
+    from bimloc.query import toggle
+
+    src = EmbeddedStore(copy_example(example_store_dir, tmp_path_factory), read_only=True)
+    keep = [
+        q
+        for q in src.quads()
+        if isinstance(q.graph_name, ox.NamedNode) and q.graph_name.value.endswith("/map")
+    ]
+    rs = RemoteStore(fuseki.url)
+    rs.load(ox.serialize(keep, format=ox.RdfFormat.N_QUADS), ox.RdfFormat.N_QUADS)
+    storey = qmap.resolve_storey(rs, "Level 0")
+    local, follower = follow(rs, storey)
+    assert follower is not None and follower.connected.is_set()
+    f = next(x for x in qmap.storey_features(rs, storey) if x.perceivable and x.kind == "wall_face")
+    c = f.geometry.centroid
+    assert f.iri in {x.iri for x in local(c.x, c.y, 1.0)}
+    t = toggle.switch(rs, "disable", toggle.Selection(iris=(f.iri,)))
+    try:
+        assert wait_until(lambda: f.iri not in {x.iri for x in local(c.x, c.y, 1.0)}, 3.0)
+    finally:
+        toggle.undo(rs, t.activity)
+        follower.stop()
+        rs.close()
