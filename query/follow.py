@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -241,7 +242,9 @@ class Follower:
 
 
 def _parse(stamp: str) -> datetime:
-    return datetime.fromisoformat(stamp.replace("Z", "+00:00"))
+    # Python 3.10's fromisoformat takes only 3 or 6 fractional digits; endpoints drop zeros
+    text = re.sub(r"\.(\d+)", lambda m: "." + (m.group(1) + "000000")[:6], stamp.replace("Z", "+00:00"))
+    return datetime.fromisoformat(text)
 
 
 def _minus_minute(stamp: str) -> str:
