@@ -201,7 +201,10 @@ def test_a_remote_commit_is_one_transaction(fuseki, monkeypatch: pytest.MonkeyPa
             s.commit(SUBJECT, {G1: nt("new1"), G2: nt("new2")}, f'{label} "new" .\n'.encode())
         assert len(sent) == 1
         assert labels(s, G1) == ["old1"] and labels(s, G2) == ["old2"]
-        assert labels(s, ontology.CATALOG_GRAPH) == ["old"]
+        entry = s.select(
+            f"SELECT ?l WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ <{SUBJECT}> ?p ?l }} }}"
+        )
+        assert [r["l"].value for r in entry] == ["old"]
     finally:
         send(f"DROP SILENT GRAPH <{G1}> ; DROP SILENT GRAPH <{G2}>")
         send(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ <{SUBJECT}> ?p ?o }} }}")
