@@ -76,9 +76,20 @@ class _Snapshot:
     def at(self, generation: int) -> GraphStore:
         if self.store is None or generation != self.generation:
             self.drop()
-            checked = _Checked(EmbeddedStore(self.location, read_only=True), self.policy)
+            checked = _Checked(self._open(), self.policy)
             self.store, self.generation = GeoSparqlStore(checked), generation  # type: ignore[arg-type]
         return self.store
+
+    def _open(self, attempts: int = 3) -> EmbeddedStore:
+        """A read-only open; the writer compacting files away while they are listed makes an
+        open fail as stale, and the next open lists the files that replaced them."""
+        for _ in range(attempts - 1):
+            try:
+                return EmbeddedStore(self.location, read_only=True)
+            except Exception as exc:
+                if not _stale(exc):
+                    raise
+        return EmbeddedStore(self.location, read_only=True)
 
     def drop(self) -> None:
         if self.store is not None:
