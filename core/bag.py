@@ -198,6 +198,8 @@ class BagReplay:
             float(self._first.range_min),
             float(self._first.range_max),
         )
+        # s between beams of one scan (a spinning scanner's sweep): 0 for an instantaneous scan
+        self.time_increment = float(self._first.time_increment)
         self.duration = float(self.reader.duration) * 1e-9
 
     def warn(self, message: str) -> None:

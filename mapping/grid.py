@@ -33,8 +33,12 @@ class Beams:
 def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
     """Beams of ``seq`` placed with ``poses`` (one per scan, base frame -> map frame)."""
     n, b = seq.ranges.shape
-    lp = se2.compose(poses, np.broadcast_to(seq.laser, (n, 3)))  # laser pose per scan
-    ang = lp[:, 2:3] + seq.angles[None, :]
+    o = np.empty((n, b, 2))
+    ang = np.empty((n, b))
+    for i in range(n):  # where the laser was when each beam was measured (a sweep moves it)
+        origin, a = seq.beam_origins(i)
+        o[i] = se2.from_frame(poses[i], origin)
+        ang[i] = poses[i, 2] + a
     r = seq.ranges
     hit = np.isfinite(r) & (r > 0.05) & (r <= seq.max_range)
     returned = hit.copy()
@@ -45,7 +49,6 @@ def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
     length = np.minimum(length, max_free)
     hit = hit & ~far
     d = np.stack([np.cos(ang), np.sin(ang)], -1)
-    o = np.broadcast_to(lp[:, None, :2], (n, b, 2))
     sc = np.broadcast_to(np.arange(n)[:, None], (n, b))
     return Beams(o[keep], d[keep], length[keep], hit[keep], sc[keep], returned[keep])
 

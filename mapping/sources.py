@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bimloc.core import se2
 from bimloc.core.errors import BimlocError
 from bimloc.mapping.scans import ScanSequence
 
@@ -46,6 +47,8 @@ def from_bag(path: str | Path, scan_topic: str = "/scan", odom_topic: str = "/od
             odom.append(s.odom)
             ranges.append(s.ranges)
         sensor = bag.sensor
+        dt = bag.time_increment
+        twist = _twist(bag, np.asarray(stamps)) if dt != 0 and angles is not None else None
     if angles is None:
         raise BimlocError("the bag has no scans", path)
     r = np.asarray(ranges, float)
@@ -58,4 +61,16 @@ def from_bag(path: str | Path, scan_topic: str = "/scan", odom_topic: str = "/od
         laser=np.array([*sensor.origin, 0.0]),
         max_range=float(sensor.range_max),
         source=str(path),
+        beam_time=None if twist is None else dt * np.arange(len(angles)),
+        twist=twist,
     )
+
+
+def _twist(bag, stamps: np.ndarray, half: float = 0.05) -> np.ndarray:
+    """Base velocity (base frame) at each stamp from the odometry track, over +-``half`` s."""
+    a = np.array([bag.odom_at(t - half) for t in stamps])
+    b = np.array([bag.odom_at(t + half) for t in stamps])
+    span = np.array(
+        [max(min(t + half, bag.odom_times[-1]) - max(t - half, bag.odom_times[0]), 1e-6) for t in stamps]
+    )
+    return se2.between(a, b) / span[:, None]
