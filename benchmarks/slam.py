@@ -294,7 +294,7 @@ def slam_ate(name: str, bag: Path, truth_tum: Path) -> dict[str, float]:
     print(
         f"{name}: SLAM ATE {e['ate_rmse_m'] * 100:.1f} cm rmse / {e['ate_max_m'] * 100:.1f} max, heading max "
         f"{yaw.max():.2f} deg (raw odometry {o['ate_rmse_m'] * 100:.0f} cm, ratio {e['ate_rmse_m'] / o['ate_rmse_m']:.4f}); "
-        f"{len(r.keyframes)} keyframes, {len(r.loops)} loops, {r.local_failures} match failures, "
+        f"{len(r.keyframes)} keyframes, {len(r.loops)} loops ({sum(not x.accepted for x in r.loop_residuals)} removed for their residual), {r.local_failures} match failures, "
         f"{r.degenerate} degenerate, {cpu:.0f} CPU s"
     )
     return {"ate_rmse_m": e["ate_rmse_m"], "ate_max_m": e["ate_max_m"], "heading_max_deg": float(yaw.max())}

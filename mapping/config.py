@@ -49,7 +49,7 @@ class SlamConfig:
     odom_rate: tuple[float, float] = (0.1, 0.1)  # sigma grows with distance (m/m) and turn (rad/rad)
     loop_radius: float = 4.0  # candidates within this distance of the current estimate (m)
     loop_gap: int = 30  # ...and at least this many keyframes back...
-    loop_min_path: float = 5.0  # ...and this much path (m) back
+    loop_min_path: float = 10.0  # ...and this much path (m) back (not across a short dead end)
     loop_every: int = 3  # try loop closure every n-th keyframe
     loop_search: tuple[float, float] = (1.0, 0.5)  # correlative box for loop closure (m, rad)
     loop_min_inlier_ratio: float = 0.35  # revisits from elsewhere overlap partly...
@@ -62,6 +62,9 @@ class SlamConfig:
     loop_window: int = 6  # a loop reference aggregates keyframes j-w..j+w
     loop_kernel: float = 1.0  # Cauchy kernel width on loop edges (whitened units)
     loop_sigma_scale: float = 3.0  # loop edges are trusted this much less than the ICP says
+    # after optimisation a loop farther than this (m, rad) from the map is removed and the graph
+    # optimised again
+    loop_max_residual: tuple[float, float] = (0.10, 0.02)
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,7 @@ class CheckConfig:
     lever: float = 3.0  # a rotation counts as the motion of a point this far away (m)
     min_information: float = 0.01  # directions constrained less than this share of the best: ignored
     max_residual: float = 0.05  # a correction beyond this: the map disagrees with itself here (m)
+    loop_window: int = 8  # keyframes either side of a loop end distrusted for its residual
 
 
 @dataclass(frozen=True)

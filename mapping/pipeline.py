@@ -53,7 +53,7 @@ def map_and_compare(
     poses = apply_alignment(al, slam.poses)
     b = beams(keys, poses, cfg.grid.max_free)
     g = build_grid(b, cfg.grid)
-    chk = check_map(keys, poses, slam.loops, al, cfg.check)
+    chk = check_map(keys, poses, slam.loops, al, cfg.check, slam.loop_residuals)
     distrusted, cc = chk.distrusted, None
     if localized is not None:
         cc = cross_check(keys, poses, *localized, features, chk.distrusted)

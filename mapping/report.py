@@ -28,6 +28,7 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
         "slam": {
             "keyframes": len(mc.poses),
             "loop_closures": len(mc.slam.loops),
+            "loops_removed_for_residual": sum(not r.accepted for r in mc.slam.loop_residuals),
             "loop_attempts": mc.slam.loop_attempts,
             "local_match_failures": mc.slam.local_failures,
         },
@@ -46,6 +47,7 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
             "keyframes_distrusted": int(mc.check.distrusted.sum()),
             "residual_p95_m": _p95(mc.check.residual),
             "loop_edges": mc.check.loops,
+            "distrusted_because": mc.check.reasons,
         },
         "cross_check": None
         if mc.cross is None

@@ -10,6 +10,9 @@
   distrusted keyframes cannot make a wall absent or displaced. The correction is counted only
   along directions the match constrains, so a featureless corridor is not called inconsistent
   because a match could slide along it.
+- Do the loop closures agree with the optimised map? The SLAM reports each loop edge's residual
+  after optimisation (and removed those over its own limit). Around both ends of a loop whose
+  residual exceeds ``max_residual`` the map is not trusted either: the two visits disagree there.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from bimloc.mapping.align import Alignment
 from bimloc.mapping.config import CheckConfig, MatchConfig
 from bimloc.mapping.scanmatch import Reference, icp, voxel_filter
 from bimloc.mapping.scans import ScanSequence
+from bimloc.mapping.slam import LoopResidual
 
 
 @dataclass(frozen=True)
@@ -31,6 +35,7 @@ class SelfCheck:
     residual: np.ndarray  # (K,) per keyframe: correction against the other passes (m); NaN: not checked
     distrusted: np.ndarray  # (K,) bool
     loops: list[dict] = field(default_factory=list)  # per loop edge: keyframes and residual at it
+    reasons: list[str] = field(default_factory=list)  # why keyframes are distrusted, one line each
 
 
 def alignment_weakness(al: Alignment, cfg: CheckConfig) -> str:
@@ -71,9 +76,15 @@ def _residual(
 
 
 def check_map(
-    keys: ScanSequence, poses: np.ndarray, loops: list[tuple[int, int]], al: Alignment, cfg: CheckConfig
+    keys: ScanSequence,
+    poses: np.ndarray,
+    loops: list[tuple[int, int]],
+    al: Alignment,
+    cfg: CheckConfig,
+    loop_residuals: list[LoopResidual] | tuple = (),
 ) -> SelfCheck:
-    """``keys``: the keyframes' scans; ``poses``: their final poses (any one frame)."""
+    """``keys``: the keyframes' scans; ``poses``: their final poses (any one frame);
+    ``loop_residuals``: the SLAM's loop edges with their residuals after optimisation."""
     K = len(poses)
     residual = np.full(K, np.nan)
     clouds = [voxel_filter(keys.points(k, cfg.max_range), cfg.voxel) for k in range(K)]
@@ -86,7 +97,14 @@ def check_map(
         others = others[np.argsort(d[others])[: cfg.max_frames]]
         residual[k] = _residual(k, others, clouds, poses, cfg)
     bad = np.nan_to_num(residual, nan=0.0) > cfg.max_residual
-    distrusted = np.convolve(bad, np.ones(2 * cfg.every + 1), mode="same") > 0
+    # keyframes within ``every`` of a bad one ("same" would return the kernel's length when K is shorter)
+    distrusted = np.convolve(bad, np.ones(2 * cfg.every + 1))[cfg.every : cfg.every + K] > 0
+    reasons = (
+        [f"{int(bad.sum())} keyframes re-matched against other passes moved > {cfg.max_residual} m"]
+        if bad.any()
+        else []
+    )
+    loop_bad, why = loop_distrust(K, loop_residuals, cfg)
     out = [
         {
             "from": int(j),
@@ -95,4 +113,27 @@ def check_map(
         }
         for j, k in loops
     ]
-    return SelfCheck(alignment_weakness(al, cfg), residual, distrusted, out)
+    out += [{**r.as_dict(), "source": "optimised graph"} for r in loop_residuals]
+    return SelfCheck(alignment_weakness(al, cfg), residual, distrusted | loop_bad, out, reasons + why)
+
+
+def loop_distrust(
+    K: int, loops: list[LoopResidual] | tuple, cfg: CheckConfig
+) -> tuple[np.ndarray, list[str]]:
+    """Keyframes within ``loop_window`` of either end of a loop edge whose residual after
+    optimisation is over ``max_residual`` (rotation counted at ``lever``), and why."""
+    bad = np.zeros(K, bool)
+    why = []
+    for r in loops:
+        size = r.translation + cfg.lever * r.rotation
+        if size <= cfg.max_residual:
+            continue
+        w = cfg.loop_window
+        for c in (r.j, r.k):
+            bad[max(0, c - w) : min(K, c + w + 1)] = True
+        state = "kept" if r.accepted else "removed from the graph"
+        why.append(
+            f"loop {r.j}->{r.k} disagrees with the optimised map by {r.translation:.3f} m, "
+            f"{np.degrees(r.rotation):.2f} deg ({state}): keyframes {r.j}+-{w} and {r.k}+-{w} distrusted"
+        )
+    return bad, why

@@ -1,10 +1,13 @@
 """Pose-graph SLAM from scans and odometry alone (never from BIM-localizer poses, whose errors
 the map would inherit): keyframes, odometry edges, scan-to-submap edges, verified loop closures
-with a Cauchy kernel, optimised by GTSAM's Levenberg-Marquardt."""
+with a Cauchy kernel, optimised by GTSAM's Levenberg-Marquardt. After each optimisation every
+accepted loop is checked against the optimised graph: a loop whose measurement the rest of the
+map disagrees with (its residual) is removed and the graph optimised again."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -15,12 +18,47 @@ from bimloc.mapping.scanmatch import Match, Reference, correlative, icp, match, 
 from bimloc.mapping.scans import ScanSequence
 
 
+@dataclass(frozen=True, eq=False)  # identity: one edge of the graph
+class LoopEdge:
+    """A verified loop closure: keyframe ``k`` seen from ``j``."""
+
+    j: int
+    k: int
+    pose: np.ndarray  # (3,) measured pose of k in j's frame (x, y in m, yaw in rad)
+    information: np.ndarray  # (3, 3) reference-frame (x, y, yaw) information of the match
+    factor: Any  # its GTSAM factor (robust)
+
+
+@dataclass(frozen=True)
+class LoopResidual:
+    """How far the optimised map is from one loop's measurement, counted only along the
+    directions the loop constrains (a loop that left a corridor's axis to the graph has no
+    residual along it)."""
+
+    j: int
+    k: int
+    translation: float  # m
+    rotation: float  # rad
+    accepted: bool  # False: removed from the graph for this residual
+
+    def as_dict(self) -> dict:
+        return {
+            "from": self.j,
+            "to": self.k,
+            "residual_m": round(self.translation, 4),
+            "residual_deg": round(float(np.degrees(self.rotation)), 3),
+            "accepted": self.accepted,
+        }
+
+
 @dataclass
 class SlamResult:
     keyframes: np.ndarray  # indices of the keyframes in the input sequence
     scans: ScanSequence  # the keyframes' scans
     poses: np.ndarray  # (K, 3) optimised keyframe poses in the map frame (first = origin)
     loops: list[tuple[int, int]] = field(default_factory=list)  # accepted loop edges (j, k)
+    # every loop edge that entered the graph, with its residual after the last optimisation
+    loop_residuals: list[LoopResidual] = field(default_factory=list)
     loop_attempts: int = 0
     local_failures: int = 0  # keyframes where scan matching failed and odometry alone was used
     degenerate: int = 0  # local matches that left a translation direction to odometry
@@ -58,7 +96,11 @@ def _odom_noise(rel: np.ndarray, cfg: SlamConfig):
     )
 
 
-class _Builder:
+class Mapper:
+    """The pose graph as it is built, keyframe by keyframe (:func:`run_slam` drives it):
+    ``local(k)`` adds keyframe k, ``loop(k)`` tries to close a loop there, ``add_loop`` puts a
+    loop edge ``(j, k, pose, information)`` in the graph, ``optimise`` solves and checks loops."""
+
     def __init__(self, keys: ScanSequence, cfg: SlamConfig, mcfg: MatchConfig, origin: np.ndarray) -> None:
         import gtsam
 
@@ -76,6 +118,8 @@ class _Builder:
         )
         self.result = SlamResult(np.zeros(0, int), keys, self.poses)
         self.pending: list[tuple] = []  # verified loop matches waiting for one that agrees
+        self.loop_edges: list[LoopEdge] = []  # in the graph, besides self.graph's chain
+        self.rejected: list[LoopEdge] = []  # removed for their residual
         self.last_loop = 0
 
     def cloud(self, ks: range, frame: np.ndarray) -> np.ndarray:
@@ -168,7 +212,9 @@ class _Builder:
         radius = cfg.loop_radius + cfg.loop_drift * steps
         d = np.hypot(*(self.poses[: k - cfg.loop_gap, :2] - self.poses[k, :2]).T)
         # turning on the spot makes keyframes without path: a "loop" across a U-turn matches
-        # two scans looking opposite ways, which the local chain already joins far better
+        # two scans looking opposite ways, which the local chain already joins far better; in a
+        # dead end a few metres deep such a match slides along its axis, and the loops that
+        # follow agree with the slid map, so the chain must be long before a loop may close it
         path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(self.poses[: k + 1, :2], axis=0).T))])
         d[path[k] - path[: len(d)] < cfg.loop_min_path] = np.inf
         if not len(d) or d.min() > radius:
@@ -210,7 +256,7 @@ class _Builder:
             return False
         for c in [*agree, cand]:
             if (c[0], c[1]) not in self.result.loops:
-                self._add_loop(c)
+                self.add_loop(c)
         self.pending = [c for c in self.pending if (c[0], c[1]) not in self.result.loops]
         self.last_loop = k
         return True
@@ -225,25 +271,76 @@ class _Builder:
         e = se2.between(se2.compose(L1, B), se2.compose(A, L2))
         return bool(np.hypot(e[0], e[1]) <= self.cfg.loop_agree[0] and abs(e[2]) <= self.cfg.loop_agree[1])
 
-    def _add_loop(self, c: tuple) -> None:
+    def add_loop(self, c: tuple) -> None:
+        """Add loop edge ``c = (j, k, pose, information)``: pose of k in j's frame (m, rad) with
+        the match's reference-frame information, under a Cauchy kernel."""
         g = self.gtsam
         j, k, pose, info = c
         base = _noise_from_information(info, pose, self.cfg.loop_sigma_scale)
         robust = g.noiseModel.Robust.Create(g.noiseModel.mEstimator.Cauchy.Create(self.cfg.loop_kernel), base)
-        self.between_factor(j, k, pose, robust)
+        factor = g.BetweenFactorPose2(j, k, g.Pose2(*pose), robust)
+        self.loop_edges.append(LoopEdge(j, k, np.asarray(pose, float), np.asarray(info, float), factor))
         self.result.loops.append((j, k))
 
-    def optimise(self, upto: int) -> None:
+    def _solve(self, upto: int) -> None:
         g = self.gtsam
+        graph = g.NonlinearFactorGraph()
+        graph.push_back(self.graph)
+        for e in self.loop_edges:
+            if e.k <= upto:
+                graph.add(e.factor)
         values = g.Values()
         for i in range(upto + 1):
             values.insert(i, g.Pose2(*self.poses[i]))
         params = g.LevenbergMarquardtParams()
         params.setMaxIterations(50)
-        out = g.LevenbergMarquardtOptimizer(self.graph, values, params).optimize()
+        out = g.LevenbergMarquardtOptimizer(graph, values, params).optimize()
         for i in range(upto + 1):
             p = out.atPose2(i)
             self.poses[i] = (p.x(), p.y(), p.theta())
+
+    def residual(self, e: LoopEdge) -> tuple[float, float]:
+        """(m, rad) between the loop's measurement and the optimised poses of its ends."""
+        return loop_residual(se2.between(self.poses[e.j], self.poses[e.k]), e.pose, e.information)
+
+    def optimise(self, upto: int) -> None:
+        """Optimise, then remove the loop the optimised map disagrees with most if it is over
+        ``loop_max_residual``, and optimise again, until every remaining loop agrees. The Cauchy
+        kernel only down-weights a wrong loop; a few that agree with each other still bend the
+        map, and their residual is where it shows."""
+        t_max, r_max = self.cfg.loop_max_residual
+        while True:
+            self._solve(upto)
+            worst, score = None, 1.0
+            for e in self.loop_edges:
+                if e.k <= upto:
+                    t, r = self.residual(e)
+                    if max(t / t_max, r / r_max) > score:
+                        worst, score = e, max(t / t_max, r / r_max)
+            if worst is None:
+                return
+            self.loop_edges.remove(worst)
+            self.rejected.append(worst)
+            self.result.loops.remove((worst.j, worst.k))
+
+    def residuals(self) -> list[LoopResidual]:
+        return [
+            LoopResidual(e.j, e.k, *self.residual(e), accepted)
+            for accepted, edges in ((True, self.loop_edges), (False, self.rejected))
+            for e in edges
+        ]
+
+
+def loop_residual(estimate: np.ndarray, measured: np.ndarray, information: np.ndarray) -> tuple[float, float]:
+    """Residual of a relative-pose measurement (reference frame, additive x, y, yaw as the scan
+    matcher linearises it) against the ``estimate``: translation (m) along the directions the
+    measurement's ``information`` constrains, and rotation (rad)."""
+    d = np.asarray(estimate, float) - np.asarray(measured, float)
+    d[2] = se2.wrap(d[2])
+    H = 0.5 * (information[:2, :2] + information[:2, :2].T)
+    w, v = np.linalg.eigh(H)
+    keep = w > 1e-6 * max(float(w.max()), 1e-12)
+    return float(np.hypot.reduce(v[:, keep].T @ d[:2])) if keep.any() else 0.0, float(abs(d[2]))
 
 
 def run_slam(
@@ -256,7 +353,7 @@ def run_slam(
     cfg = cfg or SlamConfig()
     mcfg = mcfg or MatchConfig()
     kf = seq.keyframes(cfg.min_move, cfg.min_turn)
-    b = _Builder(seq.subset(kf), cfg, mcfg, np.zeros(3) if origin is None else np.asarray(origin, float))
+    b = Mapper(seq.subset(kf), cfg, mcfg, np.zeros(3) if origin is None else np.asarray(origin, float))
     for k in range(1, len(kf)):
         b.local(k)
         if k % cfg.loop_every == 0 and b.loop(k):
@@ -265,4 +362,5 @@ def run_slam(
         b.optimise(len(kf) - 1)
     b.result.keyframes = kf
     b.result.poses = b.poses
+    b.result.loop_residuals = b.residuals()
     return b.result
