@@ -1,8 +1,11 @@
 """SLAM where drives break it: a U-turn on the spot at a dead end with 2 % rotation-scale
-odometry error, a corridor whose axis a handful of points pin, and small_gicp as an
-independent registration oracle for our matcher."""
+odometry error, a corridor whose axis a handful of points pin, a wrong loop edge the optimised
+map disagrees with, a swept scan taken while turning, and small_gicp as an independent
+registration oracle for our matcher."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -103,3 +106,63 @@ def test_our_matcher_agrees_with_small_gicp_on_a_pair_of_scans() -> None:
         assert np.hypot(e[0], e[1]) < 0.02 and abs(e[2]) < np.radians(0.3)
     e = se2.between(theirs, ours.pose)
     assert np.hypot(e[0], e[1]) < 0.015 and abs(e[2]) < np.radians(0.2)
+
+
+def test_a_wrong_loop_edge_is_removed_by_its_residual_and_its_stretch_distrusted() -> None:
+    from bimloc.mapping.config import CheckConfig
+    from bimloc.mapping.selfcheck import loop_distrust
+    from bimloc.mapping.slam import Mapper
+
+    d = scripted_drive(
+        dead_end_corridor(),
+        (1.5, 0.7, 0.0),
+        [("go", 8.0)],
+        OdometryConfig(yaw_scale_error=0.02),
+        seed=5,
+        lidar=LidarConfig(dropout_prob=0.01, rate=10.0),
+    )
+    cfg = SlamConfig()
+    kf = d.seq.keyframes(cfg.min_move, cfg.min_turn)
+    truth = d.truth[kf]
+    m = Mapper(d.seq.subset(kf), cfg, MatchConfig(), truth[0])
+    for k in range(1, len(kf)):
+        m.local(k)
+    K = len(kf) - 1
+    info = np.diag([1e4, 1e4, 1e5])  # as sure as a good match claims to be
+    right = se2.between(truth[2], truth[K - 2])
+    wrong = se2.compose(se2.between(truth[5], truth[K]), np.array([0.6, -0.3, 0.05]))
+    m.add_loop((2, K - 2, right, info))
+    m.add_loop((5, K, wrong, info))
+    m.optimise(K)
+    res = {(r.j, r.k): r for r in m.residuals()}
+    assert (5, K) not in m.result.loops and not res[(5, K)].accepted
+    assert res[(5, K)].translation > 0.3
+    assert (2, K - 2) in m.result.loops and res[(2, K - 2)].translation < 0.05
+    assert trajectory_error(m.poses, truth)["ate_rmse_m"] < 0.05  # the wrong edge left no mark
+    bad, why = loop_distrust(len(kf), list(res.values()), CheckConfig())
+    assert bad[K] and bad[5] and not bad[K // 2] and len(why) == 1 and f"5->{K}" in why[0]
+
+
+def test_a_swept_scan_taken_turning_is_deskewed_onto_the_walls() -> None:
+    from bimloc.mapping.scans import ScanSequence
+
+    # a 4 x 4 m room, the robot turning on the spot at 0.6 rad/s and moving 0.5 m/s while the
+    # scanner sweeps 270 degrees in 18.75 ms
+    beams, sweep, w, v = 1081, 0.01875, 0.6, 0.5
+    angles = np.linspace(-0.75 * np.pi, 0.75 * np.pi, beams)
+    bt = np.arange(beams) * sweep / beams
+    pose = np.column_stack([0.3 + v * bt, np.full(beams, 0.2), w * bt])  # base at each beam's instant
+    a = pose[:, 2] + angles
+    d = np.column_stack([np.cos(a), np.sin(a)])
+    with np.errstate(divide="ignore"):
+        t = np.where(d > 0, (2.0 - pose[:, :2]) / d, (-2.0 - pose[:, :2]) / d)
+    ranges = t.min(1)[None, :]
+    seq = ScanSequence(np.zeros(1), np.zeros((1, 3)), ranges, angles, np.zeros(3), 30.0)
+    swept = replace(seq, beam_time=bt, twist=np.array([[v, 0.0, w]]))
+
+    def off_wall(s: ScanSequence) -> float:  # distance of the returns from the room's walls
+        p = s.points(0) + np.array([0.3, 0.2])
+        return float(np.abs(2.0 - np.abs(p)).min(1).max())
+
+    assert off_wall(seq) > 0.015  # the shear: a centimetre and more at 2-3 m
+    assert off_wall(swept) < 5e-4
