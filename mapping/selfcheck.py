@@ -118,11 +118,11 @@ def check_map(
 
 
 def loop_distrust(
-    K: int, loops: list[LoopResidual] | tuple, cfg: CheckConfig
+    count: int, loops: list[LoopResidual] | tuple, cfg: CheckConfig
 ) -> tuple[np.ndarray, list[str]]:
     """Keyframes within ``loop_window`` of either end of a loop edge whose residual after
     optimisation is over ``max_residual`` (rotation counted at ``lever``), and why."""
-    bad = np.zeros(K, bool)
+    bad = np.zeros(count, bool)
     why = []
     for r in loops:
         size = r.translation + cfg.lever * r.rotation
@@ -130,7 +130,7 @@ def loop_distrust(
             continue
         w = cfg.loop_window
         for c in (r.j, r.k):
-            bad[max(0, c - w) : min(K, c + w + 1)] = True
+            bad[max(0, c - w) : min(count, c + w + 1)] = True
         state = "kept" if r.accepted else "removed from the graph"
         why.append(
             f"loop {r.j}->{r.k} disagrees with the optimised map by {r.translation:.3f} m, "

@@ -127,20 +127,20 @@ def test_a_wrong_loop_edge_is_removed_by_its_residual_and_its_stretch_distrusted
     m = Mapper(d.seq.subset(kf), cfg, MatchConfig(), truth[0])
     for k in range(1, len(kf)):
         m.local(k)
-    K = len(kf) - 1
+    last = len(kf) - 1
     info = np.diag([1e4, 1e4, 1e5])  # as sure as a good match claims to be
-    right = se2.between(truth[2], truth[K - 2])
-    wrong = se2.compose(se2.between(truth[5], truth[K]), np.array([0.6, -0.3, 0.05]))
-    m.add_loop((2, K - 2, right, info))
-    m.add_loop((5, K, wrong, info))
-    m.optimise(K)
+    right = se2.between(truth[2], truth[last - 2])
+    wrong = se2.compose(se2.between(truth[5], truth[last]), np.array([0.6, -0.3, 0.05]))
+    m.add_loop((2, last - 2, right, info))
+    m.add_loop((5, last, wrong, info))
+    m.optimise(last)
     res = {(r.j, r.k): r for r in m.residuals()}
-    assert (5, K) not in m.result.loops and not res[(5, K)].accepted
-    assert res[(5, K)].translation > 0.3
-    assert (2, K - 2) in m.result.loops and res[(2, K - 2)].translation < 0.05
+    assert (5, last) not in m.result.loops and not res[(5, last)].accepted
+    assert res[(5, last)].translation > 0.3
+    assert (2, last - 2) in m.result.loops and res[(2, last - 2)].translation < 0.05
     assert trajectory_error(m.poses, truth)["ate_rmse_m"] < 0.05  # the wrong edge left no mark
     bad, why = loop_distrust(len(kf), list(res.values()), CheckConfig())
-    assert bad[K] and bad[5] and not bad[K // 2] and len(why) == 1 and f"5->{K}" in why[0]
+    assert bad[last] and bad[5] and not bad[last // 2] and len(why) == 1 and f"5->{last}" in why[0]
 
 
 def test_a_swept_scan_taken_turning_is_deskewed_onto_the_walls() -> None:
