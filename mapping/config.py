@@ -49,7 +49,7 @@ class SlamConfig:
     odom_rate: tuple[float, float] = (0.1, 0.1)  # sigma grows with distance (m/m) and turn (rad/rad)
     loop_radius: float = 4.0  # candidates within this distance of the current estimate (m)
     loop_gap: int = 30  # ...and at least this many keyframes back...
-    loop_min_path: float = 10.0  # ...and this much path (m) back (not across a short dead end)
+    loop_min_path: float = 5.0  # ...and this much path (m) back
     loop_every: int = 3  # try loop closure every n-th keyframe
     loop_search: tuple[float, float] = (1.0, 0.5)  # correlative box for loop closure (m, rad)
     loop_min_inlier_ratio: float = 0.35  # revisits from elsewhere overlap partly...

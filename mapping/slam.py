@@ -212,9 +212,7 @@ class Mapper:
         radius = cfg.loop_radius + cfg.loop_drift * steps
         d = np.hypot(*(self.poses[: k - cfg.loop_gap, :2] - self.poses[k, :2]).T)
         # turning on the spot makes keyframes without path: a "loop" across a U-turn matches
-        # two scans looking opposite ways, which the local chain already joins far better; in a
-        # dead end a few metres deep such a match slides along its axis, and the loops that
-        # follow agree with the slid map, so the chain must be long before a loop may close it
+        # two scans looking opposite ways, which the local chain already joins far better
         path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(self.poses[: k + 1, :2], axis=0).T))])
         d[path[k] - path[: len(d)] < cfg.loop_min_path] = np.inf
         if not len(d) or d.min() > radius:
