@@ -130,35 +130,126 @@ def _moved(offset: float, angle: float, length: float, cfg: CompareConfig) -> bo
     return abs(offset) > cfg.tolerance or rot > cfg.tolerance or abs(angle) > cfg.angle_tolerance
 
 
-def local_shift(
+@dataclass(frozen=True)
+class LocalReference:
+    """How far the map is off the model around one element (storey frame, m), from the other
+    elements' seen faces nearby: ``shift`` is the translation most of them agree on; the
+    normals and elements of the faces seen there and which of them agree (none seen: the global
+    alignment is the only reference); ``reason`` why the neighbours give none ("" if they do)."""
+
+    shift: np.ndarray
+    normals: np.ndarray  # (C, 2) unit normals of the neighbouring seen faces
+    owners: np.ndarray  # (C,) their elements
+    agree: np.ndarray  # (C,) bool: the face agrees with ``shift``
+    reason: str = ""
+
+    def along(self, n: np.ndarray, cos: float) -> tuple[int, int]:
+        """Elements facing within ``acos(cos)`` of ``n``: how many, and how many of them agree."""
+        facing = np.abs(self.normals @ n) >= cos if len(self.normals) else np.zeros(0, bool)
+        return len(np.unique(self.owners[facing])), len(np.unique(self.owners[facing & self.agree]))
+
+
+def _consensus(
+    n: np.ndarray, o: np.ndarray, w: np.ndarray, owner: np.ndarray, gate: float, cos: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The translation ``v`` that the most elements agree with (``|n_i . v - o_i| <= gate`` for
+    one of their faces), hypotheses from pairs of the best-seen faces with distinct normals and
+    from single faces (along their normal); refitted on its inliers, weighted by ``w``. Returns
+    ``v`` and the inlier mask. Elements vote, not returns: one long displaced wall must not
+    outvote many short unchanged ones. A face's vote counts only if another element facing its
+    way (within ``acos(cos)``) agrees too: a direction only one element faces is fitted by it
+    whatever it did. Between equally many votes, the smallest shift wins."""
+    top = np.argsort(-w)[:20]
+    hyps = [n[i] * o[i] for i in top]
+    for a, i in enumerate(top):
+        for j in top[a + 1 :]:
+            A = np.stack([n[i], n[j]])
+            if abs(np.linalg.det(A)) > 0.5:
+                hyps.append(np.linalg.solve(A, [o[i], o[j]]))
+    H = np.array(hyps)
+    inl = np.abs(H @ n.T - o) <= gate  # (H, R)
+    _, el = np.unique(owner, return_inverse=True)
+    peer = ((np.abs(n @ n.T) >= cos) & (el[:, None] != el[None, :])).astype(np.float32)
+    backed = inl & ((inl.astype(np.float32) @ peer) > 0)
+    onehot = np.zeros((len(el), el.max() + 1), np.float32)
+    onehot[np.arange(len(el)), el] = 1
+    votes = ((backed.astype(np.float32) @ onehot) > 0).sum(1)
+    tied = np.flatnonzero(votes == votes.max())
+    best = backed[tied[np.argmin(np.hypot(*H[tied].T))]]
+    if not best.any():
+        return np.zeros(2), np.abs(o) <= gate
+    sw = np.sqrt(w[best])[:, None]
+    v = np.linalg.lstsq(n[best] * sw, o[best] * sw[:, 0], rcond=0.2)[0]
+    return v, np.abs(n @ v - o) <= gate
+
+
+def local_reference(
     per: dict[str, list[tuple[Surface, SurfaceResult]]], cfg: CompareConfig
-) -> dict[str, np.ndarray]:
-    """Per element, how far the map is off the model around it: the translation that the other
-    elements' confirmed faces within ``local_radius`` agree with (least squares over their
-    normals, directions they do not constrain left at 0). A SLAM map a few cm off locally would
-    otherwise push a wall just over the tolerance, or add its error to a displaced wall's offset."""
+) -> dict[str, LocalReference]:
+    """Per element, the map's offset from the model around it: the translation that most of the
+    other elements' seen faces (confirmed or not) within ``local_radius`` agree on, directions
+    they do not constrain left at 0. A SLAM map some centimetres off locally would otherwise call
+    every wall there displaced (and none confirmed, so the offset could not come from confirmed
+    faces alone), or add its error to a displaced wall's offset. Where the neighbours agree on no
+    one offset the map is inconsistent there and there is no reference."""
     rows = [
         (el, (s.a + s.b) / 2, r.normal, r.offset, r.hit_bins)
         for el, items in per.items()
         for s, r in items
-        if r.status == "confirmed" and s.normal is not None and r.hit_bins >= cfg.local_min_hits
+        if r.status in ("confirmed", "displaced")
+        and s.normal is not None
+        and r.hit_bins >= cfg.local_min_hits
     ]
-    if len(rows) < 3:
-        return {}
+    out: dict[str, LocalReference] = {}
+    e2, e1 = np.zeros((0, 2)), np.zeros(0, str)
+    none = LocalReference(np.zeros(2), e2, e1, np.zeros(0, bool))  # the global alignment is the reference
+    if not rows:
+        return {el: none for el in per}
     owner = np.array([r[0] for r in rows])
     c, n, o, w = (np.array([r[i] for r in rows], float) for i in (1, 2, 3, 4))
     tree = cKDTree(c)
-    out = {}
     for el, items in per.items():
         mid = np.mean([(s.a + s.b) / 2 for s, _ in items], axis=0)
         k = np.asarray(tree.query_ball_point(mid, cfg.local_radius), int)
         k = k[owner[k] != el]
-        if len(k) < 3:
+        if len(np.unique(owner[k])) < cfg.local_min_elements:  # few close by: look farther
+            k = np.asarray(tree.query_ball_point(mid, 2 * cfg.local_radius), int)
+            k = k[owner[k] != el]
+        if len(np.unique(owner[k])) < cfg.local_min_elements:
+            out[el] = none
             continue
-        sw = np.sqrt(w[k])[:, None]
-        v = np.linalg.lstsq(n[k] * sw, o[k] * sw[:, 0], rcond=0.2)[0]
-        out[el] = v if np.hypot(*v) <= cfg.tolerance else np.zeros(2)
+        v, inl = _consensus(n[k], o[k], w[k], owner[k], cfg.agree, cfg.reference_cos)
+        agreeing = len(np.unique(owner[k][inl]))
+        if agreeing < cfg.local_min_elements or agreeing < cfg.local_min_share * len(np.unique(owner[k])):
+            why = "the map around it agrees with the model on no one offset"
+            out[el] = LocalReference(np.zeros(2), e2, e1, np.zeros(0, bool), why)
+            continue
+        out[el] = LocalReference(v, n[k], owner[k], inl)
     return out
+
+
+def _against(s: Surface, r: SurfaceResult, ref: LocalReference, cfg: CompareConfig) -> None:
+    """A seen face's offset relative to the map around it, and the checks a displaced face must
+    pass: neighbours facing its way that agree on the map's offset there (with none facing its
+    way, the global alignment is the reference), both visits in one place, enough of it seen at
+    the offset (a few centimetres of returns could be a neighbouring surface's end)."""
+    if r.status not in ("confirmed", "displaced") or s.normal is None:
+        return
+    facing, agreeing = ref.along(r.normal, cfg.reference_cos)
+    if agreeing >= cfg.reference_elements or (agreeing and agreeing == facing):
+        r.offset -= float(ref.shift @ r.normal)
+        r.status = "displaced" if _moved(r.offset, r.angle, _length(s), cfg) else "confirmed"
+    elif r.status == "displaced" and (facing or ref.reason):
+        # neighbours facing its way disagree with each other: the map is inconsistent here
+        r.status = "unobserved"
+        r.reason = ref.reason or "the neighbouring surfaces facing its way disagree on the map's offset"
+    if r.status == "displaced" and r.pass_gap > cfg.pass_agree:
+        r.status, r.reason = "unobserved", f"passes disagree by {r.pass_gap:.3f} m"
+    if r.status == "displaced" and r.seen < cfg.min_displaced_seen:
+        r.status = "unobserved"
+        r.reason = (
+            f"only {r.seen:.2f} m of it seen at one offset: too little to tell from a neighbouring surface"
+        )
 
 
 def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
@@ -234,11 +325,9 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
         r.status = "displaced" if displaced else "confirmed"
         on = np.abs(e - (c0 + c1 * af)) <= cfg.agree  # the returns on the fitted surface
         r.distrust = float(ev.distrusted[es[on]].mean()) if on.any() else 0.0
-        if displaced:
-            win = np.abs(e - (c0 + c1 * af)) <= cfg.pass_window  # both laps of a doubled wall
-            gap = _passes_disagree(e[win], es[win], cfg) if win.any() else 0.0
-            if gap > cfg.pass_agree:
-                r.status, r.reason = "unobserved", f"passes disagree by {gap:.3f} m"
+        win = np.abs(e - (c0 + c1 * af)) <= cfg.pass_window  # both laps of a doubled wall
+        r.pass_gap = _passes_disagree(e[win], es[win], cfg) if win.any() else 0.0
+        r.seen = float(keep.sum() * (edges[1] - edges[0]))
     assert best is not None
     return best
 
@@ -340,11 +429,10 @@ def compare(
             c = np.array(f.geometry.centroid.coords[0])
             r = judge_footprint(f.geometry, ev.tree, ev.pts, ev.dirs, beams, grid.resolution, cfg)
             per.setdefault(f.element, []).append((Surface(f, c, c, None), r))
-    for el, v in local_shift(per, cfg).items():  # offsets relative to the map around them
-        for s, r in per[el]:
-            if r.status in ("confirmed", "displaced") and s.normal is not None:
-                r.offset -= float(v @ r.normal)
-                r.status = "displaced" if _moved(r.offset, r.angle, _length(s), cfg) else "confirmed"
+    refs = local_reference(per, cfg)
+    for el, items in per.items():  # offsets relative to the map around them
+        for s, r in items:
+            _against(s, r, refs[el], cfg)
     elements, explained = [], []
     for el, items in per.items():
         f = items[0][0].feature

@@ -105,7 +105,12 @@ class CompareConfig:
     min_baseline: float = 1.0  # "absent" needs beams through it cast from points this far apart (m)
     explained: float = 0.1  # a return this close to another element's surface is that element's (m)
     local_radius: float = 6.0  # the map's local offset is taken from confirmed faces this close (m)
-    local_min_hits: int = 5  # ...with at least this many hit bins
+    local_min_hits: int = 5  # ...with at least this many hit bins...
+    local_min_elements: int = 3  # ...of at least this many other elements agreeing...
+    local_min_share: float = 0.5  # ...and at least this share of the elements seen there
+    reference_cos: float = 0.87  # a face is checked against neighbours facing within 30 deg of it...
+    reference_elements: int = 2  # ...at least this many of them agreeing (or all, if fewer)
+    min_displaced_seen: float = 0.5  # a displaced face needs this much of it seen at its offset (m)
     min_angle_span: float = 1.0  # a face's angle is judged over at least this much seen length (m)
     element_agree: float = 0.06  # an element's seen faces fit one offset within this (m)
     visit_gap: int = 20  # keyframes without seeing a surface that end one visit of it

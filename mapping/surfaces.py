@@ -34,6 +34,8 @@ class SurfaceResult:
     crossings: dict[str, int] = field(default_factory=dict)  # beams across it, by kind (crossing.KINDS)
     viewpoints: float = 0.0  # spread of the origins of the beams through it (m)
     distrust: float = 0.0  # share of its evidence from keyframes the map's self-check distrusts
+    pass_gap: float = 0.0  # largest offset difference between two visits that saw it (m)
+    seen: float = 0.0  # length of it seen at the fitted offset (m)
     reason: str = ""  # why no verdict, where evidence existed
 
 
