@@ -2,10 +2,11 @@
 offsets), both in the storey frame. Where they differ by more than ``threshold`` one of them is
 wrong. Which one is decided per keyframe, by a referee neither of them made: the share of that
 keyframe's returns that land on a modelled surface (within ``gate``) when the scan is placed by
-each pose. The localizer fits the model by construction, so a tie goes to the SLAM pose only
-if the map's self-check trusts it there; a pose that puts clearly more returns on the walls wins.
-Keyframes where the SLAM pose loses are distrusted: their evidence cannot make a wall absent or
-displaced.
+each pose. A pose that puts clearly more returns on the walls wins; a tie blames the SLAM only
+where the map's self-check distrusts it, and is otherwise left undecided (the localizer fits
+the model by construction, and the SLAM's pose fits the as-built walls, so a tie proves
+nothing either way). Keyframes where the SLAM pose loses are distrusted: their evidence cannot
+make a wall absent or displaced.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ class CrossCheck:
         return (
             f"SLAM vs localizer: {n} of {self.compared} keyframes differ by more than "
             f"{self.threshold * 100:.0f} cm ({len(self.intervals)} stretches; SLAM judged wrong at "
-            f"{int(self.slam_wrong.sum())}, the localizer at {int(self.localizer_wrong.sum())})"
+            f"{int(self.slam_wrong.sum())}, the localizer at {int(self.localizer_wrong.sum())}, "
+            f"undecided at {n - int(self.slam_wrong.sum()) - int(self.localizer_wrong.sum())})"
         )
 
 
@@ -49,6 +51,13 @@ def interpolate(t: np.ndarray, times: np.ndarray, poses: np.ndarray) -> np.ndarr
 def _on_model(scan: np.ndarray, pose: np.ndarray, tree, gate: float) -> float:
     d, _ = tree.query(se2.from_frame(pose, scan), distance_upper_bound=gate)
     return float(np.isfinite(d).mean()) if len(d) else 0.0
+
+
+def _verdict(slam: int, loc: int, n: int) -> str:
+    """A stretch's verdict: the side most of its keyframes blame, if they are most of it."""
+    if max(slam, loc) * 2 <= n:
+        return "undecided"
+    return "slam" if slam > loc else "localizer"
 
 
 def cross_check(
@@ -74,7 +83,7 @@ def cross_check(
         s, m = (_on_model(pts, p, tree, gate) for p in (slam_poses[k], loc[k])) if tree else (0.0, 0.0)
         if m > s + decisive or (m >= s - decisive and distrusted[k]):
             slam_wrong[k] = True
-        else:
+        elif s > m + decisive:
             loc_wrong[k] = True
     runs = np.flatnonzero(np.diff(np.r_[0, off.astype(int), 0]))
     intervals = [
@@ -83,7 +92,7 @@ def cross_check(
             "to_s": round(float(keys.stamps[b - 1]), 3),
             "keyframes": int(b - a),
             "max_gap_m": round(float(gap[a:b].max()), 3),
-            "judged_wrong": "slam" if slam_wrong[a:b].sum() >= loc_wrong[a:b].sum() else "localizer",
+            "judged_wrong": _verdict(int(slam_wrong[a:b].sum()), int(loc_wrong[a:b].sum()), b - a),
         }
         for a, b in zip(runs[::2], runs[1::2], strict=True)
     ]
