@@ -8,7 +8,8 @@
    fit), the alignment and the map's self-check, per status precision and recall against the
    listed as-built errors, displaced-wall offset errors, unchanged walls flagged, and where the
    SLAM trajectory and the BIM localizer's (``replay``, the engine of ``bimloc localize``)
-   disagree by more than 10 cm, with which one the referee called wrong and which one truth says.
+   disagree by more than 10 cm: at how many keyframes the referee decided, and at how many it
+   named the one truth says is farther off.
 2. Real CARMEN logs (../shared/data/slam-benchmark): SLAM from raw odometry + scans, and its
    relation error against the logs' CORRECTED poses. Those poses are a SLAM result (a particle
    filter), not surveyed ground truth, and the pairs are ours (consecutive keyframes and random
@@ -58,6 +59,7 @@ OWN = (
     ("office_a", "Level 2", 3),
     ("office_a", "Level 2", 4),
     ("duplex", "Level 1", 5),
+    ("example", "Level 0", 1),
 )
 
 
@@ -71,10 +73,12 @@ class Stores:
         from bimloc.ingest.pipeline import run_ingest
         from bimloc.query.map import min_face_length, resolve_storey, storey_features
         from bimloc.query.open import open_store
+        from bimloc.sim.scenarios import EXAMPLE_IFC, model_path
 
         path = self.root / Path(model).stem
         if model not in self.done:
-            run_ingest(SHARED / "ifc" / model, path)
+            ifc = SHARED / "ifc" / model
+            run_ingest(ifc if ifc.is_file() or model != EXAMPLE_IFC.name else model_path("example"), path)
             self.done[model] = path
         gs = open_store(str(path))
         try:
@@ -132,10 +136,11 @@ def _evaluate(
         e_slam = np.hypot(*(mc.poses[:, :2] - truth[:, :2]).T)
         e_loc = np.hypot(*(loc[:, :2] - truth[:, :2]).T)
         really = np.where(e_slam > e_loc, "slam", "localizer")
-        said = np.where(cc.slam_wrong, "slam", "localizer")
+        said = np.where(cc.slam_wrong, "slam", np.where(cc.localizer_wrong, "localizer", "undecided"))
         cross = {
             "summary": cc.summary(),
             "disagree": int(off.sum()),
+            "decided": int((said[off] != "undecided").sum()),
             "referee_right": int((said[off] == really[off]).sum()),
             "truly_slam_wrong": int((really[off] == "slam").sum()),
             "loc_ate_m": float(np.sqrt(np.nanmean(e_loc**2))),
@@ -187,13 +192,13 @@ def drives(quick: bool, only: set[str], localize: bool) -> None:
                 _print(rows[-1])
     print()
     print(
-        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf | displaced P / R | absent P / R | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm (referee right) | CPU s |"
+        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf | displaced P / R | absent P / R | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm: keyframes / referee decided / right | CPU s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         s, a = r.score, r.mc.alignment
         off = max(s.offset_errors.values(), default=float("nan")) * 100
-        x = f"{r.cross['disagree']} ({r.cross['referee_right']})" if r.cross else "-"
+        x = f"{r.cross['disagree']} / {r.cross['decided']} / {r.cross['referee_right']}" if r.cross else "-"
         print(
             f"| {r.name} | {r.kind} | {r.ate * 100:.1f} / {r.ate_max * 100:.1f} | {a.inlier_ratio:.2f} / {a.margin:.1f} | "
             f"{int(r.mc.check.distrusted.sum())}/{len(r.mc.poses)} | {_fmt(s.precision['displaced'])} / {_fmt(s.recall['displaced'])} | "
@@ -237,7 +242,7 @@ def _print(r: Row) -> None:
     print(f"  missed {s.missed}; unchanged flagged {s.unchanged_flagged}")
     if r.cross:
         print(
-            f"  {r.cross['summary']}; referee right at {r.cross['referee_right']} of {r.cross['disagree']} "
+            f"  {r.cross['summary']}; referee decided {r.cross['decided']} of {r.cross['disagree']}, right at {r.cross['referee_right']} "
             f"(truth: SLAM the farther one at {r.cross['truly_slam_wrong']}); localizer ATE {r.cross['loc_ate_m'] * 100:.1f} cm"
         )
 
