@@ -233,7 +233,15 @@ def _against(s: Surface, r: SurfaceResult, ref: LocalReference, cfg: CompareConf
     pass: neighbours facing its way that agree on the map's offset there (with none facing its
     way, the global alignment is the reference), both visits in one place, enough of it seen at
     the offset (a few centimetres of returns could be a neighbouring surface's end)."""
-    if r.status not in ("confirmed", "displaced") or s.normal is None:
+    if r.status not in ("confirmed", "displaced"):
+        return
+    if s.feature.kind == "column":  # one translation of the whole footprint
+        v = r.offset * r.normal - (ref.shift if ref.agree.any() else 0.0)
+        size = float(np.hypot(*v))
+        r.offset, r.normal = size, (v / size if size > 1e-12 else np.zeros(2))
+        r.status = "displaced" if size > cfg.tolerance else "confirmed"
+        return
+    if s.normal is None:
         return
     facing, agreeing = ref.along(r.normal, cfg.reference_cos)
     if agreeing >= cfg.reference_elements or (agreeing and agreeing == facing):

@@ -86,3 +86,15 @@ def test_absent_needs_more_than_one_viewpoint(drive) -> None:
     many = judged(seq.subset(near), poses[near])["I-N"]
     assert many.status == "absent"
     assert max(r.viewpoints for _, r in many.features) >= 1.0
+
+
+def test_a_map_off_the_model_by_more_than_the_tolerance_moves_no_wall(drive) -> None:
+    """The whole map 10 cm east of the model (twice the tolerance), as a SLAM map drifts
+    locally: every wall facing east or west is 10 cm off, none is displaced relative to its
+    neighbours, so none may be called displaced (judged against one another they agree)."""
+    seq, poses = drive
+    shifted = poses + np.array([0.10, 0.0, 0.0])
+    by = judged(seq, shifted)
+    assert [g for g, e in by.items() if e.status == "displaced"] == []
+    assert all(by[g].status == "confirmed" for g in ("W-E", "W-W", "I-E", "I-W"))
+    assert by["I-N"].status == "absent"
