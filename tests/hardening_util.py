@@ -45,8 +45,9 @@ def free_port() -> int:
 
 
 @contextmanager
-def served(store: Path, token: str) -> Iterator[str]:
-    """``bimloc serve`` on ``store`` (a free port, an update token); yields the /sparql URL."""
+def served_process(store: Path, token: str) -> Iterator[tuple[str, subprocess.Popen]]:
+    """``bimloc serve`` on ``store`` (a free port, an update token); yields the /sparql URL and
+    the process (a test may kill it; it is stopped at the end if still running)."""
     port = free_port()
     proc = subprocess.Popen(
         [*BIMLOC, "serve", "--store", str(store), "--port", str(port)],
@@ -58,9 +59,17 @@ def served(store: Path, token: str) -> Iterator[str]:
     url = f"http://127.0.0.1:{port}/sparql"
     try:
         wait_for_serve(proc, url, 60, lambda: proc.stdout.read() if proc.stdout else "serve exited")
-        yield url
+        yield url, proc
     finally:
-        stop_serve(proc)
+        if proc.poll() is None:
+            stop_serve(proc)
+
+
+@contextmanager
+def served(store: Path, token: str) -> Iterator[str]:
+    """``bimloc serve`` on ``store``; yields the /sparql URL."""
+    with served_process(store, token) as (url, _):
+        yield url
 
 
 def wait_for_serve(proc: subprocess.Popen, sparql_url: str, seconds: float, log: Callable[[], str]) -> None:

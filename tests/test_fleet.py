@@ -4,8 +4,6 @@ stored once, against a live ``bimloc serve`` (issue 17)."""
 from __future__ import annotations
 
 import contextlib
-import os
-import subprocess
 import threading
 import time
 
@@ -13,7 +11,7 @@ import httpx
 import pyoxigraph as ox
 import pytest
 from conftest import copy_example
-from hardening_util import BIMLOC, free_port, served, stop_serve, wait_for_serve
+from hardening_util import served, served_process
 
 from bimloc import ontology
 from bimloc.query import batch
@@ -149,16 +147,7 @@ def test_killing_the_server_mid_batch_leaves_it_whole_or_absent(store_dir) -> No
     ]
     outcomes = []
     for delay in (0.8, 2.5):  # while the batch is parsed or applied; after
-        port = free_port()
-        proc = subprocess.Popen(
-            [*BIMLOC, "serve", "--store", str(store_dir), "--port", str(port)],
-            env={**os.environ, "BIMLOC_UPDATE_TOKEN": TOKEN},
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        url = f"http://127.0.0.1:{port}/sparql"
-        try:
-            wait_for_serve(proc, url, 60, lambda: "serve exited")
+        with served_process(store_dir, TOKEN) as (url, proc):
             rs = RemoteStore(url, update_token=TOKEN, retries=0)
             bid = f"kill-{delay}"
             sender = threading.Thread(target=_try, args=(rs.add_quads, quads, bid), daemon=True)
@@ -167,9 +156,6 @@ def test_killing_the_server_mid_batch_leaves_it_whole_or_absent(store_dir) -> No
             proc.kill()  # SIGKILL: no cleanup, whatever the server was doing
             proc.wait()
             sender.join(30)
-        finally:
-            if proc.poll() is None:
-                stop_serve(proc)
         time.sleep(0.3)  # the workers notice their parent is gone
         st = EmbeddedStore(store_dir)
         try:
