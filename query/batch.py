@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import re
 import uuid
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from datetime import datetime, timezone
 
 import pyoxigraph as ox
@@ -78,6 +78,54 @@ def conditional_update(quads: Sequence[ox.Quad], batch_id: str) -> str:
         (f"GRAPH {g} {{ " + "\n".join(ts) + " }") if g else "\n".join(ts) for g, ts in groups.items()
     )
     return f"INSERT {{ {body} }}\nWHERE {{ FILTER NOT EXISTS {{ GRAPH {BATCH_GRAPH} {{ {b} a {WRITE_BATCH} }} }} }}"
+
+
+# What the map caches read (query/index.py, query/map.py): these predicates make any quad part
+# of the map; the attribute ones only on an element a feature represents or on a storey; rdf:type
+# only with a map class as its object.
+_STRUCTURE = {
+    ox.NamedNode(p)
+    for p in (
+        ontology.GEO + "asWKT",
+        ontology.GEO + "asGML",
+        ontology.GEO + "hasDefaultGeometry",
+        ontology.HAS_GEOMETRY,
+        ontology.IN_STOREY,
+        ontology.REPRESENTS,
+        ontology.PERCEIVABLE_BY,
+        ontology.STOREY_CRS,
+    )
+}
+_ATTRIBUTES = {
+    ox.NamedNode(p)
+    for p in (ontology.GLOBAL_ID, ontology.IFC_CLASS, ontology.IS_GLASS, ontology.RDFS + "label")
+}
+_MAP_CLASSES = {ox.NamedNode(c) for c in (*ontology.FEATURE_KINDS.values(), ontology.BOT + "Storey")}
+
+
+def touches_map(quads: Sequence[ox.Quad], lookup: Callable[..., Iterator[ox.Quad]]) -> bool:
+    """Whether adding ``quads`` may change what the map caches read: the map index, the
+    geometry index, the storeys, the perceivable sets. Only a batch wholly in run graphs and
+    the batch records, using no map predicate, leaves them (a localizer's associations).
+    ``lookup`` is the store's ``quads(s, p, o, g)`` scan: an attribute such as ``globalId``
+    belongs to the map when its subject is an element some feature represents, or a storey."""
+    run_prefix = ontology.run_graph("x")[:-1]
+    for q in quads:
+        g = q.graph_name
+        if not isinstance(g, ox.NamedNode) or not (g == BATCH_GRAPH or g.value.startswith(run_prefix)):
+            return True
+    represents, storey = ox.NamedNode(ontology.REPRESENTS), ox.NamedNode(ontology.BOT + "Storey")
+    checked: set[ox.NamedNode | ox.BlankNode | ox.Triple] = set()
+    for q in quads:
+        p = q.predicate
+        if p in _STRUCTURE or (p == RDF_TYPE and q.object in _MAP_CLASSES):
+            return True
+        if p in _ATTRIBUTES and q.subject not in checked:
+            checked.add(q.subject)
+            for pattern in ((None, represents, q.subject), (q.subject, RDF_TYPE, storey)):
+                if next(iter(lookup(*pattern)), None) is not None:
+                    return True
+    return False
 
 
 def map_graphs(quads: Iterable[ox.Quad]) -> list[str]:

@@ -125,16 +125,17 @@ def fleet_routes(ep: Endpoint) -> list[BaseRoute]:
         sensor = request.query_params.get("sensor", "lidar2d")
         # the generation before the read: a feed resumed from it replays every change the
         # read may have missed (applying a switch twice changes nothing). One answer per
-        # storey, sensor and generation is kept, so a fleet starting at once costs one read.
-        generation = ep.generation()
+        # storey, sensor and map generation is kept (association batches leave it), so a
+        # fleet starting at once, or while writing its runs, costs one read.
+        generation, map_generation = ep.generation(), ep.store.map_generation
         key = (storey, sensor)
         hit = maps.get(key)
-        if hit is None or hit[0] != generation:
+        if hit is None or hit[0] != map_generation:
             feats = await ep.run_local(lambda _l: query_map.storey_features(ep.store, storey, sensor))
             body = json.dumps(
                 {"epoch": ep.changes.epoch, "generation": generation, "features": [to_json(f) for f in feats]}
             ).encode()
-            maps[key] = hit = (generation, body)
+            maps[key] = hit = (map_generation, body)
         return Response(hit[1], media_type="application/json")
 
     return [

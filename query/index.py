@@ -1,8 +1,9 @@
 """Spatial indexes over a store's geometry literals, rebuilt when the store changes.
 
-Two views of one store, each an STRtree built once per store generation (every write through
-an embedded store bumps ``GraphStore.generation``; a remote store, whose generation is None, is
-keyed by a version marker the caller supplies):
+Two views of one store, each an STRtree built once per map generation (every write through an
+embedded store that may change the map bumps ``GraphStore.map_generation``; a localizer's
+association batch does not, so a fleet writing its runs keeps the index; a remote store, whose
+generation is None, is keyed by a version marker the caller supplies):
 
 - :class:`GeometryIndex`: every ``geo:asWKT`` / ``geo:asGML`` literal, with the geometry node
   and feature (``geo:hasDefaultGeometry``) that carry it, for the GeoSPARQL query rewrite and
@@ -268,9 +269,9 @@ _CACHE: weakref.WeakKeyDictionary[object, dict[Hashable, tuple[Hashable, object]
 
 
 def version(store: GraphStore) -> Hashable | None:
-    """What a cached index is keyed on: the store's write counter, or None where the store
-    cannot say (a remote endpoint: callers pass their own marker)."""
-    return store.generation
+    """What a cached index is keyed on: the store's counter of writes that may change the map,
+    or None where the store cannot say (a remote endpoint: callers pass their own marker)."""
+    return store.map_generation
 
 
 def cached(store: GraphStore, kind: Hashable, marker: Hashable, build: Callable[[GraphStore], T]) -> T:
@@ -297,7 +298,7 @@ def last_marker(store: GraphStore, kind: Hashable) -> Hashable | None:
 
 
 def geometry_index(store: GraphStore) -> GeometryIndex:
-    """The store's geometry index, current as of its generation."""
+    """The store's geometry index, current as of its map generation."""
     return cached(store, GeometryIndex, version(store), GeometryIndex.build)
 
 

@@ -89,7 +89,7 @@ def storey_crs(store: GraphStore, storey_iri: str) -> str | None:
 
 
 class _Storeys(list):
-    """The store's storey rows, cached per generation like the indexes."""
+    """The store's storey rows, cached per map generation like the indexes."""
 
 
 def _resolve_cached(store: GraphStore, storey: str, marker: Hashable) -> str:
@@ -154,8 +154,8 @@ def near(
 
 def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[str]:
     """Features perceivable by ``sensor`` now (at least those of ``storey_iri``). On an
-    embedded store: one scan of ``blc:perceivable_by`` per sensor per store generation. Every
-    write (a switch too) bumps the generation, so the set is never stale."""
+    embedded store: one scan of ``blc:perceivable_by`` per sensor per map generation. Every
+    write that may change the map (a switch too) bumps it, so the set is never stale."""
     if version(store) is not None:
 
         def scan(s: GraphStore) -> frozenset[str]:

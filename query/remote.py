@@ -183,6 +183,10 @@ class RemoteStore:
     def generation(self) -> None:
         return None  # others write the endpoint too: callers ask the data for a version
 
+    @property
+    def map_generation(self) -> None:
+        return None
+
     def _form(self, sparql: str, bindings: Bindings, *expected: str) -> str:
         text = bind_values(sparql, bindings)
         if query_form(text) not in expected:

@@ -86,6 +86,14 @@ class GraphStore(Protocol):
         others may write it (a remote endpoint): caches then ask the data for a version."""
         ...
 
+    @property
+    def map_generation(self) -> int | None:
+        """A counter bumped by every write that may change the map (features, geometry,
+        storeys, switches, models), not by a batch of associations into a run graph
+        (:func:`bimloc.query.batch.touches_map`); what the map caches key on. ``None`` where
+        :attr:`generation` is."""
+        ...
+
     def select(self, sparql: str, bindings: Bindings = None) -> list[Row]:
         """Rows of a SELECT; an unbound variable is absent from its row."""
         ...
@@ -209,6 +217,7 @@ class EmbeddedStore:
         self.read_only = read_only and path is not None
         self._functions = dict(functions or {})
         self._generation = 0
+        self._map_generation = 0
         self._writing = threading.Lock()
         try:
             if path is None:
@@ -233,6 +242,15 @@ class EmbeddedStore:
     @property
     def generation(self) -> int:
         return self._generation
+
+    @property
+    def map_generation(self) -> int:
+        return self._map_generation
+
+    def _wrote(self, map_too: bool = True) -> None:
+        self._generation += 1
+        if map_too:
+            self._map_generation += 1
 
     def add_functions(self, table: Mapping[ox.NamedNode, Callable[..., Term | None]]) -> None:
         """Register SPARQL extension functions (IRI -> callable on terms) for later queries."""
@@ -303,7 +321,7 @@ class EmbeddedStore:
             sparql = re.sub(rf"[?$]{re.escape(name.lstrip('?$'))}\b", lambda _m, t=term: str(t), sparql)
         try:
             self._store.update(sparql, custom_functions=self._functions or None)
-            self._generation += 1
+            self._wrote()
         except SyntaxError as exc:
             raise BimlocError(describe_syntax_error(exc, sparql)) from None
 
@@ -315,13 +333,13 @@ class EmbeddedStore:
         )
         self._store.update(swap)
         self._store.flush()
-        self._generation += 1
+        self._wrote()
 
     def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
         try:
             return commit.commit_embedded(self._store, subject, graphs, entry)
         finally:
-            self._generation += 1  # caches (spatial index) key on it
+            self._wrote()  # caches (spatial index) key on it
 
     def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
         quads = list(quads)
@@ -338,8 +356,9 @@ class EmbeddedStore:
                 ):
                     return False
                 quads += batch.record(batch_id, len(quads))
+            map_too = batch.touches_map(quads, self._store.quads_for_pattern)
             self._store.extend(quads)  # one transaction: the quads and their record, or nothing
-            self._generation += 1
+            self._wrote(map_too)
         return True
 
     def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
@@ -347,7 +366,7 @@ class EmbeddedStore:
             self._store.load(data, format=fmt, to_graph=ox.NamedNode(graph) if graph else None)
         except SyntaxError as exc:
             raise BimlocError(f"not valid {fmt.name}: {exc}") from None
-        self._generation += 1
+        self._wrote()
 
     def close(self) -> None:
         if not self.read_only:  # a read-only store cannot flush

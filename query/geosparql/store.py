@@ -38,6 +38,10 @@ class GeoSparqlStore:
     def generation(self) -> int:
         return self.inner.generation
 
+    @property
+    def map_generation(self) -> int:
+        return self.inner.map_generation
+
     def _text(self, sparql: str, bindings: Bindings) -> str:
         if not self.rewrite:
             return sparql
