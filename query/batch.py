@@ -44,19 +44,14 @@ def batch_node(batch_id: str) -> ox.NamedNode:
     return ox.NamedNode(ontology.batch_iri(batch_id))
 
 
-def record(batch_id: str, count: int) -> list[ox.Quad]:
-    """The quads that say the batch was applied (written with it)."""
+def record(batch_id: str, count: int | None) -> list[ox.Quad]:
+    """The quads that say the batch was applied (written with it); ``count`` is the quads it
+    added, when known (a graph replaced or dropped has none to state)."""
     b = batch_node(batch_id)
     xsd = ontology.XSD
     now = datetime.now(timezone.utc).isoformat()
-    return [
+    out = [
         ox.Quad(b, RDF_TYPE, WRITE_BATCH, BATCH_GRAPH),
-        ox.Quad(
-            b,
-            ox.NamedNode(ontology.QUAD_COUNT),
-            ox.Literal(str(count), datatype=ox.NamedNode(xsd + "integer")),
-            BATCH_GRAPH,
-        ),
         ox.Quad(
             b,
             ox.NamedNode(ontology.PROV + "generatedAtTime"),
@@ -64,6 +59,20 @@ def record(batch_id: str, count: int) -> list[ox.Quad]:
             BATCH_GRAPH,
         ),
     ]
+    if count is not None:
+        integer = ox.NamedNode(xsd + "integer")
+        out.append(
+            ox.Quad(
+                b, ox.NamedNode(ontology.QUAD_COUNT), ox.Literal(str(count), datatype=integer), BATCH_GRAPH
+            )
+        )
+    return out
+
+
+def record_update(batch_id: str) -> str:
+    """The ``INSERT DATA`` operation recording ``batch_id``, to end an update request with."""
+    triples = " ".join(f"{q.triple} ." for q in record(batch_id, None))
+    return f"INSERT DATA {{ GRAPH {BATCH_GRAPH} {{ {triples} }} }}"
 
 
 def conditional_update(quads: Sequence[ox.Quad], batch_id: str) -> str:

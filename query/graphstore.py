@@ -11,6 +11,13 @@ read-write store, one at a time, each as one transaction:
   transactional load;
 - POST is one transactional load; DELETE one ``DROP``.
 
+A write may carry ``Idempotency-Key: ID`` (a batch id, 1-128 characters of
+``[A-Za-z0-9._~:-]``, shared with ``/api/batch``): the id is recorded in the write's own
+transaction (:mod:`bimloc.query.batch`), and a write whose id is already recorded changes
+nothing and answers ``200`` with ``Idempotent-Replayed: true``, so a client that timed out can
+send the same write again. With a key, a POST's body is parsed before it is stored (one
+``extend``), not streamed into the store.
+
 Bodies are parsed (pyoxigraph) on a write thread, never on the event loop, and are capped at
 ``max_data_bytes``.
 """
@@ -24,6 +31,7 @@ from starlette.requests import Request
 from starlette.responses import Response
 from starlette.routing import BaseRoute, Route
 
+from bimloc.query import batch
 from bimloc.query.server import Endpoint, HttpError, negotiate
 from bimloc.query.store import DEFAULT_GRAPH
 
@@ -85,30 +93,44 @@ def _exists(ep: Endpoint, graph: str) -> bool:
     return graph == DEFAULT_GRAPH or next(iter(ep.store.quads(graph=_node(graph))), None) is not None  # type: ignore[arg-type]
 
 
-def _put(ep: Endpoint, graph: str, data: bytes, fmt: ox.RdfFormat) -> int:
+# A write's status, or REPLAYED when its Idempotency-Key was already applied (nothing done).
+REPLAYED = 200
+
+
+def _put(ep: Endpoint, graph: str, data: bytes, fmt: ox.RdfFormat, key: str | None) -> int:
     # A graph that holds nothing yet is filled by one transactional load (readers see it empty
     # or whole); one that holds data is swapped, so the old content stays until the new is in.
     if graph != DEFAULT_GRAPH and not _exists(ep, graph):
-        ep.store.load(data, fmt, graph)
-        return 201
+        return 201 if ep.store.load(data, fmt, graph, key) else REPLAYED  # type: ignore[call-arg]
     try:
-        ep.store.replace_graphs({graph: data}, fmt)
+        done = ep.store.replace_graphs({graph: data}, fmt, key)  # type: ignore[call-arg]
     except SyntaxError as exc:
         raise HttpError(400, f"body is not valid {fmt.name}: {exc}") from None
-    return 204
+    return 204 if done else REPLAYED
 
 
-def _post(ep: Endpoint, graph: str | None, data: bytes, fmt: ox.RdfFormat) -> int:
+def _post(ep: Endpoint, graph: str | None, data: bytes, fmt: ox.RdfFormat, key: str | None) -> int:
     existed = graph is None or _exists(ep, graph)
-    ep.store.load(data, fmt, graph or None)
-    return 204 if existed else 201
+    done = ep.store.load(data, fmt, graph or None, key)  # type: ignore[call-arg]
+    return REPLAYED if not done else 204 if existed else 201
 
 
-def _delete(ep: Endpoint, graph: str) -> int:
+def _delete(ep: Endpoint, graph: str, key: str | None) -> int:
+    if key is not None and ep.store.batch_applied(key):  # type: ignore[attr-defined]
+        return REPLAYED  # dropped by the first attempt: not a 404
     if not _exists(ep, graph):
         raise HttpError(404, f"no graph {graph}")
-    ep.store.update("CLEAR DEFAULT" if graph == DEFAULT_GRAPH else f"DROP GRAPH {ox.NamedNode(graph)}")
-    return 204
+    drop = "CLEAR DEFAULT" if graph == DEFAULT_GRAPH else f"DROP GRAPH {ox.NamedNode(graph)}"
+    return 204 if ep.store.update(drop, None, key) else REPLAYED  # type: ignore[call-arg]
+
+
+def idempotency_key(request: Request) -> str | None:
+    """The write's ``Idempotency-Key`` header (a batch id, :mod:`bimloc.query.batch`), if any."""
+    key = request.headers.get("idempotency-key")
+    if key is None:
+        return None
+    batch.batch_node(key)  # a bad key is a BimlocError: 400
+    return key
 
 
 def data_route(ep: Endpoint) -> Callable:
@@ -136,18 +158,25 @@ def data_route(ep: Endpoint) -> Callable:
             raise HttpError(
                 405, f"{request.method} needs ?graph=IRI or ?default", {"Allow": "GET, HEAD, POST"}
             )
-        # each write is one event on the change feed (robots reload their map)
-        changed = lambda _status: {"kind": "data", "method": request.method, "graph": graph or ""}  # noqa: E731
+        key = idempotency_key(request)
+
+        # each write is one event on the change feed (robots reload their map); a replay is none
+        def changed(status: int) -> dict | None:
+            if status == REPLAYED:
+                return None
+            return {"kind": "data", "method": request.method, "graph": graph or ""}
+
+        replayed = {"Idempotent-Replayed": "true"}
         if request.method == "DELETE":
-            status = await ep.run_write(lambda: _delete(ep, graph), changed)  # type: ignore[arg-type]
-            return Response(status_code=status)
+            status = await ep.run_write(lambda: _delete(ep, graph, key), changed)  # type: ignore[arg-type]
+            return Response(status_code=status, headers=replayed if status == REPLAYED else None)
         fmt = body_format(request, graph)
         raw = await ep.body(request, ep.cfg.max_data_bytes)
         if request.method == "PUT":
-            status = await ep.run_write(lambda: _put(ep, graph, raw, fmt), changed)  # type: ignore[arg-type]
+            status = await ep.run_write(lambda: _put(ep, graph, raw, fmt, key), changed)  # type: ignore[arg-type]
         else:
-            status = await ep.run_write(lambda: _post(ep, graph, raw, fmt), changed)
-        return Response(status_code=status)
+            status = await ep.run_write(lambda: _post(ep, graph, raw, fmt, key), changed)
+        return Response(status_code=status, headers=replayed if status == REPLAYED else None)
 
     return data
 

@@ -314,26 +314,47 @@ class EmbeddedStore:
         return self._store.quads_for_pattern(subject, predicate, obj, graph)
 
     # -- writing ---------------------------------------------------------------------------
-    def update(self, sparql: str, bindings: Bindings = None) -> None:
+    def update(self, sparql: str, bindings: Bindings = None, batch_id: str | None = None) -> bool:
+        """As :meth:`GraphStore.update`; with ``batch_id`` the batch record is inserted by the
+        same request (after the caller's operations) and a recorded batch is skipped: returns
+        whether the update ran now."""
         # pyoxigraph's update() has no ``substitutions``: each bound variable is replaced by the
         # term as pyoxigraph itself serialises it (escaped N-Triples syntax), never by user text.
         for name, term in (bindings or {}).items():
             sparql = re.sub(rf"[?$]{re.escape(name.lstrip('?$'))}\b", lambda _m, t=term: str(t), sparql)
-        try:
-            self._store.update(sparql, custom_functions=self._functions or None)
-            self._wrote()
-        except SyntaxError as exc:
-            raise BimlocError(describe_syntax_error(exc, sparql)) from None
+        with self._writing:
+            if batch_id is not None:
+                if self.batch_applied(batch_id):
+                    return False
+                sparql = f"{sparql}\n;\n{batch.record_update(batch_id)}"
+            try:
+                self._store.update(sparql, custom_functions=self._functions or None)
+                self._wrote()
+            except SyntaxError as exc:
+                raise BimlocError(describe_syntax_error(exc, sparql)) from None
+        return True
 
-    def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
+    def replace_graphs(
+        self,
+        graphs: Mapping[str, bytes],
+        fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES,
+        batch_id: str | None = None,
+    ) -> bool:
         # Each load() is its own transaction, so graphs are staged under temporary names and then
-        # swapped in by one multi-operation update (SPARQL Update requests are atomic here).
-        swap = staged_swap(
-            graphs, lambda s, data: self._store.load(data, format=fmt, to_graph=ox.NamedNode(s))
-        )
-        self._store.update(swap)
-        self._store.flush()
-        self._wrote()
+        # swapped in by one multi-operation update (SPARQL Update requests are atomic here),
+        # which also inserts the batch record when there is one.
+        with self._writing:
+            if batch_id is not None and self.batch_applied(batch_id):
+                return False
+            swap = staged_swap(
+                graphs, lambda s, data: self._store.load(data, format=fmt, to_graph=ox.NamedNode(s))
+            )
+            if batch_id is not None:
+                swap = f"{swap} ;\n{batch.record_update(batch_id)}"
+            self._store.update(swap)
+            self._store.flush()
+            self._wrote()
+        return True
 
     def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
         try:
@@ -345,15 +366,7 @@ class EmbeddedStore:
         quads = list(quads)
         with self._writing:  # the check and the write as one step for this process's threads
             if batch_id is not None:
-                node = batch.batch_node(batch_id)
-                if next(
-                    iter(
-                        self._store.quads_for_pattern(
-                            node, batch.RDF_TYPE, batch.WRITE_BATCH, batch.BATCH_GRAPH
-                        )
-                    ),
-                    None,
-                ):
+                if self.batch_applied(batch_id):
                     return False
                 quads += batch.record(batch_id, len(quads))
             map_too = batch.touches_map(quads, self._store.quads_for_pattern)
@@ -361,12 +374,34 @@ class EmbeddedStore:
             self._wrote(map_too)
         return True
 
-    def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
+    def load(
+        self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None, batch_id: str | None = None
+    ) -> bool:
+        """As :meth:`GraphStore.load`; with ``batch_id`` the file is parsed here and added with
+        its batch record in one transaction (:meth:`add_quads`): returns whether it was added."""
+        if batch_id is not None:
+            target = ox.NamedNode(graph) if graph else ox.DefaultGraph()
+            try:
+                parsed = [
+                    ox.Quad(q.subject, q.predicate, q.object, target if graph else q.graph_name)
+                    for q in ox.parse(data, format=fmt)
+                ]
+            except SyntaxError as exc:
+                raise BimlocError(f"not valid {fmt.name}: {exc}") from None
+            return self.add_quads(parsed, batch_id)
         try:
             self._store.load(data, format=fmt, to_graph=ox.NamedNode(graph) if graph else None)
         except SyntaxError as exc:
             raise BimlocError(f"not valid {fmt.name}: {exc}") from None
         self._wrote()
+        return True
+
+    def batch_applied(self, batch_id: str) -> bool:
+        """Whether the batch ``batch_id`` is recorded (a caller checking before a write holds
+        ``_writing``, or is the only writer, as the endpoint's write lock makes it)."""
+        node = batch.batch_node(batch_id)
+        pattern = (node, batch.RDF_TYPE, batch.WRITE_BATCH, batch.BATCH_GRAPH)
+        return next(iter(self._store.quads_for_pattern(*pattern)), None) is not None
 
     def close(self) -> None:
         if not self.read_only:  # a read-only store cannot flush

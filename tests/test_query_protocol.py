@@ -207,3 +207,34 @@ def test_ingest_and_load_through_a_running_server(tmp_path, monkeypatch) -> None
             "load", str(ttl), "--store", sparql, "--graph", G2, env={"BIMLOC_UPDATE_TOKEN": "wrong"}
         )
         assert refused.returncode != 0 and "HTTP 401" in refused.stderr
+
+
+def test_graph_store_writes_with_an_idempotency_key_apply_once(served) -> None:
+    """A client that timed out sends the same write again with the same key: applied once."""
+    url, _ = served
+    data, g = f"{url}/data", "http://example.org/g/idem"
+    count = f"SELECT (COUNT(*) AS ?o) WHERE {{ GRAPH <{g}> {{ ?s ?p ?o }} }}"
+
+    def send(method: str, body: bytes | None, key: str) -> httpx.Response:
+        headers = {"Content-Type": "text/turtle", "Idempotency-Key": key, **AUTH}
+        return HTTP.request(method, data, params={"graph": g}, content=body, headers=headers)
+
+    blank = b"@prefix ex: <http://example.org/> . [] ex:p 1 ."  # a fresh node each time it is loaded
+    assert send("POST", blank, "gsp-post-1").status_code == 201
+    again = send("POST", blank, "gsp-post-1")
+    assert again.status_code == 200 and again.headers["idempotent-replayed"] == "true"
+    assert _values(url, count) == ["1"]  # without the key, set semantics keep both blank nodes
+    assert send("POST", blank, "gsp-post-2").status_code == 204
+    assert _values(url, count) == ["2"]
+
+    assert send("PUT", TTL, "gsp-put-1").status_code == 204
+    HTTP.post(data, params={"graph": g}, content=blank, headers={"Content-Type": "text/turtle", **AUTH})
+    assert send("PUT", TTL, "gsp-put-1").status_code == 200  # the retry does not undo the later POST
+    assert _values(url, count) == ["3"]
+
+    assert send("DELETE", None, "gsp-del-1").status_code == 204
+    assert send("DELETE", None, "gsp-del-1").status_code == 200  # dropped by the first try: not 404
+    assert send("PUT", TTL, "gsp-put-2").status_code == 201
+    assert send("DELETE", None, "gsp-del-1").status_code == 200  # the new graph stays
+    assert _values(url, count) == ["2"]
+    assert send("POST", TTL, "bad key!").status_code == 400

@@ -77,17 +77,27 @@ class GeoSparqlStore:
     ) -> Iterator[ox.Quad]:
         return self.inner.quads(subject, predicate, obj, graph)
 
-    def update(self, sparql: str, bindings: Bindings = None) -> None:
-        self.inner.update(sparql, bindings)
+    def update(self, sparql: str, bindings: Bindings = None, batch_id: str | None = None) -> bool:
+        return self.inner.update(sparql, bindings, batch_id)  # type: ignore[call-arg]
 
-    def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
-        self.inner.load(data, fmt, graph)
+    def load(
+        self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None, batch_id: str | None = None
+    ) -> bool:
+        return self.inner.load(data, fmt, graph, batch_id)  # type: ignore[call-arg]
 
     def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
         return self.inner.add_quads(quads, batch_id)
 
-    def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
-        self.inner.replace_graphs(graphs, fmt)
+    def replace_graphs(
+        self,
+        graphs: Mapping[str, bytes],
+        fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES,
+        batch_id: str | None = None,
+    ) -> bool:
+        return self.inner.replace_graphs(graphs, fmt, batch_id)  # type: ignore[call-arg]
+
+    def batch_applied(self, batch_id: str) -> bool:
+        return self.inner.batch_applied(batch_id)  # type: ignore[attr-defined]
 
     def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
         return self.inner.commit(subject, graphs, entry)
