@@ -123,9 +123,11 @@ class RobotStats:
     sent: dict[str, list[str]] = field(default_factory=dict)  # run graph -> association IRIs acknowledged
     failed_batches: int = 0
     errors: list[str] = field(default_factory=list)
-    seen: dict[str, list[float]] = field(default_factory=dict)  # toggle activity -> receipt times
+    # toggle activity -> (receipt, monotonic s; receipt, wall s; the server's commit, wall s or None)
+    seen: dict[str, list[tuple]] = field(default_factory=dict)
     retried: int = 0
     cpu_s: float = 0.0
+    feed_errors: int = 0  # feed connections lost (or polls failed) and tried again
 
 
 def robot(
@@ -149,7 +151,8 @@ def robot(
     def on_change(change: dict) -> None:
         if change.get("kind") == "toggle":
             with lock:
-                out.seen.setdefault(change["activity"], []).append(time.monotonic())
+                got = (time.monotonic(), time.time(), change.get("time"))
+                out.seen.setdefault(change["activity"], []).append(got)
 
     time.sleep(0.05 * k)  # a fleet switched on over a few seconds, not at one instant
     for attempt in range(5):  # a robot that cannot read its map yet tries again
@@ -199,6 +202,7 @@ def robot(
         follower.stop(0.2)
     with lock:
         out.sent[graph] = sent
+        out.feed_errors += follower.errors if follower is not None else 0
 
 
 def robot_process(
@@ -251,7 +255,9 @@ def tree_cpu(pid: int) -> float:
     return sum(times.get(p, 0.0) for p in keep)
 
 
-def switcher(url: str, backend: str, storey: str, feats: list, t0: float, seconds: float, sent: dict) -> None:
+def switcher(
+    url: str, backend: str, storey: str, feats: list, t0: float, seconds: float, sent: dict, noops: list
+) -> None:
     from bimloc.query import toggle
     from bimloc.query.remote import RemoteStore
 
@@ -271,10 +277,14 @@ def switcher(url: str, backend: str, storey: str, feats: list, t0: float, second
                     headers={"Authorization": f"Bearer {TOKEN}"},
                     timeout=30,
                 )
-                act = r.json()["activity"]
+                act, changed = r.json()["activity"], r.json()["features"]
             else:
-                act = toggle.switch(store, action, toggle.Selection(iris=(f.iri,))).activity
-            sent[act] = s
+                t = toggle.switch(store, action, toggle.Selection(iris=(f.iri,)))
+                act, changed = t.activity, t.features
+            if changed:  # a switch that flipped nothing publishes no change
+                sent[act] = (s, time.monotonic())
+            else:
+                noops.append(act)
             time.sleep(1.0)
         nxt += 2.0
 
@@ -311,6 +321,11 @@ def check_stored(store: Any, sent: dict[str, list[str]]) -> tuple[int, int, int]
     return total, lost, dup
 
 
+def counted(r: dict, store: Any) -> None:
+    """Fill in the run's sent / lost / duplicated associations, as ``store`` holds them."""
+    r["sent"], r["lost"], r["dup"] = check_stored(store, r.pop("sent_iris"))
+
+
 def pct(xs: list[float], p: float) -> float:
     return float(np.percentile(xs, p)) if xs else float("nan")
 
@@ -337,9 +352,12 @@ def fleet(
     for p in procs:
         p.start()
     sent_toggles: dict[str, float] = {}
+    noops: list[str] = []
     queries: list = []
     helpers = [
-        threading.Thread(target=switcher, args=(url, backend, storey, feats, t0, seconds, sent_toggles)),
+        threading.Thread(
+            target=switcher, args=(url, backend, storey, feats, t0, seconds, sent_toggles, noops)
+        ),
         threading.Thread(target=engineer, args=(url, t0, seconds, queries)),
     ]
     time.sleep(max(0.0, t0 - time.monotonic()))
@@ -357,19 +375,21 @@ def fleet(
     near = [x for r in results for x in r.near_ms]
     write = [x for r in results for x in r.write_ms]
     sent = {g: iris for r in results for g, iris in r.sent.items()}
-    seen: dict[str, list[float]] = {}
+    seen: dict[str, list[tuple]] = {}
     for r in results:
         for act, ts in r.seen.items():
             seen.setdefault(act, []).extend(ts)
-    delays, missed = [], 0
-    for act, s in sent_toggles.items():
+    # request: from sending the switch; commit: from the server's commit (bimloc serve stamps
+    # its events) or, on Fuseki, from the update's answer (which comes after its commit)
+    delays, commits, missed = [], [], 0
+    for act, (s, answered) in sent_toggles.items():
         got = seen.get(act, [])
         missed += n - len(got)
         if got:
-            delays.append((max(got) - s) * 1e3)
-    from bimloc.query.remote import RemoteStore
-
-    total, lost, dup = check_stored(RemoteStore(url, update_token=TOKEN), sent)
+            delays.append((max(g[0] for g in got) - s) * 1e3)
+            stamp = got[0][2] if isinstance(got[0][2], float) else None
+            late = max(g[1] for g in got) - stamp if stamp else max(g[0] for g in got) - answered
+            commits.append(late * 1e3)
     errors = [e for r in results for e in r.errors]
     return {
         "backend": backend,
@@ -382,12 +402,14 @@ def fleet(
         "toggles": len(sent_toggles),
         "toggle_p50": pct(delays, 50),
         "toggle_max": max(delays) if delays else float("nan"),
+        "commit_p50": pct(commits, 50),
+        "commit_max": max(commits) if commits else float("nan"),
         "missed": missed,
         "server_cpu_pct": 100 * server_cpu / wall / n,
         "client_cpu_pct": 100 * sum(r.cpu_s for r in results) / wall / n,
-        "sent": total,
-        "lost": lost,
-        "dup": dup,
+        "sent_iris": sent,
+        "noop_switches": len(noops),
+        "feed_errors": sum(r.feed_errors for r in results),
         "failed": sum(r.failed_batches for r in results),
         "retried": sum(r.retried for r in results),
         "bim_ms": statistics.median([q[0] for q in queries]) if queries else float("nan"),
@@ -424,16 +446,16 @@ def serve_proc(store: Path) -> tuple[subprocess.Popen, str]:
 def row(r: dict) -> str:
     return (
         f"| {r['backend']} | {r['n']} | {r['near_p50']:.1f} / {r['near_p99']:.1f} | {r['near_hz']:.2f} | "
-        f"{r['write_p50']:.1f} / {r['write_p99']:.1f} | {r['toggle_p50']:.0f} / {r['toggle_max']:.0f} ({r['toggles']}, missed {r['missed']}) | "
+        f"{r['write_p50']:.1f} / {r['write_p99']:.1f} | {r['commit_p50']:.0f} / {r['commit_max']:.0f} | {r['toggle_p50']:.0f} / {r['toggle_max']:.0f} ({r['toggles']}, missed {r['missed']}, no-op {r['noop_switches']}) | "
         f"{r['server_cpu_pct']:.2f} / {r['client_cpu_pct']:.2f} | {r['sent']} | {r['lost']} / {r['dup']} | "
-        f"{r['failed']} / {r['retried']} | {r['bim_ms']:.0f} ({r['bim_bad']} bad) |"
+        f"{r['failed']} / {r['retried']} | {r['feed_errors']} | {r['bim_ms']:.0f} ({r['bim_bad']} bad) |"
     )
 
 
 HEADER = (
-    "| backend | robots | near p50 / p99 ms | near Hz per robot | batch write p50 / p99 ms | switch -> last robot p50 / max ms (switches) | "
-    "CPU % of a core per robot: server / client | associations sent | lost / duplicated | failed batches / retried | BIM query p50 ms |\n"
-    "|---|---|---|---|---|---|---|---|---|---|---|"
+    "| backend | robots | near p50 / p99 ms | near Hz per robot | batch write p50 / p99 ms | commit -> last robot p50 / max ms | switch request -> last robot p50 / max ms (switches) | "
+    "CPU % of a core per robot: server / client | associations sent | lost / duplicated | failed batches / retried | feed reconnects | BIM query p50 ms |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
 )
 
 
@@ -488,6 +510,10 @@ def main() -> None:
             finally:
                 proc.terminate()
                 proc.wait(30)
+            # counted on the store itself once the server is gone: what a restart would find
+            done = EmbeddedStore(store, read_only=True)
+            counted(rows[-1], done)
+            del done
             print(row(rows[-1]), rows[-1]["errors"] or "", flush=True)
         if args.fuseki_robots:
             from bimloc.query.fuseki import Fuseki, missing_tools
@@ -511,6 +537,7 @@ def main() -> None:
                             fu.proc.pid if fu.proc else None,
                         )
                     )
+                    counted(rows[-1], RemoteStore(fu.url, timeout_s=600))
                 print(row(rows[-1]), rows[-1]["errors"] or "", flush=True)
         print()
         print(HEADER)
