@@ -133,9 +133,9 @@ def localize_bag(
         from bimloc.localizer.ros.outbag import write_run_bag
 
         write_run_bag(
-            out_bag, bag_format, bag, result, map_features, kfs,
+            out_bag, bag_format, replayer, result, map_features, kfs,
             covariances=result.covariances,
-            offset_flag=cfg.noise.offset_flag, scan_topic=scan_topic, odom_topic=odom_topic,
+            offset_flag=cfg.noise.offset_flag,
         )  # fmt: skip
     return LocalizeRun(rid, result, writer.count, found)
 

@@ -66,12 +66,14 @@ def _t(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def _localize(example_run, tmp_path: Path, bag: Path):
+def _localize(example_run, tmp_path: Path, bag: Path, *extra: str):
     store_dir, _, pose = example_run
     store = tmp_path / "store"
     if not store.exists():
         shutil.copytree(store_dir, store)
-    return run("localize", str(bag), "--store", str(store), "--storey", "Level 0", "--initial-pose", *pose)
+    return run(
+        "localize", str(bag), "--store", str(store), "--storey", "Level 0", "--initial-pose", *pose, *extra
+    )
 
 
 def _handled(p) -> None:
@@ -196,9 +198,11 @@ def test_sparql_injection_through_cli_values_is_inert(example_run, tmp_path):
 
 
 def test_a_bag_with_two_scan_types_replays_with_a_warning(example_run, tmp_path):
+    """Said once, also when the run is written out as a bag (which reuses the replay's reading)."""
     bag = _rewrite(example_run[1], tmp_path / "two-types.bag", lambda i, m: m, extra_scan_type=True)
-    p = _localize(example_run, tmp_path, bag)
+    p = _localize(example_run, tmp_path, bag, "--out-bag", str(tmp_path / "run.mcap"))
     assert p.returncode == 0, p.stderr[-2000:]
+    assert (tmp_path / "run.mcap").stat().st_size > 0
     warned = [line for line in p.stderr.splitlines() if "publishers" in line]
     assert len(warned) == 1, p.stderr
     assert warned[0].startswith(f"bimloc: warning: {bag}: topic /scan has 2 publishers")

@@ -43,14 +43,15 @@ def replayed(tmp_path_factory):
         result = replay(
             b, _near(ring_corridor()), run.scan_truth[0], 1.2, LocalizerConfig(query_radius=15.0), kfs.append
         )
-    return d, bag, result, kfs
+    return d, b, result, kfs
 
 
 @pytest.mark.parametrize("fmt", ["mcap", "ros2-sqlite3", "ros1"])
 def test_out_bag_holds_the_run(replayed, fmt):
-    d, bag, result, kfs = replayed
+    d, replayed_bag, result, kfs = replayed
+    bag = replayed_bag.path
     out = write_run_bag(
-        d / ("out.bag" if fmt == "ros1" else f"out-{fmt}"), fmt, bag, result, ring_corridor(), kfs,
+        d / ("out.bag" if fmt == "ros1" else f"out-{fmt}"), fmt, replayed_bag, result, ring_corridor(), kfs,
         covariances=result.covariances,
     )  # fmt: skip
     got = read_outputs(out)

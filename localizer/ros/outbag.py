@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from bimloc.core.bag import BagReplay
+from bimloc.core.bag import ODOM_TYPE, SCAN_TYPE, TF_TYPE, BagReplay
 from bimloc.core.errors import BimlocError
 from bimloc.core.rosbag import FORMATS, Messages, ns, typestore, write_bag
 from bimloc.localizer.horizon import Keyframe
@@ -23,22 +23,20 @@ from bimloc.localizer.replay import ReplayResult
 from bimloc.localizer.ros.outputs import LATCHED, TOPICS, Frames, RosOutputs
 from bimloc.query.features import MapFeature
 
-_TF = "tf2_msgs/msg/TFMessage"
 
-
-def _input_messages(bag: Path, topics: list[str], m: Messages) -> tuple[list, dict[str, str], str]:
-    """(stream, ns, message) of the input topics in the output's typestore, their types, and
-    the odometry frame named by the first odometry message."""
+def _input_messages(bag: Path, topics: dict[str, str], m: Messages) -> tuple[list, dict[str, str], str]:
+    """(stream, ns, message) of the input ``topics`` (topic -> the one type the run read there;
+    a publisher of another type on the same topic is left out, as the replay left it out) in the
+    output's typestore, their types, and the odometry frame named by the first odometry message."""
     from rosbags.highlevel import AnyReader
 
-    items, types, odom_frame = [], {}, "odom"
+    items, odom_frame = [], "odom"
     with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic in topics]
-        for c in conns:
-            types[c.topic] = c.msgtype
+        conns = [c for c in reader.connections if topics.get(c.topic) == c.msgtype]
+        types = {c.topic: c.msgtype for c in conns}
         for conn, t, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
-            if conn.msgtype == "nav_msgs/msg/Odometry" and odom_frame == "odom" and msg.header.frame_id:
+            if conn.msgtype == ODOM_TYPE and odom_frame == "odom" and msg.header.frame_id:
                 odom_frame = msg.header.frame_id.lstrip("/")
             items.append((f"in:{conn.topic}", t, m.convert(msg, conn.msgtype)))
     return items, types, odom_frame
@@ -47,31 +45,32 @@ def _input_messages(bag: Path, topics: list[str], m: Messages) -> tuple[list, di
 def write_run_bag(
     out: str | Path,
     fmt: str,
-    bag: str | Path,
+    bag: BagReplay,
     result: ReplayResult,
     features: list[MapFeature],
     keyframes: list[Keyframe],
     *,
     covariances: np.ndarray | None = None,
     offset_flag: float = 0.05,
-    scan_topic: str = "/scan",
-    odom_topic: str = "/odom",
     map_frame: str = "map",
     overwrite: bool = True,
 ) -> Path:
     """Write the run of ``bag`` (its ``result``; ``keyframes`` as they left the horizon;
     ``covariances`` (n, 3, 3) per pose, storey frame, or None where the localizer gives none)
-    as a ``fmt`` bag (``mcap``, ``ros2-sqlite3`` or ``ros1``) at ``out``."""
+    as a ``fmt`` bag (``mcap``, ``ros2-sqlite3`` or ``ros1``) at ``out``.
+
+    ``bag`` is the replay the run came from (open or closed): its odometry track and base frame
+    are reused rather than read again, so the input's warnings are said once and a mount given
+    by hand (no /tf_static in the input) is not asked of the bag a second time. Its file is
+    read once more, raw, for the messages copied across."""
     if fmt not in FORMATS:
         raise BimlocError(f"unknown bag format {fmt!r} (use one of {', '.join(FORMATS)})")
-    bag = Path(bag)
     ts = typestore(fmt)
     m = Messages(ts, fmt == "ros1")
-    copied = [scan_topic, odom_topic, "/tf", "/tf_static"]
-    items, types, odom_frame = _input_messages(bag, copied, m)
-    with BagReplay(bag, scan_topic, odom_topic) as replay:
-        frames = Frames(map_frame, odom_frame, replay.base_frame.lstrip("/"))
-        odom = np.array([replay.odom_at(t) for t in result.times])
+    copied = {bag.scan_topic: SCAN_TYPE, bag.odom_topic: ODOM_TYPE, "/tf": TF_TYPE, "/tf_static": TF_TYPE}
+    items, types, odom_frame = _input_messages(bag.path, copied, m)
+    frames = Frames(map_frame, odom_frame, bag.base_frame.lstrip("/"))
+    odom = np.array([bag.odom_at(t) for t in result.times])
     ros = RosOutputs(m, features, frames, offset_flag)
     ours: list[tuple[str, int, Any]] = []
     if len(result.times):
