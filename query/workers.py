@@ -5,7 +5,8 @@ Each worker is a process of its own, started from a fork server that has the hea
 imported (a replacement is ready in milliseconds), and before it reads anything it:
 
 - caps its address space (``RLIMIT_AS``, ``memory_mb``): an allocation past it fails inside
-  the worker, which dies or answers 503;
+  the worker, which answers 503 or aborts (the engine's allocator gives up with SIGABRT), and
+  the abort is answered 503 too: a resource limit stopped the query, as its time limit does;
 - installs the network block (:func:`bimloc.query.sandbox.block_network`) unless the endpoint
   allows ``SERVICE``; a worker that cannot install it never becomes ready, and the pool
   refuses to start;
@@ -53,7 +54,8 @@ class PoolConfig:
 
 
 class WorkerError(BimlocError):
-    """A job got no answer: ``status`` is the HTTP status to give (503 timeout/busy, 500 crash)."""
+    """A job got no answer: ``status`` is the HTTP status to give (503 timeout, busy or memory
+    limit; 500 any other crash)."""
 
     def __init__(self, status: int, message: str) -> None:
         self.status = status
@@ -79,6 +81,7 @@ class _Worker:
     def __init__(self, ctx: Any, location: str, cfg: PoolConfig, generation: int) -> None:
         from bimloc.query.worker_jobs import serve_jobs
 
+        self.memory_mb = cfg.memory_mb
         self.conn, child = ctx.Pipe(duplex=True)
         args = (child, location, asdict(cfg), generation)
         self.proc = ctx.Process(target=serve_jobs, args=args, daemon=True)
@@ -105,13 +108,24 @@ class _Worker:
             return decode(self.conn.recv_bytes())
         except (EOFError, OSError, ValueError):
             self.proc.join(timeout=2)
-            code = self.proc.exitcode
-            how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit {code}"
-            raise WorkerError(
-                500,
-                f"the query worker died running this query ({how}: a crash in the engine or the worker "
-                "memory limit); it was replaced",
-            ) from None
+            raise self._death() from None
+
+    def _death(self) -> WorkerError:
+        """Why the worker died mid-job. Under an address-space cap, SIGABRT is the allocator giving
+        up (Rust's and C++'s out-of-memory path both abort), so it is the memory limit (503), not
+        an engine fault; any other death (SIGSEGV from a parser's stack overflow) is a crash (500)."""
+        code = self.proc.exitcode
+        how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit {code}"
+        if self.memory_mb and code == -signal.SIGABRT:
+            return WorkerError(
+                503,
+                f"query outgrew the worker memory limit of {self.memory_mb} MB ({how}) and was stopped; "
+                "the worker was replaced",
+            )
+        return WorkerError(
+            500,
+            f"the query worker died running this query ({how}: a crash in the engine); it was replaced",
+        )
 
     def signal_kill(self) -> None:
         """SIGKILL now (the CPU it used is free at once); does not wait."""
@@ -168,7 +182,7 @@ class QueryPool:
 
     async def run(self, job: dict[str, Any], timeout_s: float) -> tuple[dict[str, Any], bytes]:
         """Run ``job`` on an idle worker; at ``timeout_s`` (waiting included) the worker is killed
-        and :class:`WorkerError` (503) raised; a worker that dies raises it with 500."""
+        and :class:`WorkerError` (503) raised; a worker that dies raises it (:meth:`_Worker._death`)."""
         idle = self._bind_loop()
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s

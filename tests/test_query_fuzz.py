@@ -178,8 +178,8 @@ def test_no_generated_text_reaches_the_canary(target: tuple[Live, Canary]) -> No
                     live.sparql, content=text, headers={"Content-Type": "application/sparql-query"}
                 )
         assert c.hits == [], f"the canary was reached by: {text!r}"
-        contained = r.status_code == 500 and "worker memory limit); it was replaced" in r.text
-        assert r.status_code < 500 or r.status_code == 503 or contained, (r.status_code, r.text, text)
+        contained = r.status_code == 503 and "memory limit" in r.text
+        assert r.status_code < 500 or r.status_code == 503, (r.status_code, r.text, text)
         if contained:  # a generated cross product outgrew its worker: the server must stay up
             assert httpx.get(live.sparql, params={"query": "ASK {}"}, timeout=30).status_code == 200
 

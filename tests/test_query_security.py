@@ -107,10 +107,10 @@ def test_runaway_queries_leave_the_cpu_idle_within_two_seconds(live: Live) -> No
         futs = [pool.submit(httpx.get, live.sparql, params={"query": RUNAWAY}, timeout=60) for _ in range(2)]
         answers = [f.result() for f in futs]
     answered = time.monotonic()
-    # each runaway is stopped by a limit: the time limit (503), or on a fast machine the worker's
-    # memory cap first (500, the worker replaced); either way nothing may keep running after it
+    # each runaway is stopped by a limit (503): the time limit, or on a fast machine the worker's
+    # memory cap first (the worker replaced); either way nothing may keep running after it
     for r in answers:
-        assert r.status_code == 503 or (r.status_code == 500 and "worker died" in r.text), r.text
+        assert r.status_code == 503, r.text
     time.sleep(max(answered + 2.0 - time.monotonic(), 0))
     c0 = cpu_seconds(live.proc.pid)
     time.sleep(1.0)

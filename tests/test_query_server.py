@@ -427,12 +427,13 @@ def test_cli_commands_through_a_running_server(sample) -> None:
 
 def test_a_query_past_the_memory_cap_costs_its_worker_only(tmp_path: Path) -> None:
     """An ORDER BY over a 16M-row join grows past a 900 MB address-space cap: the worker's
-    allocation fails and it dies (SIGABRT), the client gets 500, the next query is answered."""
+    allocation fails and it dies (SIGABRT), the client gets 503 naming the limit, the next query
+    is answered."""
     from security_util import RUNAWAY, make_store
 
     store = EmbeddedStore(make_store(tmp_path / "store"))
     with running(store, ServerConfig(timeout_s=120, worker_memory_mb=900, workers=1)) as (url, ep):
         r = httpx.get(f"{url}/sparql", params={"query": RUNAWAY}, timeout=180)
-        assert r.status_code == 500 and "memory limit" in r.text, r.text
+        assert r.status_code == 503 and "memory limit of 900 MB" in r.text, r.text
         assert httpx.get(f"{url}/sparql", params={"query": "ASK {}"}, timeout=30).status_code == 200
         assert ep.pool.replaced == 1
