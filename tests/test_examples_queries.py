@@ -3,6 +3,7 @@ against the ingested example building (answers that follow from examples/README.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pyoxigraph as ox
@@ -99,7 +100,7 @@ def test_door_widths(sample, building) -> None:
 
 def test_property_sets_of_an_element(sample) -> None:
     rows = run(sample, "07-property-sets-of-an-element", {"globalId": ox.Literal("0wall10SouthXXXXXXXXXX")})
-    assert [(r["pset"], r["property"], r["value"]) for r in rows] == [
+    assert sorted((r["pset"], r["property"], r["value"]) for r in rows) == [
         ("Pset_WallCommon", "FireRating", "EI60"),
         ("Pset_WallCommon", "IsExternal", "true"),
     ]
@@ -156,3 +157,35 @@ def test_models_in_store(sample, building) -> None:
         ("sample-run", "true"),
     }
     assert {r["thing"].rsplit("/", 1)[1] for r in run(building, "13-models-in-store")} >= {"building"}
+
+
+def _rows(values: list[dict[str, str]]) -> list[tuple[tuple[str, str], ...]]:
+    return sorted(tuple(sorted(r.items())) for r in values)
+
+
+def test_every_query_answers_alike_on_serve_and_embedded(example_store_dir, tmp_path) -> None:
+    """What a BIM engineer types into ``bimloc serve``'s SPARQL box gives what ``bimloc query``
+    gives on the same store: every example query, unbound as on the endpoint (the GeoSPARQL
+    functions and the worker's guard included), on the example building with the sample graph
+    (a run, a switch) loaded beside it so that no query answers empty."""
+    import httpx
+    from hardening_util import served
+
+    store = Path(shutil.copytree(example_store_dir, tmp_path / "store"))
+    embedded = open_store(store)
+    embedded.load(SAMPLE.read_bytes(), ox.RdfFormat.TRIG)
+    switch(embedded, "disable", Selection(ifc_class="IfcColumn"), agent="erin")
+    want = {q.name: _rows(run(embedded, q.stem)) for q in sorted(QUERIES.glob("*.rq"))}
+    embedded.close()
+    assert all(want.values()), [name for name, rows in want.items() if not rows]
+    with served(store, "t0ken") as url:
+        for q in sorted(QUERIES.glob("*.rq")):
+            r = httpx.post(
+                url,
+                data={"query": q.read_text()},
+                headers={"Accept": "application/sparql-results+json"},
+                timeout=60,
+            )
+            assert r.status_code == 200, (q.name, r.status_code, r.text)
+            got = [{k: v["value"] for k, v in b.items()} for b in r.json()["results"]["bindings"]]
+            assert _rows(got) == want[q.name], q.name
