@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from bimloc.core import se2
-from bimloc.mapping import degeneracy
+from bimloc.mapping import degeneracy, loops
 from bimloc.mapping.config import MatchConfig, SlamConfig
 from bimloc.mapping.scanmatch import Match, Reference, correlative, icp, match, voxel_filter
 from bimloc.mapping.scans import ScanSequence
@@ -220,20 +220,25 @@ class Mapper:
         j = int(np.argmin(d))
         self.result.loop_attempts += 1
         w = cfg.loop_window
-        ref_pts = self.cloud(range(max(0, j - w), min(k - cfg.loop_gap, j + w + 1)), self.poses[j])
-        if len(ref_pts) < 30:
+        seen = self._seen(range(max(0, j - w), min(k - cfg.loop_gap, j + w + 1)), j)
+        if len(seen.points) < 30:
             return False
-        ref = Reference.build(ref_pts, voxel=cfg.voxel)
+        ref = seen.reference()
         init = se2.between(self.poses[j], self.poses[k])
-        src = self.cloud(range(max(0, k - 2), k + 1), self.poses[k])
+        near = range(max(0, k - 2), k + 1)
+        src = self.cloud(near, self.poses[k])
         lin = min(max(cfg.loop_search[0], radius - cfg.loop_radius + cfg.loop_search[0]), cfg.loop_max_search)
         m = match(src, ref, init, self.mcfg, lin, cfg.loop_search[1])
-        eig = np.linalg.eigvalsh(m.information) if np.isfinite(m.information).all() else np.zeros(3)
-        if (
-            m.inlier_ratio < cfg.loop_min_inlier_ratio
-            or m.rmse > cfg.loop_max_rmse
-            or eig.min() <= cfg.loop_min_information
-        ):
+        if not self._loop_fit(m):
+            return False
+        # a face is evidence only to a sensor on the side it was seen from: the match again,
+        # against the faces the revisit's sensors could see (the far face of a wall is not the
+        # near face's extension)
+        ref = seen.reference(loops.facing(seen, se2.from_frame(m.pose, self._sensors(near, k))))
+        if len(ref.points) < 30:
+            return False
+        m = icp(src, ref, m.pose, self.mcfg)
+        if not self._loop_fit(m):
             return False
         # along a direction few points pin (a corridor's axis) the match slides to whatever
         # lines up, and two such matches agree with each other: that direction stays the graph's
@@ -258,6 +263,23 @@ class Mapper:
         self.pending = [c for c in self.pending if (c[0], c[1]) not in self.result.loops]
         self.last_loop = k
         return True
+
+    def _loop_fit(self, m: Match) -> bool:
+        cfg = self.cfg
+        eig = np.linalg.eigvalsh(m.information) if np.isfinite(m.information).all() else np.zeros(3)
+        return bool(
+            m.inlier_ratio >= cfg.loop_min_inlier_ratio
+            and m.rmse <= cfg.loop_max_rmse
+            and eig.min() > cfg.loop_min_information
+        )
+
+    def _sensors(self, ks: range, frame: int) -> np.ndarray:
+        return loops.sensors(self.poses[list(ks)], self.poses[frame], self.seq.laser)
+
+    def _seen(self, ks: range, frame: int) -> loops.SeenCloud:
+        """Keyframes ``ks`` in keyframe ``frame``'s frame, with the side each face was seen from."""
+        scans = [self.cloud(range(i, i + 1), self.poses[frame]) for i in ks]
+        return loops.seen_cloud(scans, self._sensors(ks, frame), self.cfg.voxel)
 
     def _agree(self, a: tuple, b: tuple) -> bool:
         """Loops a (j1 -> k1) and b (j2 -> k2) close the cycle j1 k1 k2 j2 with the local
