@@ -1,5 +1,6 @@
 """The one ``bimloc`` command. Each layer contributes its subcommands from its own ``cli`` module;
-this file only assembles them and turns :class:`BimlocError` into a one-line message."""
+this file only assembles them and turns :class:`BimlocError`, and the file system's refusals
+(:class:`OSError`: an output path that cannot be written, a full disk), into a one-line message."""
 
 from __future__ import annotations
 
@@ -88,6 +89,10 @@ def main() -> None:
     except BimlocError as exc:
         typer.echo(f"bimloc: error: {exc}", err=True)
         sys.exit(exc.exit_code)
+    except OSError as exc:  # the machine's answer about a path the user named, not a bug
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        typer.echo(f"bimloc: error: {where}{exc.strerror or exc}", err=True)
+        sys.exit(BimlocError.exit_code)
     except KeyboardInterrupt:
         typer.echo("bimloc: interrupted", err=True)
         sys.exit(130)

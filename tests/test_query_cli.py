@@ -205,3 +205,29 @@ def test_reading_a_missing_store_is_an_error_not_an_empty_store(tmp_path: Path) 
     r = runner.invoke(app, ["query", "--store", str(tmp_path / "typo"), "-e", "ASK {}"])
     assert isinstance(r.exception, BimlocError) and "no store here" in str(r.exception)
     assert not (tmp_path / "typo").exists()
+
+
+def test_an_output_path_that_cannot_be_written_is_one_line(store: Path, tmp_path: Path) -> None:
+    """The file system's refusal is the user's to fix: one line naming the path, no traceback."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    out = blocker / "geojson"  # a folder under a file
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bimloc",
+            "export",
+            "--store",
+            str(store),
+            "--format",
+            "geojson",
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    errors = [line for line in p.stderr.splitlines() if line.startswith("bimloc: error:")]
+    assert errors == [f"bimloc: error: {out}: Not a directory"], p.stderr
