@@ -290,7 +290,7 @@ def serve_cmd(
     host: Annotated[
         str | None, typer.Option("--host", help="bind address (default 127.0.0.1, loopback only)")
     ] = None,
-    port: Annotated[int | None, typer.Option("--port", help="port (default 7878)")] = None,
+    port: Annotated[int | None, typer.Option("--port", min=0, max=65535, help="port (default 7878)")] = None,
     update_token: Annotated[
         str | None,
         typer.Option(

@@ -13,6 +13,7 @@ no index was touched.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Hashable
 
 import pyoxigraph as ox
@@ -131,6 +132,8 @@ def near(
     (x, y) in the storey frame, ordered by IRI."""
     if not radius >= 0:
         raise BimlocError(f"radius must be a non-negative number of metres, got {radius!r}")
+    if not math.isfinite(x) or not math.isfinite(y):
+        raise BimlocError(f"the position must be finite metres in the storey frame, got x={x!r} y={y!r}")
     remote = version(store) is None
     # remote: reuse the last index and check its marker in the same round trip (below)
     marker = (last_marker(store, MapIndex) if remote else None) or _marker(store)

@@ -231,3 +231,8 @@ def test_an_output_path_that_cannot_be_written_is_one_line(store: Path, tmp_path
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     errors = [line for line in p.stderr.splitlines() if line.startswith("bimloc: error:")]
     assert errors == [f"bimloc: error: {out}: Not a directory"], p.stderr
+
+
+def test_a_position_that_is_not_a_number_is_refused(store: Path) -> None:
+    r = runner.invoke(app, ["near", "--store", str(store), "--storey", "Level 0", "--pose", "nan", "1", "0"])
+    assert isinstance(r.exception, BimlocError) and "finite" in str(r.exception), r.exception
