@@ -204,9 +204,9 @@ def used_path(output: Path) -> Path:
 
 
 def write_used(cfg: Any, path: Path) -> Path:
-    """Write the settings a run used as TOML (readable back with ``--config``)."""
+    """Write the settings a run used as TOML (readable back with ``--config``), never half a file."""
     import tomli_w
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(tomli_w.dumps(to_dict(cfg)), encoding="utf-8")
-    return path
+    from bimloc.core.files import write_atomic
+
+    return write_atomic(path, tomli_w.dumps(to_dict(cfg)).encode("utf-8"))

@@ -10,15 +10,16 @@ from bimloc.core.errors import BimlocError
 
 
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
-    """Write ``data`` beside ``path`` and rename it into place (a rename within one folder is
-    atomic), creating the folder if needed: a crash leaves the old file or the new one."""
+    """Write ``data`` (text as UTF-8) beside ``path`` and rename it into place (a rename within
+    one folder is atomic), creating the folder if needed: a crash leaves the old file or the new
+    one."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(f".{p.name}.partial")
     if isinstance(data, bytes):
         tmp.write_bytes(data)
     else:
-        tmp.write_text(data)
+        tmp.write_text(data, encoding="utf-8")
     tmp.replace(p)
     return p
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bimloc.core.files import write_atomic
 from bimloc.core.progress import Progress
 from bimloc.mapping.config import MappingConfig
 from bimloc.mapping.pipeline import MapComparison
@@ -97,7 +98,7 @@ def compare_recording(
         if apply and proposed:
             act, done = writeback.apply_disable(gs, mc.comparison, agent)
             rep["applied"] = {"toggle": act, "features": list(done)}
-    report_path.write_text(json.dumps(rep, indent=2))
+    write_atomic(report_path, json.dumps(rep, indent=2))
     write_used(cfg, used_path(report_path))
     if plot_path:
         from bimloc.mapping.plot import plot

@@ -18,6 +18,7 @@ import typer
 
 from bimloc import ontology
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import write_atomic
 from bimloc.core.progress import Progress, bars
 from bimloc.query.georef import MapTransform, epsg_code, map_transform
 from bimloc.query.open import opened
@@ -354,11 +355,10 @@ def _write_geojson(collections: dict[str, dict], out: Path | None) -> None:
         if out is None:
             typer.echo(text)
         else:
-            out.write_text(text)
+            write_atomic(out, text)
         return
-    out.mkdir(parents=True, exist_ok=True)
     for label, fc in collections.items():
-        (out / f"{ontology.slug(label)}.geojson").write_text(json.dumps(fc, indent=1, ensure_ascii=False))
+        write_atomic(out / f"{ontology.slug(label)}.geojson", json.dumps(fc, indent=1, ensure_ascii=False))
     typer.echo(f"{out}: {len(collections)} storeys ({', '.join(sorted(collections))})", err=True)
 
 
@@ -401,4 +401,4 @@ def register(app: typer.Typer) -> None:
         elif output is None:
             typer.echo(result.decode())
         else:
-            output.write_bytes(result)
+            write_atomic(output, result)

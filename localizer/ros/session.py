@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import write_atomic
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.ros.live import LiveConfig, LiveNode
 
@@ -101,5 +102,5 @@ def run_live(
         write_tum(trajectory, np.array(node.times), np.array(node.poses))
         write_covariances(covariance_path(trajectory), np.array(node.times), np.array(node.covariances))
     if stats:
-        stats.write_text(json.dumps(node.stats.summary(), indent=1))
+        write_atomic(stats, json.dumps(node.stats.summary(), indent=1))
     return LiveRun(rid, summary, writer.count)
