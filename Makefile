@@ -24,6 +24,7 @@ endef
 .PHONY: demo test install lint bench clean
 
 $(STAMP): pyproject.toml requirements.lock
+	@command -v $(PY) >/dev/null || { echo "make: error: no Python 3.11 ($(PY)); pass PY=/path/to/python3.10..3.13" >&2; exit 2; }
 	$(call install_venv,$(PY),$(VENV))
 
 .venv-%/.installed: pyproject.toml requirements.lock
