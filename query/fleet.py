@@ -26,6 +26,7 @@ from starlette.responses import JSONResponse, Response, StreamingResponse
 from starlette.routing import BaseRoute, Route
 
 from bimloc.query import batch
+from bimloc.query.writes import BULK
 
 if TYPE_CHECKING:
     from bimloc.query.server import Endpoint
@@ -108,7 +109,7 @@ def fleet_routes(ep: Endpoint) -> list[BaseRoute]:
         def described(done: bool) -> dict[str, Any] | None:
             return {"kind": "batch", "batch": batch_id, "graphs": graphs} if done and graphs else None
 
-        done = await ep.run_write(lambda: ep.store.add_quads(quads, batch_id), described)
+        done = await ep.run_write(lambda: ep.store.add_quads(quads, batch_id), described, BULK)
         return JSONResponse(
             {"batch": batch_id, "applied": done, "quads": len(quads), "generation": ep.generation()}
         )

@@ -50,6 +50,7 @@ from bimloc.query.index import map_index
 from bimloc.query.store import GraphStore
 from bimloc.query.webapp import web_routes
 from bimloc.query.workers import PoolConfig, QueryPool, WorkerError
+from bimloc.query.writes import URGENT, WriteQueue
 
 SOLUTION_TYPES = {
     "application/sparql-results+json": "json",
@@ -160,12 +161,14 @@ class Endpoint:
         self.busy = 0  # local jobs submitted and not finished (running or queued)
         self.overdue: set[int] = set()  # local jobs whose client already got its 503, still running
         self.busy_lock = threading.Lock()
-        self.write_lock = threading.Lock()
+        self.write_lock = threading.Lock()  # the writer thread's, and for tests holding writes back
+        self.writes = WriteQueue()
         self.changes = ChangeLog()
         self.feed = FeedConfig(cfg.feed_clients, cfg.feed_heartbeat_s, cfg.feed_max_s)
         self.network_blocked = False  # this process's own block (set once seen; it cannot be lifted)
 
     def close(self) -> None:
+        self.writes.close()
         self.pool.close()
         self.local.shutdown(wait=False, cancel_futures=True)
 
@@ -243,9 +246,13 @@ class Endpoint:
         raise failure
 
     async def run_write(
-        self, fn: Callable[[], Any], change: Callable[[Any], dict[str, Any] | None] | None = None
+        self,
+        fn: Callable[[], Any],
+        change: Callable[[Any], dict[str, Any] | None] | None = None,
+        priority: int = URGENT,
     ) -> Any:
-        """Run the write ``fn`` alone (one writer at a time); ``change(result)`` describes it for
+        """Run the write ``fn`` alone (one writer at a time, :mod:`bimloc.query.writes`: an
+        ``URGENT`` write before any ``BULK`` one queued); ``change(result)`` describes it for
         the change feed (``{"kind": ..., ...}``, or None: nothing robots care about), published
         after the commit and before the next write, so the feed's order is the commit order."""
 
@@ -257,7 +264,7 @@ class Endpoint:
                     self.changes.publish(self.generation(), **event)
                 return out
 
-        return await asyncio.get_running_loop().run_in_executor(None, locked)
+        return await asyncio.wrap_future(self.writes.submit(locked, priority))
 
     # -- request checks ---------------------------------------------------------------------
     def has_token(self, request: Request) -> bool:
