@@ -198,6 +198,9 @@ def robot(
                 out.errors.append(f"{type(exc).__name__}: {str(exc)[:120]}")
         seq += 1
         nxt += 1.0
+    # the feed is followed a little longer than the drive: the last switch (2 s before the
+    # end) is then counted for every robot, however late its own last step ran
+    time.sleep(max(0.0, t0 + seconds + 3.0 - time.monotonic()))
     if follower is not None:
         follower.stop(0.2)
     with lock:
