@@ -128,6 +128,7 @@ class RobotStats:
     retried: int = 0
     cpu_s: float = 0.0
     feed_errors: int = 0  # feed connections lost (or polls failed) and tried again
+    seen_count: dict[int, int] = field(default_factory=dict)  # robot -> switches it saw
 
 
 def robot(
@@ -135,7 +136,7 @@ def robot(
     url: str,
     backend: str,
     storey: str,
-    t0: float,
+    start: Any,
     seconds: float,
     shared: Any,
     out: RobotStats,
@@ -151,7 +152,7 @@ def robot(
     def on_change(change: dict) -> None:
         if change.get("kind") == "toggle":
             with lock:
-                got = (time.monotonic(), time.time(), change.get("time"))
+                got = (time.monotonic(), time.time(), change.get("time"), k)
                 out.seen.setdefault(change["activity"], []).append(got)
 
     time.sleep(0.05 * k)  # a fleet switched on over a few seconds, not at one instant
@@ -164,6 +165,17 @@ def robot(
                 out.errors.append(f"map read, attempt {attempt + 1}: {type(exc).__name__}")
             time.sleep(1.0)
     else:
+        local = follower = None
+    # the clock starts once every robot holds its map and follows the feed (a robot joining
+    # after a switch reads a map that already has it, and would count it as missed)
+    ready, clock, go = start
+    if follower is not None:
+        follower.connected.wait(120)
+    with ready.get_lock():
+        ready.value += 1
+    go.wait(600)
+    t0 = clock.value
+    if local is None:
         return
     rng = random.Random(k)
     offset = rng.uniform(0, float(t[-1]))
@@ -206,10 +218,11 @@ def robot(
     with lock:
         out.sent[graph] = sent
         out.feed_errors += follower.errors if follower is not None else 0
+        out.seen_count[k] = sum(1 for ts in out.seen.values() for g in ts if g[3] == k)
 
 
 def robot_process(
-    ids: list[int], url: str, backend: str, storey: str, t0: float, seconds: float, poses: Any, q: Any
+    ids: list[int], url: str, backend: str, storey: str, start: Any, seconds: float, poses: Any, q: Any
 ) -> None:
     from bimloc.query.remote import RemoteStore
 
@@ -220,7 +233,7 @@ def robot_process(
     threads = [
         threading.Thread(
             target=robot,
-            args=(k, url, backend, storey, t0, seconds, (store, client, poses), out, lock),
+            args=(k, url, backend, storey, start, seconds, (store, client, poses), out, lock),
             daemon=True,
         )
         for k in ids
@@ -324,6 +337,35 @@ def check_stored(store: Any, sent: dict[str, list[str]]) -> tuple[int, int, int]
     return total, lost, dup
 
 
+def big_batches(store: Any, feats: list, sizes: tuple[int, ...] = (3_000, 9_000), repeat: int = 3) -> str:
+    """Fuseki after the fleet run: the time of one atomic idempotent batch of each size (quads;
+    a replay of a long drive writes thousands at once), and of its retry (found, skipped)."""
+    out = []
+    graph = ontology.run_graph("fleet-big")
+    for size in sizes:
+        took, again = [], []
+        for k in range(repeat):
+            quads: list = []
+            seq = 0
+            while len(quads) < size:
+                more, _ = association_quads(
+                    f"{ontology.BASE}run/fleet-big", graph, seq, feats[seq % 700 :][:5], 0.0, 0.0
+                )
+                quads += more
+                seq += 1
+            bid = f"fleet-big-{size}-{k}-{os.getpid()}"
+            s = time.perf_counter()
+            store.add_quads(quads[:size], bid)
+            took.append(time.perf_counter() - s)
+            s = time.perf_counter()
+            assert not store.add_quads(quads[:size], bid)
+            again.append(time.perf_counter() - s)
+        out.append(
+            f"{size} quads: {1e3 * statistics.median(took):.0f} ms (retry {1e3 * statistics.median(again):.0f} ms)"
+        )
+    return "Fuseki, one batch (median of 3, idle): " + "; ".join(out)
+
+
 def counted(r: dict, store: Any) -> None:
     """Fill in the run's sent / lost / duplicated associations, as ``store`` holds them."""
     r["sent"], r["lost"], r["dup"] = check_stored(store, r.pop("sent_iris"))
@@ -346,14 +388,20 @@ def fleet(
 ) -> dict:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    t0 = time.monotonic() + 10.0 + 0.15 * n  # the clients start, read the map, connect their feeds
+    start = (ctx.Value("i", 0), ctx.Value("d", 0.0), ctx.Event())  # robots ready, t0, go
     groups = [list(range(i, n, processes)) for i in range(min(processes, n))]
     procs = [
-        ctx.Process(target=robot_process, args=(g, url, backend, storey, t0, seconds, poses, q))
+        ctx.Process(target=robot_process, args=(g, url, backend, storey, start, seconds, poses, q))
         for g in groups
     ]
     for p in procs:
         p.start()
+    deadline = time.monotonic() + 120.0 + 1.0 * n
+    while start[0].value < n and time.monotonic() < deadline:
+        time.sleep(0.1)
+    t0 = time.monotonic() + 1.0
+    start[1].value = t0
+    start[2].set()
     sent_toggles: dict[str, float] = {}
     noops: list[str] = []
     queries: list = []
@@ -418,6 +466,7 @@ def fleet(
         "bim_ms": statistics.median([q[0] for q in queries]) if queries else float("nan"),
         "bim_bad": sum(1 for q in queries if q[1] != 200),
         "errors": errors[:3],
+        "short": {k: c for r in results for k, c in r.seen_count.items() if c < len(sent_toggles)},
     }
 
 
@@ -517,7 +566,7 @@ def main() -> None:
             done = EmbeddedStore(store, read_only=True)
             counted(rows[-1], done)
             del done
-            print(row(rows[-1]), rows[-1]["errors"] or "", flush=True)
+            print(row(rows[-1]), rows[-1]["errors"] or "", rows[-1]["short"] or "", flush=True)
         if args.fuseki_robots:
             from bimloc.query.fuseki import Fuseki, missing_tools
             from bimloc.query.remote import RemoteStore
@@ -541,7 +590,9 @@ def main() -> None:
                         )
                     )
                     counted(rows[-1], RemoteStore(fu.url, timeout_s=600))
-                print(row(rows[-1]), rows[-1]["errors"] or "", flush=True)
+                    big = big_batches(RemoteStore(fu.url, timeout_s=600), feats)
+                print(row(rows[-1]), rows[-1]["errors"] or "", rows[-1]["short"] or "", flush=True)
+                print(big, flush=True)
         print()
         print(HEADER)
         for r in rows:

@@ -152,7 +152,7 @@ class Follower:
                     with client.stream("GET", self.feed_url, headers=headers) as r:
                         r.raise_for_status()
                         self._events(r)
-                except (httpx.HTTPError, ValueError):
+                except Exception:  # a lost feed, or a reload that failed: count, connect again
                     self.errors += 1
                 self._stop.wait(0.5)
 
