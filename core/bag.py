@@ -57,10 +57,12 @@ class Sensor:
 
 @dataclass(frozen=True, slots=True)
 class Scan:
+    """One LaserScan as the localizer and SLAM read it, with the odometry at its stamp."""
+
     index: int
     stamp: float  # seconds
-    ranges: np.ndarray
-    angles: np.ndarray  # beam angles in the sensor frame
+    ranges: np.ndarray  # (B,) m as in the message: +inf / NaN / -inf kept (REP-117)
+    angles: np.ndarray  # (B,) rad, beam angles in the sensor frame
     odom: np.ndarray  # odometry pose (x, y, yaw) interpolated at ``stamp``
 
 

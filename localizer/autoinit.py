@@ -37,6 +37,10 @@ LOST = ("initial-pose", "no-associations")  # events that say the track is not t
 
 @dataclass(frozen=True)
 class Track:
+    """One candidate start followed by the localizer over the verification window: a wrong
+    place usually stops fitting, or gets lost, once the drive leaves the stretch that fooled
+    the search. Poses are (x, y in m, yaw in rad) of the base in the storey frame."""
+
     start: np.ndarray  # the candidate's pose of the first scan (storey frame)
     end: np.ndarray  # where the localizer had it at the end of the window
     fit: float  # mean fit per point of the scored scans at the tracked poses

@@ -39,6 +39,9 @@ from bimloc.query.occupancy import OCCUPIED, rasterise
 
 @dataclass(frozen=True)
 class GlobalResult:
+    """What the whole-storey search found, with its nearest rival kept beside it: a best
+    score that a far-away place nearly matches is a guess, and the caller refuses it."""
+
     pose: np.ndarray | None  # storey frame (x, y, yaw) of the first scan's base; None: refused
     reason: str  # why it was refused, or what was found
     score: float  # best mean likelihood per point (0..1)

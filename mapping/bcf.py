@@ -26,6 +26,8 @@ LABEL = "bimloc"
 
 @dataclass(frozen=True)
 class BcfSummary:
+    """What writing a BCF file did (counts of topics), so a re-run shows it updated, not added."""
+
     path: Path
     version: str
     created: int

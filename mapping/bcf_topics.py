@@ -40,6 +40,8 @@ def element_topic_guid(global_id: str) -> str:
 
 
 def cluster_topic_guid(storey: str, centroid: shapely.Point) -> str:
+    """A stable GUID for an unmodelled cluster (no GlobalId of its own): its storey and the
+    ``CLUSTER_CELL`` its centroid (storey frame, m) falls in, so a re-run updates its topic."""
     cx, cy = round(centroid.x / CLUSTER_CELL), round(centroid.y / CLUSTER_CELL)
     return str(uuid.uuid5(NAMESPACE, f"unmodelled/{storey}/{cx}/{cy}"))
 
@@ -61,6 +63,8 @@ class Camera:
 
 @dataclass(frozen=True)
 class Finding:
+    """One BCF topic to write: a displaced or absent element, or an unmodelled cluster."""
+
     guid: str
     kind: str  # displaced | absent | unmodelled
     title: str

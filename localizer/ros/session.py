@@ -25,6 +25,8 @@ from bimloc.localizer.ros.live import LiveConfig, LiveNode
 
 @dataclasses.dataclass(frozen=True)
 class LiveRun:
+    """What a live session leaves behind, for the CLI to report (the run graph holds the rest)."""
+
     run_id: str
     summary: dict  # LiveStats.summary() with the poses and associations written
     associations: int

@@ -96,6 +96,8 @@ def _double(v: float) -> ox.Literal:
 
 
 def area(a: object, unit: object = None) -> ox.Literal | None:
+    """The area of a surface in ``unit`` (a ``uom:`` IRI; default m²), geodesic on a geographic
+    CRS; unbound for an unknown unit or geometry."""
     g, per = parse_term(a), _unit(unit, AREA)
     if g is None or per is None:
         return None
@@ -113,6 +115,7 @@ def length(a: object, unit: object = None) -> ox.Literal | None:
 
 
 def centroid(a: object) -> ox.Literal | None:
+    """The centroid, in the geometry's own CRS and literal type."""
     g = parse_term(a)
     return None if g is None else to_term(g.geom.centroid, g.crs, g.datatype)
 
@@ -124,6 +127,7 @@ def geometry_type(a: object) -> ox.Literal | None:
 
 
 def as_geojson(a: object) -> ox.Literal | None:
+    """The geometry as a GeoJSON literal in WGS84 (RFC 7946); unbound where its CRS is unknown."""
     g = parse_term(a)
     if g is None:
         return None
