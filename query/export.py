@@ -394,6 +394,8 @@ def register(app: typer.Typer) -> None:
                 raise BimlocError("no storey has perceivable walls or columns to rasterise", store)
             typer.echo(f"{output}: {len(maps)} Nav2 maps ({', '.join(m.stem for m in maps)})", err=True)
             return
+        if storey is not None:
+            raise BimlocError(f"--storey applies to --format nav2, not {fmt} (which writes every storey)")
         with bars() as progress:
             result = export(store, fmt, model, parse_crs(crs), progress)
         if isinstance(result, dict):

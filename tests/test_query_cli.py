@@ -236,3 +236,8 @@ def test_an_output_path_that_cannot_be_written_is_one_line(store: Path, tmp_path
 def test_a_position_that_is_not_a_number_is_refused(store: Path) -> None:
     r = runner.invoke(app, ["near", "--store", str(store), "--storey", "Level 0", "--pose", "nan", "1", "0"])
     assert isinstance(r.exception, BimlocError) and "finite" in str(r.exception), r.exception
+
+
+def test_an_export_option_of_another_format_is_refused(store: Path) -> None:
+    r = runner.invoke(app, ["export", "--store", str(store), "--format", "ttl", "--storey", "Level 0"])
+    assert isinstance(r.exception, BimlocError) and "--format nav2" in str(r.exception), r.exception
