@@ -3,6 +3,7 @@ its data lines."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -14,13 +15,20 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
     one folder is atomic), creating the folder if needed: a crash leaves the old file or the new
     one."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(f".{p.name}.partial")
-    if isinstance(data, bytes):
-        tmp.write_bytes(data)
-    else:
-        tmp.write_text(data, encoding="utf-8")
-    tmp.replace(p)
+    if p.parent.exists() and not p.parent.is_dir():
+        raise BimlocError(f"cannot write the file: {p.parent} is not a folder", p)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(data, bytes):
+            tmp.write_bytes(data)
+        else:
+            tmp.write_text(data, encoding="utf-8")
+        tmp.replace(p)
+    except OSError as exc:  # named by the file meant, not by the folder or partial file that failed
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise BimlocError(f"cannot write the file ({exc.strerror or exc})", p) from None
     return p
 
 

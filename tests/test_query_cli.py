@@ -207,24 +207,15 @@ def test_reading_a_missing_store_is_an_error_not_an_empty_store(tmp_path: Path) 
     assert not (tmp_path / "typo").exists()
 
 
-def test_an_output_path_that_cannot_be_written_is_one_line(store: Path, tmp_path: Path) -> None:
-    """The file system's refusal is the user's to fix: one line naming the path, no traceback."""
+def test_an_output_path_that_cannot_be_written_is_one_line(tmp_path: Path) -> None:
+    """The file system's refusal is the user's to fix: one line naming the path, no traceback
+    (here from a writer that is not bimloc's own, as ``main`` turns any OSError into one line)."""
     blocker = tmp_path / "a-file"
     blocker.write_text("")
-    out = blocker / "geojson"  # a folder under a file
+    out = blocker / "model.nt"  # a file under a file
+    example = Path(__file__).resolve().parents[1] / "examples" / "building.ifc"
     p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "bimloc",
-            "export",
-            "--store",
-            str(store),
-            "--format",
-            "geojson",
-            "-o",
-            str(out),
-        ],
+        [sys.executable, "-m", "bimloc", "ifcowl", str(example), "-o", str(out)],
         capture_output=True,
         text=True,
     )

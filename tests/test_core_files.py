@@ -1,0 +1,24 @@
+"""``write_atomic``: the whole file or none, text as UTF-8, and a refusal named by the file meant."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bimloc.core.errors import BimlocError
+from bimloc.core.files import write_atomic
+
+
+def test_writes_the_whole_file_and_leaves_no_partial(tmp_path: Path) -> None:
+    out = write_atomic(tmp_path / "new" / "plan.geojson", "Geschoß 1 — Süd")
+    assert out.read_bytes() == "Geschoß 1 — Süd".encode()
+    assert [p.name for p in out.parent.iterdir()] == ["plan.geojson"]
+
+
+def test_a_path_that_cannot_be_written_names_the_file(tmp_path: Path) -> None:
+    (tmp_path / "a-file").write_text("")
+    target = tmp_path / "a-file" / "x.ttl"
+    with pytest.raises(BimlocError, match="is not a folder") as err:
+        write_atomic(target, b"data")
+    assert str(err.value).startswith(f"{target}: ")
