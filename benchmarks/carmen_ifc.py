@@ -10,8 +10,13 @@ its log. It reads the scans with the log's *corrected* poses (a SLAM result) and
    cells (4 cm band), each line cut into segments where its inliers leave a 0.3 m gap; segments
    shorter than ``min_length`` (furniture, clutter) are dropped.
 3. **Axes**: the building's dominant direction is the length-weighted mode of the segments'
-   angles modulo 90 degrees; segments within ``snap`` of one of its two axes are turned about
-   their midpoints onto it (walls of an office building are square to each other; others stay).
+   angles modulo 90 degrees; a segment is turned about its midpoint onto the nearer of its two
+   axes if its points allow it: within ``atan(4 tolerance / length)`` (two lines that both keep
+   the inliers in the RANSAC band differ by at most twice the band at either end) and at most
+   ``snap`` (walls of an office building are square to each other, but a long wall a degree or
+   two off the axis in the corrected map is traced where the scans put it: turned, its ends
+   would leave the scans by centimetres and its direction would turn every pose matched to it
+   alone).
 4. **Facing**: each segment is a wall *face*; the side whose cells beams passed through more
    often is free space, and the face is oriented with the free side on its right, i.e. the
    wall material on its left (the robot map's convention, ARCHITECTURE.md).
@@ -74,7 +79,7 @@ class TraceConfig:
     tolerance: float = 0.04  # RANSAC inlier band around a line
     min_length: float = 0.8  # shortest face kept (shorter: furniture, clutter)
     gap: float = 0.3  # a line is cut where its inliers leave this gap
-    snap: float = np.radians(4.0)  # segments this close to a dominant axis are turned onto it
+    snap: float = np.radians(4.0)  # segments at most this close to a dominant axis are turned onto it
     merge_offset: float = 0.06  # collinear faces closer than this across...
     merge_gap: float = 0.3  # ...and this along become one (a door is wider)...
     hidden_gap: float = 3.0  # ...or this, where no beam went through the gap (hidden, not a door)
@@ -115,12 +120,15 @@ def dominant_axis(seg: np.ndarray) -> float:
     return float(np.mod(np.angle(np.sum(w * np.exp(4j * a[near]))) / 4, np.pi / 2))
 
 
-def snap(seg: np.ndarray, axis: float, tol: float) -> np.ndarray:
-    """Segments within ``tol`` of ``axis`` (mod 90 degrees) turned onto it about their midpoints."""
+def snap(seg: np.ndarray, axis: float, tol: float, band: float) -> np.ndarray:
+    """Segments within ``tol`` of ``axis`` (mod 90 degrees), and within the tilt their inliers
+    allow (in a ``band`` m either side of the line, ``atan(4 band / length)``), turned onto it
+    about their midpoints."""
     out = seg.copy()
     a = _angle(seg)
     dev = ((a - axis) + np.pi / 4) % (np.pi / 2) - np.pi / 4
-    for i in np.flatnonzero(np.abs(dev) <= tol):
+    allowed = np.minimum(tol, np.arctan2(4 * band, _length(seg)))
+    for i in np.flatnonzero(np.abs(dev) <= allowed):
         m, half = (seg[i, :2] + seg[i, 2:]) / 2, _length(seg[i : i + 1])[0] / 2
         t = a[i] - dev[i]
         d = half * np.array([np.cos(t), np.sin(t)])
@@ -263,7 +271,7 @@ def trace(seq: ScanSequence, cfg: TraceConfig) -> tuple[np.ndarray, list[Wall]]:
         beams(seq, seq.reference, cfg.max_free), GridConfig(resolution=cfg.resolution, max_free=cfg.max_free)
     )
     seg = line_map(grid, tolerance=cfg.tolerance, min_length=cfg.min_length, gap=cfg.gap)
-    seg = snap(seg, dominant_axis(seg), cfg.snap)
+    seg = snap(seg, dominant_axis(seg), cfg.snap, cfg.tolerance)
     seg = orient(seg, grid)
     seg = merge_collinear(seg, grid, cfg.merge_offset, cfg.merge_gap, cfg.hidden_gap)
     seg = join_corners(seg, cfg.corner)

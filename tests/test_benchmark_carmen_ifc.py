@@ -118,3 +118,18 @@ def test_bimloc_ingests_the_traced_ifc(log: Path, tmp_path: Path) -> None:
         storey = qmap.resolve_storey(gs, "Ground floor")
         faces = [x for x in qmap.storey_features(gs, storey) if x.kind == "wall_face"]
     assert len(faces) >= 6
+
+
+def test_a_long_wall_off_the_axis_is_traced_where_its_scans_are() -> None:
+    """A segment is turned onto the building's axis only as far as its inliers allow in the
+    RANSAC band: a 6 m wall 2 degrees off stays where the scans put it; a 1 m piece 2 degrees
+    off, or the 6 m wall 0.3 degrees off, is square to the building."""
+
+    def seg(length: float, deg: float) -> list[float]:
+        a = np.radians(deg)
+        return [0.0, 0.0, length * np.cos(a), length * np.sin(a)]
+
+    segs = np.array([seg(6.0, 2.0), seg(1.0, 2.0), seg(6.0, 0.3)])
+    out = carmen_ifc.snap(segs, 0.0, np.radians(4.0), 0.04)
+    angles = np.degrees(np.arctan2(out[:, 3] - out[:, 1], out[:, 2] - out[:, 0]))
+    assert np.isclose(angles[0], 2.0) and np.allclose(angles[1:], 0.0, atol=1e-9)
