@@ -37,22 +37,15 @@ _LOG = logging.getLogger("bimloc.bag")
 class Sensor:
     """The laser in the base frame: a 2x3 affine mount (mirrored when upside down) and limits."""
 
-    mount: np.ndarray
-    angle_min: float
-    angle_max: float
-    range_min: float
-    range_max: float
+    mount: np.ndarray  # (2, 3): sensor point -> base point, metres
+    angle_min: float  # rad, sensor frame
+    angle_max: float  # rad
+    range_min: float  # m
+    range_max: float  # m
 
     @property
     def origin(self) -> np.ndarray:
         return self.mount[:, 2]
-
-    def sees(self, base_points: np.ndarray) -> np.ndarray:
-        """Points (base frame) within the sensor's field of view and range."""
-        local = np.linalg.solve(self.mount[:, :2], (base_points - self.origin).T).T
-        r = np.hypot(local[:, 0], local[:, 1])
-        a = np.arctan2(local[:, 1], local[:, 0])
-        return (r <= self.range_max) & (r >= self.range_min) & (a >= self.angle_min) & (a <= self.angle_max)
 
 
 @dataclass(frozen=True, slots=True)
