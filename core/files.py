@@ -4,6 +4,7 @@ its data lines."""
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -30,6 +31,20 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
             tmp.unlink(missing_ok=True)
         raise BimlocError(f"cannot write the file ({exc.strerror or exc})", p) from None
     return p
+
+
+def check_writable(*paths: str | Path | None) -> None:
+    """Refuse, before a long run, an output that could not be written at its end: one whose
+    nearest existing folder is a file or not writable (None: no such output)."""
+    for path in paths:
+        if path is None:
+            continue
+        p = Path(path)
+        folder = next(a for a in p.absolute().parents if a.exists())
+        if not folder.is_dir():
+            raise BimlocError(f"cannot write the file: {folder} is not a folder", p)
+        if not os.access(folder, os.W_OK):
+            raise BimlocError(f"cannot write the file: {folder} is not writable", p)
 
 
 def data_lines(path: Path, what: str) -> Iterator[tuple[int, str]]:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import check_writable
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.replay import ReplayResult
 
@@ -75,6 +76,7 @@ def localize_bag(
 
     if bag_format not in FORMATS:
         raise BimlocError(f"unknown --format {bag_format!r} (use one of {', '.join(FORMATS)})")
+    check_writable(trajectory, plot, out_bag)  # before the run is done and stored for nothing
     kfs: list = []  # keyframes as they leave the horizon, for the flagged walls of out_bag
 
     def keyframe_done(kf) -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bimloc.core.files import write_atomic
+from bimloc.core.files import check_writable, write_atomic
 from bimloc.core.progress import Progress
 from bimloc.mapping.config import MappingConfig
 from bimloc.mapping.pipeline import MapComparison
@@ -70,6 +70,7 @@ def compare_recording(
     from bimloc.query.map import resolve_storey, storey_features
     from bimloc.query.open import opened
 
+    check_writable(report_path, plot_path)  # before the comparison is done and stored for nothing
     loc = None
     if localized is not None:
         from bimloc.core.tum import read_tum

@@ -340,6 +340,8 @@ def serve_cmd(
         "allow_service": allow_service or None,
     }
     cfg = dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
+    if not 0 <= cfg.port <= 65535:  # a [serve] table's port is not checked by typer
+        raise BimlocError(f"serve.port must be 0..65535, got {cfg.port}", config)
     serve(open_store(store), cfg)
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from bimloc.core.errors import BimlocError
-from bimloc.core.files import write_atomic
+from bimloc.core.files import check_writable, write_atomic
 
 
 def test_writes_the_whole_file_and_leaves_no_partial(tmp_path: Path) -> None:
@@ -22,3 +22,10 @@ def test_a_path_that_cannot_be_written_names_the_file(tmp_path: Path) -> None:
     with pytest.raises(BimlocError, match="is not a folder") as err:
         write_atomic(target, b"data")
     assert str(err.value).startswith(f"{target}: ")
+
+
+def test_an_output_that_could_not_be_written_is_refused_before_the_run(tmp_path: Path) -> None:
+    (tmp_path / "a-file").write_text("")
+    check_writable(None, tmp_path / "new" / "deeper" / "est.tum")  # folders still to be made: fine
+    with pytest.raises(BimlocError, match="a-file is not a folder"):
+        check_writable(tmp_path / "est.tum", tmp_path / "a-file" / "run.png")
