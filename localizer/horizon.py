@@ -49,12 +49,11 @@ from bimloc.localizer.factors import (
 from bimloc.localizer.redundancy import (
     block_covariance,
     embed,
+    factor_information,
     information,
     layout,
-    merge,
     schur,
-    small_information,
-    updated_block,
+    updated_blocks,
     without_one,
 )
 
@@ -105,7 +104,8 @@ def odometry_noise(delta: np.ndarray, cfg: NoiseConfig) -> gtsam.noiseModel.Base
 
 
 def world_covariance(pose: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """A Pose2 tangent covariance (body-frame x, y, yaw, as GTSAM gives it) in the storey frame."""
+    """A Pose2 tangent covariance (body-frame x, y, yaw, as GTSAM gives it) in the storey frame
+    (``cov``: (3, 3) or a stack (k, 3, 3))."""
     c, s = np.cos(pose[2]), np.sin(pose[2])
     T = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return T @ cov @ T.T
@@ -406,34 +406,32 @@ class Horizon:
         for kf in self.frames:
             s = index[X(kf.index)]
             floor[s] = [1 / cap**2, 1 / cap**2, 1 / np.pi**2]
+        # each element's change to the information: its priors out and, if it has an
+        # alternative, the carried marginal swapped for that
+        in_view = {e for lm in priors for e in self.elements_of.get(lm, (lm,))}
+        names = sorted(in_view | set(self.alternatives))
+        row = {e: i for i, e in enumerate(names)}
+        D, touched = np.zeros((len(names), n, n)), np.zeros((len(names), n), bool)
+        for lm, (c, M) in zip(priors, factor_information(priors.values(), values, index), strict=True):
+            for e in self.elements_of.get(lm, (lm,)):
+                D[row[e]][np.ix_(c, c)] -= M
+                touched[row[e], c] = True
+        if self.alternatives:
+            idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+            carried = np.zeros((n, n))
+            for c, M in factor_information(self.marginal, values, index):
+                carried[np.ix_(c, c)] += M
+            carried = carried[np.ix_(idx, idx)]
+            for e, A in self.alternatives.items():
+                D[row[e]][np.ix_(idx, idx)] += A - carried
+                touched[row[e], idx] = True
         try:
             S = np.linalg.inv(H + np.diag(floor))
         except np.linalg.LinAlgError:
             return out
-        # each element's change to the information, on the few columns it touches: its priors
-        # out and, if it has an alternative, the carried marginal swapped for that
-        changes: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-        for lm, f in priors.items():
-            c, M = small_information([f], values, index)
-            for e in self.elements_of.get(lm, (lm,)):
-                changes.setdefault(e, []).append((c, -M))
-        if self.alternatives:
-            idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
-            c, M = small_information(self.marginal, values, index)
-            carried = np.zeros((len(idx), len(idx)))
-            where = {int(j): i for i, j in enumerate(idx)}
-            pos = [where[int(j)] for j in c]
-            carried[np.ix_(pos, pos)] = M
-            for e, A in self.alternatives.items():
-                changes.setdefault(e, []).append((idx, A - carried))
-        in_view = {e for lm in priors for e in self.elements_of.get(lm, (lm,))}
-        names = sorted(changes)
-        others = []
-        for e in names:
-            ce = updated_block(S, cols, *merge(changes[e]))
-            others.append(
-                world_covariance(last.estimate, ce)[:2, :2] if ce is not None else np.eye(2) * cap**2
-            )
+        blocks, ok = updated_blocks(S, cols, touched, D)
+        others = world_covariance(last.estimate, blocks)[:, :2, :2]
+        others[~ok] = np.eye(2) * cap**2
         out[:2, :2], grows = without_one(out[:2, :2], others, cap)
         # an alternative no longer differing from what the horizon knows is forgotten
         for e, grow in zip(names, grows, strict=True):

@@ -19,6 +19,7 @@ is added to it.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterable, Mapping, Sequence
 
 import gtsam
@@ -55,46 +56,58 @@ def information(
     return H
 
 
-def small_information(
+def factor_information(
     factors: Iterable[gtsam.NonlinearFactor], values: gtsam.Values, index: Mapping[int, slice]
-) -> tuple[np.ndarray, np.ndarray]:
-    """``information`` on just the columns the factors touch: (those columns, sorted; the
-    matrix on them)."""
-    parts = []
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each factor's information at ``values`` on just the columns it touches: (those columns,
+    the matrix on them), one linearisation of them all."""
+    g = gtsam.NonlinearFactorGraph()
     for f in factors:
-        lf = f.linearize(values)
+        g.add(f)
+    lin = g.linearize(values)
+    out = []
+    for i in range(lin.size()):
+        lf = lin.at(i)
         keys = lf.keys()  # a gtsam KeyVector
         cols = np.concatenate([np.arange(index[k].start, index[k].stop) for k in keys])
-        parts.append((cols, lf.information()))
-    return merge(parts)
+        out.append((cols, lf.information()))
+    return out
 
 
-def merge(parts: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """Sum of small matrices, each on its own columns: (the union of columns, the sum there)."""
-    if not parts:
-        return np.zeros(0, dtype=int), np.zeros((0, 0))
-    J = np.unique(np.concatenate([c for c, _ in parts]))
-    D = np.zeros((len(J), len(J)))
-    for c, M in parts:
-        pos = np.searchsorted(J, c)
-        D[np.ix_(pos, pos)] += M
-    return J, D
-
-
-def updated_block(S: np.ndarray, cols: slice, J: np.ndarray, D: np.ndarray) -> np.ndarray | None:
-    """The ``cols`` block of (H + E_J D E_J^T)^-1 from S = H^-1 (Woodbury: only |J| x |J|
-    work per element instead of inverting the whole horizon again); None where singular."""
+def updated_blocks(
+    S: np.ndarray, cols: slice, touched: np.ndarray, D: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``cols`` block of (H + D[e])^-1 for each change D[e] ((k, n, n), nonzero only on the
+    columns ``touched[e]`` ((k, n) bool)) from S = H^-1, by Woodbury: only |J| x |J| work per
+    element instead of inverting the whole horizon again, all elements in one stacked solve
+    (each padded to the largest |J| with zero change, which leaves its block as it is). Returns
+    the blocks and whether each is a covariance (finite, positive definite)."""
     c = np.arange(cols.start, cols.stop)
-    if not len(J):
-        return S[np.ix_(c, c)]
-    S_cJ = S[np.ix_(c, J)]
+    k, size = len(D), touched.sum(axis=1)
+    m = int(size.max(initial=0))
+    Scc = S[np.ix_(c, c)]
+    if m == 0:
+        return np.broadcast_to(Scc, (k, len(c), len(c))).copy(), np.ones(k, bool)
+    J = np.argsort(~touched, axis=1, kind="stable")[:, :m]  # touched columns first, in order
+    valid = np.arange(m)[None, :] < size[:, None]
+    rows = np.arange(k)[:, None, None]
+    DJ = D[rows, J[:, :, None], J[:, None, :]] * (valid[:, :, None] & valid[:, None, :])
+    SJJ = S[J[:, :, None], J[:, None, :]]
+    ScJ = S[c[None, :, None], J[:, None, :]]
+    A = np.eye(m) + SJJ @ DJ
+    T = np.full((k, m, len(c)), np.nan)
     try:
-        T = np.linalg.solve(np.eye(len(J)) + S[np.ix_(J, J)] @ D, S_cJ.T)
-    except np.linalg.LinAlgError:
-        return None
-    C = S[np.ix_(c, c)] - S_cJ @ D @ T
-    C = (C + C.T) / 2
-    return C if np.all(np.isfinite(C)) and np.all(np.linalg.eigvalsh(C) > 0) else None
+        T = np.linalg.solve(A, ScJ.transpose(0, 2, 1))
+    except np.linalg.LinAlgError:  # one is singular: the others one by one
+        for e in range(k):
+            with contextlib.suppress(np.linalg.LinAlgError):
+                T[e] = np.linalg.solve(A[e], ScJ[e].T)
+    C = Scc - ScJ @ DJ @ T
+    C = (C + C.transpose(0, 2, 1)) / 2
+    ok = np.isfinite(C).all(axis=(1, 2))
+    C[~ok] = np.eye(len(c))
+    ok &= (np.linalg.eigvalsh(C) > 0).all(axis=1)
+    return C, ok
 
 
 def embed(H_small: np.ndarray, keys: Sequence[int], index: Mapping[int, slice], n: int) -> np.ndarray:
@@ -129,21 +142,15 @@ def block_covariance(H: np.ndarray, cols: slice) -> np.ndarray | None:
     return (C + C.T) / 2 if np.all(np.isfinite(C)) else None
 
 
-def without_one(
-    cov_xy: np.ndarray, others: Sequence[np.ndarray], cap_sigma: float
-) -> tuple[np.ndarray, list[float]]:
+def without_one(cov_xy: np.ndarray, others: np.ndarray, cap_sigma: float) -> tuple[np.ndarray, np.ndarray]:
     """The position covariance if any one element may stand elsewhere: ``cov_xy`` plus, for each
-    element, how much less certain the position is without it (``others``: the position
-    covariance without that element, eigenvalues capped at ``cap_sigma`` squared). Returns it
-    and each element's growth (the largest eigenvalue added, m^2)."""
-    out = cov_xy.copy()
-    grows = []
-    for C in others:
-        w, v = np.linalg.eigh(C)
-        capped = (v * np.minimum(np.maximum(w, 0.0), cap_sigma**2)) @ v.T
-        wg, vg = np.linalg.eigh(capped - cov_xy)
-        wg = np.maximum(wg, 0.0)
-        out += (vg * wg) @ vg.T
-        grows.append(float(wg.max()))
+    element, how much less certain the position is without it (``others`` (k, 2, 2): the
+    position covariance without that element, eigenvalues capped at ``cap_sigma`` squared).
+    Returns it and each element's growth (the largest eigenvalue added, m^2)."""
+    w, v = np.linalg.eigh(others)
+    capped = (v * np.minimum(np.maximum(w, 0.0), cap_sigma**2)[:, None, :]) @ v.transpose(0, 2, 1)
+    wg, vg = np.linalg.eigh(capped - cov_xy)
+    wg = np.maximum(wg, 0.0)
+    out = cov_xy + ((vg * wg[:, None, :]) @ vg.transpose(0, 2, 1)).sum(axis=0)
     w, v = np.linalg.eigh(out)
-    return (v * np.minimum(w, cap_sigma**2)) @ v.T, grows
+    return (v * np.minimum(w, cap_sigma**2)) @ v.T, wg.max(axis=1, initial=0.0)
