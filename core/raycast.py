@@ -145,17 +145,27 @@ def first_hits(
     start, count = _runs(ray_angle[order], lo, hi)
     pair, pos = _expand(start, np.maximum(count, 0))
     pair_seg, pair_ray = np.tile(np.arange(len(a)), 2)[pair], order[pos]
-    d = directions[pair_ray]
-    t, u, _ = _intersect(w[pair_seg, 0], w[pair_seg, 1], e[pair_seg, 0], e[pair_seg, 1], d[:, 0], d[:, 1])
-    hit = np.isfinite(t)
-    pair_ray, pair_seg, t, u = pair_ray[hit], pair_seg[hit], t[hit], u[hit]
-    if not len(t):
+    t, u, _ = _intersect(
+        w[:, 0][pair_seg], w[:, 1][pair_seg], e[:, 0][pair_seg], e[:, 1][pair_seg],
+        directions[:, 0][pair_ray], directions[:, 1][pair_ray],
+    )  # fmt: skip
+    hit = np.flatnonzero(np.isfinite(t))
+    if not len(hit):
         return dist, seg, along
-    best = np.lexsort((pair_seg, t, pair_ray))  # per ray: nearest first, then lowest index
-    rays = pair_ray[best]
-    first = best[np.r_[True, rays[1:] != rays[:-1]]]
-    r = pair_ray[first]
-    dist[r], seg[r], along[r] = t[first], pair_seg[first], np.clip(u[first], 0.0, 1.0)
+    pair_ray, pair_seg, t, u = pair_ray[hit], pair_seg[hit], t[hit], u[hit]
+    # per ray: the nearest hit, the lowest segment index among equally near ones (a stable
+    # sort of the pairs by ray, then minima per ray instead of a three-key sort)
+    by_ray = np.argsort(pair_ray.astype(np.int16) if m < 2**15 else pair_ray, kind="stable")
+    pair_ray, pair_seg, t, u = pair_ray[by_ray], pair_seg[by_ray], t[by_ray], u[by_ray]
+    first = np.flatnonzero(np.r_[True, pair_ray[1:] != pair_ray[:-1]])
+    group = np.cumsum(np.r_[False, pair_ray[1:] != pair_ray[:-1]])
+    nearest = np.minimum.reduceat(t, first)
+    tied = t == nearest[group]
+    lowest = np.minimum.reduceat(np.where(tied, pair_seg, len(a)), first)
+    pick = np.flatnonzero(tied & (pair_seg == lowest[group]))
+    pick = pick[np.r_[True, group[pick[1:]] != group[pick[:-1]]]]  # one per ray (runs may overlap)
+    r = pair_ray[pick]
+    dist[r], seg[r], along[r] = t[pick], pair_seg[pick], np.clip(u[pick], 0.0, 1.0)
     return dist, seg, along
 
 
