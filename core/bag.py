@@ -301,6 +301,7 @@ class StampCheck:
         self.warn, self.span = warn, odom_span
         self.last: float | None = None
         self.periods: list[float] = []
+        self._typical: float | None = None  # median of ``periods`` (they stop growing at 50)
         self.counts: dict[str, int] = {}
 
     def _note(self, kind: str, message: str) -> None:
@@ -315,7 +316,7 @@ class StampCheck:
             )
         if self.last is not None:
             dt = t - self.last
-            typical = float(np.median(self.periods)) if self.periods else None
+            typical = self._typical
             if dt <= 0:
                 self._note("order", f"scan {index}: stamp goes back or repeats ({dt * 1e3:+.1f} ms)")
             elif dt > JUMP_S:
@@ -324,6 +325,7 @@ class StampCheck:
                 self._note("gap", f"scan {index}: no scan for {dt:.2f} s (typically {typical:.3f} s)")
             elif len(self.periods) < 50:
                 self.periods.append(dt)
+                self._typical = float(np.median(self.periods))
         self.last = t if self.last is None else max(self.last, t)
 
     def finish(self) -> None:
