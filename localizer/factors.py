@@ -54,13 +54,24 @@ def wall_residuals(
     return e, H
 
 
-def wall_terms(
-    pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray, offset: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``wall_residuals`` plus d rho / d offset (m,) (+-1: which side the robot sees)."""
-    pose = np.broadcast_to(pose, (len(a), 3))
+def unit_normals(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """perp(b - a) / |b - a| per row (m, 2)."""
     d = b - a
-    n = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 1])[:, None]
+    return np.stack([-d[:, 1], d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 1])[:, None]
+
+
+def wall_terms(
+    pose: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    z: np.ndarray,
+    offset: np.ndarray | None = None,
+    normal: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``wall_residuals`` plus d rho / d offset (m,) (+-1: which side the robot sees);
+    ``normal``: ``unit_normals(a, b)`` if already known."""
+    pose = np.broadcast_to(pose, (len(a), 3))
+    n = unit_normals(a, b) if normal is None else normal
     rho = np.einsum("ij,ij->i", n, a - pose[:, :2])
     if offset is not None:
         rho = rho + offset
@@ -92,6 +103,7 @@ class WallRows:
         self.a = np.array([x.target[0] for x in assocs])
         self.b = np.array([x.target[1] for x in assocs])
         self.z = np.array([x.z for x in assocs])
+        self.n = unit_normals(self.a, self.b) if len(assocs) else np.zeros((0, 2))
         # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha)
         self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
         self.k = huber_k
@@ -119,9 +131,9 @@ class WallRows:
         o = None
         if offsets is not None and len(offsets):
             o = np.where(self.wall >= 0, np.asarray(offsets)[np.maximum(self.wall, 0)], 0.0) * self.sign
-        e, H, flip = wall_terms(P, self.a, self.b, self.z, o)
+        e, H, flip = wall_terms(P, self.a, self.b, self.z, o, self.n)
         ew = np.einsum("mij,mj->mi", self.W, e)
-        Hw = np.einsum("mij,mjk->mik", self.W, H)
+        Hw = self.W @ H
         Ho = self.W[:, :, 0] * (flip * self.sign)[:, None]
         return ew, Hw, Ho, huber_weight(np.hypot(ew[:, 0], ew[:, 1]), self.k)
 
@@ -134,22 +146,27 @@ def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] 
     """One factor for all wall rows of the given keyframes (and the offset variables of their
     walls): one Python callback per linearisation, analytic Jacobians, per-row Huber weights."""
     keys, okeys = list(keys), list(offset_keys)
-    m = len(rows.z)
-    masks = [np.repeat(rows.owner == j, 2) for j in range(len(keys))]
-    omasks = [np.repeat(rows.wall == j, 2) for j in range(len(okeys))]
+    m, k = len(rows.z), len(keys)
+    # each row's columns in one matrix over all keys (poses 3 each, then offsets 1 each),
+    # filled by one scatter and handed to GTSAM as column blocks
+    row = np.arange(2 * m)
+    pose_cols = 3 * np.repeat(rows.owner, 2)[:, None] + np.arange(3)
+    has = np.flatnonzero(np.repeat(rows.wall, 2) >= 0)
+    offset_cols = 3 * k + np.repeat(rows.wall, 2)[has]
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
-        poses = np.array([pose_array(values.atPose2(k)) for k in keys])
-        offsets = np.array([values.atVector(k)[0] for k in okeys])
+        poses = np.array([(p.x(), p.y(), p.theta()) for p in map(values.atPose2, keys)])
+        offsets = np.array([values.atVector(key)[0] for key in okeys])
         ew, Hw, Ho, w = rows.whitened_with_offsets(poses, offsets)
         sw = np.sqrt(w)[:, None]
         if H is not None:
-            J = (Hw * sw[:, :, None]).reshape(-1, 3)
-            for j, mask in enumerate(masks):
-                H[j] = np.where(mask[:, None], J, 0.0)
-            Jo = (Ho * sw).reshape(-1, 1)
-            for j, mask in enumerate(omasks):
-                H[len(keys) + j] = np.where(mask[:, None], Jo, 0.0)
+            full = np.zeros((2 * m, 3 * k + len(okeys)))
+            full[row[:, None], pose_cols] = (Hw * sw[:, :, None]).reshape(-1, 3)
+            full[has, offset_cols] = (Ho * sw).reshape(-1)[has]
+            for j in range(k):
+                H[j] = full[:, 3 * j : 3 * j + 3]
+            for j in range(len(okeys)):
+                H[k + j] = full[:, 3 * k + j : 3 * k + j + 1]
         return (ew * sw).reshape(-1)
 
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * m), keys + okeys, error)

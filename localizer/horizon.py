@@ -381,10 +381,10 @@ class Horizon:
     ) -> dict[str, np.ndarray]:
         """Element -> the information its map priors hold (a corner counts for each wall it joins)."""
         out: dict[str, np.ndarray] = {}
-        for lm, f in priors.items():
-            P = information([f], values, index, n)
+        for lm, (c, M) in zip(priors, factor_information(priors.values(), values, index), strict=True):
             for e in self.elements_of.get(lm, (lm,)):
-                out[e] = out[e] + P if e in out else P
+                P = out.setdefault(e, np.zeros((n, n)))
+                P[np.ix_(c, c)] += M
         return out
 
     def _covariance(
@@ -543,12 +543,14 @@ class Horizon:
         by_element = self._by_element(priors, v, index, n)
         carried = information(self.marginal, v, index, n) if self.alternatives else None
         cols = np.concatenate([np.arange(n)[index[k]] for k in keep])
-        out = {}
-        for e in set(by_element) | set(self.alternatives):
-            He = H - by_element[e] if e in by_element else H.copy()
+        names = sorted(set(by_element) | set(self.alternatives))
+        He = np.repeat(H[None], len(names), axis=0)
+        for i, e in enumerate(names):
+            if e in by_element:
+                He[i] -= by_element[e]
             if e in self.alternatives:
-                He = He - carried + embed(self.alternatives[e], self._carried_keys, index, n)
-            out[e] = schur(He, cols)
+                He[i] += embed(self.alternatives[e], self._carried_keys, index, n) - carried
+        out = dict(zip(names, schur(He, cols), strict=True))
         if len(out) > self.cfg.redundancy_elements:  # the most recently seen ones stay
             recent = {
                 e

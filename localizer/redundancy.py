@@ -121,13 +121,14 @@ def embed(H_small: np.ndarray, keys: Sequence[int], index: Mapping[int, slice], 
 
 
 def schur(H: np.ndarray, keep: np.ndarray) -> np.ndarray:
-    """The information left on the columns ``keep`` once the others are eliminated."""
-    drop = np.setdiff1d(np.arange(len(H)), keep)
-    Hkk, Hkd, Hdd = H[np.ix_(keep, keep)], H[np.ix_(keep, drop)], H[np.ix_(drop, drop)]
+    """The information left on the columns ``keep`` once the others are eliminated (``H``:
+    (n, n) or a stack (k, n, n))."""
+    drop = np.setdiff1d(np.arange(H.shape[-1]), keep)
+    Hkk, Hkd = H[..., keep[:, None], keep[None, :]], H[..., keep[:, None], drop[None, :]]
     if not len(drop):
         return Hkk
-    reg = 1e-9 * np.eye(len(drop))
-    return Hkk - Hkd @ np.linalg.solve(Hdd + reg, Hkd.T)
+    Hdd = H[..., drop[:, None], drop[None, :]] + 1e-9 * np.eye(len(drop))
+    return Hkk - Hkd @ np.linalg.solve(Hdd, np.swapaxes(Hkd, -1, -2))
 
 
 def block_covariance(H: np.ndarray, cols: slice) -> np.ndarray | None:
