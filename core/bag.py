@@ -255,7 +255,9 @@ class BagReplay:
         order = np.argsort(t, kind="stable")
         t, p = t[order], p[order]
         p[:, 2] = np.unwrap(p[:, 2])
-        return t, p, base
+        # column-major: odom_at interpolates each column, and a strided column would be copied
+        # whole on every call (the track has a sample per odometry message)
+        return t, np.asfortranarray(p), base
 
     def _first_scan(self):
         for msg in self._messages(self._scan_conns):
