@@ -99,13 +99,15 @@ class WallRows:
         owner: Sequence[int] | None = None,
         wall: Sequence[int] | None = None,
         sign: Sequence[float] | None = None,
+        W: np.ndarray | None = None,
     ) -> None:
         self.a = np.array([x.target[0] for x in assocs])
         self.b = np.array([x.target[1] for x in assocs])
         self.z = np.array([x.z for x in assocs])
         self.n = unit_normals(self.a, self.b) if len(assocs) else np.zeros((0, 2))
-        # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha)
-        self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
+        # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha); ``W``:
+        # these whiteners if already known
+        self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra)) if W is None else W
         self.k = huber_k
         self.owner = np.zeros(len(assocs), dtype=int) if owner is None else np.asarray(owner, dtype=int)
         # row -> its wall's offset variable (position in the factor's offset keys), -1: none

@@ -45,6 +45,7 @@ from bimloc.localizer.factors import (
     point_residual,
     pose_array,
     wall_factor,
+    whiteners,
 )
 from bimloc.localizer.redundancy import (
     block_covariance,
@@ -86,6 +87,8 @@ class Keyframe:
     # (3 x 3, storey frame: x, y in m, yaw in rad); None where the solver could not give one
     online: np.ndarray | None = None
     cov: np.ndarray | None = None
+    # (walls, 2, 2) whiteners of its wall rows, in association order (``Horizon._whiteners``)
+    whiteners: np.ndarray | None = field(default=None, repr=False)
 
 
 def odometry_sigmas(delta: np.ndarray, cfg: NoiseConfig) -> np.ndarray:
@@ -278,8 +281,18 @@ class Horizon:
             [pos[j] for j, _ in walls],
             [col.get(self.walls.get(a.landmark, -1), -1) for _, a in walls],
             [self.sign.get(a.landmark, 1.0) for _, a in walls],
+            np.concatenate([self._whiteners(frames[j]) for j in used]),
         )
         return rows, [frames[j] for j in used], faces, [a for _, a in walls]
+
+    def _whiteners(self, kf: Keyframe) -> np.ndarray:
+        """The whiteners of a keyframe's wall rows, computed once (its associations stay)."""
+        if kf.whiteners is None:
+            covs = [a.cov for a in kf.assocs if a.kind == "wall"]
+            kf.whiteners = (
+                whiteners(np.array(covs) + np.diag(self._wall_extra)) if covs else np.zeros((0, 2, 2))
+            )
+        return kf.whiteners
 
     def _measurement_factors(self, frames: list[Keyframe]) -> list[gtsam.NonlinearFactor]:
         """One wall factor for the whole horizon, one range-bearing factor per point."""
@@ -454,7 +467,11 @@ class Horizon:
         if walls:
             offsets = np.array([self.offset(kf.assocs[i].landmark) or 0.0 for i in walls])
             ew, _, _ = WallRows(
-                [kf.assocs[i] for i in walls], extra_w, self.noise.huber_k, wall=range(len(walls))
+                [kf.assocs[i] for i in walls],
+                extra_w,
+                self.noise.huber_k,
+                wall=range(len(walls)),
+                W=self._whiteners(kf),
             ).whitened(kf.estimate, offsets)
             for i, r in zip(walls, np.hypot(ew[:, 0], ew[:, 1]), strict=True):
                 kf.residual[i] = float(r)
