@@ -17,6 +17,7 @@ from pathlib import Path
 from types import ModuleType
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import check_writable
 from bimloc.mapping.bcf_topics import TOPIC_TYPES, Finding, Judged, derived_guid
 
 VERSIONS = ("3.0", "2.1")
@@ -62,6 +63,8 @@ def check_file(path: Path, version: str) -> None:
         raise BimlocError(f"--bcf-version {version}: choose 3.0 or 2.1")
     if path.exists():
         _open(path, version, "").close()
+    else:
+        check_writable(path)
 
 
 def _open(path: Path, version: str, project: str):
