@@ -168,7 +168,7 @@ def robot(
         local = follower = None
     # the clock starts once every robot holds its map and follows the feed (a robot joining
     # after a switch reads a map that already has it, and would count it as missed)
-    ready, clock, go = start
+    ready, clock, go, _switched = start
     if follower is not None:
         follower.connected.wait(120)
     with ready.get_lock():
@@ -210,9 +210,10 @@ def robot(
                 out.errors.append(f"{type(exc).__name__}: {str(exc)[:120]}")
         seq += 1
         nxt += 1.0
-    # the feed is followed a little longer than the drive: the last switch (2 s before the
-    # end) is then counted for every robot, however late its own last step ran
-    time.sleep(max(0.0, t0 + seconds + 3.0 - time.monotonic()))
+    # the feed is followed until the switcher is done (on a loaded machine its switches run
+    # late) and 3 s more, so every switch made is counted for every robot
+    start[3].wait(seconds + 300)
+    time.sleep(3.0)
     if follower is not None:
         follower.stop(0.2)
     with lock:
@@ -388,7 +389,8 @@ def fleet(
 ) -> dict:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    start = (ctx.Value("i", 0), ctx.Value("d", 0.0), ctx.Event())  # robots ready, t0, go
+    # robots ready, t0, go, the switcher done
+    start = (ctx.Value("i", 0), ctx.Value("d", 0.0), ctx.Event(), ctx.Event())
     groups = [list(range(i, n, processes)) for i in range(min(processes, n))]
     procs = [
         ctx.Process(target=robot_process, args=(g, url, backend, storey, start, seconds, poses, q))
@@ -416,6 +418,8 @@ def fleet(
     w0 = time.monotonic()
     for h in helpers:
         h.start()
+    helpers[0].join()
+    start[3].set()
     results = [q.get(timeout=seconds + 300) for _ in procs]
     wall = time.monotonic() - w0
     server_cpu = tree_cpu(server_pid) - cpu0 if server_pid and cpu0 is not None else float("nan")

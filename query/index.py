@@ -1,8 +1,8 @@
 """Spatial indexes over a store's geometry literals, rebuilt when the store changes.
 
 Two views of one store, each an STRtree built once per map generation (every write through an
-embedded store that may change the map bumps ``GraphStore.map_generation``; a localizer's
-association batch does not, so a fleet writing its runs keeps the index; a remote store, whose
+embedded store that may change the map bumps ``GraphStore.index_generation``; a localizer's
+association batch and a switch do not, so a fleet writing its runs keeps the index; a remote store, whose
 generation is None, is keyed by a version marker the caller supplies):
 
 - :class:`GeometryIndex`: every ``geo:asWKT`` / ``geo:asGML`` literal, with the geometry node
@@ -269,9 +269,10 @@ _CACHE: weakref.WeakKeyDictionary[object, dict[Hashable, tuple[Hashable, object]
 
 
 def version(store: GraphStore) -> Hashable | None:
-    """What a cached index is keyed on: the store's counter of writes that may change the map,
-    or None where the store cannot say (a remote endpoint: callers pass their own marker)."""
-    return store.map_generation
+    """What a cached index is keyed on: the store's counter of writes that may change the map's
+    features, geometry or storeys (a switch does not), or None where the store cannot say (a
+    remote endpoint: callers pass their own marker)."""
+    return store.index_generation
 
 
 def cached(store: GraphStore, kind: Hashable, marker: Hashable, build: Callable[[GraphStore], T]) -> T:

@@ -165,7 +165,7 @@ def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[st
             quads = s.quads(None, ox.NamedNode(ontology.PERCEIVABLE_BY), _sensor(sensor))
             return frozenset(q.subject.value for q in quads)
 
-        return cached(store, ("perceivable", sensor), version(store), scan)
+        return cached(store, ("perceivable", sensor), store.map_generation, scan)
 
     def ask(s: GraphStore) -> frozenset[str]:
         rows = s.select(_STOREY_PERCEIVABLE, {"storey": ox.NamedNode(storey_iri), "sensor": _sensor(sensor)})

@@ -187,6 +187,10 @@ class RemoteStore:
     def map_generation(self) -> None:
         return None
 
+    @property
+    def index_generation(self) -> None:
+        return None
+
     def _form(self, sparql: str, bindings: Bindings, *expected: str) -> str:
         text = bind_values(sparql, bindings)
         if query_form(text) not in expected:

@@ -94,6 +94,12 @@ class GraphStore(Protocol):
         :attr:`generation` is."""
         ...
 
+    @property
+    def index_generation(self) -> int | None:
+        """As :attr:`map_generation`, but kept by a switch (``switch_update``): what the spatial
+        indexes (features, geometry, storeys) key on. ``None`` where :attr:`generation` is."""
+        ...
+
     def select(self, sparql: str, bindings: Bindings = None) -> list[Row]:
         """Rows of a SELECT; an unbound variable is absent from its row."""
         ...
@@ -218,6 +224,7 @@ class EmbeddedStore:
         self._functions = dict(functions or {})
         self._generation = 0
         self._map_generation = 0
+        self._index_generation = 0
         self._writing = threading.Lock()
         try:
             if path is None:
@@ -247,10 +254,16 @@ class EmbeddedStore:
     def map_generation(self) -> int:
         return self._map_generation
 
-    def _wrote(self, map_too: bool = True) -> None:
+    @property
+    def index_generation(self) -> int:
+        return self._index_generation
+
+    def _wrote(self, map_too: bool = True, index_too: bool = True) -> None:
         self._generation += 1
         if map_too:
             self._map_generation += 1
+        if map_too and index_too:
+            self._index_generation += 1
 
     def add_functions(self, table: Mapping[ox.NamedNode, Callable[..., Term | None]]) -> None:
         """Register SPARQL extension functions (IRI -> callable on terms) for later queries."""
@@ -314,7 +327,15 @@ class EmbeddedStore:
         return self._store.quads_for_pattern(subject, predicate, obj, graph)
 
     # -- writing ---------------------------------------------------------------------------
-    def update(self, sparql: str, bindings: Bindings = None, batch_id: str | None = None) -> bool:
+    def switch_update(self, sparql: str, bindings: Bindings = None) -> bool:
+        """An update that changes only which features are perceivable (``blc:perceivable_by``,
+        ``blc:disabledFor``) and the toggle graph (:mod:`bimloc.query.toggle`): the spatial
+        indexes are kept (:attr:`index_generation`), the perceivable sets are not."""
+        return self.update(sparql, bindings, None, index_too=False)
+
+    def update(
+        self, sparql: str, bindings: Bindings = None, batch_id: str | None = None, index_too: bool = True
+    ) -> bool:
         """As :meth:`GraphStore.update`; with ``batch_id`` the batch record is inserted by the
         same request (after the caller's operations) and a recorded batch is skipped: returns
         whether the update ran now."""
@@ -329,7 +350,7 @@ class EmbeddedStore:
                 sparql = f"{sparql}\n;\n{batch.record_update(batch_id)}"
             try:
                 self._store.update(sparql, custom_functions=self._functions or None)
-                self._wrote()
+                self._wrote(index_too=index_too)
             except SyntaxError as exc:
                 raise BimlocError(describe_syntax_error(exc, sparql)) from None
         return True

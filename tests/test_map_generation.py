@@ -53,7 +53,7 @@ def test_an_association_batch_keeps_the_map_caches(store) -> None:
     for i in range(3):
         assert store.add_quads(_association(f, i), f"mapgen.{i}")
     assert store.generation > gen  # the store moved on ...
-    assert store.map_generation == gen  # ... its map did not
+    assert store.map_generation == gen and store.index_generation == gen  # ... its map did not
     assert geometry_index(store) is geo and map_index(store) is idx
     assert f.iri in _near(store, storey, f)
 
@@ -70,7 +70,7 @@ def test_an_association_batch_keeps_the_map_caches(store) -> None:
 def test_a_write_to_the_map_invalidates_the_caches(store, write: str) -> None:
     storey, f = _wall(store)
     assert f.iri in _near(store, storey, f)
-    geo, gen = geometry_index(store), store.map_generation
+    geo, gen, index_gen = geometry_index(store), store.map_generation, store.index_generation
     map_graph = next(
         q.graph_name.value for q in store.quads(ox.NamedNode(f.iri), ox.NamedNode(ontology.IN_STOREY))
     )
@@ -91,5 +91,8 @@ def test_a_write_to_the_map_invalidates_the_caches(store, write: str) -> None:
     assert store.map_generation > gen
     if write == "geometry in a run graph":
         assert len(geometry_index(store).literals) == len(geo.literals) + 1
-    if write == "switch":
+    if write == "switch":  # the perceivable set moves, the spatial indexes stay
         assert f.iri not in _near(store, storey, f)
+        assert geometry_index(store) is geo and store.index_generation == index_gen
+    else:
+        assert store.index_generation > index_gen

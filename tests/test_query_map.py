@@ -123,7 +123,7 @@ def test_storey_by_iri_and_unknown_storey(store: EmbeddedStore) -> None:
 class NoGeneration:
     """A store seen as a remote endpoint is: SELECTs only, no write counter."""
 
-    generation = map_generation = None
+    generation = map_generation = index_generation = None
 
     def __init__(self, inner: EmbeddedStore) -> None:
         self.inner, self.location = inner, "http://example.invalid/sparql"

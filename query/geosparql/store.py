@@ -42,6 +42,13 @@ class GeoSparqlStore:
     def map_generation(self) -> int:
         return self.inner.map_generation
 
+    @property
+    def index_generation(self) -> int:
+        return self.inner.index_generation  # type: ignore[attr-defined]
+
+    def switch_update(self, sparql: str, bindings: Bindings = None) -> bool:
+        return self.inner.switch_update(sparql, bindings)  # type: ignore[attr-defined]
+
     def _text(self, sparql: str, bindings: Bindings) -> str:
         if not self.rewrite:
             return sparql
