@@ -69,6 +69,7 @@ class Evidence:
     beams: BeamIndex
     element_index: dict[str, int]
     distrusted: np.ndarray  # (K,) bool per keyframe: the map's self-check found it inconsistent
+    origins: np.ndarray  # (K, 2) where each keyframe's laser was (its first beam's origin)
 
 
 def evidence(
@@ -92,8 +93,18 @@ def evidence(
     n = int(beams.scan.max()) + 1 if len(beams.scan) else 0
     bad = np.zeros(n, bool) if distrusted is None else np.asarray(distrusted, bool)
     tree = cKDTree(pts) if len(pts) else cKDTree(np.zeros((1, 2)))
+    origins = np.zeros((n, 2))
+    origins[beams.scan[::-1]] = beams.origin[::-1]
     return Evidence(
-        pts, dirs, scan, explained, tree, BeamIndex.build(beams), {e: i for i, e in enumerate(order)}, bad
+        pts,
+        dirs,
+        scan,
+        explained,
+        tree,
+        BeamIndex.build(beams),
+        {e: i for i, e in enumerate(order)},
+        bad,
+        origins,
     )
 
 
@@ -115,12 +126,24 @@ def _visits(scan: np.ndarray, gap: int) -> np.ndarray:
     return np.searchsorted(first, scan, side="right") - 1
 
 
-def _passes_disagree(e: np.ndarray, scan: np.ndarray, cfg: CompareConfig) -> float:
+def _passes_disagree(e: np.ndarray, scan: np.ndarray, cfg: CompareConfig) -> tuple[float, int]:
     """Largest difference between the median offsets of two visits that each saw the surface
-    well (m); 0 with one visit. The same wall seen on two passes must come out in one place."""
+    well (m), 0 with one visit; and how many visits did. The same wall seen on two passes must
+    come out in one place."""
     v = _visits(scan, cfg.visit_gap)
     med = [np.median(e[v == k]) for k in np.unique(v) if (v == k).sum() >= cfg.visit_min_hits]
-    return float(max(med) - min(med)) if len(med) > 1 else 0.0
+    return (float(max(med) - min(med)) if len(med) > 1 else 0.0), len(med)
+
+
+def _bend(along: np.ndarray, residual: np.ndarray, cfg: CompareConfig) -> float:
+    """Largest median departure of a ``bend_step`` stretch of a face from its fitted line (m).
+    A built wall is straight, moved or not: a face whose stretches lie off one line is a map
+    that bends there (heading drifting within one pass), and its offset is the map's."""
+    if not len(along):
+        return 0.0
+    seg = np.floor((along - along.min()) / cfg.bend_step).astype(int)
+    med = [np.median(residual[seg == k]) for k in np.unique(seg) if (seg == k).sum() >= cfg.bend_min_returns]
+    return float(np.abs(med).max()) if len(med) > 1 else 0.0
 
 
 def _moved(offset: float, angle: float, length: float, cfg: CompareConfig) -> bool:
@@ -183,6 +206,23 @@ def _consensus(
     return v, np.abs(n @ v - o) <= gate
 
 
+def _co_observed(
+    k: np.ndarray, scans: np.ndarray, seen: list[SurfaceResult], o: np.ndarray, cfg: CompareConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The neighbouring faces ``k`` that the keyframes ``scans`` saw too, and (in ``o``) their
+    offsets as those keyframes place them. A map's error is its poses': returns of one keyframe
+    share it, so only faces seen from the same keyframes tell how far off the map is where an
+    element was seen; a face nearby seen on another pass may sit on a part of the map placed
+    differently."""
+    keep = []
+    for i in k:
+        sel = np.isin(seen[i].scans, scans)
+        if sel.sum() >= cfg.co_min_returns:
+            o[i] = float(np.median(seen[i].offsets[sel]))
+            keep.append(i)
+    return np.asarray(keep, int), o
+
+
 def local_reference(
     per: dict[str, list[tuple[Surface, SurfaceResult]]], cfg: CompareConfig
 ) -> dict[str, LocalReference]:
@@ -193,7 +233,7 @@ def local_reference(
     faces alone), or add its error to a displaced wall's offset. Where the neighbours agree on no
     one offset the map is inconsistent there and there is no reference."""
     rows = [
-        (el, (s.a + s.b) / 2, r.normal, r.offset, r.hit_bins)
+        (el, (s.a + s.b) / 2, r.normal, r.offset, r.hit_bins, r)
         for el, items in per.items()
         for s, r in items
         if r.status in ("confirmed", "displaced")
@@ -206,7 +246,8 @@ def local_reference(
     if not rows:
         return {el: none for el in per}
     owner = np.array([r[0] for r in rows])
-    c, n, o, w = (np.array([r[i] for r in rows], float) for i in (1, 2, 3, 4))
+    c, n, o0, w = (np.array([r[i] for r in rows], float) for i in (1, 2, 3, 4))
+    seen = [r[5] for r in rows]
     tree = cKDTree(c)
     for el, items in per.items():
         mid = np.mean([(s.a + s.b) / 2 for s, _ in items], axis=0)
@@ -215,8 +256,13 @@ def local_reference(
         if len(np.unique(owner[k])) < cfg.local_min_elements:  # few close by: look farther
             k = np.asarray(tree.query_ball_point(mid, 2 * cfg.local_radius), int)
             k = k[owner[k] != el]
+        o = o0.copy()
+        mine = [r.scans for s, r in items if r.status in ("confirmed", "displaced") and len(r.scans)]
+        if mine:  # what the other faces near it say from the keyframes that saw this element
+            k, o = _co_observed(k, np.unique(np.concatenate(mine)), seen, o, cfg)
         if len(np.unique(owner[k])) < cfg.local_min_elements:
-            out[el] = none
+            why = "too few other elements were seen from the same keyframes to tell the map's offset there"
+            out[el] = LocalReference(np.zeros(2), e2, e1, np.zeros(0, bool), why) if mine else none
             continue
         v, inl = _consensus(n[k], o[k], w[k], owner[k], cfg.agree, cfg.reference_cos)
         agreeing = len(np.unique(owner[k][inl]))
@@ -251,7 +297,16 @@ def _against(s: Surface, r: SurfaceResult, ref: LocalReference, cfg: CompareConf
         # neighbours facing its way disagree with each other: the map is inconsistent here
         r.status = "unobserved"
         r.reason = ref.reason or "the neighbouring surfaces facing its way disagree on the map's offset"
-    if r.status == "displaced" and r.pass_gap > cfg.pass_agree:
+    elif r.status == "displaced" and len(r.scans) and r.visits < 2:
+        r.status = "unobserved"
+        r.reason = "no other surface facing its way was seen from the same keyframes: the map's offset there is unknown"
+    if r.status == "displaced" and r.bend > cfg.max_bend:
+        r.status = "unobserved"
+        r.reason = f"it bends by {r.bend:.3f} m along its length: the map is not straight there"
+    if r.status == "displaced" and r.viewpoints < cfg.min_baseline:
+        r.status = "unobserved"
+        r.reason = f"seen from one viewpoint only ({r.viewpoints:.2f} m apart)"
+    if r.pass_gap > cfg.pass_agree:  # confirmed by one pass, moved by the other: neither is the wall
         r.status, r.reason = "unobserved", f"passes disagree by {r.pass_gap:.3f} m"
     if r.status == "displaced" and r.seen < cfg.min_displaced_seen:
         r.status = "unobserved"
@@ -333,8 +388,11 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
         r.status = "displaced" if displaced else "confirmed"
         on = np.abs(e - (c0 + c1 * af)) <= cfg.agree  # the returns on the fitted surface
         r.distrust = float(ev.distrusted[es[on]].mean()) if on.any() else 0.0
+        r.scans, r.offsets = es[on], e[on]
+        r.viewpoints = spread(ev.origins[np.unique(es[on])])
+        r.bend = _bend(af[on], e[on] - (c0 + c1 * af[on]), cfg)
         win = np.abs(e - (c0 + c1 * af)) <= cfg.pass_window  # both laps of a doubled wall
-        r.pass_gap = _passes_disagree(e[win], es[win], cfg) if win.any() else 0.0
+        r.pass_gap, r.visits = _passes_disagree(e[win], es[win], cfg) if win.any() else (0.0, 0)
         r.seen = float(keep.sum() * (edges[1] - edges[0]))
     assert best is not None
     return best

@@ -110,6 +110,10 @@ class CompareConfig:
     local_min_share: float = 0.5  # ...and at least this share of the elements seen there
     reference_cos: float = 0.87  # a face is checked against neighbours facing within 30 deg of it...
     reference_elements: int = 2  # ...at least this many of them agreeing (or all, if fewer)
+    co_min_returns: int = 20  # a neighbour is a reference where the element's keyframes saw it this often
+    bend_step: float = 0.5  # a face is checked for straightness in stretches this long (m)...
+    bend_min_returns: int = 10  # ...each with this many returns...
+    max_bend: float = 0.01  # ...none farther than this off its fitted line (m)
     min_displaced_seen: float = 0.5  # a displaced face needs this much of it seen at its offset (m)
     min_angle_span: float = 1.0  # a face's angle is judged over at least this much seen length (m)
     element_agree: float = 0.06  # an element's seen faces fit one offset within this (m)

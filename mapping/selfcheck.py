@@ -104,7 +104,7 @@ def check_map(
         if bad.any()
         else []
     )
-    loop_bad, why = loop_distrust(K, loop_residuals, cfg)
+    loop_bad, why = loop_distrust(K, loop_residuals, cfg, residual)
     out = [
         {
             "from": int(j),
@@ -118,22 +118,36 @@ def check_map(
 
 
 def loop_distrust(
-    count: int, loops: list[LoopResidual] | tuple, cfg: CheckConfig
+    count: int,
+    loops: list[LoopResidual] | tuple,
+    cfg: CheckConfig,
+    residual: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[str]]:
     """Keyframes within ``loop_window`` of either end of a loop edge whose residual after
-    optimisation is over ``max_residual`` (rotation counted at ``lever``), and why."""
+    optimisation is over ``max_residual`` (rotation counted at ``lever``), and why. A loop the
+    SLAM removed does not shape the map; if the keyframes near one of its ends were re-matched
+    against the other passes (``residual``) and all agree with them, the map is consistent
+    there and the removed loop was the wrong one: that end stays trusted."""
     bad = np.zeros(count, bool)
+    res = np.full(count, np.nan) if residual is None else residual
     why = []
     for r in loops:
         size = r.translation + cfg.lever * r.rotation
         if size <= cfg.max_residual:
             continue
         w = cfg.loop_window
+        ends = []
         for c in (r.j, r.k):
+            near = res[max(0, c - w) : min(count, c + w + 1)]
+            checked = near[np.isfinite(near)]
+            if not r.accepted and len(checked) and (checked <= cfg.max_residual).all():
+                continue
             bad[max(0, c - w) : min(count, c + w + 1)] = True
+            ends.append(f"{c}+-{w}")
         state = "kept" if r.accepted else "removed from the graph"
+        kept = " and ".join(ends) if ends else "none (the other passes agree with the map at both ends)"
         why.append(
             f"loop {r.j}->{r.k} disagrees with the optimised map by {r.translation:.3f} m, "
-            f"{np.degrees(r.rotation):.2f} deg ({state}): keyframes {r.j}+-{w} and {r.k}+-{w} distrusted"
+            f"{np.degrees(r.rotation):.2f} deg ({state}): keyframes distrusted: {kept}"
         )
     return bad, why

@@ -35,7 +35,11 @@ class SurfaceResult:
     viewpoints: float = 0.0  # spread of the origins of the beams through it (m)
     distrust: float = 0.0  # share of its evidence from keyframes the map's self-check distrusts
     pass_gap: float = 0.0  # largest offset difference between two visits that saw it (m)
+    visits: int = 0  # visits (passes) that saw it well
     seen: float = 0.0  # length of it seen at the fitted offset (m)
+    bend: float = 0.0  # largest departure of a stretch of it from one straight line (m)
+    scans: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # keyframe of each return on it
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros(0))  # ...and its offset from the model (m)
     reason: str = ""  # why no verdict, where evidence existed
 
 

@@ -1,0 +1,171 @@
+"""A wall is displaced only relative to a map that is right where it was seen: the map's offset
+there comes from the other faces the same keyframes saw, a wall that bends along its length is
+the map bending, a face seen from one viewpoint is that viewpoint's error, and a loop the SLAM
+removed does not make a stretch the other passes confirm untrusted. Hand-made evidence (no
+SLAM run), so each rule is tested alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString
+
+from bimloc.mapping import compare as cmp_mod
+from bimloc.mapping.config import CheckConfig, CompareConfig, GridConfig
+from bimloc.mapping.grid import Beams, build_grid
+from bimloc.mapping.selfcheck import loop_distrust
+from bimloc.mapping.slam import LoopResidual
+from bimloc.mapping.surfaces import Surface, SurfaceResult, surfaces
+from bimloc.query.features import MapFeature
+from bimloc.sim.synthetic import ring_corridor
+
+
+def face(gid: str, a, b, normal) -> Surface:
+    f = MapFeature(
+        iri=f"urn:test:face/{gid}",
+        kind="wall_face",
+        geometry=LineString([a, b]),
+        element=f"urn:test:{gid}",
+        global_id=gid,
+        ifc_class="IfcWall",
+    )
+    return Surface(f, np.array(a, float), np.array(b, float), np.array(normal, float))
+
+
+def seen(status: str, normal, parts: list[tuple[range, float]], **kw) -> SurfaceResult:
+    """A seen face: ``parts`` are (keyframes, offset each of them places it at)."""
+    scans = np.concatenate([np.repeat(np.array(k), 10) for k, _ in parts])
+    offsets = np.concatenate([np.full(10 * len(k), o) for k, o in parts])
+    r = SurfaceResult(status, offset=float(np.median(offsets)), normal=np.array(normal, float), hit_bins=50)
+    r.scans, r.offsets, r.seen, r.viewpoints, r.visits = scans, offsets, 2.5, 3.0, 1
+    for k, v in kw.items():
+        setattr(r, k, v)
+    return r
+
+
+def judged(x: SurfaceResult, neighbours: dict) -> SurfaceResult:
+    """Wall X (facing +y at y = 0) judged against neighbours A (facing -y, 2 m north), B
+    (facing +y, 2 m south), C and D (facing +x, 2 m west and east)."""
+    geo = {
+        "A": ((0, 2), (3, 2), (0, -1)),
+        "B": ((0, -2), (3, -2), (0, 1)),
+        "C": ((-1, -1), (-1, 1), (1, 0)),
+        "D": ((4, -1), (4, 1), (1, 0)),
+    }
+    s = face("X", (0, 0), (3, 0), (0, 1))
+    per = {s.feature.element: [(s, x)]}
+    for g, r in neighbours.items():
+        f = face(g, *geo[g])
+        per[f.feature.element] = [(f, r)]
+    cfg = CompareConfig()
+    ref = cmp_mod.local_reference(per, cfg)[s.feature.element]
+    cmp_mod._against(s, x, ref, cfg)
+    return x
+
+
+ON = range(100, 120)  # the keyframes that saw X, placed 10 cm south of where they were
+ELSEWHERE = range(0, 50)  # the keyframes of another pass, placed right
+
+
+def test_the_map_offset_is_taken_from_faces_the_same_keyframes_saw() -> None:
+    """Neighbours mostly seen from another pass sit where the model says; from X's keyframes
+    they are 10 cm off too. Judged by their overall offsets X is displaced 10 cm; judged by what
+    X's keyframes saw of them, it is where the model says."""
+    x = seen("displaced", (0, 1), [(ON, -0.10)])
+    nb = {
+        "A": seen("confirmed", (0, -1), [(ELSEWHERE, 0.0), (ON, 0.10)]),
+        "B": seen("confirmed", (0, 1), [(ELSEWHERE, 0.0), (ON, -0.10)]),
+        "C": seen("confirmed", (1, 0), [(ELSEWHERE, 0.0), (ON, 0.0)]),
+        "D": seen("confirmed", (1, 0), [(ELSEWHERE, 0.0), (ON, 0.0)]),
+    }
+    out = judged(x, nb)
+    assert out.status == "confirmed" and abs(out.offset) < 0.01
+
+
+def test_a_wall_no_other_face_was_seen_with_gets_no_verdict() -> None:
+    """X seen from one pass whose keyframes saw nothing else: the map's offset there is
+    unknown, so its 10 cm are no displacement (judged against the other pass's faces, they
+    would be)."""
+    x = seen("displaced", (0, 1), [(ON, -0.10)])
+    nb = {
+        g: seen("confirmed", n, [(ELSEWHERE, 0.0)])
+        for g, n in (("A", (0, -1)), ("B", (0, 1)), ("C", (1, 0)), ("D", (1, 0)))
+    }
+    out = judged(x, nb)
+    assert out.status == "unobserved" and "same keyframes" in out.reason
+
+
+def test_a_displaced_face_seen_from_one_viewpoint_gets_no_verdict() -> None:
+    x = seen("displaced", (0, 1), [(ON, -0.10)], viewpoints=0.3)
+    nb = {
+        "A": seen("confirmed", (0, -1), [(ON, 0.0)]),
+        "B": seen("confirmed", (0, 1), [(ON, 0.0)]),
+        "C": seen("confirmed", (1, 0), [(ON, 0.0)]),
+        "D": seen("confirmed", (1, 0), [(ON, 0.0)]),
+    }
+    out = judged(x, nb)
+    assert out.status == "unobserved" and "one viewpoint" in out.reason
+    x = seen("displaced", (0, 1), [(ON, -0.10)])  # the same from viewpoints 3 m apart
+    assert judged(x, {g: seen(r.status, r.normal, [(ON, 0.0)]) for g, r in nb.items()}).status == "displaced"
+
+
+def cast(world: list[LineString], origins: np.ndarray, n: int = 360, max_range: float = 12.0) -> Beams:
+    """Beams from each origin, returned by the nearest of the ``world`` segments."""
+    lines = shapely.union_all(world)
+    o, d, length, scan = [], [], [], []
+    for k, p in enumerate(origins):
+        for a in np.linspace(-np.pi, np.pi, n, endpoint=False):
+            u = np.array([np.cos(a), np.sin(a)])
+            hit = shapely.intersection(LineString([p, p + max_range * u]), lines)
+            pts = shapely.get_coordinates(hit)
+            r = float(np.hypot(*(pts - p).T).min()) if len(pts) else max_range
+            o.append(p), d.append(u), length.append(r), scan.append(k)
+    length = np.array(length)
+    hit = length < max_range
+    return Beams(np.array(o), np.array(d), length, hit, np.array(scan), hit)
+
+
+def test_a_wall_that_bends_along_its_length_is_the_map_not_the_wall() -> None:
+    """The south corridor of a ring, its outer wall's face seen 6-10 cm off along a curve (a
+    map whose heading drifts within one pass): the other walls are straight where the model
+    says. Without the straightness check the wall comes out displaced by ~7 cm."""
+    feats = ring_corridor(width=10, depth=8, columns=False)
+    ws = next(s for s in surfaces(feats) if s.feature.global_id == "W-S" and s.normal[1] > 0)
+    x0, x1, y = min(ws.a[0], ws.b[0]), max(ws.a[0], ws.b[0]), ws.a[1]
+    xs = np.linspace(x0, x1, 60)
+    c, h = (x0 + x1) / 2, (x1 - x0) / 2
+    bent = LineString(np.stack([xs, y + 0.06 + 0.04 * ((xs - c) / h) ** 2], 1))
+    world = [bent] + [shapely.LineString(s.feature.geometry) for s in surfaces(feats) if s is not ws]
+    origins = np.stack([np.linspace(1.2, 8.8, 30), np.full(30, 1.45)], 1)
+    b = cast(world, origins)
+    g = build_grid(b, GridConfig())
+    out = {e.global_id: e for e in cmp_mod.compare(feats, b, g, CompareConfig()).elements}
+    assert out["W-S"].status == "unobserved" and "bends" in out["W-S"].reason
+    assert out["I-S"].status == "confirmed"
+    straight = CompareConfig(max_bend=np.inf)
+    assert {e.global_id: e.status for e in cmp_mod.compare(feats, b, g, straight).elements}[
+        "W-S"
+    ] == "displaced"
+
+
+def test_a_removed_loop_whose_ends_the_other_passes_confirm_distrusts_nothing_there() -> None:
+    loop = LoopResidual(j=20, k=80, translation=0.12, rotation=0.002, accepted=False)
+    residual = np.full(100, np.nan)
+    residual[[18, 22]] = 0.01  # re-matched near one end: agrees with the other passes
+    bad, why = loop_distrust(100, [loop], CheckConfig(), residual)
+    assert not bad[20] and bad[80] and "80+-8" in why[0]
+    bad, _ = loop_distrust(100, [loop], CheckConfig())  # without the re-match both ends distrusted
+    assert bad[20] and bad[80]
+    kept = LoopResidual(j=20, k=80, translation=0.12, rotation=0.002, accepted=True)
+    assert loop_distrust(100, [kept], CheckConfig(), residual)[0][20]  # a kept loop shapes the map
+
+
+def test_a_wall_two_passes_place_apart_is_not_confirmed_either() -> None:
+    """One pass where the model says, the other 14 cm off: the map disagrees with itself
+    there, so the wall is neither confirmed nor displaced."""
+    nb = {
+        g: seen("confirmed", n, [(ON, 0.0)])
+        for g, n in (("A", (0, -1)), ("B", (0, 1)), ("C", (1, 0)), ("D", (1, 0)))
+    }
+    out = judged(seen("confirmed", (0, 1), [(ON, 0.0)], pass_gap=0.14, visits=2), nb)
+    assert out.status == "unobserved" and "passes disagree" in out.reason
