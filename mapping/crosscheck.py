@@ -2,11 +2,12 @@
 offsets), both in the storey frame. Where they differ by more than ``threshold`` one of them is
 wrong. Which one is decided per keyframe, by a referee neither of them made: the share of that
 keyframe's returns that land on a modelled surface (within ``gate``) when the scan is placed by
-each pose. A pose that puts clearly more returns on the walls wins; a tie blames the SLAM only
-where the map's self-check distrusts it, and is otherwise left undecided (the localizer fits
-the model by construction, and the SLAM's pose fits the as-built walls, so a tie proves
-nothing either way). Keyframes where the SLAM pose loses are distrusted: their evidence cannot
-make a wall absent or displaced.
+each pose. A pose that puts clearly more returns on the walls wins. A tie proves nothing about
+which is right (the localizer fits the model by construction, the SLAM's pose the as-built
+walls), but it is the SLAM's evidence that would move or switch off walls: a tie distrusts the
+SLAM there (and is reported undecided). Keyframes where the SLAM pose loses or ties are
+distrusted: their evidence cannot make a wall absent or displaced; that costs verdicts, never a
+wall.
 """
 
 from __future__ import annotations
@@ -28,7 +29,13 @@ class CrossCheck:
     gap: np.ndarray  # (K,) position difference per keyframe (m); NaN outside the span
     slam_wrong: np.ndarray  # (K,) bool: disagreeing, and the referee sides with the localizer
     localizer_wrong: np.ndarray  # (K,) bool
+    undecided: np.ndarray  # (K,) bool: disagreeing, and the model fits both poses alike
     intervals: list[dict] = field(default_factory=list)
+
+    @property
+    def distrusted(self) -> np.ndarray:
+        """Keyframes whose SLAM evidence must not judge a wall: lost or tied with the localizer."""
+        return self.slam_wrong | self.undecided
 
     def summary(self) -> str:
         n = int(np.nansum(self.gap > self.threshold))
@@ -77,6 +84,7 @@ def cross_check(
     gap = np.hypot(*(loc[:, :2] - slam_poses[:, :2]).T)
     off = np.nan_to_num(gap, nan=0.0) > threshold
     slam_wrong, loc_wrong = np.zeros(len(gap), bool), np.zeros(len(gap), bool)
+    tied = np.zeros(len(gap), bool)
     tree = model_reference(features).tree if features else None
     for k in np.flatnonzero(off):
         pts = keys.points(k, 12.0)
@@ -85,6 +93,8 @@ def cross_check(
             slam_wrong[k] = True
         elif s > m + decisive:
             loc_wrong[k] = True
+        else:
+            tied[k] = True
     runs = np.flatnonzero(np.diff(np.r_[0, off.astype(int), 0]))
     intervals = [
         {
@@ -96,4 +106,4 @@ def cross_check(
         }
         for a, b in zip(runs[::2], runs[1::2], strict=True)
     ]
-    return CrossCheck(threshold, int(np.isfinite(gap).sum()), gap, slam_wrong, loc_wrong, intervals)
+    return CrossCheck(threshold, int(np.isfinite(gap).sum()), gap, slam_wrong, loc_wrong, tied, intervals)

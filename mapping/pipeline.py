@@ -57,7 +57,7 @@ def map_and_compare(
     distrusted, cc = chk.distrusted, None
     if localized is not None:
         cc = cross_check(keys, poses, *localized, features, chk.distrusted)
-        distrusted = distrusted | cc.slam_wrong
+        distrusted = distrusted | cc.distrusted
     cmp = compare(features, b, g, cfg.compare, distrusted)
     if chk.weak_alignment:
         cmp = withhold(cmp, chk.weak_alignment)

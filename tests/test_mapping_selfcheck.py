@@ -75,3 +75,18 @@ def test_cross_check_finds_and_blames_the_wrong_trajectory(laps) -> None:
     cc = cross_check(keys, bumped, keys.stamps, truth, FEATS, none)
     assert cc.slam_wrong[stretch].all() and cc.slam_wrong.sum() == 20
     assert "20 of" in cc.summary()
+
+
+def test_a_tie_between_slam_and_localizer_distrusts_the_slam(laps) -> None:
+    """Both trajectories 15 cm off the truth, on either side: the model fits them alike, so the
+    referee cannot say which is wrong; the SLAM's evidence there must not judge walls."""
+    from bimloc.mapping.crosscheck import cross_check
+
+    keys, truth, _, _ = laps
+    up, down = truth.copy(), truth.copy()
+    stretch = slice(40, 60)
+    up[stretch, 1] += 0.15
+    down[stretch, 1] -= 0.15
+    cc = cross_check(keys, up, keys.stamps, down, FEATS, np.zeros(len(truth), bool))
+    assert cc.undecided[stretch].mean() > 0.5
+    assert cc.distrusted[stretch].mean() > 0.5 and not cc.distrusted[:30].any()
