@@ -44,10 +44,14 @@ def test_an_inconsistent_map_gives_no_displaced_walls(laps) -> None:
     assert np.nanpercentile(chk.residual, 90) > 0.1
     b = beams(keys, bad, 12.0)
     g = build_grid(b, GridConfig())
-    blind = compare(FEATS, b, g, CompareConfig(pass_agree=np.inf))  # without the self-checks...
-    assert any(e.status in ("displaced", "absent") for e in blind.elements)  # ...walls move
-    for distrusted in (None, chk.distrusted):  # either check alone withholds the verdicts
-        out = compare(FEATS, b, g, CompareConfig(), distrusted)
+    # the self-check, the passes' agreement, or the map's offset taken from what the same
+    # keyframes saw: each alone withholds the verdicts
+    for cfg, distrusted in (
+        (CompareConfig(), None),
+        (CompareConfig(), chk.distrusted),
+        (CompareConfig(pass_agree=np.inf), None),
+    ):
+        out = compare(FEATS, b, g, cfg, distrusted)
         assert [e.global_id for e in out.elements if e.status in ("displaced", "absent")] == []
         assert any(e.reason for e in out.elements if e.status == "unobserved")
 
