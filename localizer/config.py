@@ -174,6 +174,20 @@ class OdometryScaleConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class HeadingNoiseConfig:
+    """The odometry heading's noise learnt online (bimloc.localizer.headingnoise): the
+    configured ``noise.odom_rotation*`` are the ceiling, a better robot's heading is trusted more."""
+
+    enabled: bool = True
+    chunk: float = 1.0  # m driven per compared stretch ...
+    chunk_angle: float = 0.5  # rad ... or turned
+    fixed: float = 0.5  # a stretch counts if the map fixed both ends' heading this much better than odometry
+    window: int = 60  # the most recent stretches compared
+    min_stretches: int = 10  # stretches compared before the factor is used
+    min_factor: float = 0.2  # the heading sigmas shrink at most to this fraction of the configured ones
+
+
+@dataclass(frozen=True, slots=True)
 class LocalizerConfig:
     # m: the paper's 6 m loses the far end of a corridor, often the one wall that fixes the
     # position along it; the UTM-30LX reaches 30 m (set 6.0 to reproduce the paper)
@@ -190,6 +204,7 @@ class LocalizerConfig:
     horizon: HorizonConfig = field(default_factory=HorizonConfig)
     lost: LostConfig = field(default_factory=LostConfig)
     odometry_scale: OdometryScaleConfig = field(default_factory=OdometryScaleConfig)
+    heading_noise: HeadingNoiseConfig = field(default_factory=HeadingNoiseConfig)
     global_search: GlobalConfig = field(default_factory=GlobalConfig)
 
 

@@ -91,19 +91,21 @@ class Keyframe:
     whiteners: np.ndarray | None = field(default=None, repr=False)
 
 
-def odometry_sigmas(delta: np.ndarray, cfg: NoiseConfig) -> np.ndarray:
+def odometry_sigmas(delta: np.ndarray, cfg: NoiseConfig, heading: float = 1.0) -> np.ndarray:
     """Sigmas of an odometry step in the frame of the earlier pose: along the robot's heading
     (the wheels' scale), across it (a differential drive cannot move sideways: only a heading
-    error within the step shows there) and in yaw."""
+    error within the step shows there) and in yaw (the configured yaw sigma times ``heading``,
+    the factor bimloc.localizer.headingnoise learns)."""
     dist = float(np.hypot(delta[0], delta[1]))
     along = max(cfg.odom_floor, cfg.odom_translation * dist)
     across = max(cfg.odom_floor, cfg.odom_lateral * dist)
-    sr = max(cfg.odom_floor, cfg.odom_rotation * dist + cfg.odom_rotation_per_rad * abs(float(delta[2])))
+    turn = cfg.odom_rotation * dist + cfg.odom_rotation_per_rad * abs(float(delta[2]))
+    sr = max(cfg.odom_floor, heading * turn)
     return np.array([along, across, sr])
 
 
-def odometry_noise(delta: np.ndarray, cfg: NoiseConfig) -> gtsam.noiseModel.Base:
-    return gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(delta, cfg))
+def odometry_noise(delta: np.ndarray, cfg: NoiseConfig, heading: float = 1.0) -> gtsam.noiseModel.Base:
+    return gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(delta, cfg, heading))
 
 
 def world_covariance(pose: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -144,6 +146,7 @@ class Horizon:
         self._next = 0
         self._next_offset = 0
         self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
+        self.heading_factor = 1.0  # on the odometry's heading sigmas (bimloc.localizer.headingnoise)
         self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
         self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
         kernel = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
@@ -327,7 +330,10 @@ class Horizon:
                 delta = se2.between(prev.odom, kf.odom) * np.array([self.odom_scale, self.odom_scale, 1.0])
                 g.add(
                     gtsam.BetweenFactorPose2(
-                        X(prev.index), X(kf.index), gtsam.Pose2(*delta), odometry_noise(delta, self.noise)
+                        X(prev.index),
+                        X(kf.index),
+                        gtsam.Pose2(*delta),
+                        odometry_noise(delta, self.noise, self.heading_factor),
                     )
                 )
         for kf in measured:

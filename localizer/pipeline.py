@@ -23,6 +23,7 @@ from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.covariance import propagate
 from bimloc.localizer.extract import ScanFeatures, extract, scan_points
 from bimloc.localizer.geometry import GeometryCache, MapGeometry, prepare
+from bimloc.localizer.headingnoise import HeadingNoise
 from bimloc.localizer.horizon import Horizon, Keyframe, odometry_sigmas
 from bimloc.localizer.lost import Event, LostMonitor, relocalise
 from bimloc.localizer.predict import Prediction, predict
@@ -68,6 +69,7 @@ class Localizer:
         self.odom_scale = 1.0
         self._cal_start: Keyframe | None = None
         self._cal = (0.0, 0.0)  # forgetting sums of estimated and odometry displacement
+        self.heading = HeadingNoise(self.cfg.heading_noise, self.cfg.noise)
         if self.cfg.max_range > 0:
             s = self.sensor
             self.sensor = Sensor(
@@ -106,7 +108,8 @@ class Localizer:
         odom0, est0 = self._anchor
         d = se2.between(odom0, odom)
         d[:2] *= self.odom_scale
-        return propagate(est0, self._anchor_cov, d, odometry_sigmas(d, self.cfg.noise))
+        sigmas = odometry_sigmas(d, self.cfg.noise, self.heading.factor)
+        return propagate(est0, self._anchor_cov, d, sigmas)
 
     def _detection_due(self, odom: np.ndarray) -> bool:
         if self._anchor is None:
@@ -170,6 +173,7 @@ class Localizer:
     def _done(self, kf: Keyframe) -> None:
         self.horizon.score(kf)
         self._calibrate(kf)
+        self.horizon.heading_factor = self.heading.update(kf, self.odom_scale)
         if self.on_keyframe_done is not None:
             self.on_keyframe_done(kf)
 
@@ -232,8 +236,10 @@ class Localizer:
             self._done(kf)
         old, self.horizon = self.horizon, Horizon(self.cfg.noise, self.cfg.horizon)
         self.horizon.odom_scale = self.odom_scale
+        self.horizon.heading_factor = self.heading.factor
         self.horizon.keep_walls(old)  # what was learnt about misfitting walls still holds
         self._cal_start = None
+        self.heading.restart()
         self._anchor = (scan.odom.copy(), pose.copy())
         self.lost.lost = False
         self.lost.events.append(
