@@ -79,14 +79,18 @@ def shifted(a: np.ndarray, b: np.ndarray, offset: float) -> tuple[np.ndarray, np
     return a + offset * n0, b + offset * n0
 
 
-def _wall_candidates(seg: Segment, pose: np.ndarray, walls: _Walls, cfg: AssociateConfig):
-    """(cost, overlap, line offset, normal, wall) of each visible wall the segment could be."""
+def _wall_candidates(
+    seg: Segment, pose: np.ndarray, walls: _Walls, cfg: AssociateConfig, heading_var: float = np.inf
+):
+    """(cost, overlap, line offset, normal, wall) of each visible wall the segment could be
+    (``heading_var``: the pose's heading variance plus the map's angle variance, rad^2)."""
     dr = seg.rho - walls.rho
     da = np.mod(seg.alpha - walls.alpha + np.pi, 2 * np.pi) - np.pi
     ends = se2.from_frame(pose, np.stack([seg.p1, seg.p2]))
     out = []
     gate = max(cfg.distance_gate, cfg.displaced_gate)
-    for i in np.flatnonzero((np.abs(dr) <= gate) & (np.abs(da) <= cfg.angle_gate)):
+    angle_gate = min(cfg.angle_gate, cfg.angle_gate_sigmas * np.sqrt(heading_var + seg.cov[1, 1]))
+    for i in np.flatnonzero((np.abs(dr) <= gate) & (np.abs(da) <= angle_gate)):
         w, n = walls.walls[i], walls.normal[i]
         u = (w.b - w.a) / np.hypot(*(w.b - w.a))
         s = np.sort((ends - w.a) @ u)
@@ -118,14 +122,16 @@ def associate_walls(
     min_length: float,
     cfg: AssociateConfig,
     offsets: Mapping[str, float] | None = None,
+    heading_var: float = np.inf,
 ) -> list[Association]:
-    """Segments -> the wall face each one matches (at its ``offsets``: face IRI -> m)."""
+    """Segments -> the wall face each one matches (at its ``offsets``: face IRI -> m), within
+    the angle gate ``heading_var`` (rad^2: the pose's heading and the map's angle) allows."""
     by_face: dict[tuple[str, int], tuple[float, Association]] = {}
     walls = _Walls.seen_from(pose, pred.walls, offsets or {})
     for seg in feats.segments:
         if seg.length < min_length:
             continue  # shorter segments may be doors, furniture, people: not trusted as walls
-        cands = _wall_candidates(seg, pose, walls, cfg)
+        cands = _wall_candidates(seg, pose, walls, cfg, heading_var)
 
         def same(c1, c2) -> bool:
             return abs(c1[2] - c2[2]) < cfg.same_line_distance and abs(c1[3] @ c2[3]) > 0.999
@@ -203,8 +209,9 @@ def associate(
     min_length: float,
     cfg: AssociateConfig,
     offsets: Mapping[str, float] | None = None,
+    heading_var: float = np.inf,
 ) -> list[Association]:
     """Every detection that matches exactly one visible, perceivable, non-glass map feature."""
-    return associate_walls(feats, pose, pred, min_length, cfg, offsets) + associate_points(
+    return associate_walls(feats, pose, pred, min_length, cfg, offsets, heading_var) + associate_points(
         feats, pose, pred, min_length, cfg
     )

@@ -33,7 +33,11 @@ class ExtractConfig:
 class AssociateConfig:
     """Gates of the map -> sensor association; ambiguous matches are refused."""
 
-    angle_gate: float = 0.12  # |measured - predicted wall normal angle| (rad)
+    angle_gate: float = 0.12  # |measured - predicted wall normal angle| (rad) at most ...
+    # ... and at most this many sigmas of the angle's innovation (the pose's heading sigma, the
+    # segment's fit and the map's angle sigma): a heading the odometry knows to a degree is not
+    # turned 6 degrees by a segment that only the fixed gate would let through
+    angle_gate_sigmas: float = 3.0
     distance_gate: float = 0.25  # |measured - predicted wall distance| (m): the scale of the match cost
     # m: a segment this far from a face (at its estimated offset) may still be that face standing
     # elsewhere as built, if no other face explains it (the ambiguity test decides)

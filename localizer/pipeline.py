@@ -85,7 +85,7 @@ class Localizer:
         features = self.query_perceivable_features_nearby(pose)
         scan_features = self.split_and_merge(scan)
         visible = predict(self._geometry(features), pose, self.sensor, caster=self._caster)
-        assocs = self.associate_map_to_sensor(scan_features, pose, visible)
+        assocs = self.associate_map_to_sensor(scan_features, pose, visible, self.covariance(scan.odom))
         kf = self.add_pose_and_measurements(scan, pose, assocs)
         self.truncate_horizon_to_n_objects()
         pose = self.optimise_map_estimate()
@@ -150,10 +150,13 @@ class Localizer:
         return extract(pts, s.origin, self.cfg.extract)
 
     def associate_map_to_sensor(
-        self, feats: ScanFeatures, pose: np.ndarray, visible: Prediction
+        self, feats: ScanFeatures, pose: np.ndarray, visible: Prediction, cov: np.ndarray | None = None
     ) -> list[Association]:
+        """``cov``: the pose's covariance (storey frame); its heading narrows the angle gate."""
         offsets = self.horizon.offsets_in_view()
-        return associate(feats, pose, visible, self.min_face_length, self.cfg.associate, offsets)
+        var = np.inf if cov is None or not np.isfinite(cov[2, 2]) else float(cov[2, 2])
+        var += self.cfg.noise.wall_map_angle**2
+        return associate(feats, pose, visible, self.min_face_length, self.cfg.associate, offsets, var)
 
     def add_pose_and_measurements(self, scan: Scan, pose: np.ndarray, assocs: list[Association]) -> Keyframe:
         return self.horizon.add(scan.index, scan.stamp, scan.odom, pose, assocs)
