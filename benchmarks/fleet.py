@@ -340,7 +340,8 @@ def check_stored(store: Any, sent: dict[str, list[str]]) -> tuple[int, int, int]
 
 def big_batches(store: Any, feats: list, sizes: tuple[int, ...] = (3_000, 9_000), repeat: int = 3) -> str:
     """Fuseki after the fleet run: the time of one atomic idempotent batch of each size (quads;
-    a replay of a long drive writes thousands at once), and of its retry (found, skipped)."""
+    a replay of a long drive writes thousands at once), and of its retry with the same id (the
+    conditional update finds the id and inserts nothing)."""
     out = []
     graph = ontology.run_graph("fleet-big")
     for size in sizes:
@@ -359,7 +360,7 @@ def big_batches(store: Any, feats: list, sizes: tuple[int, ...] = (3_000, 9_000)
             store.add_quads(quads[:size], bid)
             took.append(time.perf_counter() - s)
             s = time.perf_counter()
-            assert not store.add_quads(quads[:size], bid)
+            store.add_quads(quads[:size], bid)  # Fuseki's answer cannot say it was skipped
             again.append(time.perf_counter() - s)
         out.append(
             f"{size} quads: {1e3 * statistics.median(took):.0f} ms (retry {1e3 * statistics.median(again):.0f} ms)"
