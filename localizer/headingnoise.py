@@ -8,9 +8,10 @@ few degrees off) may rotate the pose that the odometry had right, and the error 
 with every metre driven on that heading.
 
 So the heading's noise is measured where the map fixed the heading better than odometry
-could: over each stretch of ``chunk`` metres (or ``chunk_angle`` radians) between keyframes
-whose final estimates both have a heading sigma below ``fixed`` times the stretch's odometry
-heading sigma, the heading change of the estimates is compared with the odometry's. The
+could: over each stretch of ``chunk`` metres (or ``chunk_angle`` radians) between two
+keyframes whose marginal heading sigmas (``Keyframe.cov``) are both below ``fixed`` times the
+stretch's odometry heading sigma, the heading change of their final estimates is compared
+with the odometry's. The
 median of those differences squared, whitened by the configured model, over the last
 ``window`` such stretches, says how much looser the model is than the robot (the median,
 not the mean: a few stretches where a wrong association turned the estimate must not decide).
