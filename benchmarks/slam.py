@@ -239,7 +239,9 @@ def _print(r: Row) -> None:
     print(
         f"  precision {s.precision} recall {s.recall} offset errors (m) { {k: round(v, 3) for k, v in s.offset_errors.items()} }"
     )
-    print(f"  missed {s.missed}; unchanged flagged {s.unchanged_flagged}")
+    why = {e.global_id: e.reason for e in r.mc.comparison.elements}
+    missed = [(g, want, got, why.get(g, "")) for g, want, got in s.missed]
+    print(f"  missed (GlobalId, expected, got, reason) {missed}; unchanged flagged {s.unchanged_flagged}")
     if r.cross:
         print(
             f"  {r.cross['summary']}; referee decided {r.cross['decided']} of {r.cross['disagree']}, right at {r.cross['referee_right']} "
