@@ -200,3 +200,32 @@ def test_a_toggle_reaches_a_robot_polling_fuseki(fuseki, example_store_dir, tmp_
         toggle.undo(rs, t.activity)
         follower.stop()
         rs.close()
+
+
+def test_a_follower_whose_reload_fails_keeps_following(store_dir) -> None:
+    """A reload that fails (the server busy) must not end the feed thread: it connects again,
+    replays the change it could not apply, and later switches still arrive."""
+    with served(store_dir, TOKEN) as url:
+        rs = RemoteStore(url, update_token=TOKEN)
+        storey = qmap.resolve_storey(rs, "Level 0")
+        local, follower = follow(rs, storey)
+        assert follower is not None and follower.connected.is_set()
+        real, failed = local.reload, []
+
+        def flaky() -> None:
+            if not failed:
+                failed.append(1)
+                raise RuntimeError("server busy")
+            real()
+
+        local.reload = flaky  # type: ignore[method-assign]
+        rs.update(f"INSERT DATA {{ GRAPH <{G}> {{ <urn:x> <{LABEL.value}> 'x' }} }}")  # reloads robots
+        assert wait_until(lambda: failed and follower.errors >= 1, 30)
+        f = next(x for x in qmap.storey_features(rs, storey) if x.perceivable and x.kind == "wall_face")
+        r = httpx.post(f"{_base(url)}/api/features/disable", json={"features": [f.iri]}, headers=AUTH)
+        assert r.status_code == 200, r.text
+        c = f.geometry.centroid
+        assert wait_until(lambda: f.iri not in {x.iri for x in local(c.x, c.y, 1.0)}, 30)
+        assert follower.thread.is_alive()
+        follower.stop()
+        rs.close()
