@@ -223,17 +223,19 @@ class Mapper:
         seen = self._seen(range(max(0, j - w), min(k - cfg.loop_gap, j + w + 1)), j)
         if len(seen.points) < 30:
             return False
-        ref = seen.reference()
         init = se2.between(self.poses[j], self.poses[k])
         near = range(max(0, k - 2), k + 1)
+        # a face is evidence only to a sensor on the side it was seen from (the far face of a
+        # wall is not the near face's extension): the faces the revisit's sensors could see
+        # from where the graph puts them, then again from where the match puts them
+        ref = seen.reference(loops.facing(seen, se2.from_frame(init, self._sensors(near, k))))
         src = self.cloud(near, self.poses[k])
         lin = min(max(cfg.loop_search[0], radius - cfg.loop_radius + cfg.loop_search[0]), cfg.loop_max_search)
+        if len(ref.points) < 30:
+            return False
         m = match(src, ref, init, self.mcfg, lin, cfg.loop_search[1])
         if not self._loop_fit(m):
             return False
-        # a face is evidence only to a sensor on the side it was seen from: the match again,
-        # against the faces the revisit's sensors could see (the far face of a wall is not the
-        # near face's extension)
         ref = seen.reference(loops.facing(seen, se2.from_frame(m.pose, self._sensors(near, k))))
         if len(ref.points) < 30:
             return False
