@@ -36,15 +36,25 @@ class Reference:
 class Match:
     pose: np.ndarray  # (3,) source frame in the reference frame
     information: np.ndarray  # (3, 3) for the pose-graph edge (x, y, yaw order)
-    inlier_ratio: float  # share of source points within the final gate
+    inlier_ratio: float  # share of source points within the final gate of a line-like reference point
     rmse: float  # point-to-line RMS of the inliers (m)
     iterations: int
     # (2, 2) sum of n n^T over the inliers' reference normals: its eigenvalue along a direction
     # is how many points pin the translation there (a corridor's axis: a handful, door jambs)
     support: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    # share of source points within the final gate of any reference point: furniture, clutter
+    # and corners have no line-like neighbourhood, so they cannot pull the point-to-line fit,
+    # but where they land on the reference they agree with the match as much as a wall does
+    overlap: float = 0.0
 
     def good(self, cfg: MatchConfig) -> bool:
         return self.inlier_ratio >= cfg.min_inlier_ratio and self.rmse <= cfg.max_rmse
+
+    def consistent(self, cfg: MatchConfig) -> bool:
+        """:meth:`good`, counting every source point that lands on the reference (``overlap``):
+        in a furnished room half the reference has no normal, and a right match would fail
+        :meth:`good` for points it places exactly on the chairs."""
+        return self.overlap >= cfg.min_inlier_ratio and self.rmse <= cfg.max_rmse
 
 
 def voxel_filter(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -109,6 +119,7 @@ def icp(
     H = np.zeros((3, 3))
     it = 0
     inl = np.zeros(len(src), bool)
+    near = inl
     r = np.zeros(0)
     for gate in gates:
         for _ in range(cfg.iterations):
@@ -116,7 +127,8 @@ def icp(
             c, s = np.cos(pose[2]), np.sin(pose[2])
             p = src @ np.array([[c, s], [-s, c]]) + pose[:2]
             d, j = ref.tree.query(p, k=1, distance_upper_bound=gate)
-            inl = np.isfinite(d)
+            near = np.isfinite(d)
+            inl = near.copy()
             inl[inl] &= valid[j[inl]]
             if inl.sum() < 6:
                 return Match(pose, np.zeros((3, 3)), 0.0, np.inf, it)
@@ -154,7 +166,7 @@ def icp(
     # Neighbouring beams are not independent: discount the point count before trusting H.
     info = H / (sigma**2 * cfg.correlation)
     nrm = ref.normals[j[inl]] if inl.any() else np.zeros((0, 2))
-    return Match(pose, info, float(inl.mean()), rmse, it, nrm.T @ nrm)
+    return Match(pose, info, float(inl.mean()), rmse, it, nrm.T @ nrm, float(near.mean()))
 
 
 def likelihood_field(points: np.ndarray, res: float, pad: float, sigma: float):

@@ -149,7 +149,7 @@ class Mapper:
         if m is not None and len(weak):
             self.result.degenerate += 1
             m = icp(src, ref, odo, self.mcfg, (odo, degeneracy.pin(weak, cfg.pin_sigma)))
-            m = m if m.good(self.mcfg) else None
+            m = m if m.consistent(self.mcfg) else None
         if m is None:
             self.result.local_failures += 1
         else:
@@ -181,8 +181,11 @@ class Mapper:
         return a + b * float(np.hypot(odo[0], odo[1]))
 
     def _local_match(self, ref: Reference, src: np.ndarray, odo: np.ndarray) -> Match | None:
-        """ICP from odometry; if that is off, a correlative search whose angular window grows
-        with the turn (odometry's rotation is at its worst on the spot), then ICP again."""
+        """ICP from odometry; unless most of its points sit on line-like reference, a
+        correlative search whose angular window grows with the turn (odometry's rotation is at
+        its worst on the spot), then ICP again, and the one more of whose points sit on
+        line-like reference wins. Either must be consistent (its points on the reference) and
+        plausible; a low line-like share alone is no failure (clutter, range noise)."""
         cfg, mcfg = self.cfg, self.mcfg
         prior = (odo, np.eye(2) / self._prior_sigma(odo) ** 2)
         m = icp(src, ref, odo, mcfg, prior)
@@ -191,8 +194,12 @@ class Mapper:
         lin, ang = cfg.local_search
         ang = ang + cfg.local_gate[3] * abs(odo[2])
         start, _ = correlative(src, ref.points, odo, lin, ang, mcfg)
-        m2 = icp(src, ref, start, mcfg, prior)
-        return m2 if m2.good(mcfg) and self._plausible(m2.pose, odo) else None
+        ok = [
+            x
+            for x in (icp(src, ref, start, mcfg, prior), m)
+            if x.consistent(mcfg) and self._plausible(x.pose, odo)
+        ]
+        return max(ok, key=lambda x: (x.inlier_ratio, -x.rmse)) if ok else None
 
     def _plausible(self, pose: np.ndarray, odo: np.ndarray) -> bool:
         """A local match may correct odometry by a share of the motion plus a floor, never
