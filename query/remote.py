@@ -261,6 +261,10 @@ class RemoteStore:
             headers={"Content-Type": "application/sparql-update; charset=utf-8", **self.write_headers},
         )
 
+    def switch_update(self, sparql: str, bindings: Mapping[str, Term] | None = None) -> None:
+        """As :meth:`update` (a remote store keeps no spatial index of its own)."""
+        self.update(sparql, bindings)
+
     def _gsp(self, method: str, data: bytes, fmt: ox.RdfFormat, graph: str | None) -> None:
         if self.endpoints.data is None:
             raise BimlocError("this endpoint has no Graph Store Protocol URL for bulk data", self.location)

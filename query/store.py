@@ -136,6 +136,11 @@ class GraphStore(Protocol):
         """One SPARQL Update request, applied atomically."""
         ...
 
+    def switch_update(self, sparql: str, bindings: Bindings = None) -> object:
+        """As :meth:`update`, for an update that changes only which features are perceivable
+        (:mod:`bimloc.query.toggle`): a store with spatial indexes keeps them through it."""
+        ...
+
     def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
         """Add a serialised RDF file in one transaction (to ``graph`` if it holds triples)."""
         ...
@@ -401,10 +406,10 @@ class EmbeddedStore:
         """As :meth:`GraphStore.load`; with ``batch_id`` the file is parsed here and added with
         its batch record in one transaction (:meth:`add_quads`): returns whether it was added."""
         if batch_id is not None:
-            target = ox.NamedNode(graph) if graph else ox.DefaultGraph()
+            target = ox.NamedNode(graph) if graph else None
             try:
                 parsed = [
-                    ox.Quad(q.subject, q.predicate, q.object, target if graph else q.graph_name)
+                    ox.Quad(q.subject, q.predicate, q.object, target or q.graph_name)
                     for q in ox.parse(data, format=fmt)
                 ]
             except SyntaxError as exc:

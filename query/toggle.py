@@ -185,8 +185,7 @@ def _apply(
     if undoes:
         bindings["undone"] = ox.NamedNode(undoes)
     # an embedded store keeps its spatial indexes through a switch (only perceivable_by moves)
-    update = getattr(store, "switch_update", store.update)
-    update(_switch_update(action, values_of(iris), undoes is not None), bindings)
+    store.switch_update(_switch_update(action, values_of(iris), undoes is not None), bindings)
     return Toggle(act, action, sensor, affected(store, act))
 
 

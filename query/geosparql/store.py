@@ -47,7 +47,7 @@ class GeoSparqlStore:
         return self.inner.index_generation  # type: ignore[attr-defined]
 
     def switch_update(self, sparql: str, bindings: Bindings = None) -> bool:
-        return self.inner.switch_update(sparql, bindings)  # type: ignore[attr-defined]
+        return self.inner.switch_update(sparql, bindings)
 
     def _text(self, sparql: str, bindings: Bindings) -> str:
         if not self.rewrite:
