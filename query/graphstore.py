@@ -85,12 +85,8 @@ def body_format(request: Request, graph: str | None) -> ox.RdfFormat:
     return fmt
 
 
-def _node(graph: str) -> ox.NamedNode | ox.DefaultGraph:
-    return ox.DefaultGraph() if graph == DEFAULT_GRAPH else ox.NamedNode(graph)
-
-
 def _exists(ep: Endpoint, graph: str) -> bool:
-    return graph == DEFAULT_GRAPH or next(iter(ep.store.quads(graph=_node(graph))), None) is not None  # type: ignore[arg-type]
+    return graph == DEFAULT_GRAPH or next(iter(ep.store.quads(graph=ox.NamedNode(graph))), None) is not None
 
 
 # A write's status, or REPLAYED when its Idempotency-Key was already applied (nothing done).
@@ -101,9 +97,9 @@ def _put(ep: Endpoint, graph: str, data: bytes, fmt: ox.RdfFormat, key: str | No
     # A graph that holds nothing yet is filled by one transactional load (readers see it empty
     # or whole); one that holds data is swapped, so the old content stays until the new is in.
     if graph != DEFAULT_GRAPH and not _exists(ep, graph):
-        return 201 if ep.store.load(data, fmt, graph, key) else REPLAYED  # type: ignore[call-arg]
+        return 201 if ep.store.load(data, fmt, graph, key) else REPLAYED
     try:
-        done = ep.store.replace_graphs({graph: data}, fmt, key)  # type: ignore[call-arg]
+        done = ep.store.replace_graphs({graph: data}, fmt, key)
     except SyntaxError as exc:
         raise HttpError(400, f"body is not valid {fmt.name}: {exc}") from None
     return 204 if done else REPLAYED
@@ -111,17 +107,17 @@ def _put(ep: Endpoint, graph: str, data: bytes, fmt: ox.RdfFormat, key: str | No
 
 def _post(ep: Endpoint, graph: str | None, data: bytes, fmt: ox.RdfFormat, key: str | None) -> int:
     existed = graph is None or _exists(ep, graph)
-    done = ep.store.load(data, fmt, graph or None, key)  # type: ignore[call-arg]
+    done = ep.store.load(data, fmt, graph or None, key)
     return REPLAYED if not done else 204 if existed else 201
 
 
 def _delete(ep: Endpoint, graph: str, key: str | None) -> int:
-    if key is not None and ep.store.batch_applied(key):  # type: ignore[attr-defined]
+    if key is not None and ep.store.batch_applied(key):
         return REPLAYED  # dropped by the first attempt: not a 404
     if not _exists(ep, graph):
         raise HttpError(404, f"no graph {graph}")
     drop = "CLEAR DEFAULT" if graph == DEFAULT_GRAPH else f"DROP GRAPH {ox.NamedNode(graph)}"
-    return 204 if ep.store.update(drop, None, key) else REPLAYED  # type: ignore[call-arg]
+    return 204 if ep.store.update(drop, None, key) else REPLAYED
 
 
 def idempotency_key(request: Request) -> str | None:

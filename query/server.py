@@ -47,7 +47,7 @@ from bimloc.query.changes import ChangeLog, FeedConfig
 from bimloc.query.fleet import fleet_routes
 from bimloc.query.httpedge import SameOrigin, SecurityHeaders
 from bimloc.query.index import map_index
-from bimloc.query.store import GraphStore
+from bimloc.query.store import GraphStore, OwnedStore
 from bimloc.query.webapp import web_routes
 from bimloc.query.workers import PoolConfig, QueryPool, WorkerError
 from bimloc.query.writes import URGENT, WriteQueue
@@ -142,14 +142,23 @@ def negotiate(accept: str, table: dict[str, str], default: str) -> str:
 
 class Endpoint:
     """The app's state: the one store object (so switches are seen by the next robot query),
-    the query worker pool for users' SPARQL, threads for bimloc's own queries, a write lock."""
+    the query worker pool for users' SPARQL, threads for bimloc's own queries, a write lock.
+
+    The store must be an on-disk :class:`~bimloc.query.store.OwnedStore` opened read-write:
+    the workers open its directory read-only, and the Graph Store routes need its writes that
+    record a batch id."""
 
     def __init__(self, store: GraphStore, cfg: ServerConfig) -> None:
-        if store.generation is None or store.location == ":memory:" or store.read_only:
+        if (
+            not isinstance(store, OwnedStore)
+            or store.generation is None
+            or store.location == ":memory:"
+            or store.read_only
+        ):
             raise BimlocError(
                 "the endpoint serves an on-disk store it owns read-write (its query workers open it read-only)"
             )
-        self.store = store
+        self.store: OwnedStore = store
         self.cfg = cfg
         self.pool = QueryPool(
             store.location,

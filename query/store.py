@@ -132,7 +132,7 @@ class GraphStore(Protocol):
         ``graph``."""
         ...
 
-    def update(self, sparql: str, bindings: Bindings = None) -> None:
+    def update(self, sparql: str, bindings: Bindings = None) -> object:
         """One SPARQL Update request, applied atomically."""
         ...
 
@@ -141,7 +141,7 @@ class GraphStore(Protocol):
         (:mod:`bimloc.query.toggle`): a store with spatial indexes keeps them through it."""
         ...
 
-    def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> None:
+    def load(self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None) -> object:
         """Add a serialised RDF file in one transaction (to ``graph`` if it holds triples)."""
         ...
 
@@ -151,7 +151,9 @@ class GraphStore(Protocol):
         retry cannot store it twice. Returns whether the quads were added now."""
         ...
 
-    def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
+    def replace_graphs(
+        self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES
+    ) -> object:
         """Replace each named graph by the given serialised triples; readers see all the old
         graphs or all the new ones."""
         ...
@@ -164,6 +166,36 @@ class GraphStore(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class OwnedStore(GraphStore, Protocol):
+    """A store this process owns and writes (:class:`EmbeddedStore`, or the GeoSPARQL wrapper
+    around one): what ``bimloc serve`` needs for its idempotent writes.
+
+    Every write takes an optional ``batch_id`` (:mod:`bimloc.query.batch`): the id is recorded in
+    the write's own transaction, a write whose id is already recorded changes nothing, and each
+    returns whether it ran now. A remote endpoint can record the id in the same update
+    (:func:`bimloc.query.batch.conditional_update`) but cannot say whether the write ran
+    (Fuseki answers 204 either way), so :class:`~bimloc.query.remote.RemoteStore` is a
+    :class:`GraphStore` only, whose one idempotent write is :meth:`GraphStore.add_quads`."""
+
+    def update(self, sparql: str, bindings: Bindings = None, batch_id: str | None = None) -> bool: ...
+
+    def load(
+        self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None, batch_id: str | None = None
+    ) -> bool: ...
+
+    def replace_graphs(
+        self,
+        graphs: Mapping[str, bytes],
+        fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES,
+        batch_id: str | None = None,
+    ) -> bool: ...
+
+    def batch_applied(self, batch_id: str) -> bool:
+        """Whether the batch ``batch_id`` is recorded in the store."""
+        ...
 
 
 def bind(bindings: Bindings) -> dict[ox.Variable, Term] | None:

@@ -218,3 +218,22 @@ def test_basic_credentials_go_with_every_request(fuseki_basic) -> None:
     with pytest.raises(BimlocError, match="HTTP 401"):
         RemoteStore(fuseki_basic.url, cfg=cfg, password="wrong").ask("ASK {}")
     assert RemoteStore(fuseki_basic.url, cfg=cfg, password="wonder land").ask("ASK {}") is True
+
+
+def test_serve_takes_only_a_store_whose_writes_record_a_batch_id(tmp_path) -> None:
+    # the Graph Store routes pass an Idempotency-Key to update/load/replace_graphs
+    import types
+
+    from bimloc.query.remote import RemoteStore
+    from bimloc.query.server import Endpoint, ServerConfig
+    from bimloc.query.store import OwnedStore
+
+    embedded = EmbeddedStore(tmp_path / "store")
+    try:
+        assert isinstance(embedded, OwnedStore) and isinstance(GeoSparqlStore(embedded), OwnedStore)
+        assert not isinstance(RemoteStore("http://127.0.0.1:9/ds"), OwnedStore)
+        on_disk = types.SimpleNamespace(location=embedded.location, read_only=False, generation=0)
+        with pytest.raises(BimlocError, match="owns read-write"):
+            Endpoint(on_disk, ServerConfig())  # type: ignore[arg-type]
+    finally:
+        embedded.close()

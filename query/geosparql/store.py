@@ -14,10 +14,10 @@ from typing import Protocol
 import pyoxigraph as ox
 
 from bimloc.query.geosparql.functions import functions
-from bimloc.query.store import Bindings, Dataset, GraphStore, Row, Stream, Term
+from bimloc.query.store import Bindings, Dataset, OwnedStore, Row, Stream, Term
 
 
-class Extensible(GraphStore, Protocol):
+class Extensible(OwnedStore, Protocol):
     """A store that evaluates SPARQL extension functions itself (an embedded one)."""
 
     def add_functions(self, table: Mapping[ox.NamedNode, Callable[..., Term | None]]) -> None: ...
@@ -44,7 +44,7 @@ class GeoSparqlStore:
 
     @property
     def index_generation(self) -> int:
-        return self.inner.index_generation  # type: ignore[attr-defined]
+        return self.inner.index_generation
 
     def switch_update(self, sparql: str, bindings: Bindings = None) -> bool:
         return self.inner.switch_update(sparql, bindings)
@@ -85,12 +85,12 @@ class GeoSparqlStore:
         return self.inner.quads(subject, predicate, obj, graph)
 
     def update(self, sparql: str, bindings: Bindings = None, batch_id: str | None = None) -> bool:
-        return self.inner.update(sparql, bindings, batch_id)  # type: ignore[call-arg]
+        return self.inner.update(sparql, bindings, batch_id)
 
     def load(
         self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None, batch_id: str | None = None
     ) -> bool:
-        return self.inner.load(data, fmt, graph, batch_id)  # type: ignore[call-arg]
+        return self.inner.load(data, fmt, graph, batch_id)
 
     def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
         return self.inner.add_quads(quads, batch_id)
@@ -101,10 +101,10 @@ class GeoSparqlStore:
         fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES,
         batch_id: str | None = None,
     ) -> bool:
-        return self.inner.replace_graphs(graphs, fmt, batch_id)  # type: ignore[call-arg]
+        return self.inner.replace_graphs(graphs, fmt, batch_id)
 
     def batch_applied(self, batch_id: str) -> bool:
-        return self.inner.batch_applied(batch_id)  # type: ignore[attr-defined]
+        return self.inner.batch_applied(batch_id)
 
     def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
         return self.inner.commit(subject, graphs, entry)
