@@ -14,11 +14,10 @@ from bimloc.core.errors import BimlocError
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
     """Write ``data`` (text as UTF-8) beside ``path`` and rename it into place (a rename within
     one folder is atomic), creating the folder if needed: a crash leaves the old file or the new
-    one."""
+    one. A path :func:`check_writable` refuses is refused the same way."""
     p = Path(path)
     tmp = p.with_name(f".{p.name}.partial")
-    if p.parent.exists() and not p.parent.is_dir():
-        raise BimlocError(f"cannot write the file: {p.parent} is not a folder", p)
+    check_writable(p)
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
         if isinstance(data, bytes):

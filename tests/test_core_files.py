@@ -22,6 +22,8 @@ def test_a_path_that_cannot_be_written_names_the_file(tmp_path: Path) -> None:
     with pytest.raises(BimlocError, match="is not a folder") as err:
         write_atomic(target, b"data")
     assert str(err.value).startswith(f"{target}: ")
+    with pytest.raises(BimlocError, match="a-file is not a folder"):  # under a folder it would make
+        write_atomic(tmp_path / "a-file" / "sub" / "x.ttl", b"data")
 
 
 def test_an_output_that_could_not_be_written_is_refused_before_the_run(tmp_path: Path) -> None:
