@@ -20,7 +20,7 @@ from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.core.files import write_atomic
 from bimloc.core.progress import Progress, bars
-from bimloc.query.georef import MapTransform, epsg_code, map_transform
+from bimloc.query.georef import MapTransform, epsg_code, map_transform, transform_points
 from bimloc.query.open import opened
 from bimloc.query.store import GraphStore
 
@@ -188,8 +188,7 @@ def _projector(mt: MapTransform | None, target: int | None, storey: str):
         raise BimlocError(f"cannot project EPSG:{mt.epsg} to EPSG:{target}: {exc}") from None
 
     def project(xy: np.ndarray) -> np.ndarray:
-        x, y = tr.transform(*mt.apply(xy).T)
-        return np.column_stack([x, y])
+        return transform_points(tr, mt.apply(xy))
 
     frame = {
         "kind": "wgs84" if target is None else "projected",

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyoxigraph as ox
@@ -20,6 +21,9 @@ import pyoxigraph as ox
 from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.store import GraphStore
+
+if TYPE_CHECKING:
+    from pyproj import Transformer
 
 _EPSG_IRI = re.compile(r"^https?://www\.opengis\.net/def/crs/EPSG/0/(\d+)$")
 _EPSG_NAME = re.compile(r"^\s*(?:urn:ogc:def:crs:)?EPSG:{1,2}(?:[\d.]*:)?(\d+)\s*$", re.IGNORECASE)
@@ -161,3 +165,15 @@ def storey_world(store: GraphStore, storey: str) -> tuple[StoreyWorld, bool]:
     z = float(r["z"].value) if "z" in r else 0.0
     cut = float(r["cut"].value) if "cut" in r else 0.3  # the 2D LiDAR's default mounting height
     return StoreyWorld((x, y, z), yaw, cut), placed
+
+
+def transform_points(tr: Transformer, xy: np.ndarray) -> np.ndarray:
+    """``xy`` (N, 2) through the pyproj transformer ``tr``, as (N, 2) in its target CRS.
+
+    ``Transformer.transform`` tries its one-point path first, which would take a size-1 array
+    as a scalar (deprecated since NumPy 1.25, to become an error): one point goes in as two
+    floats, more as arrays."""
+    if len(xy) == 1:
+        return np.array([tr.transform(float(xy[0, 0]), float(xy[0, 1]))])
+    x, y = tr.transform(xy[:, 0], xy[:, 1])
+    return np.column_stack([x, y])

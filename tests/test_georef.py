@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.ingest.robotmap import build_map
 from bimloc.query.export import geojson, map_graphs, parse_crs
-from bimloc.query.georef import epsg_code, map_transform
+from bimloc.query.georef import epsg_code, map_transform, transform_points
 from bimloc.query.store import EmbeddedStore
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -236,3 +237,15 @@ def test_export_cli_says_which_coordinates(example, tmp_path):
     assert res.exit_code == 0 and "EPSG/0/25831" in res.output, res.output
     fc = json.loads((out / "Level-0.geojson").read_text())
     assert fc["coordinateFrame"]["crs"] == ontology.epsg_crs(25831)
+
+
+def test_one_point_projects_as_it_does_among_others_and_without_a_numpy_deprecation():
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs("EPSG:32631", "EPSG:4326", always_xy=True)
+    xy = np.array([[650000.0, 5700000.0], [650010.0, 5700020.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)  # NumPy >= 1.25 with pyproj < 3.8
+        one = transform_points(tr, xy[:1])
+    assert one.shape == (1, 2)
+    np.testing.assert_allclose(one, transform_points(tr, xy)[:1], rtol=0, atol=1e-12)

@@ -22,6 +22,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from bimloc.ontology import GEO, UOM, XSD
+from bimloc.query.georef import transform_points
 from bimloc.query.geosparql import units
 from bimloc.query.geosparql.wkt import CRS84, Geo, parse_term, to_term
 
@@ -70,13 +71,7 @@ def reproject(g: Geo, target_iri: str) -> BaseGeometry | None:
     t = _transformer(source, target) if source and target else None
     if t is None:
         return None
-    return shapely.transform(g.geom, lambda xy: _stack(*t.transform(xy[:, 0], xy[:, 1])))
-
-
-def _stack(x, y):
-    import numpy as np
-
-    return np.column_stack((x, y))
+    return shapely.transform(g.geom, lambda xy: transform_points(t, xy))
 
 
 @lru_cache(maxsize=1)
