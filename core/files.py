@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -14,9 +15,9 @@ from bimloc.core.errors import BimlocError
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
     """Write ``data`` (text as UTF-8) beside ``path`` and rename it into place (a rename within
     one folder is atomic), creating the folder if needed: a crash leaves the old file or the new
-    one. A path :func:`check_writable` refuses is refused the same way."""
+    one, and writers racing for one path leave one of their files whole. A path :func:`check_writable` refuses is refused the same way."""
     p = Path(path)
-    tmp = p.with_name(f".{p.name}.partial")
+    tmp = p.with_name(f".{p.name}.{os.getpid()}-{threading.get_ident()}.partial")  # one per writer
     check_writable(p)
     try:
         p.parent.mkdir(parents=True, exist_ok=True)

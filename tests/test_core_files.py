@@ -31,3 +31,14 @@ def test_an_output_that_could_not_be_written_is_refused_before_the_run(tmp_path:
     check_writable(None, tmp_path / "new" / "deeper" / "est.tum")  # folders still to be made: fine
     with pytest.raises(BimlocError, match="a-file is not a folder"):
         check_writable(tmp_path / "est.tum", tmp_path / "a-file" / "run.png")
+
+
+def test_writers_racing_for_one_path_leave_one_whole_file(tmp_path: Path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    target = tmp_path / "digest.txt"
+    texts = [str(i) * 200_000 for i in range(8)]
+    with ThreadPoolExecutor(8) as pool:
+        list(pool.map(lambda t: write_atomic(target, t), texts))  # a shared partial file: BimlocError
+    assert target.read_text() in texts
+    assert [p.name for p in tmp_path.iterdir()] == ["digest.txt"]
