@@ -12,10 +12,14 @@ the distance (scale, rotation scale, heading bias, slip on the spot), scanner dr
 and NaNs at real scanners' rates, range-proportional noise, clutter, and people on their own
 routes. The parameters are drawn from the seed, not fitted to any recorded drive.
 
-The cache key is every parameter, the model file (path, size, mtime) and a hash of the code
-that makes the drive (sim/, the map builder, the map query), so a change to the simulator makes
-new drives instead of serving stale ones. An entry is written to a temporary folder and renamed
-into place: it is either complete or absent.
+The cache key is what the simulator reads: every parameter, a digest of the storey's map
+features (every field, the geometry exactly) and a hash of the simulator's code (sim/, core/).
+So a change to the simulator makes new drives instead of serving stale ones, while a change to
+the map builder or the query layer that leaves the features as they were keeps them. The
+digest is memoised per model file (path, size, mtime) and the code that builds the map (core/,
+ingest/, ontology/, query/), so a hit costs no map build, and a change there costs one map
+build (seconds), not a new drive (minutes). An entry is written to a temporary folder and
+renamed into place: it is either complete or absent.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import numpy as np
 
 from bimloc.core import se2
 from bimloc.core.errors import BimlocError
+from bimloc.core.files import write_atomic
 from bimloc.query.features import MapFeature
 from bimloc.sim.config import LidarConfig, OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 
@@ -46,7 +51,8 @@ MODELS = {  # short names for the models benchmarks drive through
     "office_a": SHARED_IFC / "Office_A_20110811.ifc",
     "duplex": SHARED_IFC / "duplex.ifc",
 }
-CODE = ("sim", "ingest/robotmap", "query/map.py", "query/features.py")  # what a drive depends on
+SIM_CODE = ("sim", "core")  # what makes a drive from the features
+MAP_CODE = ("core", "ingest", "ontology", "query")  # what makes the features from the model file
 FORMAT = "bimloc-seeded-drive"
 
 
@@ -154,28 +160,66 @@ def storey_map(ifc: Path, storey: str) -> list[MapFeature]:
     return storey_features(store, hit[0])
 
 
-def code_hash() -> str:
-    """Hash of the source a drive depends on (a changed simulator makes new drives)."""
+def code_hash(folders: tuple[str, ...]) -> str:
+    """Hash of the Python source under ``folders`` (of the checkout)."""
     h = hashlib.sha256()
-    for rel in CODE:
+    for rel in folders:
         p = ROOT / rel
         for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
             h.update(f.relative_to(ROOT).as_posix().encode() + b"\0" + f.read_bytes())
     return h.hexdigest()[:16]
 
 
-def cache_key(ifc: Path, storey: str, seed: int, spec: DriveSpec) -> str:
+def features_digest(features: list[MapFeature]) -> str:
+    """Hash of the features as the simulator gets them: every field, the geometry as WKB."""
+    import shapely
+
+    from bimloc.query.features import to_json
+
+    h = hashlib.sha256()
+    for f in features:
+        d = to_json(f)
+        d["wkt"] = shapely.to_wkb(f.geometry, hex=True)
+        h.update(json.dumps(d, sort_keys=True).encode() + b"\n")
+    return h.hexdigest()[:16]
+
+
+def _digest(value: object) -> str:
+    return hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def map_digest(ifc: Path, storey: str, root: Path) -> tuple[str, list[MapFeature] | None]:
+    """:func:`features_digest` of the storey's map, memoised under ``root/.maps`` per model file
+    and :data:`MAP_CODE`; with the features when they had to be built for it, else None."""
     st = ifc.stat()
     ident = {
         "model": str(ifc.resolve()),
         "size": st.st_size,
         "mtime_ns": st.st_mtime_ns,
         "storey": storey,
+        "code": code_hash(MAP_CODE),
+    }
+    memo = root / ".maps" / f"{_digest(ident)}.txt"
+    if memo.is_file():
+        return memo.read_text().strip(), None
+    features = storey_map(ifc, storey)
+    digest = features_digest(features)
+    write_atomic(memo, digest + "\n")
+    return digest, features
+
+
+def cache_key(features: str, model: str, storey: str, seed: int, spec: DriveSpec) -> str:
+    """The drive's key from what the simulator reads: the :func:`features_digest`, the seed, the
+    spec and :data:`SIM_CODE` (the model's name and the storey are written into the drive)."""
+    ident = {
+        "features": features,
+        "model": model,
+        "storey": storey,
         "seed": seed,
         "spec": spec.__dict__,
-        "code": code_hash(),
+        "code": code_hash(SIM_CODE),
     }
-    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:12]
+    return _digest(ident)
 
 
 def drive_summary(run, rng: np.random.Generator) -> dict[str, Any]:
@@ -219,11 +263,13 @@ def seeded_drive(
     ifc = model_path(model)
     root = Path(cache or os.environ.get("BIMLOC_DRIVES") or ROOT / "out" / "drives")
     slug = "".join(c if c.isalnum() else "_" for c in f"{ifc.stem}-{storey}")
-    entry = root / f"{slug}-s{seed}-{cache_key(ifc, storey, seed, spec)}"
+    digest, features = map_digest(ifc, storey, root)
+    entry = root / f"{slug}-s{seed}-{cache_key(digest, ifc.name, storey, seed, spec)}"
     drive = Drive(entry / "run.bag", entry / "truth.tum", entry / "truth.json")
     if drive.perturbations.is_file():
         return drive
-    features = storey_map(ifc, storey)
+    if features is None:
+        features = storey_map(ifc, storey)
     run = simulate(features, spec.config(seed))
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}.", dir=root))

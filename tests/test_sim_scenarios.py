@@ -11,6 +11,7 @@ import pytest
 from conftest import shared
 
 from bimloc.core import tum
+from bimloc.sim import scenarios
 from bimloc.sim.scenarios import DriveSpec, cache_key, model_path, seeded_drive, storey_map
 
 SHORT = DriveSpec(length=40.0, clutter=1, people=1)
@@ -67,16 +68,39 @@ def test_the_bag_holds_the_scans_with_dropouts_at_the_stated_rate(example_drive)
     assert np.isposinf(ranges).mean() >= SHORT.dropout  # dropouts, plus grazing and out of range
 
 
-def test_a_cached_drive_is_served_again_and_other_parameters_make_another(example_drive):
+def test_a_cached_drive_is_served_again_and_other_parameters_make_another(example_drive, monkeypatch):
     cache, drive = example_drive
     stamp = drive.bag.stat().st_mtime_ns
     again = seeded_drive("example", "Level 0", 3, SHORT, cache=cache)
     assert again == drive and again.bag.stat().st_mtime_ns == stamp
-    assert len(list(cache.iterdir())) == 1
+    assert [p.name for p in cache.iterdir() if not p.name.startswith(".")] == [drive.bag.parent.name]
+    # other map code (a query edit) that gives the same features: one more map build, same drive
+    monkeypatch.setattr(scenarios, "MAP_CODE", ("ontology",))
+    assert seeded_drive("example", "Level 0", 3, SHORT, cache=cache) == drive
+    assert drive.bag.stat().st_mtime_ns == stamp and len(list((cache / ".maps").iterdir())) == 2
     other = DriveSpec(length=40.0, clutter=1, people=1, max_offset=0.4)
-    ifc = model_path("example")
-    assert cache_key(ifc, "Level 0", 3, other) != cache_key(ifc, "Level 0", 3, SHORT)
-    assert cache_key(ifc, "Level 0", 4, SHORT) != cache_key(ifc, "Level 0", 3, SHORT)
+    key = cache_key("f" * 16, "building.ifc", "Level 0", 3, SHORT)
+    assert cache_key("f" * 16, "building.ifc", "Level 0", 3, other) != key
+    assert cache_key("f" * 16, "building.ifc", "Level 0", 4, SHORT) != key
+    assert cache_key("e" * 16, "building.ifc", "Level 0", 3, SHORT) != key  # other features
+    monkeypatch.setattr(scenarios, "SIM_CODE", ("sim",))  # other simulator code
+    assert cache_key("f" * 16, "building.ifc", "Level 0", 3, SHORT) != key
+
+
+def test_the_features_digest_sees_every_field_and_the_exact_geometry():
+    import shapely
+
+    features = storey_map(model_path("example"), "Level 0")
+    digest = scenarios.features_digest(features)
+    wall = next(i for i, f in enumerate(features) if f.kind == "wall_face")
+    moved = shapely.affinity.translate(features[wall].geometry, 1e-9)
+    for change in (
+        {"geometry": moved},
+        {"glass": not features[wall].glass},
+        {"perceivable": not features[wall].perceivable},
+    ):
+        other = [*features[:wall], dataclasses.replace(features[wall], **change), *features[wall + 1 :]]
+        assert scenarios.features_digest(other) != digest, change
 
 
 def test_an_unknown_model_or_storey_is_refused_in_one_line(tmp_path):
