@@ -107,17 +107,6 @@ class GeometryIndex:
             idx = self.tree.query(geom, predicate=predicate)
         return idx[self.frames[idx] == frame]
 
-    def spatial_objects(self) -> dict[str, Geo]:
-        """Feature and geometry IRIs with the geometry the GeoSPARQL rewrite rules compare:
-        a geometry's first serialisation, a feature's default geometry's."""
-        out = {iri: self.geos[ix[0]] for iri, ix in self.nodes.items()}
-        for f, gs in self.defaults.items():
-            for g in gs:
-                if g in self.nodes:
-                    out[f] = self.geos[self.nodes[g][0]]
-                    break
-        return out
-
 
 @dataclass
 class StoreyMap:
