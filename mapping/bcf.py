@@ -69,11 +69,11 @@ def check_file(path: Path, version: str) -> None:
 
 def _open(path: Path, version: str, project: str):
     """The BCF file at ``path`` (or a new one), checked to be of ``version``."""
-    if version == "3.0":
-        from bcf.v3.bcfxml import BcfXml
-    else:
-        from bcf.v2.bcfxml import BcfXml
     if not path.exists():
+        if version == "3.0":
+            from bcf.v3.bcfxml import BcfXml
+        else:
+            from bcf.v2.bcfxml import BcfXml
         return BcfXml.create_new(project)
     if path.is_dir():
         raise BimlocError("is a directory, not a BCF file", path)
@@ -82,14 +82,18 @@ def _open(path: Path, version: str, project: str):
     import bcf.bcfxml
 
     try:
-        found = bcf.bcfxml._get_version(path)
+        found = bcf.bcfxml.load(path)  # the reader for the version its bcf.version names
+        found_version = found.version.version_id
     except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:
         raise BimlocError(f"not a BCF file ({exc})", path) from None
     except Exception as exc:  # xsdata's parser errors have no common public base
         raise BimlocError(f"not a readable BCF file ({type(exc).__name__}: {exc})", path) from None
-    if found != version:
-        raise BimlocError(f"the file is BCF {found}, not {version} (pass --bcf-version {found})", path)
-    return BcfXml.load(path)
+    if found_version != version:
+        found.close()
+        raise BimlocError(
+            f"the file is BCF {found_version}, not {version} (pass --bcf-version {found_version})", path
+        )
+    return found
 
 
 _IFC_GUID = re.compile(r"^[0-9A-Za-z_$]{22}$")
