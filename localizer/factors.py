@@ -101,9 +101,9 @@ class WallRows:
         sign: Sequence[float] | None = None,
         W: np.ndarray | None = None,
     ) -> None:
-        self.a = np.array([x.target[0] for x in assocs])
-        self.b = np.array([x.target[1] for x in assocs])
-        self.z = np.array([x.z for x in assocs])
+        self.a = np.array([x.target[0] for x in assocs]).reshape(-1, 2)
+        self.b = np.array([x.target[1] for x in assocs]).reshape(-1, 2)
+        self.z = np.array([x.z for x in assocs]).reshape(-1, 2)
         self.n = unit_normals(self.a, self.b) if len(assocs) else np.zeros((0, 2))
         # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha); ``W``:
         # these whiteners if already known
@@ -115,6 +115,18 @@ class WallRows:
         # row -> +-1: the row's face moves by sign * offset along its own normal (two faces of
         # one wall share its offset; the far side's normal points the other way)
         self.sign = np.ones(len(assocs)) if sign is None else np.asarray(sign, dtype=float)
+        # per-row constants of ``_terms``: contiguous columns, both normal directions' angles
+        self._n0, self._n1 = self.n[:, 0].copy(), self.n[:, 1].copy()
+        self._a0, self._a1 = self.a[:, 0].copy(), self.a[:, 1].copy()
+        self._z0, self._z1 = self.z[:, 0].copy(), self.z[:, 1].copy()
+        self._alpha_pos = np.arctan2(self._n1, self._n0)
+        self._alpha_neg = np.arctan2(-self._n1, -self._n0)
+        self._w = tuple(self.W[:, i, j].copy() for i in (0, 1) for j in (0, 1))
+        W00, W01, W10, W11 = self._w
+        self._whitening = np.stack([W00, W00, -W01, W10, W10, -W11, W00, W10], axis=1)
+        self._one = np.ones(len(self._n0))
+        self._var = np.maximum(self.wall, 0)
+        self._scale = np.where(self.wall >= 0, self.sign, 0.0)
 
     def whitened(
         self, poses: np.ndarray, offsets: np.ndarray | None = None
@@ -129,15 +141,34 @@ class WallRows:
         self, poses: np.ndarray, offsets: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``whitened`` plus the whitened Jacobians (m, 2) with respect to each row's offset."""
+        ew0, ew1, J, w = self.terms(poses, offsets)
+        return np.stack([ew0, ew1], axis=1), J[:, :6].reshape(-1, 2, 3), J[:, 6:], w
+
+    def terms(
+        self, poses: np.ndarray, offsets: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``whitened_with_offsets`` as flat columns, for the factor that evaluates it at every
+        linearisation: whitened residuals (m,) of rho and of alpha, each row's whitened
+        Jacobian entries (m, 8): d(rho, alpha) / d(v_x, v_y, w) row by row, then d / d offset,
+        and the Huber weights (m,). Same values as ``wall_terms`` followed by the whitening."""
         P = np.atleast_2d(poses)[self.owner]
-        o = None
+        rho = self._n0 * (self._a0 - P[:, 0]) + self._n1 * (self._a1 - P[:, 1])
         if offsets is not None and len(offsets):
-            o = np.where(self.wall >= 0, np.asarray(offsets)[np.maximum(self.wall, 0)], 0.0) * self.sign
-        e, H, flip = wall_terms(P, self.a, self.b, self.z, o, self.n)
-        ew = np.einsum("mij,mj->mi", self.W, e)
-        Hw = self.W @ H
-        Ho = self.W[:, :, 0] * (flip * self.sign)[:, None]
-        return ew, Hw, Ho, huber_weight(np.hypot(ew[:, 0], ew[:, 1]), self.k)
+            rho = rho + np.asarray(offsets)[self._var] * self._scale
+        neg = rho < 0
+        flip = np.where(neg, -1.0, 1.0)
+        e0 = rho * flip - self._z0
+        e1 = (np.where(neg, self._alpha_neg, self._alpha_pos) - P[:, 2] - self._z1 + np.pi) % (
+            2 * np.pi
+        ) - np.pi
+        W00, W01, W10, W11 = self._w
+        ew0, ew1 = W00 * e0 + W01 * e1, W10 * e0 + W11 * e1
+        c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
+        nf0, nf1 = self._n0 * flip, self._n1 * flip
+        h0, h1 = -(nf0 * c + nf1 * s), -(-nf0 * s + nf1 * c)
+        fs = flip * self.sign
+        J = self._whitening * np.stack([h0, h1, self._one, h0, h1, self._one, fs, fs], axis=1)
+        return ew0, ew1, J, huber_weight(np.hypot(ew0, ew1), self.k)
 
 
 def pose_array(p: gtsam.Pose2) -> np.ndarray:
@@ -149,29 +180,63 @@ def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] 
     walls): one Python callback per linearisation, analytic Jacobians, per-row Huber weights."""
     keys, okeys = list(keys), list(offset_keys)
     m, k = len(rows.z), len(keys)
-    # each row's columns in one matrix over all keys (poses 3 each, then offsets 1 each),
-    # filled by one scatter and handed to GTSAM as column blocks
-    row = np.arange(2 * m)
-    pose_cols = 3 * np.repeat(rows.owner, 2)[:, None] + np.arange(3)
-    has = np.flatnonzero(np.repeat(rows.wall, 2) >= 0)
-    offset_cols = 3 * k + np.repeat(rows.wall, 2)[has]
+    read = _ValuesReader(keys, okeys)
+    # all keys' Jacobian columns side by side (poses 3 each, offsets 1 each, one spare column
+    # for the rows without an offset), filled by one scatter of ``WallRows.terms``' entries
+    # and handed to GTSAM as column blocks; the nonzero places never change, so one buffer
+    # serves every call (GTSAM copies the blocks)
+    width = 3 * k + len(okeys) + 1
+    r = 2 * np.arange(m)[:, None] + np.array([0, 0, 0, 1, 1, 1, 0, 1])
+    col = 3 * rows.owner[:, None] + np.array([0, 1, 2, 0, 1, 2, 0, 0])
+    col[:, 6:] = np.where(rows.wall >= 0, 3 * k + rows.wall, width - 1)[:, None]
+    at = (r * width + col).reshape(-1)
+    full = np.zeros((2 * m, width))
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
-        poses = np.array([(p.x(), p.y(), p.theta()) for p in map(values.atPose2, keys)])
-        offsets = np.array([values.atVector(key)[0] for key in okeys])
-        ew, Hw, Ho, w = rows.whitened_with_offsets(poses, offsets)
-        sw = np.sqrt(w)[:, None]
+        poses, offsets = read(values)
+        ew0, ew1, J, w = rows.terms(poses, offsets)
+        sw = np.sqrt(w)
         if H is not None:
-            full = np.zeros((2 * m, 3 * k + len(okeys)))
-            full[row[:, None], pose_cols] = (Hw * sw[:, :, None]).reshape(-1, 3)
-            full[has, offset_cols] = (Ho * sw).reshape(-1)[has]
+            full.put(at, J * sw[:, None])
             for j in range(k):
                 H[j] = full[:, 3 * j : 3 * j + 3]
             for j in range(len(okeys)):
                 H[k + j] = full[:, 3 * k + j : 3 * k + j + 1]
-        return (ew * sw).reshape(-1)
+        out = np.empty(2 * m)
+        out[0::2], out[1::2] = ew0 * sw, ew1 * sw
+        return out
 
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * m), keys + okeys, error)
+
+
+class _ValuesReader:
+    """A factor's poses (k, 3) and 1-d vectors (its offsets) from ``gtsam.Values`` in two bulk
+    calls instead of one call per key. The keys' places among the values' Pose2 and ``o``
+    vectors are looked up once per key set (an optimiser hands the factor the same keys at
+    every linearisation); keys that are not ``o`` symbols are read one by one."""
+
+    def __init__(self, keys: list[int], okeys: list[int]) -> None:
+        self.keys, self.okeys = keys, okeys
+        self._bulk_offsets = bool(okeys) and all(gtsam.Symbol(k).chr() == ord("o") for k in okeys)
+        self._layout: np.ndarray | None = None
+        self._at: tuple[np.ndarray, np.ndarray | None] = (np.zeros(0, int), None)
+
+    def __call__(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
+        present = np.asarray(values.keys())
+        if self._layout is None or not np.array_equal(present, self._layout):
+            self._layout = present
+            poses = np.asarray(gtsam.utilities.allPose2s(values).keys())
+            chars = present >> present.dtype.type(56)
+            offs = present[chars == ord("o")] if self._bulk_offsets else None
+            self._at = (
+                np.searchsorted(poses, np.array(self.keys, dtype=poses.dtype)),
+                None if offs is None else np.searchsorted(offs, np.array(self.okeys, dtype=offs.dtype)),
+            )
+        at_pose, at_offset = self._at
+        poses = gtsam.utilities.extractPose2(values)[at_pose]
+        if at_offset is not None:
+            return poses, gtsam.utilities.extractVectors(values, "o")[at_offset, 0]
+        return poses, np.array([values.atVector(key)[0] for key in self.okeys])
 
 
 def robust(cov: np.ndarray, k: float) -> gtsam.noiseModel.Base:
