@@ -26,6 +26,7 @@ error (one wall, consistently) from measurement noise (every scan, independently
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import gtsam
@@ -115,18 +116,46 @@ class WallRows:
         # row -> +-1: the row's face moves by sign * offset along its own normal (two faces of
         # one wall share its offset; the far side's normal points the other way)
         self.sign = np.ones(len(assocs)) if sign is None else np.asarray(sign, dtype=float)
-        # per-row constants of ``_terms``: contiguous columns, both normal directions' angles
-        self._n0, self._n1 = self.n[:, 0].copy(), self.n[:, 1].copy()
-        self._a0, self._a1 = self.a[:, 0].copy(), self.a[:, 1].copy()
-        self._z0, self._z1 = self.z[:, 0].copy(), self.z[:, 1].copy()
-        self._alpha_pos = np.arctan2(self._n1, self._n0)
-        self._alpha_neg = np.arctan2(-self._n1, -self._n0)
-        self._w = tuple(self.W[:, i, j].copy() for i in (0, 1) for j in (0, 1))
-        W00, W01, W10, W11 = self._w
+        # per-row constants of ``terms``, one contiguous row each: normal, first end, measurement,
+        # both normal directions' angles, whitener entries W00 W01 W10 W11
+        n0, n1 = self.n[:, 0], self.n[:, 1]
+        ends = [self.a[:, 0], self.a[:, 1], self.z[:, 0], self.z[:, 1]]
+        angles = [np.arctan2(n1, n0), np.arctan2(-n1, -n0)]
+        self._c = np.stack([n0, n1, *ends, *angles] + [self.W[:, i, j] for i in (0, 1) for j in (0, 1)])
+        W00, W01, W10, W11 = self._c[8:]
         self._whitening = np.stack([W00, W00, -W01, W10, W10, -W11, W00, W10], axis=1)
-        self._one = np.ones(len(self._n0))
+        self._map_offsets()
+
+    def _map_offsets(self) -> None:
         self._var = np.maximum(self.wall, 0)
         self._scale = np.where(self.wall >= 0, self.sign, 0.0)
+        self._one = np.ones(len(self.wall))
+
+    def mapped(
+        self,
+        owner: Sequence[int] | None = None,
+        wall: Sequence[int] | None = None,
+        sign: Sequence[float] | None = None,
+    ) -> WallRows:
+        """The same rows owned by other keyframe positions and mapped onto other offset
+        variables (the per-row constants are shared, not recomputed)."""
+        out = copy.copy(self)
+        m = len(self.z)
+        out.owner = np.zeros(m, dtype=int) if owner is None else np.asarray(owner, dtype=int)
+        out.wall = np.full(m, -1) if wall is None else np.asarray(wall, dtype=int)
+        out.sign = np.ones(m) if sign is None else np.asarray(sign, dtype=float)
+        out._map_offsets()
+        return out
+
+    @classmethod
+    def stacked(cls, parts: Sequence[WallRows]) -> WallRows:
+        """The rows of several ``WallRows`` (same noise settings) one after another, each
+        row's constants as computed once; owner, offset mapping and sign as ``mapped`` sets them."""
+        out = copy.copy(parts[0])
+        for name in ("a", "b", "z", "n", "W", "_whitening"):
+            setattr(out, name, np.concatenate([getattr(p, name) for p in parts]))
+        out._c = np.concatenate([p._c for p in parts], axis=1)
+        return out.mapped()
 
     def whitened(
         self, poses: np.ndarray, offsets: np.ndarray | None = None
@@ -151,20 +180,18 @@ class WallRows:
         linearisation: whitened residuals (m,) of rho and of alpha, each row's whitened
         Jacobian entries (m, 8): d(rho, alpha) / d(v_x, v_y, w) row by row, then d / d offset,
         and the Huber weights (m,). Same values as ``wall_terms`` followed by the whitening."""
+        n0, n1, a0, a1, z0, z1, alpha_pos, alpha_neg, W00, W01, W10, W11 = self._c
         P = np.atleast_2d(poses)[self.owner]
-        rho = self._n0 * (self._a0 - P[:, 0]) + self._n1 * (self._a1 - P[:, 1])
+        rho = n0 * (a0 - P[:, 0]) + n1 * (a1 - P[:, 1])
         if offsets is not None and len(offsets):
             rho = rho + np.asarray(offsets)[self._var] * self._scale
         neg = rho < 0
         flip = np.where(neg, -1.0, 1.0)
-        e0 = rho * flip - self._z0
-        e1 = (np.where(neg, self._alpha_neg, self._alpha_pos) - P[:, 2] - self._z1 + np.pi) % (
-            2 * np.pi
-        ) - np.pi
-        W00, W01, W10, W11 = self._w
+        e0 = rho * flip - z0
+        e1 = (np.where(neg, alpha_neg, alpha_pos) - P[:, 2] - z1 + np.pi) % (2 * np.pi) - np.pi
         ew0, ew1 = W00 * e0 + W01 * e1, W10 * e0 + W11 * e1
         c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
-        nf0, nf1 = self._n0 * flip, self._n1 * flip
+        nf0, nf1 = n0 * flip, n1 * flip
         h0, h1 = -(nf0 * c + nf1 * s), -(-nf0 * s + nf1 * c)
         fs = flip * self.sign
         J = self._whitening * np.stack([h0, h1, self._one, h0, h1, self._one, fs, fs], axis=1)

@@ -45,11 +45,9 @@ from bimloc.localizer.factors import (
     point_residual,
     pose_array,
     wall_factor,
-    whiteners,
 )
 from bimloc.localizer.redundancy import (
     block_covariance,
-    embed,
     factor_information,
     information,
     layout,
@@ -87,8 +85,9 @@ class Keyframe:
     # (3 x 3, storey frame: x, y in m, yaw in rad); None where the solver could not give one
     online: np.ndarray | None = None
     cov: np.ndarray | None = None
-    # (walls, 2, 2) whiteners of its wall rows, in association order (``Horizon._whiteners``)
-    whiteners: np.ndarray | None = field(default=None, repr=False)
+    # its wall rows in association order, their constants computed once (``Horizon._rows``)
+    wall_rows: WallRows | None = field(default=None, repr=False)
+    point_factors: list[gtsam.NonlinearFactor] | None = field(default=None, repr=False)
 
 
 def odometry_sigmas(delta: np.ndarray, cfg: NoiseConfig, heading: float = 1.0) -> np.ndarray:
@@ -145,6 +144,10 @@ class Horizon:
         self._seen_at: dict[str, float] = {}  # wall face -> travel when last seen
         self._next = 0
         self._next_offset = 0
+        # factors kept between optimisations: keyframe -> (scale, heading factor), its odometry
+        # step from the previous keyframe; face / map point -> (what it depends on, its prior)
+        self._odometry: dict[int, tuple[tuple[float, float], gtsam.NonlinearFactor]] = {}
+        self._priors: dict[tuple[str, str], tuple[tuple, gtsam.NonlinearFactor]] = {}
         self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
         self.heading_factor = 1.0  # on the odometry's heading sigmas (bimloc.localizer.headingnoise)
         self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
@@ -277,25 +280,19 @@ class Horizon:
         pos = {j: i for i, j in enumerate(used)}
         faces = sorted({self.walls[a.landmark] for _, a in walls if a.landmark in self.walls})
         col = {var: i for i, var in enumerate(faces)}
-        rows = WallRows(
-            [a for _, a in walls],
-            self._wall_extra,
-            self.noise.huber_k,
+        rows = WallRows.stacked([self._rows(frames[j]) for j in used]).mapped(
             [pos[j] for j, _ in walls],
             [col.get(self.walls.get(a.landmark, -1), -1) for _, a in walls],
             [self.sign.get(a.landmark, 1.0) for _, a in walls],
-            np.concatenate([self._whiteners(frames[j]) for j in used]),
         )
         return rows, [frames[j] for j in used], faces, [a for _, a in walls]
 
-    def _whiteners(self, kf: Keyframe) -> np.ndarray:
-        """The whiteners of a keyframe's wall rows, computed once (its associations stay)."""
-        if kf.whiteners is None:
-            covs = [a.cov for a in kf.assocs if a.kind == "wall"]
-            kf.whiteners = (
-                whiteners(np.array(covs) + np.diag(self._wall_extra)) if covs else np.zeros((0, 2, 2))
-            )
-        return kf.whiteners
+    def _rows(self, kf: Keyframe) -> WallRows:
+        """A keyframe's wall rows, computed once (its associations stay)."""
+        if kf.wall_rows is None:
+            walls = [a for a in kf.assocs if a.kind == "wall"]
+            kf.wall_rows = WallRows(walls, self._wall_extra, self.noise.huber_k)
+        return kf.wall_rows
 
     def _measurement_factors(self, frames: list[Keyframe]) -> list[gtsam.NonlinearFactor]:
         """One wall factor for the whole horizon, one range-bearing factor per point."""
@@ -305,11 +302,41 @@ class Horizon:
             okeys = [offset_key(var) for var in faces]
             out.append(wall_factor([X(kf.index) for kf in owners], rows, okeys))
         for kf in frames:
-            for a in kf.assocs:
-                if a.kind != "wall":
-                    lm = L(self.landmarks[a.landmark])
-                    out.append(point_factor(X(kf.index), lm, a, self._point_extra, self.noise.huber_k))
+            out.extend(self._point_factors(kf))
         return out
+
+    def _point_factors(self, kf: Keyframe) -> list[gtsam.NonlinearFactor]:
+        """A keyframe's range-bearing factors, built once (its associations stay)."""
+        if kf.point_factors is None:
+            extra, k = self._point_extra, self.noise.huber_k
+            kf.point_factors = [
+                point_factor(X(kf.index), L(self.landmarks[a.landmark]), a, extra, k)
+                for a in kf.assocs
+                if a.kind != "wall"
+            ]
+        return kf.point_factors
+
+    def _odometry_factor(self, prev: Keyframe, kf: Keyframe) -> gtsam.NonlinearFactor:
+        """The odometry step between two keyframes, rebuilt only when the calibrated scale or
+        the heading noise it depends on changed."""
+        setting = (self.odom_scale, self.heading_factor)
+        hit = self._odometry.get(kf.index)
+        if hit is not None and hit[0] == setting:
+            return hit[1]
+        delta = se2.between(prev.odom, kf.odom) * np.array([self.odom_scale, self.odom_scale, 1.0])
+        noise = odometry_noise(delta, self.noise, self.heading_factor)
+        f = gtsam.BetweenFactorPose2(X(prev.index), X(kf.index), gtsam.Pose2(*delta), noise)
+        self._odometry[kf.index] = (setting, f)
+        return f
+
+    def _cached_prior(self, name: tuple[str, str], make, *depends) -> gtsam.NonlinearFactor:
+        """A map prior, rebuilt only when what it depends on changed."""
+        hit = self._priors.get(name)
+        if hit is not None and hit[0] == depends:
+            return hit[1]
+        f = make()
+        self._priors[name] = (depends, f)
+        return f
 
     def _graph(
         self, frames: list[Keyframe], measured: list[Keyframe], priors: set[str] | None = None
@@ -326,16 +353,7 @@ class Horizon:
         for i, kf in enumerate(frames):
             v.insert(X(kf.index), gtsam.Pose2(*kf.estimate))
             if i:
-                prev = frames[i - 1]
-                delta = se2.between(prev.odom, kf.odom) * np.array([self.odom_scale, self.odom_scale, 1.0])
-                g.add(
-                    gtsam.BetweenFactorPose2(
-                        X(prev.index),
-                        X(kf.index),
-                        gtsam.Pose2(*delta),
-                        odometry_noise(delta, self.noise, self.heading_factor),
-                    )
-                )
+                g.add(self._odometry_factor(frames[i - 1], kf))
         for kf in measured:
             seen.update(a.landmark for a in kf.assocs if a.kind != "wall")
             faces.update(self._faces_in(kf))
@@ -343,7 +361,8 @@ class Horizon:
             g.add(f)
         held: dict[str, gtsam.NonlinearFactor] = {}
         for lm in seen:
-            held[lm] = self._point_prior_factor(lm)
+            linked = tuple((self.walls.get(f), self.sign.get(f)) for f, _, _ in self.point_faces.get(lm, ()))
+            held[lm] = self._cached_prior(("l", lm), lambda lm=lm: self._point_prior_factor(lm), linked)
             v.insert(L(self.landmarks[lm]), self.estimates.get(lm, self.points[lm]))
         done: set[int] = set()
         for lm in sorted(faces):  # one prior and one value per variable (a wall's faces share it)
@@ -353,8 +372,14 @@ class Horizon:
             done.add(var)
             key, s = offset_key(var), self.sign[lm]
             if priors is None or lm in priors:
-                held[lm] = gtsam.PriorFactorVector(
-                    key, np.array([s * self.learnt.get(lm, 0.0)]), self._offset_prior
+                mean = s * self.learnt.get(lm, 0.0)
+                held[lm] = self._cached_prior(
+                    ("o", lm),
+                    lambda key=key, mean=mean: gtsam.PriorFactorVector(
+                        key, np.array([mean]), self._offset_prior
+                    ),
+                    key,
+                    mean,
                 )
             v.insert(key, np.array([s * self.offset_estimates.get(lm, 0.0)]))
         for f in held.values():
@@ -385,14 +410,16 @@ class Horizon:
             last.cov = self._covariance(g, result, priors)
         return last.estimate
 
-    def _dense(self, g: gtsam.NonlinearFactorGraph, values: gtsam.Values):
-        """The graph's information at ``values`` as a dense matrix, its layout and size."""
+    def _dense(self, g: gtsam.NonlinearFactorGraph | gtsam.GaussianFactorGraph, values: gtsam.Values):
+        """The graph's information at ``values`` (``g`` nonlinear, or already linearised
+        there) as a dense matrix, its layout and size."""
         keys = list(values.keys())
         index, n = layout(keys)
         order = gtsam.Ordering()
         for k in keys:
             order.push_back(k)
-        H, _ = g.linearize(values).hessian(order)
+        lin = g if isinstance(g, gtsam.GaussianFactorGraph) else g.linearize(values)
+        H, _ = lin.hessian(order)
         return H, index, n
 
     def _by_element(
@@ -467,18 +494,13 @@ class Horizon:
     def score(self, kf: Keyframe) -> None:
         """Whitened residual of each association at the current estimate, and whether the
         robust optimiser kept it (residual within ``inlier_chi``)."""
-        extra_w, extra_p = self._wall_extra, self._point_extra
+        extra_p = self._point_extra
         kf.residual = [0.0] * len(kf.assocs)
         walls = [i for i, a in enumerate(kf.assocs) if a.kind == "wall"]
         if walls:
             offsets = np.array([self.offset(kf.assocs[i].landmark) or 0.0 for i in walls])
-            ew, _, _ = WallRows(
-                [kf.assocs[i] for i in walls],
-                extra_w,
-                self.noise.huber_k,
-                wall=range(len(walls)),
-                W=self._whiteners(kf),
-            ).whitened(kf.estimate, offsets)
+            rows = self._rows(kf).mapped(wall=range(len(walls)))
+            ew, _, _ = rows.whitened(kf.estimate, offsets)
             for i, r in zip(walls, np.hypot(ew[:, 0], ew[:, 1]), strict=True):
                 kf.residual[i] = float(r)
         for i, a in enumerate(kf.assocs):
@@ -513,6 +535,8 @@ class Horizon:
         dropped, kept = self.frames[:keep_from], self.frames[keep_from:]
         self._marginalise(dropped, kept)
         self.frames = kept
+        for kf in dropped:
+            self._odometry.pop(kf.index, None)
         live = {a.landmark for kf in kept for a in kf.assocs}
         for lm in [lm for lm in self.estimates if lm not in live]:
             del self.estimates[lm]
@@ -539,7 +563,7 @@ class Horizon:
             lin = g2.linearize(v)
             marginal = lin.marginal(keep)
             if self.cfg.covariance and self.cfg.redundancy:
-                self.alternatives = self._carry_alternatives(g2, v, priors, keep)
+                self.alternatives = self._carry_alternatives(lin, v, priors, keep)
             self.marginal = [gtsam.LinearContainerFactor(marginal.at(i), v) for i in range(marginal.size())]
             self._carried = faces & live
             self._carried_keys = keep
@@ -555,24 +579,30 @@ class Horizon:
 
     def _carry_alternatives(
         self,
-        g2: gtsam.NonlinearFactorGraph,
+        lin: gtsam.GaussianFactorGraph,
         v: gtsam.Values,
         priors: dict[str, gtsam.NonlinearFactor],
         keep: list[int],
     ) -> dict[str, np.ndarray]:
         """What the marginal onto ``keep`` would be without each element's priors, for every
-        element with priors among the dropped part or an alternative already."""
-        H, index, n = self._dense(g2, v)
+        element with priors among the dropped part or an alternative already (``lin``: the
+        marginalisation's graph, linearised at ``v``)."""
+        H, index, n = self._dense(lin, v)
         by_element = self._by_element(priors, v, index, n)
-        carried = information(self.marginal, v, index, n) if self.alternatives else None
         cols = np.concatenate([np.arange(n)[index[k]] for k in keep])
         names = sorted(set(by_element) | set(self.alternatives))
         He = np.repeat(H[None], len(names), axis=0)
         for i, e in enumerate(names):
             if e in by_element:
                 He[i] -= by_element[e]
-            if e in self.alternatives:
-                He[i] += embed(self.alternatives[e], self._carried_keys, index, n) - carried
+        if self.alternatives:
+            # an alternative replaces the carried marginal on the keys it was carried over
+            carried = information(self.marginal, v, index, n)
+            at = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+            i = np.array([j for j, e in enumerate(names) if e in self.alternatives])
+            change = np.repeat(-carried[None], len(i), axis=0)
+            change[:, at[:, None], at[None, :]] += np.array([self.alternatives[names[j]] for j in i])
+            He[i] += change
         out = dict(zip(names, schur(He, cols), strict=True))
         if len(out) > self.cfg.redundancy_elements:  # the most recently seen ones stay
             recent = {
