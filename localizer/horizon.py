@@ -48,8 +48,6 @@ from bimloc.localizer.factors import (
 )
 from bimloc.localizer.redundancy import (
     block_covariance,
-    factor_information,
-    information,
     layout,
     schur,
     updated_blocks,
@@ -420,14 +418,37 @@ class Horizon:
             order.push_back(k)
         lin = g if isinstance(g, gtsam.GaussianFactorGraph) else g.linearize(values)
         H, _ = lin.hessian(order)
-        return H, index, n
+        return H, index, n, lin
 
-    def _by_element(
-        self, priors: dict[str, gtsam.NonlinearFactor], values, index, n
-    ) -> dict[str, np.ndarray]:
+    @staticmethod
+    def _informations(
+        lin: gtsam.GaussianFactorGraph, which: range, index: dict[int, slice]
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``redundancy.factor_information`` of the factors ``which`` of a graph, read from its
+        linearisation ``lin`` (``_graph`` puts the carried marginal first, the map priors last)."""
+        out = []
+        for i in which:
+            lf = lin.at(i)
+            keys = lf.keys()  # a gtsam KeyVector
+            cols = np.concatenate([np.arange(index[k].start, index[k].stop) for k in keys])
+            out.append((cols, lf.information()))
+        return out
+
+    def _carried_information(self, lin: gtsam.GaussianFactorGraph, index, n: int) -> np.ndarray:
+        """The dense information of the carried marginal (the first factors of ``_graph``'s graph)."""
+        out = np.zeros((n, n))
+        for c, M in self._informations(lin, range(len(self.marginal)), index):
+            out[np.ix_(c, c)] += M
+        return out
+
+    def _priors_in(self, lin: gtsam.GaussianFactorGraph, priors: dict, index) -> list:
+        """The information of each map prior of ``_graph``'s graph, linearised as ``lin``."""
+        return self._informations(lin, range(lin.size() - len(priors), lin.size()), index)
+
+    def _by_element(self, priors: dict[str, gtsam.NonlinearFactor], lin, index, n) -> dict[str, np.ndarray]:
         """Element -> the information its map priors hold (a corner counts for each wall it joins)."""
         out: dict[str, np.ndarray] = {}
-        for lm, (c, M) in zip(priors, factor_information(priors.values(), values, index), strict=True):
+        for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True):
             for e in self.elements_of.get(lm, (lm,)):
                 P = out.setdefault(e, np.zeros((n, n)))
                 P[np.ix_(c, c)] += M
@@ -439,7 +460,7 @@ class Horizon:
         """The newest pose's marginal covariance (storey frame) and, with ``redundancy``, as
         uncertain as it would be if any one element, in view or carried, stood elsewhere."""
         last = self.frames[-1]
-        H, index, n = self._dense(g, values)
+        H, index, n, lin = self._dense(g, values)
         cols = index[X(last.index)]
         cov = block_covariance(H, cols)
         if cov is None:  # indeterminate: nothing fixes some direction at all
@@ -458,16 +479,13 @@ class Horizon:
         names = sorted(in_view | set(self.alternatives))
         row = {e: i for i, e in enumerate(names)}
         D, touched = np.zeros((len(names), n, n)), np.zeros((len(names), n), bool)
-        for lm, (c, M) in zip(priors, factor_information(priors.values(), values, index), strict=True):
+        for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True):
             for e in self.elements_of.get(lm, (lm,)):
                 D[row[e]][np.ix_(c, c)] -= M
                 touched[row[e], c] = True
         if self.alternatives:
             idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
-            carried = np.zeros((n, n))
-            for c, M in factor_information(self.marginal, values, index):
-                carried[np.ix_(c, c)] += M
-            carried = carried[np.ix_(idx, idx)]
+            carried = self._carried_information(lin, index, n)[np.ix_(idx, idx)]
             for e, A in self.alternatives.items():
                 D[row[e]][np.ix_(idx, idx)] += A - carried
                 touched[row[e], idx] = True
@@ -587,8 +605,8 @@ class Horizon:
         """What the marginal onto ``keep`` would be without each element's priors, for every
         element with priors among the dropped part or an alternative already (``lin``: the
         marginalisation's graph, linearised at ``v``)."""
-        H, index, n = self._dense(lin, v)
-        by_element = self._by_element(priors, v, index, n)
+        H, index, n, _ = self._dense(lin, v)
+        by_element = self._by_element(priors, lin, index, n)
         cols = np.concatenate([np.arange(n)[index[k]] for k in keep])
         names = sorted(set(by_element) | set(self.alternatives))
         He = np.repeat(H[None], len(names), axis=0)
@@ -597,7 +615,7 @@ class Horizon:
                 He[i] -= by_element[e]
         if self.alternatives:
             # an alternative replaces the carried marginal on the keys it was carried over
-            carried = information(self.marginal, v, index, n)
+            carried = self._carried_information(lin, index, n)
             at = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
             i = np.array([j for j, e in enumerate(names) if e in self.alternatives])
             change = np.repeat(-carried[None], len(i), axis=0)
