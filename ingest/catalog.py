@@ -26,6 +26,7 @@ GENERATED = ontology.PROV + "generatedAtTime"
 
 
 def model_iri(model_id: str) -> str:
+    """The catalog subject of a model id (slugged, so any file stem makes a valid IRI)."""
     return f"{ontology.BASE}model/{ontology.slug(model_id)}"
 
 
@@ -63,6 +64,9 @@ def entry(
 
 @dataclass(frozen=True)
 class ModelRecord:
+    """One committed model as the catalog lists it: its IRI and label, the IFC file it came from,
+    its schema, when it was generated (ISO 8601), its triple count and its graphs."""
+
     iri: str
     label: str
     source: str

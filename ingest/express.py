@@ -45,12 +45,14 @@ class Simple:
 
 @dataclass(frozen=True)
 class Enum:
+    """An ENUMERATION value: the individual ``ns + VALUE``."""
+
     ns: str
 
 
 @dataclass(frozen=True)
 class EntityRef:
-    pass
+    """An entity-typed value: a link to the instance's node."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,8 @@ Shape = Simple | Enum | EntityRef | Select | Chain | Repeated
 
 @dataclass(frozen=True)
 class Attribute:
+    """One explicit attribute of an entity and how its value becomes RDF."""
+
     index: int  # position in the STEP record
     name: str
     prop: str  # property IRI
@@ -90,6 +94,9 @@ class Attribute:
 
 @dataclass(frozen=True)
 class EntityPlan:
+    """How the STEP records of one entity become triples: its ifcOWL class and its attributes in
+    record order (inherited ones included, those a subtype DERIVEs left out)."""
+
     name: str
     cls: str
     attributes: tuple[Attribute, ...] = field(default=())

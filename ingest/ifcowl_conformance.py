@@ -94,6 +94,9 @@ def parse(data: bytes, fmt: ox.RdfFormat) -> list[Triple]:
 
 @dataclass
 class Canonical:
+    """A graph with instances relabelled by STEP id and generated nodes by content, so two
+    converters' outputs compare as sets."""
+
     triples: set[Triple]
     unlabelled: int  # generated nodes that got no label (should be 0)
     collisions: int  # labels given to two different nodes (should be 0)
@@ -175,6 +178,10 @@ XSD_STRING = "http://www.w3.org/2001/XMLSchema#string"
 
 @dataclass
 class Comparison:
+    """Our ifcOWL against IFCtoRDF's for one file: the triple counts, whether the graphs are
+    isomorphic as written and once IFCtoRDF's documented string bugs are applied, and a sample
+    of the differences."""
+
     name: str
     ours: int
     theirs: int

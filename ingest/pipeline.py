@@ -19,6 +19,9 @@ from bimloc.core.errors import BimlocError
 
 @dataclass
 class IngestResult:
+    """What one ``bimloc ingest`` committed: the model id, its IFC schema, the triples per graph,
+    the map builder's summary, and the time taken in all and per stage."""
+
     model_id: str
     schema: str
     triples: dict[str, int]  # graph IRI -> triples

@@ -26,6 +26,10 @@ __all__ = ["Column", "MapConfig", "MapResult", "StoreyMap", "build_map"]
 
 @dataclass
 class MapResult:
+    """A model's robot map: N-Triples for ``map_graph(model_id)``, a summary (counts per IFC
+    class, feature kind and storey, and timings) and the storeys' maps as shapely (for tests and
+    callers in memory)."""
+
     ntriples: bytes
     summary: dict
     storeys: list[StoreyMap]

@@ -12,6 +12,9 @@ from bimloc.ingest.robotmap.walls import WallGeometry
 
 @dataclass(frozen=True)
 class MapConfig:
+    """How the robot map is cut from the model: the cut height, whether it follows the floor, the
+    geometry iterator's threads and the wall geometry tolerances (``[ingest.robotmap]``)."""
+
     cut_height: float | None = None  # metres above each storey; None: the rules' mounting height
     follow_floor: bool = True  # cut above the floor most walls stand on, where it is above the frame
     # ifcopenshell.geom.iterator threads: 1 suits a shared machine, more an idle many-core one

@@ -20,6 +20,8 @@ from bimloc.ingest.robotmap.walls import Piece, WallGeometry
 
 @dataclass
 class Corner:
+    """A point where faces of different walls meet (storey frame, metres), shared by both faces."""
+
     point: tuple[float, float]
     owners: tuple[int, ...]  # Outline indices of the walls it joins (sorted)
     collinear: bool  # a straight joint between collinear walls, not a visible corner
@@ -28,6 +30,9 @@ class Corner:
 
 @dataclass
 class Face:
+    """One face of a wall outline: a polyline (storey frame, metres) with the wall on its left, and
+    the corners it starts and ends at, if any."""
+
     owner: int
     coords: np.ndarray  # (n, 2), wall material on the left
     start: int | None = None  # index into the corner list

@@ -14,6 +14,9 @@ from bimloc.ingest.robotmap.rules import Rule, Rules
 
 @dataclass(frozen=True)
 class Element:
+    """An IFC product to map: its perception rule, the storey it is mapped in, its placement and the
+    products whose bodies make its geometry (itself, or its parts when it is decomposed)."""
+
     entity: object
     rule: Rule
     container: object  # the storey (or stand-in container) it is mapped in

@@ -14,6 +14,9 @@ from bimloc.core.errors import BimlocError
 
 @dataclass(frozen=True)
 class Rule:
+    """What one IFC class becomes: its feature kinds, the sensor types that perceive it, and
+    whether its elements are glass (``blc:isGlass``: a 2D LiDAR sees through them)."""
+
     ifc_class: str
     kinds: frozenset[str]  # feature class IRIs (ontology.WALL_FACE, ontology.CORNER, ontology.COLUMN)
     perceived_by: tuple[str, ...]  # sensor type IRIs
@@ -22,6 +25,10 @@ class Rule:
 
 @dataclass(frozen=True)
 class Rules:
+    """The perception rules by IFC class name, plus the map settings: the sensor type, its mounting
+    height above the storey floor (m, where the section is cut), the margin added to the widest
+    door for the shortest face worth mapping (m), and that length when a storey has no door (m)."""
+
     rules: dict[str, Rule]  # by IFC class name
     sensor: str = ontology.LIDAR2D
     mounting_height: float = 0.3

@@ -22,6 +22,9 @@ from bimloc.ingest.robotmap.walls import Outline, visible_rings, wall_axis
 
 @dataclass
 class Column:
+    """A column's footprint (storey frame, metres), from its extruded profile or from the cut
+    section of its body."""
+
     element: int  # index into StoreyMap.elements
     polygon: shapely.Polygon
     source: str  # "profile" | "section"

@@ -50,6 +50,9 @@ class Piece:
 
 @dataclass(frozen=True)
 class WallGeometry:
+    """Tolerances (metres, degrees) that turn the cut section of walls into faces: what gaps are
+    closed, what belongs to an outline, and when a face continues, turns or is noise."""
+
     eps: float = 0.005  # gaps narrower than 2*eps between elements are closed before the union
     tol: float = 0.01  # a boundary piece belongs to an outline closer than this
     parallel_deg: float = 25.0  # a piece within this angle of a wall's axis is one of its faces
