@@ -193,6 +193,9 @@ class HeadingNoiseConfig:
 
 @dataclass(frozen=True, slots=True)
 class LocalizerConfig:
+    """Everything the localizer is tuned by (``[localizer]`` of ``bimloc.toml``, sub-tables per
+    stage): when it detects, how far it asks the map, and each stage's own config."""
+
     # m: the paper's 6 m loses the far end of a corridor, often the one wall that fixes the
     # position along it; the UTM-30LX reaches 30 m (set 6.0 to reproduce the paper)
     query_radius: float = 30.0

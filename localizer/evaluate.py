@@ -13,6 +13,9 @@ from bimloc.core.errors import BimlocError
 
 @dataclass(frozen=True)
 class Accuracy:
+    """A trajectory against its ground truth: absolute error (RMSE, max, 95th percentile, m), heading
+    error (RMSE, rad) and relative error per ``rpe_delta`` metres driven (m), over ``poses`` poses."""
+
     poses: int
     ate_rmse: float  # m
     ate_max: float

@@ -38,6 +38,9 @@ class Segment:
 
 @dataclass(frozen=True, slots=True)
 class LShape:
+    """Two segments meeting at a corner (base frame, metres): where, how sure, and which way the
+    legs run; a convex one points at the sensor."""
+
     point: np.ndarray  # intersection of the two legs (base frame)
     cov: np.ndarray  # 2x2 covariance of the point
     legs: tuple[int, int]  # indices into the segment list
@@ -48,6 +51,9 @@ class LShape:
 
 @dataclass(frozen=True, slots=True)
 class ScanFeatures:
+    """What one scan gives the association: its valid points and the segments and L-shapes
+    extracted from them (base frame, metres)."""
+
     points: np.ndarray  # (n, 2) valid beam endpoints in the base frame, scan order
     segments: list[Segment]
     lshapes: list[LShape]

@@ -18,6 +18,10 @@ from bimloc.localizer.pipeline import Detection, Localizer, MapSource
 
 @dataclass
 class ReplayResult:
+    """A bag replayed through the localizer: a pose per scan (``times`` s, ``poses`` (n, 3) x, y m and
+    yaw rad in the storey frame, with their covariances), the detections and events, and the
+    time it took against the bag's own span."""
+
     times: np.ndarray
     poses: np.ndarray
     detections: list[Detection]

@@ -24,6 +24,9 @@ from bimloc.localizer.replay import ReplayResult
 
 @dataclass(frozen=True)
 class LocalizeRun:
+    """One stored localization run: its id, the replay, the associations written to its run graph,
+    and what the global search said when it found the initial pose."""
+
     run_id: str
     result: ReplayResult
     associations: int  # written to the run graph

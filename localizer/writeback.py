@@ -47,6 +47,9 @@ def run_exists(store: GraphStore, run_id: str) -> bool:
 
 
 class RunWriter:
+    """Writes one run's keyframe poses and associations into its run graph as the keyframes leave
+    the horizon (batched, each batch idempotent), and its catalog entry last, at :meth:`finish`."""
+
     def __init__(
         self,
         store: GraphStore,

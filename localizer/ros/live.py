@@ -45,6 +45,10 @@ INPUTS = {
 
 @dataclass(frozen=True)
 class LiveConfig:
+    """The live node's ROS 2 side (``bimloc live``'s options): the Zenoh domain and endpoints,
+    topic names over the defaults, the TF frame names, and how long it waits for odometry or
+    warns of silence."""
+
     domain: int = 0
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)  # rmw_zenoh's router
@@ -60,6 +64,9 @@ class LiveConfig:
 
 @dataclass
 class LiveStats:
+    """The live node's latencies (scan arrival -> pose published) and compute times, wall and CPU,
+    for the figures ``bimloc live`` writes at its end."""
+
     latencies: list[float] = field(default_factory=list)  # s, scan arrival -> pose published
     compute: list[float] = field(default_factory=list)  # s, processing start -> pose published
     compute_cpu: list[float] = field(default_factory=list)  # s of this thread's CPU for the same

@@ -49,6 +49,8 @@ _IDX = (0, 1, 5)  # x, y, yaw in ROS's 6x6 pose covariance
 
 @dataclass(frozen=True)
 class Frames:
+    """The TF frame names the poses are published in (REP-105: map -> odom -> base_link)."""
+
     map: str = "map"
     odom: str = "odom"
     base: str = "base_link"
