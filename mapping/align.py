@@ -21,6 +21,10 @@ from bimloc.query.features import MapFeature
 
 @dataclass(frozen=True)
 class Alignment:
+    """The SLAM map placed on the model: the (x, y, yaw) transform from the SLAM map frame to the
+    storey frame, how well the returns agree with modelled surfaces (inlier share, RMSE m,
+    points used, margin over the next best offset), and whether the fit is trusted."""
+
     transform: np.ndarray  # (3,) SLAM map frame -> storey frame
     inlier_ratio: float  # share of static returns within the last gate of a modelled surface
     rmse: float

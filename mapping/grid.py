@@ -55,6 +55,10 @@ def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
 
 @dataclass(frozen=True)
 class OccupancyGrid:
+    """Beam counts per cell (``resolution`` m, in the frame of the poses the beams came from: the
+    SLAM map's, or the storey's once aligned): returns that end in a cell and beams that pass
+    through it; log-odds by :class:`GridConfig`'s weights."""
+
     origin: np.ndarray  # (2,) map coordinates of cell (0, 0)'s lower corner
     resolution: float
     hits: np.ndarray  # (W, H) int: beams ending in the cell

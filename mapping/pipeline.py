@@ -21,6 +21,10 @@ from bimloc.query.features import MapFeature
 
 @dataclass
 class MapComparison:
+    """Everything one comparison made: the SLAM map, its alignment to the model, the aligned
+    keyframe poses and beams, the occupancy grid and line map, the verdicts, and the map's
+    self-check (and cross-check, when a localizer trajectory was given)."""
+
     slam: SlamResult
     alignment: Alignment
     poses: np.ndarray  # keyframe poses in the storey frame

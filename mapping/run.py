@@ -21,6 +21,8 @@ from bimloc.mapping.pipeline import MapComparison
 
 @dataclass(frozen=True)
 class CompareRun:
+    """One ``bimloc compare``: the report as written, and the map and comparison it came from."""
+
     report: dict  # as written to the report file
     result: MapComparison  # the map, its self-check, the comparison
 

@@ -18,6 +18,10 @@ from bimloc.core import se2
 
 @dataclass(frozen=True)
 class ScanSequence:
+    """A recording's scans with their odometry, whatever it came from (a bag, a CARMEN log): the
+    one input of the SLAM front end. Ranges in metres, bearings in the laser frame, poses (x, y
+    m, yaw rad)."""
+
     stamps: np.ndarray  # (N,) seconds (may be coarse: CARMEN prints 6 digits)
     odom: np.ndarray  # (N, 3) base pose in the odometry frame at each scan (raw, drifting)
     ranges: np.ndarray  # (N, B) metres; np.inf where the beam gave no return

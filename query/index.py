@@ -232,6 +232,9 @@ def map_fingerprint(store: GraphStore) -> str:
 
 @dataclass(eq=False)
 class MapIndex:
+    """Every storey's features with their spatial index, built by one scan of the store and kept
+    while the map's fingerprint (:func:`map_fingerprint`) stays the same."""
+
     storeys: dict[str, StoreyMap]
     fingerprint: str = ""
 

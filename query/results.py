@@ -64,6 +64,9 @@ class Limits:
 
 @dataclass(frozen=True, slots=True)
 class Serialized:
+    """A query result written out for the endpoint: the bytes, their media type, the result's kind
+    and how many rows or triples it holds."""
+
     data: bytes
     media_type: str
     kind: str  # "solutions" | "boolean" | "graph"

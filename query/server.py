@@ -73,6 +73,10 @@ GRAPH_TYPES = {
 
 @dataclass(frozen=True, slots=True)
 class ServerConfig:
+    """``bimloc serve``'s settings (``[serve]`` of ``bimloc.toml`` or ``--config``, then the
+    command's options): where it listens, who may write, and the limits that keep one request
+    from taking the whole server."""
+
     host: str = "127.0.0.1"
     port: int = 7878
     update_token: str | None = None
@@ -113,6 +117,8 @@ class ServerConfig:
 
 
 class HttpError(Exception):
+    """An error answer: its status, the message the client sees, and extra headers."""
+
     def __init__(self, status: int, message: str, headers: dict[str, str] | None = None) -> None:
         super().__init__(message)
         self.status = status

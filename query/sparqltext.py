@@ -36,6 +36,8 @@ _POSITION = re.compile(r"error at (\d+):(\d+)")
 
 @dataclass(frozen=True, slots=True)
 class Token:
+    """One significant token of a SPARQL text: its kind (a group of ``_TOKEN``), text and offset."""
+
     kind: str
     text: str
     start: int

@@ -66,6 +66,9 @@ class Selection:
 
 @dataclass(frozen=True, slots=True)
 class Toggle:
+    """One switch as recorded: its PROV activity IRI, the action, the sensor and the features it
+    changed."""
+
     activity: str
     action: str
     sensor: str

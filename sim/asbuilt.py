@@ -26,6 +26,9 @@ END_TRIM = 0.5  # m at each end of a moved wall where it may slide along the wal
 
 @dataclass(frozen=True)
 class Frame:
+    """A wall's own frame: ``t`` along its longest face, ``n`` its face normal (unit vectors), and
+    the wall's extent along each (m)."""
+
     t: np.ndarray
     n: np.ndarray
     along: tuple[float, float]  # extent along t (m, from the origin)
