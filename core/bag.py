@@ -78,10 +78,12 @@ def _errors() -> tuple[type[BaseException], ...]:
 
 
 def stamp(header) -> float:
+    """A ROS header's stamp in seconds."""
     return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
 
 
 def yaw(q) -> float:
+    """The yaw (rad) of a quaternion message."""
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 

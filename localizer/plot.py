@@ -14,6 +14,8 @@ from bimloc.query.features import MapFeature
 def plot_run(
     path: str | Path, features: list[MapFeature], result, truth: np.ndarray | None = None, every: int = 5
 ) -> None:
+    """A PNG of a replay over the map (storey frame): the estimated path, the ground truth when
+    given, and the associations of every ``every``-th detection as lines to what they matched."""
     import matplotlib
 
     matplotlib.use("Agg")

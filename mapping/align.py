@@ -64,6 +64,8 @@ def sample_segments(segs: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
 
 
 def model_reference(features: list[MapFeature], step: float = 0.02) -> Reference:
+    """The modelled surfaces sampled every ``step`` metres (storey frame), with their normals and
+    a k-d tree for the fit's nearest-surface look-ups."""
     pts, nrm, _ = sample_segments(model_segments(features), step)
     return Reference(pts, nrm, cKDTree(pts))
 
@@ -160,4 +162,5 @@ def align(
 
 
 def apply_alignment(a: Alignment, poses: np.ndarray) -> np.ndarray:
+    """``poses`` (SLAM map frame) in the storey frame."""
     return se2.compose(np.broadcast_to(a.transform, poses.shape), poses)

@@ -23,6 +23,9 @@ def line_map(
     seed: int = 0,
     max_lines: int = 500,
 ) -> np.ndarray:
+    """Line segments (S, 4: x0, y0, x1, y1 in the grid's frame) through the grid's static cells, by
+    repeated RANSAC: each round keeps the best-supported line's runs of at least ``min_length``
+    (m) with gaps under ``gap`` (m), and removes their cells."""
     pts = grid.centres(grid.static())
     rng = np.random.default_rng(seed)
     min_pts = max(int(min_length / grid.resolution * 0.6), 3)

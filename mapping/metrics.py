@@ -21,10 +21,12 @@ def trajectory_error(est: np.ndarray, truth: np.ndarray) -> dict[str, float]:
 
 
 def consecutive_pairs(n: int) -> np.ndarray:
+    """Index pairs of each pose and the next, for a relation error over successive poses."""
     return np.stack([np.arange(n - 1), np.arange(1, n)], 1)
 
 
 def random_pairs(n: int, count: int, seed: int = 0) -> np.ndarray:
+    """Up to ``count`` random index pairs (i < j) from ``n`` poses, the same for a given ``seed``."""
     p = np.sort(np.random.default_rng(seed).integers(0, n, (count, 2)), 1)
     return p[p[:, 0] < p[:, 1]]
 

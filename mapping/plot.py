@@ -14,6 +14,8 @@ COLOURS = {"confirmed": "tab:green", "displaced": "tab:orange", "absent": "tab:r
 
 
 def plot(mc: MapComparison, features: list[MapFeature], out: str | Path) -> None:
+    """A PNG of a comparison: the model's elements coloured by verdict over the aligned SLAM map
+    (:func:`draw`)."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -17,6 +17,8 @@ def _p95(v: np.ndarray) -> float | None:
 
 
 def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
+    """The comparison as the JSON report ``bimloc compare`` writes: the counts per verdict, the
+    SLAM map and its alignment, the self-check, and each element's verdict with its evidence."""
     c = mc.comparison
     counts = {
         s: sum(e.status == s for e in c.elements) for s in ("confirmed", "displaced", "absent", "unobserved")

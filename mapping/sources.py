@@ -15,6 +15,8 @@ from bimloc.mapping.scans import ScanSequence
 
 
 def interp_pose(t: np.ndarray, times: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Poses (x, y, yaw) at times ``t``, interpolated linearly between ``poses`` at ``times``
+    (yaw unwrapped first, so a turn through +-pi does not swing the other way)."""
     yaw = np.unwrap(poses[:, 2])
     out = np.stack(
         [np.interp(t, times, poses[:, 0]), np.interp(t, times, poses[:, 1]), np.interp(t, times, yaw)], 1

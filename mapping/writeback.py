@@ -34,6 +34,7 @@ def comparison_quads(
     crs: str | None,
     started: ox.Literal,
 ) -> list[ox.Quad]:
+    """The quads of one comparison's named graph: the PROV activity and each element's verdict."""
     g = ox.NamedNode(ontology.comparison_graph(comparison_id))
     act = ox.NamedNode(f"{ontology.BASE}compare/{ontology.slug(comparison_id)}")
     a = ox.NamedNode(ontology.RDF + "type")

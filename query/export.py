@@ -98,6 +98,7 @@ def map_graphs(store: GraphStore, model: str | None = None) -> list[str]:
 
 
 def quads(store: GraphStore, graphs: list[str]) -> list[ox.Quad]:
+    """Every quad of ``graphs`` (by a query, so it works on any store)."""
     out = []
     for g in graphs:
         rows = store.select(_QUADS, {"g": ox.NamedNode(g)})

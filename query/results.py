@@ -106,6 +106,7 @@ def _pick(table: Mapping[str, object], fmt: str, what: str) -> object:
 
 
 def solutions_from_tsv(tsv: bytes, fmt: str, count: int) -> Serialized:
+    """A worker's solutions (SPARQL TSV, lossless) in the format the client asked for."""
     rf = SOLUTION_FORMATS[fmt]
     if rf == ox.QueryResultsFormat.TSV:
         return Serialized(tsv, rf.media_type, "solutions", count)
@@ -114,6 +115,8 @@ def solutions_from_tsv(tsv: bytes, fmt: str, count: int) -> Serialized:
 
 
 def graph_from_ntriples(nt: bytes, fmt: str, count: int) -> Serialized:
+    """A worker's triples (N-Triples, lossless) in the format the client asked for (Turtle with the
+    prefixes it uses)."""
     gf = GRAPH_FORMATS[fmt]
     if gf == ox.RdfFormat.N_TRIPLES:
         return Serialized(nt, gf.media_type, "graph", count)
@@ -124,6 +127,7 @@ def graph_from_ntriples(nt: bytes, fmt: str, count: int) -> Serialized:
 
 
 def prefixes_for(triples: list) -> dict[str, str]:
+    """bimloc's prefixes whose namespaces the triples use (no unused ``@prefix`` lines)."""
     from bimloc import ontology
 
     used = {

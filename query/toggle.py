@@ -193,6 +193,7 @@ def _apply(
 
 
 def affected(store: GraphStore, activity: str) -> tuple[str, ...]:
+    """The features one switch changed, as the toggle graph recorded them."""
     # pyoxigraph substitutes only projected variables: ?act is projected on purpose.
     rows = store.select(
         f"SELECT ?act ?f WHERE {{ GRAPH <{ontology.TOGGLE_GRAPH}> {{ ?act <{AFFECTED}> ?f }} }} ORDER BY ?f",

@@ -68,6 +68,7 @@ def encode(header: dict[str, Any], data: bytes = b"") -> bytes:
 
 
 def decode(message: bytes) -> tuple[dict[str, Any], bytes]:
+    """A worker's message: its JSON header line, then the payload bytes."""
     head, _, data = message.partition(b"\n")
     header = json.loads(head)
     if not isinstance(header, dict):

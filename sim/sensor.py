@@ -27,10 +27,12 @@ from bimloc.sim.config import LidarConfig
 
 
 def increment(cfg: LidarConfig) -> float:
+    """Angle between beams (rad)."""
     return float(np.deg2rad(cfg.fov_deg) / cfg.beams)
 
 
 def angle_min(cfg: LidarConfig) -> float:
+    """Bearing of the first beam (rad, laser frame): the field of view centred on the laser's x axis."""
     return -0.5 * (cfg.beams - 1) * increment(cfg)
 
 
@@ -50,6 +52,7 @@ def base_angles(cfg: LidarConfig) -> np.ndarray:
 
 
 def mount_rpy(cfg: LidarConfig) -> tuple[float, float, float]:
+    """The laser's roll, pitch, yaw on the robot (rad): upside down is a roll of pi."""
     return (np.pi if cfg.upside_down else 0.0, 0.0, cfg.mount_yaw)
 
 

@@ -86,4 +86,5 @@ def as_built_truth(run: SimRun) -> dict[str, Any]:
 
 
 def write_companion(run: SimRun, path: str | Path, **extra: Any) -> Path:
+    """The run's description (:func:`describe`) as JSON beside its bag."""
     return write_atomic(path, json.dumps(describe(run, **extra), indent=2) + "\n")

@@ -112,6 +112,8 @@ def emit_map_transform(t: Triples, crs: str, mt: MapTransform) -> None:
 
 
 def emit_storey(t: Triples, sm: StoreyMap) -> None:
+    """The storey's own triples: its CRS, elevation, placement in the world (x, y m, yaw rad),
+    cut height and shortest mapped face (m)."""
     st = sm.storey
     t.a(st.iri, ontology.BOT + "Storey")
     t.label(st.iri, st.label)

@@ -64,6 +64,8 @@ def to_frame(points: np.ndarray, world_to_frame: np.ndarray) -> np.ndarray:
 
 
 def z_range(mesh: Mesh, world_to_frame: np.ndarray) -> tuple[float, float]:
+    """Lowest and highest vertex height of ``mesh`` in the frame (metres): whether the cut plane
+    meets it at all."""
     z = to_frame(mesh.verts, world_to_frame)[:, 2]
     return float(z.min()), float(z.max())
 

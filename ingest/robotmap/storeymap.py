@@ -101,6 +101,9 @@ def storey_map(
     unit_scale: float,
     conns: list[tuple[int, int, str]],
 ) -> StoreyMap:
+    """One storey's map from its elements' meshes: each element cut at the sensor height above the
+    floor most walls stand on (``cfg``, ``rules``), wall outlines and column footprints, their
+    visible faces and the corners between them, linked to the model's wall connections."""
     w2f = storey.world_to_frame
     height = cfg.cut_height if cfg.cut_height is not None else rules.mounting_height
     floor = floor_offset(elements, meshes, w2f) if cfg.follow_floor else 0.0

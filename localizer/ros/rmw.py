@@ -48,10 +48,12 @@ def ros_type(dds: str) -> str:
 
 
 def topic_key(domain: int, topic: str, typename: str, type_hash: str) -> str:
+    """rmw_zenoh's key expression of a topic: domain, name, DDS type name and type hash."""
     return f"{domain}/{topic.strip('/')}/{dds_type(typename)}/{type_hash}"
 
 
 def mangle(name: str) -> str:
+    """A ROS name as one key-expression chunk (rmw_zenoh writes ``/`` as ``%``)."""
     return name.replace("/", "%")
 
 
@@ -70,6 +72,8 @@ def gid(entity_key: str) -> bytes:
 
 
 def attachment(seq: int, stamp_ns: int, source_gid: bytes) -> bytes:
+    """The rmw_zenoh attachment of a published message: sequence number, source timestamp (ns)
+    and the publisher's GID."""
     if len(source_gid) != GID_SIZE:
         raise ValueError(f"a GID has {GID_SIZE} bytes, not {len(source_gid)}")
     return struct.pack("<qqB", seq, stamp_ns, GID_SIZE) + source_gid

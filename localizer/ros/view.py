@@ -43,6 +43,8 @@ def _draw_markers(ax, array, **over) -> None:
 
 
 def render_bag(bag: str | Path, png: str | Path, every: int = 25) -> Path:
+    """A PNG of what a run's output bag holds (the map markers, every ``every``-th association
+    and the path), to look at a run without RViz."""
     import matplotlib
 
     matplotlib.use("Agg")

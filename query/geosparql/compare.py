@@ -65,6 +65,8 @@ def _number(t: ox.Literal) -> float | None:
 
 
 def same_geometry(a: ox.Literal, b: ox.Literal) -> bool:
+    """Whether two WKT literals hold the same geometry in the same frame, allowing for another
+    engine's rounding of constructed arcs."""
     ga, gb = parse_term(a), parse_term(b)
     if ga is None or gb is None or ga.frame != gb.frame:
         return False

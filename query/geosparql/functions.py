@@ -107,6 +107,7 @@ def _number(t: object) -> float | None:
 
 
 def distance(a: object, b: object, unit: object = None) -> ox.Literal | None:
+    """``geof:distance`` in ``unit`` (metres by default); on the ellipsoid for geographic CRSs."""
     p = _pair(a, b)
     if p is None or p[0].geom.is_empty or p[1].geom.is_empty:
         return None
@@ -123,6 +124,7 @@ def distance(a: object, b: object, unit: object = None) -> ox.Literal | None:
 
 
 def buffer(a: object, radius: object, unit: object = None) -> ox.Literal | None:
+    """``geof:buffer`` by ``radius`` in ``unit`` (metres by default; metric also for geographic CRSs)."""
     g, r = parse_term(a), _number(radius)
     if g is None or r is None:
         return None
@@ -154,6 +156,7 @@ def _binary(op: Callable[[BaseGeometry, BaseGeometry], BaseGeometry]) -> Fn:
 
 
 def relate(a: object, b: object, pattern: object) -> ox.Literal | None:
+    """``geof:relate``: whether the DE-9IM matrix of the two geometries matches ``pattern``."""
     p = _pair(a, b)
     if p is None or not isinstance(pattern, ox.Literal) or len(pattern.value) != 9:
         return None
@@ -161,6 +164,7 @@ def relate(a: object, b: object, pattern: object) -> ox.Literal | None:
 
 
 def get_srid(a: object) -> ox.Literal | None:
+    """``geof:getSRID``: the geometry's CRS IRI."""
     g = parse_term(a)  # GeoSPARQL 1.0: the CRS IRI as an xsd:anyURI
     return None if g is None else ox.Literal(g.crs, datatype=ox.NamedNode(XSD + "anyURI"))
 
