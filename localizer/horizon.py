@@ -427,10 +427,11 @@ class Horizon:
         """``redundancy.factor_information`` of the factors ``which`` of a graph, read from its
         linearisation ``lin`` (``_graph`` puts the carried marginal first, the map priors last)."""
         out = []
+        columns = {k: np.arange(c.start, c.stop) for k, c in index.items()}
         for i in which:
             lf = lin.at(i)
             keys = lf.keys()  # a gtsam KeyVector
-            cols = np.concatenate([np.arange(index[k].start, index[k].stop) for k in keys])
+            cols = columns[keys[0]] if len(keys) == 1 else np.concatenate([columns[k] for k in keys])
             out.append((cols, lf.information()))
         return out
 
@@ -451,7 +452,7 @@ class Horizon:
         for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True):
             for e in self.elements_of.get(lm, (lm,)):
                 P = out.setdefault(e, np.zeros((n, n)))
-                P[np.ix_(c, c)] += M
+                P[c[:, None], c] += M
         return out
 
     def _covariance(
@@ -470,9 +471,8 @@ class Horizon:
             return out
         cap = self.cfg.redundancy_cap
         floor = np.zeros(n)  # a wall farther off than the gate would not have matched
-        for kf in self.frames:
-            s = index[X(kf.index)]
-            floor[s] = [1 / cap**2, 1 / cap**2, 1 / np.pi**2]
+        starts = np.array([index[X(kf.index)].start for kf in self.frames])
+        floor[starts[:, None] + np.arange(3)] = [1 / cap**2, 1 / cap**2, 1 / np.pi**2]
         # each element's change to the information: its priors out and, if it has an
         # alternative, the carried marginal swapped for that
         in_view = {e for lm in priors for e in self.elements_of.get(lm, (lm,))}
@@ -481,7 +481,7 @@ class Horizon:
         D, touched = np.zeros((len(names), n, n)), np.zeros((len(names), n), bool)
         for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True):
             for e in self.elements_of.get(lm, (lm,)):
-                D[row[e]][np.ix_(c, c)] -= M
+                D[row[e], c[:, None], c] -= M
                 touched[row[e], c] = True
         if self.alternatives:
             idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])

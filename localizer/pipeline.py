@@ -60,6 +60,7 @@ class Localizer:
         self.lost = LostMonitor(self.cfg)
         self.detections: list[Detection] = []
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
+        self._memo: tuple | None = None  # the last scan's step from the anchor (``_since_anchor``)
         h = self.cfg.horizon
         self._anchor_cov = np.diag([h.initial_sigma_xy, h.initial_sigma_xy, h.initial_sigma_yaw]) ** 2
         self._cache: tuple[np.ndarray, list[MapFeature], MapGeometry] | None = None
@@ -95,26 +96,36 @@ class Localizer:
     def predict_pose(self, odom: np.ndarray) -> np.ndarray:
         if self._anchor is None:
             return self.initial_pose.copy()
-        odom0, est0 = self._anchor
-        d = se2.between(odom0, odom)
-        d[:2] *= self.odom_scale
-        return se2.compose(est0, d)
+        return se2.compose(self._anchor[1], self._since_anchor(odom)[1])
+
+    def _since_anchor(self, odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The odometry step from the last keyframe to ``odom`` (odometry frame) and that step
+        scaled by the calibrated odometry scale; one scan asks for it up to four times (its
+        pose, whether a detection is due, its covariance), so the last answer is kept."""
+        assert self._anchor is not None
+        key = (odom.tolist(), self._anchor, self.odom_scale)
+        memo = self._memo
+        if memo is not None and memo[0][0] == key[0] and memo[0][1] is key[1] and memo[0][2] == key[2]:
+            return memo[1]
+        raw = se2.between(self._anchor[0], odom)
+        scaled = raw.copy()
+        scaled[:2] *= self.odom_scale
+        self._memo = (key, (raw, scaled))
+        return raw, scaled
 
     def covariance(self, odom: np.ndarray) -> np.ndarray:
         """Covariance (storey frame) of ``predict_pose(odom)``: the last keyframe's marginal,
         carried by the odometry noise since (nan where the solver could not give one)."""
         if self._anchor is None:
             return self._anchor_cov.copy()
-        odom0, est0 = self._anchor
-        d = se2.between(odom0, odom)
-        d[:2] *= self.odom_scale
+        d = self._since_anchor(odom)[1]
         sigmas = odometry_sigmas(d, self.cfg.noise, self.heading.factor)
-        return propagate(est0, self._anchor_cov, d, sigmas)
+        return propagate(self._anchor[1], self._anchor_cov, d, sigmas)
 
     def _detection_due(self, odom: np.ndarray) -> bool:
         if self._anchor is None:
             return True
-        d = se2.between(self._anchor[0], odom)
+        d = self._since_anchor(odom)[0]
         return bool(np.hypot(d[0], d[1]) >= self.cfg.trigger_distance or abs(d[2]) >= self.cfg.trigger_angle)
 
     def query_perceivable_features_nearby(self, pose: np.ndarray) -> list[MapFeature]:
