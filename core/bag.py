@@ -314,6 +314,8 @@ class StampCheck:
             self.warn(message)
 
     def see(self, index: int, t: float) -> None:
+        """Check scan ``index``'s stamp ``t`` (s) against the odometry's span and the stamps before it,
+        noting what is off (said once per kind; :meth:`finish` gives the totals)."""
         if not self.span[0] - 1.0 <= t <= self.span[1] + 1.0:
             self._note(
                 "outside", f"scan {index} at {t:.3f} s is outside the odometry's span; odometry held there"
@@ -333,6 +335,7 @@ class StampCheck:
         self.last = t if self.last is None else max(self.last, t)
 
     def finish(self) -> None:
+        """Warn with the totals of every kind of stamp problem seen more than once."""
         names = {"order": "stamps going back or repeating", "gap": "gaps", "jump": "time jumps",
                  "outside": "scans outside the odometry's span"}  # fmt: skip
         for kind, n in self.counts.items():

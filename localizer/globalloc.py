@@ -90,6 +90,7 @@ class ScanPoints:
     through: np.ndarray  # (m, 2)
 
     def thinned(self, n: int) -> ScanPoints:
+        """At most ``n`` points of each kind, evenly spread along the scan."""
         return ScanPoints(_thin(self.hits, n), _thin(self.through, n))
 
 

@@ -42,6 +42,8 @@ class BeamIndex:
 
     @classmethod
     def build(cls, b: Beams) -> BeamIndex:
+        """The index of ``b``'s scans by where they were cast from (a k-d tree of scan origins), with
+        the longest beam as the search reach."""
         if not len(b.scan):
             z = np.zeros(0, int)
             return cls(b, np.zeros((0, 2)), z, z, cKDTree(np.zeros((1, 2))), 0.0)
@@ -72,6 +74,7 @@ class Crossings:
     origin: np.ndarray  # (C, 2) where it was cast from, storey frame (m)
 
     def counts(self) -> dict[str, int]:
+        """How many crossing beams of each kind (:data:`KINDS`)."""
         c = np.bincount(self.kind, minlength=len(KINDS))
         return {k: int(c[i]) for i, k in enumerate(KINDS)}
 

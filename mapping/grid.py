@@ -88,10 +88,12 @@ class OccupancyGrid:
         return (self.hits >= c.min_hits) & (self.hits >= c.dynamic_ratio * np.maximum(total, 1))
 
     def centres(self, mask: np.ndarray) -> np.ndarray:
+        """Centres (map coordinates, m) of the cells where ``mask`` is set."""
         i, j = np.nonzero(mask)
         return self.origin + (np.stack([i, j], 1) + 0.5) * self.resolution
 
     def lookup(self, grid: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Values of the per-cell array ``grid`` at points ``xy`` (0 outside the grid)."""
         i, j, inside = self.cell(xy)
         return np.where(inside, grid[i, j], 0)
 

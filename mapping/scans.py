@@ -64,6 +64,7 @@ class ScanSequence:
         return np.stack([r[ok] * np.cos(a), r[ok] * np.sin(a)], axis=1) + o[ok]
 
     def subset(self, idx: np.ndarray) -> ScanSequence:
+        """The scans at ``idx`` (the sensor description shared)."""
         idx = np.asarray(idx)
         ref = None if self.reference is None else self.reference[idx]
         return ScanSequence(

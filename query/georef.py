@@ -55,6 +55,7 @@ class MapTransform:
 
     @property
     def epsg(self) -> int | None:
+        """The EPSG code of the map CRS, or None when its name gives none."""
         return epsg_code(self.target_crs)
 
     def apply(self, xy: np.ndarray) -> np.ndarray:

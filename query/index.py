@@ -250,6 +250,7 @@ class MapIndex:
         return cls(storeys, fingerprint)
 
     def storey(self, iri: str) -> StoreyMap:
+        """The storey's features (an empty map for a storey with none)."""
         return self.storeys.get(iri) or StoreyMap([], [], _tree([]))
 
 

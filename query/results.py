@@ -54,10 +54,12 @@ class Limits:
 
     @classmethod
     def of(cls, timeout_s: float | None, max_results: int | None) -> Limits:
+        """Limits starting now: the deadline ``timeout_s`` seconds away (None: no time limit)."""
         deadline = time.monotonic() + timeout_s if timeout_s else None
         return cls(max_results, deadline, timeout_s)
 
     def check_time(self) -> None:
+        """Raise :class:`QueryLimitError` once the deadline has passed."""
         if self.deadline is not None and time.monotonic() > self.deadline:
             raise QueryLimitError("timeout", f"query exceeded its time limit of {self.timeout_s:g} s")
 

@@ -283,6 +283,7 @@ class Endpoint:
 
     # -- request checks ---------------------------------------------------------------------
     def has_token(self, request: Request) -> bool:
+        """Whether the request carries the update token (compared in constant time)."""
         token = self.cfg.update_token
         if not token:
             return False
@@ -290,6 +291,7 @@ class Endpoint:
         return scheme.lower() == "bearer" and hmac.compare_digest(value.strip().encode(), token.encode())
 
     def authorize(self, request: Request) -> None:
+        """Refuse a write: 403 when the endpoint has no update token, 401 without the right one."""
         if not self.cfg.update_token:
             raise HttpError(403, "this endpoint is read-only (start it with --update-token to allow updates)")
         if not self.has_token(request):
@@ -304,6 +306,8 @@ class Endpoint:
         return message
 
     async def body(self, request: Request, limit: int | None = None) -> bytes:
+        """The request body: 413 past ``limit`` bytes (declared or sent), 408 when it takes the client
+        longer than ``body_timeout_s`` to send."""
         limit = limit or self.cfg.max_body_bytes
         declared = request.headers.get("content-length")
         if declared is not None and declared.isdigit() and int(declared) > limit:

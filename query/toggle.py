@@ -46,6 +46,7 @@ class Selection:
     where: str | None = None
 
     def pattern(self) -> str:
+        """The SPARQL pattern binding ``?feature`` to the selected features (IRIs, class, ``--where``)."""
         parts = []
         if self.iris:
             parts.append(values_of(self.iris))
@@ -58,6 +59,7 @@ class Selection:
         return "\n  ".join(parts)
 
     def bindings(self) -> dict[str, Term]:
+        """The values the pattern takes as bindings (the IFC class), never spliced into it."""
         b: dict[str, Term] = {}
         if self.ifc_class:
             b["ifcClass"] = ox.Literal(self.ifc_class)

@@ -52,6 +52,7 @@ class World:
 
     @property
     def lidar_segments(self) -> np.ndarray:
+        """The surfaces a LiDAR returns from (glass left out)."""
         return self.segments[self.visible]
 
     def lines(self) -> shapely.MultiLineString:

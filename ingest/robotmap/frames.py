@@ -28,10 +28,12 @@ class Storey:
 
     @property
     def world_to_frame(self) -> np.ndarray:
+        """4x4 world -> storey frame (metres)."""
         return np.linalg.inv(self.matrix)
 
     @property
     def elevation(self) -> float:
+        """The storey frame's height in the world (m)."""
         return float(self.matrix[2, 3])
 
 

@@ -32,6 +32,8 @@ class MapConversion:
     entity: str  # ifcOWL IRI of the IfcMapConversion or the property set
 
     def for_storey(self, storey: Storey) -> MapTransform:
+        """The map transform of ``storey``'s frame: the model's map conversion composed with the
+        storey's placement."""
         code = epsg_code(self.crs_name)
         return MapTransform.compose(
             storey.matrix,
