@@ -11,6 +11,9 @@ from bimloc.core import config
 
 @dataclass(frozen=True)
 class MatchConfig:
+    """Scan matching (``[match]``): the ICP's shrinking gates, its robust weights and trust region,
+    what makes a match good, and the correlative search used where ICP alone fails."""
+
     gate_start: float = 1.0  # ICP correspondence gate, shrinking geometrically to gate_end (m)
     gate_end: float = 0.1
     gate_steps: int = 4
@@ -30,6 +33,9 @@ class MatchConfig:
 
 @dataclass(frozen=True)
 class SlamConfig:
+    """The pose graph (``[slam]``): when a keyframe is made, the local submap and its gates,
+    odometry noise, and how loops are proposed, agreed on, weighted and removed again."""
+
     min_move: float = 0.15  # keyframe when odometry moved this far (m) or turned (rad)
     min_turn: float = 0.15
     max_range: float = 30.0  # returns beyond this are not matched (m)
@@ -69,6 +75,9 @@ class SlamConfig:
 
 @dataclass(frozen=True)
 class GridConfig:
+    """The occupancy grid (``[grid]``): cell size, how far free space is traced, log-odds weights,
+    and when an occupied cell counts as static."""
+
     resolution: float = 0.05  # m
     max_free: float = 12.0  # free space is traced at most this far, also for beams with no return (m)
     l_hit: float = 0.85  # log-odds update per hit / per pass
@@ -79,6 +88,9 @@ class GridConfig:
 
 @dataclass(frozen=True)
 class AlignConfig:
+    """Fitting the SLAM map to the model (``[align]``): the robust fit's gates, and the search for
+    the offset most elements agree with."""
+
     gates: tuple[float, ...] = (0.5, 0.25, 0.12, 0.06)  # robust fit gates, shrinking (m)
     iterations: int = 10
     min_points: int = 50
@@ -91,6 +103,10 @@ class AlignConfig:
 
 @dataclass(frozen=True)
 class CompareConfig:
+    """The verdicts per element (``[compare]``): what counts as evidence for a face, the tolerances
+    of "displaced", what "absent" needs, the local reference a face is judged against, and when
+    too little or distrusted evidence gives no verdict."""
+
     step: float = 0.05  # face sampling step (m)
     band: float = 0.6  # hits within this distance across a face can be evidence for it (m)
     end_trim: float = 0.15  # face ends are shared with neighbours: not evidence (m)
@@ -128,6 +144,9 @@ class CompareConfig:
 
 @dataclass(frozen=True)
 class CheckConfig:
+    """The map's self-check (``[check]``): how weak an alignment may be, and how keyframes of
+    different passes over one place are checked against each other."""
+
     min_inlier_ratio: float = 0.3  # alignment weaker than this: no verdicts, --apply refuses
     min_margin: float = 0.5  # support of the chosen alignment over the best one >10 cm away (elements)
     every: int = 4  # check every n-th keyframe against the other passes (and every loop edge)
@@ -146,6 +165,8 @@ class CheckConfig:
 
 @dataclass(frozen=True)
 class MappingConfig:
+    """Everything the mapping layer is tuned by, one table per stage."""
+
     match: MatchConfig = field(default_factory=MatchConfig)
     slam: SlamConfig = field(default_factory=SlamConfig)
     grid: GridConfig = field(default_factory=GridConfig)
