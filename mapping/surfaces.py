@@ -15,6 +15,9 @@ from bimloc.query.features import MapFeature
 
 @dataclass(frozen=True)
 class Surface:
+    """One straight piece of a modelled element that a LiDAR sees (storey frame, metres): its ends
+    and the normal of the side returns must come from."""
+
     feature: MapFeature
     a: np.ndarray  # (2,) start
     b: np.ndarray  # (2,) end
@@ -23,6 +26,10 @@ class Surface:
 
 @dataclass
 class SurfaceResult:
+    """The evidence about one surface and its verdict (``status``, as the element verdicts): its
+    fitted offset and turn from the model, how much of it was seen, how beams crossed it, from
+    how far apart and on how many visits, and, without a verdict, why."""
+
     status: str
     offset: float = 0.0  # along ``normal`` (m); + = towards the side it faces
     normal: np.ndarray = field(default_factory=lambda: np.zeros(2))
