@@ -35,7 +35,7 @@ def propagate(pose0: np.ndarray, cov0: np.ndarray, delta: np.ndarray, sigmas: np
     dx, dy = c * delta[0] - s * delta[1], s * delta[0] + c * delta[1]
     J = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return J @ cov0 @ J.T + R @ np.diag(np.asarray(sigmas) ** 2) @ R.T
+    return J @ cov0 @ J.T + (R * np.asarray(sigmas) ** 2) @ R.T  # R diag(sigmas^2) R^T
 
 
 def principal(cov: np.ndarray) -> tuple[float, float, float]:

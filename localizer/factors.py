@@ -26,7 +26,6 @@ error (one wall, consistently) from measurement noise (every scan, independently
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 
 import gtsam
@@ -131,6 +130,12 @@ class WallRows:
         self._scale = np.where(self.wall >= 0, self.sign, 0.0)
         self._one = np.ones(len(self.wall))
 
+    def _copy(self) -> WallRows:
+        """A shallow copy (``copy.copy`` costs more than the rows' arithmetic here)."""
+        out = object.__new__(WallRows)
+        out.__dict__.update(self.__dict__)
+        return out
+
     def mapped(
         self,
         owner: Sequence[int] | None = None,
@@ -139,7 +144,7 @@ class WallRows:
     ) -> WallRows:
         """The same rows owned by other keyframe positions and mapped onto other offset
         variables (the per-row constants are shared, not recomputed)."""
-        out = copy.copy(self)
+        out = self._copy()
         m = len(self.z)
         out.owner = np.zeros(m, dtype=int) if owner is None else np.asarray(owner, dtype=int)
         out.wall = np.full(m, -1) if wall is None else np.asarray(wall, dtype=int)
@@ -151,7 +156,7 @@ class WallRows:
     def stacked(cls, parts: Sequence[WallRows]) -> WallRows:
         """The rows of several ``WallRows`` (same noise settings) one after another, each
         row's constants as computed once; owner, offset mapping and sign as ``mapped`` sets them."""
-        out = copy.copy(parts[0])
+        out = parts[0]._copy()
         for name in ("a", "b", "z", "n", "W", "_whitening"):
             setattr(out, name, np.concatenate([getattr(p, name) for p in parts]))
         out._c = np.concatenate([p._c for p in parts], axis=1)
@@ -244,7 +249,7 @@ class _ValuesReader:
 
     def __init__(self, keys: list[int], okeys: list[int]) -> None:
         self.keys, self.okeys = keys, okeys
-        self._bulk_offsets = bool(okeys) and all(gtsam.Symbol(k).chr() == ord("o") for k in okeys)
+        self._bulk_offsets = bool(okeys) and all(k >> 56 == ord("o") for k in okeys)  # gtsam.Symbol's chr
         self._layout: np.ndarray | None = None
         self._at: tuple[np.ndarray, np.ndarray | None] = (np.zeros(0, int), None)
 
