@@ -152,7 +152,8 @@ def robot(
     def on_change(change: dict) -> None:
         if change.get("kind") == "toggle":
             with lock:
-                got = (time.monotonic(), time.time(), change.get("time"), k)
+                stamps = tuple(change.get(key) for key in ("queued", "started", "sent"))
+                got = (time.monotonic(), time.time(), change.get("time"), k, *stamps)
                 out.seen.setdefault(change["activity"], []).append(got)
 
     time.sleep(0.05 * k)  # a fleet switched on over a few seconds, not at one instant
@@ -286,7 +287,7 @@ def switcher(
         time.sleep(max(0.0, nxt - time.monotonic()))
         f = rng.choice(feats)
         for action in ("disable", "enable"):
-            s = time.monotonic()
+            s, s_wall = time.monotonic(), time.time()
             if backend == "serve":
                 r = httpx.post(
                     f"{base}/api/features/{action}",
@@ -299,7 +300,7 @@ def switcher(
                 t = toggle.switch(store, action, toggle.Selection(iris=(f.iri,)))
                 act, changed = t.activity, t.features
             if changed:  # a switch that flipped nothing publishes no change
-                sent[act] = (s, time.monotonic())
+                sent[act] = (s, time.monotonic(), s_wall)
             else:
                 noops.append(act)
             time.sleep(1.0)
@@ -438,7 +439,8 @@ def fleet(
     # request: from sending the switch; commit: from the server's commit (bimloc serve stamps
     # its events) or, on Fuseki, from the update's answer (which comes after its commit)
     delays, commits, missed = [], [], 0
-    for act, (s, answered) in sent_toggles.items():
+    path: dict[str, list[float]] = {k: [] for k in PATH}
+    for act, (s, answered, s_wall) in sent_toggles.items():
         got = seen.get(act, [])
         missed += n - len(got)
         if got:
@@ -446,6 +448,20 @@ def fleet(
             stamp = got[0][2] if isinstance(got[0][2], float) else None
             late = max(g[1] for g in got) - stamp if stamp else max(g[0] for g in got) - answered
             commits.append(late * 1e3)
+            if stamp and got[0][4] is not None:  # bimloc serve's stamps of the switch's path
+                queued, started = got[0][4], got[0][5]
+                for key, ms in zip(
+                    PATH,
+                    (
+                        queued - s_wall,
+                        started - queued,
+                        stamp - started,
+                        max(g[6] for g in got) - stamp,
+                        max(g[1] - g[6] for g in got),
+                    ),
+                    strict=True,
+                ):
+                    path[key].append(ms * 1e3)
     errors = [e for r in results for e in r.errors]
     return {
         "backend": backend,
@@ -461,6 +477,7 @@ def fleet(
         "commit_p50": pct(commits, 50),
         "commit_max": max(commits) if commits else float("nan"),
         "missed": missed,
+        "path": {key: (pct(ms, 50), max(ms) if ms else float("nan")) for key, ms in path.items()},
         "server_cpu_pct": 100 * server_cpu / wall / n,
         "client_cpu_pct": 100 * sum(r.cpu_s for r in results) / wall / n,
         "sent_iris": sent,
@@ -473,6 +490,17 @@ def fleet(
         "errors": errors[:3],
         "short": {k: c for r in results for k, c in r.seen_count.items() if c < len(sent_toggles)},
     }
+
+
+# a switch's path on bimloc serve, from the stamps its events carry (the last robot for the
+# last two): request sent -> handler queued the write -> writer started it -> committed ->
+# the event loop wrote the last feed's frame -> the slowest robot read its frame
+PATH = ("request->queued", "queued->started", "started->commit", "commit->sent", "sent->received")
+
+
+def path_line(r: dict) -> str:
+    parts = [f"{key} {p50:.0f} / {mx:.0f}" for key, (p50, mx) in r["path"].items() if p50 == p50]
+    return f"  {r['backend']} {r['n']}: switch path p50 / max ms: " + "; ".join(parts) if parts else ""
 
 
 def serve_proc(store: Path) -> tuple[subprocess.Popen, str]:
@@ -572,6 +600,7 @@ def main() -> None:
             counted(rows[-1], done)
             del done
             print(row(rows[-1]), rows[-1]["errors"] or "", rows[-1]["short"] or "", flush=True)
+            print(path_line(rows[-1]), flush=True)
         if args.fuseki_robots:
             from bimloc.query.fuseki import Fuseki, missing_tools
             from bimloc.query.remote import RemoteStore

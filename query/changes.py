@@ -128,8 +128,10 @@ class ChangeLog:
                 self._waiters.discard(waiter)
 
     def frame(self, change: Change) -> bytes:
-        """One Server-Sent Event (``id``, ``event``, one-line JSON ``data``)."""
-        payload = {"generation": change.generation, "time": change.time, **change.data}
+        """One Server-Sent Event (``id``, ``event``, one-line JSON ``data``). ``sent`` is when
+        this feed's frame was made (s since the epoch, UTC): after ``time`` (the publication)
+        by as long as the event loop took to reach this feed."""
+        payload = {"generation": change.generation, "time": change.time, **change.data, "sent": time.time()}
         return (
             f"id: {self.epoch}:{change.generation}\nevent: {change.kind}\n"
             f"data: {json.dumps(payload, separators=(',', ':'))}\n\n"

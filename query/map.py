@@ -155,6 +155,19 @@ def near(
     return [sm.features[i] for i in hits if sm.iris[i] in on_remote]
 
 
+def near_is_cached(store: GraphStore, sensor: str = "lidar2d") -> bool:
+    """Whether :func:`near` on this embedded store answers from its caches alone (the map
+    index, the storeys and ``sensor``'s perceivable set all current): no scan, no build, a
+    fraction of a millisecond. False for a remote store (it asks the endpoint)."""
+    v = version(store)
+    return (
+        v is not None
+        and last_marker(store, MapIndex) == v
+        and last_marker(store, _Storeys) == v
+        and last_marker(store, ("perceivable", sensor)) == store.map_generation
+    )
+
+
 def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[str]:
     """Features perceivable by ``sensor`` now (at least those of ``storey_iri``). On an
     embedded store: one scan of ``blc:perceivable_by`` per sensor per map generation. Every

@@ -219,7 +219,9 @@ def feature_rows(features: list, x: float, y: float) -> list[dict]:
     """The robot query's answer as JSON-ready rows (``MapFeature`` -> dict), nearest first."""
     import shapely
 
-    p = shapely.Point(x, y)
+    geoms = [f.geometry for f in features]  # one vectorised call each, not one per feature
+    wkts = shapely.to_wkt(geoms, rounding_precision=-1).tolist() if geoms else []
+    dists = shapely.distance(geoms, shapely.Point(x, y)).tolist() if geoms else []
     out = [
         {
             "feature": f.iri,
@@ -229,9 +231,9 @@ def feature_rows(features: list, x: float, y: float) -> list[dict]:
             "globalId": f.global_id,
             "ifcClass": f.ifc_class,
             "glass": f.glass,
-            "wkt": f.geometry.wkt,
-            "distance": float(f.geometry.distance(p)),
+            "wkt": wkt,
+            "distance": float(d),
         }
-        for f in features
+        for f, wkt, d in zip(features, wkts, dists, strict=True)
     ]
     return sorted(out, key=lambda r: (r["distance"], r["feature"]))

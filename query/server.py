@@ -44,7 +44,7 @@ from bimloc.core import config
 from bimloc.core.errors import BimlocError
 from bimloc.query import results, sandbox, sparqltext
 from bimloc.query.changes import ChangeLog, FeedConfig
-from bimloc.query.fleet import fleet_routes
+from bimloc.query.fleet import batch_writer, fleet_routes
 from bimloc.query.httpedge import SameOrigin, SecurityHeaders
 from bimloc.query.index import map_index
 from bimloc.query.store import GraphStore, OwnedStore
@@ -178,6 +178,7 @@ class Endpoint:
         self.busy_lock = threading.Lock()
         self.write_lock = threading.Lock()  # the writer thread's, and for tests holding writes back
         self.writes = WriteQueue()
+        self.batches = batch_writer(self)  # association batches, committed in groups
         self.changes = ChangeLog()
         self.feed = FeedConfig(cfg.feed_clients, cfg.feed_heartbeat_s, cfg.feed_max_s)
         self.network_blocked = False  # this process's own block (set once seen; it cannot be lifted)
@@ -269,14 +270,19 @@ class Endpoint:
         """Run the write ``fn`` alone (one writer at a time, :mod:`bimloc.query.writes`: an
         ``URGENT`` write before any ``BULK`` one queued); ``change(result)`` describes it for
         the change feed (``{"kind": ..., ...}``, or None: nothing robots care about), published
-        after the commit and before the next write, so the feed's order is the commit order."""
+        after the commit and before the next write, so the feed's order is the commit order. The
+        event carries when the write was queued and started (s since the epoch, UTC) beside its
+        commit time, so a client can tell a write that waited from one that was slow."""
+
+        queued = time.time()
 
         def locked() -> Any:
             with self.write_lock:
+                started = time.time()
                 out = fn()
                 event = change(out) if change is not None else None
                 if event is not None:
-                    self.changes.publish(self.generation(), **event)
+                    self.changes.publish(self.generation(), **event, queued=queued, started=started)
                 return out
 
         return await asyncio.wrap_future(self.writes.submit(locked, priority))
@@ -497,7 +503,10 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             raise HttpError(400, "radius must be within 0..10000 m")
         sensor = request.query_params.get("sensor", "lidar2d")
         t0 = time.perf_counter()
-        found = await ep.run_local(lambda _l: query_map.near(ep.store, storey, x, y, radius, sensor))
+        if query_map.near_is_cached(ep.store, sensor):  # answered here: no hop to a thread and back
+            found = query_map.near(ep.store, storey, x, y, radius, sensor)
+        else:  # an index or a perceivable set to build first (a scan): on a thread
+            found = await ep.run_local(lambda _l: query_map.near(ep.store, storey, x, y, radius, sensor))
         rows = results.feature_rows(found, x, y)
         return JSONResponse({"features": rows, "count": len(rows), "ms": (time.perf_counter() - t0) * 1e3})
 
