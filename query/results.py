@@ -13,9 +13,11 @@ the sink then stops it. The endpoint answers at the deadline anyway (see ``serve
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import pyoxigraph as ox
 
@@ -215,6 +217,19 @@ def table(ser: Serialized, title: str | None = None):  # -> rich.table.Table
     return out
 
 
+def _static_row(f: Any, wkt: str) -> dict:
+    return {
+        "feature": f.iri,
+        "kind": f.kind,
+        "element": f.element,
+        "elements": list(f.elements) or [f.element],
+        "globalId": f.global_id,
+        "ifcClass": f.ifc_class,
+        "glass": f.glass,
+        "wkt": wkt,
+    }
+
+
 def feature_rows(features: list, x: float, y: float) -> list[dict]:
     """The robot query's answer as JSON-ready rows (``MapFeature`` -> dict), nearest first."""
     import shapely
@@ -222,18 +237,31 @@ def feature_rows(features: list, x: float, y: float) -> list[dict]:
     geoms = [f.geometry for f in features]  # one vectorised call each, not one per feature
     wkts = shapely.to_wkt(geoms, rounding_precision=-1).tolist() if geoms else []
     dists = shapely.distance(geoms, shapely.Point(x, y)).tolist() if geoms else []
-    out = [
-        {
-            "feature": f.iri,
-            "kind": f.kind,
-            "element": f.element,
-            "elements": list(f.elements) or [f.element],
-            "globalId": f.global_id,
-            "ifcClass": f.ifc_class,
-            "glass": f.glass,
-            "wkt": wkt,
-            "distance": float(d),
-        }
-        for f, wkt, d in zip(features, wkts, dists, strict=True)
-    ]
+    out = [{**_static_row(f, w), "distance": float(d)} for f, w, d in zip(features, wkts, dists, strict=True)]
     return sorted(out, key=lambda r: (r["distance"], r["feature"]))
+
+
+# a feature's row without its distance, as JSON, kept with the feature it was made from
+_ROW_JSON: dict[int, tuple[Any, str]] = {}
+
+
+def feature_rows_json(features: list, x: float, y: float) -> str:
+    """:func:`feature_rows` as a JSON array, exactly as ``json.dumps(rows, ensure_ascii=False,
+    separators=(",", ":"))`` writes it, from each feature's row made once (its WKT and
+    attributes do not change while the map does not): only the distance is new per answer."""
+    import shapely
+
+    if not features:
+        return "[]"
+    if len(_ROW_JSON) > 200_000:  # features of maps long replaced
+        _ROW_JSON.clear()
+    parts = []
+    for f in features:
+        hit = _ROW_JSON.get(id(f))
+        if hit is None or hit[0] is not f:
+            text = json.dumps(_static_row(f, f.geometry.wkt), ensure_ascii=False, separators=(",", ":"))
+            hit = _ROW_JSON[id(f)] = (f, text[:-1] + ',"distance":')
+        parts.append(hit[1])
+    dists = shapely.distance([f.geometry for f in features], shapely.Point(x, y)).tolist()
+    order = sorted(range(len(features)), key=lambda i: (dists[i], features[i].iri))
+    return "[" + ",".join(f"{parts[i]}{float(dists[i])!r}}}" for i in order) + "]"

@@ -507,8 +507,9 @@ def api_routes(ep: Endpoint) -> list[BaseRoute]:
             found = query_map.near(ep.store, storey, x, y, radius, sensor)
         else:  # an index or a perceivable set to build first (a scan): on a thread
             found = await ep.run_local(lambda _l: query_map.near(ep.store, storey, x, y, radius, sensor))
-        rows = results.feature_rows(found, x, y)
-        return JSONResponse({"features": rows, "count": len(rows), "ms": (time.perf_counter() - t0) * 1e3})
+        rows = results.feature_rows_json(found, x, y)
+        tail = json.dumps({"count": len(found), "ms": (time.perf_counter() - t0) * 1e3})[1:]
+        return Response(f'{{"features":{rows},{tail}'.encode(), media_type="application/json")
 
     async def storeys(_request: Request) -> Response:
         q = (
