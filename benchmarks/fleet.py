@@ -273,6 +273,16 @@ def tree_cpu(pid: int) -> float:
     return sum(times.get(p, 0.0) for p in keep)
 
 
+def sched(pid: int) -> tuple[float, float]:
+    """(s on a CPU, s runnable but waiting for a CPU) of ``pid``'s main thread (the server's
+    event loop), from /proc schedstat: what the machine's load costs it, apart from its work."""
+    try:
+        run, wait = Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[:2]
+        return int(run) / 1e9, int(wait) / 1e9
+    except (OSError, ValueError):
+        return float("nan"), float("nan")
+
+
 def switcher(
     url: str, backend: str, storey: str, feats: list, t0: float, seconds: float, sent: dict, noops: list
 ) -> None:
@@ -417,6 +427,7 @@ def fleet(
     ]
     time.sleep(max(0.0, t0 - time.monotonic()))
     cpu0 = tree_cpu(server_pid) if server_pid else None
+    loop0 = sched(server_pid) if server_pid else (float("nan"),) * 2
     w0 = time.monotonic()
     for h in helpers:
         h.start()
@@ -425,6 +436,7 @@ def fleet(
     results = [q.get(timeout=seconds + 300) for _ in procs]
     wall = time.monotonic() - w0
     server_cpu = tree_cpu(server_pid) - cpu0 if server_pid and cpu0 is not None else float("nan")
+    loop1 = sched(server_pid) if server_pid else (float("nan"),) * 2
     for h in helpers:
         h.join()
     for p in procs:
@@ -479,6 +491,10 @@ def fleet(
         "missed": missed,
         "path": {key: (pct(ms, 50), max(ms) if ms else float("nan")) for key, ms in path.items()},
         "server_cpu_pct": 100 * server_cpu / wall / n,
+        "server_cores": server_cpu / wall,
+        # the event loop's thread: share of the wall on a CPU, and runnable but waiting for one
+        "loop_run": (loop1[0] - loop0[0]) / wall,
+        "loop_wait": (loop1[1] - loop0[1]) / wall,
         "client_cpu_pct": 100 * sum(r.cpu_s for r in results) / wall / n,
         "sent_iris": sent,
         "noop_switches": len(noops),
@@ -500,7 +516,13 @@ PATH = ("request->queued", "queued->started", "started->commit", "commit->sent",
 
 def path_line(r: dict) -> str:
     parts = [f"{key} {p50:.0f} / {mx:.0f}" for key, (p50, mx) in r["path"].items() if p50 == p50]
-    return f"  {r['backend']} {r['n']}: switch path p50 / max ms: " + "; ".join(parts) if parts else ""
+    cpu = (
+        f"  {r['backend']} {r['n']}: server process {r['server_cores']:.2f} cores; its event loop's "
+        f"thread on a CPU {100 * r['loop_run']:.0f} % and waiting for one {100 * r['loop_wait']:.0f} % of the wall"
+    )
+    if not parts:
+        return cpu
+    return cpu + f"\n  {r['backend']} {r['n']}: switch path p50 / max ms: " + "; ".join(parts)
 
 
 def serve_proc(store: Path) -> tuple[subprocess.Popen, str]:

@@ -164,6 +164,9 @@ PENDING_GRAPH = BLC + "pendingGraph"  # model -> graph being loaded (crash recov
 GRAPH = BLC + "graph"  # catalog entry -> its named graph
 WRITE_BATCH = BLC + "WriteBatch"  # one idempotent write (its id names it), in BATCH_GRAPH
 QUAD_COUNT = BLC + "quadCount"  # xsd:integer, quads a write batch added
+WRITTEN_BY_CALL = BLC + "writtenByCall"  # a write batch -> the random token of the call that applied it
+LAST_CHANGE = BLC + "lastChange"  # xsd:integer, the change log's counter (CHANGE_GRAPH)
+CHANGE_NUMBER = BLC + "changeNumber"  # xsd:integer, a switch's number in the change log
 
 AS_WKT = GEO + "asWKT"
 HAS_GEOMETRY = GEO + "hasGeometry"
@@ -203,6 +206,8 @@ def comparison_graph(comparison_id: str) -> str:
 TOGGLE_GRAPH = f"{BASE}graph/toggles"  # PROV record of perceivable_by switches
 CATALOG_GRAPH = f"{BASE}graph/catalog"  # which models, runs, comparisons exist (commit markers)
 BATCH_GRAPH = f"{BASE}graph/batches"  # the ids of write batches already applied (idempotent retries)
+CHANGE_GRAPH = f"{BASE}graph/changes"  # the change log's counter, moved by every map change
+CHANGE_LOG = f"{BASE}changes"  # the subject of the change log's counter
 
 
 def batch_iri(batch_id: str) -> str:

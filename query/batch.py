@@ -75,18 +75,28 @@ def record_update(batch_id: str) -> str:
     return f"INSERT DATA {{ GRAPH {BATCH_GRAPH} {{ {triples} }} }}"
 
 
-def conditional_update(quads: Sequence[ox.Quad], batch_id: str) -> str:
+def conditional_update(quads: Sequence[ox.Quad], batch_id: str, call: str | None = None) -> str:
     """The ONE SPARQL update adding ``quads`` and the batch record unless the record exists.
-    Terms are written by pyoxigraph (escaped N-Triples tokens), never from user text."""
+    ``call`` (a random token of the client's call) goes into the record, so the client can
+    ask whether it was its call that applied the batch (:func:`applied_by`). Terms are written
+    by pyoxigraph (escaped N-Triples tokens), never from user text."""
     b = batch_node(batch_id)
     groups: dict[str, list[str]] = {}
-    for q in [*quads, *record(batch_id, len(quads))]:
+    mine = [ox.Quad(b, ox.NamedNode(ontology.WRITTEN_BY_CALL), ox.Literal(call), BATCH_GRAPH)] if call else []
+    for q in [*quads, *record(batch_id, len(quads)), *mine]:
         g = "" if isinstance(q.graph_name, ox.DefaultGraph) else str(q.graph_name)
         groups.setdefault(g, []).append(f"{q.triple} .")
     body = "\n".join(
         (f"GRAPH {g} {{ " + "\n".join(ts) + " }") if g else "\n".join(ts) for g, ts in groups.items()
     )
     return f"INSERT {{ {body} }}\nWHERE {{ FILTER NOT EXISTS {{ GRAPH {BATCH_GRAPH} {{ {b} a {WRITE_BATCH} }} }} }}"
+
+
+def applied_by(batch_id: str, call: str) -> str:
+    """The ASK whether the batch's record carries ``call``: the conditional update of that
+    call (one of its attempts) applied it, rather than finding it already there."""
+    node = batch_node(batch_id)
+    return f"ASK {{ GRAPH {BATCH_GRAPH} {{ {node} {ox.NamedNode(ontology.WRITTEN_BY_CALL)} {ox.Literal(call)} }} }}"
 
 
 # What the map caches read (query/index.py, query/map.py): these predicates make any quad part

@@ -1,5 +1,10 @@
-"""The endpoint's change feed: one event per change of the graph, for robots that hold their
-storey's map locally (``GET /api/changes``, Server-Sent Events).
+"""The change feeds robots follow to keep their storey's map current.
+
+- On an endpoint without push (Fuseki): a counter in ``CHANGE_GRAPH`` that every switch moves
+  in its own update (and numbers itself with), as does every model commit, so a robot polls
+  one number (:data:`HEAD`) and reads the switches only when it moved (:func:`bump_text`).
+- On ``bimloc serve``: :class:`ChangeLog`, the endpoint's change feed (``GET /api/changes``,
+  Server-Sent Events), one event per change of the graph:
 
 Every write the endpoint commits that robots care about (a feature switch, a SPARQL update such
 as applied deviations or a re-ingest, a batch or Graph Store write to a map graph) is published
@@ -26,6 +31,32 @@ from collections import deque
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from typing import Any
+
+from bimloc import ontology
+
+_LOG = f"GRAPH <{ontology.CHANGE_GRAPH}> {{ <{ontology.CHANGE_LOG}> <{ontology.LAST_CHANGE}> ?last }}"
+# the change log's counter, read by a poll: one triple
+HEAD = f"SELECT ?last WHERE {{ {_LOG} }}"
+
+
+def bump_text() -> tuple[str, str, str]:
+    """The (DELETE, INSERT, WHERE) parts that move the change log's counter by one and bind
+    ``?number`` to its new value, to join an update's own (so the change and its number are
+    one transaction). A WHERE without solutions (nothing changed) moves nothing."""
+    after = _LOG.replace("?last", "?number")
+    where = f"OPTIONAL {{ {_LOG} }} BIND (COALESCE(?last, 0) + 1 AS ?number)"
+    return _LOG, after, where
+
+
+def bump_update() -> str:
+    """The update operation moving the change log's counter alone (a model commit's)."""
+    old, new, where = bump_text()
+    return f"DELETE {{ {old} }} INSERT {{ {new} }} WHERE {{ {where} }}"
+
+
+def head(rows: list[dict[str, Any]]) -> int:
+    """The counter from :data:`HEAD`'s answer (0 before anything was logged)."""
+    return max((int(r["last"].value) for r in rows if "last" in r), default=0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,8 +7,10 @@ the localizer's per-step question (:meth:`LocalMap.__call__`) without asking the
 - ``bimloc serve``: the change feed ``/api/changes`` (Server-Sent Events), resumed with
   ``Last-Event-ID`` after a dropped connection; a switch is applied in place, any other change
   (an update, a re-ingest, a ``reset`` after a server restart) reloads the storey;
-- another SPARQL endpoint (Fuseki has no push): the toggle graph is polled (``poll_s``) for
-  switches not yet seen, by their PROV records;
+- another SPARQL endpoint (Fuseki has no push): the change log's counter is polled
+  (``poll_s``, one triple read, :mod:`bimloc.query.changes`); when it moved, the switches
+  numbered since are read and applied in place, and a number that is no switch (a model
+  commit) reloads the storey;
 - an embedded store this process owns: nobody else can write it, so nothing to follow.
 
 ``version`` counts the changes applied, so a caller caching answers (the localizer reuses one
@@ -19,17 +21,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import re
 import threading
 import time
 from collections.abc import Callable
-from datetime import datetime, timedelta, timezone
+from datetime import datetime, timezone
 from typing import Any
 
 import httpx
 import pyoxigraph as ox
 
 from bimloc import ontology
+from bimloc.query import changes
 from bimloc.query import map as qmap
 from bimloc.query.features import MapFeature, from_json
 from bimloc.query.index import StoreyMap
@@ -48,6 +50,7 @@ class LocalMap:
         self._lock = threading.Lock()
         self.version = 0
         self.resume_id: str | None = None  # feed position the map was read at (bimloc serve)
+        self.log_head = 0  # the change log's counter the map was read at (polled endpoints)
         self.applied: list[dict[str, Any]] = []  # the changes applied, in order (for tests, logs)
         self.reload()
 
@@ -55,6 +58,8 @@ class LocalMap:
         """Read the storey's map again: from ``bimloc serve``'s ``/api/map`` (its in-process
         index, with the feed position it was read at), else by the map queries."""
         url = getattr(getattr(self.store, "endpoints", None), "storey_map", None)
+        if self.store.generation is None and not url:  # polled: the log's counter before the read
+            self.log_head = changes.head(self.store.select(changes.HEAD))
         if url:
             got = self.store.client.get(url, params={"storey": self.storey, "sensor": self._sensor_name})  # type: ignore[attr-defined]
             if got.status_code == 200:
@@ -187,72 +192,60 @@ class Follower:
                 elif name == "id":
                     ident = value
 
-    # -- other endpoints: poll the toggle graph ------------------------------------------------
+    # -- other endpoints: poll the change log's counter ------------------------------------
     # the FILTER stays in the outer group: a remote store binds ?since by a VALUES row there,
     # which a group nested inside (GRAPH) would not see
-    _TOGGLES = (
+    _SWITCHES = (
         ontology.sparql_prefixes()
-        + f"""SELECT ?act ?action ?sensor ?time ?f WHERE {{ GRAPH <{ontology.TOGGLE_GRAPH}> {{
-  ?act a blc:FeatureToggle ; blc:action ?action ; blc:sensor ?sensor ; prov:startedAtTime ?time ;
-       blc:affected ?f . }}
-  FILTER (?time >= ?since) }} ORDER BY ?time ?act"""
+        + f"""SELECT ?act ?number ?action ?sensor ?time ?f WHERE {{ GRAPH <{ontology.TOGGLE_GRAPH}> {{
+  ?act <{ontology.CHANGE_NUMBER}> ?number ; a blc:FeatureToggle ; blc:action ?action ;
+       blc:sensor ?sensor ; prov:startedAtTime ?time ; blc:affected ?f . }}
+  FILTER (?number > ?since) }} ORDER BY ?number ?act"""
     )
 
     def _poll(self) -> None:
-        seen: set[str] = set()
-        dt = ox.NamedNode(ontology.XSD + "dateTime")
-        since = ox.Literal("1970-01-01T00:00:00+00:00", datatype=dt)
-        # switches recorded from a minute before the map was read are applied again: applying
-        # a switch twice changes nothing, and one made while the map was read is not lost
-        first = _minus_minute(self.local.loaded_at)
+        # from where the map was read: the counter read before it (a switch made while the
+        # map was read is applied again, which changes nothing)
+        seen = self.local.log_head
         while not self._stop.is_set():
             try:
-                rows = self.local.store.select(self._TOGGLES, {"since": since})
-            except Exception:  # an unreachable endpoint: try again at the next poll
-                self.errors += 1
-                rows = None
-            if rows is not None:
-                changes: dict[str, dict[str, Any]] = {}
-                for r in rows:
-                    act = r["act"].value
-                    if act in seen:
-                        continue
-                    c = changes.setdefault(
-                        act,
-                        {
-                            "kind": "toggle",
-                            "activity": act,
-                            "action": r["action"].value,
-                            "sensor": r["sensor"].value,
-                            "features": [],
-                            "time": r["time"].value,
-                        },
-                    )
-                    c["features"].append(r["f"].value)
-                for act, c in changes.items():
-                    seen.add(act)
-                    if not first or _after(c["time"], first):
-                        self._apply(c)
-                if rows:
-                    # clocks of the writers differ a little: look back a minute, dedupe by IRI
-                    since = ox.Literal(_minus_minute(max(r["time"].value for r in rows)), datatype=dt)
-                first = ""
+                now = changes.head(self.local.store.select(changes.HEAD))
+                if now < seen:  # the log started again (the dataset was replaced): reload
+                    self._apply({"kind": "reset", "number": now})
+                elif now > seen:
+                    self._since(seen, now)
+                seen = now
                 self.connected.set()
+            except Exception:  # an unreachable endpoint, a failed reload: again at the next poll
+                self.errors += 1
             self._stop.wait(self.poll_s)
 
-
-def _parse(stamp: str) -> datetime:
-    # Python 3.10's fromisoformat takes only 3 or 6 fractional digits; endpoints drop zeros
-    text = re.sub(r"\.(\d+)", lambda m: "." + (m.group(1) + "000000")[:6], stamp.replace("Z", "+00:00"))
-    return datetime.fromisoformat(text)
-
-
-def _minus_minute(stamp: str) -> str:
-    return (_parse(stamp) - timedelta(minutes=1)).isoformat()
-
-
-def _after(stamp: str, than: str) -> bool:
-    return _parse(stamp) >= _parse(than)
+    def _since(self, seen: int, now: int) -> None:
+        """Apply the log's changes numbered ``seen + 1 .. now``: the switches in place; if any
+        number is not a switch (a model commit), reload the storey's map."""
+        since = ox.Literal(str(seen), datatype=ox.NamedNode(ontology.XSD + "integer"))
+        found: dict[int, dict[str, Any]] = {}
+        for r in self.local.store.select(self._SWITCHES, {"since": since}):
+            number = int(r["number"].value)
+            if number > now:  # committed after the counter was read: the next poll's
+                continue
+            c = found.setdefault(
+                number,
+                {
+                    "kind": "toggle",
+                    "activity": r["act"].value,
+                    "action": r["action"].value,
+                    "sensor": r["sensor"].value,
+                    "features": [],
+                    "time": r["time"].value,
+                    "number": number,
+                },
+            )
+            c["features"].append(r["f"].value)
+        for number in sorted(found):
+            self._apply(found[number])
+        if len(found) < now - seen:  # applying it reloads the storey's map
+            self._apply({"kind": "commit", "number": now})
 
 
 def follow(

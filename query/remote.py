@@ -32,6 +32,7 @@ from bimloc import ontology
 from bimloc.core import config
 from bimloc.core.errors import BimlocError
 from bimloc.query import batch
+from bimloc.query.changes import bump_update
 from bimloc.query.commit import lines, update_text
 from bimloc.query.sparqltext import bind_values, query_form
 from bimloc.query.store import Bindings, Dataset, Row, Stream, Term, rows, wrong_form
@@ -283,8 +284,9 @@ class RemoteStore:
 
     def replace_graphs(self, graphs: Mapping[str, bytes], fmt: ox.RdfFormat = ox.RdfFormat.N_TRIPLES) -> None:
         # ONE update request carrying all the data (not staging graphs: on a dataset with a
-        # union default graph, staged triples would be visible beside the live ones).
-        self.update(" ;\n".join(replace_text(graphs, fmt)))
+        # union default graph, staged triples would be visible beside the live ones); the
+        # change log moves with it, so robots polling the endpoint reload their map.
+        self.update(" ;\n".join([*replace_text(graphs, fmt), bump_update()]))
 
     def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
         # The endpoint has no recovery hook, so the graphs and the catalog entry go in ONE
@@ -294,6 +296,7 @@ class RemoteStore:
         ops = replace_text(graphs)
         ops.append(f"DELETE WHERE {{ GRAPH <{ontology.CATALOG_GRAPH}> {{ {ox.NamedNode(subject)} ?p ?o }} }}")
         ops.append(update_text({}, {ontology.CATALOG_GRAPH: lines(entry)}))
+        ops.append(bump_update())  # robots polling the endpoint reload their map
         self.update(" ;\n".join(op for op in ops if op))
         return "remote"
 
@@ -301,13 +304,16 @@ class RemoteStore:
         """One atomic, idempotent request (:mod:`bimloc.query.batch`): ``bimloc serve``'s batch
         route, else one conditional SPARQL update. A timeout or a lost connection is retried
         with the same id (``retries`` times), so the batch is stored once whatever happened to
-        the answer. Returns False when the endpoint says the batch was already there."""
+        the answer. Returns False when the batch was already there before this call (on
+        ``bimloc serve``: when the attempt answered found it there, an earlier attempt's
+        included; elsewhere the batch record names the call that applied it)."""
         quads = list(quads)
         batch_id = batch_id or batch.new_id()
         batch.batch_node(batch_id)  # refuse a bad id before sending anything
+        call = batch.new_id()  # this call's attempts, told apart from any other call's
         for attempt in range(self.retries + 1):
             try:
-                return self._send_batch(quads, batch_id)
+                return self._send_batch(quads, batch_id, call)
             except _RetryError:
                 if attempt == self.retries:
                     raise BimlocError(
@@ -317,7 +323,7 @@ class RemoteStore:
                 time.sleep(min(0.2 * 2**attempt, 2.0))
         raise AssertionError("unreachable")
 
-    def _send_batch(self, quads: list[ox.Quad], batch_id: str) -> bool:
+    def _send_batch(self, quads: list[ox.Quad], batch_id: str, call: str) -> bool:
         try:
             if self.endpoints.batch is not None:
                 body = gzip.compress(ox.serialize(quads, format=ox.RdfFormat.N_QUADS) or b"", 1)
@@ -331,20 +337,22 @@ class RemoteStore:
                     self.endpoints = dataclasses.replace(
                         self.endpoints, batch=None, changes=None, storey_map=None
                     )
-                    return self._send_batch(quads, batch_id)
+                    return self._send_batch(quads, batch_id, call)
                 if r.status_code in (502, 503, 504):
                     raise _RetryError
                 self._check(r, self.endpoints.batch)
                 return bool(r.json().get("applied", True))
             r = self.client.post(
                 self.endpoints.update,
-                content=batch.conditional_update(quads, batch_id).encode("utf-8"),
+                content=batch.conditional_update(quads, batch_id, call).encode("utf-8"),
                 headers={"Content-Type": "application/sparql-update; charset=utf-8", **self.write_headers},
             )
             if r.status_code in (502, 503, 504):
                 raise _RetryError
             self._check(r, self.endpoints.update)
-            return True
+            # SPARQL Update answers a skipped insert as it answers an applied one: ask whether
+            # the record is this call's (an earlier attempt of it counts as this call)
+            return self.ask(batch.applied_by(batch_id, call))
         except (httpx.TimeoutException, httpx.TransportError):
             raise _RetryError from None
 

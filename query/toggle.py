@@ -8,6 +8,8 @@ record into ``TOGGLE_GRAPH``, so the switch and its record are atomic (both or n
         prov:wasAssociatedWith <agent/NAME> ; prov:startedAtTime "..."^^xsd:dateTime ;
         blc:affected <feature>, ... ; [blc:undoes <toggle/EARLIER>] .
 
+The same update moves the change log's counter (:mod:`bimloc.query.changes`) and numbers the
+switch with it, so robots polling an endpoint without push read one number to see it.
 Only features that actually changed are ``blc:affected``, so undo reverses exactly those. The
 selection is IRIs (as pyoxigraph-serialised terms in VALUES), an IFC class (bound as a term),
 or an operator's SPARQL pattern over ``?feature`` (their own query text, like ``bimloc query``).
@@ -26,6 +28,7 @@ import pyoxigraph as ox
 
 from bimloc import ontology
 from bimloc.core.errors import BimlocError
+from bimloc.query.changes import bump_text
 from bimloc.query.guard import refuse_remote_access
 from bimloc.query.store import GraphStore, Term
 
@@ -118,21 +121,25 @@ def _switch_update(action: str, pattern: str, undoes: bool) -> str:
         else (ontology.DISABLED_FOR, ontology.PERCEIVABLE_BY)
     )
     undo = "blc:undoes ?undone ;" if undoes else ""
+    log_old, log_new, log_where = bump_text()  # the change log moves with the switch, or not at all
     return (
         ontology.sparql_prefixes()
         + f"""
-DELETE {{ GRAPH ?g {{ ?feature <{src}> ?sensor }} }}
+DELETE {{ GRAPH ?g {{ ?feature <{src}> ?sensor }} {log_old} }}
 INSERT {{
   GRAPH ?g {{ ?feature <{dst}> ?sensor }}
   GRAPH ?toggles {{
     ?act a prov:Activity, blc:FeatureToggle ; blc:action ?action ; blc:sensor ?sensor ; {undo}
-         prov:wasAssociatedWith ?agent ; prov:startedAtTime ?time ; blc:affected ?feature .
+         prov:wasAssociatedWith ?agent ; prov:startedAtTime ?time ; blc:affected ?feature ;
+         <{ontology.CHANGE_NUMBER}> ?number .
     ?agent a prov:Agent ; rdfs:label ?agentName .
   }}
+  {log_new}
 }}
 WHERE {{
   GRAPH ?g {{ ?feature <{src}> ?sensor }}
   {pattern}
+  {log_where}
 }}"""
     )
 

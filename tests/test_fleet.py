@@ -176,8 +176,9 @@ def _try(fn, *args) -> None:
 
 
 def test_a_toggle_reaches_a_robot_polling_fuseki(fuseki, example_store_dir, tmp_path_factory) -> None:
-    # Fuseki has no push: the robot polls the toggle graph (every 0.5 s)
-    from bimloc.query import toggle
+    # Fuseki has no push: the robot polls the change log's counter (every 0.5 s), which the
+    # switch moved in its own update; a model commit moves it too, and the robot reloads
+    from bimloc.query import changes, toggle
 
     src = EmbeddedStore(copy_example(example_store_dir, tmp_path_factory), read_only=True)
     keep = [
@@ -193,9 +194,15 @@ def test_a_toggle_reaches_a_robot_polling_fuseki(fuseki, example_store_dir, tmp_
     f = next(x for x in qmap.storey_features(rs, storey) if x.perceivable and x.kind == "wall_face")
     c = f.geometry.centroid
     assert f.iri in {x.iri for x in local(c.x, c.y, 1.0)}
+    before = changes.head(rs.select(changes.HEAD))
     t = toggle.switch(rs, "disable", toggle.Selection(iris=(f.iri,)))
     try:
+        assert changes.head(rs.select(changes.HEAD)) == before + 1
         assert wait_until(lambda: f.iri not in {x.iri for x in local(c.x, c.y, 1.0)}, 3.0)
+        assert local.applied[-1]["activity"] == t.activity
+        assert local.applied[-1]["number"] == before + 1
+        rs.update(changes.bump_update())  # what a model commit writes beside its graphs
+        assert wait_until(lambda: local.applied[-1].get("kind") == "commit", 3.0)
     finally:
         toggle.undo(rs, t.activity)
         follower.stop()
@@ -228,4 +235,82 @@ def test_a_follower_whose_reload_fails_keeps_following(store_dir) -> None:
         assert wait_until(lambda: f.iri not in {x.iri for x in local(c.x, c.y, 1.0)}, 30)
         assert follower.thread.is_alive()
         follower.stop()
+        rs.close()
+
+
+def test_the_near_answer_made_from_kept_rows_is_the_json_of_fresh_rows() -> None:
+    """/api/near writes each feature's row once and adds the distance per answer: the text must
+    be what json.dumps writes for the rows made afresh, nearest first, ties by IRI."""
+    import json
+
+    from shapely.geometry import LineString, Point
+
+    from bimloc.query import results
+    from bimloc.query.features import MapFeature
+
+    feats = [
+        MapFeature("urn:a", "wall_face", LineString([(0, 0), (1 / 3, 2)]), "urn:e", "gid\u00e9", "IfcWall"),
+        MapFeature("urn:c", "corner", Point(0.7, 0.1), "urn:e2", "g2", "IfcWall", elements=("urn:e2", "urn:e3")),
+        MapFeature("urn:b", "corner", Point(0.1, 0.7), "urn:e2", "g2", "IfcWall", glass=True),
+    ]
+    for x, y in ((0.4, 0.4), (5.0, -1.0)):  # the second answer reuses the rows made by the first
+        fresh = results.feature_rows(feats, x, y)
+        assert results.feature_rows_json(feats, x, y) == json.dumps(fresh, ensure_ascii=False, separators=(",", ":"))
+    assert [r["feature"] for r in results.feature_rows(feats, 0.4, 0.4)] == ["urn:a", "urn:b", "urn:c"]  # b, c tie
+
+
+def test_a_switch_moves_the_change_log_counter_in_its_own_update(store_dir, tmp_path) -> None:
+    """What a robot polling an endpoint without push reads: each switch that flips something
+    moves the counter by one and carries its number; a switch that flips nothing moves nothing."""
+    import shutil
+
+    from bimloc.query import changes, toggle
+
+    shutil.copytree(store_dir, tmp_path / "s")
+    st = EmbeddedStore(tmp_path / "s")
+    try:
+        storey = qmap.resolve_storey(st, "Level 0")
+        f = next(x for x in qmap.storey_features(st, storey) if x.perceivable)
+        start = changes.head(st.select(changes.HEAD))
+        sel = toggle.Selection(iris=(f.iri,))
+        t = toggle.switch(st, "disable", sel)
+        assert changes.head(st.select(changes.HEAD)) == start + 1
+        assert toggle.switch(st, "disable", sel).features == ()  # already off: flips nothing
+        assert changes.head(st.select(changes.HEAD)) == start + 1
+        toggle.undo(st, t.activity)
+        assert changes.head(st.select(changes.HEAD)) == start + 2
+        rows = st.select(
+            f"SELECT ?act ?n WHERE {{ GRAPH <{ontology.TOGGLE_GRAPH}> {{ ?act <{ontology.CHANGE_NUMBER}> ?n }} }}",
+            {"act": ox.NamedNode(t.activity)},
+        )
+        assert [int(r["n"].value) for r in rows] == [start + 1]
+    finally:
+        st.close()
+
+
+def test_a_fuseki_batch_tells_a_skipped_one_from_an_applied_one(fuseki) -> None:
+    """Fuseki answers a conditional update 204 whether it inserted or not: the batch record
+    names the call that applied it. A retry within the call whose first answer was lost is
+    still that call's (True, stored once); another call with the same id is skipped (False)."""
+    rs = RemoteStore(fuseki.url, retries=2)
+    g = ox.NamedNode(ontology.run_graph("fuseki-once"))
+    quads = [ox.Quad(ox.NamedNode("urn:test:once"), LABEL, ox.Literal("once"), g)]
+    real, lost = rs.client.post, []
+
+    def answer_lost(*args, **kw):
+        r = real(*args, **kw)
+        if not lost:  # the update went through; its answer did not come back
+            lost.append(r)
+            raise httpx.ReadTimeout("answer lost")
+        return r
+
+    rs.client.post = answer_lost  # type: ignore[method-assign]
+    try:
+        assert rs.add_quads(quads, "fuseki-once.1") is True
+        assert lost and rs.retried == 1
+        assert rs.add_quads(quads, "fuseki-once.1") is False
+        rows = rs.select(f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {g} {{ ?s ?p ?o }} }}")
+        assert int(rows[0]["n"].value) == 1
+    finally:
+        rs.update(f"DROP SILENT GRAPH {g}")
         rs.close()

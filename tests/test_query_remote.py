@@ -100,7 +100,8 @@ def test_replace_graphs_copied_everything_and_left_no_staging(
     remote: RemoteStore, local: EmbeddedStore
 ) -> None:
     graphs = {r["g"].value for r in remote.select("SELECT DISTINCT ?g WHERE { GRAPH ?g { ?s ?p ?o } }")}
-    assert graphs == {ontology.map_graph("building"), ontology.CATALOG_GRAPH}
+    # and the change log, which the replacement moved (robots polling Fuseki reload their map)
+    assert graphs == {ontology.map_graph("building"), ontology.CATALOG_GRAPH, ontology.CHANGE_GRAPH}
     g = ontology.map_graph("building")
     there = remote.construct("CONSTRUCT { ?s ?p ?o } WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": ox.NamedNode(g)})
     data = ox.serialize(there, format=ox.RdfFormat.N_TRIPLES)

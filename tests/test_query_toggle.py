@@ -32,7 +32,10 @@ def quads(store: EmbeddedStore) -> set[ox.Quad]:
     return {
         q
         for q in store.quads()
-        if not (isinstance(q.graph_name, ox.NamedNode) and q.graph_name.value == ontology.TOGGLE_GRAPH)
+        if not (
+            isinstance(q.graph_name, ox.NamedNode)
+            and q.graph_name.value in (ontology.TOGGLE_GRAPH, ontology.CHANGE_GRAPH)  # the records
+        )
     }
 
 
