@@ -164,7 +164,7 @@ PENDING_GRAPH = BLC + "pendingGraph"  # model -> graph being loaded (crash recov
 GRAPH = BLC + "graph"  # catalog entry -> its named graph
 WRITE_BATCH = BLC + "WriteBatch"  # one idempotent write (its id names it), in BATCH_GRAPH
 QUAD_COUNT = BLC + "quadCount"  # xsd:integer, quads a write batch added
-WRITTEN_BY_CALL = BLC + "writtenByCall"  # a write batch -> the random token of the call that applied it
+WRITTEN_BY_CALL = BLC + "writtenByCall"  # a write batch -> the random token of the request that applied it
 LAST_CHANGE = BLC + "lastChange"  # xsd:integer, the change log's counter (CHANGE_GRAPH)
 CHANGE_NUMBER = BLC + "changeNumber"  # xsd:integer, a switch's number in the change log
 

@@ -77,9 +77,9 @@ def record_update(batch_id: str) -> str:
 
 def conditional_update(quads: Sequence[ox.Quad], batch_id: str, call: str | None = None) -> str:
     """The ONE SPARQL update adding ``quads`` and the batch record unless the record exists.
-    ``call`` (a random token of the client's call) goes into the record, so the client can
-    ask whether it was its call that applied the batch (:func:`applied_by`). Terms are written
-    by pyoxigraph (escaped N-Triples tokens), never from user text."""
+    ``call`` (a random token of this request) goes into the record, so the client can ask
+    whether it was this request that applied the batch (:func:`applied_by`). Terms are
+    written by pyoxigraph (escaped N-Triples tokens), never from user text."""
     b = batch_node(batch_id)
     groups: dict[str, list[str]] = {}
     mine = [ox.Quad(b, ox.NamedNode(ontology.WRITTEN_BY_CALL), ox.Literal(call), BATCH_GRAPH)] if call else []
@@ -93,8 +93,8 @@ def conditional_update(quads: Sequence[ox.Quad], batch_id: str, call: str | None
 
 
 def applied_by(batch_id: str, call: str) -> str:
-    """The ASK whether the batch's record carries ``call``: the conditional update of that
-    call (one of its attempts) applied it, rather than finding it already there."""
+    """The ASK whether the batch's record carries ``call``: the conditional update sent with
+    that token applied it, rather than finding it already there."""
     node = batch_node(batch_id)
     return f"ASK {{ GRAPH {BATCH_GRAPH} {{ {node} {ox.NamedNode(ontology.WRITTEN_BY_CALL)} {ox.Literal(call)} }} }}"
 

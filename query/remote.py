@@ -304,16 +304,15 @@ class RemoteStore:
         """One atomic, idempotent request (:mod:`bimloc.query.batch`): ``bimloc serve``'s batch
         route, else one conditional SPARQL update. A timeout or a lost connection is retried
         with the same id (``retries`` times), so the batch is stored once whatever happened to
-        the answer. Returns False when the batch was already there before this call (on
-        ``bimloc serve``: when the attempt answered found it there, an earlier attempt's
-        included; elsewhere the batch record names the call that applied it)."""
+        the answer. Returns False when the attempt answered found the batch already there (a
+        lost answer's attempt included): ``bimloc serve`` says so; elsewhere the batch record
+        names the attempt that applied it, and is asked."""
         quads = list(quads)
         batch_id = batch_id or batch.new_id()
         batch.batch_node(batch_id)  # refuse a bad id before sending anything
-        call = batch.new_id()  # this call's attempts, told apart from any other call's
         for attempt in range(self.retries + 1):
             try:
-                return self._send_batch(quads, batch_id, call)
+                return self._send_batch(quads, batch_id, batch.new_id())
             except _RetryError:
                 if attempt == self.retries:
                     raise BimlocError(
@@ -323,7 +322,7 @@ class RemoteStore:
                 time.sleep(min(0.2 * 2**attempt, 2.0))
         raise AssertionError("unreachable")
 
-    def _send_batch(self, quads: list[ox.Quad], batch_id: str, call: str) -> bool:
+    def _send_batch(self, quads: list[ox.Quad], batch_id: str, attempt: str) -> bool:
         try:
             if self.endpoints.batch is not None:
                 body = gzip.compress(ox.serialize(quads, format=ox.RdfFormat.N_QUADS) or b"", 1)
@@ -337,22 +336,22 @@ class RemoteStore:
                     self.endpoints = dataclasses.replace(
                         self.endpoints, batch=None, changes=None, storey_map=None
                     )
-                    return self._send_batch(quads, batch_id, call)
+                    return self._send_batch(quads, batch_id, attempt)
                 if r.status_code in (502, 503, 504):
                     raise _RetryError
                 self._check(r, self.endpoints.batch)
                 return bool(r.json().get("applied", True))
             r = self.client.post(
                 self.endpoints.update,
-                content=batch.conditional_update(quads, batch_id, call).encode("utf-8"),
+                content=batch.conditional_update(quads, batch_id, attempt).encode("utf-8"),
                 headers={"Content-Type": "application/sparql-update; charset=utf-8", **self.write_headers},
             )
             if r.status_code in (502, 503, 504):
                 raise _RetryError
             self._check(r, self.endpoints.update)
             # SPARQL Update answers a skipped insert as it answers an applied one: ask whether
-            # the record is this call's (an earlier attempt of it counts as this call)
-            return self.ask(batch.applied_by(batch_id, call))
+            # the record is this attempt's
+            return self.ask(batch.applied_by(batch_id, attempt))
         except (httpx.TimeoutException, httpx.TransportError):
             raise _RetryError from None
 

@@ -290,11 +290,15 @@ def test_a_switch_moves_the_change_log_counter_in_its_own_update(store_dir, tmp_
 
 def test_a_fuseki_batch_tells_a_skipped_one_from_an_applied_one(fuseki) -> None:
     """Fuseki answers a conditional update 204 whether it inserted or not: the batch record
-    names the call that applied it. A retry within the call whose first answer was lost is
-    still that call's (True, stored once); another call with the same id is skipped (False)."""
+    names the request that applied it. As on bimloc serve, a batch sent again is answered
+    False, and a retry after a lost answer finds its first attempt's record (False, stored
+    once)."""
     rs = RemoteStore(fuseki.url, retries=2)
     g = ox.NamedNode(ontology.run_graph("fuseki-once"))
-    quads = [ox.Quad(ox.NamedNode("urn:test:once"), LABEL, ox.Literal("once"), g)]
+
+    def one(text: str) -> list[ox.Quad]:
+        return [ox.Quad(ox.NamedNode(f"urn:test:{text}"), LABEL, ox.Literal(text), g)]
+
     real, lost = rs.client.post, []
 
     def answer_lost(*args, **kw):
@@ -304,13 +308,37 @@ def test_a_fuseki_batch_tells_a_skipped_one_from_an_applied_one(fuseki) -> None:
             raise httpx.ReadTimeout("answer lost")
         return r
 
-    rs.client.post = answer_lost  # type: ignore[method-assign]
     try:
-        assert rs.add_quads(quads, "fuseki-once.1") is True
+        assert rs.add_quads(one("once"), "fuseki-once.1") is True
+        assert rs.add_quads(one("once"), "fuseki-once.1") is False
+        rs.client.post = answer_lost  # type: ignore[method-assign]
+        assert rs.add_quads(one("lost"), "fuseki-once.2") is False
         assert lost and rs.retried == 1
-        assert rs.add_quads(quads, "fuseki-once.1") is False
-        rows = rs.select(f"SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH {g} {{ ?s ?p ?o }} }}")
-        assert int(rows[0]["n"].value) == 1
+        rows = rs.select(f"SELECT ?l WHERE {{ GRAPH {g} {{ ?s ?p ?l }} }} ORDER BY ?l")
+        assert [r["l"].value for r in rows] == ["lost", "once"]
     finally:
         rs.update(f"DROP SILENT GRAPH {g}")
+        rs.close()
+
+
+def test_the_kept_storey_map_answer_gives_the_current_generation(store_dir) -> None:
+    """/api/map keeps its answer while the map does not move (association batches leave it),
+    but the generation it names is the one it was asked at: a robot resumes the feed from
+    there, not from when the answer was first made."""
+    with served(store_dir, TOKEN) as url:
+        rs = RemoteStore(url, update_token=TOKEN)
+        storey = qmap.resolve_storey(rs, "Level 0")
+        first = httpx.get(f"{_base(url)}/api/map", params={"storey": storey}).json()
+        run = ox.NamedNode(ontology.run_graph("kept-map"))
+        q = ox.Quad(ox.NamedNode("urn:test:a"), LABEL, ox.Literal("a"), run)
+        r = httpx.post(
+            f"{_base(url)}/api/batch",
+            params={"id": "kept-map.1"},
+            content=ox.serialize([q], format=ox.RdfFormat.N_QUADS),
+            headers={**AUTH, "Content-Type": "application/n-quads"},
+        )
+        assert r.status_code == 200, r.text
+        later = httpx.get(f"{_base(url)}/api/map", params={"storey": storey}).json()
+        assert later["features"] == first["features"]
+        assert later["generation"] == r.json()["generation"] > first["generation"]
         rs.close()
