@@ -175,10 +175,10 @@ class OwnedStore(GraphStore, Protocol):
 
     Every write takes an optional ``batch_id`` (:mod:`bimloc.query.batch`): the id is recorded in
     the write's own transaction, a write whose id is already recorded changes nothing, and each
-    returns whether it ran now. A remote endpoint can record the id in the same update
-    (:func:`bimloc.query.batch.conditional_update`) but cannot say whether the write ran
-    (Fuseki answers 204 either way), so :class:`~bimloc.query.remote.RemoteStore` is a
-    :class:`GraphStore` only, whose one idempotent write is :meth:`GraphStore.add_quads`."""
+    returns whether it ran now. :class:`~bimloc.query.remote.RemoteStore` is a
+    :class:`GraphStore` only: its one idempotent write is :meth:`GraphStore.add_quads` (one
+    conditional update, then an ASK whether the record names that request, since a SPARQL
+    endpoint answers a skipped insert as it answers an applied one)."""
 
     def update(self, sparql: str, bindings: Bindings = None, batch_id: str | None = None) -> bool: ...
 
