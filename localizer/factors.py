@@ -250,13 +250,14 @@ class _ValuesReader:
     def __init__(self, keys: list[int], okeys: list[int]) -> None:
         self.keys, self.okeys = keys, okeys
         self._bulk_offsets = bool(okeys) and all(k >> 56 == ord("o") for k in okeys)  # gtsam.Symbol's chr
-        self._layout: np.ndarray | None = None
+        self._layout: list[int] | None = None
         self._at: tuple[np.ndarray, np.ndarray | None] = (np.zeros(0, int), None)
 
     def __call__(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
-        present = np.asarray(values.keys())
-        if self._layout is None or not np.array_equal(present, self._layout):
-            self._layout = present
+        keys = list(values.keys())  # a list (gtsam 4.3) or a KeyVector (4.2)
+        if keys != self._layout:
+            self._layout = keys
+            present = np.asarray(keys)
             poses = np.asarray(gtsam.utilities.allPose2s(values).keys())
             chars = present >> present.dtype.type(56)
             offs = present[chars == ord("o")] if self._bulk_offsets else None
