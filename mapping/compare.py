@@ -171,6 +171,20 @@ class LocalReference:
         facing = np.abs(self.normals @ n) >= cos if len(self.normals) else np.zeros(0, bool)
         return len(np.unique(self.owners[facing])), len(np.unique(self.owners[facing & self.agree]))
 
+    def spans(self) -> bool:
+        """Whether the agreeing faces fix the map's offset in every direction (two of them at
+        more than 30 degrees to each other): a column moves in 2D."""
+        n = self.normals[self.agree]
+        return bool(
+            len(n) and (np.abs(n[:, None, 0] * n[None, :, 1] - n[:, None, 1] * n[None, :, 0]) > 0.5).any()
+        )
+
+    @classmethod
+    def none(cls, reason: str = "") -> LocalReference:
+        """No faces to refer to: with ``reason`` "" the global alignment is the reference (no
+        neighbours needed), else the map's offset there is unknown, and why."""
+        return cls(np.zeros(2), np.zeros((0, 2)), np.zeros(0, str), np.zeros(0, bool), reason)
+
 
 def _consensus(
     n: np.ndarray, o: np.ndarray, w: np.ndarray, owner: np.ndarray, gate: float, cos: float
@@ -231,7 +245,14 @@ def local_reference(
     they do not constrain left at 0. A SLAM map some centimetres off locally would otherwise call
     every wall there displaced (and none confirmed, so the offset could not come from confirmed
     faces alone), or add its error to a displaced wall's offset. Where the neighbours agree on no
-    one offset the map is inconsistent there and there is no reference."""
+    one offset the map is inconsistent there and there is no reference.
+
+    For a seen element only the faces its own keyframes saw count (:func:`_co_observed`). Too
+    few of them (under ``local_min_elements``) cannot establish an offset of their own, as one
+    displaced neighbour could fake it; but they can confirm the global alignment's: if every one
+    of them lies where the model says, the map there is as aligned, and the element is judged
+    against it. A displaced neighbour cannot fake that agreement, and one that disagrees leaves
+    the map's offset there unknown."""
     rows = [
         (el, (s.a + s.b) / 2, r.normal, r.offset, r.hit_bins, r)
         for el, items in per.items()
@@ -240,35 +261,39 @@ def local_reference(
         and s.normal is not None
         and r.hit_bins >= cfg.local_min_hits
     ]
-    out: dict[str, LocalReference] = {}
-    e2, e1 = np.zeros((0, 2)), np.zeros(0, str)
-    none = LocalReference(np.zeros(2), e2, e1, np.zeros(0, bool))  # the global alignment is the reference
     if not rows:
-        return {el: none for el in per}
+        return {el: LocalReference.none() for el in per}
     owner = np.array([r[0] for r in rows])
     c, n, o0, w = (np.array([r[i] for r in rows], float) for i in (1, 2, 3, 4))
     seen = [r[5] for r in rows]
     tree = cKDTree(c)
+    out: dict[str, LocalReference] = {}
     for el, items in per.items():
         mid = np.mean([(s.a + s.b) / 2 for s, _ in items], axis=0)
-        k = np.asarray(tree.query_ball_point(mid, cfg.local_radius), int)
-        k = k[owner[k] != el]
-        if len(np.unique(owner[k])) < cfg.local_min_elements:  # few close by: look farther
-            k = np.asarray(tree.query_ball_point(mid, 2 * cfg.local_radius), int)
-            k = k[owner[k] != el]
-        o = o0.copy()
         mine = [r.scans for s, r in items if r.status in ("confirmed", "displaced") and len(r.scans)]
-        if mine:  # what the other faces near it say from the keyframes that saw this element
-            k, o = _co_observed(k, np.unique(np.concatenate(mine)), seen, o, cfg)
+        scans = np.unique(np.concatenate(mine)) if mine else None
+        for radius in (cfg.local_radius, 2 * cfg.local_radius):  # few close by: look farther
+            k = np.asarray(tree.query_ball_point(mid, radius), int)
+            k, o = k[owner[k] != el], o0.copy()
+            if scans is not None:  # what the other faces say from the keyframes that saw this element
+                k, o = _co_observed(k, scans, seen, o, cfg)
+            if len(np.unique(owner[k])) >= cfg.local_min_elements:
+                break
         if len(np.unique(owner[k])) < cfg.local_min_elements:
-            why = "too few other elements were seen from the same keyframes to tell the map's offset there"
-            out[el] = LocalReference(np.zeros(2), e2, e1, np.zeros(0, bool), why) if mine else none
+            if scans is None:
+                out[el] = LocalReference.none()
+            elif len(k) and (np.abs(o[k]) <= cfg.agree).all():  # few, all where the model says
+                out[el] = LocalReference(np.zeros(2), n[k], owner[k], np.ones(len(k), bool))
+            else:
+                why = (
+                    "too few other elements were seen from the same keyframes to tell the map's offset there"
+                )
+                out[el] = LocalReference.none(why)
             continue
         v, inl = _consensus(n[k], o[k], w[k], owner[k], cfg.agree, cfg.reference_cos)
         agreeing = len(np.unique(owner[k][inl]))
         if agreeing < cfg.local_min_elements or agreeing < cfg.local_min_share * len(np.unique(owner[k])):
-            why = "the map around it agrees with the model on no one offset"
-            out[el] = LocalReference(np.zeros(2), e2, e1, np.zeros(0, bool), why)
+            out[el] = LocalReference.none("the map around it agrees with the model on no one offset")
             continue
         out[el] = LocalReference(v, n[k], owner[k], inl)
     return out
@@ -286,6 +311,9 @@ def _against(s: Surface, r: SurfaceResult, ref: LocalReference, cfg: CompareConf
         size = float(np.hypot(*v))
         r.offset, r.normal = size, (v / size if size > 1e-12 else np.zeros(2))
         r.status = "displaced" if size > cfg.tolerance else "confirmed"
+        if r.status == "displaced" and (ref.reason or not ref.spans()):
+            r.status = "unobserved"
+            r.reason = ref.reason or "the map's offset around it is not known in every direction"
         return
     if s.normal is None:
         return
@@ -398,6 +426,23 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
     return best
 
 
+def _footprint_scans(
+    poly: shapely.Geometry, r: SurfaceResult, ev: Evidence, cfg: CompareConfig
+) -> np.ndarray:
+    """The keyframes of the returns on a column's outline where it was found (moved by its
+    offset), so that the map's offset around it is taken from what the same keyframes saw."""
+    if r.status not in ("confirmed", "displaced") or not len(ev.pts):
+        return np.zeros(0, int)
+    moved = shapely.affinity.translate(poly, *(r.offset * r.normal)).exterior
+    c = np.array(moved.centroid.coords[0])
+    idx = np.asarray(
+        ev.tree.query_ball_point(c, float(moved.hausdorff_distance(shapely.Point(c))) + cfg.agree), int
+    )
+    if not len(idx):
+        return np.zeros(0, int)
+    return ev.scan[idx][shapely.distance(moved, shapely.points(ev.pts[idx])) <= cfg.agree]
+
+
 def _length(s: Surface) -> float:
     return float(np.hypot(*(s.b - s.a)))
 
@@ -494,6 +539,7 @@ def compare(
         if f.kind == "column":  # one closed shape: its outline edges are too short to judge alone
             c = np.array(f.geometry.centroid.coords[0])
             r = judge_footprint(f.geometry, ev.tree, ev.pts, ev.dirs, beams, grid.resolution, cfg)
+            r.scans = _footprint_scans(f.geometry, r, ev, cfg)
             per.setdefault(f.element, []).append((Surface(f, c, c, None), r))
     refs = local_reference(per, cfg)
     for el, items in per.items():  # offsets relative to the map around them

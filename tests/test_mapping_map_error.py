@@ -6,6 +6,8 @@ SLAM run), so each rule is tested alone."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import shapely
 from shapely.geometry import LineString
@@ -169,3 +171,83 @@ def test_a_wall_two_passes_place_apart_is_not_confirmed_either() -> None:
     }
     out = judged(seen("confirmed", (0, 1), [(ON, 0.0)], pass_gap=0.14, visits=2), nb)
     assert out.status == "unobserved" and "passes disagree" in out.reason
+
+
+def test_few_neighbours_where_the_model_says_confirm_the_global_alignment() -> None:
+    """X's keyframes saw two other elements, both where the model says: too few to fit an
+    offset of the map's own, but enough to show the map there is as aligned, so X's 30 cm are
+    a displacement. Had one of them been off, the map's offset there would be unknown."""
+    x = seen("displaced", (0, 1), [(ON, -0.30)], visits=2)
+    nb = {"A": seen("confirmed", (0, -1), [(ON, 0.0)]), "B": seen("confirmed", (0, 1), [(ON, 0.0)])}
+    out = judged(x, nb)
+    assert out.status == "displaced" and abs(out.offset + 0.30) < 0.01
+    nb["B"] = seen("confirmed", (0, 1), [(ON, -0.10)])
+    out = judged(seen("displaced", (0, 1), [(ON, -0.30)], visits=2), nb)
+    assert out.status == "unobserved" and "same keyframes" in out.reason
+
+
+def test_the_neighbourhood_widens_when_few_faces_near_were_seen_from_the_same_keyframes() -> None:
+    """Near X, three elements, but only two (facing across it) seen from X's keyframes, both
+    10 cm off; a third 9 m away, also seen from them, agrees: the map is 10 cm off there and X,
+    seen 40 cm off, moved 30 cm."""
+    s = face("X", (0, 0), (3, 0), (0, 1))
+    x = seen("displaced", (0, 1), [(ON, -0.40)], visits=2)
+    per = {s.feature.element: [(s, x)]}
+    for g, a, b, n, parts in (
+        ("A", (0, 2), (3, 2), (0, -1), [(ON, 0.10)]),
+        ("B", (0, -2), (3, -2), (0, 1), [(ON, -0.10)]),
+        ("C", (-1, -1), (-1, 1), (1, 0), [(ELSEWHERE, 0.0)]),  # near, another pass only
+        ("E", (0, -9), (3, -9), (0, 1), [(ON, -0.10)]),  # 9 m south
+    ):
+        f = face(g, a, b, n)
+        per[f.feature.element] = [(f, seen("confirmed", n, parts))]
+    cfg = CompareConfig()
+    cmp_mod._against(s, x, cmp_mod.local_reference(per, cfg)[s.feature.element], cfg)
+    assert x.status == "displaced" and abs(x.offset + 0.30) < 0.01
+
+
+def test_a_column_is_judged_against_what_its_own_keyframes_saw() -> None:
+    """A ring corridor's south pilaster C-1 seen only from a pass placed 8 cm east; the west
+    corridor seen right from another pass. Against the walls near it overall, C-1 moved 8 cm;
+    what its own keyframes saw of them shows the map moved (east-west, one wall says so)."""
+    feats = ring_corridor(width=10, depth=8)
+    world = [
+        shapely.LineString(s.feature.geometry) for s in surfaces([f for f in feats if f.kind != "column"])
+    ]
+    world += [f.geometry.exterior for f in feats if f.kind == "column"]
+    south = np.stack([np.linspace(1.2, 8.8, 25), np.full(25, 1.45)], 1)
+    west = np.stack([np.full(25, 1.45), np.linspace(1.2, 6.8, 25)], 1)
+    b = cast(world, np.concatenate([south, west]), max_range=3.5)
+    b = Beams(
+        b.origin + np.where(b.scan[:, None] < 25, [0.08, 0.0], 0.0),
+        b.direction,
+        b.length,
+        b.hit,
+        b.scan,
+        b.returned,
+    )
+    g = build_grid(b, GridConfig())
+    status = {e.global_id: e.status for e in cmp_mod.compare(feats, b, g, CompareConfig()).elements}
+    assert status["C-1"] != "displaced"
+
+
+def test_a_displaced_column_needs_the_map_offset_known_in_every_direction() -> None:
+    """A column found 10 cm east: judged against faces that all face north-south (nothing
+    says where the map is east-west there), or against no reference at all, it gets no verdict."""
+    col = face("P", (0, 0), (0, 0), (0, 1))
+    col = Surface(replace(col.feature, kind="column"), col.a, col.b, None)
+    cfg = CompareConfig()
+    ns = cmp_mod.LocalReference(
+        np.zeros(2), np.array([[0, 1.0], [0, -1.0]]), np.array(["a", "b"]), np.ones(2, bool)
+    )
+    both = cmp_mod.LocalReference(
+        np.zeros(2), np.array([[0, 1.0], [1.0, 0]]), np.array(["a", "b"]), np.ones(2, bool)
+    )
+    for ref, want in (
+        (ns, "unobserved"),
+        (cmp_mod.LocalReference.none("no one offset"), "unobserved"),
+        (both, "displaced"),
+    ):
+        r = SurfaceResult("displaced", offset=0.10, normal=np.array([1.0, 0.0]), hit_bins=20)
+        cmp_mod._against(col, r, ref, cfg)
+        assert r.status == want, (ref, r.reason)
