@@ -9,7 +9,8 @@
    listed as-built errors, displaced-wall offset errors, unchanged walls flagged, and where the
    SLAM trajectory and the BIM localizer's (``replay``, the engine of ``bimloc localize``)
    disagree by more than 10 cm: at how many keyframes the referee decided, and at how many it
-   named the one truth says is farther off.
+   named the one truth says is farther off. The localizer's trajectory goes into the comparison
+   as with ``bimloc compare --localized``: keyframes the cross-check distrusts judge no wall.
 2. Real CARMEN logs (../shared/data/slam-benchmark): SLAM from raw odometry + scans, and its
    relation error against the logs' CORRECTED poses. Those poses are a SLAM result (a particle
    filter), not surveyed ground truth, and the pairs are ours (consecutive keyframes and random
@@ -32,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.mapping.carmen import read_carmen
-from bimloc.mapping.crosscheck import cross_check, interpolate
+from bimloc.mapping.crosscheck import interpolate
 from bimloc.mapping.metrics import (
     consecutive_pairs,
     occupied_cells,
@@ -120,17 +121,17 @@ class Row:
 def _evaluate(
     name, kind, seq, feats, start, expected, ignore, truth_t, truth_p, bag, min_face, localize
 ) -> Row:
+    localized = _localize(bag, feats, start, min_face) if localize and bag is not None else None
     c0 = time.process_time()
-    mc = map_and_compare(seq, feats, start)
+    mc = map_and_compare(seq, feats, start, localized=localized)  # as `bimloc compare --localized`
     cpu = time.process_time() - c0
     keys = mc.slam.scans
     truth = interpolate(keys.stamps, truth_t, truth_p)
     d = np.hypot(*(mc.poses[:, :2] - truth[:, :2]).T)
     d = d[np.isfinite(d)]
     cross: dict = {}
-    if localize and bag is not None:
-        lt, lp = _localize(bag, feats, start, min_face)
-        cc = cross_check(keys, mc.poses, lt, lp, feats, mc.check.distrusted)
+    if mc.cross is not None and localized is not None:
+        cc, (lt, lp) = mc.cross, localized
         off = np.nan_to_num(cc.gap, nan=0.0) > cc.threshold
         loc = interpolate(keys.stamps, lt, lp)
         e_slam = np.hypot(*(mc.poses[:, :2] - truth[:, :2]).T)
@@ -192,7 +193,7 @@ def drives(quick: bool, only: set[str], localize: bool) -> None:
                 _print(rows[-1])
     print()
     print(
-        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf | displaced P / R | absent P / R | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm: keyframes / referee decided / right | CPU s |"
+        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf: self-check / cross-check / of | displaced P / R | absent P / R | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm: keyframes / referee decided / right | CPU s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -201,13 +202,19 @@ def drives(quick: bool, only: set[str], localize: bool) -> None:
         x = f"{r.cross['disagree']} / {r.cross['decided']} / {r.cross['referee_right']}" if r.cross else "-"
         print(
             f"| {r.name} | {r.kind} | {r.ate * 100:.1f} / {r.ate_max * 100:.1f} | {a.inlier_ratio:.2f} / {a.margin:.1f} | "
-            f"{int(r.mc.check.distrusted.sum())}/{len(r.mc.poses)} | {_fmt(s.precision['displaced'])} / {_fmt(s.recall['displaced'])} | "
+            f"{_distrust(r.mc)} | {_fmt(s.precision['displaced'])} / {_fmt(s.recall['displaced'])} | "
             f"{_fmt(s.precision['absent'])} / {_fmt(s.recall['absent'])} | {off:.1f} | {len(s.unchanged_flagged)} | {x} | {r.cpu:.0f} |"
         )
     for kind in ("own", "validation"):
         sub = [r for r in rows if r.kind == kind]
         if sub:
             print(f"{kind}: {_targets(sub)}")
+
+
+def _distrust(mc: MapComparison) -> str:
+    """Keyframes distrusted by the map's self-check, by the cross-check, and how many in all."""
+    cross = int(mc.cross.distrusted.sum()) if mc.cross is not None else "-"
+    return f"{int(mc.check.distrusted.sum())} / {cross} / {len(mc.poses)}"
 
 
 def _targets(rows: list[Row]) -> str:
@@ -235,6 +242,7 @@ def _print(r: Row) -> None:
     print(
         f"  alignment inlier {r.mc.alignment.inlier_ratio:.3f} margin {r.mc.alignment.margin:.2f}; self-check: {r.mc.check.weak_alignment or 'strong'}, "
         f"{int(r.mc.check.distrusted.sum())} keyframes distrusted"
+        + (f", the cross-check {int(r.mc.cross.distrusted.sum())}" if r.mc.cross is not None else "")
     )
     print(
         f"  precision {s.precision} recall {s.recall} offset errors (m) { {k: round(v, 3) for k, v in s.offset_errors.items()} }"
