@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from bimloc.mapping.align import model_reference, oriented_samples
 from bimloc.mapping.config import CompareConfig
 from bimloc.mapping.crossing import THROUGH, BeamIndex, Crossings, crossings, spread
-from bimloc.mapping.footprint import judge_footprint
+from bimloc.mapping.footprint import judge_footprint, translation
 from bimloc.mapping.grid import Beams, OccupancyGrid
 from bimloc.mapping.surfaces import Surface, SurfaceResult, surfaces
 from bimloc.query.features import MapFeature
@@ -314,6 +314,8 @@ def _against(s: Surface, r: SurfaceResult, ref: LocalReference, cfg: CompareConf
         if r.status == "displaced" and (ref.reason or not ref.spans()):
             r.status = "unobserved"
             r.reason = ref.reason or "the map's offset around it is not known in every direction"
+        if r.pass_gap > cfg.pass_agree:
+            r.status, r.reason = "unobserved", f"passes disagree by {r.pass_gap:.3f} m"
         return
     if s.normal is None:
         return
@@ -426,21 +428,33 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
     return best
 
 
-def _footprint_scans(
-    poly: shapely.Geometry, r: SurfaceResult, ev: Evidence, cfg: CompareConfig
-) -> np.ndarray:
-    """The keyframes of the returns on a column's outline where it was found (moved by its
-    offset), so that the map's offset around it is taken from what the same keyframes saw."""
+def _footprint_passes(poly: shapely.Geometry, r: SurfaceResult, ev: Evidence, cfg: CompareConfig) -> None:
+    """A found column's keyframes (of the returns on its outline where it was found), so the
+    map's offset around it is taken from what the same keyframes saw; and, like a wall's, how
+    far apart two visits place it (each visit's returns fitted alone) and how many visits."""
     if r.status not in ("confirmed", "displaced") or not len(ev.pts):
-        return np.zeros(0, int)
-    moved = shapely.affinity.translate(poly, *(r.offset * r.normal)).exterior
-    c = np.array(moved.centroid.coords[0])
-    idx = np.asarray(
-        ev.tree.query_ball_point(c, float(moved.hausdorff_distance(shapely.Point(c))) + cfg.agree), int
-    )
+        return
+    v = r.offset * r.normal
+    c = np.array(poly.centroid.coords[0])
+    reach = float(shapely.Point(c).hausdorff_distance(poly.exterior)) + abs(r.offset) + cfg.band
+    idx = np.asarray(ev.tree.query_ball_point(c, reach), int)
     if not len(idx):
-        return np.zeros(0, int)
-    return ev.scan[idx][shapely.distance(moved, shapely.points(ev.pts[idx])) <= cfg.agree]
+        return
+    on = (
+        shapely.distance(shapely.affinity.translate(poly.exterior, *v), shapely.points(ev.pts[idx]))
+        <= cfg.agree
+    )
+    visit = _visits(ev.scan[idx], cfg.visit_gap)
+    fits = {
+        k: translation(poly, ev.pts[idx][visit == k], ev.dirs[idx][visit == k], cfg)
+        for k in np.unique(visit)
+        if (visit == k).sum() >= cfg.visit_min_hits
+    }
+    # a visit that placed it elsewhere saw its sides parallel to the move on the outline too
+    here = [k for k, t in fits.items() if np.hypot(*(t - v)) <= cfg.agree]
+    r.scans = ev.scan[idx][on & np.isin(visit, here)] if here else ev.scan[idx][on]
+    r.visits = len(fits)
+    r.pass_gap = max((float(np.hypot(*(p - q))) for p in fits.values() for q in fits.values()), default=0.0)
 
 
 def _length(s: Surface) -> float:
@@ -539,7 +553,7 @@ def compare(
         if f.kind == "column":  # one closed shape: its outline edges are too short to judge alone
             c = np.array(f.geometry.centroid.coords[0])
             r = judge_footprint(f.geometry, ev.tree, ev.pts, ev.dirs, beams, grid.resolution, cfg)
-            r.scans = _footprint_scans(f.geometry, r, ev, cfg)
+            _footprint_passes(f.geometry, r, ev, cfg)
             per.setdefault(f.element, []).append((Surface(f, c, c, None), r))
     refs = local_reference(per, cfg)
     for el, items in per.items():  # offsets relative to the map around them

@@ -101,6 +101,13 @@ def _translation(
     return v, float((np.abs(med) <= cfg.agree).mean()) if len(med) else 0.0
 
 
+def translation(poly: shapely.Geometry, q: np.ndarray, qd: np.ndarray, cfg: CompareConfig) -> np.ndarray:
+    """The footprint's 2D translation (m) from the returns ``q`` that came along ``qd``, as
+    :func:`judge_footprint` fits it: for one visit's returns alone."""
+    nb = max(int(_outline(poly)[2].sum() / cfg.step), 1)
+    return _translation(q, qd, poly, nb, cfg)[0]
+
+
 def judge_footprint(
     poly: shapely.Geometry,
     tree: cKDTree,

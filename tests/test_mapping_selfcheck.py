@@ -56,6 +56,15 @@ def test_an_inconsistent_map_gives_no_displaced_walls(laps) -> None:
         assert any(e.reason for e in out.elements if e.status == "unobserved")
 
 
+def test_a_column_two_laps_place_apart_gets_no_verdict(laps) -> None:
+    """Like a wall, a column the two laps see 15 cm apart is the map disagreeing with itself
+    (each lap's returns fitted alone), whatever the map around it says."""
+    keys, _, bad, _ = laps
+    b = beams(keys, bad, 12.0)
+    by = {e.global_id: e for e in compare(FEATS, b, build_grid(b, GridConfig()), CompareConfig()).elements}
+    assert by["C-1"].status == "unobserved" and "passes disagree by 0.1" in by["C-1"].reason
+
+
 def test_weak_alignment_is_named() -> None:
     cfg = CheckConfig()
     assert "inlier ratio 0.055" in alignment_weakness(Alignment(np.zeros(3), 0.055, 0.1, 900, True, 9.0), cfg)
