@@ -20,6 +20,13 @@ near() uses bimloc's client-side index; writes are conditional SPARQL updates).
 
 The client threads share the 2 cores with the server, so wall-clock latencies include the
 clients' own load; CPU is read from /proc for the server's process tree and the clients.
+To tell the causes of a late switch apart, bimloc serve's events carry when the switch was
+queued for the writer, started and committed, and when each feed's frame was made; printed
+per N as the switch's path (request -> queued: the event loop reaching the request; queued
+-> started: the writer queue; started -> commit: the switch itself; commit -> sent: the
+event loop reaching the last feed; sent -> received: the slowest robot reading it), with
+the server's event-loop thread's time on a CPU and runnable but waiting for one (/proc
+schedstat). ``--server-nice`` sets the server's niceness apart from the benchmark's.
 """
 
 from __future__ import annotations
@@ -474,6 +481,9 @@ def fleet(
                     strict=True,
                 ):
                     path[key].append(ms * 1e3)
+            elif not stamp:  # Fuseki: the switch's own requests, then the robots' polls
+                path.setdefault("request->answered", []).append((answered - s) * 1e3)
+                path.setdefault("answered->last robot", []).append((max(g[0] for g in got) - answered) * 1e3)
     errors = [e for r in results for e in r.errors]
     return {
         "backend": backend,
@@ -516,22 +526,25 @@ PATH = ("request->queued", "queued->started", "started->commit", "commit->sent",
 
 def path_line(r: dict) -> str:
     parts = [f"{key} {p50:.0f} / {mx:.0f}" for key, (p50, mx) in r["path"].items() if p50 == p50]
-    cpu = (
-        f"  {r['backend']} {r['n']}: server process {r['server_cores']:.2f} cores; its event loop's "
-        f"thread on a CPU {100 * r['loop_run']:.0f} % and waiting for one {100 * r['loop_wait']:.0f} % of the wall"
-    )
+    cpu = f"  {r['backend']} {r['n']}: server process {r['server_cores']:.2f} cores"
+    if r["backend"] == "serve":
+        cpu += (
+            f"; its event loop's thread on a CPU {100 * r['loop_run']:.0f} % and waiting for one "
+            f"{100 * r['loop_wait']:.0f} % of the wall"
+        )
     if not parts:
         return cpu
     return cpu + f"\n  {r['backend']} {r['n']}: switch path p50 / max ms: " + "; ".join(parts)
 
 
-def serve_proc(store: Path) -> tuple[subprocess.Popen, str]:
+def serve_proc(store: Path, niceness: int | None = None) -> tuple[subprocess.Popen, str]:
     port = free_port()
     proc = subprocess.Popen(
         [str(BIMLOC), "serve", "--store", str(store), "--port", str(port)],
         env={**os.environ, "BIMLOC_UPDATE_TOKEN": TOKEN},
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
+        preexec_fn=None if niceness is None else lambda: os.setpriority(os.PRIO_PROCESS, 0, niceness),
     )
     url = f"http://127.0.0.1:{port}/sparql"
     deadline = time.monotonic() + 120
@@ -572,6 +585,13 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--fuseki-robots", type=int, default=10, help="0: no Fuseki run")
+    ap.add_argument(
+        "--server-nice",
+        type=int,
+        default=None,
+        help="niceness of bimloc serve (default: this process's); e.g. 0 beside a niced benchmark, "
+        "to see the server with the CPU it asks for on a machine others load",
+    )
     args = ap.parse_args()
     if not OFFICE_A.exists():
         raise SystemExit(f"{OFFICE_A} not found (the shared data)")
@@ -609,7 +629,7 @@ def main() -> None:
         for n in [int(x) for x in args.robots.split(",") if x]:
             store = Path(tmp) / f"serve-{n}"
             shutil.copytree(pristine, store)
-            proc, url = serve_proc(store)
+            proc, url = serve_proc(store, args.server_nice)
             try:
                 rows.append(
                     fleet(url, "serve", n, args.seconds, args.processes, storey, feats, poses, proc.pid)
@@ -648,6 +668,7 @@ def main() -> None:
                     counted(rows[-1], RemoteStore(fu.url, timeout_s=600))
                     big = big_batches(RemoteStore(fu.url, timeout_s=600), feats)
                 print(row(rows[-1]), rows[-1]["errors"] or "", rows[-1]["short"] or "", flush=True)
+                print(path_line(rows[-1]), flush=True)
                 print(big, flush=True)
         print()
         print(HEADER)
