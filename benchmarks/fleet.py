@@ -299,6 +299,9 @@ def switcher(
     rng = random.Random(0)
     base = url.rsplit("/", 1)[0]
     store = RemoteStore(url, update_token=TOKEN)
+    # one session, as a BIM engineer's tool keeps: a new client per switch would add its own
+    # set-up (an SSL context, a connection) to every switch's delay
+    client = httpx.Client(timeout=30, headers={"Authorization": f"Bearer {TOKEN}"})
     nxt = t0 + 2.0
     while nxt < t0 + seconds - 2.0:
         time.sleep(max(0.0, nxt - time.monotonic()))
@@ -306,12 +309,7 @@ def switcher(
         for action in ("disable", "enable"):
             s, s_wall = time.monotonic(), time.time()
             if backend == "serve":
-                r = httpx.post(
-                    f"{base}/api/features/{action}",
-                    json={"features": [f.iri]},
-                    headers={"Authorization": f"Bearer {TOKEN}"},
-                    timeout=30,
-                )
+                r = client.post(f"{base}/api/features/{action}", json={"features": [f.iri]})
                 act, changed = r.json()["activity"], r.json()["features"]
             else:
                 t = toggle.switch(store, action, toggle.Selection(iris=(f.iri,)))
@@ -322,6 +320,7 @@ def switcher(
                 noops.append(act)
             time.sleep(1.0)
         nxt += 2.0
+    client.close()
 
 
 def engineer(url: str, t0: float, seconds: float, out: list) -> None:

@@ -28,7 +28,6 @@ from datetime import datetime, timezone
 from typing import Any
 
 import httpx
-import pyoxigraph as ox
 
 from bimloc import ontology
 from bimloc.query import changes
@@ -106,6 +105,9 @@ class LocalMap:
         self.reload()
         with self._lock:
             self.applied.append(change)
+
+
+_MAX_SWITCHES_READ = 1000  # more changes than this since the last poll: reload instead
 
 
 class Follower:
@@ -193,14 +195,13 @@ class Follower:
                     ident = value
 
     # -- other endpoints: poll the change log's counter ------------------------------------
-    # the FILTER stays in the outer group: a remote store binds ?since by a VALUES row there,
-    # which a group nested inside (GRAPH) would not see
+    # the numbers wanted are known (VALUES): looked up, not filtered out of every switch made
     _SWITCHES = (
         ontology.sparql_prefixes()
-        + f"""SELECT ?act ?number ?action ?sensor ?time ?f WHERE {{ GRAPH <{ontology.TOGGLE_GRAPH}> {{
+        + f"""SELECT ?act ?number ?action ?sensor ?time ?f WHERE {{ VALUES ?number {{ NUMBERS }}
+  GRAPH <{ontology.TOGGLE_GRAPH}> {{
   ?act <{ontology.CHANGE_NUMBER}> ?number ; a blc:FeatureToggle ; blc:action ?action ;
-       blc:sensor ?sensor ; prov:startedAtTime ?time ; blc:affected ?f . }}
-  FILTER (?number > ?since) }} ORDER BY ?number ?act"""
+       blc:sensor ?sensor ; prov:startedAtTime ?time ; blc:affected ?f . }} }} ORDER BY ?number ?act"""
     )
 
     def _poll(self) -> None:
@@ -223,12 +224,13 @@ class Follower:
     def _since(self, seen: int, now: int) -> None:
         """Apply the log's changes numbered ``seen + 1 .. now``: the switches in place; if any
         number is not a switch (a model commit), reload the storey's map."""
-        since = ox.Literal(str(seen), datatype=ox.NamedNode(ontology.XSD + "integer"))
+        if now - seen > _MAX_SWITCHES_READ:  # away for long: the map as it is now
+            self._apply({"kind": "reset", "number": now})
+            return
+        numbers = " ".join(str(n) for n in range(seen + 1, now + 1))
         found: dict[int, dict[str, Any]] = {}
-        for r in self.local.store.select(self._SWITCHES, {"since": since}):
+        for r in self.local.store.select(self._SWITCHES.replace("NUMBERS", numbers)):
             number = int(r["number"].value)
-            if number > now:  # committed after the counter was read: the next poll's
-                continue
             c = found.setdefault(
                 number,
                 {

@@ -158,7 +158,11 @@ def switch(
     and records exactly the ones it flipped."""
     if action not in ACTIONS:
         raise BimlocError(f"unknown action {action!r} (use disable or enable)")
-    return _apply(store, action, select(store, selection), sensor_iri(sensor), agent, undoes=None)
+    # IRIs alone need no query first: the update flips only features in the source state (as
+    # an undo's IRIs do), which saves an endpoint's round trip on a BIM engineer's switch
+    only_iris = selection.iris and not (selection.ifc_class or selection.where)
+    iris = sorted(set(selection.iris)) if only_iris else select(store, selection)
+    return _apply(store, action, iris, sensor_iri(sensor), agent, undoes=None)
 
 
 def select(store: GraphStore, selection: Selection) -> list[str]:

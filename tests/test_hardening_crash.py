@@ -96,50 +96,66 @@ def test_sigkill_mid_real_ingest(tmp_path):
 ASSOC_PROPS = ("ofFeature", "scanIndex", "poseX", "poseY", "poseYaw", "residual", "inlier", "globalId")
 
 
+def _replay_outcome(store: Path, rid: str, killed: bool) -> str:
+    """The run as a reopened store holds it: absent, complete or incomplete (asserting that no
+    association is half written and that a run that ended by itself is complete)."""
+    st = EmbeddedStore(store)
+    try:
+        try:
+            report = explain(st, rid)
+        except BimlocError as exc:  # killed before the run's first transaction
+            assert "no localization run" in str(exc)
+            return "absent"
+        g = ox.NamedNode(ontology.run_graph(rid))
+        # pose estimates share some properties (scanIndex, poseX, ...): count associations' own
+        assoc = {q.subject for q in st.quads(None, None, ox.NamedNode(ontology.ASSOCIATION), g)}
+        counts = {
+            p: sum(1 for q in st.quads(None, ox.NamedNode(ontology.BLC + p), None, g) if q.subject in assoc)
+            for p in ASSOC_PROPS
+        }
+        nodes = len(assoc)
+    finally:
+        st.close()
+    assert set(counts.values()) == {nodes}, f"half-written associations: {counts} vs {nodes}"
+    # A kill may land after the run's commit marker (while the process closes the store):
+    # then the run is complete. What must never happen is a run that ended but is not.
+    assert report["complete"] or killed
+    if not report["complete"]:
+        p = run("explain", "--store", str(store), "--run", rid)
+        assert p.returncode == 0 and "INCOMPLETE" in p.stdout, p.stdout + p.stderr
+    return "complete" if report["complete"] else "incomplete"
+
+
 def test_sigkill_mid_replay_leaves_runs_complete_or_marked(example_run, tmp_path):
     store_dir, bag, pose = example_run
     store = tmp_path / "store"
     shutil.copytree(store_dir, store)
     seen = []
-    whole = 0.0  # a clean run first: how long a replay takes here, to kill the others within it
-    for i, frac in enumerate([None, RNG.uniform(0.45, 0.6), RNG.uniform(0.8, 0.95)]):
-        rid = f"killed{i}"
+
+    def replay(rid: str, delay: float) -> tuple[bool, float]:
         proc = subprocess.Popen(
             [*BIMLOC, "localize", str(bag), "--store", str(store), "--storey", "Level 0",
              "--initial-pose", *pose, "--run-id", rid],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ,
         )  # fmt: skip
-        killed, took = _kill_when(proc, lambda: True, 1e9 if frac is None else frac * whole)
-        if frac is None:
+        killed, took = _kill_when(proc, lambda: True, delay)
+        if not killed:
             assert proc.returncode == 0
+        return killed, took
+
+    # a clean run first: how long a replay takes here, to kill the others within it
+    _, whole = replay("killed0", 1e9)
+    seen.append(_replay_outcome(store, "killed0", False))
+    for i, frac in enumerate([RNG.uniform(0.45, 0.6), RNG.uniform(0.8, 0.95)], start=1):
+        # On a shared machine a replay's length varies by more than the kill window (the first
+        # run also pays the cold start): a replay that finished before its kill is checked like
+        # any other, and the kill is tried again within the length that replay took.
+        for attempt in range(3):
+            rid = f"killed{i}.{attempt}"
+            killed, took = replay(rid, frac * whole)
+            seen.append(_replay_outcome(store, rid, killed))
+            if killed:
+                break
             whole = took
-        st = EmbeddedStore(store)
-        try:
-            try:
-                report = explain(st, rid)
-            except BimlocError as exc:  # killed before the run's first transaction
-                assert "no localization run" in str(exc)
-                seen.append("absent")
-                continue
-            g = ox.NamedNode(ontology.run_graph(rid))
-            # pose estimates share some properties (scanIndex, poseX, ...): count associations' own
-            assoc = {q.subject for q in st.quads(None, None, ox.NamedNode(ontology.ASSOCIATION), g)}
-            counts = {
-                p: sum(
-                    1 for q in st.quads(None, ox.NamedNode(ontology.BLC + p), None, g) if q.subject in assoc
-                )
-                for p in ASSOC_PROPS
-            }
-            nodes = len(assoc)
-        finally:
-            st.close()
-        assert set(counts.values()) == {nodes}, f"half-written associations: {counts} vs {nodes}"
-        # A kill may land after the run's commit marker (while the process closes the store):
-        # then the run is complete. What must never happen is a run that ended but is not.
-        assert report["complete"] or killed
-        seen.append("complete" if report["complete"] else "incomplete")
-        if not report["complete"]:
-            p = run("explain", "--store", str(store), "--run", rid)
-            assert p.returncode == 0 and "INCOMPLETE" in p.stdout, p.stdout + p.stderr
     assert "incomplete" in seen or "absent" in seen, f"no kill landed: {seen}"
     print("replay kill outcomes:", seen)
