@@ -6,7 +6,7 @@ Each robot is a thread (spread over ``--processes`` client processes) that repla
 an own seeded drive of Office_A Level 1 at real speed (``out/drives``; a loop over the storey
 if none is cached), each robot starting at another point of the drive. A robot reads its
 storey's map once (:class:`bimloc.query.follow.LocalMap`) and follows the change feed; every
-second it asks ``/api/near`` at its pose and writes a batch of 5 associations (about 90
+second it asks ``/api/near`` at its pose and writes a batch of 5 associations (75
 quads, one idempotent ``/api/batch`` call). Meanwhile one client switches a wall face off
 and on again every 2 s and another runs the BIM engineer's example queries (examples/queries)
 one after another.
@@ -15,7 +15,7 @@ Printed per N: near-query and batch-write latency p50/p99 (ms), the delay from a
 the last robot that saw it (p50 and max over the switches, ms), CPU per robot (server and
 client, % of one core), associations lost and duplicated, counted against what each robot
 sent (stored association nodes per run graph; a node with two timestamps is a duplicate).
-Then the same at ``--fuseki-robots`` on Apache Jena Fuseki (robots poll its toggle graph;
+Then the same at ``--fuseki-robots`` on Apache Jena Fuseki (robots poll its change log's counter;
 near() uses bimloc's client-side index; writes are conditional SPARQL updates).
 
 The client threads share the 2 cores with the server, so wall-clock latencies include the
