@@ -18,7 +18,7 @@ import threading
 import weakref
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import pyoxigraph as ox
@@ -283,6 +283,19 @@ def cached(store: GraphStore, kind: Hashable, marker: Hashable, build: Callable[
         idx = build(store)
         slot[kind] = (marker, idx)
         return idx
+
+
+def carry(store: GraphStore, old: Hashable, new: Hashable, update: Callable[[Hashable, Any], Any]) -> None:
+    """Move the cache entries of ``store`` built for ``old`` to ``new`` as ``update(kind,
+    value)`` makes them (None: the entry is left to be built again). For a write whose effect
+    on an entry is known and small, so that the next reader does not rebuild it."""
+    with _BUILD:
+        slot = _CACHE.get(store)
+        for kind, (marker, value) in list((slot or {}).items()):
+            if marker == old:
+                moved = update(kind, value)
+                if moved is not None:
+                    slot[kind] = (new, moved)  # type: ignore[index]
 
 
 def last_marker(store: GraphStore, kind: Hashable) -> Hashable | None:

@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Hashable
+from collections.abc import Hashable, Sequence
 
 import pyoxigraph as ox
 
 from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.features import MapFeature
-from bimloc.query.index import MapIndex, StoreyMap, cached, last_marker, map_index, version
+from bimloc.query.index import MapIndex, StoreyMap, cached, carry, last_marker, map_index, version
 from bimloc.query.store import GraphStore
 
 _STOREYS = (
@@ -168,10 +168,35 @@ def near_is_cached(store: GraphStore, sensor: str = "lidar2d") -> bool:
     )
 
 
+def switched(store: GraphStore, before: int | None, features: Sequence[str]) -> None:
+    """Carry an embedded store's perceivable sets through one switch of ``features``
+    (:mod:`bimloc.query.toggle`) that moved its map generation from ``before`` to ``before +
+    1``: only those features are asked again. Otherwise the next near query scans every
+    ``blc:perceivable_by`` of the store, holding the GIL while the switch's event goes out to
+    the robots."""
+    if before is None or store.map_generation != before + 1:
+        return  # another write came in between (or a remote store): the sets are built again
+    pred, switched_iris = ox.NamedNode(ontology.PERCEIVABLE_BY), frozenset(features)
+
+    def update(kind: Hashable, on: frozenset[str]) -> frozenset[str] | None:
+        if not (isinstance(kind, tuple) and len(kind) == 2 and kind[0] == "perceivable"):
+            return None
+        sensor = _sensor(kind[1])
+        now = {
+            f
+            for f in switched_iris
+            if next(iter(store.quads(ox.NamedNode(f), pred, sensor)), None) is not None
+        }
+        return (on - switched_iris) | now
+
+    carry(store, before, before + 1, update)
+
+
 def perceivable(store: GraphStore, storey_iri: str, sensor: str) -> frozenset[str]:
     """Features perceivable by ``sensor`` now (at least those of ``storey_iri``). On an
     embedded store: one scan of ``blc:perceivable_by`` per sensor per map generation. Every
-    write that may change the map (a switch too) bumps it, so the set is never stale."""
+    write that may change the map (a switch too) bumps it, so the set is never stale; a switch
+    carries the set forward itself (:func:`switched`)."""
     if version(store) is not None:
 
         def scan(s: GraphStore) -> frozenset[str]:

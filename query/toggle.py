@@ -30,6 +30,7 @@ from bimloc import ontology
 from bimloc.core.errors import BimlocError
 from bimloc.query.changes import bump_text
 from bimloc.query.guard import refuse_remote_access
+from bimloc.query.map import switched
 from bimloc.query.store import GraphStore, Term
 
 FEATURE_TOGGLE = ontology.BLC + "FeatureToggle"
@@ -200,9 +201,12 @@ def _apply(
     }
     if undoes:
         bindings["undone"] = ox.NamedNode(undoes)
+    before = store.map_generation
     # an embedded store keeps its spatial indexes through a switch (only perceivable_by moves)
     store.switch_update(_switch_update(action, values_of(iris), undoes is not None), bindings)
-    return Toggle(act, action, sensor, affected(store, act))
+    done = Toggle(act, action, sensor, affected(store, act))
+    switched(store, before, done.features)
+    return done
 
 
 def affected(store: GraphStore, activity: str) -> tuple[str, ...]:

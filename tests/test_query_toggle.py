@@ -146,3 +146,26 @@ def test_where_is_guarded_on_the_query_it_becomes(store: EmbeddedStore, where: s
     with pytest.raises(BimlocError):
         toggle.list_features(store, selection=toggle.Selection(where=where))
     assert quads(store) == before
+
+
+def test_a_switch_carries_the_perceivable_set_without_a_scan(store: EmbeddedStore) -> None:
+    # near() after a switch answers from its caches, and they hold what a fresh scan finds
+    assert near_ids(store) == {"w11", "w10", "c1"}
+    sets = [
+        ("disable", ("w10", "c1")),
+        ("enable", ("w10",)),
+        ("disable", ("w11", "col20")),
+        ("enable", ("c1", "w11")),
+    ]
+    for action, ids in sets:
+        toggle.switch(store, action, toggle.Selection(iris=tuple(F + i for i in ids)))
+        assert query_map.near_is_cached(store)
+        fresh = {
+            q.subject.value
+            for q in store.quads(None, ox.NamedNode(ontology.PERCEIVABLE_BY), ox.NamedNode(ontology.LIDAR2D))
+        }
+        assert query_map.perceivable(store, "", "lidar2d") == fresh
+    assert near_ids(store) == {"w11", "w10", "c1"}
+    toggle.undo(store)  # the enable of c1 and w11, undone: a switch too
+    assert query_map.near_is_cached(store)
+    assert near_ids(store) == {"w10"}
