@@ -224,9 +224,17 @@ def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] 
     at = (r * width + col).reshape(-1)
     full = np.zeros((2 * m, width))
 
+    # the optimiser evaluates the error at a step's values and, once the step is accepted,
+    # linearises there again: the last evaluation is kept for that second call
+    last: list = [None, None, None]  # poses, offsets, ``rows.terms`` of them
+
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
         poses, offsets = read(values)
-        ew0, ew1, J, w = rows.terms(poses, offsets)
+        if last[0] is not None and np.array_equal(poses, last[0]) and np.array_equal(offsets, last[1]):
+            ew0, ew1, J, w = last[2]
+        else:
+            ew0, ew1, J, w = terms = rows.terms(poses, offsets)
+            last[:] = poses, offsets, terms
         sw = np.sqrt(w)
         if H is not None:
             full.put(at, J * sw[:, None])
