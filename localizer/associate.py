@@ -57,48 +57,65 @@ class _Walls:
     normal: np.ndarray  # (w, 2) world unit normals pointing away from the robot
 
     line: np.ndarray  # (w,) n . a of each face as expected (at its offset)
+    a: np.ndarray  # (w, 2) each face's first end as the model draws it (world, m)
+    u: np.ndarray  # (w, 2) unit direction a -> b
+    s0: np.ndarray  # (w,) visible interval along a -> b (m)
+    s1: np.ndarray
 
     @classmethod
     def seen_from(cls, pose: np.ndarray, walls: list[VisibleWall], offsets: Mapping[str, float]) -> _Walls:
-        shifted_ends = [shifted(w.a, w.b, offsets.get(w.feature.iri, 0.0)) for w in walls]
-        preds = [wall_prediction(pose, a, b) for a, b in shifted_ends]
-        normal = np.array([p[2] for p in preds]).reshape(-1, 2)
-        return cls(
-            walls,
-            np.array([p[0] for p in preds]),
-            np.array([p[1] for p in preds]),
-            normal,
-            np.array([n @ a for n, (a, _) in zip(normal, shifted_ends, strict=True)]),
-        )
-
-
-def shifted(a: np.ndarray, b: np.ndarray, offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """The face a-b moved ``offset`` metres along its normal perp(b - a) (factors.py's sign)."""
-    d = b - a
-    n0 = np.array([-d[1], d[0]]) / np.hypot(*d)
-    return a + offset * n0, b + offset * n0
+        """``wall_prediction`` of every face moved ``offsets`` metres along its normal
+        perp(b - a) (factors.py's sign), all faces at once (the 2-vector products as stacked
+        matmuls, which round as the single ones do)."""
+        a = np.array([w.a for w in walls]).reshape(-1, 2)
+        b = np.array([w.b for w in walls]).reshape(-1, 2)
+        off = np.array([offsets.get(w.feature.iri, 0.0) for w in walls])
+        d = b - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        n0 = np.stack([-d[:, 1], d[:, 0]], axis=1) / length[:, None]
+        sa, sb = a + off[:, None] * n0, b + off[:, None] * n0
+        ds = sb - sa
+        n = np.stack([-ds[:, 1], ds[:, 0]], axis=1) / np.hypot(ds[:, 0], ds[:, 1])[:, None]
+        rho = np.matmul(n[:, None, :], (sa - pose[:2])[:, :, None])[:, 0, 0]
+        neg = rho < 0
+        n, rho = np.where(neg[:, None], -n, n), np.where(neg, -rho, rho)
+        alpha = se2.wrap(np.arctan2(n[:, 1], n[:, 0]) - pose[2])
+        line = np.matmul(n[:, None, :], sa[:, :, None])[:, 0, 0]
+        s0 = np.array([w.s0 for w in walls], dtype=float)
+        s1 = np.array([w.s1 for w in walls], dtype=float)
+        return cls(walls, rho, alpha, n, line, a, d / length[:, None], s0, s1)
 
 
 def _wall_candidates(
-    seg: Segment, pose: np.ndarray, walls: _Walls, cfg: AssociateConfig, heading_var: float = np.inf
-):
-    """(cost, overlap, line offset, normal, wall) of each visible wall the segment could be
-    (``heading_var``: the pose's heading variance plus the map's angle variance, rad^2)."""
-    dr = seg.rho - walls.rho
-    da = np.mod(seg.alpha - walls.alpha + np.pi, 2 * np.pi) - np.pi
-    ends = se2.from_frame(pose, np.stack([seg.p1, seg.p2]))
-    out = []
+    segs: list[Segment], pose: np.ndarray, walls: _Walls, cfg: AssociateConfig, heading_var: float = np.inf
+) -> list[list[tuple]]:
+    """Per segment, (cost, overlap, line offset, normal, wall) of each visible wall it could be
+    (``heading_var``: the pose's heading variance plus the map's angle variance, rad^2); every
+    segment against every wall in one pass."""
+    out: list[list[tuple]] = [[] for _ in segs]
+    if not segs or not walls.walls:
+        return out
+    seg_rho = np.array([seg.rho for seg in segs])
+    seg_alpha = np.array([seg.alpha for seg in segs])
+    seg_var = np.array([seg.cov[1, 1] for seg in segs])
+    dr = seg_rho[:, None] - walls.rho[None, :]
+    da = np.mod(seg_alpha[:, None] - walls.alpha[None, :] + np.pi, 2 * np.pi) - np.pi
+    ends = se2.from_frame(pose, np.array([[seg.p1, seg.p2] for seg in segs]))  # (s, 2, 2)
     gate = max(cfg.distance_gate, cfg.displaced_gate)
-    angle_gate = min(cfg.angle_gate, cfg.angle_gate_sigmas * np.sqrt(heading_var + seg.cov[1, 1]))
-    for i in np.flatnonzero((np.abs(dr) <= gate) & (np.abs(da) <= angle_gate)):
-        w, n = walls.walls[i], walls.normal[i]
-        u = (w.b - w.a) / np.hypot(*(w.b - w.a))
-        s = np.sort((ends - w.a) @ u)
-        lo, hi = max(s[0], w.s0 - cfg.overlap_tolerance), min(s[1], w.s1 + cfg.overlap_tolerance)
-        if hi - lo < cfg.min_overlap * (s[1] - s[0]):
-            continue
-        cost = float((dr[i] / cfg.distance_gate) ** 2 + (da[i] / cfg.angle_gate) ** 2)
-        out.append((cost, hi - lo, float(walls.line[i]), n, w))
+    by_var = cfg.angle_gate_sigmas * np.sqrt(heading_var + seg_var)
+    angle_gate = np.where(by_var < cfg.angle_gate, by_var, cfg.angle_gate)
+    si, wi = np.nonzero((np.abs(dr) <= gate) & (np.abs(da) <= angle_gate[:, None]))
+    s = np.matmul(ends[si] - walls.a[wi][:, None, :], walls.u[wi][:, :, None])[:, :, 0]
+    first, last = np.minimum(s[:, 0], s[:, 1]), np.maximum(s[:, 0], s[:, 1])
+    lo_w, hi_w = walls.s0[wi] - cfg.overlap_tolerance, walls.s1[wi] + cfg.overlap_tolerance
+    lo, hi = np.where(lo_w > first, lo_w, first), np.where(hi_w < last, hi_w, last)
+    keep = ~(hi - lo < cfg.min_overlap * (last - first))
+    cost = (dr[si, wi] / cfg.distance_gate) ** 2 + (da[si, wi] / cfg.angle_gate) ** 2
+    for j in np.flatnonzero(keep):
+        i = wi[j]
+        out[si[j]].append(
+            (float(cost[j]), hi[j] - lo[j], float(walls.line[i]), walls.normal[i], walls.walls[i])
+        )
     return out
 
 
@@ -128,10 +145,9 @@ def associate_walls(
     the angle gate ``heading_var`` (rad^2: the pose's heading and the map's angle) allows."""
     by_face: dict[tuple[str, int], tuple[float, Association]] = {}
     walls = _Walls.seen_from(pose, pred.walls, offsets or {})
-    for seg in feats.segments:
-        if seg.length < min_length:
-            continue  # shorter segments may be doors, furniture, people: not trusted as walls
-        cands = _wall_candidates(seg, pose, walls, cfg, heading_var)
+    # shorter segments may be doors, furniture, people: not trusted as walls
+    segs = [seg for seg in feats.segments if seg.length >= min_length]
+    for seg, cands in zip(segs, _wall_candidates(segs, pose, walls, cfg, heading_var), strict=True):
 
         def same(c1, c2) -> bool:
             return abs(c1[2] - c2[2]) < cfg.same_line_distance and abs(c1[3] @ c2[3]) > 0.999
