@@ -167,24 +167,40 @@ def fit_segments(
     # be optimistic (texture, mixed pixels), so it is scaled by the observed fit; J = [[1, m.t],
     # [0, 1]] moves the offset from the centroid to the foot of the normal: cov = J diag J^T
     mt = -m[:, 0] * ny + m[:, 1] * nx
+    va, k, sc = var_alpha, mt, scale
+    cov = np.empty((len(runs), 2, 2))
+    cov[:, 0, 0], cov[:, 0, 1] = sc * (var_offset + k * k * va), sc * (k * va)
+    cov[:, 1, 0], cov[:, 1, 1] = sc * (k * va), sc * va
+    nv, tv = np.stack([nx, ny], axis=1), np.stack([-ny, nx], axis=1)
+    foot = rho[:, None] * nv
+    a_, b_ = np.array(runs).T
+    # each end's position along the line: 2-vector dot products, as stacked matmuls (which
+    # round as the single ones do)
+    s1 = np.matmul(points[a_][:, None, :], tv[:, :, None])[:, 0]
+    s2 = np.matmul(points[b_ - 1][:, None, :], tv[:, :, None])[:, 0]
+    p1, p2 = foot + s1 * tv, foot + s2 * tv
     out: list[Segment | None] = []
-    for i, (a, b) in enumerate(runs):
-        if worst[i] > cfg.split_distance:
-            out.append(None)
-            continue
-        nv, tv = np.array([nx[i], ny[i]]), np.array([-ny[i], nx[i]])
-        va, k = float(var_alpha[i]), float(mt[i])
-        cov = float(scale[i]) * np.array([[float(var_offset[i]) + k * k * va, k * va], [k * va, va]])
-        foot = float(rho[i]) * nv
-        s1, s2 = float(points[a] @ tv), float(points[b - 1] @ tv)
-        out.append(Segment(float(rho[i]), float(alpha[i]), cov, foot + s1 * tv, foot + s2 * tv, b - a, a, b))
+    for i, ((a, b), bad, r, al) in enumerate(
+        zip(runs, (worst > cfg.split_distance).tolist(), rho.tolist(), alpha.tolist(), strict=True)
+    ):
+        out.append(None if bad else Segment(r, al, cov[i], p1[i], p2[i], b - a, a, b))
     return out
 
 
-def _gaps_ok(points: np.ndarray, seg: Segment, cfg: ExtractConfig) -> bool:
-    t = np.array([-np.sin(seg.alpha), np.cos(seg.alpha)])
-    s = np.sort(points @ t)
-    return bool(len(s) < 2 or np.max(np.diff(s)) <= cfg.max_gap)
+def _gaps_ok(points: np.ndarray, segs: list[Segment], cfg: ExtractConfig) -> list[bool]:
+    """Per segment: no gap along it between consecutive points wider than ``max_gap``."""
+    if not segs:
+        return []
+    alpha = np.array([seg.alpha for seg in segs])
+    t = np.stack([-np.sin(alpha), np.cos(alpha)], axis=1)
+    proj = [points[seg.first : seg.last] @ t[i] for i, seg in enumerate(segs)]
+    n = np.array([len(p) for p in proj])
+    owner = np.repeat(np.arange(len(segs)), n)
+    s = np.concatenate(proj)[np.lexsort((np.concatenate(proj), owner))]
+    gap = np.where(owner[1:] == owner[:-1], np.diff(s), -np.inf)  # within one segment only
+    widest = np.full(len(segs), -np.inf)
+    np.maximum.at(widest, owner[1:], gap)
+    return ((n < 2) | (widest <= cfg.max_gap)).tolist()
 
 
 def _merge(points: np.ndarray, origin: np.ndarray, segs: list[Segment], cfg: ExtractConfig) -> list[Segment]:
@@ -252,8 +268,9 @@ def extract(points: np.ndarray, origin: np.ndarray, cfg: ExtractConfig) -> ScanF
     """Segments and L-shapes of one scan (points in the base frame, ``origin`` = the sensor)."""
     per_cluster = [_split(points, lo, hi, cfg) for lo, hi in _clusters(points, origin, cfg)]
     fits = iter(fit_segments(points, origin, [r for runs in per_cluster for r in runs], cfg))
-    segs: list[Segment] = []
+    merged: list[Segment] = []
     for runs in per_cluster:
         run = [seg for seg in (next(fits) for _ in runs) if seg is not None]
-        segs.extend(s for s in _merge(points, origin, run, cfg) if _gaps_ok(points[s.first : s.last], s, cfg))
+        merged.extend(_merge(points, origin, run, cfg))
+    segs = [seg for seg, ok in zip(merged, _gaps_ok(points, merged, cfg), strict=True) if ok]
     return ScanFeatures(points, segs, lshapes(segs, cfg))
