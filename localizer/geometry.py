@@ -203,7 +203,8 @@ class GeometryCache:
         local = np.full(len(self._lines), -1)
         local[sel] = np.arange(len(sel))
         todo = [v for f in features for v in self._vertices[f.iri] if v[2] not in self._examined]
-        inner = [bool(np.hypot(*(v[1] - centre)) < radius - 0.05) for v in todo]
+        at = np.array([v[1] for v in todo]).reshape(-1, 2) - centre
+        inner = (np.hypot(at[:, 0], at[:, 1]) < radius - 0.05).tolist()
         extra: list[tuple[Vertex, list[Leg]]] = []  # near the answer's edge: for this answer only
         grown = False
         for i, legs in _candidates(lines, starts, ends, todo):

@@ -79,9 +79,10 @@ def predict(
     np.minimum.at(lo, k, along)
     np.maximum.at(hi, k, along)
     np.maximum.at(pad, k, spacing)
+    hit = np.unique(k)
     walls = [
-        VisibleWall(lines[j][0], lines[j][1], lines[j][2], float(lo[j] - pad[j]), float(hi[j] + pad[j]))
-        for j in np.unique(k)
+        VisibleWall(lines[j][0], lines[j][1], lines[j][2], s0, s1)
+        for j, s0, s1 in zip(hit.tolist(), (lo - pad)[hit].tolist(), (hi + pad)[hit].tolist(), strict=True)
         if lines[j][0].kind == "wall_face"
     ]
     # a vertex shows where a ray hits each of its lines within 0.1 m (+ 2 beam spacings) of it
