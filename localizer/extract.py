@@ -88,27 +88,48 @@ def _clusters(points: np.ndarray, origin: np.ndarray, cfg: ExtractConfig) -> lis
     return [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b - a >= cfg.min_points]
 
 
-def _split(points: np.ndarray, lo: int, hi: int, cfg: ExtractConfig) -> list[tuple[int, int]]:
-    """Iterative end-point fit: split [lo, hi) where a point is farthest from the chord."""
-    out: list[tuple[int, int]] = []
-    stack = [(lo, hi)]
-    while stack:
-        a, b = stack.pop()
-        if b - a < cfg.min_points:
-            continue
-        p = points[a:b]
-        chord = p[-1] - p[0]
-        norm = np.hypot(*chord)
-        if norm < 1e-9:
-            continue
-        d = np.abs(chord[0] * (p[:, 1] - p[0, 1]) - chord[1] * (p[:, 0] - p[0, 0])) / norm
-        k = int(np.argmax(d))
-        if d[k] > cfg.split_distance and 0 < k < len(p) - 1:
-            stack.append((a + k + 1, b))
-            stack.append((a, a + k + 1))
-        else:
-            out.append((a, b))
-    return sorted(out)
+def _split(
+    points: np.ndarray, clusters: list[tuple[int, int]], cfg: ExtractConfig
+) -> list[list[tuple[int, int]]]:
+    """Iterative end-point fit: split each run where a point is farthest from its chord, until
+    no point lies farther than ``split_distance``; the [start, stop) runs of each cluster, in
+    order. The runs of one depth are worked at once, with the same arithmetic per point as one
+    run at a time."""
+    done: list[tuple[int, int]] = []
+    todo = [(a, b) for a, b in clusters if b - a >= cfg.min_points]
+    while todo:
+        lo, hi = np.array(todo).T
+        n = hi - lo
+        starts = np.concatenate([[0], np.cumsum(n)[:-1]])
+        owner = np.repeat(np.arange(len(todo)), n)
+        at = np.arange(len(owner)) - starts[owner]  # position within its run
+        p = points[lo[owner] + at]
+        first, chord = points[lo], points[hi - 1] - points[lo]
+        norm = np.hypot(chord[:, 0], chord[:, 1])
+        c0, c1, f0, f1 = chord[owner, 0], chord[owner, 1], first[owner, 0], first[owner, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):  # a closed chord: dropped below
+            d = np.abs(c0 * (p[:, 1] - f1) - c1 * (p[:, 0] - f0)) / norm[owner]
+        worst = np.maximum.reduceat(d, starts)
+        k = np.minimum.reduceat(np.where(d == worst[owner], at, len(points)), starts)  # first maximum
+        split = (worst > cfg.split_distance) & (k > 0) & (k < n - 1)
+        todo = []
+        for a, b, j, cut, ok in zip(
+            lo.tolist(), hi.tolist(), k.tolist(), split.tolist(), (norm >= 1e-9).tolist(), strict=True
+        ):
+            if not ok:
+                continue
+            if cut:
+                todo.extend(r for r in ((a, a + j + 1), (a + j + 1, b)) if r[1] - r[0] >= cfg.min_points)
+            else:
+                done.append((a, b))
+    done.sort()
+    out: list[list[tuple[int, int]]] = [[] for _ in clusters]
+    c = 0
+    for run in done:
+        while run[0] >= clusters[c][1]:
+            c += 1
+        out[c].append(run)
+    return out
 
 
 def fit_segment(points: np.ndarray, origin: np.ndarray, first: int, cfg: ExtractConfig) -> Segment | None:
@@ -266,7 +287,7 @@ def lshapes(segments: list[Segment], cfg: ExtractConfig) -> list[LShape]:
 
 def extract(points: np.ndarray, origin: np.ndarray, cfg: ExtractConfig) -> ScanFeatures:
     """Segments and L-shapes of one scan (points in the base frame, ``origin`` = the sensor)."""
-    per_cluster = [_split(points, lo, hi, cfg) for lo, hi in _clusters(points, origin, cfg)]
+    per_cluster = _split(points, _clusters(points, origin, cfg), cfg)
     fits = iter(fit_segments(points, origin, [r for runs in per_cluster for r in runs], cfg))
     merged: list[Segment] = []
     for runs in per_cluster:
