@@ -518,9 +518,9 @@ class Horizon:
         if walls:
             offsets = np.array([self.offset(kf.assocs[i].landmark) or 0.0 for i in walls])
             rows = self._rows(kf).mapped(wall=range(len(walls)))
-            ew, _, _ = rows.whitened(kf.estimate, offsets)
-            for i, r in zip(walls, np.hypot(ew[:, 0], ew[:, 1]), strict=True):
-                kf.residual[i] = float(r)
+            ew0, ew1, _, _ = rows.terms(kf.estimate, offsets)
+            for i, r in zip(walls, np.hypot(ew0, ew1).tolist(), strict=True):
+                kf.residual[i] = r
         for i, a in enumerate(kf.assocs):
             if a.kind != "wall":
                 point = self.estimates.get(a.landmark, self.points[a.landmark])

@@ -33,7 +33,7 @@ def layout(keys: Iterable[int]) -> tuple[dict[int, slice], int]:
     out: dict[int, slice] = {}
     n = 0
     for k in keys:
-        d = DIMS[chr(gtsam.Symbol(k).chr())]
+        d = DIMS[chr(k >> 56)]  # a gtsam Symbol's character is its key's top byte
         out[k] = slice(n, n + d)
         n += d
     return out, n
