@@ -185,6 +185,15 @@ class WallRows:
         linearisation: whitened residuals (m,) of rho and of alpha, each row's whitened
         Jacobian entries (m, 8): d(rho, alpha) / d(v_x, v_y, w) row by row, then d / d offset,
         and the Huber weights (m,). Same values as ``wall_terms`` followed by the whitening."""
+        ew0, ew1, w, P, flip = self.residuals(poses, offsets)
+        return ew0, ew1, self.jacobians(P, flip), w
+
+    def residuals(
+        self, poses: np.ndarray, offsets: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The residual part of ``terms``: whitened residuals (m,) of rho and of alpha, Huber
+        weights (m,), and what ``jacobians`` takes: each row's pose (m, 3) and which side of
+        its wall it sees (m,) (+-1)."""
         n0, n1, a0, a1, z0, z1, alpha_pos, alpha_neg, W00, W01, W10, W11 = self._c
         P = np.atleast_2d(poses)[self.owner]
         rho = n0 * (a0 - P[:, 0]) + n1 * (a1 - P[:, 1])
@@ -195,12 +204,16 @@ class WallRows:
         e0 = rho * flip - z0
         e1 = (np.where(neg, alpha_neg, alpha_pos) - P[:, 2] - z1 + np.pi) % (2 * np.pi) - np.pi
         ew0, ew1 = W00 * e0 + W01 * e1, W10 * e0 + W11 * e1
+        return ew0, ew1, huber_weight(np.hypot(ew0, ew1), self.k), P, flip
+
+    def jacobians(self, P: np.ndarray, flip: np.ndarray) -> np.ndarray:
+        """The Jacobian part of ``terms`` (m, 8), from ``residuals``' rows' poses and sides."""
+        n0, n1 = self._c[0], self._c[1]
         c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
         nf0, nf1 = n0 * flip, n1 * flip
         h0, h1 = -(nf0 * c + nf1 * s), -(-nf0 * s + nf1 * c)
         fs = flip * self.sign
-        J = self._whitening * np.stack([h0, h1, self._one, h0, h1, self._one, fs, fs], axis=1)
-        return ew0, ew1, J, huber_weight(np.hypot(ew0, ew1), self.k)
+        return self._whitening * np.stack([h0, h1, self._one, h0, h1, self._one, fs, fs], axis=1)
 
 
 def pose_array(p: gtsam.Pose2) -> np.ndarray:
@@ -225,26 +238,28 @@ def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] 
     full = np.zeros((2 * m, width))
 
     # the optimiser evaluates the error at a step's values and, once the step is accepted,
-    # linearises there again: the last evaluation is kept for that second call
-    last: list = [None, None, None]  # poses, offsets, ``rows.terms`` of them
+    # linearises there again: the last evaluation is kept for that second call, and the
+    # Jacobians are only worked out where they are asked for
+    last: dict = {"poses": None}
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
         poses, offsets = read(values)
-        if last[0] is not None and np.array_equal(poses, last[0]) and np.array_equal(offsets, last[1]):
-            ew0, ew1, J, w = last[2]
-        else:
-            ew0, ew1, J, w = terms = rows.terms(poses, offsets)
-            last[:] = poses, offsets, terms
-        sw = np.sqrt(w)
+        hit = last["poses"] is not None and np.array_equal(poses, last["poses"])
+        if not (hit and np.array_equal(offsets, last["offsets"])):
+            ew0, ew1, w, P, flip = rows.residuals(poses, offsets)
+            sw = np.sqrt(w)
+            out = np.empty(2 * m)
+            out[0::2], out[1::2] = ew0 * sw, ew1 * sw
+            last.update(poses=poses, offsets=offsets, out=out, sw=sw, P=P, flip=flip, J=None)
         if H is not None:
-            full.put(at, J * sw[:, None])
+            if last["J"] is None:
+                last["J"] = rows.jacobians(last["P"], last["flip"]) * last["sw"][:, None]
+            full.put(at, last["J"])
             for j in range(k):
                 H[j] = full[:, 3 * j : 3 * j + 3]
             for j in range(len(okeys)):
                 H[k + j] = full[:, 3 * k + j : 3 * k + j + 1]
-        out = np.empty(2 * m)
-        out[0::2], out[1::2] = ew0 * sw, ew1 * sw
-        return out
+        return last["out"]
 
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * m), keys + okeys, error)
 

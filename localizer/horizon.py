@@ -518,7 +518,7 @@ class Horizon:
         if walls:
             offsets = np.array([self.offset(kf.assocs[i].landmark) or 0.0 for i in walls])
             rows = self._rows(kf).mapped(wall=range(len(walls)))
-            ew0, ew1, _, _ = rows.terms(kf.estimate, offsets)
+            ew0, ew1, _, _, _ = rows.residuals(kf.estimate, offsets)
             for i, r in zip(walls, np.hypot(ew0, ew1).tolist(), strict=True):
                 kf.residual[i] = r
         for i, a in enumerate(kf.assocs):
