@@ -224,19 +224,35 @@ def _gaps_ok(points: np.ndarray, segs: list[Segment], cfg: ExtractConfig) -> lis
     return ((n < 2) | (widest <= cfg.max_gap)).tolist()
 
 
-def _merge(points: np.ndarray, origin: np.ndarray, segs: list[Segment], cfg: ExtractConfig) -> list[Segment]:
-    """Merge neighbours of one cluster whose lines agree and whose union is still one line."""
+def _agree(prev: Segment, seg: Segment, cfg: ExtractConfig) -> bool:
+    """Neighbours whose lines agree roughly (worth trying as one line)."""
+    return (
+        prev.last == seg.first
+        and abs((prev.alpha - seg.alpha + np.pi) % (2 * np.pi) - np.pi) < cfg.merge_angle
+    )
+
+
+def _merge(
+    points: np.ndarray,
+    origin: np.ndarray,
+    segs: list[Segment],
+    cfg: ExtractConfig,
+    fitted: dict[tuple[int, int], Segment | None] | None = None,
+) -> list[Segment]:
+    """Merge neighbours of one cluster whose lines agree and whose union is still one line
+    (``fitted``: fits of runs already made, by [start, stop))."""
+    fitted = fitted or {}
     out: list[Segment] = []
     for seg in segs:
-        if out and out[-1].last == seg.first:
+        if out and _agree(out[-1], seg, cfg):
             prev = out[-1]
-            dang = abs((prev.alpha - seg.alpha + np.pi) % (2 * np.pi) - np.pi)
-            # neighbours that agree roughly are merged if their union is still one line
-            if dang < cfg.merge_angle:
-                merged = fit_segment(points[prev.first : seg.last], origin, prev.first, cfg)
-                if merged is not None:
-                    out[-1] = merged
-                    continue
+            run = (prev.first, seg.last)
+            merged = (
+                fitted[run] if run in fitted else fit_segment(points[run[0] : run[1]], origin, run[0], cfg)
+            )
+            if merged is not None:
+                out[-1] = merged
+                continue
         out.append(seg)
     return out
 
@@ -289,9 +305,12 @@ def extract(points: np.ndarray, origin: np.ndarray, cfg: ExtractConfig) -> ScanF
     """Segments and L-shapes of one scan (points in the base frame, ``origin`` = the sensor)."""
     per_cluster = _split(points, _clusters(points, origin, cfg), cfg)
     fits = iter(fit_segments(points, origin, [r for runs in per_cluster for r in runs], cfg))
+    fitted = [[seg for seg in (next(fits) for _ in runs) if seg is not None] for runs in per_cluster]
+    # the first merge each pair of neighbours would try, all fitted at once
+    pairs = [(a.first, b.last) for segs in fitted for a, b in itertools.pairwise(segs) if _agree(a, b, cfg)]
+    unions = dict(zip(pairs, fit_segments(points, origin, pairs, cfg), strict=True))
     merged: list[Segment] = []
-    for runs in per_cluster:
-        run = [seg for seg in (next(fits) for _ in runs) if seg is not None]
-        merged.extend(_merge(points, origin, run, cfg))
+    for segs in fitted:
+        merged.extend(_merge(points, origin, segs, cfg, unions))
     segs = [seg for seg, ok in zip(merged, _gaps_ok(points, merged, cfg), strict=True) if ok]
     return ScanFeatures(points, segs, lshapes(segs, cfg))
