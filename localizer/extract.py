@@ -278,9 +278,13 @@ def _intersection(a: Segment, b: Segment) -> tuple[np.ndarray, np.ndarray] | Non
 def lshapes(segments: list[Segment], cfg: ExtractConfig) -> list[LShape]:
     """Neighbouring segments whose near ends meet at a steep angle."""
     out: list[LShape] = []
+    if len(segments) < 2:
+        return out
+    gap = np.array([a.p2 for a in segments[:-1]]) - np.array([b.p1 for b in segments[1:]])
+    apart = (np.hypot(gap[:, 0], gap[:, 1]) > cfg.corner_gap).tolist()
     for i in range(len(segments) - 1):
         a, b = segments[i], segments[i + 1]
-        if np.hypot(*(a.p2 - b.p1)) > cfg.corner_gap:
+        if apart[i]:
             continue
         dang = abs((a.alpha - b.alpha + np.pi) % (2 * np.pi) - np.pi)
         if not cfg.corner_min_angle <= dang <= np.pi - cfg.corner_min_angle:
