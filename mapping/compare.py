@@ -165,6 +165,9 @@ class LocalReference:
     owners: np.ndarray  # (C,) their elements
     agree: np.ndarray  # (C,) bool: the face agrees with ``shift``
     reason: str = ""
+    # the map is as aligned here and the faces off it moved each on its own (no two elements
+    # facing one way agree on another offset): a face is judged by the ones that agree alone
+    lone_movers: bool = False
 
     def along(self, n: np.ndarray, cos: float) -> tuple[int, int]:
         """Elements facing within ``acos(cos)`` of ``n``: how many, and how many of them agree."""
@@ -218,6 +221,20 @@ def _consensus(
     sw = np.sqrt(w[best])[:, None]
     v = np.linalg.lstsq(n[best] * sw, o[best] * sw[:, 0], rcond=0.2)[0]
     return v, np.abs(n @ v - o) <= gate
+
+
+def _backed(n: np.ndarray, o: np.ndarray, owner: np.ndarray, off: np.ndarray, cfg: CompareConfig) -> bool:
+    """Whether two of the faces ``off`` the model, of different elements facing one way (within
+    ``acos(cfg.reference_cos)``), agree on one offset other than the model's (within
+    ``cfg.agree``). Seen from the same keyframes, a map that is off moves every face facing one
+    way alike; a displaced element moves alone. Faces off the model that back no offset of their
+    own are moved elements, and faces seen from those keyframes where the model says show the
+    map is as aligned there: a displaced neighbour cannot fake that, a map error would move
+    them too."""
+    i = np.flatnonzero(off)
+    c = n[i] @ n[i].T
+    same = np.abs(np.sign(c) * o[i][:, None] - o[i][None, :]) <= cfg.agree
+    return bool(((owner[i][:, None] != owner[i][None, :]) & (np.abs(c) >= cfg.reference_cos) & same).any())
 
 
 def _co_observed(
@@ -293,7 +310,11 @@ def local_reference(
         v, inl = _consensus(n[k], o[k], w[k], owner[k], cfg.agree, cfg.reference_cos)
         agreeing = len(np.unique(owner[k][inl]))
         if agreeing < cfg.local_min_elements or agreeing < cfg.local_min_share * len(np.unique(owner[k])):
-            out[el] = LocalReference.none("the map around it agrees with the model on no one offset")
+            at_model = np.abs(o[k]) <= cfg.agree
+            if scans is not None and at_model.any() and not _backed(n[k], o[k], owner[k], ~at_model, cfg):
+                out[el] = LocalReference(np.zeros(2), n[k], owner[k], at_model, lone_movers=True)
+            else:
+                out[el] = LocalReference.none("the map around it agrees with the model on no one offset")
             continue
         out[el] = LocalReference(v, n[k], owner[k], inl)
     return out
@@ -320,7 +341,7 @@ def _against(s: Surface, r: SurfaceResult, ref: LocalReference, cfg: CompareConf
     if s.normal is None:
         return
     facing, agreeing = ref.along(r.normal, cfg.reference_cos)
-    if agreeing >= cfg.reference_elements or (agreeing and agreeing == facing):
+    if agreeing >= cfg.reference_elements or (agreeing and (agreeing == facing or ref.lone_movers)):
         r.offset -= float(ref.shift @ r.normal)
         r.status = "displaced" if _moved(r.offset, r.angle, _length(s), cfg) else "confirmed"
     elif r.status == "displaced" and (facing or ref.reason):

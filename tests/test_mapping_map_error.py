@@ -251,3 +251,27 @@ def test_a_displaced_column_needs_the_map_offset_known_in_every_direction() -> N
         r = SurfaceResult("displaced", offset=0.10, normal=np.array([1.0, 0.0]), hit_bins=20)
         cmp_mod._against(col, r, ref, cfg)
         assert r.status == want, (ref, r.reason)
+
+
+def test_neighbours_that_moved_each_on_its_own_leave_the_map_as_aligned() -> None:
+    """X's keyframes saw four other elements: two where the model says (A, C) and two moved,
+    each its own way (B 25 cm south, D 40 cm east): no two of them agree on an offset of the
+    map's, and a map that was off would have moved A and C too. X's 30 cm are a displacement,
+    judged by A alone among the faces facing its way. If B and a second element facing its way
+    agreed on one offset, that offset could be the map's, and X would get no verdict."""
+    x = seen("displaced", (0, 1), [(ON, -0.30)], visits=2)
+    nb = {
+        "A": seen("confirmed", (0, -1), [(ON, 0.0)]),
+        "B": seen("displaced", (0, 1), [(ON, -0.25)]),
+        "C": seen("confirmed", (1, 0), [(ON, 0.0)]),
+        "D": seen("displaced", (1, 0), [(ON, 0.40)]),
+    }
+    out = judged(x, nb)
+    assert out.status == "displaced" and abs(out.offset + 0.30) < 0.01
+    cfg = CompareConfig()
+    n = np.array([[0, -1.0], [0, 1.0], [1.0, 0], [1.0, 0]])
+    owner = np.array(["A", "B", "C", "D"])
+    lone = np.array([0.0, -0.25, 0.0, 0.40])
+    assert not cmp_mod._backed(n, lone, owner, np.abs(lone) > cfg.agree, cfg)
+    shifted = np.array([0.10, -0.10, 0.0, 0.40])  # A and B: the map 10 cm south there
+    assert cmp_mod._backed(n, shifted, owner, np.abs(shifted) > cfg.agree, cfg)
