@@ -7,6 +7,14 @@ of the two faces meeting there. A face whose offset the horizon has estimated (i
 elsewhere as built) is expected where it stands, not where the model draws it, and a segment up
 to ``displaced_gate`` from a face may still be that face standing elsewhere, when no other face
 explains it as well (the ambiguity test).
+
+A face's direction is known only as well as its ends: if each end stands within ``tolerance``
+(m) of the model, the face may be turned by up to ``sqrt(2) tolerance / length``. A long wall
+fixes the heading to a fraction of a degree, a 1.2 m face (a cabinet, a door-split stub, a
+traced fragment) to about a degree; counted as the long wall's, one short face turns a heading
+the odometry knew. So with a ``tolerance`` (``associate.face_turn`` passes the map's distance
+sigma) each wall association's angle variance carries ``2 tolerance^2 / length^2`` beside the
+fit's (its weight in the factor graph; the gate stays what the pose explains).
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ class Association:
     feature: MapFeature
     kind: str  # "wall" (distance, angle) | "corner" / "column" (range, bearing)
     z: np.ndarray  # measurement in the base frame: (rho, alpha) or (range, bearing)
-    cov: np.ndarray  # its 2x2 covariance (from the fit)
+    cov: np.ndarray  # its 2x2 covariance: the fit's, a wall's angle plus its face's turn (face_turn_var)
     target: np.ndarray  # map geometry in the world: wall (2, 2) endpoints, point (2,)
     landmark: str  # id of the map object's variable / face
     detected: np.ndarray  # what the scan showed, base frame: segment (2, 2) or point (1, 2)
@@ -47,6 +55,13 @@ def wall_prediction(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[flo
     return rho, float(se2.wrap(np.arctan2(n[1], n[0]) - pose[2])), n
 
 
+def face_turn_var(a: np.ndarray, b: np.ndarray, tolerance: float) -> float:
+    """Variance (rad^2) of the direction of the face a-b whose two ends each stand within
+    ``tolerance`` (m, one sigma, independently) of the model: the difference of the two end
+    errors across the face, over its length."""
+    return float(2.0 * tolerance**2 / max(float(np.hypot(*(b - a))), 1e-9) ** 2)
+
+
 @dataclass(frozen=True)
 class _Walls:
     """The visible walls seen from one pose, as arrays (computed once per detection)."""
@@ -61,12 +76,15 @@ class _Walls:
     u: np.ndarray  # (w, 2) unit direction a -> b
     s0: np.ndarray  # (w,) visible interval along a -> b (m)
     s1: np.ndarray
+    turn: np.ndarray  # (w,) variance of each face's direction from its ends' tolerance (rad^2)
 
     @classmethod
-    def seen_from(cls, pose: np.ndarray, walls: list[VisibleWall], offsets: Mapping[str, float]) -> _Walls:
+    def seen_from(
+        cls, pose: np.ndarray, walls: list[VisibleWall], offsets: Mapping[str, float], tolerance: float = 0.0
+    ) -> _Walls:
         """``wall_prediction`` of every face moved ``offsets`` metres along its normal
         perp(b - a) (factors.py's sign), all faces at once (the 2-vector products as stacked
-        matmuls, which round as the single ones do)."""
+        matmuls, which round as the single ones do); ``tolerance``: see ``face_turn_var``."""
         a = np.array([w.a for w in walls]).reshape(-1, 2)
         b = np.array([w.b for w in walls]).reshape(-1, 2)
         off = np.array([offsets.get(w.feature.iri, 0.0) for w in walls])
@@ -83,15 +101,18 @@ class _Walls:
         line = np.matmul(n[:, None, :], sa[:, :, None])[:, 0, 0]
         s0 = np.array([w.s0 for w in walls], dtype=float)
         s1 = np.array([w.s1 for w in walls], dtype=float)
-        return cls(walls, rho, alpha, n, line, a, d / length[:, None], s0, s1)
+        turn = 2.0 * tolerance**2 / np.maximum(length, 1e-9) ** 2  # face_turn_var of each face
+        return cls(walls, rho, alpha, n, line, a, d / length[:, None], s0, s1, turn)
 
 
 def _wall_candidates(
     segs: list[Segment], pose: np.ndarray, walls: _Walls, cfg: AssociateConfig, heading_var: float = np.inf
 ) -> list[list[tuple]]:
-    """Per segment, (cost, overlap, line offset, normal, wall) of each visible wall it could be
-    (``heading_var``: the pose's heading variance plus the map's angle variance, rad^2); every
-    segment against every wall in one pass."""
+    """Per segment, (cost, overlap, line offset, normal, wall, the face's turn variance) of each
+    visible wall it could be (``heading_var``: the pose's heading variance plus the map's angle
+    variance, rad^2); every segment against every wall in one pass. The face's turn weighs the
+    match, it does not widen the gate: the gate asks what the pose can explain, and a wider one
+    takes clutter (precision over recall)."""
     out: list[list[tuple]] = [[] for _ in segs]
     if not segs or not walls.walls:
         return out
@@ -114,7 +135,14 @@ def _wall_candidates(
     for j in np.flatnonzero(keep):
         i = wi[j]
         out[si[j]].append(
-            (float(cost[j]), hi[j] - lo[j], float(walls.line[i]), walls.normal[i], walls.walls[i])
+            (
+                float(cost[j]),
+                hi[j] - lo[j],
+                float(walls.line[i]),
+                walls.normal[i],
+                walls.walls[i],
+                float(walls.turn[i]),
+            )
         )
     return out
 
@@ -140,11 +168,13 @@ def associate_walls(
     cfg: AssociateConfig,
     offsets: Mapping[str, float] | None = None,
     heading_var: float = np.inf,
+    tolerance: float = 0.0,
 ) -> list[Association]:
     """Segments -> the wall face each one matches (at its ``offsets``: face IRI -> m), within
-    the angle gate ``heading_var`` (rad^2: the pose's heading and the map's angle) allows."""
+    the angle gate ``heading_var`` (rad^2: the pose's heading and the map's angle) allows;
+    ``tolerance`` (m): how far a face's ends may stand from the model (its turn, see above)."""
     by_face: dict[tuple[str, int], tuple[float, Association]] = {}
-    walls = _Walls.seen_from(pose, pred.walls, offsets or {})
+    walls = _Walls.seen_from(pose, pred.walls, offsets or {}, tolerance)
     # shorter segments may be doors, furniture, people: not trusted as walls
     segs = [seg for seg in feats.segments if seg.length >= min_length]
     for seg, cands in zip(segs, _wall_candidates(segs, pose, walls, cfg, heading_var), strict=True):
@@ -157,13 +187,13 @@ def associate_walls(
             continue
         # among collinear faces, the one the segment overlaps most carries the id
         group = [c for c in cands if same(best, c)]
-        _, _, _, _, w = max(group, key=lambda c: c[1])
+        _, _, _, _, w, turn = max(group, key=lambda c: c[1])
         key = (w.feature.iri, id(w))
         assoc = Association(
             w.feature,
             "wall",
             np.array([seg.rho, seg.alpha]),
-            seg.cov,
+            seg.cov + np.diag([0.0, turn]),
             np.stack([w.a, w.b]),
             f"{w.feature.iri}",
             np.stack([seg.p1, seg.p2]),
@@ -226,8 +256,9 @@ def associate(
     cfg: AssociateConfig,
     offsets: Mapping[str, float] | None = None,
     heading_var: float = np.inf,
+    tolerance: float = 0.0,
 ) -> list[Association]:
-    """Every detection that matches exactly one visible, perceivable, non-glass map feature."""
-    return associate_walls(feats, pose, pred, min_length, cfg, offsets, heading_var) + associate_points(
-        feats, pose, pred, min_length, cfg
-    )
+    """Every detection that matches exactly one visible, perceivable, non-glass map feature
+    (``tolerance``: the map's as-built tolerance of a face's ends, m; see the module)."""
+    walls = associate_walls(feats, pose, pred, min_length, cfg, offsets, heading_var, tolerance)
+    return walls + associate_points(feats, pose, pred, min_length, cfg)

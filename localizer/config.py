@@ -47,6 +47,11 @@ class AssociateConfig:
     point_gate: float = 0.3  # corner / column vertex distance gate (m)
     ambiguity_ratio: float = 2.0  # second-best cost must exceed best * ratio, or refuse
     same_line_distance: float = 0.05  # two map faces closer than this on one line are one line
+    # a wall association's angle variance carries its face's turn: each end within the map's
+    # distance sigma (``noise.wall_map_distance``), so a short face fixes the heading less than a
+    # long wall (see ``associate``). Off by default: it helps where faces are traced or built
+    # with end errors and costs a little where the model is exact (README, localizer section)
+    face_turn: bool = False
 
 
 @dataclass(frozen=True, slots=True)

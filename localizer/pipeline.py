@@ -163,11 +163,15 @@ class Localizer:
     def associate_map_to_sensor(
         self, feats: ScanFeatures, pose: np.ndarray, visible: Prediction, cov: np.ndarray | None = None
     ) -> list[Association]:
-        """``cov``: the pose's covariance (storey frame); its heading narrows the angle gate."""
+        """``cov``: the pose's covariance (storey frame); its heading narrows the angle gate.
+        With ``associate.face_turn`` the map's distance sigma is how far a face's ends may stand
+        from the model (a short face's direction is known less well)."""
         offsets = self.horizon.offsets_in_view()
         var = np.inf if cov is None or not np.isfinite(cov[2, 2]) else float(cov[2, 2])
         var += self.cfg.noise.wall_map_angle**2
-        return associate(feats, pose, visible, self.min_face_length, self.cfg.associate, offsets, var)
+        a = self.cfg.associate
+        tolerance = self.cfg.noise.wall_map_distance if a.face_turn else 0.0
+        return associate(feats, pose, visible, self.min_face_length, a, offsets, var, tolerance)
 
     def add_pose_and_measurements(self, scan: Scan, pose: np.ndarray, assocs: list[Association]) -> Keyframe:
         return self.horizon.add(scan.index, scan.stamp, scan.odom, pose, assocs)
