@@ -63,6 +63,20 @@ def sample_segments(segs: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
     return pts, nrm, np.flatnonzero(ok)[idx]
 
 
+def _icp_about(c: np.ndarray, pts: np.ndarray, ref: Reference, init: np.ndarray, cfg: MatchConfig):
+    """:func:`~bimloc.mapping.scanmatch.icp` of ``pts`` onto ``ref`` with both moved so that ``c``
+    is the origin, the pose returned in the original frame. ICP turns the points about the frame's
+    origin and bounds each step's translation (its trust region); a storey's origin can lie tens
+    of metres from the map, where correcting the initial pose's heading error needs a translation
+    of that lever times the angle, which the bounded steps do not reach: about the map's own
+    centre rotation and translation are apart."""
+    shift = np.array([c[0], c[1], 0.0])
+    moved = Reference(ref.points - c, ref.normals, cKDTree(ref.points - c))
+    start = se2.compose(se2.compose(-shift, init), shift)
+    m = icp(pts - c, moved, start, cfg)
+    return replace(m, pose=se2.compose(se2.compose(shift, m.pose), -shift))
+
+
 def model_reference(features: list[MapFeature], step: float = 0.02) -> Reference:
     """The modelled surfaces sampled every ``step`` metres (storey frame), with their normals and
     a k-d tree for the fit's nearest-surface look-ups."""
@@ -131,7 +145,8 @@ def align(
         iterations=cfg.iterations,
         huber=0.5,
     )
-    m = icp(pts, ref, np.zeros(3), mcfg)
+    c = pts.mean(0)
+    m = _icp_about(c, pts, ref, np.zeros(3), mcfg)
     # Least squares settles between walls that disagree, and a long displaced wall outvotes
     # short correct ones point by point. So the final fit starts from the offset that the most
     # *elements* agree with (each element's support capped), then fits tightly from there.
@@ -155,7 +170,7 @@ def align(
     margin = float(score[k] - score[far].max()) if far.any() else float("inf")
     best = (score[k], cand[k])
     fine = replace(mcfg, gate_start=cfg.tight * 2, gate_end=cfg.tight, gate_steps=2, huber=1.0)
-    m = icp(pts, ref, best[1], fine)
+    m = _icp_about(c, pts, ref, best[1], fine)
     ok = m.inlier_ratio * len(pts) >= cfg.min_points and np.isfinite(m.rmse)
     t = m.pose if ok else np.zeros(3)
     return Alignment(t, m.inlier_ratio, m.rmse, len(pts), bool(ok), margin)
