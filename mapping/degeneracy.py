@@ -45,6 +45,22 @@ def without(information: np.ndarray, weak: np.ndarray) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+def heading_follows_pin(
+    free: np.ndarray, pinned: np.ndarray, information: np.ndarray, weak: np.ndarray, k: float
+) -> bool:
+    """Whether a match re-run with its ``weak`` directions pinned turned away from the unpinned
+    match by more than ``k`` standard deviations of its heading (``pinned``'s ``information``
+    with the weak directions unknown, :func:`without`). Then the scans fix the heading only
+    given a place along the direction they do not fix: at the pinned place the rotation took
+    up what that direction should have moved (a few points on a door jamb at a lever arm turn
+    the scan instead of sliding it), and the heading is no measurement either."""
+    hr = float(without(information, weak)[2, 2])
+    if hr <= 1e-12:
+        return True
+    turn = float(np.angle(np.exp(1j * (pinned[2] - free[2]))))
+    return bool(abs(turn) * np.sqrt(hr) > k)
+
+
 def pin(weak: np.ndarray, sigma: float) -> np.ndarray:
     """A (2, 2) translation prior information (1/m²) holding the weak directions to ``sigma``."""
     return sum((np.outer(u, u) for u in weak), np.zeros((2, 2))) / sigma**2

@@ -148,8 +148,12 @@ class Mapper:
             weak = weak[np.abs(weak @ (odo[:2] - m.pose[:2])) > self._prior_sigma(odo)]
         if m is not None and len(weak):
             self.result.degenerate += 1
+            free = m.pose
             m = icp(src, ref, odo, self.mcfg, (odo, degeneracy.pin(weak, cfg.pin_sigma)))
-            m = m if m.consistent(self.mcfg) else None
+            if not m.consistent(self.mcfg) or degeneracy.heading_follows_pin(
+                free, m.pose, m.information, weak, cfg.pin_heading_sigmas
+            ):
+                m = None
         if m is None:
             self.result.local_failures += 1
         else:
