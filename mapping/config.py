@@ -51,7 +51,7 @@ class SlamConfig:
     degenerate_sigma: float = 0.05  # a match direction less certain than this (m) is left to odometry...
     degenerate_support: float = 25.0  # ...and so is one that fewer matched points than this face
     pin_sigma: float = 0.005  # m: how hard ICP holds a weak direction where it was told to
-    pin_heading_sigmas: float = 1.0  # a pinned re-match turning more sigmas than this from the free one: no match
+    pin_heading_sigmas: float = 1.0  # a pinned re-match turned more sigmas than this: no match
     odom_sigma: tuple[float, float, float] = (0.05, 0.05, 0.03)  # floor per step (m, m, rad)
     odom_rate: tuple[float, float] = (0.1, 0.1)  # sigma grows with distance (m/m) and turn (rad/rad)
     loop_radius: float = 4.0  # candidates within this distance of the current estimate (m)
