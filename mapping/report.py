@@ -33,6 +33,7 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
             "loops_removed_for_residual": sum(not r.accepted for r in mc.slam.loop_residuals),
             "loop_attempts": mc.slam.loop_attempts,
             "local_match_failures": mc.slam.local_failures,
+            "refused_as_turned_by_the_pin": mc.slam.pin_turned,
         },
         "alignment": {
             "fitted": mc.alignment.ok,

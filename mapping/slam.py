@@ -62,6 +62,8 @@ class SlamResult:
     loop_attempts: int = 0
     local_failures: int = 0  # keyframes where scan matching failed and odometry alone was used
     degenerate: int = 0  # local matches that left a translation direction to odometry
+    # of the failures, degenerate matches refused because pinning their weak direction turned them
+    pin_turned: int = 0
 
     def world_points(self) -> tuple[np.ndarray, np.ndarray]:
         """All returns in the map frame and the keyframe index of each."""
@@ -150,9 +152,10 @@ class Mapper:
             self.result.degenerate += 1
             free = m.pose
             m = icp(src, ref, odo, self.mcfg, (odo, degeneracy.pin(weak, cfg.pin_sigma)))
-            if not m.consistent(self.mcfg) or degeneracy.heading_follows_pin(
-                free, m.pose, m.information, weak, cfg.pin_heading_sigmas
-            ):
+            if not m.consistent(self.mcfg):
+                m = None
+            elif degeneracy.heading_follows_pin(free, m.pose, m.information, weak, cfg.pin_heading_sigmas):
+                self.result.pin_turned += 1
                 m = None
         if m is None:
             self.result.local_failures += 1

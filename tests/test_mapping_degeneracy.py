@@ -40,7 +40,7 @@ def test_a_pinned_rematch_whose_heading_follows_the_pin_is_no_match() -> None:
     m, truth = _mapper(cfg)
     m.local(1)
     assert m.result.degenerate == 1  # the match slid along the stub's direction: pinned, re-run
-    assert m.result.local_failures == 1  # and its heading moved with the pin: odometry's there
+    assert m.result.local_failures == m.result.pin_turned == 1  # its heading moved with the pin: odometry's there
     assert abs(np.degrees(se2.wrap(m.poses[1, 2] - truth[1, 2]))) < 0.5
 
 

@@ -61,5 +61,7 @@ def test_slam_with_a_noisy_scanner_keeps_matching_through_a_u_turn() -> None:
     script = [("go", 13.7), ("turn", np.pi), ("go", 12.0)]
     d = _corridor(0.03, script, OdometryConfig(yaw_scale_error=0.02), seed=0)
     r = run_slam(d.seq, origin=d.truth[0])
-    assert r.local_failures <= 2  # 40 when a low line-like share is a failure
+    # refused because the pin turned them: odometry's by design (tests/test_mapping_degeneracy.py)
+    assert r.local_failures - r.pin_turned <= 2  # 40 when a low line-like share is a failure
+    assert r.pin_turned <= 2
     assert trajectory_error(r.poses, d.truth[r.keyframes])["ate_rmse_m"] < 0.2  # 36 cm when matches fail
