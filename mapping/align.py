@@ -63,24 +63,29 @@ def sample_segments(segs: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
     return pts, nrm, np.flatnonzero(ok)[idx]
 
 
-def _icp_about(c: np.ndarray, pts: np.ndarray, ref: Reference, init: np.ndarray, cfg: MatchConfig):
-    """:func:`~bimloc.mapping.scanmatch.icp` of ``pts`` onto ``ref`` with both moved so that ``c``
-    is the origin, the pose returned in the original frame. ICP turns the points about the frame's
+def _icp_about(c: np.ndarray, pts: np.ndarray, moved: Reference, init: np.ndarray, cfg: MatchConfig):
+    """:func:`~bimloc.mapping.scanmatch.icp` of ``pts`` onto ``moved`` (the reference already
+    moved so that ``c`` is its origin, :func:`model_reference` ``about=c``) with the points moved
+    the same way, the pose returned in the original frame. ICP turns the points about the frame's
     origin and bounds each step's translation (its trust region); a storey's origin can lie tens
     of metres from the map, where correcting the initial pose's heading error needs a translation
     of that lever times the angle, which the bounded steps do not reach: about the map's own
     centre rotation and translation are apart."""
     shift = np.array([c[0], c[1], 0.0])
-    moved = Reference(ref.points - c, ref.normals, cKDTree(ref.points - c))
     start = se2.compose(se2.compose(-shift, init), shift)
     m = icp(pts - c, moved, start, cfg)
     return replace(m, pose=se2.compose(se2.compose(shift, m.pose), -shift))
 
 
-def model_reference(features: list[MapFeature], step: float = 0.02) -> Reference:
-    """The modelled surfaces sampled every ``step`` metres (storey frame), with their normals and
-    a k-d tree for the fit's nearest-surface look-ups."""
+def model_reference(
+    features: list[MapFeature], step: float = 0.02, about: np.ndarray | None = None
+) -> Reference:
+    """The modelled surfaces sampled every ``step`` metres (storey frame, or moved so that the
+    point ``about`` is the origin), with their normals and a k-d tree for the fit's
+    nearest-surface look-ups."""
     pts, nrm, _ = sample_segments(model_segments(features), step)
+    if about is not None:
+        pts = pts - about
     return Reference(pts, nrm, cKDTree(pts))
 
 
@@ -136,7 +141,8 @@ def align(
     pts = voxel_filter(points, 0.05) if len(points) else points
     if len(pts) < cfg.min_points or not features:
         return Alignment(np.zeros(3), 0.0, np.inf, len(pts), False)
-    ref = model_reference(features)
+    c = pts.mean(0)
+    ref = model_reference(features, about=c)  # about the map's centre: see _icp_about
     mcfg = replace(
         MatchConfig(),
         gate_start=cfg.gates[0],
@@ -145,7 +151,6 @@ def align(
         iterations=cfg.iterations,
         huber=0.5,
     )
-    c = pts.mean(0)
     m = _icp_about(c, pts, ref, np.zeros(3), mcfg)
     # Least squares settles between walls that disagree, and a long displaced wall outvotes
     # short correct ones point by point. So the final fit starts from the offset that the most

@@ -24,7 +24,6 @@ import json
 import threading
 import time
 from collections.abc import Callable
-from datetime import datetime, timezone
 from typing import Any
 
 import httpx
@@ -75,7 +74,6 @@ class LocalMap:
         with self._lock:
             self._map, self._on = sm, on
             self.version += 1
-            self.loaded_at = datetime.now(timezone.utc).isoformat()
 
     def __call__(self, x: float, y: float, radius: float) -> list[MapFeature]:
         """Perceivable features within ``radius`` m of (x, y), storey frame, ordered by IRI
