@@ -55,11 +55,13 @@ def wall_prediction(pose: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[flo
     return rho, float(se2.wrap(np.arctan2(n[1], n[0]) - pose[2])), n
 
 
-def face_turn_var(a: np.ndarray, b: np.ndarray, tolerance: float) -> float:
+def face_turn_var(a: np.ndarray, b: np.ndarray, tolerance: float) -> float | np.ndarray:
     """Variance (rad^2) of the direction of the face a-b whose two ends each stand within
     ``tolerance`` (m, one sigma, independently) of the model: the difference of the two end
-    errors across the face, over its length."""
-    return float(2.0 * tolerance**2 / max(float(np.hypot(*(b - a))), 1e-9) ** 2)
+    errors across the face, over its length. ``a``, ``b``: (2,) for one face, (n, 2) for many."""
+    d = np.asarray(b) - np.asarray(a)
+    var = 2.0 * tolerance**2 / np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9) ** 2
+    return float(var) if var.ndim == 0 else var
 
 
 @dataclass(frozen=True)
@@ -101,7 +103,7 @@ class _Walls:
         line = np.matmul(n[:, None, :], sa[:, :, None])[:, 0, 0]
         s0 = np.array([w.s0 for w in walls], dtype=float)
         s1 = np.array([w.s1 for w in walls], dtype=float)
-        turn = 2.0 * tolerance**2 / np.maximum(length, 1e-9) ** 2  # face_turn_var of each face
+        turn = face_turn_var(a, b, tolerance)
         return cls(walls, rho, alpha, n, line, a, d / length[:, None], s0, s1, turn)
 
 

@@ -99,15 +99,13 @@ class WallRows:
         owner: Sequence[int] | None = None,
         wall: Sequence[int] | None = None,
         sign: Sequence[float] | None = None,
-        W: np.ndarray | None = None,
     ) -> None:
         self.a = np.array([x.target[0] for x in assocs]).reshape(-1, 2)
         self.b = np.array([x.target[1] for x in assocs]).reshape(-1, 2)
         self.z = np.array([x.z for x in assocs]).reshape(-1, 2)
         self.n = unit_normals(self.a, self.b) if len(assocs) else np.zeros((0, 2))
-        # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha); ``W``:
-        # these whiteners if already known
-        self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra)) if W is None else W
+        # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha)
+        self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
         self.k = huber_k
         self.owner = np.zeros(len(assocs), dtype=int) if owner is None else np.asarray(owner, dtype=int)
         # row -> its wall's offset variable (position in the factor's offset keys), -1: none
@@ -115,7 +113,7 @@ class WallRows:
         # row -> +-1: the row's face moves by sign * offset along its own normal (two faces of
         # one wall share its offset; the far side's normal points the other way)
         self.sign = np.ones(len(assocs)) if sign is None else np.asarray(sign, dtype=float)
-        # per-row constants of ``terms``, one contiguous row each: normal, first end, measurement,
+        # per-row constants of ``residuals``, one contiguous row each: normal, first end, measurement,
         # both normal directions' angles, whitener entries W00 W01 W10 W11
         n0, n1 = self.n[:, 0], self.n[:, 1]
         ends = [self.a[:, 0], self.a[:, 1], self.z[:, 0], self.z[:, 1]]
@@ -162,36 +160,10 @@ class WallRows:
         out._c = np.concatenate([p._c for p in parts], axis=1)
         return out.mapped()
 
-    def whitened(
-        self, poses: np.ndarray, offsets: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Whitened residuals (m, 2), Jacobians (m, 2, 3) and Huber weights (m,) for the poses
-        (k, 3) of the keyframes (one pose (3,) is accepted for a single keyframe) and the
-        walls' offsets (one per offset variable)."""
-        ew, Hw, _, w = self.whitened_with_offsets(poses, offsets)
-        return ew, Hw, w
-
-    def whitened_with_offsets(
-        self, poses: np.ndarray, offsets: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``whitened`` plus the whitened Jacobians (m, 2) with respect to each row's offset."""
-        ew0, ew1, J, w = self.terms(poses, offsets)
-        return np.stack([ew0, ew1], axis=1), J[:, :6].reshape(-1, 2, 3), J[:, 6:], w
-
-    def terms(
-        self, poses: np.ndarray, offsets: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``whitened_with_offsets`` as flat columns, for the factor that evaluates it at every
-        linearisation: whitened residuals (m,) of rho and of alpha, each row's whitened
-        Jacobian entries (m, 8): d(rho, alpha) / d(v_x, v_y, w) row by row, then d / d offset,
-        and the Huber weights (m,). Same values as ``wall_terms`` followed by the whitening."""
-        ew0, ew1, w, P, flip = self.residuals(poses, offsets)
-        return ew0, ew1, self.jacobians(P, flip), w
-
     def residuals(
         self, poses: np.ndarray, offsets: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The residual part of ``terms``: whitened residuals (m,) of rho and of alpha, Huber
+        """The residuals the wall factor evaluates: whitened residuals (m,) of rho and of alpha, Huber
         weights (m,), and what ``jacobians`` takes: each row's pose (m, 3) and which side of
         its wall it sees (m,) (+-1)."""
         n0, n1, a0, a1, z0, z1, alpha_pos, alpha_neg, W00, W01, W10, W11 = self._c
@@ -207,7 +179,8 @@ class WallRows:
         return ew0, ew1, huber_weight(np.hypot(ew0, ew1), self.k), P, flip
 
     def jacobians(self, P: np.ndarray, flip: np.ndarray) -> np.ndarray:
-        """The Jacobian part of ``terms`` (m, 8), from ``residuals``' rows' poses and sides."""
+        """The whitened Jacobian entries (m, 8): d(rho, alpha) / d(v_x, v_y, w) row by row, then
+        d / d offset, from ``residuals``' rows' poses and sides."""
         n0, n1 = self._c[0], self._c[1]
         c, s = np.cos(P[:, 2]), np.sin(P[:, 2])
         nf0, nf1 = n0 * flip, n1 * flip
@@ -227,7 +200,7 @@ def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] 
     m, k = len(rows.z), len(keys)
     read = _ValuesReader(keys, okeys)
     # all keys' Jacobian columns side by side (poses 3 each, offsets 1 each, one spare column
-    # for the rows without an offset), filled by one scatter of ``WallRows.terms``' entries
+    # for the rows without an offset), filled by one scatter of ``WallRows.jacobians``' entries
     # and handed to GTSAM as column blocks; the nonzero places never change, so one buffer
     # serves every call (GTSAM copies the blocks)
     width = 3 * k + len(okeys) + 1

@@ -424,8 +424,8 @@ class Horizon:
     def _informations(
         lin: gtsam.GaussianFactorGraph, which: range, index: dict[int, slice]
     ) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``redundancy.factor_information`` of the factors ``which`` of a graph, read from its
-        linearisation ``lin`` (``_graph`` puts the carried marginal first, the map priors last)."""
+        """Each factor ``which`` of a graph's linearisation ``lin``: the columns it touches and its
+        information on them (``_graph`` puts the carried marginal first, the map priors last)."""
         out = []
         columns = {k: np.arange(c.start, c.stop) for k, c in index.items()}
         for i in which:

@@ -20,9 +20,8 @@ is added to it.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable
 
-import gtsam
 import numpy as np
 
 DIMS = {"x": 3, "o": 1, "l": 2}  # pose, wall offset, map point (gtsam symbol characters)
@@ -37,41 +36,6 @@ def layout(keys: Iterable[int]) -> tuple[dict[int, slice], int]:
         out[k] = slice(n, n + d)
         n += d
     return out, n
-
-
-def information(
-    factors: Iterable[gtsam.NonlinearFactor], values: gtsam.Values, index: Mapping[int, slice], n: int
-) -> np.ndarray:
-    """The dense information (J^T J, whitened and robust-weighted) of ``factors`` at ``values``."""
-    H = np.zeros((n, n))
-    for f in factors:
-        lf = f.linearize(values)
-        info = lf.information()
-        keys = list(lf.keys())
-        cols = [index[k] for k in keys]
-        starts = np.cumsum([0] + [c.stop - c.start for c in cols])
-        for i, ci in enumerate(cols):
-            for j, cj in enumerate(cols):
-                H[ci, cj] += info[starts[i] : starts[i + 1], starts[j] : starts[j + 1]]
-    return H
-
-
-def factor_information(
-    factors: Iterable[gtsam.NonlinearFactor], values: gtsam.Values, index: Mapping[int, slice]
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each factor's information at ``values`` on just the columns it touches: (those columns,
-    the matrix on them), one linearisation of them all."""
-    g = gtsam.NonlinearFactorGraph()
-    for f in factors:
-        g.add(f)
-    lin = g.linearize(values)
-    out = []
-    for i in range(lin.size()):
-        lf = lin.at(i)
-        keys = lf.keys()  # a gtsam KeyVector
-        cols = np.concatenate([np.arange(index[k].start, index[k].stop) for k in keys])
-        out.append((cols, lf.information()))
-    return out
 
 
 def updated_blocks(
@@ -108,16 +72,6 @@ def updated_blocks(
     C[~ok] = np.eye(len(c))
     ok &= (np.linalg.eigvalsh(C) > 0).all(axis=1)
     return C, ok
-
-
-def embed(H_small: np.ndarray, keys: Sequence[int], index: Mapping[int, slice], n: int) -> np.ndarray:
-    """An information matrix over ``keys`` (in that order) placed in a larger layout."""
-    small, _ = layout(keys)
-    H = np.zeros((n, n))
-    for a in keys:
-        for b in keys:
-            H[index[a], index[b]] = H_small[small[a], small[b]]
-    return H
 
 
 def schur(H: np.ndarray, keep: np.ndarray) -> np.ndarray:
