@@ -107,12 +107,6 @@ class WallRows:
         # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha)
         self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
         self.k = huber_k
-        self.owner = np.zeros(len(assocs), dtype=int) if owner is None else np.asarray(owner, dtype=int)
-        # row -> its wall's offset variable (position in the factor's offset keys), -1: none
-        self.wall = np.full(len(assocs), -1) if wall is None else np.asarray(wall, dtype=int)
-        # row -> +-1: the row's face moves by sign * offset along its own normal (two faces of
-        # one wall share its offset; the far side's normal points the other way)
-        self.sign = np.ones(len(assocs)) if sign is None else np.asarray(sign, dtype=float)
         # per-row constants of ``residuals``, one contiguous row each: normal, first end, measurement,
         # both normal directions' angles, whitener entries W00 W01 W10 W11
         n0, n1 = self.n[:, 0], self.n[:, 1]
@@ -121,9 +115,22 @@ class WallRows:
         self._c = np.stack([n0, n1, *ends, *angles] + [self.W[:, i, j] for i in (0, 1) for j in (0, 1)])
         W00, W01, W10, W11 = self._c[8:]
         self._whitening = np.stack([W00, W00, -W01, W10, W10, -W11, W00, W10], axis=1)
-        self._map_offsets()
+        self._map(owner, wall, sign)
 
-    def _map_offsets(self) -> None:
+    def _map(
+        self,
+        owner: Sequence[int] | None,
+        wall: Sequence[int] | None,
+        sign: Sequence[float] | None,
+    ) -> None:
+        """Set which keyframe owns each row and which offset variable moves it (see ``mapped``)."""
+        m = len(self.z)
+        self.owner = np.zeros(m, dtype=int) if owner is None else np.asarray(owner, dtype=int)
+        # row -> its wall's offset variable (position in the factor's offset keys), -1: none
+        self.wall = np.full(m, -1) if wall is None else np.asarray(wall, dtype=int)
+        # row -> +-1: the row's face moves by sign * offset along its own normal (two faces of
+        # one wall share its offset; the far side's normal points the other way)
+        self.sign = np.ones(m) if sign is None else np.asarray(sign, dtype=float)
         self._var = np.maximum(self.wall, 0)
         self._scale = np.where(self.wall >= 0, self.sign, 0.0)
         self._one = np.ones(len(self.wall))
@@ -143,22 +150,26 @@ class WallRows:
         """The same rows owned by other keyframe positions and mapped onto other offset
         variables (the per-row constants are shared, not recomputed)."""
         out = self._copy()
-        m = len(self.z)
-        out.owner = np.zeros(m, dtype=int) if owner is None else np.asarray(owner, dtype=int)
-        out.wall = np.full(m, -1) if wall is None else np.asarray(wall, dtype=int)
-        out.sign = np.ones(m) if sign is None else np.asarray(sign, dtype=float)
-        out._map_offsets()
+        out._map(owner, wall, sign)
         return out
 
     @classmethod
-    def stacked(cls, parts: Sequence[WallRows]) -> WallRows:
+    def stacked(
+        cls,
+        parts: Sequence[WallRows],
+        owner: Sequence[int] | None = None,
+        wall: Sequence[int] | None = None,
+        sign: Sequence[float] | None = None,
+    ) -> WallRows:
         """The rows of several ``WallRows`` (same noise settings) one after another, each
-        row's constants as computed once; owner, offset mapping and sign as ``mapped`` sets them."""
+        row's constants as computed once; owner, offset mapping and sign (over the stacked
+        rows) as ``mapped`` takes them."""
         out = parts[0]._copy()
         for name in ("a", "b", "z", "n", "W", "_whitening"):
             setattr(out, name, np.concatenate([getattr(p, name) for p in parts]))
         out._c = np.concatenate([p._c for p in parts], axis=1)
-        return out.mapped()
+        out._map(owner, wall, sign)
+        return out
 
     def residuals(
         self, poses: np.ndarray, offsets: np.ndarray | None = None

@@ -278,7 +278,8 @@ class Horizon:
         pos = {j: i for i, j in enumerate(used)}
         faces = sorted({self.walls[a.landmark] for _, a in walls if a.landmark in self.walls})
         col = {var: i for i, var in enumerate(faces)}
-        rows = WallRows.stacked([self._rows(frames[j]) for j in used]).mapped(
+        rows = WallRows.stacked(
+            [self._rows(frames[j]) for j in used],
             [pos[j] for j, _ in walls],
             [col.get(self.walls.get(a.landmark, -1), -1) for _, a in walls],
             [self.sign.get(a.landmark, 1.0) for _, a in walls],
