@@ -44,34 +44,20 @@ def whiteners(covs: np.ndarray) -> np.ndarray:
     return np.linalg.inv(L)
 
 
-def wall_residuals(
-    pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray, offset: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Raw residuals (m, 2) = predicted - measured (rho, alpha), and their Jacobians (m, 2, 3)
-    with respect to the Pose2 tangent (body-frame v, w). ``pose`` is (3,) or one per row;
-    ``offset`` (m,) moves each wall along its face normal (see the module docstring)."""
-    e, H, _ = wall_terms(pose, a, b, z, offset)
-    return e, H
-
-
 def unit_normals(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """perp(b - a) / |b - a| per row (m, 2)."""
     d = b - a
     return np.stack([-d[:, 1], d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 1])[:, None]
 
 
-def wall_terms(
-    pose: np.ndarray,
-    a: np.ndarray,
-    b: np.ndarray,
-    z: np.ndarray,
-    offset: np.ndarray | None = None,
-    normal: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``wall_residuals`` plus d rho / d offset (m,) (+-1: which side the robot sees);
-    ``normal``: ``unit_normals(a, b)`` if already known."""
+def wall_residuals(
+    pose: np.ndarray, a: np.ndarray, b: np.ndarray, z: np.ndarray, offset: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Raw residuals (m, 2) = predicted - measured (rho, alpha), and their Jacobians (m, 2, 3)
+    with respect to the Pose2 tangent (body-frame v, w). ``pose`` is (3,) or one per row;
+    ``offset`` (m,) moves each wall along its face normal (see the module docstring)."""
     pose = np.broadcast_to(pose, (len(a), 3))
-    n = unit_normals(a, b) if normal is None else normal
+    n = unit_normals(a, b)
     rho = np.einsum("ij,ij->i", n, a - pose[:, :2])
     if offset is not None:
         rho = rho + offset
@@ -84,7 +70,7 @@ def wall_terms(
     H[:, 0, 0] = -(n[:, 0] * c + n[:, 1] * s)
     H[:, 0, 1] = -(-n[:, 0] * s + n[:, 1] * c)
     H[:, 1, 2] = -1.0
-    return e, H, flip
+    return e, H
 
 
 class WallRows:
