@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from bimloc.mapping.align import model_reference, oriented_samples
 from bimloc.mapping.config import CompareConfig
 from bimloc.mapping.crossing import THROUGH, BeamIndex, Crossings, crossings, spread
-from bimloc.mapping.footprint import judge_footprint, translation
+from bimloc.mapping.footprint import judge_footprint, outline, translation
 from bimloc.mapping.grid import Beams, OccupancyGrid
 from bimloc.mapping.surfaces import Surface, SurfaceResult, surfaces
 from bimloc.query.features import MapFeature
@@ -466,8 +466,9 @@ def _footprint_passes(poly: shapely.Geometry, r: SurfaceResult, ev: Evidence, cf
         <= cfg.agree
     )
     visit = _visits(ev.scan[idx], cfg.visit_gap)
+    edges = outline(poly)
     fits = {
-        k: translation(poly, ev.pts[idx][visit == k], ev.dirs[idx][visit == k], cfg)
+        k: translation(edges, ev.pts[idx][visit == k], ev.dirs[idx][visit == k], cfg)
         for k in np.unique(visit)
         if (visit == k).sum() >= cfg.visit_min_hits
     }

@@ -7,6 +7,8 @@ footprint's interior (eroded by a cell, against alignment error) and ended beyon
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import shapely
 from scipy.spatial import cKDTree
@@ -16,15 +18,27 @@ from bimloc.mapping.grid import Beams
 from bimloc.mapping.surfaces import SurfaceResult
 
 
-def _outline(poly: shapely.Geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Edge starts, unit directions, lengths and outward normals of a CCW outline."""
+class Outline(NamedTuple):
+    """A footprint and its CCW outline's edges (storey frame, m): starts, unit directions,
+    lengths and outward normals; built once per column by :func:`outline` and read by every
+    fit of it."""
+
+    poly: shapely.Geometry
+    a: np.ndarray
+    u: np.ndarray
+    lengths: np.ndarray
+    out: np.ndarray
+
+
+def outline(poly: shapely.Geometry) -> Outline:
+    """The footprint's outline edges (zero-length edges dropped)."""
     ring = shapely.get_coordinates(shapely.geometry.polygon.orient(poly, 1.0).exterior)
     d = np.diff(ring, axis=0)
     lengths = np.hypot(d[:, 0], d[:, 1])
     ok = lengths > 1e-9
     a, d, lengths = ring[:-1][ok], d[ok], lengths[ok]
     u = d / lengths[:, None]
-    return a, u, lengths, np.stack([u[:, 1], -u[:, 0]], 1)
+    return Outline(poly, a, u, lengths, np.stack([u[:, 1], -u[:, 0]], 1))
 
 
 def _nearest(
@@ -60,14 +74,14 @@ def _crossing(poly: shapely.Geometry, b: Beams, res: float) -> np.ndarray:
 
 
 def _evidence(
-    q: np.ndarray, qd: np.ndarray, poly: shapely.Geometry, v: np.ndarray, nb: int, cfg: CompareConfig
+    q: np.ndarray, qd: np.ndarray, o: Outline, v: np.ndarray, nb: int, cfg: CompareConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hit bins, per-bin median signed distance and per-bin outward normal of the returns that
     came from outside the footprint moved by ``v``; bins are placed round the moved outline."""
-    a, u, lengths, out = _outline(poly)
+    a, u, lengths, out = o.a, o.u, o.lengths, o.out
     s, foot, k = _nearest(q, a + v, u, lengths)
     gap = np.hypot(*(q - foot).T)
-    sign = np.where(shapely.contains_xy(poly, *(q - v).T), -1.0, 1.0)
+    sign = np.where(shapely.contains_xy(o.poly, *(q - v).T), -1.0, 1.0)
     nrm = np.where(gap[:, None] > 1e-6, sign[:, None] * (q - foot) / np.maximum(gap, 1e-12)[:, None], out[k])
     near = (gap <= cfg.band) & ((qd * nrm).sum(1) < 0)  # came from the side it faces
     e, k = sign[near] * gap[near], k[near]
@@ -80,32 +94,31 @@ def _evidence(
 
 
 def _translation(
-    q: np.ndarray, qd: np.ndarray, poly: shapely.Geometry, nb: int, cfg: CompareConfig
+    q: np.ndarray, qd: np.ndarray, o: Outline, nb: int, cfg: CompareConfig
 ) -> tuple[np.ndarray, float]:
     """The 2D offset most bins agree with (a grid vote, the smallest offset on ties, so a side
     never seen is not moved), then refined against the moved outline (a large offset of a small
     round column is not linear in the first residuals); and the share of bins agreeing."""
-    _, med, bn = _evidence(q, qd, poly, np.zeros(2), nb, cfg)
+    _, med, bn = _evidence(q, qd, o, np.zeros(2), nb, cfg)
     g = np.arange(-cfg.band, cfg.band + 1e-9, cfg.agree)
     shifts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     votes = (np.abs(med[None] - shifts @ bn.T) <= cfg.agree).sum(1)
     top = shifts[votes == votes.max()]
     v = top[np.argmin(np.hypot(*top.T))]
     for gate in (0.15, 0.08, cfg.agree, cfg.agree, cfg.agree):
-        _, med, bn = _evidence(q, qd, poly, v, nb, cfg)
+        _, med, bn = _evidence(q, qd, o, v, nb, cfg)
         keep = np.abs(med) <= max(gate, cfg.agree)
         if keep.sum() < 2:
             break
         v = v + np.linalg.lstsq(bn[keep], med[keep], rcond=0.3)[0]
-    _, med, _ = _evidence(q, qd, poly, v, nb, cfg)
+    _, med, _ = _evidence(q, qd, o, v, nb, cfg)
     return v, float((np.abs(med) <= cfg.agree).mean()) if len(med) else 0.0
 
 
-def translation(poly: shapely.Geometry, q: np.ndarray, qd: np.ndarray, cfg: CompareConfig) -> np.ndarray:
+def translation(o: Outline, q: np.ndarray, qd: np.ndarray, cfg: CompareConfig) -> np.ndarray:
     """The footprint's 2D translation (m) from the returns ``q`` that came along ``qd``, as
     :func:`judge_footprint` fits it: for one visit's returns alone."""
-    nb = max(int(_outline(poly)[2].sum() / cfg.step), 1)
-    return _translation(q, qd, poly, nb, cfg)[0]
+    return _translation(q, qd, o, max(int(o.lengths.sum() / cfg.step), 1), cfg)[0]
 
 
 def judge_footprint(
@@ -119,7 +132,8 @@ def judge_footprint(
 ) -> SurfaceResult:
     """One :class:`SurfaceResult` for the whole footprint; ``offset`` along ``normal`` is its
     translation (so the element's least-squares over ``normal`` gives the translation back)."""
-    a, u, lengths, _ = _outline(poly)
+    o = outline(poly)
+    a, u, lengths = o.a, o.u, o.lengths
     per = float(lengths.sum())
     nb = max(int(per / cfg.step), 1)
     c = np.array(poly.centroid.coords[0])
@@ -127,7 +141,7 @@ def judge_footprint(
     idx = tree.query_ball_point(c, r=radius + cfg.band) if len(pts) else []
     q = pts[idx] if len(idx) else np.zeros((0, 2))
     qd = dirs[idx] if len(idx) else np.zeros((0, 2))
-    hit, _, _ = _evidence(q, qd, poly, np.zeros(2), nb, cfg)
+    hit, _, _ = _evidence(q, qd, o, np.zeros(2), nb, cfg)
     entry = _crossing(poly, beams, res)
     cbins = np.minimum((_nearest(entry, a, u, lengths)[0] / per * nb).astype(int), nb - 1)
     crossed = (np.bincount(cbins, minlength=nb) >= cfg.min_passes) & ~hit
@@ -143,7 +157,7 @@ def judge_footprint(
         return r
     if r.hit_bins < max(3, 0.2 * nb):
         return r
-    v, r.agreement = _translation(q, qd, poly, nb, cfg)
+    v, r.agreement = _translation(q, qd, o, nb, cfg)
     if r.agreement < cfg.min_agree:
         return r
     size = float(np.hypot(*v))
