@@ -280,14 +280,17 @@ def tree_cpu(pid: int) -> float:
     return sum(times.get(p, 0.0) for p in keep)
 
 
-def sched(pid: int) -> tuple[float, float]:
+def sched(pid: int | None) -> tuple[float, float]:
     """(s on a CPU, s runnable but waiting for a CPU) of ``pid``'s main thread (the server's
-    event loop), from /proc schedstat: what the machine's load costs it, apart from its work."""
-    try:
-        run, wait = Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[:2]
-        return int(run) / 1e9, int(wait) / 1e9
-    except (OSError, ValueError):
-        return float("nan"), float("nan")
+    event loop), from /proc schedstat: what the machine's load costs it, apart from its work.
+    NaN without a server process of ours (``None``) or once it is gone."""
+    if pid is not None:
+        try:
+            run, wait = Path(f"/proc/{pid}/task/{pid}/schedstat").read_text().split()[:2]
+            return int(run) / 1e9, int(wait) / 1e9
+        except (OSError, ValueError):
+            pass
+    return float("nan"), float("nan")
 
 
 def switcher(
@@ -433,7 +436,7 @@ def fleet(
     ]
     time.sleep(max(0.0, t0 - time.monotonic()))
     cpu0 = tree_cpu(server_pid) if server_pid else None
-    loop0 = sched(server_pid) if server_pid else (float("nan"),) * 2
+    loop0 = sched(server_pid)
     w0 = time.monotonic()
     for h in helpers:
         h.start()
@@ -442,7 +445,7 @@ def fleet(
     results = [q.get(timeout=seconds + 300) for _ in procs]
     wall = time.monotonic() - w0
     server_cpu = tree_cpu(server_pid) - cpu0 if server_pid and cpu0 is not None else float("nan")
-    loop1 = sched(server_pid) if server_pid else (float("nan"),) * 2
+    loop1 = sched(server_pid)
     for h in helpers:
         h.join()
     for p in procs:
