@@ -4,7 +4,7 @@ Two suites (``--suite own validation``, both by default):
 
 - **own**: bimloc's seeded drives (``bimloc.sim.scenarios.seeded_drive``, the paper's
   upside-down UTM-30LX, 40 Hz, 720 beams; ``OWN`` lists them): 110 m random routes through the
-  example building and Office_A with U-turns on the spot, ~10 % odometry drift, 1 % dropouts,
+  example building, Office_A and the duplex with U-turns on the spot, ~10 % odometry drift, 1 % dropouts,
   two random walls displaced up to 0.5 m, one side of a two-walled corridor displaced beyond the
   0.25 m gate, a glass wall facing a displaced one, dark walls, clutter, people; localized from
   the drive's initial pose guess (a few decimetres off), scored from 5 s on.
@@ -30,7 +30,7 @@ It also lists the walls bimloc found not to fit the model (estimated offset beyo
 
 Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm on every drive, >= 30x real time. Usage:
     .venv/bin/python benchmarks/localize.py [--quick] [--suite own validation] [--seeds 4]
-        [--no-amcl] [--models [IFC ...]] [--speed]
+        [--no-amcl] [--models [IFC ...]] [--speed] [--only WORD ...]
 
 ``--speed`` runs ``benchmarks/localize_speed.py`` too: Office_A's large storeys, the current
 code path beside the brute-force reference path in the same run (CPU and wall real-time
@@ -216,6 +216,7 @@ OWN = (
     ("office_a", "Level 2", 3),
     ("office_a", "Level 2", 4),
     ("office_a", "Level 1", 1),
+    ("duplex", "Level 1", 5),
 )
 
 
@@ -405,6 +406,9 @@ def main() -> None:
     )
     ap.add_argument("--speed", action="store_true", help="also the Office_A speed benchmark")
     ap.add_argument(
+        "--only", nargs="+", default=None, help="only the drives whose name contains one of these words"
+    )
+    ap.add_argument(
         "--config", type=Path, default=None, help="localizer settings (TOML) instead of the defaults"
     )
     args = ap.parse_args()
@@ -416,6 +420,10 @@ def main() -> None:
 
         localize_speed.main([])
     length = 30.0 if args.quick else 100.0
+
+    def wanted(name: str) -> bool:
+        return not args.only or any(w in name for w in args.only)
+
     results = []
     if "ring" in args.suite:
         for seed in range(1 if args.quick else args.seeds):
@@ -435,15 +443,19 @@ def main() -> None:
         from bimloc.sim.scenarios import seeded_drive
 
         for model, storey, seed in OWN[:2] if args.quick else OWN:
-            d = seeded_drive(model, storey, seed, **({"length": 40.0} if args.quick else {}))
-            drives.append((f"own {model} {storey} seed {seed}", d.bag.parent))
+            name = f"own {model} {storey} seed {seed}"
+            if wanted(name):
+                d = seeded_drive(model, storey, seed, **({"length": 40.0} if args.quick else {}))
+                drives.append((name, d.bag.parent))
     if "validation" in args.suite:
         root = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "validation"
         if not root.is_dir():
             print(f"validation drives: skipped, {root} is absent")
         else:
             drives += [
-                (f"validation {d.name}", d) for d in sorted(root.iterdir()) if (d / "run.bag").exists()
+                (f"validation {d.name}", d)
+                for d in sorted(root.iterdir())
+                if (d / "run.bag").exists() and wanted(f"validation {d.name}")
             ]
     results += file_drives(drives, not args.no_amcl)
     if args.models is not None:
