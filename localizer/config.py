@@ -179,7 +179,7 @@ class OdometryScaleConfig:
     chunk: float = 1.0  # m of odometry per comparison
     memory: float = 30.0  # m: older comparisons fade with this distance
     min_distance: float = 3.0  # m compared before the scale is used
-    max_error: float = 0.15  # the scale stays within 1 +- this
+    max_error: float = 0.15  # the wheels read within 1 +- this times the distance travelled
 
 
 @dataclass(frozen=True, slots=True)

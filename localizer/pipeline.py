@@ -212,7 +212,10 @@ class Localizer:
         f = float(np.exp(-d_odom / c.memory))
         self._cal = (self._cal[0] * f + d_est, self._cal[1] * f + d_odom)
         if self._cal[1] >= c.min_distance:
-            self.odom_scale = float(np.clip(self._cal[0] / self._cal[1], 1 - c.max_error, 1 + c.max_error))
+            # the wheels read (1 + s) times the distance with |s| <= max_error: the correction
+            # 1 / (1 + s) lies within 1 / (1 + max_error) .. 1 / (1 - max_error)
+            lo, hi = 1.0 / (1.0 + c.max_error), 1.0 / (1.0 - c.max_error)
+            self.odom_scale = float(np.clip(self._cal[0] / self._cal[1], lo, hi))
             self.horizon.odom_scale = self.odom_scale
         self._cal_start = kf
 
