@@ -15,8 +15,15 @@ from shapely.geometry.base import BaseGeometry
 FeatureKind = Literal["wall_face", "corner", "column"]  # the keys of ontology.FEATURE_KINDS
 
 
+class _WeakReferenceable:
+    """A ``__weakref__`` slot, which ``dataclass(slots=True)`` leaves out (Python 3.10 has no
+    ``weakref_slot``): caches of a feature's derived values can drop them with the feature."""
+
+    __slots__ = ("__weakref__",)
+
+
 @dataclass(frozen=True, slots=True)
-class MapFeature:
+class MapFeature(_WeakReferenceable):
     """One ObjectFeatureRepresentation of the robot map, in its storey's frame (metres)."""
 
     iri: str  # the ObjectFeatureRepresentation

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import time
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -241,27 +242,32 @@ def feature_rows(features: list, x: float, y: float) -> list[dict]:
     return sorted(out, key=lambda r: (r["distance"], r["feature"]))
 
 
-# a feature's row without its distance, as JSON, kept with the feature it was made from
-_ROW_JSON: dict[int, tuple[Any, str]] = {}
+# a feature's row without its distance, as JSON, by the feature's identity; each entry goes
+# when its feature does (the rows of a replaced map with the map), so an id is never reused
+# while its entry is here
+_ROW_JSON: dict[int, tuple[weakref.ref, str]] = {}
+
+
+def _row_json(f: Any) -> str:
+    """``f``'s row as JSON up to its distance's value, made on the feature's first answer."""
+    key = id(f)
+    hit = _ROW_JSON.get(key)
+    if hit is None:
+        text = json.dumps(_static_row(f, f.geometry.wkt), ensure_ascii=False, separators=(",", ":"))
+        ref = weakref.ref(f, lambda _dead: _ROW_JSON.pop(key, None))
+        hit = _ROW_JSON[key] = (ref, text[:-1] + ',"distance":')
+    return hit[1]
 
 
 def feature_rows_json(features: list, x: float, y: float) -> str:
     """:func:`feature_rows` as a JSON array, exactly as ``json.dumps(rows, ensure_ascii=False,
     separators=(",", ":"))`` writes it, from each feature's row made once (its WKT and
-    attributes do not change while the map does not): only the distance is new per answer."""
+    attributes do not change while the feature lives): only the distance is new per answer."""
     import shapely
 
     if not features:
         return "[]"
-    if len(_ROW_JSON) > 200_000:  # features of maps long replaced
-        _ROW_JSON.clear()
-    parts = []
-    for f in features:
-        hit = _ROW_JSON.get(id(f))
-        if hit is None or hit[0] is not f:
-            text = json.dumps(_static_row(f, f.geometry.wkt), ensure_ascii=False, separators=(",", ":"))
-            hit = _ROW_JSON[id(f)] = (f, text[:-1] + ',"distance":')
-        parts.append(hit[1])
+    parts = [_row_json(f) for f in features]
     dists = shapely.distance([f.geometry for f in features], shapely.Point(x, y)).tolist()
     order = sorted(range(len(features)), key=lambda i: (dists[i], features[i].iri))
     return "[" + ",".join(f"{parts[i]}{float(dists[i])!r}}}" for i in order) + "]"

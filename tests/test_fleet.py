@@ -259,6 +259,36 @@ def test_the_near_answer_made_from_kept_rows_is_the_json_of_fresh_rows() -> None
     assert [r["feature"] for r in results.feature_rows(feats, 0.4, 0.4)] == ["urn:a", "urn:b", "urn:c"]  # b, c tie
 
 
+def test_the_kept_near_rows_of_a_replaced_map_go_with_its_features() -> None:
+    """The kept rows hold no feature: once a map's features are dropped (an index built again)
+    they are collected and their rows go too (an id may then be reused by the next map's
+    features, which must get rows of their own)."""
+    import gc
+    import json
+    import weakref
+
+    from shapely.geometry import Point
+
+    from bimloc.query import results
+    from bimloc.query.features import MapFeature
+
+    def features(y: float) -> list[MapFeature]:
+        return [MapFeature(f"urn:f{i}", "corner", Point(i, y), "urn:e", "g", "IfcWall") for i in range(50)]
+
+    old = features(0.0)
+    results.feature_rows_json(old, 0.0, 0.0)
+    refs, ids = [weakref.ref(f) for f in old], {id(f) for f in old}
+    assert ids <= results._ROW_JSON.keys()
+    del old
+    gc.collect()
+    assert all(r() is None for r in refs)
+    assert not ids & results._ROW_JSON.keys()
+    new = features(1.0)
+    assert results.feature_rows_json(new, 0.0, 0.0) == json.dumps(
+        results.feature_rows(new, 0.0, 0.0), ensure_ascii=False, separators=(",", ":")
+    )
+
+
 def test_a_switch_moves_the_change_log_counter_in_its_own_update(store_dir, tmp_path) -> None:
     """What a robot polling an endpoint without push reads: each switch that flips something
     moves the counter by one and carries its number; a switch that flips nothing moves nothing."""
