@@ -87,21 +87,12 @@ def small_batch(body: bytes, encoding: str, limit: int) -> list[ox.Quad] | None:
 def batch_writer(ep: Endpoint) -> Grouped:
     """The endpoint's writer of association batches that leave the map alone: those waiting
     are committed together, in one transaction, each with its batch record (or skipped, when
-    its id is already recorded), so each batch is still whole or absent and stored once."""
+    its id is already recorded: :meth:`~bimloc.query.store.OwnedStore.add_batches`), so each
+    batch is still whole or absent and stored once."""
 
     def commit(items: list[tuple[list[ox.Quad], str]]) -> list[bool]:
-        applied, quads, seen = [], [], set()
         with ep.write_lock:
-            for qs, batch_id in items:
-                fresh = batch_id not in seen and not ep.store.batch_applied(batch_id)  # type: ignore[attr-defined]
-                seen.add(batch_id)
-                applied.append(fresh)
-                if fresh:
-                    quads += qs
-                    quads += batch.record(batch_id, len(qs))
-            if quads:
-                ep.store.add_quads(quads)
-        return applied
+            return ep.store.add_batches(items)
 
     return Grouped(ep.writes, commit)
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 import threading
 import uuid
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Protocol, runtime_checkable
@@ -195,6 +195,13 @@ class OwnedStore(GraphStore, Protocol):
 
     def batch_applied(self, batch_id: str) -> bool:
         """Whether the batch ``batch_id`` is recorded in the store."""
+        ...
+
+    def add_batches(self, batches: Sequence[tuple[Iterable[ox.Quad], str]]) -> list[bool]:
+        """Add several batches (quads, batch id) in ONE transaction, each with its record: one
+        disk sync for all. A batch whose id is recorded already, or came earlier in
+        ``batches``, is skipped; each is whole or absent and stored once. Returns, per batch,
+        whether it was added now (:meth:`GraphStore.add_quads` with a ``batch_id`` is one)."""
         ...
 
 
@@ -421,16 +428,34 @@ class EmbeddedStore:
             self._wrote()  # caches (spatial index) key on it
 
     def add_quads(self, quads: Iterable[ox.Quad], batch_id: str | None = None) -> bool:
-        quads = list(quads)
-        with self._writing:  # the check and the write as one step for this process's threads
-            if batch_id is not None:
-                if self.batch_applied(batch_id):
-                    return False
-                quads += batch.record(batch_id, len(quads))
-            map_too = batch.touches_map(quads, self._store.quads_for_pattern)
-            self._store.extend(quads)  # one transaction: the quads and their record, or nothing
-            self._wrote(map_too)
+        if batch_id is not None:
+            return self.add_batches([(quads, batch_id)])[0]
+        with self._writing:
+            self._extend(list(quads))
         return True
+
+    def add_batches(self, batches: Sequence[tuple[Iterable[ox.Quad], str]]) -> list[bool]:
+        added: list[bool] = []
+        quads: list[ox.Quad] = []
+        seen: set[str] = set()
+        with self._writing:  # the checks and the write as one step for this process's threads
+            for qs, batch_id in batches:
+                fresh = batch_id not in seen and not self.batch_applied(batch_id)
+                seen.add(batch_id)
+                added.append(fresh)
+                if fresh:
+                    qs = list(qs)
+                    quads += qs
+                    quads += batch.record(batch_id, len(qs))
+            if quads:
+                self._extend(quads)
+        return added
+
+    def _extend(self, quads: list[ox.Quad]) -> None:
+        """One transaction: the quads (and their batch records), or nothing (holding ``_writing``)."""
+        map_too = batch.touches_map(quads, self._store.quads_for_pattern)
+        self._store.extend(quads)
+        self._wrote(map_too)
 
     def load(
         self, data: bytes, fmt: ox.RdfFormat, graph: str | None = None, batch_id: str | None = None

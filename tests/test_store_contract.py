@@ -237,3 +237,38 @@ def test_serve_takes_only_a_store_whose_writes_record_a_batch_id(tmp_path) -> No
             Endpoint(on_disk, ServerConfig())  # type: ignore[arg-type]
     finally:
         embedded.close()
+
+
+@pytest.mark.parametrize("wrapped", [False, True], ids=["embedded", "geosparql"])
+def test_a_group_of_batches_is_one_write_each_batch_once(tmp_path, wrapped: bool) -> None:
+    """What ``bimloc serve`` commits for the association batches waiting together: one
+    transaction, a batch recorded before or repeated in the group skipped, each said so."""
+    from bimloc.query import batch
+
+    inner = EmbeddedStore(tmp_path / "store")
+    store = GeoSparqlStore(inner) if wrapped else inner
+    try:
+
+        def quads(label: str) -> list[ox.Quad]:
+            return [ox.Quad(ox.BlankNode(), LABEL, ox.Literal(label), ox.NamedNode(G1))]
+
+        assert store.add_quads(quads("before"), "group.0") is True
+        before = store.generation
+        group = [
+            (quads("before"), "group.0"),
+            (quads("a"), "group.1"),
+            (quads("b"), "group.2"),
+            (quads("a"), "group.1"),
+        ]
+        assert store.add_batches(group) == [False, True, True, False]
+        assert store.generation == before + 1  # one write for the whole group
+        assert labels(store, G1) == ["a", "b", "before"]
+        for i in range(3):
+            recorded = list(
+                store.quads(batch.batch_node(f"group.{i}"), batch.RDF_TYPE, None, batch.BATCH_GRAPH)
+            )
+            assert len(recorded) == 1
+        assert store.add_batches(group) == [False] * 4
+        assert store.generation == before + 1
+    finally:
+        store.close()

@@ -8,7 +8,7 @@ narrows candidates), so a caller cannot tell the wrapper from the store except b
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from typing import Protocol
 
 import pyoxigraph as ox
@@ -105,6 +105,9 @@ class GeoSparqlStore:
 
     def batch_applied(self, batch_id: str) -> bool:
         return self.inner.batch_applied(batch_id)
+
+    def add_batches(self, batches: Sequence[tuple[Iterable[ox.Quad], str]]) -> list[bool]:
+        return self.inner.add_batches(batches)
 
     def commit(self, subject: str, graphs: Mapping[str, bytes], entry: bytes) -> str:
         return self.inner.commit(subject, graphs, entry)
