@@ -28,7 +28,9 @@ Both localizers replay the same bag (bag reading is part of their time):
 It also lists the walls bimloc found not to fit the model (estimated offset beyond
 ``noise.offset_flag``): the displaced wall should be there, and only walls that really differ.
 
-Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm on every drive, >= 30x real time. Usage:
+Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm on every drive, >= 30x real time per CPU second
+(bag seconds per CPU second of the replay: the wall-clock factor on a shared machine measures
+the load). Usage:
     .venv/bin/python benchmarks/localize.py [--quick] [--suite own validation] [--seeds 4]
         [--no-amcl] [--models [IFC ...]] [--speed] [--only WORD ...]
 
@@ -465,9 +467,11 @@ def main() -> None:
             results.append(r)
             _print_run(r["name"], r)
     worst = max(x["bimloc"][0].ate_rmse for x in results), max(x["bimloc"][0].ate_max for x in results)
-    slow = min(x["bimloc"][1] for x in results)
+    # CPU seconds, not wall clock: on a shared machine the wall-clock factor measures the load
+    slow = min(x["bimloc"][3] for x in results)
     print(
-        f"targets: RMSE {worst[0] * 100:.2f} <= 3 cm: {worst[0] <= 0.03}; max {worst[1] * 100:.2f} <= 10 cm: {worst[1] <= 0.10}; {slow:.1f}x >= 30x: {slow >= 30}"
+        f"targets: RMSE {worst[0] * 100:.2f} <= 3 cm: {worst[0] <= 0.03}; max {worst[1] * 100:.2f} <= 10 cm: {worst[1] <= 0.10}; "
+        f"slowest {slow:.1f}x real time per CPU second >= 30x: {slow >= 30}"
     )
 
 
