@@ -86,19 +86,20 @@ class WallRows:
         wall: Sequence[int] | None = None,
         sign: Sequence[float] | None = None,
     ) -> None:
-        self.a = np.array([x.target[0] for x in assocs]).reshape(-1, 2)
-        self.b = np.array([x.target[1] for x in assocs]).reshape(-1, 2)
-        self.z = np.array([x.z for x in assocs]).reshape(-1, 2)
-        self.n = unit_normals(self.a, self.b) if len(assocs) else np.zeros((0, 2))
+        a = np.array([x.target[0] for x in assocs]).reshape(-1, 2)
+        b = np.array([x.target[1] for x in assocs]).reshape(-1, 2)
+        z = np.array([x.z for x in assocs]).reshape(-1, 2)
+        n = unit_normals(a, b) if len(assocs) else np.zeros((0, 2))
         # the fit's covariance plus the map's own uncertainty (diagonal, rho and alpha)
-        self.W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
+        W = whiteners(np.array([x.cov for x in assocs]) + np.diag(extra))
         self.k = huber_k
         # per-row constants of ``residuals``, one contiguous row each: normal, first end, measurement,
-        # both normal directions' angles, whitener entries W00 W01 W10 W11
-        n0, n1 = self.n[:, 0], self.n[:, 1]
-        ends = [self.a[:, 0], self.a[:, 1], self.z[:, 0], self.z[:, 1]]
+        # both normal directions' angles, whitener entries W00 W01 W10 W11 (all a row needs:
+        # ``stacked`` joins these two arrays only)
+        n0, n1 = n[:, 0], n[:, 1]
+        ends = [a[:, 0], a[:, 1], z[:, 0], z[:, 1]]
         angles = [np.arctan2(n1, n0), np.arctan2(-n1, -n0)]
-        self._c = np.stack([n0, n1, *ends, *angles] + [self.W[:, i, j] for i in (0, 1) for j in (0, 1)])
+        self._c = np.stack([n0, n1, *ends, *angles] + [W[:, i, j] for i in (0, 1) for j in (0, 1)])
         W00, W01, W10, W11 = self._c[8:]
         self._whitening = np.stack([W00, W00, -W01, W10, W10, -W11, W00, W10], axis=1)
         self._map(owner, wall, sign)
@@ -110,7 +111,7 @@ class WallRows:
         sign: Sequence[float] | None,
     ) -> None:
         """Set which keyframe owns each row and which offset variable moves it (see ``mapped``)."""
-        m = len(self.z)
+        m = len(self)
         self.owner = np.zeros(m, dtype=int) if owner is None else np.asarray(owner, dtype=int)
         # row -> its wall's offset variable (position in the factor's offset keys), -1: none
         self.wall = np.full(m, -1) if wall is None else np.asarray(wall, dtype=int)
@@ -120,6 +121,10 @@ class WallRows:
         self._var = np.maximum(self.wall, 0)
         self._scale = np.where(self.wall >= 0, self.sign, 0.0)
         self._one = np.ones(len(self.wall))
+
+    def __len__(self) -> int:
+        """The number of rows (walls seen)."""
+        return self._c.shape[1]
 
     def _copy(self) -> WallRows:
         """A shallow copy (``copy.copy`` costs more than the rows' arithmetic here)."""
@@ -151,8 +156,7 @@ class WallRows:
         row's constants as computed once; owner, offset mapping and sign (over the stacked
         rows) as ``mapped`` takes them."""
         out = parts[0]._copy()
-        for name in ("a", "b", "z", "n", "W", "_whitening"):
-            setattr(out, name, np.concatenate([getattr(p, name) for p in parts]))
+        out._whitening = np.concatenate([p._whitening for p in parts])
         out._c = np.concatenate([p._c for p in parts], axis=1)
         out._map(owner, wall, sign)
         return out
@@ -194,7 +198,7 @@ def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] 
     """One factor for all wall rows of the given keyframes (and the offset variables of their
     walls): one Python callback per linearisation, analytic Jacobians, per-row Huber weights."""
     keys, okeys = list(keys), list(offset_keys)
-    m, k = len(rows.z), len(keys)
+    m, k = len(rows), len(keys)
     read = _ValuesReader(keys, okeys)
     # all keys' Jacobian columns side by side (poses 3 each, offsets 1 each, one spare column
     # for the rows without an offset), filled by one scatter of ``WallRows.jacobians``' entries
@@ -208,19 +212,19 @@ def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] 
     full = np.zeros((2 * m, width))
 
     # the optimiser evaluates the error at a step's values and, once the step is accepted,
-    # linearises there again: the last evaluation is kept for that second call, and the
-    # Jacobians are only worked out where they are asked for
-    last: dict = {"poses": None}
+    # linearises there again: the last evaluation is kept for that second call (recognised by
+    # the values' bytes), and the Jacobians are only worked out where they are asked for
+    last: dict = {"seen": None}
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
         poses, offsets = read(values)
-        hit = last["poses"] is not None and np.array_equal(poses, last["poses"])
-        if not (hit and np.array_equal(offsets, last["offsets"])):
+        seen = (poses.tobytes(), offsets.tobytes())
+        if seen != last["seen"]:
             ew0, ew1, w, P, flip = rows.residuals(poses, offsets)
             sw = np.sqrt(w)
             out = np.empty(2 * m)
             out[0::2], out[1::2] = ew0 * sw, ew1 * sw
-            last.update(poses=poses, offsets=offsets, out=out, sw=sw, P=P, flip=flip, J=None)
+            last.update(seen=seen, out=out, sw=sw, P=P, flip=flip, J=None)
         if H is not None:
             if last["J"] is None:
                 last["J"] = rows.jacobians(last["P"], last["flip"]) * last["sw"][:, None]
