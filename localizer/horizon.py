@@ -43,7 +43,6 @@ from bimloc.localizer.factors import (
     corner_prior,
     point_factor,
     point_residual,
-    pose_array,
     wall_factor,
 )
 from bimloc.localizer.redundancy import (
@@ -54,18 +53,24 @@ from bimloc.localizer.redundancy import (
     without_one,
 )
 
+# gtsam.Symbol's key: the character in the top byte, the index below (gtsam.symbol(c, i), without
+# a call into the bindings; the graph is rebuilt at every detection)
+_X, _L, _O = (ord(c) << 56 for c in "xlo")
+
 
 def X(i: int) -> int:
-    return gtsam.symbol("x", i)
+    """The gtsam key of keyframe ``i``'s pose (symbol ``x``)."""
+    return _X | int(i)
 
 
 def L(i: int) -> int:
-    return gtsam.symbol("l", i)
+    """The gtsam key of map point ``i``'s position (symbol ``l``)."""
+    return _L | int(i)
 
 
 def offset_key(i: int) -> int:
     """The gtsam key of wall face ``i``'s offset variable (symbol ``o``)."""
-    return gtsam.symbol("o", i)
+    return _O | int(i)
 
 
 @dataclass
@@ -138,6 +143,9 @@ class Horizon:
         # element's priors never been in the graph (see bimloc.localizer.redundancy)
         self.alternatives: dict[str, np.ndarray] = {}
         self._carried_keys: list[int] = []
+        # the carried marginal's information on `_carried_keys`, while it is that marginal
+        self._carried_info: tuple[list[gtsam.NonlinearFactor], np.ndarray] | None = None
+        self._params: gtsam.LevenbergMarquardtParams | None = None
         self._travel = 0.0  # m of odometry since the horizon began
         self._seen_at: dict[str, float] = {}  # wall face -> travel when last seen
         self._next = 0
@@ -350,7 +358,8 @@ class Horizon:
         seen: set[str] = set()
         faces = set(self._carried)
         for i, kf in enumerate(frames):
-            v.insert(X(kf.index), gtsam.Pose2(*kf.estimate))
+            # by keyword: the bindings try every overload before Pose2's on a positional value
+            v.insert(X(kf.index), pose2=gtsam.Pose2(*kf.estimate.tolist()))
             if i:
                 g.add(self._odometry_factor(frames[i - 1], kf))
         for kf in measured:
@@ -389,20 +398,29 @@ class Horizon:
     def optimise(self) -> np.ndarray:
         """MAP estimate of the whole horizon (warm-started); returns the newest pose and sets
         its marginal covariance (``Keyframe.cov``, storey frame)."""
-        g, v, _, priors = self._graph(self.frames, self.frames)
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(self.cfg.iterations)
-        params.setRelativeErrorTol(1e-4)
-        params.setAbsoluteErrorTol(1e-6)
-        result = gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize()
-        for kf in self.frames:
-            kf.estimate = pose_array(result.atPose2(X(kf.index)))
-        for lm, j in self.landmarks.items():
-            if result.exists(L(j)):
-                self.estimates[lm] = np.asarray(result.atPoint2(L(j)))
-        for lm, j in self.walls.items():
-            if result.exists(offset_key(j)):
-                self.offset_estimates[lm] = self.sign[lm] * float(result.atVector(offset_key(j))[0])
+        g, v, faces, priors = self._graph(self.frames, self.frames)
+        if self._params is None:
+            self._params = gtsam.LevenbergMarquardtParams()
+            self._params.setMaxIterations(self.cfg.iterations)
+            self._params.setRelativeErrorTol(1e-4)
+            self._params.setAbsoluteErrorTol(1e-6)
+        result = gtsam.LevenbergMarquardtOptimizer(g, v, self._params).optimize()
+        # the values read back in bulk, each kind in key order: poses (the frames' order),
+        # map points (symbol l, by number) and offsets (symbol o, by variable)
+        for kf, pose in zip(self.frames, gtsam.utilities.extractPose2(result), strict=True):
+            kf.estimate = pose.copy()
+        points = sorted((j, lm) for lm, j in self.landmarks.items() if lm in priors)
+        if points:
+            for (_, lm), p in zip(points, gtsam.utilities.extractVectors(result, "l"), strict=True):
+                self.estimates[lm] = p.copy()
+        variables = sorted({self.walls[f] for f in faces})
+        if variables:
+            value = dict(
+                zip(variables, gtsam.utilities.extractVectors(result, "o")[:, 0].tolist(), strict=True)
+            )
+            for lm, j in self.walls.items():
+                if j in value:
+                    self.offset_estimates[lm] = self.sign[lm] * value[j]
         last = self.frames[-1]
         last.online = last.estimate.copy()
         if self.cfg.covariance:
@@ -437,10 +455,20 @@ class Horizon:
         return out
 
     def _carried_information(self, lin: gtsam.GaussianFactorGraph, index, n: int) -> np.ndarray:
-        """The dense information of the carried marginal (the first factors of ``_graph``'s graph)."""
+        """The dense information of the carried marginal (the first factors of ``_graph``'s graph)
+        on ``_carried_keys``, in their order. A marginal that came from a marginalisation is
+        linear (relinearised elsewhere, only its linear term moves), so its information is
+        worked out once for as long as it is carried."""
+        hit = self._carried_info
+        if hit is not None and hit[0] is self.marginal:
+            return hit[1]
         out = np.zeros((n, n))
         for c, M in self._informations(lin, range(len(self.marginal)), index):
             out[np.ix_(c, c)] += M
+        idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+        out = out[np.ix_(idx, idx)]
+        if all(isinstance(f, gtsam.LinearContainerFactor) for f in self.marginal):
+            self._carried_info = (self.marginal, out)
         return out
 
     def _priors_in(self, lin: gtsam.GaussianFactorGraph, priors: dict, index) -> list:
@@ -480,16 +508,25 @@ class Horizon:
         names = sorted(in_view | set(self.alternatives))
         row = {e: i for i, e in enumerate(names)}
         D, touched = np.zeros((len(names), n, n)), np.zeros((len(names), n), bool)
+        # every (element, prior) pair's entries of D in one sequential subtract (the pairs'
+        # order, as one assignment per pair would take them)
+        at, minus, hit = [], [], []
         for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True):
             for e in self.elements_of.get(lm, (lm,)):
-                D[row[e], c[:, None], c] -= M
-                touched[row[e], c] = True
+                at.append(((row[e] * n + c[:, None]) * n + c).ravel())
+                minus.append(M.ravel())
+                hit.append(row[e] * n + c)
+        if at:
+            np.subtract.at(D.reshape(-1), np.concatenate(at), np.concatenate(minus))
+            touched.reshape(-1)[np.concatenate(hit)] = True
         if self.alternatives:
             idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
-            carried = self._carried_information(lin, index, n)[np.ix_(idx, idx)]
-            for e, A in self.alternatives.items():
-                D[row[e]][np.ix_(idx, idx)] += A - carried
-                touched[row[e], idx] = True
+            carried = self._carried_information(lin, index, n)
+            alt = np.array([row[e] for e in self.alternatives])
+            D[alt[:, None, None], idx[None, :, None], idx[None, None, :]] += (
+                np.array(list(self.alternatives.values())) - carried
+            )
+            touched[alt[:, None], idx] = True
         try:
             S = np.linalg.inv(H + np.diag(floor))
         except np.linalg.LinAlgError:
@@ -619,7 +656,8 @@ class Horizon:
             carried = self._carried_information(lin, index, n)
             at = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
             i = np.array([j for j, e in enumerate(names) if e in self.alternatives])
-            change = np.repeat(-carried[None], len(i), axis=0)
+            change = np.zeros((len(i), n, n))
+            change[:, at[:, None], at[None, :]] = -carried
             change[:, at[:, None], at[None, :]] += np.array([self.alternatives[names[j]] for j in i])
             He[i] += change
         out = dict(zip(names, schur(He, cols), strict=True))
