@@ -90,6 +90,7 @@ class Keyframe:
     cov: np.ndarray | None = None
     # its wall rows in association order, their constants computed once (``Horizon._rows``)
     wall_rows: WallRows | None = field(default=None, repr=False)
+    wall_faces: list[str] | None = field(default=None, repr=False)  # the rows' faces, in order
     point_factors: list[gtsam.NonlinearFactor] | None = field(default=None, repr=False)
 
 
@@ -276,23 +277,21 @@ class Horizon:
         """Face -> estimated offset (m, along its normal) for the association to expect."""
         return {**self.learnt, **self.offset_estimates}
 
-    def _wall_rows(
-        self, frames: list[Keyframe]
-    ) -> tuple[WallRows, list[Keyframe], list[str], list[Association]]:
+    def _wall_rows(self, frames: list[Keyframe]) -> tuple[WallRows, list[Keyframe], list[int]]:
         """Every wall row of ``frames``: the rows, the keyframes they belong to (``rows.owner``
-        indexes them), the faces with offsets (``rows.wall`` indexes them), the associations."""
-        walls = [(j, a) for j, kf in enumerate(frames) for a in kf.assocs if a.kind == "wall"]
-        used = sorted({j for j, _ in walls})
-        pos = {j: i for i, j in enumerate(used)}
-        faces = sorted({self.walls[a.landmark] for _, a in walls if a.landmark in self.walls})
-        col = {var: i for i, var in enumerate(faces)}
+        indexes them) and the offset variables of their faces (``rows.wall`` indexes them)."""
+        used = [kf for kf in frames if self._wall_faces(kf)]
+        names = [lm for kf in used for lm in self._wall_faces(kf)]
+        var = [self.walls.get(lm, -1) for lm in names]
+        faces = sorted({x for x in var if x >= 0})
+        col = {x: i for i, x in enumerate(faces)}
         rows = WallRows.stacked(
-            [self._rows(frames[j]) for j in used],
-            [pos[j] for j, _ in walls],
-            [col.get(self.walls.get(a.landmark, -1), -1) for _, a in walls],
-            [self.sign.get(a.landmark, 1.0) for _, a in walls],
+            [self._rows(kf) for kf in used],
+            np.repeat(np.arange(len(used)), [len(self._wall_faces(kf)) for kf in used]),
+            [col.get(x, -1) for x in var],
+            [self.sign.get(lm, 1.0) for lm in names],
         )
-        return rows, [frames[j] for j in used], faces, [a for _, a in walls]
+        return rows, used, faces
 
     def _rows(self, kf: Keyframe) -> WallRows:
         """A keyframe's wall rows, computed once (its associations stay)."""
@@ -301,11 +300,18 @@ class Horizon:
             kf.wall_rows = WallRows(walls, self._wall_extra, self.noise.huber_k)
         return kf.wall_rows
 
+    @staticmethod
+    def _wall_faces(kf: Keyframe) -> list[str]:
+        """The faces of a keyframe's wall rows, in association order (listed once)."""
+        if kf.wall_faces is None:
+            kf.wall_faces = [a.landmark for a in kf.assocs if a.kind == "wall"]
+        return kf.wall_faces
+
     def _measurement_factors(self, frames: list[Keyframe]) -> list[gtsam.NonlinearFactor]:
         """One wall factor for the whole horizon, one range-bearing factor per point."""
         out: list[gtsam.NonlinearFactor] = []
-        if any(a.kind == "wall" for kf in frames for a in kf.assocs):
-            rows, owners, faces, _ = self._wall_rows(frames)
+        if any(self._wall_faces(kf) for kf in frames):
+            rows, owners, faces = self._wall_rows(frames)
             okeys = [offset_key(var) for var in faces]
             out.append(wall_factor([X(kf.index) for kf in owners], rows, okeys))
         for kf in frames:
@@ -446,11 +452,15 @@ class Horizon:
         """Each factor ``which`` of a graph's linearisation ``lin``: the columns it touches and its
         information on them (``_graph`` puts the carried marginal first, the map priors last)."""
         out = []
-        columns = {k: np.arange(c.start, c.stop) for k, c in index.items()}
         for i in which:
             lf = lin.at(i)
             keys = lf.keys()  # a gtsam KeyVector
-            cols = columns[keys[0]] if len(keys) == 1 else np.concatenate([columns[k] for k in keys])
+            at = [index[k] for k in keys]
+            cols = (
+                np.concatenate([np.arange(c.start, c.stop) for c in at])
+                if len(at) > 1
+                else np.arange(at[0].start, at[0].stop)
+            )
             out.append((cols, lf.information()))
         return out
 
@@ -475,14 +485,30 @@ class Horizon:
         """The information of each map prior of ``_graph``'s graph, linearised as ``lin``."""
         return self._informations(lin, range(lin.size() - len(priors), lin.size()), index)
 
-    def _by_element(self, priors: dict[str, gtsam.NonlinearFactor], lin, index, n) -> dict[str, np.ndarray]:
-        """Element -> the information its map priors hold (a corner counts for each wall it joins)."""
-        out: dict[str, np.ndarray] = {}
-        for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True):
-            for e in self.elements_of.get(lm, (lm,)):
-                P = out.setdefault(e, np.zeros((n, n)))
-                P[c[:, None], c] += M
-        return out
+    def _by_element(
+        self, priors: dict[str, gtsam.NonlinearFactor], lin, index
+    ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(element, columns, information) of each map prior of ``_graph``'s graph, linearised as
+        ``lin``, once for each element it belongs to (a corner counts for each wall it joins)."""
+        return [
+            (e, c, M)
+            for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True)
+            for e in self.elements_of.get(lm, (lm,))
+        ]
+
+    @staticmethod
+    def _scatter(
+        pairs: list[tuple[str, np.ndarray, np.ndarray]], row: dict[str, int], n: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``_by_element``'s blocks laid out for a stack (one (n, n) matrix per element, in the
+        order ``row`` gives): the flat places of their entries, the entries, and the flat places
+        of the columns they touch in a (k, n) table. Added with ``np.add.at`` (or subtracted),
+        they accumulate one after another, as one assignment per block would."""
+        if not pairs:
+            return np.zeros(0, int), np.zeros(0), np.zeros(0, int)
+        at = [((row[e] * n + c[:, None]) * n + c).ravel() for e, c, _ in pairs]
+        cols = [row[e] * n + c for e, c, _ in pairs]
+        return np.concatenate(at), np.concatenate([M.ravel() for _, _, M in pairs]), np.concatenate(cols)
 
     def _covariance(
         self, g: gtsam.NonlinearFactorGraph, values: gtsam.Values, priors: dict[str, gtsam.NonlinearFactor]
@@ -504,21 +530,14 @@ class Horizon:
         floor[starts[:, None] + np.arange(3)] = [1 / cap**2, 1 / cap**2, 1 / np.pi**2]
         # each element's change to the information: its priors out and, if it has an
         # alternative, the carried marginal swapped for that
-        in_view = {e for lm in priors for e in self.elements_of.get(lm, (lm,))}
+        pairs = self._by_element(priors, lin, index)
+        in_view = {e for e, _, _ in pairs}
         names = sorted(in_view | set(self.alternatives))
         row = {e: i for i, e in enumerate(names)}
         D, touched = np.zeros((len(names), n, n)), np.zeros((len(names), n), bool)
-        # every (element, prior) pair's entries of D in one sequential subtract (the pairs'
-        # order, as one assignment per pair would take them)
-        at, minus, hit = [], [], []
-        for lm, (c, M) in zip(priors, self._priors_in(lin, priors, index), strict=True):
-            for e in self.elements_of.get(lm, (lm,)):
-                at.append(((row[e] * n + c[:, None]) * n + c).ravel())
-                minus.append(M.ravel())
-                hit.append(row[e] * n + c)
-        if at:
-            np.subtract.at(D.reshape(-1), np.concatenate(at), np.concatenate(minus))
-            touched.reshape(-1)[np.concatenate(hit)] = True
+        at, M, hit = self._scatter(pairs, row, n)
+        np.subtract.at(D.reshape(-1), at, M)
+        touched.reshape(-1)[hit] = True
         if self.alternatives:
             idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
             carried = self._carried_information(lin, index, n)
@@ -644,13 +663,18 @@ class Horizon:
         element with priors among the dropped part or an alternative already (``lin``: the
         marginalisation's graph, linearised at ``v``)."""
         H, index, n, _ = self._dense(lin, v)
-        by_element = self._by_element(priors, lin, index, n)
+        pairs = self._by_element(priors, lin, index)
+        by_element = {e for e, _, _ in pairs}
         cols = np.concatenate([np.arange(n)[index[k]] for k in keep])
-        names = sorted(set(by_element) | set(self.alternatives))
+        names = sorted(by_element | set(self.alternatives))
+        row = {e: i for i, e in enumerate(names)}
         He = np.repeat(H[None], len(names), axis=0)
-        for i, e in enumerate(names):
-            if e in by_element:
-                He[i] -= by_element[e]
+        if pairs:
+            at, M, _ = self._scatter(pairs, row, n)
+            P = np.zeros((len(names), n, n))
+            np.add.at(P.reshape(-1), at, M)
+            mine = np.array([row[e] for e in names if e in by_element])
+            He[mine] -= P[mine]
         if self.alternatives:
             # an alternative replaces the carried marginal on the keys it was carried over
             carried = self._carried_information(lin, index, n)

@@ -77,7 +77,9 @@ def updated_blocks(
 def schur(H: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """The information left on the columns ``keep`` once the others are eliminated (``H``:
     (n, n) or a stack (k, n, n))."""
-    drop = np.setdiff1d(np.arange(H.shape[-1]), keep)
+    out = np.ones(H.shape[-1], bool)
+    out[keep] = False
+    drop = np.flatnonzero(out)  # the other columns, ascending
     Hkk, Hkd = H[..., keep[:, None], keep[None, :]], H[..., keep[:, None], drop[None, :]]
     if not len(drop):
         return Hkk
