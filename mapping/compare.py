@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 
 from bimloc.mapping.align import model_reference, oriented_samples
 from bimloc.mapping.config import CompareConfig
-from bimloc.mapping.crossing import THROUGH, BeamIndex, Crossings, crossings, spread
+from bimloc.mapping.crossing import DROPOUT, THROUGH, BeamIndex, Crossings, crossings, spread
 from bimloc.mapping.footprint import judge_footprint, outline, translation
 from bimloc.mapping.grid import Beams, OccupancyGrid
 from bimloc.mapping.surfaces import Surface, SurfaceResult, surfaces
@@ -110,13 +110,38 @@ def evidence(
 
 def _through(s: Surface, ev: Evidence, edges: np.ndarray, cfg: CompareConfig):
     """Per bin, the beams that went through the surface and returned from beyond it; the
-    origins of them; and the counts of every kind of crossing (for the report)."""
+    origins of them; the counts of every kind of crossing (for the report); and the bin of
+    every dropout that crossed it (for the reason when only those did)."""
     c = crossings(s.a, s.b, ev.beams, cfg.band, cfg.max_incidence)
     inside = (c.position >= edges[0]) & (c.position <= edges[-1])
     kinds = Crossings(c.position[inside], c.kind[inside], c.scan[inside], c.origin[inside])
-    t = kinds.kind == THROUGH
-    bins = np.clip(np.searchsorted(edges, kinds.position[t]) - 1, 0, len(edges) - 2)
-    return bins, kinds.origin[t], kinds.scan[t], kinds.counts()
+    t, drop = kinds.kind == THROUGH, kinds.kind == DROPOUT
+    bins = np.clip(np.searchsorted(edges, kinds.position) - 1, 0, len(edges) - 2)
+    return bins[t], kinds.origin[t], kinds.scan[t], kinds.counts(), bins[drop]
+
+
+def _dropouts_only(
+    dropout_bins: np.ndarray,
+    crossed: np.ndarray,
+    any_hit: np.ndarray,
+    counts: dict[str, int],
+    cfg: CompareConfig,
+) -> str:
+    """Why a face with no verdict looks crossed only if dropouts were free space: where beams
+    with no return (+inf) cross enough of its bins, as ``absent`` would need returns from
+    beyond to. A 2D LiDAR inside cannot tell glass with nothing behind it in range (a facade
+    onto the outside) from a dark or shiny wall: both give dropouts and no return from beyond,
+    so the face stays unobserved and the report says why. "" where that is not the case."""
+    nb = len(crossed)
+    dark = (np.bincount(dropout_bins, minlength=nb) >= cfg.min_passes) & ~any_hit & ~crossed
+    seen = dark | crossed | any_hit
+    if seen.mean() < cfg.min_coverage or dark.sum() < cfg.pass_ratio * seen.sum():
+        return ""
+    return (
+        f"crossed only by dropouts ({counts['dropout']} beams with no return, {counts['through']} "
+        "returned from beyond it): no return from beyond it, so no evidence it is absent "
+        "(glass with nothing behind it in range looks like a dark wall)"
+    )
 
 
 def _visits(scan: np.ndarray, gap: int) -> np.ndarray:
@@ -383,7 +408,7 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
     q, qd, qs, qx, along = q[near], qd[near], qs[near], qx[near], along[near]
     bins = np.clip(np.searchsorted(edges, along) - 1, 0, nb - 1)
     any_hit = np.bincount(bins, minlength=nb) > 0  # any return near the surface: not free there
-    tb, torg, tscan, kinds = _through(s, ev, edges, cfg)
+    tb, torg, tscan, kinds, dropped = _through(s, ev, edges, cfg)
     crossed = (np.bincount(tb, minlength=nb) >= cfg.min_passes) & ~any_hit
     # a return on another element's modelled surface is that element's evidence, not a sign
     # that this one moved there
@@ -446,6 +471,8 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
         r.pass_gap, r.visits = _passes_disagree(e[win], es[win], cfg) if win.any() else (0.0, 0)
         r.seen = float(keep.sum() * (edges[1] - edges[0]))
     assert best is not None
+    if best.status == "unobserved" and not best.reason:
+        best.reason = _dropouts_only(dropped, crossed, any_hit, kinds, cfg)
     return best
 
 

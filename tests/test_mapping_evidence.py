@@ -98,3 +98,19 @@ def test_a_map_off_the_model_by_more_than_the_tolerance_moves_no_wall(drive) -> 
     assert [g for g, e in by.items() if e.status == "displaced"] == []
     assert all(by[g].status == "confirmed" for g in ("W-E", "W-W", "I-E", "I-W"))
     assert by["I-N"].status == "absent"
+
+
+def test_glass_with_nothing_behind_it_is_unobserved_and_says_why() -> None:
+    """Glass on the building's outline (``W-N``): every beam through it goes outside and returns
+    nothing, as from a dark wall. It stays unobserved, with the reason; the glass wall inside
+    (``I-N``, the inner block behind it) is absent, crossed by returns from beyond."""
+    feats = ring_corridor(width=14, depth=10, glass=("I-N", "W-N"))
+    seq, poses = keyframed_drive(feats, 40, 0.01, seed=11)
+    b = beams(seq, poses, 12.0)
+    by = {e.global_id: e for e in compare(feats, b, build_grid(b, GridConfig()), CompareConfig()).elements}
+    facade = by["W-N"]
+    assert sum(r.crossings.get("dropout", 0) for _, r in facade.features) > 1000
+    assert sum(r.crossings.get("through", 0) for _, r in facade.features) == 0
+    assert facade.status == "unobserved"
+    assert "crossed only by dropouts" in facade.reason and "no return from beyond" in facade.reason
+    assert by["I-N"].status == "absent" and by["I-N"].reason == ""
