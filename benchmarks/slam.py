@@ -6,7 +6,9 @@
    (made by a generator that shares no code with bimloc; a check, never tuned to). Per drive:
    SLAM ATE against the truth (keyframe poses in the storey frame after the BIM alignment, no
    fit), the alignment and the map's self-check, per status precision and recall against the
-   listed as-built errors, displaced-wall offset errors, unchanged walls flagged, and where the
+   listed as-built errors (the recall over the ones a LiDAR on the true path could see: a glass
+   or removed wall with nothing behind it in range is counted apart as unobservable by design,
+   ``mapping.score.unobservable``), displaced-wall offset errors, unchanged walls flagged, and where the
    SLAM trajectory and the BIM localizer's (``replay``, the engine of ``bimloc localize``)
    disagree by more than 10 cm: at how many keyframes the referee decided, and at how many it
    named the one truth says is farther off. The localizer's trajectory goes into the comparison
@@ -42,7 +44,7 @@ from bimloc.mapping.metrics import (
     trajectory_error,
 )
 from bimloc.mapping.pipeline import MapComparison, map_and_compare
-from bimloc.mapping.score import StatusScore, expected_from_truth, status_score
+from bimloc.mapping.score import StatusScore, expected_from_truth, status_score, unobservable, viewpoints
 from bimloc.mapping.slam import run_slam
 from bimloc.mapping.sources import from_bag
 
@@ -121,6 +123,8 @@ class Row:
 def _evaluate(
     name, kind, seq, feats, start, expected, ignore, truth_t, truth_p, bag, min_face, localize
 ) -> Row:
+    gone = {g for g, (st, _) in expected.items() if st == "absent"}
+    unseeable = unobservable(feats, gone, truth_p[viewpoints(truth_p)], seq.max_range)
     localized = _localize(bag, feats, start, min_face) if localize and bag is not None else None
     c0 = time.process_time()
     mc = map_and_compare(seq, feats, start, localized=localized)  # as `bimloc compare --localized`
@@ -151,7 +155,7 @@ def _evaluate(
         kind,
         float(np.sqrt(np.mean(d**2))),
         float(d.max()),
-        status_score(mc.comparison, expected, ignore=ignore),
+        status_score(mc.comparison, expected, ignore=ignore, unseeable=unseeable),
         mc,
         cross,
         cpu,
@@ -193,9 +197,9 @@ def drives(quick: bool, only: set[str], localize: bool) -> None:
                 _print(rows[-1])
     print()
     print(
-        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf: self-check / cross-check / of | displaced P / R | absent P / R | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm: keyframes / referee decided / right | CPU s |"
+        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf: self-check / cross-check / of | displaced P / R | absent P / R | absent unobservable by design (status) | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm: keyframes / referee decided / right | CPU s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         s, a = r.score, r.mc.alignment
         off = max(s.offset_errors.values(), default=float("nan")) * 100
@@ -203,12 +207,20 @@ def drives(quick: bool, only: set[str], localize: bool) -> None:
         print(
             f"| {r.name} | {r.kind} | {r.ate * 100:.1f} / {r.ate_max * 100:.1f} | {a.inlier_ratio:.2f} / {a.margin:.1f} | "
             f"{_distrust(r.mc)} | {_fmt(s.precision['displaced'])} / {_fmt(s.recall['displaced'])} | "
-            f"{_fmt(s.precision['absent'])} / {_fmt(s.recall['absent'])} | {off:.1f} | {len(s.unchanged_flagged)} | {x} | {r.cpu:.0f} |"
+            f"{_fmt(s.precision['absent'])} / {_fmt(s.recall['absent'])} | {_apart(s)} | {off:.1f} | {len(s.unchanged_flagged)} | {x} | {r.cpu:.0f} |"
         )
     for kind in ("own", "validation"):
         sub = [r for r in rows if r.kind == kind]
         if sub:
             print(f"{kind}: {_targets(sub)}")
+
+
+def _apart(s: StatusScore) -> str:
+    """How many as-built errors no LiDAR on the path could see, and the statuses they got."""
+    if not s.unobservable:
+        return "0"
+    got = sorted(set(s.unobservable.values()))
+    return f"{len(s.unobservable)} ({', '.join(got)})"
 
 
 def _distrust(mc: MapComparison) -> str:
@@ -231,6 +243,8 @@ def _targets(rows: list[Row]) -> str:
     out.append(f"offset error max {off * 100:.1f} cm (<= 3 {'met' if off <= 0.03 else 'NOT met'})")
     out.append(f"unchanged flagged max {fl} per drive (<= 1 {'met' if fl <= 1 else 'NOT met'})")
     out.append(f"SLAM ATE max {ate * 100:.1f} cm (<= 5 {'met' if ate <= 0.05 else 'NOT met'})")
+    apart = sum(len(r.score.unobservable) for r in rows)
+    out.append(f"recall over the errors a LiDAR on the path could see; {apart} unobservable by design apart")
     return "; ".join(out)
 
 
@@ -250,6 +264,10 @@ def _print(r: Row) -> None:
     why = {e.global_id: e.reason for e in r.mc.comparison.elements}
     missed = [(g, want, got, why.get(g, "")) for g, want, got in s.missed]
     print(f"  missed (GlobalId, expected, got, reason) {missed}; unchanged flagged {s.unchanged_flagged}")
+    if s.unobservable:
+        print(
+            f"  unobservable by design (nothing behind them in range, seen from the true path; not in the recall): {s.unobservable}"
+        )
     if r.cross:
         print(
             f"  {r.cross['summary']}; referee decided {r.cross['decided']} of {r.cross['disagree']}, right at {r.cross['referee_right']} "

@@ -9,7 +9,11 @@ from typing import Any
 import numpy as np
 import shapely
 
+from bimloc.core.raycast import first_hits
 from bimloc.mapping.compare import Comparison
+from bimloc.mapping.config import CompareConfig
+from bimloc.mapping.crossing import spread
+from bimloc.query.features import MapFeature
 
 TRUTH_STATUS = {"glass": "absent", "missing": "absent", "displaced": "displaced"}
 
@@ -95,6 +99,9 @@ class StatusScore:
     offset_errors: dict[str, float]  # displaced and found displaced: |estimate - truth| (m)
     unchanged_flagged: list[tuple[str, str]]  # (GlobalId, status) of unchanged elements called off
     missed: list[tuple[str, str, str]]  # (GlobalId, expected, got)
+    # as-built errors no LiDAR on the drive's path could see (:func:`unobservable`), with the
+    # status given them: counted apart, not in the recall
+    unobservable: dict[str, str] = field(default_factory=dict)
 
 
 def expected_from_run(run) -> dict[str, tuple[str, np.ndarray | None]]:
@@ -121,14 +128,92 @@ def expected_from_truth(
     return out, set(truth.get("modelled_glass_walls", []))
 
 
+def _segments(geoms: list) -> np.ndarray:
+    """Consecutive vertex pairs of every line and ring of ``geoms``, ``(n, 4)`` (m)."""
+    out = [np.zeros((0, 4))]
+    for g in geoms:
+        for part in shapely.get_parts(g.boundary if isinstance(g, shapely.Polygon) else g):
+            c = shapely.get_coordinates(part)
+            out.append(np.hstack([c[:-1], c[1:]]))
+    return np.vstack(out)
+
+
+def viewpoints(poses: np.ndarray, step: float = 0.5, turn: float = 0.5) -> np.ndarray:
+    """Indices of ``poses`` (``(N, 3)`` x, y, yaw) at least ``step`` m or ``turn`` rad from the
+    last kept one: the places a drive looked from, without its thousands of near repeats."""
+    keep, last = [], None
+    for i, p in enumerate(poses):
+        if not np.isfinite(p).all():
+            continue
+        if (
+            last is None
+            or np.hypot(*(p[:2] - last[:2])) >= step
+            or abs(np.angle(np.exp(1j * (p[2] - last[2])))) >= turn
+        ):
+            keep.append(i)
+            last = p
+    return np.asarray(keep, int)
+
+
+def unobservable(
+    features: list[MapFeature],
+    gone: set[str],
+    poses: np.ndarray,
+    max_range: float,
+    cfg: CompareConfig | None = None,
+    rays: int = 720,
+) -> set[str]:
+    """Of the elements ``gone`` (GlobalIds of walls modelled but not there as built: glass,
+    removed), those whose absence no 2D LiDAR on the drive's path could see, from the model and
+    the true path alone (no SLAM, no comparison). A beam shows an element absent only if it
+    crosses the element's place and returns from something behind it: dropouts say nothing
+    (:mod:`bimloc.mapping.crossing`). So an element is observable where rays from ``poses``
+    (storey frame, the full circle in ``rays`` directions) cross it within ``cfg.max_incidence``
+    of its normal and meet a modelled surface (not one of ``gone``, nor modelled glass) at least
+    ``cfg.band`` behind it within ``max_range`` (m, the scanner's), from viewpoints at least
+    ``cfg.min_baseline`` apart: the evidence ``absent`` needs, if the map were perfect. Glass on
+    the building's outline with nothing behind it in range is the case: unobservable by design,
+    by any 2D LiDAR inside, whatever the comparison does."""
+    cfg = cfg or CompareConfig()
+    physical = [f for f in features if f.kind in ("wall_face", "column") and not f.geometry.is_empty]
+    rest = _segments([f.geometry for f in physical if f.global_id not in gone and not f.glass])
+    ang = np.linspace(-np.pi, np.pi, rays, endpoint=False)
+    out = set()
+    for g in sorted(gone):
+        mine = _segments([f.geometry for f in physical if f.global_id == g])
+        if not len(mine):
+            continue
+        e = mine[:, 2:] - mine[:, :2]
+        e /= np.maximum(np.hypot(*e.T), 1e-12)[:, None]
+        origins = []
+        for p in poses:
+            d = np.stack([np.cos(p[2] + ang), np.sin(p[2] + ang)], 1)
+            dg, k, _ = first_hits(p[:2], d, mine[:, :2], mine[:, 2:], max_range)
+            ok = np.isfinite(dg)
+            if not ok.any():
+                continue
+            r = first_hits(p[:2], d[ok], rest[:, :2], rest[:, 2:], max_range)[0]
+            cos = np.abs(d[ok, 0] * e[k[ok], 1] - d[ok, 1] * e[k[ok], 0])
+            through = (r > dg[ok]) & np.isfinite(r) & ((r - dg[ok]) * cos >= cfg.band)
+            through &= cos >= np.cos(cfg.max_incidence)
+            if through.any():
+                origins.append(p[:2])
+        if spread(np.asarray(origins).reshape(-1, 2)) < cfg.min_baseline:
+            out.add(g)
+    return out
+
+
 def status_score(
     cmp: Comparison,
     expected: dict[str, tuple[str, np.ndarray | None]],
     statuses=("displaced", "absent"),
     ignore: set[str] | frozenset[str] = frozenset(),
+    unseeable: set[str] | frozenset[str] = frozenset(),
 ) -> StatusScore:
     """Elements not in ``expected`` (nor in ``ignore``) are unchanged. A displaced element counts
-    as right with its status; its offset error is reported beside (the 3 cm target)."""
+    as right with its status; its offset error is reported beside (the 3 cm target). Expected
+    errors in ``unseeable`` (:func:`unobservable`) are counted apart: the recall is over the
+    ones a LiDAR on the path could see, and each unseeable one is listed with its status."""
     got = {e.global_id: e for e in cmp.elements if e.global_id not in ignore}
     prec, rec, errs, flagged, missed = {}, {}, {}, [], []
     for st in statuses:
@@ -136,7 +221,8 @@ def status_score(
         said = {g for g, e in got.items() if e.status == st}
         tp = len(want & said)
         prec[st] = tp / len(said) if said else 1.0
-        rec[st] = tp / len(want) if want else 1.0
+        seeable = want - set(unseeable)
+        rec[st] = len(seeable & said) / len(seeable) if seeable else 1.0
     for g, (st, off) in expected.items():
         e = got.get(g)
         if e is None or e.status != st:
@@ -146,4 +232,7 @@ def status_score(
     for g, e in got.items():
         if g not in expected and e.status in ("displaced", "absent"):
             flagged.append((g, e.status))
-    return StatusScore(prec, rec, errs, flagged, missed)
+    apart = {
+        g: got[g].status if g in got else "not in the model" for g in sorted(set(unseeable) & set(expected))
+    }
+    return StatusScore(prec, rec, errs, flagged, missed, apart)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from bimloc.mapping.compare import Comparison, ElementResult
-from bimloc.mapping.score import expected_from_truth, status_score
+from bimloc.mapping.score import expected_from_truth, status_score, unobservable
+from bimloc.sim.synthetic import ring_corridor
 
 
 def _el(gid: str, status: str, off=(0.0, 0.0)) -> ElementResult:
@@ -41,3 +42,24 @@ def test_status_score_against_truth_json() -> None:
     assert s.offset_errors == {"D": pytest.approx(0.02)}
     assert s.unchanged_flagged == [("U2", "absent")]
     assert ("M", "absent", "unobserved") in s.missed and ("E", "displaced", "absent") in s.missed
+
+
+def test_an_absence_with_nothing_behind_it_is_unobservable() -> None:
+    """Along the ring's north corridor: the outer north wall gone leaves nothing behind it (the
+    outside), the inner one the block's walls behind it; with those out of range, or from one
+    place only, neither is observable."""
+    feats = ring_corridor(width=14, depth=10)
+    x = np.linspace(1.5, 12.5, 23)
+    lap = np.stack([x, np.full_like(x, 8.65), np.zeros_like(x)], 1)
+    assert unobservable(feats, {"W-N", "I-N"}, lap, 30.0) == {"W-N"}
+    assert unobservable(feats, {"I-N"}, lap[8:15], 2.5) == {"I-N"}  # the walls behind out of range
+    assert unobservable(feats, {"I-N"}, lap[[10, 10]], 30.0) == {"I-N"}  # one viewpoint
+
+
+def test_unobservable_errors_are_counted_apart_from_the_recall() -> None:
+    expected = {"G": ("absent", None), "F": ("absent", None)}
+    cmp = Comparison([_el("G", "absent"), _el("F", "unobserved")], [])
+    assert status_score(cmp, expected).recall["absent"] == 0.5
+    s = status_score(cmp, expected, unseeable={"F"})
+    assert s.recall["absent"] == 1.0 and s.unobservable == {"F": "unobserved"}
+    assert s.precision["absent"] == 1.0
