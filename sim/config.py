@@ -109,7 +109,8 @@ class WorldConfig:
     # one side of a two-walled corridor moved (into it), the facing wall left where modelled
     displaced_corridor: int = 0
     corridor_range: tuple[float, float] = (0.25, 0.5)  # m: beyond a 0.25 m association gate
-    # walls facing a displaced wall across free space that are glass as built (see through)
+    # walls facing a displaced wall across free space that are glass as built (see through);
+    # inner walls only, like removals: nothing is behind a facade to return a beam through it
     glass_opposite: int = 0
     missing_ids: tuple[str, ...] = ()  # walls modelled but not built
     # walls seen from the path that are dark or shiny: a beam hitting one returns nothing with

@@ -7,7 +7,7 @@ truth and the as-built truth in the validation drives' schema, cached under ``ou
 Each seed draws its own drive: a random route of at least ``length`` metres through the free
 space (through doors, in-place U-turns where it turns back), random walls displaced up to
 ``max_offset`` (one of them one side of a two-walled corridor, displaced beyond the localizer's
-0.25 m association gate; another with a glass wall facing it), odometry drifting about 10 % of
+0.25 m association gate; another with a glass inner wall facing it, the storey behind it), odometry drifting about 10 % of
 the distance (scale, rotation scale, heading bias, slip on the spot), scanner dropouts (+inf)
 and NaNs at real scanners' rates, range-proportional noise, clutter, and people on their own
 routes. The parameters are drawn from the seed, not fitted to any recorded drive.

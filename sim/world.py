@@ -140,14 +140,17 @@ def _facing_pair(
     by_el: dict[str, list[np.ndarray]],
     els: asbuilt.Elements,
     rng: np.random.Generator,
+    partners: Sequence[str] | None = None,
 ) -> tuple[str, str, np.ndarray]:
     """A random wall ``g`` with a wall ``h`` facing it across ``gap`` metres of free space, and
     a possible displacement of ``g``: into the corridor for ``kind == "corridor"`` (``h`` stays
-    where modelled), either way for ``"glass"`` (``h`` becomes glass)."""
+    where modelled), either way for ``"glass"`` (``h`` becomes glass). ``h`` is one of
+    ``partners`` (default: any wall ``g`` may be)."""
     free = [g for g in movable if g not in taken]
+    allowed = set(free if partners is None else partners) - taken
     for i in rng.permutation(len(free)):
         g = free[i]
-        for h, width, side in asbuilt.facing(g, els, gap, [x for x in free if x != g]):
+        for h, width, side in asbuilt.facing(g, els, gap, [x for x in free if x != g and x in allowed]):
             room = width - MIN_PASSAGE
             if room < offsets[0]:
                 continue
@@ -168,10 +171,12 @@ def _shifts(
     by_el: dict[str, list[np.ndarray]],
     els: asbuilt.Elements,
     rng: np.random.Generator,
+    see_through: Sequence[str] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]], dict[str, str]]:
     """Every wall displacement (GlobalId -> (dx, dy)), notes on the paired ones, and the walls
-    made glass opposite a displaced one (displaced -> glass). Named ones first (refused if
-    impossible), then the pairs (the most constrained picks), then the random ones."""
+    made glass opposite a displaced one (displaced -> glass), those picked from ``see_through``
+    (default: any movable wall). Named ones first (refused if impossible), then the pairs (the
+    most constrained picks), then the random ones."""
     shifts: dict[str, np.ndarray] = {}
     notes: dict[str, dict[str, Any]] = {}
     new_glass: dict[str, str] = {}
@@ -187,8 +192,11 @@ def _shifts(
         ("glass", cfg.glass_opposite, ACROSS, (lo, hi)),
     )
     for kind, count, gap, offsets in facing_kinds:
+        partners = see_through if kind == "glass" else None
         for _ in range(count):
-            g, h, vec = _facing_pair(movable, set(shifts) | keep, kind, gap, offsets, by_el, els, rng)
+            g, h, vec = _facing_pair(
+                movable, set(shifts) | keep, kind, gap, offsets, by_el, els, rng, partners
+            )
             shifts[g] = vec
             keep.add(h)
             notes[g] = {"corridor_opposite" if kind == "corridor" else "opposite_glass": h}
@@ -219,8 +227,15 @@ def build_world(
     outer: Sequence[str] | None = None,
 ) -> World:
     """The as-built static world from the model's wall faces and columns, with glass, missing and
-    displaced walls applied as ``cfg`` says. Random removals pick from ``inner`` walls, random
-    displacements from ``inner`` and ``outer`` (the walls the robot sees; default: all walls)."""
+    displaced walls applied as ``cfg`` says. Random removals and the walls made glass opposite a
+    displaced one pick from ``inner`` walls, random displacements from ``inner`` and ``outer``
+    (the walls the robot sees; default: all walls).
+
+    A removed or glass wall is an as-built error only a LiDAR that sees beyond it can find: the
+    beams through it must return from something behind it. Behind a wall on the building's
+    outline the simulator has nothing (the outside), so every beam through it would return
+    nothing, as from a dark wall, and no 2D LiDAR inside can tell its absence; an inner wall has
+    the rest of the storey behind it."""
     by_el: dict[str, list[np.ndarray]] = {}
     glass: dict[str, bool] = {}
     walls: list[str] = []
@@ -262,7 +277,9 @@ def build_world(
     perturbations += [{"kind": "missing", "global_id": g} for g in missing]
 
     full = {g: np.vstack([*faces, _caps(faces, cfg.max_cap)]) for g, faces in by_el.items()}
-    shifts, notes, new_glass = _shifts(cfg, movable, missing, glass, by_el, asbuilt.Elements(full), rng)
+    shifts, notes, new_glass = _shifts(
+        cfg, movable, missing, glass, by_el, asbuilt.Elements(full), rng, see_through=removable
+    )
     for g, h in new_glass.items():
         glass[h] = True
         perturbations.append({"kind": "glass", "global_id": h, "modelled_as_glass": False, "opposite_of": g})

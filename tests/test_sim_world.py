@@ -106,3 +106,18 @@ def test_clutter_stays_off_the_path_and_out_of_the_walls():
         segs = out.segments[out.owner == out.labels.index(lab)]
         poly = shapely.Polygon(segs[:, :2])
         assert path.distance(poly) >= 0.55 and not poly.intersects(walls)
+
+
+def test_the_glass_wall_opposite_a_displaced_one_is_an_inner_wall():
+    """Glass on the outline has the outside behind it: beams through it return nothing, and its
+    absence is unobservable. So it is picked among the inner walls, whichever wall is moved."""
+    feats = ring_corridor()
+    inner, outer = ["I-S", "I-E", "I-N", "I-W"], ["W-S", "W-E", "W-N", "W-W"]
+    picked = set()
+    for seed in range(12):
+        world = build_world(feats, WorldConfig(glass_opposite=1), _rng(seed), inner, outer)
+        (p,) = [p for p in world.perturbations if p["kind"] == "glass"]
+        (d,) = [q for q in world.perturbations if q["kind"] == "displaced"]
+        assert p["global_id"] in inner and d["opposite_glass"] == p["global_id"]
+        picked.add(d["global_id"])
+    assert picked & set(outer)  # an outer wall may still be the moved one
