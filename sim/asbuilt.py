@@ -22,6 +22,7 @@ from bimloc.core.errors import BimlocError
 PARALLEL = np.cos(np.deg2rad(5.0))
 MIN_OVERLAP = 2.0  # m along the walls for two walls to face each other
 END_TRIM = 0.5  # m at each end of a moved wall where it may slide along the walls it abuts
+BEHIND = 20.0  # m: a see-through wall needs another element this close behind it (a 30 m scanner, up to 8 m in front)
 
 
 @dataclass(frozen=True)
@@ -100,6 +101,27 @@ def facing(
         if not any(els.touched(s, g) for s in sights):
             out.append((h, float(width), side))
     return sorted(out, key=lambda x: x[1])
+
+
+def behind(g: str, h: str, side: float, els: Elements, reach: float = BEHIND) -> bool:
+    """Whether the storey goes on behind wall ``h``, seen from wall ``g`` facing it (``side``: the
+    sign of ``g``'s normal pointing at ``h``): sight lines leaving ``h``'s far face, straight on
+    and 30 degrees either way, at a quarter, half and three quarters of the stretch the two
+    share: whether any meets another element within ``reach`` metres. A wall on the building's
+    outline has the outside behind it (unless the building wraps round in front of it): made
+    see-through, every beam through it returns nothing."""
+    fg = frame(els.by_el[g])
+    pts = els.by_el[h].reshape(-1, 2)
+    a, c = pts @ fg.t, pts @ fg.n
+    lo, hi = max(fg.along[0], a.min()), min(fg.along[1], a.max())
+    far = (c.max() if side > 0 else c.min()) + side * 0.02
+    for u in np.linspace(lo, hi, 5)[1:-1]:
+        o = u * fg.t + far * fg.n
+        for turn in (-np.pi / 6, 0.0, np.pi / 6):
+            v = side * (np.cos(turn) * fg.n + np.sin(turn) * fg.t)
+            if els.touched(LineString([o, o + reach * v]), h):
+                return True
+    return False
 
 
 def blockers(g: str, vec: np.ndarray, els: Elements) -> list[str]:

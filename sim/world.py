@@ -144,15 +144,16 @@ def _facing_pair(
 ) -> tuple[str, str, np.ndarray]:
     """A random wall ``g`` with a wall ``h`` facing it across ``gap`` metres of free space, and
     a possible displacement of ``g``: into the corridor for ``kind == "corridor"`` (``h`` stays
-    where modelled), either way for ``"glass"`` (``h`` becomes glass). ``h`` is one of
-    ``partners`` (default: any wall ``g`` may be)."""
+    where modelled), either way for ``"glass"`` (``h`` becomes glass, and the storey must go on
+    behind it: :func:`asbuilt.behind`). ``h`` is one of ``partners`` (default: any wall ``g`` may
+    be)."""
     free = [g for g in movable if g not in taken]
     allowed = set(free if partners is None else partners) - taken
     for i in rng.permutation(len(free)):
         g = free[i]
         for h, width, side in asbuilt.facing(g, els, gap, [x for x in free if x != g and x in allowed]):
             room = width - MIN_PASSAGE
-            if room < offsets[0]:
+            if room < offsets[0] or (kind == "glass" and not asbuilt.behind(g, h, side, els)):
                 continue
             off = rng.uniform(offsets[0], min(offsets[1], room))
             sign = side if kind == "corridor" else side * rng.choice([-1.0, 1.0])
@@ -235,7 +236,8 @@ def build_world(
     beams through it must return from something behind it. Behind a wall on the building's
     outline the simulator has nothing (the outside), so every beam through it would return
     nothing, as from a dark wall, and no 2D LiDAR inside can tell its absence; an inner wall has
-    the rest of the storey behind it."""
+    the rest of the storey behind it. The outline is drawn over doors, so a glass wall must also
+    have another element behind it in sight (:func:`asbuilt.behind`)."""
     by_el: dict[str, list[np.ndarray]] = {}
     glass: dict[str, bool] = {}
     walls: list[str] = []

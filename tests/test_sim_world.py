@@ -121,3 +121,17 @@ def test_the_glass_wall_opposite_a_displaced_one_is_an_inner_wall():
         assert p["global_id"] in inner and d["opposite_glass"] == p["global_id"]
         picked.add(d["global_id"])
     assert picked & set(outer)  # an outer wall may still be the moved one
+
+
+def test_behind_a_facade_is_the_outside_behind_an_inner_wall_the_storey():
+    feats = ring_corridor(columns=False)
+    by_el = {}
+    for f in feats:
+        by_el.setdefault(f.global_id, []).append(geometry_segments(f.geometry))
+    els = asbuilt.Elements({g: np.vstack(v) for g, v in by_el.items()})
+    walls = list(by_el)
+    (h, _, side), *_ = asbuilt.facing("I-N", els, (1.0, 8.0), walls)
+    assert h == "W-N" and not asbuilt.behind("I-N", h, side, els)
+    (h, _, side), *_ = asbuilt.facing("W-N", els, (1.0, 8.0), walls)
+    assert h == "I-N" and asbuilt.behind("W-N", h, side, els)
+    assert not asbuilt.behind("W-N", h, side, els, reach=1.0)  # the block's far walls are metres off
