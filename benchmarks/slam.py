@@ -7,8 +7,8 @@
    SLAM ATE against the truth (keyframe poses in the storey frame after the BIM alignment, no
    fit), the alignment and the map's self-check, per status precision and recall against the
    listed as-built errors (the recall over the ones a LiDAR on the true path could see: a glass
-   or removed wall with nothing behind it in range is counted apart as unobservable by design,
-   ``mapping.score.unobservable``), displaced-wall offset errors, unchanged walls flagged, and where the
+   or removed wall with nothing behind it in range, or a moved wall never in view, is counted
+   apart as unobservable by design, ``mapping.score.unobservable``), displaced-wall offset errors, unchanged walls flagged, and where the
    SLAM trajectory and the BIM localizer's (``replay``, the engine of ``bimloc localize``)
    disagree by more than 10 cm: at how many keyframes the referee decided, and at how many it
    named the one truth says is farther off. The localizer's trajectory goes into the comparison
@@ -120,11 +120,22 @@ class Row:
     cpu: float
 
 
+def _outlines(feats) -> dict[str, np.ndarray]:
+    """Each element's surfaces as the simulator builds them (wall ends closed by caps), by
+    GlobalId: what a ray meets in the model."""
+    from bimloc.sim.config import WorldConfig
+    from bimloc.sim.world import build_world
+
+    w = build_world(feats, WorldConfig(), np.random.default_rng(0))
+    return {g: w.segments[w.owner == i] for i, g in enumerate(w.labels)}
+
+
 def _evaluate(
     name, kind, seq, feats, start, expected, ignore, truth_t, truth_p, bag, min_face, localize
 ) -> Row:
-    gone = {g for g, (st, _) in expected.items() if st == "absent"}
-    unseeable = unobservable(feats, gone, truth_p[viewpoints(truth_p)], seq.max_range)
+    unseeable = unobservable(
+        feats, expected, truth_p[viewpoints(truth_p)], seq.max_range, outlines=_outlines(feats)
+    )
     localized = _localize(bag, feats, start, min_face) if localize and bag is not None else None
     c0 = time.process_time()
     mc = map_and_compare(seq, feats, start, localized=localized)  # as `bimloc compare --localized`
@@ -197,7 +208,7 @@ def drives(quick: bool, only: set[str], localize: bool) -> None:
                 _print(rows[-1])
     print()
     print(
-        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf: self-check / cross-check / of | displaced P / R | absent P / R | absent unobservable by design (status) | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm: keyframes / referee decided / right | CPU s |"
+        "| drive | kind | SLAM ATE rmse / max cm | alignment inlier / margin | distrusted kf: self-check / cross-check / of | displaced P / R | absent P / R | unobservable by design (status) | offset err max cm | unchanged flagged | SLAM vs localizer >10 cm: keyframes / referee decided / right | CPU s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -266,7 +277,7 @@ def _print(r: Row) -> None:
     print(f"  missed (GlobalId, expected, got, reason) {missed}; unchanged flagged {s.unchanged_flagged}")
     if s.unobservable:
         print(
-            f"  unobservable by design (nothing behind them in range, seen from the true path; not in the recall): {s.unobservable}"
+            f"  unobservable by design (from the true path: absent with nothing behind in range, displaced never in view; not in the recall): {s.unobservable}"
         )
     if r.cross:
         print(

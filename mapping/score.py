@@ -157,35 +157,65 @@ def viewpoints(poses: np.ndarray, step: float = 0.5, turn: float = 0.5) -> np.nd
 
 def unobservable(
     features: list[MapFeature],
-    gone: set[str],
+    expected: dict[str, tuple[str, np.ndarray | None]],
     poses: np.ndarray,
     max_range: float,
     cfg: CompareConfig | None = None,
-    rays: int = 720,
+    angles: np.ndarray | None = None,
+    outlines: dict[str, np.ndarray] | None = None,
 ) -> set[str]:
-    """Of the elements ``gone`` (GlobalIds of walls modelled but not there as built: glass,
-    removed), those whose absence no 2D LiDAR on the drive's path could see, from the model and
-    the true path alone (no SLAM, no comparison). A beam shows an element absent only if it
-    crosses the element's place and returns from something behind it: dropouts say nothing
-    (:mod:`bimloc.mapping.crossing`). So an element is observable where rays from ``poses``
-    (storey frame, the full circle in ``rays`` directions) cross it within ``cfg.max_incidence``
-    of its normal and meet a modelled surface (not one of ``gone``, nor modelled glass) at least
-    ``cfg.band`` behind it within ``max_range`` (m, the scanner's), from viewpoints at least
-    ``cfg.min_baseline`` apart: the evidence ``absent`` needs, if the map were perfect. Glass on
-    the building's outline with nothing behind it in range is the case: unobservable by design,
-    by any 2D LiDAR inside, whatever the comparison does."""
+    """Of the as-built errors ``expected`` (:func:`expected_from_truth`), those no 2D LiDAR on
+    the drive's true path could see, from the model, the errors and the path alone (no SLAM, no
+    comparison). The building as built is the model with displaced elements moved and absent
+    ones (glass, removed) gone; rays are cast from ``poses`` (storey frame) at ``angles`` (rad
+    from the heading: the scanner's beams; default the full circle at 0.5 deg), to
+    ``max_range`` (m, the scanner's), and count within
+    ``cfg.max_incidence`` of the surface's normal, from viewpoints at least ``cfg.min_baseline``
+    apart, meeting ``cfg.min_displaced_seen`` of it (in ``cfg.step`` cells): the evidence a
+    verdict needs, if the map were perfect.
+
+    - ``absent``: a ray shows an element absent only if it crosses its place and returns from
+      something at least ``cfg.band`` behind it; dropouts say nothing
+      (:mod:`bimloc.mapping.crossing`). Glass on the building's outline with nothing behind it
+      in range is unobservable by design, by any 2D LiDAR inside, whatever the comparison does.
+    - ``displaced``: rays must reach its faces where it stands as built (not hidden behind
+      other surfaces): a moved wall never in view is no miss of the comparison's.
+
+    ``outlines``: per GlobalId the element's surfaces as ``(n, 4)`` segments (m), closed at the
+    wall ends as built (a model's wall has only its long faces, and rays slip between them at a
+    wall's end); default: the features' lines alone, which lets more rays through, so more is
+    called observable. Furniture and people are not in the model: they hide more than this
+    counts, so an element called observable here may still have been hidden, never the other
+    way."""
     cfg = cfg or CompareConfig()
     physical = [f for f in features if f.kind in ("wall_face", "column") and not f.geometry.is_empty]
-    rest = _segments([f.geometry for f in physical if f.global_id not in gone and not f.glass])
-    ang = np.linspace(-np.pi, np.pi, rays, endpoint=False)
+    if outlines is None:
+        outlines = {}
+        for f in physical:
+            outlines[f.global_id] = np.vstack(
+                [outlines.get(f.global_id, np.zeros((0, 4))), _segments([f.geometry])]
+            )
+    glass = {f.global_id for f in physical if f.glass}
+
+    def as_built(g: str) -> np.ndarray:
+        st, off = expected.get(g, ("", None))
+        if st == "absent" or g in glass:
+            return np.zeros((0, 4))
+        return outlines[g] + np.tile(off, 2) if st == "displaced" and off is not None else outlines[g]
+
+    built = {g: as_built(g) for g in outlines}
+    ang = np.linspace(-np.pi, np.pi, 720, endpoint=False) if angles is None else np.asarray(angles, float)
     out = set()
-    for g in sorted(gone):
-        mine = _segments([f.geometry for f in physical if f.global_id == g])
+    for g, (st, _) in sorted(expected.items()):
+        if st not in ("absent", "displaced") or g not in outlines:
+            continue
+        mine = outlines[g] if st == "absent" else built[g]
+        rest = np.vstack([np.zeros((0, 4)), *(b for h, b in built.items() if h != g)])
         if not len(mine):
             continue
         e = mine[:, 2:] - mine[:, :2]
         e /= np.maximum(np.hypot(*e.T), 1e-12)[:, None]
-        origins = []
+        origins, spots = [], [np.zeros((0, 2))]
         for p in poses:
             d = np.stack([np.cos(p[2] + ang), np.sin(p[2] + ang)], 1)
             dg, k, _ = first_hits(p[:2], d, mine[:, :2], mine[:, 2:], max_range)
@@ -194,11 +224,20 @@ def unobservable(
                 continue
             r = first_hits(p[:2], d[ok], rest[:, :2], rest[:, 2:], max_range)[0]
             cos = np.abs(d[ok, 0] * e[k[ok], 1] - d[ok, 1] * e[k[ok], 0])
-            through = (r > dg[ok]) & np.isfinite(r) & ((r - dg[ok]) * cos >= cfg.band)
-            through &= cos >= np.cos(cfg.max_incidence)
-            if through.any():
+            if st == "absent":
+                seen = (r > dg[ok]) & np.isfinite(r) & ((r - dg[ok]) * cos >= cfg.band)
+            else:
+                seen = r > dg[ok]
+            seen &= cos >= np.cos(cfg.max_incidence)
+            if seen.any():
                 origins.append(p[:2])
-        if spread(np.asarray(origins).reshape(-1, 2)) < cfg.min_baseline:
+                spots.append(p[:2] + d[ok][seen] * dg[ok][seen, None])
+        # where on it the rays met it: a verdict needs some length of it, not a ray or two
+        cells = len(np.unique(np.floor(np.vstack(spots) / cfg.step), axis=0))
+        if (
+            spread(np.asarray(origins).reshape(-1, 2)) < cfg.min_baseline
+            or cells * cfg.step < cfg.min_displaced_seen
+        ):
             out.add(g)
     return out
 

@@ -51,9 +51,15 @@ def test_an_absence_with_nothing_behind_it_is_unobservable() -> None:
     feats = ring_corridor(width=14, depth=10)
     x = np.linspace(1.5, 12.5, 23)
     lap = np.stack([x, np.full_like(x, 8.65), np.zeros_like(x)], 1)
-    assert unobservable(feats, {"W-N", "I-N"}, lap, 30.0) == {"W-N"}
-    assert unobservable(feats, {"I-N"}, lap[8:15], 2.5) == {"I-N"}  # the walls behind out of range
-    assert unobservable(feats, {"I-N"}, lap[[10, 10]], 30.0) == {"I-N"}  # one viewpoint
+    gone = {"W-N": ("absent", None), "I-N": ("absent", None)}
+    assert unobservable(feats, gone, lap, 30.0) == {"W-N"}
+    inner = {"I-N": ("absent", None)}
+    assert unobservable(feats, inner, lap[8:15], 2.5) == {"I-N"}  # the walls behind out of range
+    assert unobservable(feats, inner, lap[[10, 10]], 30.0) == {"I-N"}  # one viewpoint
+    # moved walls: the inner block's north wall (moved into the block) is in view from the
+    # corridor's straight part, its south wall (behind the block) never
+    moved = {"I-N": ("displaced", np.array([0.0, -0.1])), "I-S": ("displaced", np.array([0.0, -0.3]))}
+    assert unobservable(feats, moved, lap[4:19], 30.0) == {"I-S"}
 
 
 def test_unobservable_errors_are_counted_apart_from_the_recall() -> None:
