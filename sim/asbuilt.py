@@ -109,7 +109,8 @@ def behind(g: str, h: str, side: float, els: Elements, reach: float = BEHIND) ->
     and 30 degrees either way, at a quarter, half and three quarters of the stretch the two
     share: whether any meets another element within ``reach`` metres. A wall on the building's
     outline has the outside behind it (unless the building wraps round in front of it): made
-    see-through, every beam through it returns nothing."""
+    see-through, every beam through it returns nothing. ``g`` may be ``h`` itself: then
+    ``side`` is the side of its own normal looked at."""
     fg = frame(els.by_el[g])
     pts = els.by_el[h].reshape(-1, 2)
     a, c = pts @ fg.t, pts @ fg.n

@@ -164,6 +164,18 @@ def _facing_pair(
     raise BimlocError(f"world: found no {what} seen from the path that can be displaced")
 
 
+def _lone_glass(
+    candidates: Sequence[str], taken: set[str], els: asbuilt.Elements, rng: np.random.Generator
+) -> str:
+    """A random wall of ``candidates`` (not ``taken``) with the storey behind it on both sides
+    (:func:`asbuilt.behind`), to be glass: seen through from either side, beams return from
+    beyond it."""
+    ok = [h for h in candidates if h not in taken and all(asbuilt.behind(h, h, s, els) for s in (1.0, -1.0))]
+    if not ok:
+        raise BimlocError("world: found no wall seen from the path with the storey behind it to make glass")
+    return ok[int(rng.integers(len(ok)))]
+
+
 def _shifts(
     cfg: WorldConfig,
     movable: list[str],
@@ -173,14 +185,16 @@ def _shifts(
     els: asbuilt.Elements,
     rng: np.random.Generator,
     see_through: Sequence[str] | None = None,
-) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]], dict[str, str]]:
+) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]], dict[str, str | None]]:
     """Every wall displacement (GlobalId -> (dx, dy)), notes on the paired ones, and the walls
-    made glass opposite a displaced one (displaced -> glass), those picked from ``see_through``
+    made glass opposite a displaced one (glass -> displaced), those picked from ``see_through``
     (default: any movable wall). Named ones first (refused if impossible), then the pairs (the
-    most constrained picks), then the random ones."""
+    most constrained picks), then the random ones. Where no wall of ``see_through`` with the
+    storey behind it faces a movable one, the glass wall stands on its own (glass -> None;
+    :func:`_lone_glass`) and one more wall is displaced at random instead."""
     shifts: dict[str, np.ndarray] = {}
     notes: dict[str, dict[str, Any]] = {}
-    new_glass: dict[str, str] = {}
+    new_glass: dict[str, str | None] = {}
     for d in cfg.displaced:
         n = _normal(np.vstack(by_el[d.global_id]))
         vec = np.array([d.dx or 0.0, d.dy or 0.0]) if d.dx is not None or d.dy is not None else d.offset * n
@@ -192,19 +206,29 @@ def _shifts(
         ("corridor", cfg.displaced_corridor, CORRIDOR, cfg.corridor_range),
         ("glass", cfg.glass_opposite, ACROSS, (lo, hi)),
     )
+    extra = 0  # displacements a glass wall on its own leaves to the random ones
     for kind, count, gap, offsets in facing_kinds:
         partners = see_through if kind == "glass" else None
         for _ in range(count):
-            g, h, vec = _facing_pair(
-                movable, set(shifts) | keep, kind, gap, offsets, by_el, els, rng, partners
-            )
+            try:
+                g, h, vec = _facing_pair(
+                    movable, set(shifts) | keep, kind, gap, offsets, by_el, els, rng, partners
+                )
+            except BimlocError:
+                if kind != "glass" or partners is None:
+                    raise
+                h = _lone_glass(partners, set(shifts) | keep, els, rng)
+                keep.add(h)
+                new_glass[h] = None
+                extra += 1
+                continue
             shifts[g] = vec
             keep.add(h)
             notes[g] = {"corridor_opposite" if kind == "corridor" else "opposite_glass": h}
             if kind == "glass":
-                new_glass[g] = h
+                new_glass[h] = g
     pool = [g for g in movable if g not in keep and g not in shifts]
-    picked = _pick(pool, cfg.displaced_random, rng, "displace")
+    picked = _pick(pool, cfg.displaced_random + extra, rng, "displace")
     spare = [g for g in pool if g not in picked]
     for g in picked:
         vec = _possible_shift(g, rng.uniform(lo, hi) * rng.choice([-1.0, 1.0]), by_el, els)
@@ -282,7 +306,7 @@ def build_world(
     shifts, notes, new_glass = _shifts(
         cfg, movable, missing, glass, by_el, asbuilt.Elements(full), rng, see_through=removable
     )
-    for g, h in new_glass.items():
+    for h, g in new_glass.items():
         glass[h] = True
         perturbations.append({"kind": "glass", "global_id": h, "modelled_as_glass": False, "opposite_of": g})
     for g, vec in shifts.items():

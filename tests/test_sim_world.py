@@ -135,3 +135,15 @@ def test_behind_a_facade_is_the_outside_behind_an_inner_wall_the_storey():
     (h, _, side), *_ = asbuilt.facing("W-N", els, (1.0, 8.0), walls)
     assert h == "I-N" and asbuilt.behind("W-N", h, side, els)
     assert not asbuilt.behind("W-N", h, side, els, reach=1.0)  # the block's far walls are metres off
+
+
+def test_with_no_see_through_wall_facing_a_movable_one_the_glass_stands_alone():
+    """Only the inner block's south wall may be glass, and no wall faces it across open space
+    (the pilaster stands in the corridor): it is glass on its own, the storey behind it on
+    both sides, and the displacement goes to a random wall instead."""
+    feats = ring_corridor()
+    outer = ["W-S", "W-E", "W-N", "W-W"]
+    world = build_world(feats, WorldConfig(glass_opposite=1), _rng(), ["I-S"], outer)
+    (p,) = [p for p in world.perturbations if p["kind"] == "glass"]
+    assert p["global_id"] == "I-S" and p["opposite_of"] is None
+    assert len([q for q in world.perturbations if q["kind"] == "displaced"]) == 1
