@@ -4,10 +4,15 @@ wrong. Which one is decided per keyframe, by a referee neither of them made: the
 keyframe's returns that land on a modelled surface (within ``gate``) when the scan is placed by
 each pose. A pose that puts clearly more returns on the walls wins. A tie proves nothing about
 which is right (the localizer fits the model by construction, the SLAM's pose the as-built
-walls), but it is the SLAM's evidence that would move or switch off walls: a tie distrusts the
-SLAM there (and is reported undecided). Keyframes where the SLAM pose loses or ties are
-distrusted: their evidence cannot make a wall absent or displaced; that costs verdicts, never a
-wall.
+walls), also where the map's self-check distrusts the SLAM, but it is the SLAM's evidence that
+would move or switch off walls: a tie distrusts the SLAM there, and is reported undecided.
+Keyframes where the SLAM pose loses or ties are distrusted: their evidence cannot make a wall
+absent or displaced; that costs verdicts, never a wall.
+
+The caller passes the surfaces to score against (:func:`bimloc.mapping.pipeline.referee_surfaces`
+leaves out the elements the comparison found displaced or absent): the localizer is pulled onto
+the model's surfaces, so where the building departs from the model a model-fit referee sides
+with it.
 """
 
 from __future__ import annotations
@@ -73,7 +78,6 @@ def cross_check(
     loc_times: np.ndarray,
     loc_poses: np.ndarray,
     features: list[MapFeature],
-    distrusted: np.ndarray,
     threshold: float = 0.10,
     gate: float = 0.05,
     decisive: float = 0.05,
@@ -89,7 +93,7 @@ def cross_check(
     for k in np.flatnonzero(off):
         pts = keys.points(k, 12.0)
         s, m = (_on_model(pts, p, tree, gate) for p in (slam_poses[k], loc[k])) if tree else (0.0, 0.0)
-        if m > s + decisive or (m >= s - decisive and distrusted[k]):
+        if m > s + decisive:
             slam_wrong[k] = True
         elif s > m + decisive:
             loc_wrong[k] = True

@@ -36,6 +36,16 @@ class MapComparison:
     cross: CrossCheck | None = None  # against the localizer's trajectory, if one was given
 
 
+def referee_surfaces(features: list[MapFeature], cmp: Comparison) -> list[MapFeature]:
+    """The surfaces the cross-check's referee scores the SLAM and the localizer poses against:
+    the model without the elements ``cmp`` found displaced or absent. The localizer fits the
+    model by construction, so such an element would side with it exactly where the model is
+    wrong; a SLAM error moves the other surfaces in view too, and with none left the referee
+    ties, which distrusts the SLAM."""
+    off = {e.global_id for e in cmp.elements if e.status in ("displaced", "absent")}
+    return [f for f in features if f.global_id not in off]
+
+
 def map_and_compare(
     seq: ScanSequence,
     features: list[MapFeature],
@@ -44,7 +54,10 @@ def map_and_compare(
     localized: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MapComparison:
     """``localized``: the BIM localizer's trajectory (times, storey-frame poses) of the same
-    recording; where it and the SLAM disagree and the SLAM is judged wrong, no verdicts."""
+    recording; where it and the SLAM disagree and the SLAM is judged wrong (or the referee
+    cannot tell), no verdicts: the comparison is made once without the cross-check, the
+    referee scores against :func:`referee_surfaces` of it, and, where it distrusts keyframes
+    the self-check trusted, the comparison is made again without their evidence."""
     cfg = cfg or MappingConfig()
     slam = run_slam(seq, cfg.slam, cfg.match, origin=np.asarray(initial_pose, float))
     keys = slam.scans
@@ -58,11 +71,11 @@ def map_and_compare(
     b = beams(keys, poses, cfg.grid.max_free)
     g = build_grid(b, cfg.grid)
     chk = check_map(keys, poses, slam.loops, al, cfg.check, slam.loop_residuals)
-    distrusted, cc = chk.distrusted, None
+    cmp, cc = compare(features, b, g, cfg.compare, chk.distrusted), None
     if localized is not None:
-        cc = cross_check(keys, poses, *localized, features, chk.distrusted)
-        distrusted = distrusted | cc.distrusted
-    cmp = compare(features, b, g, cfg.compare, distrusted)
+        cc = cross_check(keys, poses, *localized, referee_surfaces(features, cmp))
+        if (cc.distrusted & ~chk.distrusted).any():
+            cmp = compare(features, b, g, cfg.compare, chk.distrusted | cc.distrusted)
     if chk.weak_alignment:
         cmp = withhold(cmp, chk.weak_alignment)
     return MapComparison(slam, al, poses, b, g, cmp, line_map(g), chk, cc)

@@ -4,6 +4,8 @@ reason, never displaced or absent. Poses are the simulator's truth, corrupted on
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from sim_scans import keyframed_drive
@@ -81,11 +83,10 @@ def test_cross_check_finds_and_blames_the_wrong_trajectory(laps) -> None:
     bumped = truth.copy()
     stretch = slice(40, 60)
     bumped[stretch, 1] += 0.3
-    none = np.zeros(len(truth), bool)
-    cc = cross_check(keys, truth, keys.stamps, bumped, FEATS, none)
+    cc = cross_check(keys, truth, keys.stamps, bumped, FEATS)
     assert len(cc.intervals) == 1 and cc.intervals[0]["keyframes"] == 20
     assert cc.intervals[0]["judged_wrong"] == "localizer" and not cc.slam_wrong.any()
-    cc = cross_check(keys, bumped, keys.stamps, truth, FEATS, none)
+    cc = cross_check(keys, bumped, keys.stamps, truth, FEATS)
     assert cc.slam_wrong[stretch].all() and cc.slam_wrong.sum() == 20
     assert "20 of" in cc.summary()
 
@@ -100,6 +101,41 @@ def test_a_tie_between_slam_and_localizer_distrusts_the_slam(laps) -> None:
     stretch = slice(40, 60)
     up[stretch, 1] += 0.15
     down[stretch, 1] -= 0.15
-    cc = cross_check(keys, up, keys.stamps, down, FEATS, np.zeros(len(truth), bool))
+    cc = cross_check(keys, up, keys.stamps, down, FEATS)
     assert cc.undecided[stretch].mean() > 0.5
     assert cc.distrusted[stretch].mean() > 0.5 and not cc.distrusted[:30].any()
+
+
+def test_the_referee_does_not_score_against_elements_found_off_the_model(laps) -> None:
+    """The model places both walls of the north corridor 0.3 m north of where they stand, and the
+    localizer followed them there: against the model it fits better than the SLAM (right, the
+    truth). Against the surfaces the pipeline gives the referee (without the elements the
+    comparison found displaced) it does not: the SLAM is not blamed."""
+    from shapely import affinity
+
+    from bimloc.mapping.compare import Comparison, ElementResult
+    from bimloc.mapping.crosscheck import cross_check
+    from bimloc.mapping.pipeline import referee_surfaces
+
+    keys, truth, _, _ = laps
+    moved = ("W-N", "I-N")
+    model = [
+        replace(f, geometry=affinity.translate(f.geometry, 0.0, 0.3)) if f.global_id in moved else f
+        for f in FEATS
+    ]
+    north = truth[:, 1] > 8.0
+    pulled = truth.copy()
+    pulled[north, 1] += 0.3
+    fooled = cross_check(keys, truth, keys.stamps, pulled, model)
+    assert north.sum() > 10 and fooled.slam_wrong[north].mean() > 0.5
+    found = Comparison(
+        [
+            ElementResult(
+                g, f"urn:{g}", "IfcWall", "wall_face", "displaced", np.array([0.0, 0.3]), 0.0, 1.0, []
+            )
+            for g in moved
+        ],
+        [],
+    )
+    cc = cross_check(keys, truth, keys.stamps, pulled, referee_surfaces(model, found))
+    assert not cc.slam_wrong[north].any()
