@@ -519,8 +519,12 @@ def _element(
     """One verdict from an element's surfaces: seen surfaces outvote crossed ones (a wall seen
     from one side is crossed on neither), weighted by their hit bins. A rigid element moves as
     a whole: if its seen surfaces disagree with one translation, or its evidence comes from a
-    part of the map the self-check distrusts, it gets no verdict, and the reason."""
+    part of the map the self-check distrusts, it gets no verdict, and the reason. A seen surface
+    whose returns come mostly from distrusted keyframes neither makes nor blocks the verdict
+    where others were seen from trusted ones: its offset is the map's error there."""
     seen = [(s, r) for s, r in feats if r.status in ("confirmed", "displaced")]
+    trusted = [(s, r) for s, r in seen if r.distrust <= cfg.max_distrust]
+    seen = trusted or seen
     cov = max((r.coverage for _, r in feats), default=0.0)
 
     def none(why: str) -> tuple[str, np.ndarray, float, float, str]:
