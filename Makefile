@@ -21,7 +21,7 @@ define install_venv
 	touch $(2)/.installed
 endef
 
-.PHONY: demo test install lint bench clean
+.PHONY: demo test install lint bench clean $(TEST_PYTHONS:%=pytest-%)
 
 $(STAMP): pyproject.toml requirements.lock
 	@command -v $(PY) >/dev/null || { echo "make: error: no Python 3.11 ($(PY)); pass PY=/path/to/python3.10..3.13" >&2; exit 2; }
@@ -40,8 +40,19 @@ lint: $(LINT_VENV)/.installed
 	$(LINT_VENV)/bin/ruff check .
 	$(LINT_VENV)/bin/python tests/layers.py
 
+# The suites on the Pythons run side by side, one make job each (a pytest run keeps about one
+# core busy); --output-sync prints each run's output whole when it ends, and -k lets the other
+# run finish when one fails, so both summary lines are shown and make exits non-zero. The venvs
+# are made first, one after the other (editable installs write the shared bimloc.egg-info), and
+# the Fuseki jar is fetched once before the runs instead of by both at once (on a machine where
+# it cannot be had the Fuseki tests say so themselves).
 test: lint $(TEST_PYTHONS:%=.venv-%/.installed)
-	for v in $(TEST_PYTHONS); do echo "== pytest on Python $$v"; .venv-$$v/bin/pytest || exit 1; done
+	-@$(LINT_VENV)/bin/python -c 'from bimloc.query.fuseki import fuseki_jar, missing_tools; missing_tools() or fuseki_jar()'
+	@$(MAKE) --no-print-directory -k -j$(words $(TEST_PYTHONS)) --output-sync=target $(TEST_PYTHONS:%=pytest-%)
+
+$(TEST_PYTHONS:%=pytest-%): pytest-%: .venv-%/.installed
+	@echo "== pytest on Python $*"
+	.venv-$*/bin/pytest
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
