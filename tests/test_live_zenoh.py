@@ -55,7 +55,8 @@ def sdk(monkeypatch, tmp_path):
     monkeypatch.setattr(registry, "get_message_file_path", offline)
     monkeypatch.setenv("ZENOH_ROS2_SDK_CACHE", str(tmp_path / "sdk-cache"))
     monkeypatch.setenv(
-        "ZENOH_CONFIG_OVERRIDE", 'listen/endpoints=["tcp/127.0.0.1:0"];scouting/gossip/enabled=false'
+        "ZENOH_CONFIG_OVERRIDE",
+        'listen/endpoints=["tcp/127.0.0.1:0"];scouting/multicast/enabled=false;scouting/gossip/enabled=false',
     )
     registry._registry = None
     registry.get_registry(str(MSGS))
