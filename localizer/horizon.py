@@ -43,6 +43,7 @@ from bimloc.localizer.factors import (
     corner_prior,
     point_factor,
     point_residual,
+    unit_normals,
     wall_factor,
 )
 from bimloc.localizer.redundancy import (
@@ -158,6 +159,11 @@ class Horizon:
         self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
         self.heading_factor = 1.0  # on the odometry's heading sigmas (bimloc.localizer.headingnoise)
         self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
+        # m: a face seen farther than this from where the model draws it (at the keyframe's
+        # guess) was matched as standing elsewhere (the association's displaced gate): either
+        # the pose or the face is off, so the next optimisation starts from both (_other_start)
+        self.explained = np.inf
+        self._fresh: dict[str, float] = {}  # face -> its misfit (m), opened since the last solve
         self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
         kernel = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
         self._offset_prior = gtsam.noiseModel.Robust.Create(
@@ -211,11 +217,20 @@ class Horizon:
                 self.points[a.landmark] = np.asarray(a.target, dtype=float)
                 self.point_faces[a.landmark] = a.faces
             elif a.kind == "wall" and (self.cfg.wall_offsets == "all" or a.landmark in self.qualified):
-                self._open(a.landmark)
+                self._open(a.landmark, self._misfit(guess, a))
         return kf
 
-    def _open(self, face: str) -> None:
-        """A face comes into the horizon: a fresh offset variable, centred where it was last."""
+    def _misfit(self, pose: np.ndarray, a: Association) -> float:
+        """How far (m, along the face normal) the segment stands from the model's face seen
+        from ``pose``: 0 where the pose may explain it (within ``explained``)."""
+        n = unit_normals(a.target[:1], a.target[1:2])[0]
+        mid = se2.from_frame(pose, np.asarray(a.detected, dtype=float)).mean(axis=0)
+        o = float(n @ (mid - a.target[0]))
+        return o if abs(o) > self.explained else 0.0
+
+    def _open(self, face: str, misfit: float = 0.0) -> None:
+        """A face comes into the horizon: a fresh offset variable, centred where it was last
+        (never seen: at the model, with ``misfit`` kept as the other start, see _other_start)."""
         if face in self.walls:
             return
         n, element = self.normals[face]
@@ -232,6 +247,8 @@ class Horizon:
         self.sign[face] = 1.0
         self._next_offset += 1
         self.offset_estimates[face] = self.learnt.get(face, 0.0)
+        if misfit and face not in self.learnt:
+            self._fresh[face] = misfit
 
     def suspect(self, kf: Keyframe) -> None:
         """``"misfit"`` mode: count each wall face's misfits (scored keyframe); a face that
@@ -411,6 +428,7 @@ class Horizon:
             self._params.setRelativeErrorTol(1e-4)
             self._params.setAbsoluteErrorTol(1e-6)
         result = gtsam.LevenbergMarquardtOptimizer(g, v, self._params).optimize()
+        result = self._other_start(g, v, result)
         # the values read back in bulk, each kind in key order: poses (the frames' order),
         # map points (symbol l, by number) and offsets (symbol o, by variable)
         for kf, pose in zip(self.frames, gtsam.utilities.extractPose2(result), strict=True):
@@ -432,6 +450,30 @@ class Horizon:
         if self.cfg.covariance:
             last.cov = self._covariance(g, result, priors)
         return last.estimate
+
+    def _other_start(
+        self, g: gtsam.NonlinearFactorGraph, v: gtsam.Values, result: gtsam.Values
+    ) -> gtsam.Values:
+        """The better of two local minima of the same cost ``g``, where a fresh face misfits.
+
+        A face matched beyond what the pose may explain (``explained``) is either where the
+        model draws it with the pose off, or standing elsewhere with the pose right. The robust
+        offset prior makes LM keep whichever its start implies, so ``result`` (started from
+        ``v``: the offset at the model) is compared with a solve started from each such face's
+        offset at its misfit; the one with the lower total cost (robust losses included) wins.
+        """
+        fresh, self._fresh = self._fresh, {}
+        alt = gtsam.Values(v)
+        changed = False
+        for face, misfit in fresh.items():
+            key = offset_key(self.walls[face]) if face in self.walls else None
+            if key is not None and alt.exists(key):
+                alt.update(key, np.array([self.sign[face] * misfit]))
+                changed = True
+        if not changed:
+            return result
+        other = gtsam.LevenbergMarquardtOptimizer(g, alt, self._params).optimize()
+        return other if g.error(other) < g.error(result) else result
 
     def _dense(self, g: gtsam.NonlinearFactorGraph | gtsam.GaussianFactorGraph, values: gtsam.Values):
         """The graph's information at ``values`` (``g`` nonlinear, or already linearised
