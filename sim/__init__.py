@@ -8,7 +8,27 @@ Seeded drives for benchmarks and tests (a bag, its truth and the as-built truth 
 cached): ``bimloc.sim.scenarios.seeded_drive(model, storey, seed)``.
 """
 
-from bimloc.sim.config import SimConfig
-from bimloc.sim.scenario import SimRun, simulate
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from bimloc.sim.config import SimConfig
+    from bimloc.sim.scenario import SimRun, simulate
 
 __all__ = ["SimConfig", "SimRun", "simulate"]
+
+
+def __getattr__(name: str) -> Any:
+    """``SimConfig``, ``SimRun`` and ``simulate``, imported on first use: the simulator's free
+    space pulls in scipy, and every ``bimloc`` command (``--help`` too) imports this package to
+    register ``bimloc simulate``, which should not cost it."""
+    if name == "SimConfig":
+        from bimloc.sim.config import SimConfig
+
+        return SimConfig
+    if name in ("SimRun", "simulate"):
+        from bimloc.sim import scenario
+
+        return getattr(scenario, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
