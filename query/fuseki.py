@@ -5,15 +5,28 @@ The server jar comes from Maven Central through Maven itself (``mvn dependency:g
 union default graph (bimloc keeps models and maps in named graphs and queries them without
 ``GRAPH``), wrapped in a ``geosparql:geosparqlDataset``. Fuseki listens on 127.0.0.1 only
 (``--localhost``), on a free port, and is stopped when the context exits.
+
+On Linux the server also ends with the process that started it, however that process ends (a
+signal, SIGKILL included, runs no ``__exit__``): the child asks the kernel for SIGKILL on its
+parent's death (``prctl(PR_SET_PDEATHSIG)``) between fork and exec, a setting exec keeps. It is
+the kernel that delivers it, so it holds where no Python code runs any more; a watchdog process
+reading a pipe would be portable but is one more process that can itself be killed. SIGKILL
+rather than SIGTERM: the dataset is a throwaway (in memory, or in the temporary folder ``stop``
+removes), so there is nothing a clean shutdown would save. Elsewhere only ``stop`` ends it.
 """
 
 from __future__ import annotations
 
+import ctypes
+import os
 import shutil
+import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +35,7 @@ import httpx
 from bimloc.core.errors import BimlocError
 
 ARTIFACT = "org.apache.jena:jena-fuseki-server"
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 CONFIG = """\
 PREFIX fuseki:    <http://jena.apache.org/fuseki#>
@@ -87,6 +101,31 @@ def fuseki_jar(version: str = "5.6.0") -> Path:
     return jar
 
 
+def die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` that ties the child's life to this process (Linux), else None.
+
+    The kernel sends the signal when the *thread* that forked the child ends, so start the
+    server from a thread that outlives it (the main thread, as the tests and benchmarks do).
+    The function runs in the forked child before exec: it only calls two system calls (libc is
+    looked up here, in the parent), so it takes no lock another thread may have held at fork.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    parent = os.getpid()
+
+    def child() -> None:
+        if prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+        # the parent may have died between fork and prctl: then no signal would ever come
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return child
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -139,7 +178,9 @@ class Fuseki:
             f"--port={self.port}",
             f"--config={config}",
         ]
-        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=self.dir)
+        self.proc = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, cwd=self.dir, preexec_fn=die_with_parent()
+        )
         self._wait()
         return self
 
