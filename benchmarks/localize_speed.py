@@ -9,15 +9,21 @@ same run, on the same bags, with ATE for both (the two paths must give the same 
 
 The machine may be shared: the CPU-time real-time factor (bag seconds per CPU second of this
 process) is the figure to trust; wall clock is printed beside it. Target: >= 30x real time.
-Usage: ``.venv/bin/python benchmarks/localize_speed.py [--no-reference] [--length 100]``
+Single runs on a shared VM vary by about 15 %, so each drive is replayed ``--repeats`` times
+(the current and the reference path back to back in each repeat, so both see the same load)
+and the median is reported with the min and max; the speed-up is the median of the repeats'
+ratios. Usage:
+``.venv/bin/python benchmarks/localize_speed.py [--no-reference] [--length 100] [--repeats 3]``
 (``benchmarks/localize.py --speed`` runs the same).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -46,25 +52,51 @@ def run(bag: Path, source, initial: np.ndarray, min_face: float, reference: bool
         return replay(b, source, initial, min_face, LocalizerConfig(), reference=reference)
 
 
-def report(name: str, truth: tuple[np.ndarray, np.ndarray], results: dict[str, ReplayResult]) -> dict:
+def repeated(
+    paths: tuple[str, ...], repeats: int, once: Callable[[bool], ReplayResult]
+) -> dict[str, list[ReplayResult]]:
+    """Each path (``once(reference)``) ``repeats`` times: the paths back to back within a
+    repeat, so a change of the machine's load between repeats reaches both of a ratio's runs."""
+    out: dict[str, list[ReplayResult]] = {who: [] for who in paths}
+    for _ in range(repeats):
+        for who in paths:
+            out[who].append(once(who == "reference"))
+    return out
+
+
+def spread(values: list[float], digits: int = 1) -> str:
+    """``median (min-max)`` of one figure over the repeats (the median in a column of 6)."""
+    lo, mid, hi = min(values), float(np.median(values)), max(values)
+    return f"{mid:6.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})"
+
+
+def report(name: str, truth: tuple[np.ndarray, np.ndarray], results: dict[str, list[ReplayResult]]) -> dict:
+    """Print each path's accuracy and its speed over the repeats; returns path -> (accuracy,
+    the repeats' results). Every repeat of a path must give the same poses (the replay is
+    deterministic), so accuracy comes from the first."""
     t, p = truth
     out = {}
-    for who, res in results.items():
+    for who, runs in results.items():
+        res = runs[0]
         keep = res.times >= res.times[0] + SKIP_START
         acc = accuracy(t, p, res.times[keep], res.poses[keep])
-        out[who] = (acc, res)
+        out[who] = (acc, runs)
+        same = all(np.array_equal(r.poses, res.poses) for r in runs[1:])
         print(
             f"  {who:9s} ATE RMSE {acc.ate_rmse * 100:5.2f} cm  max {acc.ate_max * 100:5.2f} cm  p95 {acc.ate_p95 * 100:5.2f} cm  "
-            f"{res.cpu_realtime_factor:6.1f}x real time per CPU second ({res.cpu_seconds:6.1f} s CPU), "
-            f"{res.realtime_factor:6.1f}x wall clock  ({res.duration:.0f} s of data, {len(res.poses)} poses, "
-            f"{len(res.detections)} detections)"
+            f"({res.duration:.0f} s of data, {len(res.poses)} poses, {len(res.detections)} detections; "
+            f"{len(runs)} repeat(s){'' if same else ', POSES DIFFER between repeats'})\n"
+            f"            median (min-max): {spread([r.cpu_realtime_factor for r in runs])}x real time per CPU second, "
+            f"{spread([r.cpu_seconds for r in runs])} s CPU, {spread([r.realtime_factor for r in runs])}x wall clock"
         )
     if "reference" in results:
         new, old = results["current"], results["reference"]
-        same = float(np.max(np.hypot(*(new.poses[:, :2] - old.poses[:, :2]).T)))
+        cpu = [o.cpu_seconds / n.cpu_seconds for n, o in zip(new, old, strict=True)]
+        wall = [o.seconds / n.seconds for n, o in zip(new, old, strict=True)]
+        diff = float(np.max(np.hypot(*(new[0].poses[:, :2] - old[0].poses[:, :2]).T)))
         print(
-            f"  speed-up  {old.cpu_seconds / new.cpu_seconds:.1f}x CPU, {old.seconds / new.seconds:.1f}x wall; "
-            f"largest pose difference current vs reference {same * 100:.3f} cm"
+            f"  speed-up  {spread(cpu, 2)}x CPU, {spread(wall, 2)}x wall (median (min-max) of the "
+            f"same-repeat ratios); largest pose difference current vs reference {diff * 100:.3f} cm"
         )
     return out
 
@@ -73,7 +105,10 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-reference", action="store_true", help="skip the reference path")
     ap.add_argument("--length", type=float, default=100.0, help="Level 1 simulated drive (m)")
+    ap.add_argument("--repeats", type=int, default=3, help="replays of each drive (median, min, max)")
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error("--repeats must be at least 1")
     if not OFFICE.is_file():
         print(f"skipped: {OFFICE} not found (the shared data is absent)")
         return
@@ -118,12 +153,14 @@ def main(argv: list[str] | None = None) -> None:
                     return qmap.near(gs, st, x, y, r, "lidar2d")
 
                 mf = min_face_length(gs, st)
-                results = {who: run(bag, source, initial, mf, who == "reference") for who in paths}
+                results = repeated(paths, args.repeats, functools.partial(run, bag, source, initial, mf))
                 rows.append(report(title, truth, results))
         finally:
             gs.close()
-    cpu = min(r["current"][1].cpu_realtime_factor for r in rows)
-    print(f"target: slowest drive {cpu:.1f}x real time per CPU second >= 30x: {cpu >= 30}")
+    cpu = min(float(np.median([r.cpu_realtime_factor for r in row["current"][1]])) for row in rows)
+    print(
+        f"target: slowest drive (median of {args.repeats}) {cpu:.1f}x real time per CPU second >= 30x: {cpu >= 30}"
+    )
 
 
 if __name__ == "__main__":
