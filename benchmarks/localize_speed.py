@@ -35,8 +35,10 @@ from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.evaluate import accuracy
 from bimloc.localizer.replay import ReplayResult, replay
 from bimloc.query import map as qmap
+from bimloc.query.features import MapFeature
 from bimloc.query.map import min_face_length
 from bimloc.query.open import open_store
+from bimloc.query.store import GraphStore
 from bimloc.sim.bag import write_bag
 from bimloc.sim.config import OdometryConfig, SimConfig, TrajectoryConfig, WorldConfig
 from bimloc.sim.scenario import simulate
@@ -45,6 +47,49 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 OFFICE = SHARED / "ifc" / "Office_A_20110811.ifc"
 VALIDATION = SHARED / "validation"
 SKIP_START = 5.0  # s: the validation README's ATE skips the first 5 s
+
+
+Drive = tuple[str, str, Path, np.ndarray, tuple[np.ndarray, np.ndarray]]  # title, storey, bag, start, truth
+
+
+def office_drives(gs: GraphStore, tmp: Path, length: float, validation: bool = True) -> list[Drive]:
+    """Office_A's drives in the ingested store ``gs``: the own Level 1 seed-0 drive of
+    ``length`` m (its bag written into ``tmp``) and, with ``validation``, the validation drives
+    (each from its ``initial_pose_guess``). Truth: (times s, poses (n, 3) storey frame)."""
+    l1 = qmap.resolve_storey(gs, "Level 1")
+    feats = qmap.storey_features(gs, l1)
+    cfg = SimConfig(
+        trajectory=TrajectoryConfig(length=length),
+        odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
+        world=WorldConfig(clutter=8, people=2),
+    )
+    sim = simulate(feats, cfg, seed=0)
+    bag = write_bag(sim, tmp / "l1.bag", "ros1")
+    title = f"Office_A Level 1 ({len(feats)} features), simulated seed 0, {length:.0f} m"
+    drives: list[Drive] = [(title, l1, bag, sim.scan_truth[0], (sim.scan_times, sim.scan_truth))]
+    for d in sorted(VALIDATION.glob("*/truth.json")) if validation else ():
+        info = json.loads(d.read_text())
+        st = qmap.resolve_storey(gs, info["storey"])
+        title = f"Office_A {info['storey']} ({len(qmap.storey_features(gs, st))} features), validation drive {d.parent.name}"
+        drives.append(
+            (
+                title,
+                st,
+                d.parent / "run.bag",
+                np.array(info["initial_pose_guess"]),
+                read_tum(d.parent / "truth.tum"),
+            )
+        )
+    return drives
+
+
+def map_source(gs: GraphStore, storey: str) -> Callable[[float, float, float], list[MapFeature]]:
+    """The localizer's map: the storey's lidar-perceivable features within r m of (x, y)."""
+
+    def source(x: float, y: float, r: float) -> list[MapFeature]:
+        return qmap.near(gs, storey, x, y, r, "lidar2d")
+
+    return source
 
 
 def run(bag: Path, source, initial: np.ndarray, min_face: float, reference: bool) -> ReplayResult:
@@ -121,39 +166,13 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"ingest of {OFFICE} failed: {err}")
         gs = open_store(store, read_only=True)
         try:
-            drives: list[tuple[str, str, Path, np.ndarray, tuple[np.ndarray, np.ndarray]]] = []
-            l1 = qmap.resolve_storey(gs, "Level 1")
-            feats = qmap.storey_features(gs, l1)
-            cfg = SimConfig(
-                trajectory=TrajectoryConfig(length=args.length),
-                odometry=OdometryConfig(scale_error=0.06, yaw_scale_error=0.02, heading_bias=0.006),
-                world=WorldConfig(clutter=8, people=2),
-            )
-            sim = simulate(feats, cfg, seed=0)
-            bag = write_bag(sim, Path(tmp) / "l1.bag", "ros1")
-            title = f"Office_A Level 1 ({len(feats)} features), simulated seed 0, {args.length:.0f} m"
-            drives.append((title, l1, bag, sim.scan_truth[0], (sim.scan_times, sim.scan_truth)))
-            for d in sorted(VALIDATION.glob("*/truth.json")):
-                info = json.loads(d.read_text())
-                st = qmap.resolve_storey(gs, info["storey"])
-                title = f"Office_A {info['storey']} ({len(qmap.storey_features(gs, st))} features), validation drive {d.parent.name}"
-                drives.append(
-                    (
-                        title,
-                        st,
-                        d.parent / "run.bag",
-                        np.array(info["initial_pose_guess"]),
-                        read_tum(d.parent / "truth.tum"),
-                    )
-                )
+            drives = office_drives(gs, Path(tmp), args.length)
             for title, st, bag, initial, truth in drives:
                 print(title)
-
-                def source(x: float, y: float, r: float, st: str = st):
-                    return qmap.near(gs, st, x, y, r, "lidar2d")
-
                 mf = min_face_length(gs, st)
-                results = repeated(paths, args.repeats, functools.partial(run, bag, source, initial, mf))
+                results = repeated(
+                    paths, args.repeats, functools.partial(run, bag, map_source(gs, st), initial, mf)
+                )
                 rows.append(report(title, truth, results))
         finally:
             gs.close()
