@@ -127,6 +127,9 @@ class Horizon:
         # what the dropped keyframes knew, on the oldest kept pose and the offsets in `_carried`
         self.marginal: list[gtsam.NonlinearFactor] = []
         self._carried: set[str] = set()
+        # map point -> its variable number, for every point ever seen: the numbers order the
+        # keys, and so GTSAM's elimination, so a point seen again keeps its first number (the
+        # rest of what is kept per point or face goes once nothing can read it, see _forget)
         self.landmarks: dict[str, int] = {}
         self.points: dict[str, np.ndarray] = {}  # landmark -> map position (its prior mean)
         self.estimates: dict[str, np.ndarray] = {}
@@ -212,8 +215,8 @@ class Horizon:
                 self.normals.setdefault(
                     a.landmark, (np.array([-d[1], d[0]]) / np.hypot(*d), a.feature.element)
                 )
-            if a.kind != "wall" and a.landmark not in self.landmarks:
-                self.landmarks[a.landmark] = len(self.landmarks)
+            if a.kind != "wall" and a.landmark not in self.points:
+                self.landmarks.setdefault(a.landmark, len(self.landmarks))
                 self.points[a.landmark] = np.asarray(a.target, dtype=float)
                 self.point_faces[a.landmark] = a.faces
             elif a.kind == "wall" and (self.cfg.wall_offsets == "all" or a.landmark in self.qualified):
@@ -433,7 +436,7 @@ class Horizon:
         # map points (symbol l, by number) and offsets (symbol o, by variable)
         for kf, pose in zip(self.frames, gtsam.utilities.extractPose2(result), strict=True):
             kf.estimate = pose.copy()
-        points = sorted((j, lm) for lm, j in self.landmarks.items() if lm in priors)
+        points = sorted((self.landmarks[lm], lm) for lm in priors if lm in self.landmarks)
         if points:
             for (_, lm), p in zip(points, gtsam.utilities.extractVectors(result, "l"), strict=True):
                 self.estimates[lm] = p.copy()
@@ -657,7 +660,28 @@ class Horizon:
         live = {a.landmark for kf in kept for a in kf.assocs}
         for lm in [lm for lm in self.estimates if lm not in live]:
             del self.estimates[lm]
+        self._forget(dropped)
         return dropped
+
+    def _forget(self, dropped: list[Keyframe]) -> None:
+        """Drop what is kept per map point or face once nothing can read it: the point or face
+        is in no keyframe of the horizon nor of ``dropped`` (still to be scored, see
+        pipeline.Localizer._done) and has no offset variable (out of the face memory). Seen
+        again, it is built again from its association, as at its first sight: from the map's
+        geometry, so the same values while the map stays as it was (a map changed since gives
+        the new geometry, where the table would have kept the old). Its variable number
+        (``landmarks``) and what was learnt of it (``learnt``, ``misfits``) stay. So a long run
+        keeps what the horizon holds, not everything it has seen."""
+        names = set(self.walls)
+        for kf in (*dropped, *self.frames):
+            for a in kf.assocs:
+                names.add(a.landmark)
+                names.update(f for f, _, _ in a.faces)
+        for table in (self.points, self.point_faces, self.normals, self.elements_of, self._seen_at):
+            for name in [n for n in table if n not in names]:
+                del table[name]
+        for key in [k for k in self._priors if k[1] not in names]:
+            del self._priors[key]
 
     def _marginalise(self, dropped: list[Keyframe], kept: list[Keyframe]) -> None:
         """Replace the dropped keyframes by what they knew about the new first pose and the
