@@ -162,11 +162,10 @@ class Horizon:
         self.odom_scale = 1.0  # calibrated odometry scale (see pipeline.Localizer._calibrate)
         self.heading_factor = 1.0  # on the odometry's heading sigmas (bimloc.localizer.headingnoise)
         self._wall_extra = np.array([noise.wall_map_distance, noise.wall_map_angle]) ** 2
-        # m: a face seen farther than this from where the model draws it (at the keyframe's
-        # guess) was matched as standing elsewhere (the association's displaced gate): either
-        # the pose or the face is off, so the next optimisation starts from both (_other_start)
-        self.explained = np.inf
-        self._fresh: dict[str, float] = {}  # face -> its misfit (m), opened since the last solve
+        # a face never seen before that misfits (beyond noise.offset_flag, at the keyframe's
+        # guess): either the pose or the face is off, so the next optimisation starts from both
+        # (_other_start); face -> its misfit (m), opened since the last solve
+        self._fresh: dict[str, float] = {}
         self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
         kernel = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
         self._offset_prior = gtsam.noiseModel.Robust.Create(
@@ -209,7 +208,7 @@ class Horizon:
                 self.normals.setdefault(face, (n, element))
                 self._seen_at[face] = self._travel
                 if self.cfg.wall_offsets == "all" or face in self.qualified:
-                    self._open(face)
+                    self._open(face, self._misfit(guess, a, self.normals[face][0]))
             if a.kind == "wall":
                 d = a.target[1] - a.target[0]
                 self.normals.setdefault(
@@ -223,17 +222,20 @@ class Horizon:
                 self._open(a.landmark, self._misfit(guess, a))
         return kf
 
-    def _misfit(self, pose: np.ndarray, a: Association) -> float:
-        """How far (m, along the face normal) the segment stands from the model's face seen
-        from ``pose``: 0 where the pose may explain it (within ``explained``)."""
-        n = unit_normals(a.target[:1], a.target[1:2])[0]
+    @staticmethod
+    def _misfit(pose: np.ndarray, a: Association, normal: np.ndarray | None = None) -> float:
+        """How far (m, along the face normal) what the scan shows from ``pose`` stands from the
+        model: a wall's segment from its face, or a corner from where the model draws it, along
+        the ``normal`` of one of its faces (a face first seen through its corner)."""
         mid = se2.from_frame(pose, np.asarray(a.detected, dtype=float)).mean(axis=0)
-        o = float(n @ (mid - a.target[0]))
-        return o if abs(o) > self.explained else 0.0
+        if normal is None:
+            return float(unit_normals(a.target[:1], a.target[1:2])[0] @ (mid - a.target[0]))
+        return float(normal @ (mid - np.asarray(a.target, dtype=float)))
 
     def _open(self, face: str, misfit: float = 0.0) -> None:
         """A face comes into the horizon: a fresh offset variable, centred where it was last
-        (never seen: at the model, with ``misfit`` kept as the other start, see _other_start)."""
+        (never seen: at the model, with ``misfit`` (m) kept for the other starts, see
+        _other_start)."""
         if face in self.walls:
             return
         n, element = self.normals[face]
@@ -250,7 +252,7 @@ class Horizon:
         self.sign[face] = 1.0
         self._next_offset += 1
         self.offset_estimates[face] = self.learnt.get(face, 0.0)
-        if misfit and face not in self.learnt:
+        if abs(misfit) > self.noise.offset_flag and face not in self.learnt:
             self._fresh[face] = misfit
 
     def suspect(self, kf: Keyframe) -> None:
@@ -457,26 +459,63 @@ class Horizon:
     def _other_start(
         self, g: gtsam.NonlinearFactorGraph, v: gtsam.Values, result: gtsam.Values
     ) -> gtsam.Values:
-        """The better of two local minima of the same cost ``g``, where a fresh face misfits.
+        """The best of the local minima of the same cost ``g`` that a fresh face's misfit opens.
 
-        A face matched beyond what the pose may explain (``explained``) is either where the
-        model draws it with the pose off, or standing elsewhere with the pose right. The robust
-        offset prior makes LM keep whichever its start implies, so ``result`` (started from
-        ``v``: the offset at the model) is compared with a solve started from each such face's
-        offset at its misfit; the one with the lower total cost (robust losses included) wins.
+        A face never seen before that does not fit where the model draws it (its misfit at the
+        keyframe's guess beyond ``offset_flag``) is either standing elsewhere with the pose
+        right, or where the model draws it with the pose off. The robust offset priors make LM
+        keep whichever its start implies, so ``result`` (started from ``v``: the offset at the
+        model, the pose at the guess) is compared with a solve started from each of:
+
+        - the wall moved: every fresh face at its misfit, the poses where they are;
+        - the pose moved, one start per fresh face: ``result`` translated as a whole (poses,
+          map points, every face's offset with its measurements) by what brings that face to
+          the model. A rigid translation leaves odometry and measurements as they fit, so the
+          start differs only in the map priors and the carried marginal: the consensus that
+          face would join, where the references in the horizon outvote the ones the pose
+          followed so far.
+
+        The one with the lowest total cost (robust losses included) wins.
         """
         fresh, self._fresh = self._fresh, {}
-        alt = gtsam.Values(v)
-        changed = False
-        for face, misfit in fresh.items():
-            key = offset_key(self.walls[face]) if face in self.walls else None
-            if key is not None and alt.exists(key):
-                alt.update(key, np.array([self.sign[face] * misfit]))
-                changed = True
-        if not changed:
+        fresh = {f: m for f, m in fresh.items() if f in self.walls and v.exists(offset_key(self.walls[f]))}
+        if not fresh:
             return result
-        other = gtsam.LevenbergMarquardtOptimizer(g, alt, self._params).optimize()
-        return other if g.error(other) < g.error(result) else result
+        alt = gtsam.Values(v)
+        for face, misfit in fresh.items():
+            alt.update(offset_key(self.walls[face]), np.array([self.sign[face] * misfit]))
+        starts = [alt]
+        starts += [
+            self._translated(result, -misfit * self.normals[face][0]) for face, misfit in fresh.items()
+        ]
+        best, cost = result, g.error(result)
+        for start in starts:
+            other = gtsam.LevenbergMarquardtOptimizer(g, start, self._params).optimize()
+            c = g.error(other)
+            if c < cost:
+                best, cost = other, c
+        return best
+
+    def _translated(self, values: gtsam.Values, shift: np.ndarray) -> gtsam.Values:
+        """``values`` with every pose and map point moved by ``shift`` (world, m) and every
+        face's offset by as much as its measurements then move it (``shift`` along its normal)."""
+        out = gtsam.Values(values)
+        for kf in self.frames:
+            if out.exists(X(kf.index)):
+                p = out.atPose2(X(kf.index))
+                out.update(X(kf.index), gtsam.Pose2(p.x() + shift[0], p.y() + shift[1], p.theta()))
+        for j in self.landmarks.values():
+            if out.exists(L(j)):
+                out.update(L(j), np.asarray(out.atPoint2(L(j))) + shift)
+        done: set[int] = set()
+        for face, var in self.walls.items():
+            key = offset_key(var)
+            if var in done or not out.exists(key):
+                continue
+            done.add(var)
+            n = self.sign[face] * self.normals[face][0]
+            out.update(key, out.atVector(key) + float(n @ shift))
+        return out
 
     def _dense(self, g: gtsam.NonlinearFactorGraph | gtsam.GaussianFactorGraph, values: gtsam.Values):
         """The graph's information at ``values`` (``g`` nonlinear, or already linearised
