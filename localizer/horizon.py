@@ -609,9 +609,14 @@ class Horizon:
         if not self.cfg.redundancy:
             return out
         cap = self.cfg.redundancy_cap
-        floor = np.zeros(n)  # a wall farther off than the gate would not have matched
+        # a wall farther off than the gate would not have matched: the position is known to the
+        # gate even with no element left. Odometry ties the horizon's poses into one, so the
+        # bound goes on the newest pose alone (on every pose it adds up, and a dozen of them
+        # say a sixth of the gate); the heading's bound stays on each pose
+        floor = np.zeros(n)
         starts = np.array([index[X(kf.index)].start for kf in self.frames])
-        floor[starts[:, None] + np.arange(3)] = [1 / cap**2, 1 / cap**2, 1 / np.pi**2]
+        floor[starts + 2] = 1 / np.pi**2
+        floor[cols.start : cols.start + 2] = 1 / cap**2
         # each element's change to the information: its priors out and, if it has an
         # alternative, the carried marginal swapped for that
         pairs = self._by_element(priors, lin, index)

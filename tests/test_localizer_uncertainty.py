@@ -9,6 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pyoxigraph as ox
 import pytest
+from test_localizer_posemoved import EAST, SOUTH, _wall
+from test_localizer_posemoved import _drive as _horizon_drive
 from test_localizer_synth import BEAMS, column, scan, wall
 
 from bimloc import ontology
@@ -160,3 +162,15 @@ def test_covariance_is_not_confident_where_a_wall_that_left_the_view_moved() -> 
     assert sig[beyond, 1].min() > 0.05  # the honest one is degenerate across the corridor
     big = err[:, 1] > 0.05
     assert big.sum() > 30 and np.all(sig[big, 1] > err[big, 1] / 3)  # wherever the error is large
+
+
+def test_a_start_on_one_displaced_wall_is_as_uncertain_as_the_initial_pose() -> None:
+    # from the start only the east wall fixes x, and it stands 0.27 m off: the pose follows
+    # it, and without it x is known as well as the initial pose (0.2 m), however many poses
+    # the horizon holds (odometry ties them into one: they are not a dozen references)
+    def seen(truth: np.ndarray) -> list:
+        return [_wall(truth, "east", EAST, (0.27, 0.0)), _wall(truth, "south", SOUTH)]
+
+    pose, truth, _, cov = _horizon_drive([seen] * 12)
+    assert abs(pose[0] - truth[0]) > 0.2  # the pose followed the wall
+    assert np.sqrt(cov[0, 0]) > 0.18 and np.sqrt(cov[1, 1]) > 0.18
