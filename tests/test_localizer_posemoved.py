@@ -1,5 +1,5 @@
 """The estimate may have followed a wall that stands elsewhere while nothing in view could tell
-(two references that disagree, the guess siding with the wrong one). When a face never seen
+(references that disagree, the guess siding with the wrong one). When a face never seen
 before misfits there, the horizon also solves from the pose moved to where that face fits (the
 whole horizon translated, every offset with its measurements), and keeps the lower total cost:
 once the references that agree outnumber the ones the pose followed, the estimate goes with
@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+from test_localizer_twostarts import _seen as _wall
 
 from bimloc.core import se2
-from bimloc.localizer.associate import Association, wall_prediction
+from bimloc.localizer.associate import Association
 from bimloc.localizer.config import HorizonConfig, NoiseConfig
 from bimloc.localizer.horizon import Horizon
 from bimloc.query.features import MapFeature
@@ -30,28 +31,6 @@ PARTITION = ((4.5, -2.0), (4.5, -0.8))  # meets the south wall at (4.5, -2)
 ERROR = np.array([-0.2, 0.0, 0.0])  # the guess minus the truth
 
 
-def _feature(name: str, model: tuple, kind: str = "wall_face") -> MapFeature:
-    geom = shapely.LineString(model) if kind == "wall_face" else shapely.Point(model)
-    return MapFeature(f"urn:{name}", kind, geom, f"urn:e{name}", "G", "IfcWall")
-
-
-def _wall(truth: np.ndarray, name: str, model: tuple, shift: tuple = (0.0, 0.0)) -> Association:
-    """The face ``model`` (world endpoints, m) matched to what the scan from ``truth`` shows:
-    that face moved by ``shift`` (world, m). Each face is its own element."""
-    target = np.array(model, float)
-    stands = target + np.array(shift, float)
-    rho, alpha, _ = wall_prediction(truth, stands[0], stands[1])
-    return Association(
-        _feature(name, model),
-        "wall",
-        np.array([rho, alpha]),
-        np.diag([1e-4, 1e-5]),
-        target,
-        name,
-        se2.to_frame(truth, stands),
-    )
-
-
 def _corner(truth: np.ndarray, point: tuple, faces: tuple[tuple[str, tuple], ...]) -> Association:
     """The corner at ``point`` (world, m, where it stands and where the model draws it) where
     ``faces`` (name, model endpoints) meet, seen from ``truth``."""
@@ -64,7 +43,7 @@ def _corner(truth: np.ndarray, point: tuple, faces: tuple[tuple[str, tuple], ...
         d = b - a
         normals.append((name, np.array([-d[1], d[0]]) / np.hypot(*d), f"urn:e{name}"))
     return Association(
-        _feature("corner", point, "corner"),
+        MapFeature("urn:corner", "corner", shapely.Point(point), "urn:ecorner", "G", "IfcWall"),
         "corner",
         np.array([r, float(np.arctan2(seen[0, 1], seen[0, 0]))]),
         np.diag([1e-4, 1e-5]),
