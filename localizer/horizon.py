@@ -166,9 +166,6 @@ class Horizon:
         # guess): either the pose or the face is off, so the next optimisation starts from both
         # (_other_start); face -> its misfit (m), opened since the last solve
         self._fresh: dict[str, float] = {}
-        # m: a face seen farther than this from where the model draws it was matched as standing
-        # elsewhere (the association's displaced gate): its offset is also started at the misfit
-        self.explained = np.inf
         self._point_extra = np.array([noise.point_bearing, noise.point_range]) ** 2
         kernel = {"huber": gtsam.noiseModel.mEstimator.Huber, "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
         self._offset_prior = gtsam.noiseModel.Robust.Create(
@@ -470,9 +467,7 @@ class Horizon:
         keep whichever its start implies, so ``result`` (started from ``v``: the offset at the
         model, the pose at the guess) is compared with a solve started from each of:
 
-        - the wall moved: every fresh face beyond what the pose may explain (``explained``)
-          at its misfit, the poses where they are (within it LM takes that reading from
-          ``v`` alone);
+        - the wall moved: every fresh face at its misfit, the poses where they are;
         - the pose moved, one start per fresh face: ``result`` translated as a whole (poses,
           map points, every face's offset with its measurements) by what brings that face to
           the model. A rigid translation leaves odometry and measurements as they fit, so the
@@ -486,13 +481,10 @@ class Horizon:
         fresh = {f: m for f, m in fresh.items() if f in self.walls and v.exists(offset_key(self.walls[f]))}
         if not fresh:
             return result
-        starts = []
-        moved = {f: m for f, m in fresh.items() if abs(m) > self.explained}
-        if moved:
-            alt = gtsam.Values(v)
-            for face, misfit in moved.items():
-                alt.update(offset_key(self.walls[face]), np.array([self.sign[face] * misfit]))
-            starts.append(alt)
+        alt = gtsam.Values(v)
+        for face, misfit in fresh.items():
+            alt.update(offset_key(self.walls[face]), np.array([self.sign[face] * misfit]))
+        starts = [alt]
         starts += [
             self._translated(result, -misfit * self.normals[face][0]) for face, misfit in fresh.items()
         ]

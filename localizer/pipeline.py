@@ -57,7 +57,6 @@ class Localizer:
 
     def __post_init__(self) -> None:
         self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)
-        self.horizon.explained = self.cfg.associate.distance_gate
         self.lost = LostMonitor(self.cfg)
         self.detections: list[Detection] = []
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
@@ -257,7 +256,6 @@ class Localizer:
         for kf in self.horizon.frames:
             self._done(kf)
         old, self.horizon = self.horizon, Horizon(self.cfg.noise, self.cfg.horizon)
-        self.horizon.explained = self.cfg.associate.distance_gate
         self.horizon.odom_scale = self.odom_scale
         self.horizon.heading_factor = self.heading.factor
         self.horizon.keep_walls(old)  # what was learnt about misfitting walls still holds

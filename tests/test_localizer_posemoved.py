@@ -13,7 +13,7 @@ from test_localizer_twostarts import _seen as _wall
 
 from bimloc.core import se2
 from bimloc.localizer.associate import Association
-from bimloc.localizer.config import AssociateConfig, HorizonConfig, NoiseConfig
+from bimloc.localizer.config import HorizonConfig, NoiseConfig
 from bimloc.localizer.horizon import Horizon
 from bimloc.query.features import MapFeature
 
@@ -59,7 +59,6 @@ def _drive(frames: list) -> tuple[np.ndarray, np.ndarray, dict[str, float], np.n
     of the true pose) gives, the first from the guess ``ERROR`` off. Returns the last pose,
     its truth, the face offsets and the last pose's reported covariance (storey frame)."""
     h = Horizon(NoiseConfig(), HorizonConfig())
-    h.explained = AssociateConfig().distance_gate
     guess = truth = None
     for i, seen in enumerate(frames):
         truth = np.array([3.0 + 0.1 * i, 0.0, 0.0])

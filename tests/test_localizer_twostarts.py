@@ -1,7 +1,7 @@
-"""A face matched beyond what the pose may explain (``associate.distance_gate``) is either where
-the model draws it with the pose off, or standing elsewhere with the pose right. The horizon
-solves from both and keeps the lower cost: a wall seen through glass moves its offset, not the
-pose; a guess that is off moves the pose, not the walls that agree on it."""
+"""A face never seen before that does not fit where the model draws it is either there with the
+pose off, or standing elsewhere with the pose right. The horizon solves from both and keeps the
+lower cost: a wall seen through glass moves its offset, not the pose; a guess that is off moves
+the pose, not the walls that agree on it."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import shapely
 
 from bimloc.core import se2
 from bimloc.localizer.associate import Association, wall_prediction
-from bimloc.localizer.config import AssociateConfig, HorizonConfig, NoiseConfig
+from bimloc.localizer.config import HorizonConfig, NoiseConfig
 from bimloc.localizer.horizon import Horizon
 from bimloc.query.features import MapFeature
 
@@ -38,7 +38,6 @@ def _seen(truth: np.ndarray, name: str, model: tuple, shift: tuple = (0.0, 0.0))
 def _solve(guess: np.ndarray, assocs: list[Association]) -> tuple[np.ndarray, dict[str, float]]:
     """One keyframe at ``guess``, as the localizer builds it; the pose and the face offsets."""
     h = Horizon(NoiseConfig(), HorizonConfig())
-    h.explained = AssociateConfig().distance_gate
     h.add(0, 0.0, np.zeros(3), guess, assocs)
     return h.optimise(), dict(h.offset_estimates)
 
