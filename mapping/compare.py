@@ -70,6 +70,32 @@ class Evidence:
     element_index: dict[str, int]
     distrusted: np.ndarray  # (K,) bool per keyframe: the map's self-check found it inconsistent
     origins: np.ndarray  # (K, 2) where each keyframe's laser was (its first beam's origin)
+    reach: np.ndarray  # (P,) range each return was measured at (m)
+    max_free: float  # returns measured within this range are the grid's hits (m)
+    bound: float  # the largest error along a surface's normal a far return may have to count (m)
+
+    def error(self, i: np.ndarray, normal: np.ndarray, cfg: CompareConfig) -> np.ndarray:
+        """Expected error (m) along ``normal`` of the returns ``i``: range noise along the beam,
+        and the map's heading error times the return's lever along the surface. A far return
+        met head-on is as well placed across a wall as a near one met at a slant."""
+        rho = self.reach[i]
+        cos = np.clip(np.abs(self.dirs[i] @ normal), 0.0, 1.0)
+        sin = np.sqrt(1.0 - cos**2)
+        return np.hypot((cfg.range_sigma + cfg.range_sigma_per_m * rho) * cos, rho * sin * cfg.heading_sigma)
+
+    def within(self, max_range: float) -> Evidence:
+        """The returns measured within ``max_range`` (m) alone."""
+        k = self.reach <= max_range
+        tree = cKDTree(self.pts[k]) if k.any() else cKDTree(np.zeros((1, 2)))
+        return replace(
+            self,
+            pts=self.pts[k],
+            dirs=self.dirs[k],
+            scan=self.scan[k],
+            explained_by=self.explained_by[k],
+            reach=self.reach[k],
+            tree=tree,
+        )
 
 
 def evidence(
@@ -79,10 +105,24 @@ def evidence(
     cfg: CompareConfig,
     distrusted: np.ndarray | None = None,
 ) -> Evidence:
+    """Static returns within the grid's ``max_free`` (as the grid counts them), and those from
+    beyond it on cells that are static once they are counted: :meth:`Evidence.error` decides,
+    per surface, which of the far ones are placed well enough to count. The bound is the error
+    a return within ``max_free`` can have at most (met grazing, or head-on, at ``max_free``)."""
     hit = beams.hit
     ends, dirs, scan = beams.endpoints[hit], beams.direction[hit], beams.scan[hit]
+    reach = beams.length[hit]
     static = grid.lookup(grid.static(), ends).astype(bool)
-    pts, dirs, scan = ends[static], dirs[static], scan[static]
+    far = beams.far
+    fends = beams.far_endpoints()
+    fstatic = grid.static_with(fends)
+    pts = np.concatenate([ends[static], fends[fstatic]])
+    dirs = np.concatenate([dirs[static], beams.direction[far][fstatic]])
+    scan = np.concatenate([scan[static], beams.scan[far][fstatic]])
+    freach = beams.reach[far] if beams.reach is not None else np.zeros(0)
+    reach = np.concatenate([reach[static], freach[fstatic]])
+    mf = grid.config.max_free
+    bound = max(cfg.range_sigma + cfg.range_sigma_per_m * mf, mf * cfg.heading_sigma)
     order = list(dict.fromkeys(s.feature.element for s in surfaces(features)))
     explained = np.full(len(pts), -1)
     if order and len(pts):
@@ -105,6 +145,9 @@ def evidence(
         {e: i for i, e in enumerate(order)},
         bad,
         origins,
+        reach,
+        mf,
+        bound,
     )
 
 
@@ -391,6 +434,27 @@ def _against(s: Surface, r: SurfaceResult, ref: LocalReference, cfg: CompareConf
         )
 
 
+def _placed(
+    ev: Evidence,
+    i: np.ndarray,
+    n: np.ndarray,
+    bins: np.ndarray,
+    nb: int,
+    front: np.ndarray,
+    cfg: CompareConfig,
+) -> np.ndarray:
+    """Which of the returns ``i`` (in the surface's ``bins`` of ``nb``; ``front``: from the side
+    it faces) count for a surface facing ``n``: those within ``max_free``; where they hit too few
+    bins for a verdict, also the far ones placed as well across it as a near one can be
+    (:meth:`Evidence.error`). A far return carries the map's heading error over its lever along
+    the surface, so it adds to near evidence only the map's errors at range (a second pass seen
+    from afar, a bend), and is used where there is no near evidence to judge by."""
+    near = ev.reach[i] <= ev.max_free
+    if np.count_nonzero(np.bincount(bins[front & near], minlength=nb)) >= max(3, 0.2 * nb):
+        return near
+    return near | (ev.error(i, n, cfg) <= ev.bound + 1e-9)
+
+
 def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
     d = s.b - s.a
     L = float(np.hypot(*d))
@@ -417,6 +481,7 @@ def judge(s: Surface, ev: Evidence, cfg: CompareConfig) -> SurfaceResult:
     best: SurfaceResult | None = None
     for n in [s.normal] if s.normal is not None else [n0, -n0]:
         front = own & ((qd @ n) < 0)  # the beam travelled against the normal: it came from that side
+        front &= _placed(ev, idx[near], n, bins, nb, front, cfg)
         e, bb, es, af = (q[front] - s.a) @ n, bins[front], qs[front], along[front] - L / 2
         hit = np.bincount(bb, minlength=nb) > 0
         observed = hit | crossed
@@ -602,11 +667,14 @@ def compare(
     per: dict[str, list[tuple[Surface, SurfaceResult]]] = {}
     for s in surfaces([f for f in features if f.kind != "column"]):
         per.setdefault(s.feature.element, []).append((s, judge(s, ev, cfg)))
+    # an outline has no one normal to weigh a far return's error along: met grazing, the bound
+    # admits returns within max_free only
+    near = ev.within(grid.config.max_free)
     for f in features:
         if f.kind == "column":  # one closed shape: its outline edges are too short to judge alone
             c = np.array(f.geometry.centroid.coords[0])
-            r = judge_footprint(f.geometry, ev.tree, ev.pts, ev.dirs, beams, grid.resolution, cfg)
-            _footprint_passes(f.geometry, r, ev, cfg)
+            r = judge_footprint(f.geometry, near.tree, near.pts, near.dirs, beams, grid.resolution, cfg)
+            _footprint_passes(f.geometry, r, near, cfg)
             per.setdefault(f.element, []).append((Surface(f, c, c, None), r))
     refs = local_reference(per, cfg)
     for el, items in per.items():  # offsets relative to the map around them

@@ -121,6 +121,14 @@ class CompareConfig:
     max_incidence: float = 1.31  # beams farther than this from a surface's normal graze it (rad, 75 deg)
     min_baseline: float = 1.0  # "absent" needs beams through it cast from points this far apart (m)
     explained: float = 0.1  # a return this close to another element's surface is that element's (m)
+    # a return's error along a surface's normal: the scanner's range noise (range_sigma +
+    # range_sigma_per_m * range, m) times the beam's cosine to the normal, and the map's heading
+    # error (heading_sigma, rad) times the return's lever along the surface (range * sine); a
+    # return from beyond the grid's max_free counts where that is no more than a return within
+    # max_free can have (grazing at max_free)
+    range_sigma: float = 0.015
+    range_sigma_per_m: float = 0.001
+    heading_sigma: float = 0.0035
     local_radius: float = 6.0  # the map's local offset is taken from confirmed faces this close (m)
     local_min_hits: int = 5  # ...with at least this many hit bins...
     local_min_elements: int = 3  # ...of at least this many other elements agreeing...

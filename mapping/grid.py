@@ -24,10 +24,26 @@ class Beams:
     hit: np.ndarray  # (M,) bool: the beam returned within max_free (length is its range)
     scan: np.ndarray  # (M,) scan index
     returned: np.ndarray  # (M,) bool: the beam returned at all (else +inf: no return)
+    # (M,) the measured range of a returned beam (m), also beyond max_free; None = ``length``
+    reach: np.ndarray | None = None
 
     @property
     def endpoints(self) -> np.ndarray:
         return self.origin + self.direction * self.length[:, None]
+
+    @property
+    def far(self) -> np.ndarray:
+        """(M,) bool: returned from beyond ``max_free`` (traced as free only that far, no hit)."""
+        if self.reach is None:
+            return np.zeros(len(self.length), bool)
+        return self.returned & ~self.hit & (self.reach > self.length)
+
+    def far_endpoints(self) -> np.ndarray:
+        """(F, 2) where the :attr:`far` returns ended (map frame, m)."""
+        f = self.far
+        if self.reach is None:
+            return np.zeros((0, 2))
+        return self.origin[f] + self.direction[f] * self.reach[f][:, None]
 
 
 def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
@@ -44,13 +60,15 @@ def beams(seq: ScanSequence, poses: np.ndarray, max_free: float) -> Beams:
     returned = hit.copy()
     length = np.where(hit, r, max_free)
     keep = hit | ~np.isnan(r)  # NaN = erroneous measurement: no evidence at all
-    # a return farther than max_free is still free space up to there, but not a hit we trust
+    # a return farther than max_free is still free space up to there, but no hit of the grid's:
+    # the comparison weighs it by its error along each surface (compare.evidence)
     far = hit & (length > max_free)
     length = np.minimum(length, max_free)
     hit = hit & ~far
+    reach = np.where(returned, r, np.inf)
     d = np.stack([np.cos(ang), np.sin(ang)], -1)
     sc = np.broadcast_to(np.arange(n)[:, None], (n, b))
-    return Beams(o[keep], d[keep], length[keep], hit[keep], sc[keep], returned[keep])
+    return Beams(o[keep], d[keep], length[keep], hit[keep], sc[keep], returned[keep], reach[keep])
 
 
 @dataclass(frozen=True)
@@ -87,6 +105,17 @@ class OccupancyGrid:
         total = self.hits + self.passes
         return (self.hits >= c.min_hits) & (self.hits >= c.dynamic_ratio * np.maximum(total, 1))
 
+    def static_with(self, xy: np.ndarray) -> np.ndarray:
+        """Per point of ``xy`` (extra returns not counted in :attr:`hits`, e.g. from beyond
+        ``max_free``), whether its cell is static when those returns are counted as hits too."""
+        i, j, inside = self.cell(xy)
+        extra = np.zeros_like(self.hits)
+        np.add.at(extra, (i[inside], j[inside]), 1)
+        c = self.config
+        hits = (self.hits + extra)[i, j]
+        total = hits + self.passes[i, j]
+        return inside & (hits >= c.min_hits) & (hits >= c.dynamic_ratio * np.maximum(total, 1))
+
     def centres(self, mask: np.ndarray) -> np.ndarray:
         """Centres (map coordinates, m) of the cells where ``mask`` is set."""
         i, j = np.nonzero(mask)
@@ -107,6 +136,10 @@ def build_grid(b: Beams, cfg: GridConfig, chunk: int = 2_000_000) -> OccupancyGr
     ends = b.endpoints
     pts = np.concatenate([b.origin, ends]) if len(ends) else np.zeros((1, 2))
     origin = pts.min(0) - 2 * res
+    far = b.far_endpoints()
+    if len(far):  # room for returns from beyond max_free, in whole cells: the same cell edges
+        origin = origin - np.ceil(np.maximum(origin - far.min(0), 0.0) / res) * res
+        pts = np.concatenate([pts, far])
     shape = tuple(np.ceil((pts.max(0) - origin) / res).astype(int) + 2)
     hits = np.zeros(shape[0] * shape[1], np.int64)
     passes = np.zeros_like(hits)

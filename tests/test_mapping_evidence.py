@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import LineString
 from sim_scans import keyframed_drive
 
@@ -13,6 +14,7 @@ from bimloc.mapping.compare import compare
 from bimloc.mapping.config import CompareConfig, GridConfig
 from bimloc.mapping.crossing import DROPOUT, GRAZING, SHORT, THROUGH, BeamIndex, crossings
 from bimloc.mapping.grid import Beams, beams, build_grid
+from bimloc.mapping.scans import ScanSequence
 from bimloc.query.features import MapFeature
 from bimloc.sim.synthetic import ring_corridor
 
@@ -114,3 +116,92 @@ def test_glass_with_nothing_behind_it_is_unobserved_and_says_why() -> None:
     assert facade.status == "unobserved"
     assert "crossed only by dropouts" in facade.reason and "no return from beyond" in facade.reason
     assert by["I-N"].status == "absent" and by["I-N"].reason == ""
+
+
+def _wall(gid: str, a, b, thickness: float, towards) -> list[MapFeature]:
+    """A wall element's two long faces: ``a``-``b`` and the same line ``thickness`` m away
+    along ``towards``."""
+    off = np.asarray(towards, float) * thickness
+    lines = (LineString([a, b]), LineString([np.add(b, off), np.add(a, off)]))
+    return [
+        MapFeature(
+            iri=f"urn:test:face/{gid}/{i}",
+            kind="wall_face",
+            geometry=g,
+            element=f"urn:test:{gid}",
+            global_id=gid,
+            ifc_class="IfcWallStandardCase",
+        )
+        for i, g in enumerate(lines)
+    ]
+
+
+def _hall_drive(end_x: float) -> tuple[ScanSequence, np.ndarray]:
+    """A 3 m wide hall 30 m long, scanned (0.25 deg, exact ranges to 30 m) from 20 points
+    driven along its axis at x = 4-9 m; its east end wall stands at ``end_x`` (modelled at 30),
+    seen through a 1.4 m gap between two fins at x = 27: everything at that end lies 18-26 m
+    away, beyond the grid's 12 m."""
+    world = [
+        LineString([(0, 0), (31, 0)]),
+        LineString([(0, 3), (31, 3)]),
+        LineString([(0, 0), (0, 3)]),
+        LineString([(end_x, 0), (end_x, 3)]),
+        shapely.box(27.0, 0.0, 27.2, 0.8).exterior,
+        shapely.box(27.0, 2.2, 27.2, 3.0).exterior,
+    ]
+    lines = shapely.union_all(world)
+    poses = np.stack([np.linspace(4.0, 9.0, 20), np.full(20, 1.5), np.zeros(20)], 1)
+    angles = np.linspace(-np.pi, np.pi, 1440, endpoint=False)
+    ranges = np.full((20, len(angles)), np.inf)
+    for k, p in enumerate(poses):
+        for j, a in enumerate(angles):
+            u = np.array([np.cos(a), np.sin(a)])
+            hit = shapely.get_coordinates(shapely.intersection(LineString([p[:2], p[:2] + 30 * u]), lines))
+            if len(hit):
+                ranges[k, j] = float(np.hypot(*(hit - p[:2]).T).min())
+    seq = ScanSequence(np.arange(20.0), poses, ranges, angles, np.zeros(3), 30.0)
+    return seq, poses
+
+
+HALL = (
+    _wall("S", (0, 0), (30, 0), 0.2, (0, -1))
+    + _wall("N", (30, 3), (0, 3), 0.2, (0, 1))
+    + _wall("E", (30, 3), (30, 0), 0.2, (1, 0))
+    + _wall("F1", (27, 0), (27, 0.8), 0.2, (1, 0))
+    + _wall("F2", (27, 2.2), (27, 3), 0.2, (1, 0))
+)
+
+
+def test_a_wall_seen_only_from_beyond_12_m_head_on_is_judged() -> None:
+    """Met head-on, a return from 20-26 m is placed across the wall about as well as one from
+    12 m met at a slant (range noise along the beam; the map's heading error times the lever
+    along the wall): the end wall moved 0.2 m west is displaced, the fins beside it where the
+    model says are confirmed. A hard 12 m cut gave both no verdict."""
+    seq, poses = _hall_drive(29.8)
+    b = beams(seq, poses, 12.0)
+    by = {e.global_id: e for e in compare(HALL, b, build_grid(b, GridConfig()), CompareConfig()).elements}
+    assert by["E"].status == "displaced" and by["E"].offset == pytest.approx([-0.2, 0.0], abs=0.01)
+    assert by["F1"].status == "confirmed" and by["F2"].status == "confirmed"
+    seq, poses = _hall_drive(30.0)  # as modelled: nothing flagged
+    b = beams(seq, poses, 12.0)
+    by = {e.global_id: e for e in compare(HALL, b, build_grid(b, GridConfig()), CompareConfig()).elements}
+    assert [g for g, e in by.items() if e.status in ("displaced", "absent")] == []
+    assert by["E"].status == "confirmed"
+
+
+def test_a_far_return_counts_where_it_is_placed_as_well_as_a_near_one() -> None:
+    """The error bound is the largest a return within 12 m can have (met grazing at 12 m): every
+    near return is within it, a far one head-on too, a far one at a slant (a lever along the
+    wall beyond 12 m) is not."""
+    from bimloc.mapping.compare import Evidence
+
+    cfg = CompareConfig()
+    bound = max(cfg.range_sigma + cfg.range_sigma_per_m * 12.0, 12.0 * cfg.heading_sigma)
+    n = np.array([1.0, 0.0])
+    incidence = np.radians([0.0, 0.0, 89.9, 45.0, 5.0, 60.0])
+    reach = np.array([3.0, 12.0, 12.0, 11.0, 24.0, 24.0])
+    ev = Evidence(
+        np.zeros((6, 2)), -np.stack([np.cos(incidence), np.sin(incidence)], 1), np.zeros(6, int),
+        np.full(6, -1), None, None, {}, np.zeros(1, bool), np.zeros((1, 2)), reach, 12.0, bound,
+    )  # fmt: skip
+    assert (ev.error(np.arange(6), n, cfg) <= bound + 1e-9).tolist() == [True, True, True, True, True, False]
