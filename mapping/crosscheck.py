@@ -9,6 +9,12 @@ would move or switch off walls: a tie distrusts the SLAM there, and is reported 
 Keyframes where the SLAM pose loses or ties are distrusted: their evidence cannot make a wall
 absent or displaced; that costs verdicts, never a wall.
 
+A keyframe's tie is its scan's: where the poses differ along a direction no surface in view
+constrains, the returns land alike under both. The disagreement itself is the trajectories',
+and it runs on from keyframe to keyframe: within a stretch where no keyframe is decided the
+other way, a tie takes the verdict of a decided keyframe where the gap between the two poses
+stays the same disagreement (within ``threshold`` of that keyframe's, at every keyframe between).
+
 The caller passes the surfaces to score against (:func:`bimloc.mapping.pipeline.referee_surfaces`
 leaves out the elements the comparison found displaced or absent): the localizer is pulled onto
 the model's surfaces, so where the building departs from the model a model-fit referee sides
@@ -36,6 +42,8 @@ class CrossCheck:
     localizer_wrong: np.ndarray  # (K,) bool
     undecided: np.ndarray  # (K,) bool: disagreeing, and the model fits both poses alike
     intervals: list[dict] = field(default_factory=list)
+    # (K,) bool: ties that took their stretch's verdict (counted in slam_wrong / localizer_wrong)
+    carried: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
     @property
     def distrusted(self) -> np.ndarray:
@@ -47,7 +55,8 @@ class CrossCheck:
         return (
             f"SLAM vs localizer: {n} of {self.compared} keyframes differ by more than "
             f"{self.threshold * 100:.0f} cm ({len(self.intervals)} stretches; SLAM judged wrong at "
-            f"{int(self.slam_wrong.sum())}, the localizer at {int(self.localizer_wrong.sum())}, "
+            f"{int(self.slam_wrong.sum())}, the localizer at {int(self.localizer_wrong.sum())} ("
+            f"{int(self.carried.sum())} ties given their stretch's verdict), "
             f"undecided at {n - int(self.slam_wrong.sum()) - int(self.localizer_wrong.sum())})"
         )
 
@@ -63,6 +72,29 @@ def interpolate(t: np.ndarray, times: np.ndarray, poses: np.ndarray) -> np.ndarr
 def _on_model(scan: np.ndarray, pose: np.ndarray, tree, gate: float) -> float:
     d, _ = tree.query(se2.from_frame(pose, scan), distance_upper_bound=gate)
     return float(np.isfinite(d).mean()) if len(d) else 0.0
+
+
+def _carry(
+    wrong: np.ndarray, other: np.ndarray, tied: np.ndarray, diff: np.ndarray, a: int, b: int, threshold: float
+) -> np.ndarray:
+    """The ties of the stretch ``a:b`` that take the verdict ``wrong`` (bool per keyframe:
+    blamed on that side; ``other``: blamed on the other side): where none blames the other side,
+    the ties from which every keyframe up to the nearest keyframe blamed in ``wrong`` (either
+    way) differs from that keyframe's gap ``diff`` ((K, 2), m) by at most ``threshold``. A
+    trajectory that jumps (a failed match, a relocalisation) changes the gap; both jumping alike
+    would be a coincidence."""
+    out = np.zeros(len(wrong), bool)
+    if other[a:b].any() or not wrong[a:b].any():
+        return out
+    decided = np.flatnonzero(wrong[a:b]) + a
+    for k in np.flatnonzero(tied[a:b]) + a:
+        for j in (decided[decided < k][-1:], decided[decided > k][:1]):
+            if len(j):
+                lo, hi = sorted((int(j[0]), k))
+                if (np.hypot(*(diff[lo : hi + 1] - diff[j[0]]).T) <= threshold).all():
+                    out[k] = True
+                    break
+    return out
 
 
 def _verdict(slam: int, loc: int, n: int) -> str:
@@ -100,6 +132,15 @@ def cross_check(
         else:
             tied[k] = True
     runs = np.flatnonzero(np.diff(np.r_[0, off.astype(int), 0]))
+    diff = loc[:, :2] - slam_poses[:, :2]
+    carried = np.zeros(len(gap), bool)
+    for a, b in zip(runs[::2], runs[1::2], strict=True):
+        to_loc = _carry(loc_wrong, slam_wrong, tied, diff, a, b, threshold)
+        to_slam = _carry(slam_wrong, loc_wrong, tied, diff, a, b, threshold)
+        loc_wrong |= to_loc
+        slam_wrong |= to_slam
+        carried |= to_loc | to_slam
+    tied &= ~carried
     intervals = [
         {
             "from_s": round(float(keys.stamps[a]), 3),
@@ -110,4 +151,6 @@ def cross_check(
         }
         for a, b in zip(runs[::2], runs[1::2], strict=True)
     ]
-    return CrossCheck(threshold, int(np.isfinite(gap).sum()), gap, slam_wrong, loc_wrong, tied, intervals)
+    return CrossCheck(
+        threshold, int(np.isfinite(gap).sum()), gap, slam_wrong, loc_wrong, tied, intervals, carried
+    )

@@ -60,6 +60,7 @@ def report(mc: MapComparison, source: str, storey: str) -> dict[str, Any]:
             "keyframes_disagreeing": int(np.nansum(mc.cross.gap > mc.cross.threshold)),
             "slam_judged_wrong": int(mc.cross.slam_wrong.sum()),
             "localizer_judged_wrong": int(mc.cross.localizer_wrong.sum()),
+            "ties_given_their_stretch_verdict": int(mc.cross.carried.sum()),
             "stretches": mc.cross.intervals,
             "summary": mc.cross.summary(),
         },

@@ -139,3 +139,26 @@ def test_the_referee_does_not_score_against_elements_found_off_the_model(laps) -
     )
     cc = cross_check(keys, truth, keys.stamps, pulled, referee_surfaces(model, found))
     assert not cc.slam_wrong[north].any()
+
+
+def test_a_tie_takes_the_verdict_of_the_same_disagreement_next_to_it(laps) -> None:
+    """The localizer 0.3 m east of the truth along the south corridor, the SLAM right; the end
+    walls were found displaced, so the referee scores without them. Only the keyframes that see
+    the pilaster's side can tell an east-west shift; the others tie, although the disagreement is
+    the same one all along: they take their neighbours' verdict, and the SLAM is not distrusted
+    there. Where the gap jumps (0.5 m over the stretch's last keyframes) a tie stays undecided."""
+    from bimloc.mapping.crosscheck import cross_check
+
+    keys, truth, _, _ = laps
+    ref = [f for f in FEATS if f.global_id not in ("W-E", "W-W")]
+    first = np.arange(len(truth)) < len(truth) // 2
+    south = first & (truth[:, 1] < 2.5) & (truth[:, 0] > 5.0) & (truth[:, 0] < 9.0)
+    pushed = truth.copy()
+    pushed[south, 0] += 0.3
+    cc = cross_check(keys, truth, keys.stamps, pushed, ref)
+    assert south.sum() > 20 and cc.carried[south].sum() > 5
+    assert cc.localizer_wrong[south].all() and not cc.distrusted.any()
+    last = np.flatnonzero(south)[-6:]
+    pushed[last, 0] += 0.2
+    cc = cross_check(keys, truth, keys.stamps, pushed, ref)
+    assert cc.undecided[last].any() and not cc.carried[last].any()
