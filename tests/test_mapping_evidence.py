@@ -4,6 +4,8 @@ Placed with the simulator's true poses, so the SLAM is not under test here."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import shapely
@@ -136,11 +138,11 @@ def _wall(gid: str, a, b, thickness: float, towards) -> list[MapFeature]:
     ]
 
 
-def _hall_drive(end_x: float) -> tuple[ScanSequence, np.ndarray]:
-    """A 3 m wide hall 30 m long, scanned (0.25 deg, exact ranges to 30 m) from 20 points
-    driven along its axis at x = 4-9 m; its east end wall stands at ``end_x`` (modelled at 30),
-    seen through a 1.4 m gap between two fins at x = 27: everything at that end lies 18-26 m
-    away, beyond the grid's 12 m."""
+def _hall_drive(end_x: float, xs: np.ndarray | None = None) -> tuple[ScanSequence, np.ndarray]:
+    """A 3 m wide hall 30 m long, scanned (0.25 deg, exact ranges to 30 m) from points on its
+    axis at ``xs`` (default 20 between x = 4 and 9 m); its east end wall stands at ``end_x``
+    (modelled at 30), seen through a 1.4 m gap between two fins at x = 27: from the default
+    points everything at that end lies 18-26 m away, beyond the grid's 12 m."""
     world = [
         LineString([(0, 0), (31, 0)]),
         LineString([(0, 3), (31, 3)]),
@@ -150,16 +152,17 @@ def _hall_drive(end_x: float) -> tuple[ScanSequence, np.ndarray]:
         shapely.box(27.0, 2.2, 27.2, 3.0).exterior,
     ]
     lines = shapely.union_all(world)
-    poses = np.stack([np.linspace(4.0, 9.0, 20), np.full(20, 1.5), np.zeros(20)], 1)
+    xs = np.linspace(4.0, 9.0, 20) if xs is None else xs
+    poses = np.stack([xs, np.full(len(xs), 1.5), np.zeros(len(xs))], 1)
     angles = np.linspace(-np.pi, np.pi, 1440, endpoint=False)
-    ranges = np.full((20, len(angles)), np.inf)
+    ranges = np.full((len(xs), len(angles)), np.inf)
     for k, p in enumerate(poses):
         for j, a in enumerate(angles):
             u = np.array([np.cos(a), np.sin(a)])
             hit = shapely.get_coordinates(shapely.intersection(LineString([p[:2], p[:2] + 30 * u]), lines))
             if len(hit):
                 ranges[k, j] = float(np.hypot(*(hit - p[:2]).T).min())
-    seq = ScanSequence(np.arange(20.0), poses, ranges, angles, np.zeros(3), 30.0)
+    seq = ScanSequence(np.arange(float(len(xs))), poses, ranges, angles, np.zeros(3), 30.0)
     return seq, poses
 
 
@@ -187,6 +190,21 @@ def test_a_wall_seen_only_from_beyond_12_m_head_on_is_judged() -> None:
     by = {e.global_id: e for e in compare(HALL, b, build_grid(b, GridConfig()), CompareConfig()).elements}
     assert [g for g, e in by.items() if e.status in ("displaced", "absent")] == []
     assert by["E"].status == "confirmed"
+
+
+def test_far_returns_do_not_add_to_a_face_seen_from_near() -> None:
+    """The end wall seen from afar (x = 4-9 m) on a pass the map placed 8 cm east, then, 25
+    keyframes later (blank here: the robot elsewhere), from 2-5 m on a pass placed right: judged
+    from its near returns it is displaced 0.2 m. Mixed with the far ones, the far pass's map
+    error would make the two passes disagree by 8 cm, and give no verdict."""
+    xs = np.r_[np.linspace(4.0, 9.0, 20), np.full(25, 9.0), np.linspace(24.5, 27.5, 8)]
+    seq, poses = _hall_drive(29.8, xs)
+    ranges = seq.ranges.copy()
+    ranges[20:45] = np.inf
+    placed = poses + np.where(xs[:, None] < 10, [0.08, 0.0, 0.0], 0.0)
+    b = beams(replace(seq, ranges=ranges), placed, 12.0)
+    by = {e.global_id: e for e in compare(HALL, b, build_grid(b, GridConfig()), CompareConfig()).elements}
+    assert by["E"].status == "displaced" and by["E"].offset == pytest.approx([-0.2, 0.0], abs=0.01)
 
 
 def test_a_far_return_counts_where_it_is_placed_as_well_as_a_near_one() -> None:
