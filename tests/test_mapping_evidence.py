@@ -18,7 +18,7 @@ from bimloc.mapping.crossing import DROPOUT, GRAZING, SHORT, THROUGH, BeamIndex,
 from bimloc.mapping.grid import Beams, beams, build_grid
 from bimloc.mapping.scans import ScanSequence
 from bimloc.query.features import MapFeature
-from bimloc.sim.synthetic import ring_corridor
+from bimloc.sim.synthetic import _wall, ring_corridor
 
 
 def hidden_wall() -> list[MapFeature]:
@@ -120,24 +120,6 @@ def test_glass_with_nothing_behind_it_is_unobserved_and_says_why() -> None:
     assert by["I-N"].status == "absent" and by["I-N"].reason == ""
 
 
-def _wall(gid: str, a, b, thickness: float, towards) -> list[MapFeature]:
-    """A wall element's two long faces: ``a``-``b`` and the same line ``thickness`` m away
-    along ``towards``."""
-    off = np.asarray(towards, float) * thickness
-    lines = (LineString([a, b]), LineString([np.add(b, off), np.add(a, off)]))
-    return [
-        MapFeature(
-            iri=f"urn:test:face/{gid}/{i}",
-            kind="wall_face",
-            geometry=g,
-            element=f"urn:test:{gid}",
-            global_id=gid,
-            ifc_class="IfcWallStandardCase",
-        )
-        for i, g in enumerate(lines)
-    ]
-
-
 def _hall_drive(end_x: float, xs: np.ndarray | None = None) -> tuple[ScanSequence, np.ndarray]:
     """A 3 m wide hall 30 m long, scanned (0.25 deg, exact ranges to 30 m) from points on its
     axis at ``xs`` (default 20 between x = 4 and 9 m); its east end wall stands at ``end_x``
@@ -166,12 +148,12 @@ def _hall_drive(end_x: float, xs: np.ndarray | None = None) -> tuple[ScanSequenc
     return seq, poses
 
 
-HALL = (
-    _wall("S", (0, 0), (30, 0), 0.2, (0, -1))
-    + _wall("N", (30, 3), (0, 3), 0.2, (0, 1))
-    + _wall("E", (30, 3), (30, 0), 0.2, (1, 0))
-    + _wall("F1", (27, 0), (27, 0.8), 0.2, (1, 0))
-    + _wall("F2", (27, 2.2), (27, 3), 0.2, (1, 0))
+HALL = (  # walls 0.2 m thick, by their centre lines
+    _wall("S", (0, -0.1), (30, -0.1), 0.2, False)
+    + _wall("N", (0, 3.1), (30, 3.1), 0.2, False)
+    + _wall("E", (30.1, 0), (30.1, 3), 0.2, False)
+    + _wall("F1", (27.1, 0), (27.1, 0.8), 0.2, False)
+    + _wall("F2", (27.1, 2.2), (27.1, 3), 0.2, False)
 )
 
 
