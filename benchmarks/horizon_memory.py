@@ -13,10 +13,12 @@ Usage: ``.venv/bin/python benchmarks/horizon_memory.py [--length 1000] [--every 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,7 @@ from bimloc.localizer.pipeline import Localizer
 from bimloc.query.features import MapFeature
 from bimloc.query.map import min_face_length
 from bimloc.query.open import open_store
+from bimloc.query.store import GraphStore
 
 # the horizon's tables keyed by map point or wall face name
 TABLES = (
@@ -71,6 +74,23 @@ def sample(h: Horizon) -> dict[str, tuple[int, int]]:
     return {name: (len(getattr(h, name)), deep_size(getattr(h, name), seen)) for name in TABLES}
 
 
+@contextlib.contextmanager
+def own_drive(length: float) -> Iterator[tuple[GraphStore, str, Path, np.ndarray]]:
+    """Office_A ingested into a temporary store and the own Level 1 seed-0 drive of ``length``
+    m (its title printed): (store, storey IRI, bag, initial pose x y yaw)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        err = ingest(OFFICE, Path(tmp) / "store")
+        if err:
+            raise SystemExit(f"ingest of {OFFICE} failed: {err}")
+        gs = open_store(Path(tmp) / "store", read_only=True)
+        try:
+            title, st, bag, initial, _truth = office_drives(gs, Path(tmp), length, validation=False)[0]
+            print(title)
+            yield gs, st, bag, initial
+        finally:
+            gs.close()
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--length", type=float, default=1000.0, help="Level 1 simulated drive (m)")
@@ -79,32 +99,20 @@ def main(argv: list[str] | None = None) -> None:
     if not OFFICE.is_file():
         print(f"skipped: {OFFICE} not found (the shared data is absent)")
         return
-    with tempfile.TemporaryDirectory() as tmp:
-        err = ingest(OFFICE, Path(tmp) / "store")
-        if err:
-            raise SystemExit(f"ingest of {OFFICE} failed: {err}")
-        gs = open_store(Path(tmp) / "store", read_only=True)
-        try:
-            title, st, bag, initial, _truth = office_drives(gs, Path(tmp), args.length, validation=False)[0]
-            print(title)
-            with BagReplay(bag) as b:
-                loc = Localizer(
-                    map_source(gs, st), b.sensor, initial, min_face_length(gs, st), LocalizerConfig()
-                )
-                c0 = time.process_time()
-                rows, travel, last = [], 0.0, None
-                for n, scan in enumerate(b.scans(), 1):
-                    loc.step(scan)
-                    if last is not None:
-                        travel += float(np.hypot(*(scan.odom[:2] - last[:2])))
-                    last = scan.odom
-                    if n % args.every == 0:
-                        rows.append((n, travel, len(loc.horizon.frames), sample(loc.horizon)))
+    with own_drive(args.length) as (gs, st, bag, initial), BagReplay(bag) as b:
+        loc = Localizer(map_source(gs, st), b.sensor, initial, min_face_length(gs, st), LocalizerConfig())
+        c0 = time.process_time()
+        rows, travel, last = [], 0.0, None
+        for n, scan in enumerate(b.scans(), 1):
+            loc.step(scan)
+            if last is not None:
+                travel += float(np.hypot(*(scan.odom[:2] - last[:2])))
+            last = scan.odom
+            if n % args.every == 0:
                 rows.append((n, travel, len(loc.horizon.frames), sample(loc.horizon)))
-                cpu = time.process_time() - c0
-                detections = (len(loc.detections), deep_size(loc.detections, set()))
-        finally:
-            gs.close()
+        rows.append((n, travel, len(loc.horizon.frames), sample(loc.horizon)))
+        cpu = time.process_time() - c0
+        detections = (len(loc.detections), deep_size(loc.detections, set()))
     print(
         f"{'scans':>6s} {'m':>6s} {'kf':>3s} " + " ".join(f"{t:>14s}" for t in TABLES) + f" {'total kB':>9s}"
     )
