@@ -29,7 +29,7 @@ from bimloc.core.bag import BagReplay
 from bimloc.localizer.config import LocalizerConfig
 from bimloc.localizer.replay import replay
 from bimloc.localizer.ros import rmw
-from bimloc.localizer.ros.live import LiveConfig, LiveNode
+from bimloc.localizer.ros.live import LiveConfig, LiveNode, Quantiles
 from bimloc.localizer.ros.outputs import TOPICS
 from bimloc.query import map as qmap
 
@@ -69,6 +69,8 @@ def holdings(node: LiveNode) -> dict[str, int]:
                 continue
             if isinstance(v, CONTAINERS) or dataclasses.is_dataclass(v) or hasattr(v, "__slots__"):
                 out[f"{who}.{name}"] = deep_size(v, set())
+            elif isinstance(v, Quantiles):
+                out[f"{who}.{name}"] = deep_size(vars(v), set())
     return out
 
 
@@ -78,21 +80,23 @@ def rss_mb() -> float:
         return int(f.read().split()[1]) * 4096 / 2**20
 
 
-def feed(node: LiveNode, bag: Path, every: int) -> tuple[list, list, np.ndarray]:
+def feed(node: LiveNode, bag: Path, scans: int, every: int) -> tuple[list, list, np.ndarray]:
     """Hand the bag's scans, odometry and /tf_static to the node in bag order, as its inbox
     would; returns the samples (scans, m, rss MB, holdings), the Path publishes (m, poses, CPU s)
-    and the poses of every scan as published (n, 3)."""
+    and the poses of every scan as published (n, 3), kept in an array made up front for the
+    bag's ``scans``, so that the benchmark's own copy does not show in the resident memory."""
     from rosbags.highlevel import AnyReader
 
     paths: list[tuple[float, int, float]] = []
-    published: list[tuple[float, float, float]] = []
+    published, n = np.empty((scans, 3)), [0]
     travel = [0.0]
     publish = node._publish
 
     scan = node.outputs.scan
 
     def kept(t: float, pose: np.ndarray, *rest):
-        published.append(tuple(pose))
+        published[n[0]] = pose
+        n[0] += 1
         return scan(t, pose, *rest)
 
     def timed(stream: str, t_ns: int, msg) -> None:
@@ -123,7 +127,7 @@ def feed(node: LiveNode, bag: Path, every: int) -> tuple[list, list, np.ndarray]
                     samples.append((seen, travel[0], rss_mb(), holdings(node)))
     node.close()
     samples.append((seen, travel[0], rss_mb(), holdings(node)))
-    return samples, paths, np.array(published)
+    return samples, paths, published[: n[0]]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -148,7 +152,7 @@ def main(argv: list[str] | None = None) -> None:
             initial_pose=initial, mount=mount, warn=lambda s: print("warning:", s),
         )  # fmt: skip
         c0 = time.process_time()
-        samples, paths, poses = feed(node, bag, args.every)
+        samples, paths, poses = feed(node, bag, len(offline.poses), args.every)
         live_cpu = time.process_time() - c0
     names = sorted({k for *_, h in samples for k, v in h.items() if v > 10 * 1024})
     print("MB held after " + ", ".join(f"{m:.0f} m" for _, m, _, _ in samples))
@@ -156,10 +160,16 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  {k:24s} " + " ".join(f"{h.get(k, 0) / 2**20:7.2f}" for *_, h in samples))
     print(f"  {'(resident, process)':24s} " + " ".join(f"{rss:7.1f}" for _, _, rss, _ in samples))
     n, m, _, h = samples[-1]
-    print(f"kept at the end, per km driven ({m:.0f} m, {n} scans):")
-    for k in names:
-        print(f"  {k:24s} {h[k] / 2**20 / (m / 1000):8.2f} MB/km")
-    print(f"  {'together':24s} {sum(h[k] for k in names) / 2**20 / (m / 1000):8.2f} MB/km")
+    _, m0, _, h0 = samples[0]
+    km = max(m - m0, 1e-9) / 1000
+    print(f"held at the end ({m:.0f} m, {n} scans), and its growth from the first sample per km driven:")
+    for k in [*names, None]:
+        end, first = (
+            (h.get(k, 0), h0.get(k, 0))
+            if k
+            else (sum(h.get(j, 0) for j in names), sum(h0.get(j, 0) for j in names))
+        )
+        print(f"  {k or 'together':24s} {end / 2**20:8.2f} MB  {(end - first) / 2**20 / km:+8.2f} MB/km")
     print(f"Path messages: {len(paths)}; CPU ms to build and serialise one (mean), poses in it (last):")
     edges = np.arange(0.0, max(m, args.stretch) + args.stretch, args.stretch)
     for lo, hi in itertools.pairwise(edges):

@@ -17,7 +17,7 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
     one folder is atomic), creating the folder if needed: a crash leaves the old file or the new
     one, and writers racing for one path leave one of their files whole. A path :func:`check_writable` refuses is refused the same way."""
     p = Path(path)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}-{threading.get_ident()}.partial")  # one per writer
+    tmp = partial_path(p)
     check_writable(p)
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -31,6 +31,13 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
             tmp.unlink(missing_ok=True)
         raise BimlocError(f"cannot write the file ({exc.strerror or exc})", p) from None
     return p
+
+
+def partial_path(path: str | Path) -> Path:
+    """Where a file is written before it is renamed to ``path``: beside it, hidden, one per
+    writing process and thread."""
+    p = Path(path)
+    return p.with_name(f".{p.name}.{os.getpid()}-{threading.get_ident()}.partial")
 
 
 def check_writable(*paths: str | Path | None) -> None:

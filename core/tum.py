@@ -13,14 +13,23 @@ from bimloc.core.files import data_lines, write_atomic
 
 def write_tum(path: str | Path, times: np.ndarray, poses: np.ndarray, comment: str = "") -> Path:
     """Write (n,) times and (n, 3) poses; written beside and renamed, so never half a file."""
+    return write_atomic(path, tum_header(comment) + tum_lines(times, poses))
+
+
+def tum_header(comment: str = "") -> str:
+    """The first line of a TUM file :func:`write_tum` writes."""
+    return f"# t x y z qx qy qz qw{f'  ({comment})' if comment else ''}\n"
+
+
+def tum_lines(times: np.ndarray, poses: np.ndarray) -> str:
+    """The data lines of (n,) times and (n, 3) poses, as :func:`write_tum` writes them (so a
+    file written a line at a time reads back the same)."""
     poses = np.asarray(poses, float)
     half = poses[:, 2] / 2
-    head = f"# t x y z qx qy qz qw{f'  ({comment})' if comment else ''}\n"
-    body = "".join(
+    return "".join(
         f"{t:.9f} {x:.6f} {y:.6f} 0 0 0 {np.sin(h):.9f} {np.cos(h):.9f}\n"
         for t, (x, y, _), h in zip(np.asarray(times, float), poses, half, strict=True)
     )
-    return write_atomic(path, head + body)
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

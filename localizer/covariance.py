@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from bimloc.core.errors import BimlocError
-from bimloc.core.files import data_lines, write_atomic
+from bimloc.core.files import check_writable, data_lines, partial_path, write_atomic
+from bimloc.core.tum import tum_header, tum_lines
 
 _UPPER = np.triu_indices(3)
 HEADER = "# t cxx cxy cxyaw cyy cyyaw cyawyaw  (storey frame; m^2, m rad, rad^2)\n"
@@ -54,12 +55,56 @@ def covariance_path(trajectory: str | Path) -> Path:
 
 def write_covariances(path: str | Path, times: np.ndarray, covs: np.ndarray) -> Path:
     """(n,) times and (n, 3, 3) covariances; written beside and renamed, never half a file."""
+    return write_atomic(path, HEADER + covariance_lines(times, covs))
+
+
+def covariance_lines(times: np.ndarray, covs: np.ndarray) -> str:
+    """The data lines of (n,) times and (n, 3, 3) covariances, as :func:`write_covariances`
+    writes them."""
     rows = np.asarray(covs, float)[:, _UPPER[0], _UPPER[1]]
-    body = "".join(
+    return "".join(
         f"{t:.9f} " + " ".join(f"{c:.6e}" for c in row) + "\n"
         for t, row in zip(np.asarray(times, float), rows, strict=True)
     )
-    return write_atomic(path, HEADER + body)
+
+
+class TrajectoryStream:
+    """A trajectory (TUM) and its covariances (``.cov`` beside it) written a pose at a time, so
+    a run that goes on for hours keeps none of its poses in memory. Both go to partial files
+    beside their paths and are renamed into place by :meth:`close`, as :func:`write_tum` and
+    :func:`write_covariances` write theirs: a reader never sees half a file, and the lines are
+    the same as theirs. ``close`` with no pose written leaves no file."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.paths = (Path(path), covariance_path(path))
+        check_writable(*self.paths)
+        self.count = 0
+        self._partial = [partial_path(p) for p in self.paths]
+        try:
+            for p in self.paths:
+                p.parent.mkdir(parents=True, exist_ok=True)
+            self._files = [open(p, "w", encoding="utf-8") for p in self._partial]  # noqa: SIM115
+        except OSError as exc:
+            raise BimlocError(f"cannot write the file ({exc.strerror or exc})", self.paths[0]) from None
+        self._files[0].write(tum_header())
+        self._files[1].write(HEADER)
+
+    def add(self, t: float, pose: np.ndarray, cov: np.ndarray | None) -> None:
+        """One pose at ``t`` (s): x, y (m), yaw (rad), storey frame; ``cov`` its 3 x 3
+        covariance (None: not known, written as nan)."""
+        c = np.full((3, 3), np.nan) if cov is None else cov
+        self._files[0].write(tum_lines(np.array([t]), np.asarray(pose, float)[None]))
+        self._files[1].write(covariance_lines(np.array([t]), np.asarray(c, float)[None]))
+        self.count += 1
+
+    def close(self) -> None:
+        for f in self._files:
+            f.close()
+        for part, p in zip(self._partial, self.paths, strict=True):
+            if self.count:
+                part.replace(p)
+            else:
+                part.unlink(missing_ok=True)
 
 
 def read_covariances(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,7 @@ since the last one; in between, odometry carries the last estimate, so every sca
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -54,11 +55,19 @@ class Localizer:
     # the unoptimised visibility (every ray against every face, map arrays rebuilt per query):
     # the oracle for tests and the speed benchmark's baseline, same results
     reference: bool = False
+    # how many of the last detections ``detections`` keeps (None: all of them, for a replay's
+    # result, plots, --out-bag and explanations); a live run reads only the last one, and keeping
+    # every one would grow with the distance driven. The step itself reads only the last one.
+    keep_detections: int | None = None
 
     def __post_init__(self) -> None:
+        if self.keep_detections is not None and self.keep_detections < 1:
+            raise ValueError(f"keep_detections must be None or >= 1, not {self.keep_detections}")
         self.horizon = Horizon(self.cfg.noise, self.cfg.horizon)
         self.lost = LostMonitor(self.cfg)
-        self.detections: list[Detection] = []
+        self.detections: list[Detection] | deque[Detection] = (
+            [] if self.keep_detections is None else deque(maxlen=self.keep_detections)
+        )
         self._anchor: tuple[np.ndarray, np.ndarray] | None = None  # (odometry, estimate) last keyframe
         self._memo: tuple | None = None  # the last scan's step from the anchor (``_since_anchor``)
         h = self.cfg.horizon

@@ -78,7 +78,9 @@ def live(
     laser_upside_down: bool = False,
     trajectory: Annotated[
         Path | None,
-        typer.Option(help="at exit: the pose of every scan (TUM) and its covariance beside it (.cov)"),
+        typer.Option(
+            help="the pose of every scan (TUM) and its covariance beside it (.cov), in place at exit"
+        ),
     ] = None,
     stats: Annotated[Path | None, typer.Option(help="at exit: latency figures (JSON)")] = None,
     warn_after: Annotated[
@@ -87,6 +89,9 @@ def live(
     idle_exit: Annotated[
         float | None, typer.Option(help="exit after this many seconds without a scan, once scans came")
     ] = None,
+    path_poses: Annotated[
+        int, typer.Option(help="the last detections the published Path shows (about 0.15 m apart)")
+    ] = 1000,
 ) -> None:
     """Localize live: ROS 2 over Zenoh (rmw_zenoh's format), no ROS installation needed."""
     from bimloc.core.bag import mount_from_pose
@@ -108,6 +113,7 @@ def live(
         topics=topics,
         frames=Frames(map_frame, odom_frame, base_frame),
         warn_after=warn_after,
+        path_poses=path_poses,
     )
 
     def ready(node: LiveNode) -> None:

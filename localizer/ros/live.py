@@ -55,6 +55,11 @@ class LiveConfig:
     topics: dict[str, str] = field(default_factory=dict)  # stream -> topic, over the defaults
     frames: Frames = field(default_factory=Frames)
     odom_wait: float = 0.5  # s (wall clock) a scan waits for the odometry after its stamp
+    # s of odometry kept before the newest scan handled: a scan stamped further back than this
+    # (stamps going back) is held at the oldest sample kept instead of interpolated
+    odom_keep: float = 10.0
+    # detections the published Path shows (the last ones; about 0.15 m apart when driving)
+    path_poses: int = 1000
     warn_after: float = 5.0  # s of silence on a needed input before a warning
     node_name: str = "bimloc"
 
@@ -62,30 +67,57 @@ class LiveConfig:
         return self.topics.get(stream) or (INPUTS.get(stream) or TOPICS[stream])[0]
 
 
+class Quantiles:
+    """Counts of positive values (s) in bins of a fixed relative width, for percentiles over a
+    run of any length in fixed memory: a percentile is within half a bin (``resolution / 2``
+    relative) of the exact one; values outside ``lo`` .. ``hi`` count in the end bins."""
+
+    def __init__(self, lo: float = 1e-6, hi: float = 1e3, resolution: float = 0.005) -> None:
+        self.lo, self._step = lo, float(np.log1p(resolution))
+        self.counts = np.zeros(int(np.ceil(np.log(hi / lo) / self._step)) + 1, np.int64)
+        self.n = 0
+
+    def add(self, value: float) -> None:
+        x = max(value, self.lo)
+        self.counts[min(int(np.log(x / self.lo) / self._step), len(self.counts) - 1)] += 1
+        self.n += 1
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile (0-100) as ``np.percentile`` interpolates it, each order
+        statistic taken at its bin's geometric centre; nan with no value."""
+        if not self.n:
+            return float("nan")
+        rank = q / 100 * (self.n - 1)
+        k = int(np.floor(rank))
+        cum = np.cumsum(self.counts)
+        at = lambda i: self.lo * np.exp((int(np.searchsorted(cum, i + 1)) + 0.5) * self._step)  # noqa: E731
+        a = at(k)
+        return float(a + (rank - k) * (at(min(k + 1, self.n - 1)) - a))
+
+
 @dataclass
 class LiveStats:
     """The live node's latencies (scan arrival -> pose published) and compute times, wall and CPU,
-    for the figures ``bimloc live`` writes at its end."""
+    for the figures ``bimloc live`` writes at its end; held as :class:`Quantiles`, so an
+    hours-long run keeps the same few kB."""
 
-    latencies: list[float] = field(default_factory=list)  # s, scan arrival -> pose published
-    compute: list[float] = field(default_factory=list)  # s, processing start -> pose published
-    compute_cpu: list[float] = field(default_factory=list)  # s of this thread's CPU for the same
+    latencies: Quantiles = field(default_factory=Quantiles)  # s, scan arrival -> pose published
+    compute: Quantiles = field(default_factory=Quantiles)  # s, processing start -> pose published
+    compute_cpu: Quantiles = field(default_factory=Quantiles)  # s of this thread's CPU for the same
     scans: int = 0
     cpu_ready: float = 0.0  # process CPU s when the node was ready (start-up)
     cpu_end: float = 0.0  # process CPU s at close (all threads: Zenoh's too)
 
     def summary(self) -> dict:
-        lat = np.array(self.latencies) * 1e3
-        cpu = np.array(self.compute) * 1e3
-        pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
+        ms = lambda a, q: a.percentile(q) * 1e3  # noqa: E731
         return {
             "scans": self.scans,
-            "latency_ms_p50": pct(lat, 50),
-            "latency_ms_p99": pct(lat, 99),
-            "compute_ms_p50": pct(cpu, 50),
-            "compute_ms_p99": pct(cpu, 99),
-            "compute_cpu_ms_p50": pct(np.array(self.compute_cpu) * 1e3, 50),
-            "compute_cpu_ms_p99": pct(np.array(self.compute_cpu) * 1e3, 99),
+            "latency_ms_p50": ms(self.latencies, 50),
+            "latency_ms_p99": ms(self.latencies, 99),
+            "compute_ms_p50": ms(self.compute, 50),
+            "compute_ms_p99": ms(self.compute, 99),
+            "compute_cpu_ms_p50": ms(self.compute_cpu, 50),
+            "compute_cpu_ms_p99": ms(self.compute_cpu, 99),
             "cpu_s_startup": self.cpu_ready,
             "cpu_s_running": self.cpu_end - self.cpu_ready,
         }
@@ -105,23 +137,27 @@ class LiveNode:
         initial_pose: np.ndarray | None = None,
         mount: np.ndarray | None = None,
         on_keyframe_done: Callable | None = None,
+        on_pose: Callable[[float, np.ndarray, np.ndarray | None], None] | None = None,
         warn: Callable[[str], None] = print,
     ) -> None:
+        """``on_pose(t, pose, cov)`` is handed every scan's pose as it is published (the node
+        keeps only the last), e.g. to write the trajectory as the run goes."""
         self.map_source, self.features, self.min_face, self.cfg, self.live = (
             map_source, features, min_face, cfg, live,
         )  # fmt: skip
-        self.initial_pose, self.mount, self.on_keyframe_done, self.warn = (
-            initial_pose, mount, on_keyframe_done, warn,
+        self.initial_pose, self.mount, self.on_keyframe_done, self.on_pose, self.warn = (
+            initial_pose, mount, on_keyframe_done, on_pose, warn,
         )  # fmt: skip
         self.ts = typestore("ros2")
         self.m = Messages(self.ts, False)
-        self.outputs = RosOutputs(self.m, features, live.frames, cfg.noise.offset_flag)
+        self.outputs = RosOutputs(
+            self.m, features, live.frames, cfg.noise.offset_flag, path_poses=live.path_poses
+        )
         self.loc: Localizer | None = None
         self.inbox: queue.Queue = queue.Queue()
         self.stats = LiveStats()
-        self.times: list[float] = []
-        self.poses: list[np.ndarray] = []
-        self.covariances: list[np.ndarray] = []
+        self.last: tuple[float, np.ndarray] | None = None  # the last scan's (stamp s, pose)
+        self._newest = -np.inf  # s, the latest stamp of a scan handled
         self._odom_t: list[float] = []
         self._odom_p: list[tuple[float, float, float]] = []
         self._raw_yaw: float | None = None
@@ -317,6 +353,7 @@ class LiveNode:
 
     def _step(self, msg, t: float, arrival: float) -> None:
         start, start_cpu = time.perf_counter(), time.thread_time()
+        self._forget_odometry(t)
         # the samples around t are all np.interp uses: the same pose as from the whole track
         j = bisect.bisect_left(self._odom_t, t)
         lo, hi = max(j - 1, 0), j + 2
@@ -338,12 +375,14 @@ class LiveNode:
                 self.min_face,
                 self.cfg,
                 self._done,
+                keep_detections=1,
             )
         scan = Scan(self._index, t, np.asarray(msg.ranges, dtype=float), beam_angles(msg, self._angles), odom)
         self._index += 1
-        n = len(self.loc.detections)
+        dets = self.loc.detections
+        before = dets[-1] if dets else None
         pose = self.loc.step(scan)
-        det = self.loc.detections[-1] if len(self.loc.detections) > n else None
+        det = dets[-1] if dets and dets[-1] is not before else None
         cov = (
             self.loc.covariance(odom) if hasattr(self.loc, "covariance") else None
         )  # where the localizer has one
@@ -351,13 +390,22 @@ class LiveNode:
             self._publish(stream, t_ns, out)
             if stream == "pose":
                 done = time.perf_counter()
-                self.stats.latencies.append(done - arrival)
-                self.stats.compute.append(done - start)
-                self.stats.compute_cpu.append(time.thread_time() - start_cpu)
+                self.stats.latencies.add(done - arrival)
+                self.stats.compute.add(done - start)
+                self.stats.compute_cpu.add(time.thread_time() - start_cpu)
         self.stats.scans += 1
-        self.times.append(t)
-        self.poses.append(pose)
-        self.covariances.append(cov)
+        self.last = (t, pose)
+        if self.on_pose is not None:
+            self.on_pose(t, pose, cov)
+
+    def _forget_odometry(self, t: float) -> None:
+        """Drop the odometry samples no scan stamped within ``odom_keep`` of the newest can
+        interpolate from: all but the last before that time (np.interp reads only the samples
+        around a stamp)."""
+        self._newest = max(self._newest, t)
+        cut = bisect.bisect_left(self._odom_t, self._newest - self.live.odom_keep) - 1
+        if cut > 0:
+            del self._odom_t[:cut], self._odom_p[:cut]
 
     def _done(self, kf) -> None:
         self.outputs.keyframe_done(kf)
@@ -384,8 +432,8 @@ class LiveNode:
         self._process(float("inf"))
         if self.loc is not None:
             self.loc.finish()
-            if self.times:
-                for stream, t_ns, out in self.outputs.finish(self.times[-1], self.poses[-1]):
+            if self.last is not None:
+                for stream, t_ns, out in self.outputs.finish(*self.last):
                     self._publish(stream, t_ns, out)
         self.stats.cpu_end = time.process_time()
         for tok in getattr(self, "_tokens", []):

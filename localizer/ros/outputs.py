@@ -11,7 +11,8 @@ Per scan, stamped with the scan's time:
 - ``associations`` (at each detection): visualization_msgs/MarkerArray of the map features the
   scan matched (green) and of what the scan showed of them (orange, placed by the estimate);
 - ``path`` (every ``path_period`` s of data, and at the end): nav_msgs/Path of the pose at every
-  detection so far (a Path per scan of every scan would grow quadratically);
+  detection so far, or at the last ``path_poses`` (a Path per scan of every scan would grow
+  quadratically; a whole run's Path each second grows quadratically over a long live run);
 - ``flagged`` (when it changes): walls whose estimated offset from the model exceeds
   ``offset_flag`` (red, labelled in cm), learnt from keyframes as they leave the horizon.
 
@@ -22,6 +23,7 @@ switched-off or unperceivable features faint, columns blue, corners purple.
 from __future__ import annotations
 
 import itertools
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,9 +80,10 @@ class RosOutputs:
     frames: Frames = field(default_factory=Frames)
     offset_flag: float = 0.05  # m
     path_period: float = 1.0  # s of data between Path messages
+    path_poses: int | None = None  # the last detections a Path shows (None: all)
 
     def __post_init__(self) -> None:
-        self._path: list[tuple[int, np.ndarray]] = []
+        self._path: deque[tuple[int, np.ndarray]] = deque(maxlen=self.path_poses)
         self._last_path: float | None = None
         self._offsets: dict[str, tuple[MapFeature, float]] = {}
         self._flagged: frozenset[str] = frozenset()

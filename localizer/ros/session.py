@@ -57,9 +57,9 @@ def run_live(
 
     ``initial_pose`` is x, y (m), yaw (rad) in the storey frame (None: the first
     ``/initialpose``); ``mount`` the base_link -> laser transform if not on ``/tf_static``.
-    At the end, ``trajectory`` gets every scan's pose (TUM) and covariance (``.cov``), and
-    ``stats`` the latency figures (JSON)."""
-    from bimloc.core.tum import write_tum
+    ``trajectory`` gets every scan's pose (TUM) and covariance (``.cov``), written as the run
+    goes and in place at the end, and ``stats`` the latency figures (JSON) at the end."""
+    from bimloc.localizer.covariance import TrajectoryStream
     from bimloc.localizer.writeback import RunWriter
     from bimloc.query import map as qmap
     from bimloc.query.open import open_store
@@ -80,29 +80,27 @@ def run_live(
         # the storey's map held here, following the graph's changes (switches, re-ingests)
         source, follower = follow(gs, storey_iri, "lidar2d")
 
+        out = TrajectoryStream(trajectory) if trajectory else None
         node = LiveNode(
             source, qmap.storey_features(gs, storey_iri), qmap.min_face_length(gs, storey_iri), cfg, lc,
             initial_pose=np.array(initial_pose) if initial_pose else None, mount=mount,
-            on_keyframe_done=writer.keyframe, warn=warn,
+            on_keyframe_done=writer.keyframe, on_pose=out.add if out else None, warn=warn,
         )  # fmt: skip
-        node.open()
-        if ready:
-            ready(node)
         try:
+            node.open()
+            if ready:
+                ready(node)
             node.spin(idle_exit)
         finally:
             node.close()
+            if out is not None:
+                out.close()
             if follower is not None:
                 follower.stop()
-        summary = {**node.stats.summary(), "poses": len(node.poses), "associations": writer.count}
+        summary = {**node.stats.summary(), "poses": node.stats.scans, "associations": writer.count}
         writer.finish(summary)
     finally:
         gs.close()
-    if trajectory and node.poses:
-        from bimloc.localizer.covariance import covariance_path, write_covariances
-
-        write_tum(trajectory, np.array(node.times), np.array(node.poses))
-        write_covariances(covariance_path(trajectory), np.array(node.times), np.array(node.covariances))
     if stats:
         write_atomic(stats, json.dumps(node.stats.summary(), indent=1))
     return LiveRun(rid, summary, writer.count)
