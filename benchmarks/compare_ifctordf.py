@@ -11,8 +11,8 @@ large models).
 
 from __future__ import annotations
 
+import argparse
 import gzip
-import sys
 import time
 from pathlib import Path
 
@@ -74,4 +74,6 @@ def main(quick: bool) -> None:
 
 
 if __name__ == "__main__":
-    main("--quick" in sys.argv)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="skip the two large reference models")
+    main(ap.parse_args().quick)

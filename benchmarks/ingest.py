@@ -13,6 +13,7 @@ Run: ``.venv/bin/python benchmarks/ingest.py [MODEL ...]`` (names under ../share
 
 from __future__ import annotations
 
+import argparse
 import json
 import resource
 import subprocess
@@ -143,4 +144,12 @@ def main(models: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or MODELS)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "models",
+        nargs="*",
+        default=MODELS,
+        metavar="MODEL",
+        help="models under ../shared/data/ifc (default: %(default)s)",
+    )
+    main(ap.parse_args().models)

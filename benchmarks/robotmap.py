@@ -12,8 +12,8 @@ Run: ``.venv/bin/python benchmarks/robotmap.py [MODEL ...]`` (names under ../sha
 
 from __future__ import annotations
 
+import argparse
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -75,4 +75,12 @@ def main(names: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or MODELS)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "models",
+        nargs="*",
+        default=MODELS,
+        metavar="MODEL",
+        help="models under ../shared/data/ifc, or building (the example building) (default: %(default)s)",
+    )
+    main(ap.parse_args().models)

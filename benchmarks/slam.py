@@ -25,8 +25,8 @@ Run: .venv/bin/python benchmarks/slam.py [--quick] [--slam | --drives | --real] 
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -358,15 +358,35 @@ def slam_ates(quick: bool, only: set[str]) -> None:
             slam_ate(f"{d.parent.name} (validation)", d.parent / "run.bag", d)
 
 
+def _names(text: str) -> set[str]:
+    return {n for n in text.split(",") if n}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="short drives, one CARMEN log cut to 300 scans")
+    ap.add_argument("--slam", action="store_true", help="SLAM ATE of the own and validation drives")
+    ap.add_argument("--drives", action="store_true", help="the comparison's scores per drive")
+    ap.add_argument("--real", action="store_true", help="the CARMEN logs' consistency")
+    ap.add_argument("--only", type=_names, default=set(), metavar="NAME,..", help="only these drives")
+    ap.add_argument(
+        "--logs",
+        type=lambda t: tuple(n for n in t.split(",") if n),
+        default=None,
+        metavar="LOG,..",
+        help=f"CARMEN logs (of {', '.join(LOGS)})",
+    )
+    ap.add_argument("--no-localizer", action="store_true", help="no BIM localizer, so no cross-check")
+    args = ap.parse_args(argv)
+    every = not (args.slam or args.drives or args.real)
+    if every or args.slam:
+        slam_ates(args.quick, args.only)
+    if every or args.drives:
+        drives(args.quick, args.only, not args.no_localizer)
+    if every or args.real:
+        logs = args.logs or (LOGS[:1] if args.quick else LOGS)
+        real(logs, 300 if args.quick else None)
+
+
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    quick = "--quick" in args
-    picked = {a for a in args if a in ("--drives", "--real", "--slam")}
-    only = set(next((a.split("=", 1)[1].split(",") for a in args if a.startswith("--only=")), []))
-    if not picked or "--slam" in picked:
-        slam_ates(quick, only)
-    if not picked or "--drives" in picked:
-        drives(quick, only, "--no-localizer" not in args)
-    logs = next((a.split("=", 1)[1].split(",") for a in args if a.startswith("--logs=")), None)
-    if not picked or "--real" in picked:
-        real(tuple(logs) if logs else LOGS[:1] if quick else LOGS, 300 if quick else None)
+    main()
