@@ -1,6 +1,6 @@
 """Localization accuracy and speed: bimloc beside AMCL, same bag, same map.
 
-Two suites (``--suite own validation``, both by default):
+Three suites (``--suite own validation`` by default, ``ring`` on request):
 
 - **own**: bimloc's seeded drives (``bimloc.sim.scenarios.seeded_drive``, the paper's
   upside-down UTM-30LX, 40 Hz, 720 beams; ``OWN`` lists them): 110 m random routes through the
@@ -31,7 +31,7 @@ It also lists the walls bimloc found not to fit the model (estimated offset beyo
 Targets: bimloc ATE RMSE <= 3 cm, max <= 10 cm on every drive, >= 30x real time per CPU second
 (bag seconds per CPU second of the replay: the wall-clock factor on a shared machine measures
 the load). Usage:
-    .venv/bin/python benchmarks/localize.py [--quick] [--suite own validation] [--seeds 4]
+    .venv/bin/python benchmarks/localize.py [--quick] [--suite own ring validation] [--seeds 4]
         [--no-amcl] [--models [IFC ...]] [--speed] [--only WORD ...]
 
 ``--speed`` runs ``benchmarks/localize_speed.py`` too: Office_A's large storeys, the current
@@ -400,8 +400,8 @@ def main() -> None:
         "--suite",
         nargs="+",
         default=["own", "validation"],
-        choices=["own", "validation"],
-        help="which drives",
+        choices=["own", "ring", "validation"],
+        help="which drives (ring: the in-memory ring corridor drives, not by default)",
     )
     ap.add_argument(
         "--models", nargs="*", default=None, help="real IFC files (default: none; '' = all shared ones)"
