@@ -132,6 +132,7 @@ class LostConfig:
     search_step: float = 0.25  # m
     search_yaw_step: float = 0.1  # rad, over +-search_yaw
     search_yaw: float = 0.5  # rad
+    search_again: float = 1.0  # m driven while lost between searches
 
 
 @dataclass(frozen=True, slots=True)

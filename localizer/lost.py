@@ -19,6 +19,8 @@ from bimloc.query.features import MapFeature
 
 # What an Event says happened to the track.
 EventKind = Literal["initial-pose", "no-associations", "residuals", "relocalised", "recovered"]
+# the problems a search around the pose can solve (residuals alone do not put the pose elsewhere)
+SEARCHED: tuple[EventKind, ...] = ("initial-pose", "no-associations")
 
 
 @dataclass
@@ -42,6 +44,8 @@ class LostMonitor:
     _travelled: float = 0.0
     _matched_early: int = 0
     initial_checked: bool = False
+    reason: EventKind | None = None  # the problem that made the track lost
+    _unsearched: float = 0.0  # metres driven while lost since the last search
 
     def update(
         self, stamp: float, scan: int, moved: float, n_assoc: int, residuals: list[float]
@@ -68,6 +72,7 @@ class LostMonitor:
             if n_assoc >= 2 and not big:
                 self.lost = False
                 self.events.append(Event(stamp, scan, "recovered", "track recovered"))
+            self._unsearched += moved
             return None
         if self._dry >= c.no_association_distance:
             return self._report(
@@ -82,8 +87,19 @@ class LostMonitor:
             )
         return None
 
+    def search_again(self) -> bool:
+        """Whether a lost track should search around its pose again: a search refuses a scene
+        that fits along a whole corridor, and further on a corridor's end or a column can make
+        it unique, so it is repeated every ``lost.search_again`` metres driven while lost."""
+        due = self.lost and self.reason in SEARCHED and self._unsearched >= self.cfg.lost.search_again
+        if due:
+            self._unsearched = 0.0
+        return due
+
     def _report(self, stamp: float, scan: int, kind: EventKind, message: str) -> EventKind:
         self.lost = True
+        self.reason = kind
+        self._unsearched = 0.0
         self.events.append(Event(stamp, scan, kind, message))
         return kind
 

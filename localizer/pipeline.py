@@ -26,7 +26,7 @@ from bimloc.localizer.extract import ScanFeatures, extract, scan_points
 from bimloc.localizer.geometry import GeometryCache, MapGeometry, prepare
 from bimloc.localizer.headingnoise import HeadingNoise
 from bimloc.localizer.horizon import Horizon, Keyframe, odometry_sigmas
-from bimloc.localizer.lost import Event, LostMonitor, relocalise
+from bimloc.localizer.lost import SEARCHED, Event, LostMonitor, relocalise
 from bimloc.localizer.predict import Prediction, predict
 from bimloc.query.features import MapFeature
 
@@ -244,8 +244,11 @@ class Localizer:
         )
         problem = self.lost.update(scan.stamp, scan.index, moved, len(kf.assocs), kf.residual)
         # exploding residuals alone do not mean the pose is elsewhere; no matches or a wrong
-        # start do: search around for the pose that explains the scan by map features
-        if problem not in ("initial-pose", "no-associations") or not self.cfg.lost.relocalize:
+        # start do: search around for the pose that explains the scan by map features, and
+        # again further on while that search has not found it
+        if not self.cfg.lost.relocalize:
+            return
+        if problem not in SEARCHED and not (problem is None and self.lost.search_again()):
             return
         found = relocalise(
             self.map_source(
