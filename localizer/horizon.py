@@ -506,7 +506,11 @@ class Horizon:
                 out.update(X(kf.index), gtsam.Pose2(p.x() + shift[0], p.y() + shift[1], p.theta()))
         for j in self.landmarks.values():
             if out.exists(L(j)):
-                out.update(L(j), np.asarray(out.atPoint2(L(j))) + shift)
+                # erased and inserted as the graph's values are: a numpy point is stored as a
+                # dynamic Vector by gtsam 4.2, whose update would try to write a Point2 over it
+                moved = np.asarray(out.atVector(L(j))) + shift
+                out.erase(L(j))
+                out.insert(L(j), moved)
         done: set[int] = set()
         for face, var in self.walls.items():
             key = offset_key(var)
