@@ -56,10 +56,12 @@ class Limits:
     timeout_s: float | None = None  # only for the message
 
     @classmethod
-    def of(cls, timeout_s: float | None, max_results: int | None) -> Limits:
-        """Limits starting now: the deadline ``timeout_s`` seconds away (None: no time limit)."""
+    def of(cls, timeout_s: float | None, max_results: int | None, named_s: float | None = None) -> Limits:
+        """Limits starting now: the deadline ``timeout_s`` seconds away (None: no time limit).
+        ``named_s`` is the limit the message names where ``timeout_s`` is only what is left of
+        it (a worker gets the request's limit less its wait for the worker)."""
         deadline = time.monotonic() + timeout_s if timeout_s else None
-        return cls(max_results, deadline, timeout_s)
+        return cls(max_results, deadline, named_s or timeout_s)
 
     def check_time(self) -> None:
         """Raise :class:`QueryLimitError` once the deadline has passed."""

@@ -101,7 +101,7 @@ def _query(snap: _Snapshot, job: dict[str, Any]) -> tuple[dict[str, Any], bytes]
     text = job["text"]
     guard.check_depth(text, snap.policy["max_depth"])  # before the rewrite's own parsing
     store = snap.at(int(job["generation"]))
-    limits = results.Limits.of(job["timeout_s"], job["max_results"])
+    limits = results.Limits.of(job["timeout_s"], job["max_results"], job.get("limit_s"))
     ds = job.get("dataset") or {}
     dataset = Dataset(*(None if ds.get(k) is None else tuple(ds[k]) for k in ("default", "named")))
     result = store.stream(text, dataset=dataset or None)

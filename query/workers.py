@@ -193,7 +193,7 @@ class QueryPool:
             raise WorkerError(
                 503, f"all query workers stayed busy for the time limit of {timeout_s:g} s"
             ) from None
-        payload = encode({**job, "timeout_s": max(deadline - loop.time(), 0.001)})
+        payload = encode({**job, "timeout_s": max(deadline - loop.time(), 0.001), "limit_s": timeout_s})
         fut = loop.run_in_executor(self.io, w.call, payload)
         fut.add_done_callback(lambda f: f.cancelled() or f.exception())  # retrieved even if abandoned
         try:
