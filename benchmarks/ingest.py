@@ -13,7 +13,6 @@ Run: ``.venv/bin/python benchmarks/ingest.py [MODEL ...]`` (names under ../share
 
 from __future__ import annotations
 
-import argparse
 import json
 import resource
 import subprocess
@@ -144,12 +143,6 @@ def main(models: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument(
-        "models",
-        nargs="*",
-        default=MODELS,
-        metavar="MODEL",
-        help="models under ../shared/data/ifc (default: %(default)s)",
-    )
-    main(ap.parse_args().models)
+    from _cli import models
+
+    main(models(__doc__, MODELS, "models under ../shared/data/ifc"))

@@ -12,7 +12,6 @@ Run: ``.venv/bin/python benchmarks/robotmap.py [MODEL ...]`` (names under ../sha
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 from pathlib import Path
@@ -75,12 +74,6 @@ def main(names: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument(
-        "models",
-        nargs="*",
-        default=MODELS,
-        metavar="MODEL",
-        help="models under ../shared/data/ifc, or building (the example building) (default: %(default)s)",
-    )
-    main(ap.parse_args().models)
+    from _cli import models
+
+    main(models(__doc__, MODELS, "models under ../shared/data/ifc, or building (the example building)"))
