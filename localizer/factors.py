@@ -190,10 +190,6 @@ class WallRows:
         return self._whitening * np.stack([h0, h1, self._one, h0, h1, self._one, fs, fs], axis=1)
 
 
-def pose_array(p: gtsam.Pose2) -> np.ndarray:
-    return np.array([p.x(), p.y(), p.theta()])
-
-
 def wall_factor(keys: Sequence[int], rows: WallRows, offset_keys: Sequence[int] = ()) -> gtsam.CustomFactor:
     """One factor for all wall rows of the given keyframes (and the offset variables of their
     walls): one Python callback per linearisation, analytic Jacobians, per-row Huber weights."""

@@ -30,6 +30,7 @@ pose to the model beside it as two more references.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import gtsam
@@ -150,7 +151,10 @@ class Horizon:
         self._carried_keys: list[int] = []
         # the carried marginal's information on `_carried_keys`, while it is that marginal
         self._carried_info: tuple[list[gtsam.NonlinearFactor], np.ndarray] | None = None
-        self._params: gtsam.LevenbergMarquardtParams | None = None
+        self._params = gtsam.LevenbergMarquardtParams()
+        self._params.setMaxIterations(cfg.iterations)
+        self._params.setRelativeErrorTol(1e-4)
+        self._params.setAbsoluteErrorTol(1e-6)
         self._travel = 0.0  # m of odometry since the horizon began
         self._seen_at: dict[str, float] = {}  # wall face -> travel when last seen
         self._next = 0
@@ -208,7 +212,7 @@ class Horizon:
                 self.normals.setdefault(face, (n, element))
                 self._seen_at[face] = self._travel
                 if self.cfg.wall_offsets == "all" or face in self.qualified:
-                    self._open(face, self._misfit(guess, a, self.normals[face][0]))
+                    self._open(face, lambda a=a, n=self.normals[face][0]: self._misfit(guess, a, n))
             if a.kind == "wall":
                 d = a.target[1] - a.target[0]
                 self.normals.setdefault(
@@ -219,7 +223,7 @@ class Horizon:
                 self.points[a.landmark] = np.asarray(a.target, dtype=float)
                 self.point_faces[a.landmark] = a.faces
             elif a.kind == "wall" and (self.cfg.wall_offsets == "all" or a.landmark in self.qualified):
-                self._open(a.landmark, self._misfit(guess, a))
+                self._open(a.landmark, lambda a=a: self._misfit(guess, a))
         return kf
 
     @staticmethod
@@ -232,10 +236,10 @@ class Horizon:
             return float(unit_normals(a.target[:1], a.target[1:2])[0] @ (mid - a.target[0]))
         return float(normal @ (mid - np.asarray(a.target, dtype=float)))
 
-    def _open(self, face: str, misfit: float = 0.0) -> None:
+    def _open(self, face: str, misfit: Callable[[], float] | None = None) -> None:
         """A face comes into the horizon: a fresh offset variable, centred where it was last
-        (never seen: at the model, with ``misfit`` (m) kept for the other starts, see
-        _other_start)."""
+        (never seen: at the model, with its ``misfit`` (m, worked out only then) kept for the
+        other starts, see _other_start)."""
         if face in self.walls:
             return
         n, element = self.normals[face]
@@ -252,8 +256,10 @@ class Horizon:
         self.sign[face] = 1.0
         self._next_offset += 1
         self.offset_estimates[face] = self.learnt.get(face, 0.0)
-        if abs(misfit) > self.noise.offset_flag and face not in self.learnt:
-            self._fresh[face] = misfit
+        if misfit is not None and face not in self.learnt:
+            m = misfit()
+            if abs(m) > self.noise.offset_flag:
+                self._fresh[face] = m
 
     def suspect(self, kf: Keyframe) -> None:
         """``"misfit"`` mode: count each wall face's misfits (scored keyframe); a face that
@@ -427,11 +433,6 @@ class Horizon:
         """MAP estimate of the whole horizon (warm-started); returns the newest pose and sets
         its marginal covariance (``Keyframe.cov``, storey frame)."""
         g, v, faces, priors = self._graph(self.frames, self.frames)
-        if self._params is None:
-            self._params = gtsam.LevenbergMarquardtParams()
-            self._params.setMaxIterations(self.cfg.iterations)
-            self._params.setRelativeErrorTol(1e-4)
-            self._params.setAbsoluteErrorTol(1e-6)
         result = gtsam.LevenbergMarquardtOptimizer(g, v, self._params).optimize()
         result = self._other_start(g, v, result)
         # the values read back in bulk, each kind in key order: poses (the frames' order),
@@ -501,10 +502,9 @@ class Horizon:
         face's offset by as much as its measurements then move it (``shift`` along its normal)."""
         out = gtsam.Values(values)
         for kf in self.frames:
-            if out.exists(X(kf.index)):
-                p = out.atPose2(X(kf.index))
-                out.update(X(kf.index), gtsam.Pose2(p.x() + shift[0], p.y() + shift[1], p.theta()))
-        for j in self.landmarks.values():
+            p = out.atPose2(X(kf.index))
+            out.update(X(kf.index), gtsam.Pose2(p.x() + shift[0], p.y() + shift[1], p.theta()))
+        for j in (self.landmarks[lm] for lm in self.points):
             if out.exists(L(j)):
                 # erased and inserted as the graph's values are: a numpy point is stored as a
                 # dynamic Vector by gtsam 4.2, whose update would try to write a Point2 over it
@@ -552,6 +552,10 @@ class Horizon:
             out.append((cols, lf.information()))
         return out
 
+    def _carried_columns(self, index) -> np.ndarray:
+        """The columns of ``_carried_keys`` in a dense layout ``index`` (key -> slice), in order."""
+        return np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+
     def _carried_information(self, lin: gtsam.GaussianFactorGraph, index, n: int) -> np.ndarray:
         """The dense information of the carried marginal (the first factors of ``_graph``'s graph)
         on ``_carried_keys``, in their order. A marginal that came from a marginalisation is
@@ -563,7 +567,7 @@ class Horizon:
         out = np.zeros((n, n))
         for c, M in self._informations(lin, range(len(self.marginal)), index):
             out[np.ix_(c, c)] += M
-        idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+        idx = self._carried_columns(index)
         out = out[np.ix_(idx, idx)]
         if all(isinstance(f, gtsam.LinearContainerFactor) for f in self.marginal):
             self._carried_info = (self.marginal, out)
@@ -632,7 +636,7 @@ class Horizon:
         np.subtract.at(D.reshape(-1), at, M)
         touched.reshape(-1)[hit] = True
         if self.alternatives:
-            idx = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+            idx = self._carried_columns(index)
             carried = self._carried_information(lin, index, n)
             alt = np.array([row[e] for e in self.alternatives])
             D[alt[:, None, None], idx[None, :, None], idx[None, None, :]] += (
@@ -787,17 +791,15 @@ class Horizon:
             at, M, _ = self._scatter(pairs, row, n)
             P = np.zeros((len(names), n, n))
             np.add.at(P.reshape(-1), at, M)
-            mine = np.array([row[e] for e in names if e in by_element])
-            He[mine] -= P[mine]
+            He -= P
         if self.alternatives:
             # an alternative replaces the carried marginal on the keys it was carried over
             carried = self._carried_information(lin, index, n)
-            at = np.concatenate([np.arange(index[k].start, index[k].stop) for k in self._carried_keys])
+            at = self._carried_columns(index)
             i = np.array([j for j, e in enumerate(names) if e in self.alternatives])
-            change = np.zeros((len(i), n, n))
-            change[:, at[:, None], at[None, :]] = -carried
-            change[:, at[:, None], at[None, :]] += np.array([self.alternatives[names[j]] for j in i])
-            He[i] += change
+            He[i[:, None, None], at[None, :, None], at[None, None, :]] += (
+                np.array([self.alternatives[names[j]] for j in i]) - carried
+            )
         out = dict(zip(names, schur(He, cols), strict=True))
         if len(out) > self.cfg.redundancy_elements:  # the most recently seen ones stay
             recent = {
