@@ -26,6 +26,7 @@ Glass, people, dropouts and noise are the simulator's policy on top (``bimloc.si
 from __future__ import annotations
 
 import numpy as np
+import shapely
 
 TWO_PI = 2 * np.pi
 EPS = 1e-9  # m on the ray, and fraction of the segment beyond each end, still counted as a hit
@@ -332,3 +333,17 @@ def cast_circles(
         t = np.where(hit, tc - np.sqrt(np.maximum(radius**2 - h2, 0)), np.inf)
         out[b0 : b0 + BATCH] = t.min(axis=2)
     return out
+
+
+def geometry_segments(geom: shapely.Geometry) -> np.ndarray:
+    """Consecutive vertex pairs of every line or ring in ``geom`` as ``(n, 4)`` (a polygon by its
+    boundary), the segments the casts here take."""
+    if isinstance(geom, shapely.Polygon):
+        geom = geom.boundary
+    parts = shapely.get_parts(geom)
+    out = []
+    for part in parts:
+        c = shapely.get_coordinates(part)
+        if len(c) >= 2:
+            out.append(np.hstack([c[:-1], c[1:]]))
+    return np.vstack(out) if out else np.zeros((0, 4))

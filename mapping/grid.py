@@ -99,11 +99,15 @@ class OccupancyGrid:
         ij = np.where(inside[..., None], ij, 0)
         return ij[..., 0], ij[..., 1], inside
 
+    def _static(self, hits: np.ndarray, passes: np.ndarray) -> np.ndarray:
+        """Occupied consistently over time (walls, furniture), not dynamic: enough hits, and
+        hits a large enough share of all the beams that met the cell."""
+        c = self.config
+        return (hits >= c.min_hits) & (hits >= c.dynamic_ratio * np.maximum(hits + passes, 1))
+
     def static(self) -> np.ndarray:
         """Cells that are occupied consistently over time (walls, furniture), not dynamic."""
-        c = self.config
-        total = self.hits + self.passes
-        return (self.hits >= c.min_hits) & (self.hits >= c.dynamic_ratio * np.maximum(total, 1))
+        return self._static(self.hits, self.passes)
 
     def static_with(self, xy: np.ndarray) -> np.ndarray:
         """Per point of ``xy`` (extra returns not counted in :attr:`hits`, e.g. from beyond
@@ -111,10 +115,7 @@ class OccupancyGrid:
         i, j, inside = self.cell(xy)
         extra = np.zeros_like(self.hits)
         np.add.at(extra, (i[inside], j[inside]), 1)
-        c = self.config
-        hits = (self.hits + extra)[i, j]
-        total = hits + self.passes[i, j]
-        return inside & (hits >= c.min_hits) & (hits >= c.dynamic_ratio * np.maximum(total, 1))
+        return inside & self._static(self.hits[i, j] + extra[i, j], self.passes[i, j])
 
     def centres(self, mask: np.ndarray) -> np.ndarray:
         """Centres (map coordinates, m) of the cells where ``mask`` is set."""

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from bimloc.core.raycast import first_hits
+from bimloc.core.raycast import first_hits, geometry_segments
 from bimloc.mapping.compare import Comparison
 from bimloc.mapping.config import CompareConfig
 from bimloc.mapping.crossing import spread
@@ -128,16 +128,6 @@ def expected_from_truth(
     return out, set(truth.get("modelled_glass_walls", []))
 
 
-def _segments(geoms: list) -> np.ndarray:
-    """Consecutive vertex pairs of every line and ring of ``geoms``, ``(n, 4)`` (m)."""
-    out = [np.zeros((0, 4))]
-    for g in geoms:
-        for part in shapely.get_parts(g.boundary if isinstance(g, shapely.Polygon) else g):
-            c = shapely.get_coordinates(part)
-            out.append(np.hstack([c[:-1], c[1:]]))
-    return np.vstack(out)
-
-
 def viewpoints(poses: np.ndarray, step: float = 0.5, turn: float = 0.5) -> np.ndarray:
     """Indices of ``poses`` (``(N, 3)`` x, y, yaw) at least ``step`` m or ``turn`` rad from the
     last kept one: the places a drive looked from, without its thousands of near repeats."""
@@ -193,7 +183,7 @@ def unobservable(
         outlines = {}
         for f in physical:
             outlines[f.global_id] = np.vstack(
-                [outlines.get(f.global_id, np.zeros((0, 4))), _segments([f.geometry])]
+                [outlines.get(f.global_id, np.zeros((0, 4))), geometry_segments(f.geometry)]
             )
     glass = {f.global_id for f in physical if f.glass}
 

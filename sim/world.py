@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 import shapely
 import shapely.ops
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString
 
 from bimloc.core.errors import BimlocError
+from bimloc.core.raycast import geometry_segments
 from bimloc.query.features import MapFeature
 from bimloc.sim import asbuilt
 from bimloc.sim.config import WorldConfig
@@ -72,19 +73,6 @@ class World:
             dropout=None if self.dropout is None else np.concatenate([self.dropout, np.zeros(len(segs))]),
             perturbations=(*self.perturbations, perturbation),
         )
-
-
-def geometry_segments(geom: shapely.Geometry) -> np.ndarray:
-    """Consecutive vertex pairs of every line or ring in ``geom`` as ``(n, 4)``."""
-    if isinstance(geom, Polygon):
-        geom = geom.boundary
-    parts = shapely.get_parts(geom)
-    out = []
-    for part in parts:
-        c = shapely.get_coordinates(part)
-        if len(c) >= 2:
-            out.append(np.hstack([c[:-1], c[1:]]))
-    return np.vstack(out) if out else np.zeros((0, 4))
 
 
 def _caps(faces: list[np.ndarray], max_cap: float) -> np.ndarray:
